@@ -1,0 +1,43 @@
+"""Model-based commutation posed as convex allocation.
+
+Find coil currents :math:`i` that produce a wrench :math:`w = \\Gamma(p)\\, i` at least
+weighted ohmic loss :math:`i^\\top D^{-1} i`, within current, slew and power limits.
+Importing this package loads numpy only; solver packages load when a backend is used.
+"""
+
+from __future__ import annotations
+
+from .api import Allocator, allocate
+from .backends import available_backends
+from .backends.closed_form import allocate_batch
+from .errors import (
+    AllocatorError,
+    BackendNotFound,
+    OutOfStroke,
+    ProblemError,
+    SingularProblem,
+    SolverError,
+    UnsupportedLimit,
+)
+from .problem import AllocationProblem, Limits
+from .result import AllocationResult
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AllocationProblem",
+    "AllocationResult",
+    "Allocator",
+    "AllocatorError",
+    "BackendNotFound",
+    "Limits",
+    "OutOfStroke",
+    "ProblemError",
+    "SingularProblem",
+    "SolverError",
+    "UnsupportedLimit",
+    "__version__",
+    "allocate",
+    "allocate_batch",
+    "available_backends",
+]

@@ -1,0 +1,59 @@
+"""Small input checks shared by the problem types (internal)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ProblemError
+
+FloatArray = NDArray[np.float64]
+
+
+def as_float_array(
+    value: Any,
+    field: str,
+    *,
+    shape: tuple[int | None, ...] | None = None,
+    allow_inf: bool = False,
+) -> FloatArray:
+    """Convert ``value`` to a float64 array and check its shape and finiteness.
+
+    ``shape`` entries of ``None`` accept any length on that axis. The returned array is
+    a private copy, so later changes to the caller's array do not alter a problem.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"{field}: cannot convert {value!r} to a float array") from exc
+    if shape is not None:
+        if arr.ndim != len(shape) or any(
+            want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
+        ):
+            want_txt = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+            raise ProblemError(f"{field}: expected shape {want_txt}, got {arr.shape}")
+    if np.isnan(arr).any():
+        idx = tuple(int(i) for i in np.argwhere(np.isnan(arr))[0])
+        raise ProblemError(f"{field}: NaN at index {idx}")
+    if not allow_inf and np.isinf(arr).any():
+        idx = tuple(int(i) for i in np.argwhere(np.isinf(arr))[0])
+        raise ProblemError(f"{field}: infinite value {arr[idx]} at index {idx}")
+    return arr
+
+
+def check_weights(d: FloatArray, field: str = "weights") -> None:
+    """Weights must lie in [0, 1] and not all be zero (last axis = coils)."""
+    bad = (d < 0.0) | (d > 1.0)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ProblemError(f"{field}: every weight must lie in [0, 1]; got {d[idx]!r} at index {idx}")
+    if d.ndim == 1:
+        if not (d > 0.0).any():
+            raise ProblemError(f"{field}: all weights are zero, so every current is forced to 0")
+    else:
+        dead = ~(d > 0.0).any(axis=-1)
+        if dead.any():
+            k = int(np.argmax(dead))
+            raise ProblemError(f"{field}: all weights of sample {k} are zero")

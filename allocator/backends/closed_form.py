@@ -1,0 +1,156 @@
+"""Closed-form weighted minimum-norm allocation (seed 000, eq. 16).
+
+.. math::
+
+    i = D \\Gamma^\\top (\\Gamma D \\Gamma^\\top)^{-1} w, \\qquad D = \\mathrm{diag}(d)
+
+the unique minimiser of :math:`i^\\top D^{-1} i` subject to :math:`\\Gamma i = w` when
+:math:`\\Gamma D \\Gamma^\\top` is non-singular (coils with :math:`d_k = 0` get
+:math:`i_k = 0` because their column of :math:`D\\Gamma^\\top` is zero). No iterations, no
+warm start; limits are *checked*, never enforced: a violated limit gives status
+``"limits_violated"`` and the size of the violation, never a clipped current.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .._validate import FloatArray, as_float_array, check_weights
+from ..errors import ProblemError, SingularProblem
+from ..problem import AllocationProblem
+from ..result import AllocationResult
+
+__all__ = ["ClosedFormBackend", "batch_currents", "closed_form_currents", "gram_singularity"]
+
+#: Smallest accepted det(M) / prod(diag(M)) of the weighted Gram matrix M = Γ D Γᵀ.
+#: This "Hadamard ratio" is the determinant of the correlation matrix of M: 1 for
+#: orthogonal rows, 0 for singular M, and insensitive to the units of the rows.
+SINGULARITY_RATIO = 1e-12
+
+#: Absolute wrench tolerance of the closed form: ‖Γi − w‖∞ ≤ WRENCH_TOL·max(1, ‖w‖∞).
+WRENCH_TOL = 1e-9
+
+#: Bound tolerance [A] when the closed form checks limits.
+BOUND_TOL = 1e-9
+
+
+def gram_singularity(gram: FloatArray) -> FloatArray:
+    """Hadamard ratio det(M)/prod(diag(M)) of one or a stack of Gram matrices.
+
+    Returns 0 where a diagonal entry is 0 (a wrench component no active coil reaches).
+    """
+    diag = np.diagonal(gram, axis1=-2, axis2=-1)
+    prod = np.prod(diag, axis=-1)
+    det = np.linalg.det(gram)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(prod > 0, det / np.where(prod > 0, prod, 1.0), 0.0)
+    return np.asarray(ratio, dtype=np.float64)
+
+
+def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
+    """Eq. 16 for one problem, raising :class:`SingularProblem` on a singular Γ D Γᵀ."""
+    gd = gam * d  # Γ D (columns scaled)
+    gram = gd @ gam.T
+    ratio = float(gram_singularity(gram))
+    if not ratio > SINGULARITY_RATIO:
+        raise SingularProblem(
+            f"effectiveness/weights: Γ D Γᵀ is singular (det/prod(diag) = {ratio:.3g} "
+            f"<= {SINGULARITY_RATIO:g}); the active coils cannot produce every wrench "
+            f"component (weights = {np.array2string(d, precision=3)})"
+        )
+    lam = np.linalg.solve(gram, w)
+    return np.asarray(gd.T @ lam, dtype=np.float64)
+
+
+def batch_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
+    """Eq. 16 for k problems at once: Γ (k, m, n), w (k, m), d (k, n) -> i (k, n)."""
+    gd = gam * d[:, None, :]
+    gram = np.einsum("kmn,kpn->kmp", gd, gam)
+    ratio = gram_singularity(gram)
+    bad = ~(ratio > SINGULARITY_RATIO)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise SingularProblem(
+            f"effectiveness/weights: Γ D Γᵀ of sample {k} is singular "
+            f"(det/prod(diag) = {ratio[k]:.3g} <= {SINGULARITY_RATIO:g})"
+        )
+    lam = np.linalg.solve(gram, w[..., None])[..., 0]
+    return np.asarray(np.einsum("kmn,km->kn", gd, lam), dtype=np.float64)
+
+
+def allocate_batch(effectiveness: object, wrench: object, weights: object = None) -> FloatArray:
+    """Solve k closed-form problems in one vectorised call.
+
+    .. math::
+
+        i_j = D_j \\Gamma_j^\\top (\\Gamma_j D_j \\Gamma_j^\\top)^{-1} w_j, \\quad j = 1..k
+
+    Parameters
+    ----------
+    effectiveness
+        Γ of shape (k, m, n), or one shared (m, n).
+    wrench
+        Wrenches, shape (k, m).
+    weights
+        Weights of shape (k, n), one shared (n,), or ``None`` (all ones).
+
+    Returns
+    -------
+    numpy.ndarray
+        Currents, shape (k, n).
+    """
+    w = as_float_array(wrench, "wrench", shape=(None, None))
+    k, m = w.shape
+    gam = as_float_array(effectiveness, "effectiveness")
+    if gam.ndim == 2:
+        if gam.shape[0] != m:
+            raise ProblemError(f"effectiveness: expected shape ({m}, n), got {gam.shape}")
+        gam = np.broadcast_to(gam, (k, *gam.shape))
+    elif gam.ndim != 3 or gam.shape[:2] != (k, m):
+        raise ProblemError(f"effectiveness: expected shape ({k}, {m}, n) or ({m}, n), got {gam.shape}")
+    n = gam.shape[2]
+    if weights is None:
+        d = np.ones((k, n))
+    else:
+        d = as_float_array(weights, "weights")
+        if d.shape == (n,):
+            check_weights(d)
+            d = np.broadcast_to(d, (k, n))
+        elif d.shape == (k, n):
+            check_weights(d)
+        else:
+            raise ProblemError(f"weights: expected shape ({k}, {n}) or ({n},), got {d.shape}")
+    return batch_currents(gam, w, d)
+
+
+class ClosedFormBackend:
+    """Registry backend ``"closed-form"``: eq. 16, limits checked but not enforced."""
+
+    name = "closed-form"
+
+    def __init__(self) -> None:
+        pass
+
+    def solve(self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6) -> AllocationResult:
+        """Solve ``problem`` by eq. 16 (``mode`` and ``gamma`` do not apply)."""
+        t0 = time.perf_counter()
+        i = closed_form_currents(problem.effectiveness, problem.wrench, problem.weights)
+        elapsed = time.perf_counter() - t0
+        res = AllocationResult(problem, i, "optimal", self.name, solve_time_s=elapsed)
+        tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(problem.wrench))))
+        err = float(np.max(np.abs(res.wrench_error)))
+        if err > tol:
+            res.status = "solver_failed"
+            res.message = f"wrench residual {err:.3g} exceeds {tol:.3g}: Γ D Γᵀ ill-conditioned"
+        elif problem.limits is not None:
+            viol = res.bound_violation
+            pviol = res.power_violation
+            if viol > BOUND_TOL or pviol > 0.0:
+                res.status = "limits_violated"
+                res.message = (
+                    f"eq. 16 breaks the limits by {viol:.6g} A (bounds) and {pviol:.6g} W "
+                    "(power); use a constrained backend to respect them"
+                )
+        return res

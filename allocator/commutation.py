@@ -1,0 +1,180 @@
+"""Long-stroke switching over a periodic coil array (seed 000, eqs. 7-9 and 13-15).
+
+``N`` coils (even, the paper: 10) sit at pitch :math:`p` (the paper: :math:`3/2\\,\\tau_n`)
+with centres :math:`c_k = (k - (N-1)/2)\\,p`, so the origin lies between the two middle
+coils. A scheme energises ``n`` adjacent coils. The stroke is cut into windows of one
+pitch, numbered by the absolute-position counter :math:`\\alpha`; inside a window the
+repeating coordinate :math:`r = x - \\alpha p` runs over
+
+* odd ``n`` (5, 7, 9): :math:`r \\in [0, p)`, active coils at :math:`r`-relative offsets
+  :math:`(j - (n-1)/2 + 1/2)\\,p` (eqs. 7 and 9);
+* even ``n`` (6, 8, 10): the centred window :math:`r \\in [-p/2, p/2)`, offsets
+  :math:`(j - (n-1)/2)\\,p` (eq. 8).
+
+The two outer active coils get the raised-cosine weights of eqs. 14-15 with the angle
+measured from the start of the window,
+
+.. math::
+
+    d_{left} = \\tfrac12 + \\tfrac12\\cos\\frac{\\pi (r - r_{min})}{p}, \\qquad
+    d_{right} = \\tfrac12 - \\tfrac12\\cos\\frac{\\pi (r - r_{min})}{p},
+
+and the inner ones :math:`d = 1`. At a window boundary the coil leaving the set has
+:math:`d = 0` and the coil joining it :math:`d = 0`, so the weight vector over all
+``N`` coils, and with it the currents of eq. 16, is continuous in :math:`x`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import FloatArray
+from .errors import OutOfStroke, ProblemError
+
+__all__ = ["CommutationScheme"]
+
+
+@dataclass(frozen=True)
+class CommutationScheme:
+    """The active sets, weights and stroke of one ``n_active`` scheme.
+
+    Parameters
+    ----------
+    n_active
+        Number of simultaneously energised adjacent coils.
+    pitch
+        Coil pitch :math:`p` [m] (the period of the repeating coordinate).
+    n_coils
+        Number of coils in the array (even).
+    """
+
+    n_active: int
+    pitch: float
+    n_coils: int = 10
+
+    def __post_init__(self) -> None:
+        if self.n_coils < 2 or self.n_coils % 2:
+            raise ProblemError(f"n_coils: expected an even count >= 2, got {self.n_coils}")
+        if not (np.isfinite(self.pitch) and self.pitch > 0):
+            raise ProblemError(f"pitch: must be finite and > 0, got {self.pitch}")
+        if not (2 <= self.n_active <= self.n_coils):
+            raise ProblemError(
+                f"n_active: {self.n_active} does not fit {self.n_coils} coils "
+                f"(expected 2..{self.n_coils})"
+            )
+
+    # ---- window geometry -------------------------------------------------------------
+    @property
+    def centred(self) -> bool:
+        """True for even ``n_active`` (window centred on the origin, eq. 8)."""
+        return self.n_active % 2 == 0
+
+    @property
+    def r_min(self) -> float:
+        """Start of the repeating coordinate's window [m]."""
+        return -0.5 * self.pitch if self.centred else 0.0
+
+    @property
+    def _first_offset(self) -> int:
+        """Index of the first active coil for alpha = 0."""
+        n, half = self.n_active, self.n_coils // 2
+        return half - n // 2 if self.centred else half - (n - 1) // 2
+
+    @property
+    def alphas(self) -> tuple[int, ...]:
+        """Every value of the absolute-position counter on the stroke."""
+        first = self._first_offset
+        return tuple(range(-first, self.n_coils - self.n_active - first + 1))
+
+    @property
+    def switch_periods(self) -> int:
+        """Number of distinct alpha values on the stroke (``N + 1 - n_active``)."""
+        return len(self.alphas)
+
+    @property
+    def stroke(self) -> tuple[float, float]:
+        """Closed stroke interval ``(x_min, x_max)`` [m]."""
+        a = self.alphas
+        return (a[0] * self.pitch + self.r_min, (a[-1] + 1) * self.pitch + self.r_min)
+
+    @property
+    def coil_centres(self) -> FloatArray:
+        """Coil centres :math:`c_k` [m], shape (N,)."""
+        return (np.arange(self.n_coils) - (self.n_coils - 1) / 2) * self.pitch
+
+    def alpha_start(self, alpha: int) -> float:
+        """Start of window ``alpha`` [m] (it owns ``[start, start + p)``)."""
+        return alpha * self.pitch + self.r_min
+
+    # ---- scalar queries --------------------------------------------------------------
+    def check_position(self, px: float) -> float:
+        """Return ``px`` as float, or raise :class:`OutOfStroke` naming the stroke."""
+        x = float(px)
+        lo, hi = self.stroke
+        if not (lo <= x <= hi):
+            raise OutOfStroke(
+                f"px: {x * 1e3:.6g} mm is outside the {self.n_active}-coil stroke "
+                f"[{lo * 1e3:.6g}, {hi * 1e3:.6g}] mm"
+            )
+        return x
+
+    def locate(self, px: float) -> tuple[int, tuple[int, ...]]:
+        """Alpha and the active coil indices (0-based) at position ``px``."""
+        alpha = int(self.alpha_of(np.array([self.check_position(px)]))[0])
+        first = alpha + self._first_offset
+        return alpha, tuple(range(first, first + self.n_active))
+
+    def repeating_coordinate(self, px: float) -> float:
+        """:math:`r = x - \\alpha p` [m] at ``px``."""
+        alpha, _ = self.locate(px)
+        return float(px) - alpha * self.pitch
+
+    def weights(self, px: float) -> FloatArray:
+        """Weights of the active coils at ``px``, in the order of :meth:`locate`."""
+        alpha, _ = self.locate(px)
+        return self._window_weights(np.array([float(px) - alpha * self.pitch]))[0]
+
+    def full_weights(self, px: float) -> FloatArray:
+        """Weights of all ``N`` coils at ``px`` (0 outside the active set)."""
+        return self.full_weights_many(np.array([self.check_position(px)]))[0]
+
+    # ---- vectorised queries ----------------------------------------------------------
+    def check_positions(self, px: FloatArray) -> FloatArray:
+        """Validate an array of positions against the stroke (raises on the first miss)."""
+        x = np.asarray(px, dtype=np.float64)
+        lo, hi = self.stroke
+        bad = ~((x >= lo) & (x <= hi))
+        if bad.any():
+            k = int(np.argmax(bad.ravel()))
+            raise OutOfStroke(
+                f"px[{k}]: {x.ravel()[k] * 1e3:.6g} mm is outside the {self.n_active}-coil "
+                f"stroke [{lo * 1e3:.6g}, {hi * 1e3:.6g}] mm"
+            )
+        return x
+
+    def alpha_of(self, px: FloatArray) -> FloatArray:
+        """Alpha for each (already validated) position; the last window owns x_max."""
+        a = self.alphas
+        alpha = np.floor((np.asarray(px) - self.r_min) / self.pitch)
+        return np.clip(alpha, a[0], a[-1])
+
+    def _window_weights(self, r: FloatArray) -> FloatArray:
+        """Active-coil weights (k, n) for repeating coordinates ``r`` (k,)."""
+        c = np.cos(np.pi * (r - self.r_min) / self.pitch)
+        w = np.ones((r.shape[0], self.n_active))
+        w[:, 0] = 0.5 + 0.5 * c
+        w[:, -1] = 0.5 - 0.5 * c
+        return w
+
+    def full_weights_many(self, px: FloatArray) -> FloatArray:
+        """Weights of all ``N`` coils for each position, shape (k, N)."""
+        x = self.check_positions(px).reshape(-1)
+        alpha = self.alpha_of(x)
+        first = (alpha + self._first_offset).astype(np.intp)
+        ww = self._window_weights(x - alpha * self.pitch)
+        out = np.zeros((x.shape[0], self.n_coils))
+        cols = first[:, None] + np.arange(self.n_active)
+        np.put_along_axis(out, cols, ww, axis=1)
+        return out

@@ -1,0 +1,53 @@
+"""Exception hierarchy of the allocator.
+
+Every error raised on purpose by :mod:`allocator`, :mod:`plants` and :mod:`benchmarks`
+derives from :class:`AllocatorError`. Leaves also derive from the matching builtin so
+that ``except ValueError`` keeps working in users' code.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "AllocatorError",
+    "BackendNotFound",
+    "OutOfStroke",
+    "ProblemError",
+    "SingularProblem",
+    "SolverError",
+    "UnsupportedLimit",
+]
+
+
+class AllocatorError(Exception):
+    """Root of every error raised on purpose by this project."""
+
+
+class ProblemError(AllocatorError, ValueError):
+    """An input is malformed: wrong shape, NaN/inf, out of range or inconsistent.
+
+    The message names the offending field and its value or shape.
+    """
+
+
+class SingularProblem(ProblemError):
+    """The weighted Gram matrix Γ D Γᵀ is singular (or numerically so).
+
+    Raised by the closed form, which needs its inverse: all weights zero, a lost
+    degree of freedom, or too few active coils for the wrench dimension.
+    """
+
+
+class OutOfStroke(ProblemError):
+    """A position lies outside the stroke of a commutation scheme."""
+
+
+class UnsupportedLimit(AllocatorError, ValueError):
+    """The chosen backend cannot represent a requested limit (e.g. a cone)."""
+
+
+class BackendNotFound(AllocatorError, ImportError):
+    """The requested backend is unknown or its solver package is not installed."""
+
+
+class SolverError(AllocatorError, RuntimeError):
+    """A solver raised instead of returning a status (wrapped with ``from``)."""

@@ -1,0 +1,232 @@
+"""The allocation problem and its limits, validated once at construction.
+
+.. math::
+
+    \\min_i \\; \\sum_k i_k^2 / d_k
+    \\quad \\text{s.t.} \\quad \\Gamma i = w,\\quad i_{lo} \\le i \\le i_{hi},
+    \\quad \\textstyle\\sum_k R_k i_k^2 \\le P_{max}
+
+with :math:`d_k = 0` forcing :math:`i_k = 0`. Backends never re-validate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import FloatArray, as_float_array, check_weights
+from .errors import ProblemError
+
+__all__ = ["AllocationProblem", "Limits"]
+
+
+@dataclass(frozen=True, init=False)
+class Limits:
+    """Per-coil current bounds and an optional ohmic-dissipation limit.
+
+    Parameters
+    ----------
+    lower, upper
+        Current bounds [A], scalars or arrays of one entry per coil. ``-inf`` / ``+inf``
+        (or ``None``) mean "no bound". NaN or ``lower > upper`` raise
+        :class:`~allocator.ProblemError`.
+    resistance
+        Coil resistances :math:`R_k` [Ω], needed with ``max_power``.
+    max_power
+        Bound :math:`P_{max}` [W] on :math:`\\sum_k R_k i_k^2` (a second-order cone;
+        only cone-capable backends accept it).
+    """
+
+    lower: FloatArray | None
+    upper: FloatArray | None
+    resistance: FloatArray | None
+    max_power: float | None
+
+    def __init__(
+        self,
+        lower: object = None,
+        upper: object = None,
+        resistance: object = None,
+        max_power: float | None = None,
+    ) -> None:
+        lo = None if lower is None else as_float_array(lower, "limits.lower", allow_inf=True)
+        hi = None if upper is None else as_float_array(upper, "limits.upper", allow_inf=True)
+        for name, arr in (("lower", lo), ("upper", hi)):
+            if arr is not None and arr.ndim > 1:
+                raise ProblemError(f"limits.{name}: expected a scalar or 1-D array, got {arr.shape}")
+        if lo is not None and (lo == np.inf).any():
+            raise ProblemError("limits.lower: +inf admits no current")
+        if hi is not None and (hi == -np.inf).any():
+            raise ProblemError("limits.upper: -inf admits no current")
+        if lo is not None and hi is not None:
+            try:
+                bad = np.broadcast_to(lo > hi, np.broadcast_shapes(lo.shape, hi.shape))
+            except ValueError as exc:
+                raise ProblemError(
+                    f"limits: lower shape {lo.shape} and upper shape {hi.shape} differ"
+                ) from exc
+            if bad.any():
+                k = int(np.argmax(bad.ravel()))
+                lk = float(np.broadcast_to(lo, bad.shape).ravel()[k])
+                hk = float(np.broadcast_to(hi, bad.shape).ravel()[k])
+                raise ProblemError(f"limits: lower {lk} > upper {hk} for coil {k}")
+        res = None
+        if resistance is not None:
+            res = as_float_array(resistance, "limits.resistance")
+            if (res <= 0).any():
+                raise ProblemError(f"limits.resistance: must be > 0, got {res}")
+        pmax = None
+        if max_power is not None:
+            pmax = float(max_power)
+            if not np.isfinite(pmax) or pmax < 0:
+                raise ProblemError(f"limits.max_power: must be finite and >= 0, got {max_power}")
+            if res is None:
+                raise ProblemError("limits.max_power: needs limits.resistance (ohm per coil)")
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+        object.__setattr__(self, "resistance", res)
+        object.__setattr__(self, "max_power", pmax)
+
+    @property
+    def has_power_limit(self) -> bool:
+        """True when the ohmic-dissipation cone is present."""
+        return self.max_power is not None
+
+    def box(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper bounds broadcast to ``n`` coils (±inf where unbounded)."""
+        lo = np.full(n, -np.inf) if self.lower is None else _sized(self.lower, n, "limits.lower")
+        hi = np.full(n, np.inf) if self.upper is None else _sized(self.upper, n, "limits.upper")
+        return lo, hi
+
+    def intersect(self, other: Limits) -> Limits:
+        """The intersection of two boxes (power limits are not merged)."""
+        n = _common_size(self, other)
+        lo1, hi1 = self.box(n)
+        lo2, hi2 = other.box(n)
+        return Limits(np.maximum(lo1, lo2), np.minimum(hi1, hi2), self.resistance, self.max_power)
+
+
+def _sized(arr: FloatArray, n: int, name: str) -> FloatArray:
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ProblemError(f"{name}: expected {n} entries (one per coil), got shape {arr.shape}")
+    return arr
+
+
+def _common_size(a: Limits, b: Limits) -> int:
+    for arr in (a.lower, a.upper, b.lower, b.upper):
+        if arr is not None and arr.ndim == 1:
+            return int(arr.shape[0])
+    return 1
+
+
+@dataclass(frozen=True, init=False)
+class AllocationProblem:
+    """A weighted minimum-norm allocation problem, validated at construction.
+
+    .. math::
+
+        \\min_i \\; i^\\top D^{-1} i \\quad \\text{s.t.} \\quad \\Gamma i = w
+
+    plus optional :class:`Limits`. When limits make :math:`\\Gamma i = w` unreachable,
+    constrained backends minimise :math:`\\lVert S(\\Gamma i - w)\\rVert` first.
+
+    Parameters
+    ----------
+    effectiveness
+        :math:`\\Gamma`, shape (m, n): wrench per ampere of each coil (N/A, N·m/A).
+    wrench
+        Demanded wrench :math:`w`, shape (m,).
+    weights
+        :math:`d`, shape (n,), each in [0, 1]; ``None`` means all ones. :math:`d_k = 0`
+        forces :math:`i_k = 0`.
+    limits
+        Optional :class:`Limits` for the n coils.
+    priority_weights
+        :math:`s > 0`, shape (m,): :math:`S = \\mathrm{diag}(s)` weighs the wrench error
+        when the demand cannot be met. ``None`` means :math:`S = I`.
+    """
+
+    effectiveness: FloatArray
+    wrench: FloatArray
+    weights: FloatArray
+    limits: Limits | None
+    priority_weights: FloatArray
+    lower: FloatArray = field(repr=False)
+    upper: FloatArray = field(repr=False)
+
+    def __init__(
+        self,
+        effectiveness: object,
+        wrench: object,
+        weights: object = None,
+        limits: Limits | None = None,
+        priority_weights: object = None,
+    ) -> None:
+        gam = as_float_array(effectiveness, "effectiveness", shape=(None, None))
+        m, n = gam.shape
+        if m == 0 or n == 0:
+            raise ProblemError(f"effectiveness: needs at least one row and column, got {gam.shape}")
+        w = as_float_array(wrench, "wrench", shape=(m,))
+        if weights is None:
+            d = np.ones(n)
+        else:
+            d = as_float_array(weights, "weights", shape=(n,))
+            check_weights(d)
+        if priority_weights is None:
+            s = np.ones(m)
+        else:
+            s = as_float_array(priority_weights, "priority_weights", shape=(m,))
+            if (s <= 0).any():
+                raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
+        if limits is not None and not isinstance(limits, Limits):
+            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
+        if limits is None:
+            lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        else:
+            lo, hi = limits.box(n)
+            _check_feasible(limits, lo, hi, d, n)
+        for arr in (gam, w, d, s, lo, hi):
+            arr.setflags(write=False)
+        object.__setattr__(self, "effectiveness", gam)
+        object.__setattr__(self, "wrench", w)
+        object.__setattr__(self, "weights", d)
+        object.__setattr__(self, "limits", limits)
+        object.__setattr__(self, "priority_weights", s)
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(m, n): wrench components and coils."""
+        m, n = self.effectiveness.shape
+        return int(m), int(n)
+
+    @property
+    def has_bounds(self) -> bool:
+        """True when any finite current bound is present."""
+        return bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
+
+
+def _check_feasible(
+    limits: Limits, lo: FloatArray, hi: FloatArray, d: FloatArray, n: int
+) -> None:
+    forced = d == 0.0
+    bad = forced & ((lo > 0.0) | (hi < 0.0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ProblemError(
+            f"limits: coil {k} has weight 0 (current forced to 0) but bounds "
+            f"[{lo[k]}, {hi[k]}] exclude 0"
+        )
+    if limits.max_power is not None:
+        r = _sized(np.asarray(limits.resistance), n, "limits.resistance")
+        closest = np.clip(0.0, lo, hi)
+        p_min = float(np.sum(r * closest**2))
+        if p_min > limits.max_power:
+            raise ProblemError(
+                f"limits: no feasible point; the current bounds need at least {p_min:.6g} W "
+                f"but max_power is {limits.max_power:.6g} W"
+            )

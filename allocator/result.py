@@ -1,0 +1,105 @@
+"""One result type for every backend; residuals are computed from the problem."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ._validate import FloatArray
+from .problem import AllocationProblem
+
+__all__ = ["STATUSES", "AllocationResult", "Status"]
+
+Status = Literal["optimal", "wrench_limited", "limits_violated", "solver_failed"]
+STATUSES: tuple[str, ...] = ("optimal", "wrench_limited", "limits_violated", "solver_failed")
+
+
+@dataclass
+class AllocationResult:
+    """Currents and diagnostics of one allocation.
+
+    Parameters
+    ----------
+    problem
+        The problem that was solved; residuals are computed from it, never read from
+        the solver.
+    currents
+        Coil currents :math:`i` [A], shape (n,).
+    status
+        ``"optimal"`` (demand met within tolerance, limits respected),
+        ``"wrench_limited"`` (limits prevent the demand; currents respect them and
+        :attr:`wrench_error` says by how much), ``"limits_violated"`` (the closed form
+        was given limits that eq. 16 breaks) or ``"solver_failed"``.
+    backend
+        Registry name of the backend that produced the result.
+    solve_time_s
+        Wall time of the solve itself [s] (problem set-up excluded).
+    iterations
+        Solver iterations, or ``None`` where the backend has none.
+    message
+        Solver message (e.g. the reason of a failure).
+    extras
+        Raw solver output, backend-specific.
+    """
+
+    problem: AllocationProblem = field(repr=False)
+    currents: FloatArray
+    status: Status
+    backend: str
+    solve_time_s: float = 0.0
+    iterations: int | None = None
+    message: str = ""
+    extras: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def wrench_error(self) -> FloatArray:
+        """:math:`\\Gamma i - w`, shape (m,), in N and N·m."""
+        p = self.problem
+        return np.asarray(p.effectiveness @ self.currents - p.wrench, dtype=np.float64)
+
+    @property
+    def relative_wrench_error(self) -> float:
+        """:math:`\\lVert \\Gamma i - w \\rVert_\\infty / \\max(\\lVert w \\rVert_\\infty, 10^{-12})`."""
+        scale = max(float(np.max(np.abs(self.problem.wrench))), 1e-12)
+        return float(np.max(np.abs(self.wrench_error))) / scale
+
+    @property
+    def loss(self) -> float:
+        """Objective :math:`\\sum_k i_k^2 / d_k` [A²] over coils with :math:`d_k > 0`."""
+        d = self.problem.weights
+        on = d > 0
+        return float(np.sum(self.currents[on] ** 2 / d[on]))
+
+    @property
+    def bound_violation(self) -> float:
+        """Largest violation of a current bound [A] (0 when every bound holds).
+
+        Coils with weight 0 count their current as a violation of :math:`i_k = 0`.
+        """
+        p = self.problem
+        i = self.currents
+        viol = np.maximum(p.lower - i, i - p.upper)
+        forced = np.abs(i[p.weights == 0.0])
+        worst = max(float(np.max(viol, initial=0.0)), float(np.max(forced, initial=0.0)))
+        return max(worst, 0.0)
+
+    @property
+    def power_violation(self) -> float:
+        """Excess of :math:`\\sum_k R_k i_k^2` over ``max_power`` [W] (0 if none)."""
+        lim = self.problem.limits
+        if lim is None or lim.max_power is None or lim.resistance is None:
+            return 0.0
+        p = float(np.sum(np.broadcast_to(lim.resistance, self.currents.shape) * self.currents**2))
+        return max(p - lim.max_power, 0.0)
+
+    @property
+    def wrench_limited(self) -> bool:
+        """True when the limits prevent the demanded wrench."""
+        return self.status == "wrench_limited"
+
+    @property
+    def ok(self) -> bool:
+        """True for ``"optimal"`` and ``"wrench_limited"``."""
+        return self.status in ("optimal", "wrench_limited")

@@ -1,0 +1,1 @@
+"""Benchmarks and the ``coilbench`` command: drive :mod:`plants` and :mod:`allocator`."""

@@ -1,0 +1,168 @@
+"""Report plumbing: atomic file writes, run metadata, Markdown tables, progress."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib.metadata
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "Progress",
+    "atomic_write_json",
+    "atomic_write_text",
+    "jsonable",
+    "md_table",
+    "run_meta",
+    "save_figure",
+]
+
+_DEPENDENCIES = (
+    "numpy", "scipy", "matplotlib", "osqp", "clarabel", "daqp", "qpsolvers", "cvxpy",
+    "quadprog", "piqp", "proxsuite", "highspy", "control",
+)
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: Path | str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    _atomic_write_bytes(Path(path), text.encode("utf-8"))
+
+
+def jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays and tuples for JSON; NaN and ±inf become ``None``."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return jsonable(obj.tolist())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return obj
+
+
+def atomic_write_json(path: Path | str, obj: Any) -> None:
+    """Write ``obj`` as indented JSON (NaN as null), atomically."""
+    text = json.dumps(jsonable(obj), indent=2, allow_nan=False, sort_keys=False)
+    atomic_write_text(path, text + "\n")
+
+
+def save_figure(fig: Any, path: Path | str, dpi: int = 110) -> None:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        plt.close(fig)
+
+
+def _git_commit() -> str | None:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def run_meta(seeds: dict[str, int] | None = None) -> dict[str, Any]:
+    """The ``meta`` object of every ``results.json``."""
+    versions: dict[str, str | None] = {}
+    for dist in _DEPENDENCIES:
+        try:
+            versions[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            versions[dist] = None
+    try:
+        version = importlib.metadata.version("coilbench")
+    except importlib.metadata.PackageNotFoundError:
+        version = None
+    return {
+        "package": "coilbench",
+        "version": version,
+        "git_commit": _git_commit(),
+        "seeds": dict(seeds or {}),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "cpu": _cpu(),
+        "cpu_count": os.cpu_count(),
+        "dependencies": versions,
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def _fmt(v: Any, digits: int) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "–"
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def md_table(headers: Sequence[str], rows: Iterable[Sequence[Any]], digits: int = 4) -> str:
+    """A Markdown table; floats with ``digits`` significant digits, None as an en dash."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    for row in rows:
+        lines.append("| " + " | ".join(_fmt(v, digits) for v in row) + " |")
+    return "\n".join(lines)
+
+
+class Progress:
+    """Progress lines on stderr for long runs (silent when ``enabled`` is False)."""
+
+    def __init__(self, label: str, total: int, enabled: bool = True) -> None:
+        self.label, self.total, self.enabled = label, max(int(total), 1), enabled
+        self.done = 0
+        self._t0 = time.perf_counter()
+
+    def step(self, what: str = "", n: int = 1) -> None:
+        """Advance by ``n`` and print one line."""
+        self.done += n
+        if self.enabled:
+            pct = 100.0 * self.done / self.total
+            dt = time.perf_counter() - self._t0
+            print(f"[{self.label}] {pct:5.1f}% {what} ({dt:.1f} s)", file=sys.stderr, flush=True)
