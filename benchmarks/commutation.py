@@ -105,7 +105,7 @@ def _plots(act: LinearMaglevActuator, sweeps: dict[int, dict[str, Any]], out: Pa
         ax.set_xlabel("translator position $p_x$ [mm]")
         ax.set_ylabel("coil current [A]")
         ax.set_title(f"{n} active coils: Fx = 10 N, Fz = 10 N, Ty = 0, clearance 2 mm, θ = 0")
-        ax.legend(ncol=5, fontsize=7, loc="lower center")
+        ax.legend(ncol=1, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax.grid(alpha=0.3)
         name = f"currents_{n}.png"
         save_figure(fig, out / name)
