@@ -32,7 +32,8 @@ def as_float_array(
         if arr.ndim != len(shape) or any(
             want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
         ):
-            want_txt = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+            parts = ["any" if s is None else str(s) for s in shape]
+            want_txt = "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
             raise ProblemError(f"{field}: expected shape {want_txt}, got {arr.shape}")
     if np.isnan(arr).any():
         idx = tuple(int(i) for i in np.argwhere(np.isnan(arr))[0])
@@ -48,7 +49,9 @@ def check_weights(d: FloatArray, field: str = "weights") -> None:
     bad = (d < 0.0) | (d > 1.0)
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ProblemError(f"{field}: every weight must lie in [0, 1]; got {d[idx]!r} at index {idx}")
+        raise ProblemError(
+            f"{field}: every weight must lie in [0, 1]; got {d[idx]!r} at index {idx}"
+        )
     if d.ndim == 1:
         if not (d > 0.0).any():
             raise ProblemError(f"{field}: all weights are zero, so every current is forced to 0")
@@ -57,3 +60,13 @@ def check_weights(d: FloatArray, field: str = "weights") -> None:
         if dead.any():
             k = int(np.argmax(dead))
             raise ProblemError(f"{field}: all weights of sample {k} are zero")
+
+
+def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:
+    """A finite scalar (broadcast to k samples) or a finite array of shape (k,)."""
+    arr = as_float_array(value, field)
+    if arr.ndim == 0:
+        return np.full(k, float(arr))
+    if arr.shape != (k,):
+        raise ProblemError(f"{field}: expected a scalar or shape ({k},), got {arr.shape}")
+    return arr

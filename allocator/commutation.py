@@ -102,7 +102,9 @@ class CommutationScheme:
     @property
     def coil_centres(self) -> FloatArray:
         """Coil centres :math:`c_k` [m], shape (N,)."""
-        return (np.arange(self.n_coils) - (self.n_coils - 1) / 2) * self.pitch
+        return np.asarray(
+            (np.arange(self.n_coils) - (self.n_coils - 1) / 2) * self.pitch, dtype=np.float64
+        )
 
     def alpha_start(self, alpha: int) -> float:
         """Start of window ``alpha`` [m] (it owns ``[start, start + p)``)."""

@@ -54,7 +54,9 @@ class Limits:
         hi = None if upper is None else as_float_array(upper, "limits.upper", allow_inf=True)
         for name, arr in (("lower", lo), ("upper", hi)):
             if arr is not None and arr.ndim > 1:
-                raise ProblemError(f"limits.{name}: expected a scalar or 1-D array, got {arr.shape}")
+                raise ProblemError(
+                    f"limits.{name}: expected a scalar or 1-D array, got {arr.shape}"
+                )
         if lo is not None and (lo == np.inf).any():
             raise ProblemError("limits.lower: +inf admits no current")
         if hi is not None and (hi == -np.inf).any():
@@ -210,9 +212,7 @@ class AllocationProblem:
         return bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
 
 
-def _check_feasible(
-    limits: Limits, lo: FloatArray, hi: FloatArray, d: FloatArray, n: int
-) -> None:
+def _check_feasible(limits: Limits, lo: FloatArray, hi: FloatArray, d: FloatArray, n: int) -> None:
     forced = d == 0.0
     bad = forced & ((lo > 0.0) | (hi < 0.0))
     if bad.any():

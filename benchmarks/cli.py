@@ -40,14 +40,25 @@ def _module(name: str) -> ModuleType:
 
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--out", type=Path, default=Path("reports"), help="report directory (default ./reports)")
+    common.add_argument(
+        "--out", type=Path, default=Path("reports"), help="report directory (default ./reports)"
+    )
     common.add_argument("--quick", action="store_true", help="small and fast run (for tests)")
-    common.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write the results to FILE")
-    common.add_argument("--active", type=int, nargs="+", default=None, metavar="N",
-                        help="numbers of active coils (commutation)")
+    common.add_argument(
+        "--json", type=Path, default=None, metavar="FILE", help="also write the results to FILE"
+    )
+    common.add_argument(
+        "--active",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="N",
+        help="numbers of active coils (commutation)",
+    )
     common.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     parser = argparse.ArgumentParser(
-        prog="coilbench", parents=[common],
+        prog="coilbench",
+        parents=[common],
         description="Model-based commutation benchmarks: reports under DIR/<subcommand>/.",
     )
     sub = parser.add_subparsers(dest="command")

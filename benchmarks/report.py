@@ -27,8 +27,19 @@ __all__ = [
 ]
 
 _DEPENDENCIES = (
-    "numpy", "scipy", "matplotlib", "osqp", "clarabel", "daqp", "qpsolvers", "cvxpy",
-    "quadprog", "piqp", "proxsuite", "highspy", "control",
+    "numpy",
+    "scipy",
+    "matplotlib",
+    "osqp",
+    "clarabel",
+    "daqp",
+    "qpsolvers",
+    "cvxpy",
+    "quadprog",
+    "piqp",
+    "proxsuite",
+    "highspy",
+    "control",
 )
 
 

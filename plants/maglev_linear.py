@@ -2,13 +2,14 @@
 
 Single-coil model (eqs. 3-5) with the translator angle θ: coil ``k`` at :math:`c_k`,
 translator reference point O (the magnet underside below the centre of mass) at
-:math:`(p_x, p_z)` above the coil tops, rotated by θ about y. In the translator frame the
-coil top lies at :math:`(u_k, -g_k)` with
+:math:`(p_x, p_z)` above the coil tops, rotated by θ about y. The coil's force point P_k
+lies ``f = force_depth`` below its top; in the translator frame it sits at
+:math:`(u_k, -(g_k + f))` with
 
 .. math::
 
-    u_k = \\cos\\theta\\,(c_k - p_x) + \\sin\\theta\\,p_z, \\qquad
-    g_k = \\cos\\theta\\,p_z - \\sin\\theta\\,(c_k - p_x),
+    u_k = \\cos\\theta\\,(c_k - p_x) + \\sin\\theta\\,(p_z + f), \\qquad
+    g_k = \\cos\\theta\\,(p_z + f) - \\sin\\theta\\,(c_k - p_x) - f,
 
 and the force on the translator is, in that frame,
 
@@ -21,7 +22,9 @@ and the force on the translator is, in that frame,
 Rotated back to the coil frame, :math:`F = R(\\theta) F^t`, it acts at the coil's force
 plane (``force_depth`` below the coil top), so the torque about the centre of mass is
 :math:`T_y = r_z F_x - r_x F_z`. At θ = 0 this is exactly eqs. 3-4 with the torque arm
-``force_depth + pz + com_height``.
+``force_depth + pz + com_height``. The model derives from the flux linkage
+:meth:`LinearMaglevActuator.flux_linkage_many` (virtual work), so force, torque and
+back-EMF are mutually consistent for any θ.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from allocator import AllocationProblem, AllocationResult, Limits, allocate, allocate_batch
-from allocator._validate import FloatArray, as_float_array
+from allocator._validate import FloatArray, as_float_array, as_sample_vector
 from allocator.commutation import CommutationScheme
 from allocator.errors import ProblemError
 
@@ -62,13 +65,13 @@ class LinearMaglevActuator:
     name = "maglev_linear"
     wrench_names = ("Fx", "Fz", "Ty")
 
-    def __init__(
-        self, params: MaglevParameters | None = None, coil_offsets: object = None
-    ) -> None:
+    def __init__(self, params: MaglevParameters | None = None, coil_offsets: object = None) -> None:
         self.params = params if params is not None else MaglevParameters()
         n = self.params.n_coils
-        offsets = np.zeros(n) if coil_offsets is None else as_float_array(
-            coil_offsets, "coil_offsets", shape=(n,)
+        offsets = (
+            np.zeros(n)
+            if coil_offsets is None
+            else as_float_array(coil_offsets, "coil_offsets", shape=(n,))
         )
         self.coil_offsets = offsets
         self.coil_centres: FloatArray = (
@@ -86,19 +89,39 @@ class LinearMaglevActuator:
         """Distance from the coil force plane to the centre of mass at θ = 0 [m]."""
         return self.params.force_depth + float(pz) + self.params.com_height
 
-    def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
-        """Γ for k poses at once, shape (k, 3, N) (arrays broadcast together)."""
+    def _local(self, px: object, pz: object, theta: object) -> tuple[FloatArray, ...]:
+        """Translator-frame coordinates of every coil's force point, (k, N) each."""
         x, z, th = np.broadcast_arrays(
             np.asarray(px, dtype=np.float64).reshape(-1),
             np.asarray(pz, dtype=np.float64).reshape(-1),
             np.asarray(theta, dtype=np.float64).reshape(-1),
         )
-        p = self.params
+        f = self.params.force_depth
         cth, sth = np.cos(th)[:, None], np.sin(th)[:, None]
         dx = self.coil_centres[None, :] - x[:, None]  # c_k - px
-        u = cth * dx + sth * z[:, None]
-        g = cth * z[:, None] - sth * dx
-        decay = np.exp(-p.lam * g)
+        depth = z[:, None] + f  # force point below O at θ = 0
+        u = cth * dx + sth * depth
+        gap = cth * depth - sth * dx - f  # clearance seen by the coil top
+        return x, z, cth, sth, u, gap
+
+    def flux_linkage_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
+        r"""Flux linkage per coil [Wb] of the model, shape (k, N).
+
+        .. math:: \Lambda_k = -\frac{\tau_n}{\pi} K e^{-\lambda g_k}\cos(\pi u_k/\tau_n)
+
+        Its gradient with respect to (px, pz, θ) is the force and torque (about the
+        reference point O) per ampere, and its time derivative the back-EMF
+        (reciprocity). Requires :math:`K_x = K_z` (a pure first harmonic).
+        """
+        p = self.params
+        _, _, _, _, u, gap = self._local(px, pz, theta)
+        return -(p.tau_n / np.pi) * p.k_x * np.exp(-p.lam * gap) * np.cos(np.pi * u / p.tau_n)
+
+    def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
+        """Γ for k poses at once, shape (k, 3, N) (arrays broadcast together)."""
+        p = self.params
+        x, z, cth, sth, u, gap = self._local(px, pz, theta)
+        decay = np.exp(-p.lam * gap)
         phase = np.pi * u / p.tau_n
         ftx = -p.k_x * decay * np.sin(phase)
         ftz = p.k_z * decay * np.cos(phase)
@@ -106,10 +129,8 @@ class LinearMaglevActuator:
         fz = -sth * ftx + cth * ftz
         # lever from the centre of mass to the force point (c_k, -force_depth)
         arm = p.com_height
-        com_x = x[:, None] + sth * arm
-        com_z = z[:, None] + cth * arm
-        rx = self.coil_centres[None, :] - com_x
-        rz = -p.force_depth - com_z
+        rx = self.coil_centres[None, :] - (x[:, None] + sth * arm)
+        rz = -p.force_depth - (z[:, None] + cth * arm)
         ty = rz * fx - rx * fz
         return np.stack([fx, fz, ty], axis=1)
 
@@ -192,8 +213,8 @@ class LinearMaglevActuator:
         sch = self.scheme(n_active)
         x = as_float_array(px, "px", shape=(None,))
         k = x.shape[0]
-        z = as_float_array(np.broadcast_to(pz, (k,)), "pz", shape=(k,))
-        th = np.zeros(k) if theta is None else as_float_array(np.broadcast_to(theta, (k,)), "theta", shape=(k,))
+        z = as_sample_vector(pz, "pz", k)
+        th = np.zeros(k) if theta is None else as_sample_vector(theta, "theta", k)
         w = as_float_array(wrenches, "wrenches", shape=(k, 3))
         if (z <= 0).any():
             j = int(np.argmax(z <= 0))

@@ -18,23 +18,62 @@ from ._params import Param
 __all__ = ["MaglevParameters"]
 
 _SOURCES: dict[str, tuple[str, str]] = {
-    "tau": ("m", "[DERIVED] pole pitch 30 mm: the only τ for which 9·τ/√2 ≈ 191 mm, the paper's stroke (plant-parameters §2.2(1))"),
+    "tau": (
+        "m",
+        "[DERIVED] pole pitch 30 mm: the only τ for which 9·τ/√2 ≈ 191 mm, the paper's stroke (plant-parameters §2.2(1))",
+    ),
     "n_coils": ("-", "[PAPER] ten stator coils (section II)"),
     "turns": ("-", "estimate: 200 turns (plant-parameters §2.3); only N·B and N² enter"),
-    "b_z": ("T", "estimate: effective Bz 0.49 T = Bz,11 1.05 T × 0.900 bundle factor × 0.522 coil-height average (plant-parameters §2.3, range 0.41-0.56)"),
+    "b_z": (
+        "T",
+        "estimate: effective Bz 0.49 T = Bz,11 1.05 T × 0.900 bundle factor × 0.522 coil-height average (plant-parameters §2.3, range 0.41-0.56)",
+    ),
     "b_xy": ("T", "estimate: Bz/√2 for a pure first harmonic (plant-parameters §2.3: ≈ 0.35 T)"),
-    "resistance": ("Ω", "estimate: ρ_Cu·N²·l_turn/(fill·c_w·h_c) ≈ 2.5 Ω at 20 °C (plant-parameters §2.3)"),
-    "inductance": ("H", "estimate: 2.3 mH air-core filament (Neumann) calculation, L/R ≈ 0.9 ms (plant-parameters §2.3)"),
-    "mass": ("kg", "estimate: 2.5 kg = magnets 1.7 + carrier 0.5 + sensor targets 0.3 (plant-parameters §2.3)"),
+    "resistance": (
+        "Ω",
+        "estimate: ρ_Cu·N²·l_turn/(fill·c_w·h_c) ≈ 2.5 Ω at 20 °C (plant-parameters §2.3)",
+    ),
+    "inductance": (
+        "H",
+        "estimate: 2.3 mH air-core filament (Neumann) calculation, L/R ≈ 0.9 ms (plant-parameters §2.3)",
+    ),
+    "mass": (
+        "kg",
+        "estimate: 2.5 kg = magnets 1.7 + carrier 0.5 + sensor targets 0.3 (plant-parameters §2.3)",
+    ),
     "inertia_yy": ("kg·m²", "estimate: m·(L² + t²)/12 ≈ 0.011 kg·m² (plant-parameters §2.3)"),
-    "com_height": ("m", "estimate: centre of mass 8.3 mm above the magnet underside: (1.7 kg·5 mm + 0.5 kg·12.5 mm + 0.3 kg·20 mm)/2.5 kg for 10 mm magnets, a 5 mm carrier and targets on top"),
-    "force_depth": ("m", "estimate: 3.8 mm below the coil top, the centroid of the e^(−λz) force density over a 10 mm coil height: 1/λ − h·e^(−λh)/(1 − e^(−λh))"),
-    "array_length": ("m", "estimate: 223 mm ≈ 7 coil pitches, consistent with 'good up to 7 active coils' (plant-parameters §2.2(5))"),
-    "peak_current": ("A", "estimate: ±10 A peak amplifier channel (plant-parameters §2.3, amplifiers)"),
-    "supply_voltage": ("V", "estimate: ±50 V supply, covers R·I 25 V, back-EMF ≈ 7 V at 1 m/s and ≈ 11 A/ms slew (plant-parameters §2.3)"),
-    "current_bandwidth": ("Hz", "estimate: current-loop bandwidth ≥ 1 kHz (plant-parameters §2.3, amplifiers)"),
-    "sample_rate": ("Hz", "estimate: 4 kHz controller rate, typical dSPACE of 2005-2008 (plant-parameters §2.3)"),
-    "clearance": ("m", "[PAPER] mechanical clearance of the commutation experiment, 2 mm (section V)"),
+    "com_height": (
+        "m",
+        "estimate: centre of mass 8.3 mm above the magnet underside: (1.7 kg·5 mm + 0.5 kg·12.5 mm + 0.3 kg·20 mm)/2.5 kg for 10 mm magnets, a 5 mm carrier and targets on top",
+    ),
+    "force_depth": (
+        "m",
+        "estimate: 3.8 mm below the coil top, the centroid of the e^(−λz) force density over a 10 mm coil height: 1/λ − h·e^(−λh)/(1 − e^(−λh))",
+    ),
+    "array_length": (
+        "m",
+        "estimate: 223 mm ≈ 7 coil pitches, consistent with 'good up to 7 active coils' (plant-parameters §2.2(5))",
+    ),
+    "peak_current": (
+        "A",
+        "estimate: ±10 A peak amplifier channel (plant-parameters §2.3, amplifiers)",
+    ),
+    "supply_voltage": (
+        "V",
+        "estimate: ±50 V supply, covers R·I 25 V, back-EMF ≈ 7 V at 1 m/s and ≈ 11 A/ms slew (plant-parameters §2.3)",
+    ),
+    "current_bandwidth": (
+        "Hz",
+        "estimate: current-loop bandwidth ≥ 1 kHz (plant-parameters §2.3, amplifiers)",
+    ),
+    "sample_rate": (
+        "Hz",
+        "estimate: 4 kHz controller rate, typical dSPACE of 2005-2008 (plant-parameters §2.3)",
+    ),
+    "clearance": (
+        "m",
+        "[PAPER] mechanical clearance of the commutation experiment, 2 mm (section V)",
+    ),
 }
 
 
@@ -90,7 +129,9 @@ class MaglevParameters:
         for f in fields(self):
             value = float(getattr(self, f.name))
             if not (math.isfinite(value) and value > 0.0):
-                raise ProblemError(f"MaglevParameters.{f.name}: must be finite and > 0, got {value}")
+                raise ProblemError(
+                    f"MaglevParameters.{f.name}: must be finite and > 0, got {value}"
+                )
         if self.n_coils % 2:
             raise ProblemError(f"MaglevParameters.n_coils: must be even, got {self.n_coils}")
 

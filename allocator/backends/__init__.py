@@ -76,10 +76,19 @@ REGISTRY: dict[str, BackendInfo] = {
     info.name: info
     for info in (
         BackendInfo("closed-form", ".closed_form", "ClosedFormBackend", bounds=False),
-        BackendInfo("daqp", ".daqp_", "DaqpBackend", ("daqp",), "daqp", warm_start=True, updatable=True),
-        BackendInfo("osqp", ".osqp_", "OsqpBackend", ("osqp",), "osqp", warm_start=True, updatable=True),
         BackendInfo(
-            "clarabel", ".clarabel_", "ClarabelBackend", ("clarabel",), "clarabel", cones=True,
+            "daqp", ".daqp_", "DaqpBackend", ("daqp",), "daqp", warm_start=True, updatable=True
+        ),
+        BackendInfo(
+            "osqp", ".osqp_", "OsqpBackend", ("osqp",), "osqp", warm_start=True, updatable=True
+        ),
+        BackendInfo(
+            "clarabel",
+            ".clarabel_",
+            "ClarabelBackend",
+            ("clarabel",),
+            "clarabel",
+            cones=True,
             updatable=True,
         ),
         BackendInfo("qpsolvers", ".qpsolvers_", "QpsolversBackend", ("qpsolvers",), "qpsolvers"),

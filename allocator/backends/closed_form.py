@@ -109,7 +109,9 @@ def allocate_batch(effectiveness: object, wrench: object, weights: object = None
             raise ProblemError(f"effectiveness: expected shape ({m}, n), got {gam.shape}")
         gam = np.broadcast_to(gam, (k, *gam.shape))
     elif gam.ndim != 3 or gam.shape[:2] != (k, m):
-        raise ProblemError(f"effectiveness: expected shape ({k}, {m}, n) or ({m}, n), got {gam.shape}")
+        raise ProblemError(
+            f"effectiveness: expected shape ({k}, {m}, n) or ({m}, n), got {gam.shape}"
+        )
     n = gam.shape[2]
     if weights is None:
         d = np.ones((k, n))
@@ -133,7 +135,9 @@ class ClosedFormBackend:
     def __init__(self) -> None:
         pass
 
-    def solve(self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6) -> AllocationResult:
+    def solve(
+        self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
+    ) -> AllocationResult:
         """Solve ``problem`` by eq. 16 (``mode`` and ``gamma`` do not apply)."""
         t0 = time.perf_counter()
         i = closed_form_currents(problem.effectiveness, problem.wrench, problem.weights)

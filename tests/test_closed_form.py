@@ -1,0 +1,135 @@
+"""The closed form (eq. 16) is the optimum: KKT, an independent solver, batching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.optimize
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import allocator
+from allocator import AllocationProblem, allocate, allocate_batch
+
+from .problems import reference_problems
+
+REFS = reference_problems()
+
+
+@pytest.mark.parametrize("ref", REFS, ids=[r.name for r in REFS])
+def test_matches_kkt_reference(ref):
+    res = allocate(ref.problem)
+    assert res.status == "optimal"
+    assert res.backend == "closed-form"
+    np.testing.assert_allclose(res.currents, ref.expected, atol=1e-9, rtol=1e-9)
+    assert np.all(res.currents[ref.problem.weights == 0] == 0.0)
+
+
+@pytest.mark.parametrize("ref", REFS[:4], ids=[r.name for r in REFS[:4]])
+def test_matches_scipy_slsqp(ref):
+    p = ref.problem
+    on = p.weights > 0
+    g = p.effectiveness[:, on]
+    dinv = 1.0 / p.weights[on]
+    sol = scipy.optimize.minimize(
+        lambda x: float(x @ (dinv * x)),
+        np.zeros(g.shape[1]),
+        jac=lambda x: 2 * dinv * x,
+        constraints=[{"type": "eq", "fun": lambda x: g @ x - p.wrench, "jac": lambda x: g}],
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    assert sol.success
+    res = allocate(p)
+    np.testing.assert_allclose(res.currents[on], sol.x, atol=1e-6)
+
+
+def _well_posed(gam, d):
+    m = gam.shape[0]
+    gram = (gam * d) @ gam.T
+    return np.linalg.cond(gram) < 1e8 and np.linalg.matrix_rank(gam[:, d > 0]) == m
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 3).flatmap(
+        lambda m: st.tuples(
+            arrays(np.float64, (m, m + 3), elements=st.floats(-10, 10)),
+            arrays(np.float64, (m,), elements=st.floats(-100, 100)),
+            arrays(np.float64, (m + 3,), elements=st.floats(0.01, 1.0)),
+        )
+    )
+)
+def test_kkt_conditions_random(data):
+    gam, w, d = data
+    if not _well_posed(gam, d):
+        return
+    res = allocate(AllocationProblem(gam, w, d))
+    i = res.currents
+    # primal feasibility
+    scale = max(1.0, float(np.abs(w).max()))
+    assert np.abs(gam @ i - w).max() <= 1e-7 * scale * max(1.0, float(np.abs(gam).max()))
+    # stationarity: D^-1 i lies in the row space of Γ (i = D Γᵀ λ)
+    lam, *_ = np.linalg.lstsq((gam * d).T, i, rcond=None)
+    np.testing.assert_allclose((gam * d).T @ lam, i, atol=1e-7 * max(1.0, float(np.abs(i).max())))
+    # no feasible direction (null space of Γ) lowers the objective
+    ns = np.linalg.svd(gam)[2][gam.shape[0] :]
+    for z in ns:
+        for t in (1e-3, -1e-3, 0.1):
+            j = i + t * z
+            assert j @ (j / d) >= i @ (i / d) - 1e-9 * max(1.0, i @ (i / d))
+
+
+def test_batch_equals_loop():
+    rng = np.random.default_rng(1)
+    k, m, n = 50, 3, 7
+    gam = rng.normal(size=(k, m, n))
+    w = rng.normal(size=(k, m))
+    d = rng.uniform(0.1, 1.0, size=(k, n))
+    d[::7, 2] = 0.0
+    batch = allocate_batch(gam, w, d)
+    loop = np.array([allocate(AllocationProblem(gam[j], w[j], d[j])).currents for j in range(k)])
+    np.testing.assert_allclose(batch, loop, rtol=1e-12, atol=1e-12)
+    shared = allocate_batch(gam[0], w, d[0])
+    loop0 = np.array([allocate(AllocationProblem(gam[0], w[j], d[0])).currents for j in range(k)])
+    np.testing.assert_allclose(shared, loop0, rtol=1e-12, atol=1e-12)
+    assert allocate_batch(gam[0], w).shape == (k, n)
+
+
+def test_result_residuals_come_from_the_problem():
+    gam = np.array([[1.0, 2.0, 0.0], [0.0, 1.0, 1.0]])
+    p = AllocationProblem(gam, [1.0, 2.0], [1.0, 0.5, 0.25])
+    res = allocate(p)
+    np.testing.assert_allclose(res.wrench_error, gam @ res.currents - p.wrench)
+    assert res.loss == pytest.approx(float(np.sum(res.currents**2 / p.weights)))
+    assert res.bound_violation == 0.0
+    assert res.relative_wrench_error < 1e-12
+
+
+def test_limits_are_checked_not_enforced():
+    gam = np.array([[1.0, 1.0]])
+    unlimited = allocate(AllocationProblem(gam, [4.0])).currents
+    np.testing.assert_allclose(unlimited, [2.0, 2.0])
+    res = allocate(AllocationProblem(gam, [4.0], limits=allocator.Limits(-1.5, 1.5)))
+    assert res.status == "limits_violated"
+    np.testing.assert_allclose(res.currents, [2.0, 2.0])  # never clipped
+    assert res.bound_violation == pytest.approx(0.5)
+    ok = allocate(AllocationProblem(gam, [2.0], limits=allocator.Limits(-1.5, 1.5)))
+    assert ok.status == "optimal"
+    power = allocator.Limits(resistance=[2.0, 2.0], max_power=10.0)
+    res = allocate(AllocationProblem(gam, [4.0], limits=power))  # 2·2·4 = 16 W > 10 W
+    assert res.status == "limits_violated"
+    assert res.power_violation == pytest.approx(6.0)
+
+
+def test_singular_gram_raises():
+    gam = np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.0]])  # rank 1
+    with pytest.raises(allocator.SingularProblem, match="singular"):
+        allocate(AllocationProblem(gam, [1.0, 2.0]))
+    gam = np.array([[1.0, 0.0], [0.0, 1.0]])
+    with pytest.raises(allocator.SingularProblem):
+        allocate(AllocationProblem(gam, [1.0, 1.0], [1.0, 0.0]))  # coil 2 switched off
+    with pytest.raises(allocator.SingularProblem, match="sample 1"):
+        allocate_batch(np.stack([np.eye(2), np.diag([1.0, 0.0])]), np.ones((2, 2)))
+    assert issubclass(allocator.SingularProblem, allocator.ProblemError)
