@@ -142,7 +142,7 @@ def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMag
     ]
     table = md_table(
         ["active", "stroke [mm]", "stroke [τn]", "switch periods", "mean loss [W]",
-         "peak loss [W]", "peak current [A]", "peak |di/dt| [A/s]", "max rel. wrench error",
+         "peak loss [W]", "peak current [A]", "peak \\|di/dt\\| [A/s]", "max rel. wrench error",
          "cond(ΓDΓᵀ) min", "cond(ΓDΓᵀ) max"],
         rows,
     )
