@@ -15,6 +15,14 @@ def test_readme_python_example_runs():
         exec(compile(code, "README.md", "exec"), {})
 
 
+def test_usage_examples_run():
+    usage = README.parent / "docs" / "usage.md"
+    blocks = re.findall(r"```python\n(.*?)```", usage.read_text(), flags=re.S)
+    assert len(blocks) >= 2
+    for code in blocks:
+        exec(compile(code, "docs/usage.md", "exec"), {})
+
+
 def test_readme_quick_start_has_two_commands():
     text = README.read_text()
     quick = text.split("## Quick start", 1)[1].split("```sh", 1)[1].split("```", 1)[0]
