@@ -33,11 +33,12 @@ from typing import Any
 
 import numpy as np
 
-from allocator import AllocationProblem, AllocationResult, Limits, allocate, allocate_batch
-from allocator._validate import FloatArray, as_float_array, as_sample_vector
+from allocator import AllocationProblem, AllocationResult, Limits, allocate
+from allocator._validate import FloatArray, as_float_array
 from allocator.commutation import CommutationScheme
 from allocator.errors import ProblemError
 
+from .maglev_fast import MaglevCommutator
 from .maglev_params import MaglevParameters
 
 __all__ = ["LinearMaglevActuator"]
@@ -78,6 +79,7 @@ class LinearMaglevActuator:
             np.arange(n) - (n - 1) / 2
         ) * self.params.coil_pitch + offsets
         self._schemes: dict[int, CommutationScheme] = {}
+        self._commutators: dict[int, MaglevCommutator] = {}
 
     # ---- model ---------------------------------------------------------------------------
     @property
@@ -209,19 +211,20 @@ class LinearMaglevActuator:
         theta: object = None,
         n_active: int = 5,
     ) -> FloatArray:
-        """Closed-form currents (k, N) for k poses, vectorised (no loop over samples)."""
-        sch = self.scheme(n_active)
-        x = as_float_array(px, "px", shape=(None,))
-        k = x.shape[0]
-        z = as_sample_vector(pz, "pz", k)
-        th = np.zeros(k) if theta is None else as_sample_vector(theta, "theta", k)
-        w = as_float_array(wrenches, "wrenches", shape=(k, 3))
-        if (z <= 0).any():
-            j = int(np.argmax(z <= 0))
-            raise ProblemError(f"pz[{j}]: clearance must be > 0, got {z[j]}")
-        d = sch.full_weights_many(x)
-        gam = self.effectiveness_many(x, z, th)
-        return allocate_batch(gam, w, d)
+        """Closed-form currents (k, N) for k poses, vectorised (no loop over samples).
+
+        Eq. 16 with the ``n_active`` scheme's weights at each ``px``; ``pz`` and ``theta``
+        are scalars or arrays of shape (k,). Equals :meth:`commutate` sample by sample
+        (tested) at a fraction of the cost; see :class:`~plants.maglev_fast.MaglevCommutator`.
+        """
+        return self.commutator(n_active).trajectory(wrenches, px, pz, theta)
+
+    def commutator(self, n_active: int = 5) -> MaglevCommutator:
+        """The persistent fast-path commutator of a scheme (built once, cached)."""
+        com = self._commutators.get(n_active)
+        if com is None:
+            com = self._commutators[n_active] = MaglevCommutator(self, n_active)
+        return com
 
 
 def _check_pose(px: float, pz: float, theta: float) -> None:
