@@ -106,6 +106,10 @@ class CommutationScheme:
             (np.arange(self.n_coils) - (self.n_coils - 1) / 2) * self.pitch, dtype=np.float64
         )
 
+    def first_coil(self, alpha: int) -> int:
+        """Index (0-based) of the first active coil in window ``alpha``."""
+        return int(alpha) + self._first_offset
+
     def alpha_start(self, alpha: int) -> float:
         """Start of window ``alpha`` [m] (it owns ``[start, start + p)``)."""
         return alpha * self.pitch + self.r_min
