@@ -65,6 +65,7 @@ class MaglevCommutator:
         self._amin, self._amax = sch.alphas[0], sch.alphas[-1]
         self._first = sch._first_offset
         self._lo, self._hi = sch.stroke
+        self._zeros = [0.0] * self.n_coils
 
     # ---- one sample -------------------------------------------------------------------
     def currents(
@@ -81,7 +82,8 @@ class MaglevCommutator:
         :class:`~allocator.SingularProblem` on a singular Γ D Γᵀ.
         """
         try:
-            wx, wz, wt = (float(v) for v in wrench)
+            wx_, wz_, wt_ = wrench
+            wx, wz, wt = float(wx_), float(wz_), float(wt_)
         except (TypeError, ValueError) as exc:
             raise ProblemError(f"wrench: expected 3 numbers [Fx, Fz, Ty], got {wrench!r}") from exc
         px, pz, theta = float(px), float(pz), float(theta)
@@ -142,9 +144,8 @@ class MaglevCommutator:
         l0 = (c00 * wx + c01 * wz + c02 * wt) / det
         l1 = (c01 * wx + c11 * wz + c12 * wt) / det
         l2 = (c02 * wx + c12 * wz + c22 * wt) / det
-        out = np.zeros(self.n_coils)
-        out[first : first + n] = [g0 * l0 + g1 * l1 + g2 * l2 for g0, g1, g2 in cols]
-        return out
+        vals = [g0 * l0 + g1 * l1 + g2 * l2 for g0, g1, g2 in cols]
+        return np.array(self._zeros[:first] + vals + self._zeros[first + n :])
 
     # ---- batched --------------------------------------------------------------------------
     def _active_effectiveness(
