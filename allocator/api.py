@@ -2,16 +2,28 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
+import numpy as np
+
+from ._validate import FloatArray
 from .backends import Backend, make_backend
+from .backends._qp import QpBackend
 from .errors import ProblemError
-from .problem import AllocationProblem
+from .problem import AllocationProblem, Limits
 from .result import AllocationResult
 
 __all__ = ["MODES", "Allocator", "allocate"]
 
 MODES = ("priority", "wls")
+
+_INF = float("inf")
+_sum = np.add.reduce
+_min = np.minimum.reduce
+_max = np.maximum.reduce
+_all = np.logical_and.reduce
+_le = np.less_equal
 
 
 def _check_mode(mode: str, gamma: float) -> None:
@@ -21,21 +33,63 @@ def _check_mode(mode: str, gamma: float) -> None:
         raise ProblemError(f"gamma: must be finite and > 0, got {gamma!r}")
 
 
+def _as_f64(value: object) -> FloatArray:
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        return value
+    return np.asarray(value, dtype=np.float64)
+
+
+def _check_values(
+    gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray, n: int
+) -> None:
+    """The cheap per-sample checks of :meth:`Allocator.solve_arrays`."""
+    if not abs(float(_sum(gam, None)) + float(_sum(w))) < _INF:
+        for name, arr in (("effectiveness", gam), ("wrench", w)):
+            if not np.isfinite(arr).all():
+                raise ProblemError(f"{name}: contains NaN or inf")
+    if not (_min(d) >= 0.0 and _max(d) <= 1.0):
+        raise ProblemError(f"weights: every weight must lie in [0, 1], got {d}")
+    if not _all(_le(lo, hi)):
+        k = int(np.argmax(~(lo <= hi)))
+        raise ProblemError(
+            f"lower/upper: coil {k} has bounds [{lo[k]}, {hi[k]}] (NaN or lower > upper)"
+        )
+    nz = np.count_nonzero(d)
+    if nz < n:
+        if nz == 0:
+            raise ProblemError("weights: all weights are zero, so every current is forced to 0")
+        bad = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ProblemError(
+                f"lower/upper: coil {k} has weight 0 (current forced to 0) but bounds "
+                f"[{lo[k]}, {hi[k]}] exclude 0"
+            )
+
+
 class Allocator:
     """A persistent allocator: solver objects built once, reused and warm-started.
+
+    The QP backends keep one solver object per problem structure (form, number of
+    active coils, ...), update its values on every call and warm-start it from the
+    previous solution where the solver can. Use one ``Allocator`` per trajectory.
 
     Parameters
     ----------
     backend
         Registry name (see :func:`allocator.available_backends`).
     mode
-        ``"priority"`` (exact: minimise :math:`\\lVert S(\\Gamma i - w)\\rVert` within the
-        limits, then the loss) or ``"wls"`` (:math:`\\gamma \\lVert S(\\Gamma i - w)\\rVert^2
-        + i^\\top D^{-1} i`), used only when the demand cannot be met.
+        What to do with a demand the limits cannot meet. ``"priority"`` (exact, the
+        default): solve the equality QP and, only when it is infeasible, minimise
+        :math:`\\lVert S(\\Gamma i - w)\\rVert` within the limits and then the loss among
+        those minimisers. ``"wls"``: always solve the single weighted least-squares
+        problem :math:`\\min\\, \\gamma \\lVert S(\\Gamma i - w)\\rVert^2 + i^\\top D^{-1} i`
+        within the limits (QCAT's ``wls``; its wrench error is of order
+        :math:`1/\\gamma` even where the demand could be met).
     gamma
-        WLS weight.
+        WLS weight :math:`\\gamma` (``mode="wls"``).
     **settings
-        Passed unchanged to the solver.
+        Passed unchanged to the solver (over each backend's accurate defaults).
     """
 
     def __init__(
@@ -51,12 +105,120 @@ class Allocator:
         self.gamma = float(gamma)
         self.backend_name = backend
         self._backend: Backend = make_backend(backend, **settings)
+        self._qp: QpBackend | None = (
+            self._backend if isinstance(self._backend, QpBackend) else None
+        )
+        self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
+        self._ones: dict[int, FloatArray] = {}
+
+    @property
+    def backend(self) -> Backend:
+        """The backend object (holds the persistent solver state)."""
+        return self._backend
 
     def solve(self, problem: AllocationProblem) -> AllocationResult:
-        """Solve one problem, reusing the solver set-up of earlier calls."""
+        """Solve one validated problem, reusing the solver set-up of earlier calls."""
         if not isinstance(problem, AllocationProblem):
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
         return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
+
+    def solve_arrays(
+        self,
+        effectiveness: FloatArray,
+        wrench: FloatArray,
+        weights: FloatArray,
+        lower: FloatArray | None = None,
+        upper: FloatArray | None = None,
+        priority_weights: FloatArray | None = None,
+        *,
+        check: bool = True,
+    ) -> AllocationResult:
+        """Per-sample fast path: solve from plain arrays with only cheap checks.
+
+        .. math::
+
+            \\min_i \\; i^\\top D^{-1} i \\quad\\text{s.t.}\\quad \\Gamma i = w,\\;
+            i_{lo} \\le i \\le i_{hi}
+
+        Unlike :class:`~allocator.AllocationProblem` this neither copies nor fully
+        validates: it checks the shapes, that Γ, w and d are finite (one sum each),
+        that :math:`0 \\le d \\le 1` with some :math:`d_k > 0`, that
+        :math:`i_{lo} \\le i_{hi}` (which also rejects NaN), and that coils with
+        :math:`d_k = 0` admit 0. The arrays are referenced by the result's problem,
+        so do not modify them while its residual properties are still needed. For the
+        QP backends the result's ``problem.limits`` is ``None`` (its ``lower`` and
+        ``upper`` hold the bounds). No ohmic-power limit here (use :meth:`solve`).
+
+        Parameters
+        ----------
+        effectiveness, wrench, weights
+            :math:`\\Gamma` (m, n), :math:`w` (m,), :math:`d` (n,), float64 arrays.
+        lower, upper
+            Current bounds (n,) [A], ``-inf``/``+inf`` where unbounded; ``None`` = none.
+        priority_weights
+            :math:`s > 0` (m,), or ``None`` for :math:`S = I`.
+        check
+            ``False`` skips the value checks (not the shape check), for callers that
+            validated a whole trajectory at once (e.g.
+            :meth:`plants.maglev_linear.LinearMaglevActuator.commutate_path`).
+
+        Raises
+        ------
+        ProblemError
+            A check above fails (the message names the field).
+        """
+        t0 = time.perf_counter()
+        gam = _as_f64(effectiveness)
+        w = _as_f64(wrench)
+        d = _as_f64(weights)
+        if gam.ndim != 2 or w.shape != gam.shape[:1] or d.shape != gam.shape[1:]:
+            raise ProblemError(
+                f"effectiveness/wrench/weights: shapes {gam.shape}, {w.shape}, {d.shape} "
+                "do not fit (m, n), (m,), (n,)"
+            )
+        n = d.shape[0]
+        if lower is None or upper is None:
+            inf = self._unbounded.get(n)
+            if inf is None:
+                inf = (np.full(n, -np.inf), np.full(n, np.inf))
+                self._unbounded[n] = inf
+            lo = inf[0] if lower is None else _as_f64(lower)
+            hi = inf[1] if upper is None else _as_f64(upper)
+        else:
+            lo = _as_f64(lower)
+            hi = _as_f64(upper)
+        if lo.shape != (n,) or hi.shape != (n,):
+            raise ProblemError(f"lower/upper: expected shape ({n},), got {lo.shape}, {hi.shape}")
+        if check:
+            _check_values(gam, w, d, lo, hi, n)
+        if priority_weights is None:
+
+            s = self._ones.get(gam.shape[0])
+            if s is None:
+                s = np.ones(gam.shape[0])
+                self._ones[gam.shape[0]] = s
+            s_arg = None
+        else:
+            s = _as_f64(priority_weights)
+            if s.shape != w.shape or not (s > 0).all():
+                raise ProblemError(f"priority_weights: expected {w.shape} entries > 0, got {s}")
+            s_arg = s
+        qp = self._qp
+        if qp is None:
+            limits = None if lower is None and upper is None else Limits._trusted(lo, hi)
+            problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, limits)
+            return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
+        problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, None)
+        i, status, iters, msg, stages = qp.solve_core(
+            gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma
+        )
+        res = AllocationResult(
+            problem, i, status, qp.name, solve_time_s=time.perf_counter() - t0,
+            iterations=iters, message=msg,
+        )
+        if stages != 1:
+            res.extras["stages"] = stages
+        return res
 
 
 def allocate(
@@ -71,17 +233,24 @@ def allocate(
     .. math::
 
         \\min_i \\; i^\\top D^{-1} i \\quad \\text{s.t.} \\quad \\Gamma i = w,
-        \\; i_{lo} \\le i \\le i_{hi}
+        \\; i_{lo} \\le i \\le i_{hi}, \\; \\textstyle\\sum_k R_k i_k^2 \\le P_{max}
 
     Parameters
     ----------
     problem
         The validated problem.
     backend
-        Registry name; the default ``"closed-form"`` is eq. 16.
+        Registry name; the default ``"closed-form"`` is eq. 16 (limits checked, not
+        enforced).
     mode, gamma
         How a demand the limits cannot meet is handled (see :class:`Allocator`).
     **settings
         Solver settings, passed through unchanged.
+
+    Returns
+    -------
+    AllocationResult
+        ``status`` is ``"optimal"``, ``"wrench_limited"``, ``"limits_violated"``
+        (closed form only) or ``"solver_failed"``.
     """
     return Allocator(backend, mode=mode, gamma=gamma, **settings).solve(problem)

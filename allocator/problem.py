@@ -90,6 +90,16 @@ class Limits:
         object.__setattr__(self, "resistance", res)
         object.__setattr__(self, "max_power", pmax)
 
+    @classmethod
+    def _trusted(cls, lower: FloatArray, upper: FloatArray) -> Limits:
+        """A box from arrays already checked by the caller (no validation, no copy)."""
+        lim = object.__new__(cls)
+        object.__setattr__(lim, "lower", lower)
+        object.__setattr__(lim, "upper", upper)
+        object.__setattr__(lim, "resistance", None)
+        object.__setattr__(lim, "max_power", None)
+        return lim
+
     @property
     def has_power_limit(self) -> bool:
         """True when the ohmic-dissipation cone is present."""
@@ -199,6 +209,32 @@ class AllocationProblem:
         object.__setattr__(self, "priority_weights", s)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
+
+    @classmethod
+    def _trusted(
+        cls,
+        effectiveness: FloatArray,
+        wrench: FloatArray,
+        weights: FloatArray,
+        lower: FloatArray,
+        upper: FloatArray,
+        priority_weights: FloatArray,
+        limits: Limits | None,
+    ) -> AllocationProblem:
+        """A problem from arrays the caller has already checked (no copy).
+
+        Used by :meth:`allocator.Allocator.solve_arrays`, the per-sample fast path.
+        """
+        prob = object.__new__(cls)
+        setattr_ = object.__setattr__
+        setattr_(prob, "effectiveness", effectiveness)
+        setattr_(prob, "wrench", wrench)
+        setattr_(prob, "weights", weights)
+        setattr_(prob, "limits", limits)
+        setattr_(prob, "priority_weights", priority_weights)
+        setattr_(prob, "lower", lower)
+        setattr_(prob, "upper", upper)
+        return prob
 
     @property
     def shape(self) -> tuple[int, int]:

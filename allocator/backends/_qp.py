@@ -1,0 +1,321 @@
+"""Scaled, lifted QP forms and the priority driver shared by the QP backends (internal).
+
+Scaled variables
+----------------
+Coils with :math:`d_k = 0` are removed (their current is 0); the others are solved in
+:math:`u = D^{-1/2} i`, so the loss :math:`i^\\top D^{-1} i = u^\\top u` has an identity
+Hessian however close a weight is to 0 at a switch:
+
+.. math::
+
+    G = \\Gamma_{:,A} D_A^{1/2},\\qquad
+    \\ell = D_A^{-1/2} i_{lo,A},\\qquad \\upsilon = D_A^{-1/2} i_{hi,A},\\qquad
+    \\sum_k R_k i_k^2 = \\lVert \\mathrm{diag}(\\sqrt{R_A d_A})\\, u \\rVert^2 .
+
+The three forms every backend solves (all Hessians diagonal):
+
+* **E** (equality QP, also stage 2): :math:`\\min \\tfrac12 u^\\top u` s.t.
+  :math:`G u = b`, :math:`\\ell \\le u \\le \\upsilon`.
+* **L** (stage 1, lifted least squares): :math:`\\min_{u,r} \\tfrac12 r^\\top r` s.t.
+  :math:`S G u - r = S w`, :math:`\\ell \\le u \\le \\upsilon`.
+* **W** (lifted WLS): :math:`\\min_{u,s} \\tfrac12 (u^\\top u + \\gamma s^\\top s)` s.t.
+  :math:`S G u - s = S w`, :math:`\\ell \\le u \\le \\upsilon`.
+
+The lifted forms keep the Hessian diagonal; the dense WLS Hessian
+:math:`2(\\gamma G^\\top S^2 G + I)` with :math:`\\gamma = 10^6` is so ill-conditioned that
+interior-point and ADMM solvers report success while 0.1-0.2 A off.
+
+Priority driver
+---------------
+``mode="priority"``: solve E with :math:`b = w`; only when it is infeasible solve L
+(stage 1: :math:`u_1`, projected onto the box so that its wrench is reachable), then E
+again with :math:`b = G u_1` (stage 2: least loss among the minimisers of the wrench
+error, which all share the same :math:`G u`). ``mode="wls"``: solve W.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..errors import UnsupportedLimit
+from ..problem import AllocationProblem
+from ..result import AllocationResult, Status
+
+__all__ = [
+    "FAILED",
+    "INFEASIBLE",
+    "SOLVED",
+    "WRENCH_TOL",
+    "Power",
+    "QpBackend",
+    "RawSolve",
+]
+
+#: The demand counts as met when ‖Γi − w‖∞ ≤ WRENCH_TOL·max(1, ‖w‖∞) (decides
+#: ``"optimal"`` against ``"wrench_limited"`` after a fallback or a WLS solve).
+WRENCH_TOL = 1e-7
+
+SOLVED, INFEASIBLE, FAILED = 0, 1, 2
+
+
+class RawSolve(NamedTuple):
+    """What a kernel returns: solution, state (SOLVED/INFEASIBLE/FAILED), iterations."""
+
+    x: FloatArray | None
+    state: int
+    iterations: int | None
+    message: str
+
+
+class Power(NamedTuple):
+    """Scaled ohmic cone :math:`\\lVert \\mathrm{diag}(c)\\,u\\rVert \\le \\sqrt{P_{max}}`."""
+
+    coef: FloatArray
+    root_max: float
+
+
+class QpBackend:
+    """Base of the QP backends: scaling, the priority driver and the result.
+
+    Subclasses implement the kernels :meth:`_eq`, :meth:`_ls` and :meth:`_wls` on
+    scaled data and set :attr:`name`, :attr:`cones`.
+    """
+
+    name: str = "qp"
+    #: True when the backend takes the ohmic-power second-order cone.
+    cones: bool = False
+    #: True for tolerance-based solvers, whose WLS answers get the active-set polish
+    #: of :func:`refine_wls` (exact active-set solvers need none).
+    refine_wls: bool = True
+
+    # ---- kernels (scaled data; override) -------------------------------------------------
+    def _eq(
+        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        raise NotImplementedError
+
+    def _ls(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        raise NotImplementedError
+
+    def _wls(
+        self,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float,
+        pw: Power | None,
+    ) -> RawSolve:
+        raise NotImplementedError
+
+    # ---- public ----------------------------------------------------------------------
+    def solve(
+        self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
+    ) -> AllocationResult:
+        """Solve ``problem`` (``mode`` ``"priority"`` or ``"wls"``)."""
+        t0 = time.perf_counter()
+        lim = problem.limits
+        if lim is not None and lim.max_power is not None:
+            if not self.cones:
+                raise UnsupportedLimit(
+                    f"limits.max_power: backend {self.name!r} cannot take the ohmic-power "
+                    "cone Σ R_k i_k² ≤ P_max; use 'clarabel' or 'cvxpy'"
+                )
+            r = np.broadcast_to(np.asarray(lim.resistance, dtype=np.float64), problem.weights.shape)
+            power: tuple[FloatArray, float] | None = (r, float(lim.max_power))
+        else:
+            power = None
+        i, status, iters, msg, stages = self.solve_core(
+            problem.effectiveness,
+            problem.wrench,
+            problem.weights,
+            problem.lower,
+            problem.upper,
+            problem.priority_weights,
+            power,
+            mode,
+            gamma,
+        )
+        res = AllocationResult(
+            problem, i, status, self.name, solve_time_s=time.perf_counter() - t0,
+            iterations=iters, message=msg,
+        )
+        if stages != 1:
+            res.extras["stages"] = stages
+        return res
+
+    def solve_core(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        s: FloatArray | None,
+        power: tuple[FloatArray, float] | None,
+        mode: str,
+        gamma: float,
+    ) -> tuple[FloatArray, Status, int | None, str, int]:
+        """Scale, drive the kernels and unscale: the per-sample path (no checks).
+
+        Returns currents (n,), status, iterations, message and the number of QPs.
+        ``s`` ``None`` means :math:`S = I`.
+        """
+        n = d.shape[0]
+        if np.count_nonzero(d) == n:
+            on = None
+            sq = np.sqrt(d)
+            g = gam * sq
+            lb = lo / sq
+            ub = hi / sq
+        else:
+            on = d.nonzero()[0]
+            sq = np.sqrt(d[on])
+            g = gam[:, on] * sq
+            lb = lo[on] / sq
+            ub = hi[on] / sq
+        pw = None
+        if power is not None:
+            rr = power[0] if on is None else power[0][on]
+            pw = Power(np.sqrt(rr) * sq, float(np.sqrt(power[1])))
+        u, status, iters, msg, stages = self._drive(g, w, s, lb, ub, pw, mode, gamma)
+        if on is None:
+            i = u * sq
+        else:
+            i = np.zeros(n)
+            i[on] = u * sq
+        return i, status, iters, msg, stages
+
+    # ---- driver ----------------------------------------------------------------------
+    def _drive(
+        self,
+        g: FloatArray,
+        w: FloatArray,
+        s: FloatArray | None,
+        lb: FloatArray,
+        ub: FloatArray,
+        pw: Power | None,
+        mode: str,
+        gamma: float,
+    ) -> tuple[FloatArray, Status, int | None, str, int]:
+        nu = g.shape[1]
+        if mode == "wls":
+            tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(w))))
+            sg, sw = (g, w) if s is None else (g * s[:, None], s * w)
+            raw = self._wls(sg, sw, lb, ub, gamma, pw)
+            if raw.state != SOLVED or raw.x is None:
+                return _failed(raw, nu, "WLS")
+            u = raw.x[:nu]
+            msg = raw.message
+            if self.refine_wls and pw is None:
+                ur = refine_wls(sg, sw, lb, ub, gamma, u)
+                if ur is not None:
+                    u = ur
+                else:
+                    msg = (msg + "; " if msg else "") + "active-set polish rejected"
+            met = float(np.max(np.abs(g @ u - w))) <= tol
+            return u, ("optimal" if met else "wrench_limited"), raw.iterations, msg, 1
+        raw = self._eq(g, w, lb, ub, pw)
+        if raw.state == SOLVED and raw.x is not None:
+            return raw.x, "optimal", raw.iterations, raw.message, 1
+        if raw.state == FAILED:
+            return _failed(raw, nu, "equality QP")
+        # the equality QP is infeasible: exact priority in two stages
+        tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(w))))
+        sg, sw = (g, w) if s is None else (g * s[:, None], s * w)
+        raw1 = self._ls(sg, sw, lb, ub, pw)
+        if raw1.state != SOLVED or raw1.x is None:
+            return _failed(raw1, nu, "stage 1 (least wrench error)")
+        u1 = np.clip(raw1.x[:nu], lb, ub)
+        if pw is not None:
+            p1 = float(np.linalg.norm(pw.coef * u1))
+            if p1 > pw.root_max:
+                u1 = u1 * (pw.root_max / p1)
+        raw2 = self._eq(g, g @ u1, lb, ub, pw)
+        if raw2.state != SOLVED or raw2.x is None:
+            return _failed(raw2, nu, "stage 2 (least loss)")
+        u = raw2.x
+        met = float(np.max(np.abs(g @ u - w))) <= tol
+        iters = _add(_add(raw.iterations, raw1.iterations), raw2.iterations)
+        return u, ("optimal" if met else "wrench_limited"), iters, raw2.message, 3
+
+
+def refine_wls(
+    sg: FloatArray,
+    sw: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    gamma: float,
+    u: FloatArray,
+) -> FloatArray | None:
+    """Exact WLS solution on the active set that ``u`` identifies, or ``None``.
+
+    With the bounds active at ``u`` (within 1e-7 in scaled units) held, the free
+    variables :math:`F` of :math:`\min \tfrac12(u^\top u + \gamma\lVert S G u - S w\rVert^2)`
+    follow from one m × m solve (push-through identity, no dense n × n Hessian):
+
+    .. math::
+
+        u_F = G_F^\top \left(G_F G_F^\top + \gamma^{-1} I\right)^{-1}
+              (S w - G_A u_A), \qquad G = S\Gamma D^{1/2}.
+
+    The candidate is accepted only if it satisfies the KKT conditions: free variables
+    inside their bounds and the gradient :math:`u + \gamma G^\top(Gu - Sw)` pointing out
+    of every active bound. Interior-point and ADMM solvers meet their tolerances while
+    the loss term, :math:`10^{-6}` of the objective at :math:`\gamma = 10^6`, is still
+    0.1-1e-4 A off; this polish makes them exact.
+    """
+    tol_a = 1e-7 * max(1.0, float(np.max(np.abs(u))))
+    at_lo = u <= lb + tol_a
+    at_hi = (u >= ub - tol_a) & ~at_lo
+    free = ~(at_lo | at_hi)
+    uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+    gf = sg[:, free]
+    rhs = sw - sg @ uu
+    m = sg.shape[0]
+    try:
+        lam = np.linalg.solve(gf @ gf.T + np.eye(m) / gamma, rhs)
+    except np.linalg.LinAlgError:
+        return None
+    uu[free] = gf.T @ lam
+    slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+    if ((uu < lb - slack) | (uu > ub + slack)).any():
+        return None
+    grad = uu + gamma * (sg.T @ (sg @ uu - sw))
+    gtol = 1e-9 * max(1.0, float(np.max(np.abs(grad))), gamma * float(np.max(np.abs(sw))))
+    if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+        return None
+    return np.asarray(uu, dtype=np.float64)
+
+
+def _add(a: int | None, b: int | None) -> int | None:
+    if a is None or b is None:
+        return a if b is None else b
+    return a + b
+
+
+def _failed(raw: RawSolve, nu: int, what: str) -> tuple[FloatArray, Status, int | None, str, int]:
+    """Currents are the solver's (not clipped), or NaN when it returned none."""
+    if raw.x is not None and np.all(np.isfinite(raw.x[:nu])):
+        u = np.asarray(raw.x[:nu], dtype=np.float64)
+    else:
+        u = np.full(nu, np.nan)
+    return u, "solver_failed", raw.iterations, f"{what}: {raw.message}", 1
+
+
+def finite_or(arr: FloatArray, big: float) -> FloatArray:
+    """``arr`` with ±inf replaced by ±big (for solvers with a finite 'infinity')."""
+    return np.asarray(np.clip(arr, -big, big), dtype=np.float64)
+
+
+def settings_with(defaults: dict[str, Any], settings: dict[str, Any]) -> dict[str, Any]:
+    """Defaults overridden by the user's settings (passed through unchanged)."""
+    out = dict(defaults)
+    out.update(settings)
+    return out

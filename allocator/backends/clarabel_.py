@@ -1,0 +1,170 @@
+"""Clarabel backend (native ``clarabel.DefaultSolver``): interior-point conic solver.
+
+Clarabel (Goulart, Chen, "Clarabel: an interior-point solver for conic programs with
+quadratic objectives", arXiv:2405.12762, 2024). The only native backend that takes the
+ohmic-power limit :math:`\\sum_k R_k i_k^2 \\le P_{max}`, a second-order cone
+:math:`(\\sqrt{P_{max}},\\ \\mathrm{diag}(\\sqrt{R_k d_k})\\,u) \\in \\mathcal{Q}`. One solver
+is set up per structure (form, active coils, which bounds are finite, cone present) with
+presolve off, so that each sample updates the values of A and b in place. An
+interior-point method has no warm start: every solve starts from its own initial point.
+The defaults tighten the gap and feasibility tolerances to 1e-10 (Clarabel's 1e-8 leaves
+currents up to about 1e-5 A off on some steps). "Almost solved" and iteration, time or
+numerical failures count as ``"solver_failed"``; (almost) primal infeasible switches the
+priority driver to its two stages.
+
+Warm start: no. Cones: the second-order cone (ohmic power).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..errors import SolverError
+from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+
+__all__ = ["DEFAULT_SETTINGS", "ClarabelBackend"]
+
+#: Settings that keep every answer within 1e-6 A of the reference.
+DEFAULT_SETTINGS: dict[str, Any] = {
+    "verbose": False,
+    "presolve_enable": False,
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "tol_feas": 1e-10,
+    "tol_ktratio": 1e-8,
+    "max_iter": 200,
+}
+
+
+class _Slot:
+    """One Clarabel solver, its constraint-matrix builder and finite-bound masks."""
+
+    __slots__ = ("fin_lo", "fin_hi", "nx", "solver")
+
+    def __init__(self, solver: Any, fin_lo: Any, fin_hi: Any, nx: int) -> None:
+        self.solver = solver
+        self.fin_lo = fin_lo
+        self.fin_hi = fin_hi
+        self.nx = nx
+
+
+class ClarabelBackend(QpBackend):
+    """Registry backend ``"clarabel"``.
+
+    Parameters
+    ----------
+    **settings
+        Clarabel settings (attributes of ``clarabel.DefaultSettings``), applied over
+        :data:`DEFAULT_SETTINGS`. ``presolve_enable`` must stay off for updates.
+    """
+
+    name = "clarabel"
+    cones = True
+
+    def __init__(self, **settings: Any) -> None:
+        import clarabel
+        import scipy.sparse as sp
+
+        self._cl = clarabel
+        self._sp = sp
+        self.settings = settings_with(DEFAULT_SETTINGS, settings)
+        self._slots: dict[tuple[Any, ...], _Slot] = {}
+
+    def _matrix(
+        self, g: FloatArray, fin_lo: Any, fin_hi: Any, lifted: bool, pw: Power | None
+    ) -> tuple[Any, FloatArray]:
+        """Constraint matrix (CSC) and the cone layout: zero, nonnegative, SOC."""
+        m, nu = g.shape
+        nx = nu + (m if lifted else 0)
+        eye = np.eye(nu, nx)
+        blocks = [np.hstack((g, -np.eye(m))) if lifted else g, eye[fin_hi], -eye[fin_lo]]
+        if pw is not None:
+            soc = np.zeros((nu + 1, nx))
+            soc[1:, :nu] = -np.diag(pw.coef)
+            blocks.append(soc)
+        dense = np.vstack(blocks)
+        return self._sp.csc_matrix(dense), dense
+
+    def _solve(
+        self,
+        form: str,
+        g: FloatArray,
+        b: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        pw: Power | None,
+        hu: float,
+        hr: float | None,
+    ) -> RawSolve:
+        cl = self._cl
+        m, nu = g.shape
+        lifted = hr is not None
+        fin_lo = np.isfinite(lb)
+        fin_hi = np.isfinite(ub)
+        key = (form, m, nu, hr, fin_lo.tobytes(), fin_hi.tobytes(), pw is not None)
+        a, dense = self._matrix(g, fin_lo, fin_hi, lifted, pw)
+        rhs = [b, ub[fin_hi], -lb[fin_lo]]
+        if pw is not None:
+            rhs.append(np.concatenate(([pw.root_max], np.zeros(nu))))
+        bvec = np.concatenate(rhs)
+        slot = self._slots.get(key)
+        if slot is None:
+            nx = nu + (m if lifted else 0)
+            diag = np.full(nx, hu)
+            if lifted:
+                diag[nu:] = hr
+            on = np.flatnonzero(diag)
+            p = self._sp.csc_matrix((diag[on], (on, on)), shape=(nx, nx))
+            cones = [cl.ZeroConeT(m)]
+            nb = int(fin_lo.sum() + fin_hi.sum())
+            if nb:
+                cones.append(cl.NonnegativeConeT(nb))
+            if pw is not None:
+                cones.append(cl.SecondOrderConeT(nu + 1))
+            st = cl.DefaultSettings()
+            for k, v in self.settings.items():
+                if not hasattr(st, k):
+                    raise SolverError(f"clarabel: unknown setting {k!r}")
+                setattr(st, k, v)
+            try:
+                solver = cl.DefaultSolver(p, np.zeros(nx), a, bvec, cones, st)
+            except Exception as exc:  # clarabel raises plain exceptions on bad data
+                raise SolverError(f"clarabel: setup failed: {exc}") from exc
+            slot = _Slot(solver, fin_lo, fin_hi, nx)
+            self._slots[key] = slot
+        else:
+            slot.solver.update(A=a.data, b=bvec)
+        sol = slot.solver.solve()
+        status = sol.status
+        iters = int(sol.iterations)
+        name = str(status)
+        if status == cl.SolverStatus.Solved:
+            return RawSolve(np.asarray(sol.x, dtype=np.float64), SOLVED, iters, "")
+        msg = f"Clarabel status {name}"
+        if status in (cl.SolverStatus.PrimalInfeasible, cl.SolverStatus.AlmostPrimalInfeasible):
+            return RawSolve(None, INFEASIBLE, iters, msg)
+        return RawSolve(np.asarray(sol.x, dtype=np.float64), FAILED, iters, msg)
+
+    def _eq(
+        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        return self._solve("E", g, b, lb, ub, pw, 1.0, None)
+
+    def _ls(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        return self._solve("L", sg, sw, lb, ub, pw, 0.0, 1.0)
+
+    def _wls(
+        self,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float,
+        pw: Power | None,
+    ) -> RawSolve:
+        return self._solve("W", sg, sw, lb, ub, pw, 1.0, gamma)

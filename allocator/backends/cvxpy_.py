@@ -1,0 +1,170 @@
+"""cvxpy backend: the modelling reference (``"cvxpy"`` or ``"cvxpy:<SOLVER>"``).
+
+cvxpy (Diamond, Boyd, "CVXPY: a Python-embedded modeling language for convex
+optimization", JMLR 17(83), 2016; Agrawal et al., "A rewriting system for convex
+optimization problems", J. Control Decis. 5(1), 2018). One ``cvxpy.Problem`` is built per
+structure (form, active coils, which bounds are finite, cone present) with every number
+a ``cvxpy.Parameter``, so that the problem is disciplined parametrized (DPP) and its
+canonicalisation is cached; each sample only sets parameter values. The ohmic-power
+limit is a ``cvxpy.SOC`` constraint. cvxpy re-enters the solver on every call (about
+1 ms per solve), so this is the reference, not the fast path. Default solver Clarabel
+at gap and feasibility tolerances 1e-10.
+
+Warm start: no (the interior-point solvers have none). Cones: the second-order cone.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..errors import BackendNotFound, SolverError
+from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+
+__all__ = ["DEFAULT_SETTINGS", "CvxpyBackend"]
+
+#: Per-solver settings (cvxpy solver names) that keep answers within 1e-6 A.
+DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
+    "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10,
+                 "tol_ktratio": 1e-8},
+    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000},
+    "SCS": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000},
+    "PIQP": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "PROXQP": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+}
+
+
+class _Model:
+    """A parametrised cvxpy problem and its parameters."""
+
+    __slots__ = ("b", "coef", "g", "hi", "lo", "problem", "root", "x")
+
+    def __init__(self, **kw: Any) -> None:
+        for k, v in kw.items():
+            setattr(self, k, v)
+
+
+class CvxpyBackend(QpBackend):
+    """Registry backend ``"cvxpy"`` (Clarabel) or ``"cvxpy:<SOLVER>"``.
+
+    Parameters
+    ----------
+    solver_name
+        A cvxpy solver name (case-insensitive), default ``"CLARABEL"``.
+    **settings
+        Solver settings passed to ``Problem.solve``, applied over the solver's entry of
+        :data:`DEFAULT_SETTINGS`.
+    """
+
+    cones = True
+
+    def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
+        import cvxpy as cp
+
+        solver = (solver_name or "CLARABEL").upper()
+        if solver not in cp.installed_solvers():
+            raise BackendNotFound(
+                f"cvxpy solver {solver!r} is not installed (found: {cp.installed_solvers()}); "
+                "pip install 'coilbench[cvxpy]' or the solver's own package"
+            )
+        self._cp = cp
+        self.solver_name = solver
+        self.name = "cvxpy" if solver_name is None else f"cvxpy:{solver_name}"
+        self.settings = settings_with(DEFAULT_SETTINGS.get(solver, {}), settings)
+        self._models: dict[tuple[Any, ...], _Model] = {}
+
+    def _model(
+        self, form: str, m: int, nu: int, fin_lo: Any, fin_hi: Any, pw: Power | None, gamma: float
+    ) -> _Model:
+        cp = self._cp
+        key = (form, m, nu, gamma, fin_lo.tobytes(), fin_hi.tobytes(), pw is not None)
+        model = self._models.get(key)
+        if model is not None:
+            return model
+        u = cp.Variable(nu)
+        g = cp.Parameter((m, nu))
+        b = cp.Parameter(m)
+        lo = hi = None
+        cons = []
+        if fin_lo.any():
+            lo = cp.Parameter(int(fin_lo.sum()))
+            cons.append(u[np.flatnonzero(fin_lo)] >= lo)
+        if fin_hi.any():
+            hi = cp.Parameter(int(fin_hi.sum()))
+            cons.append(u[np.flatnonzero(fin_hi)] <= hi)
+        coef = root = None
+        if pw is not None:
+            coef = cp.Parameter(nu, nonneg=True)
+            root = cp.Parameter(nonneg=True)
+            cons.append(cp.SOC(root, cp.multiply(coef, u)))
+        if form == "E":
+            cons.append(g @ u == b)
+            obj = cp.sum_squares(u)
+            x = u
+        else:
+            r = cp.Variable(m)
+            cons.append(g @ u - r == b)
+            obj = cp.sum_squares(r) if form == "L" else cp.sum_squares(u) + gamma * cp.sum_squares(r)
+            x = cp.hstack([u, r])
+        problem = cp.Problem(cp.Minimize(0.5 * obj), cons)
+        model = _Model(problem=problem, g=g, b=b, lo=lo, hi=hi, root=root, coef=coef, x=x)
+        self._models[key] = model
+        return model
+
+    def _solve(
+        self, form: str, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray,
+        pw: Power | None, gamma: float = 0.0,
+    ) -> RawSolve:
+        cp = self._cp
+        m, nu = g.shape
+        fin_lo = np.isfinite(lb)
+        fin_hi = np.isfinite(ub)
+        model = self._model(form, m, nu, fin_lo, fin_hi, pw, gamma)
+        model.g.value = g
+        model.b.value = b
+        if model.lo is not None:
+            model.lo.value = lb[fin_lo]
+        if model.hi is not None:
+            model.hi.value = ub[fin_hi]
+        if pw is not None:
+            model.coef.value = pw.coef
+            model.root.value = pw.root_max
+        try:
+            model.problem.solve(solver=self.solver_name, **self.settings)
+        except cp.error.SolverError as exc:
+            return RawSolve(None, FAILED, None, f"cvxpy/{self.solver_name}: {exc}")
+        except Exception as exc:  # a solver's own exception types
+            raise SolverError(f"{self.name}: {type(exc).__name__}: {exc}") from exc
+        status = model.problem.status
+        stats = model.problem.solver_stats
+        iters = None if stats is None or stats.num_iters is None else int(stats.num_iters)
+        if status == cp.OPTIMAL and model.x.value is not None:
+            return RawSolve(np.asarray(model.x.value, dtype=np.float64), SOLVED, iters, "")
+        msg = f"cvxpy/{self.solver_name} status {status!r}"
+        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return RawSolve(None, INFEASIBLE, iters, msg)
+        x = None if model.x.value is None else np.asarray(model.x.value, dtype=np.float64)
+        return RawSolve(x, FAILED, iters, msg)
+
+    def _eq(
+        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        return self._solve("E", g, b, lb, ub, pw)
+
+    def _ls(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        return self._solve("L", sg, sw, lb, ub, pw)
+
+    def _wls(
+        self,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float,
+        pw: Power | None,
+    ) -> RawSolve:
+        return self._solve("W", sg, sw, lb, ub, pw, gamma)

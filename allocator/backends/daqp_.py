@@ -1,0 +1,181 @@
+"""DAQP backend (native ``daqp.Model``): a dual active-set QP solver.
+
+DAQP (Arnström, Bemporad, Axehill, "A dual active-set solver for embedded quadratic
+programming using recursive LDLᵀ updates", IEEE TAC 67(8), 2022) solves these small
+dense QPs exactly (finite termination, no tolerance on optimality) and flags
+infeasibility, which the priority driver uses to switch to its two stages. One
+``daqp.Model`` is set up per structure (form, active coils) and then updated in place;
+the previous active set is reused, so a trajectory is warm-started for free. Stage 1's
+Hessian is singular in the currents; DAQP's proximal-point iterations (``eps_prox``
+automatic, its default) handle it exactly.
+
+Warm start: yes (active set). Cones: no (the ohmic-power limit raises
+:class:`~allocator.UnsupportedLimit`). Default settings: ``primal_tol=1e-10``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..result import Status
+from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+
+__all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
+
+_count_nonzero = np.count_nonzero
+
+#: Settings that keep every answer within 1e-6 A of the reference.
+DEFAULT_SETTINGS: dict[str, Any] = {"primal_tol": 1e-10}
+
+_EXITFLAGS = {
+    2: "soft optimal",
+    1: "optimal",
+    -1: "primal infeasible",
+    -2: "cycling detected",
+    -3: "unbounded",
+    -4: "iteration limit reached",
+    -5: "non-convex problem",
+    -6: "initial working set overdetermined",
+    -7: "time limit reached",
+}
+
+
+class _Slot:
+    """One DAQP workspace and the buffers of its structure."""
+
+    __slots__ = ("bl", "bu", "model", "nb")
+
+    def __init__(self, model: Any, nb: int, bl: FloatArray, bu: FloatArray) -> None:
+        self.model = model
+        self.nb = nb
+        self.bl = bl
+        self.bu = bu
+
+
+class DaqpBackend(QpBackend):
+    """Registry backend ``"daqp"``.
+
+    Parameters
+    ----------
+    **settings
+        DAQP settings (``primal_tol``, ``iter_limit``, ...), applied over
+        :data:`DEFAULT_SETTINGS` and passed through unchanged.
+    """
+
+    name = "daqp"
+    cones = False
+    refine_wls = False
+
+    def __init__(self, **settings: Any) -> None:
+        import daqp
+
+        self._daqp = daqp
+        self.settings = settings_with(DEFAULT_SETTINGS, settings)
+        self._slots: dict[tuple[Any, ...], _Slot] = {}
+
+    def _slot(self, key: tuple[Any, ...], h: FloatArray, a: FloatArray, nb: int, m: int) -> _Slot:
+        slot = self._slots.get(key)
+        if slot is None:
+            nx = h.shape[0]
+            bl = np.full(nb + m, -np.inf)
+            bu = np.full(nb + m, np.inf)
+            sense = np.zeros(nb + m, dtype=np.int32)
+            sense[nb:] = 5  # equality rows
+            model = self._daqp.Model()
+            model.setup(h, np.zeros(nx), a, bu, bl, sense)
+            model.settings = self.settings
+            slot = _Slot(model, nb, bl, bu)
+            self._slots[key] = slot
+        return slot
+
+    def solve_core(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        s: FloatArray | None,
+        power: tuple[FloatArray, float] | None,
+        mode: str,
+        gamma: float,
+    ) -> tuple[FloatArray, Status, int | None, str, int]:
+        """The common sample inlined (every coil active, equality QP feasible).
+
+        Anything else (a coil with weight 0, WLS, an infeasible demand) goes through
+        the generic driver of :class:`~allocator.backends._qp.QpBackend`.
+        """
+        n = d.shape[0]
+        if mode == "priority" and power is None and _count_nonzero(d) == n:
+            m = w.shape[0]
+            slot = self._slots.get(("E", m, n))
+            if slot is not None:
+                sq = np.sqrt(d)
+                bl, bu = slot.bl, slot.bu
+                np.divide(lo, sq, out=bl[:n])
+                np.divide(hi, sq, out=bu[:n])
+                bl[n:] = w
+                bu[n:] = w
+                model = slot.model
+                model.update(A=gam * sq, bupper=bu, blower=bl)
+                x, _fval, flag, info = model.solve()
+                if flag == 1:
+                    return x * sq, "optimal", info["iterations"], "", 1
+        return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma)
+
+    def _run(self, slot: _Slot, a: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray) -> RawSolve:
+        nu = lb.shape[0]
+        slot.bl[:nu] = lb
+        slot.bu[:nu] = ub
+        slot.bl[slot.nb :] = b
+        slot.bu[slot.nb :] = b
+        slot.model.update(A=a, bupper=slot.bu, blower=slot.bl)
+        x, _fval, flag, info = slot.model.solve()
+        iters = int(info["iterations"])
+        if flag == 1:
+            return RawSolve(np.asarray(x, dtype=np.float64), SOLVED, iters, "")
+        msg = f"DAQP exitflag {flag} ({_EXITFLAGS.get(flag, 'unknown')})"
+        state = INFEASIBLE if flag == -1 else FAILED
+        return RawSolve(np.asarray(x, dtype=np.float64), state, iters, msg)
+
+    def _eq(
+        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        m, nu = g.shape
+        key = ("E", m, nu)
+        slot = self._slots.get(key)
+        if slot is None:
+            slot = self._slot(key, np.eye(nu), g, nu, m)
+        return self._run(slot, g, b, lb, ub)
+
+    def _lifted(
+        self, form: str, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray,
+        hu: float, hr: float,
+    ) -> RawSolve:
+        m, nu = sg.shape
+        key = (form, m, nu, hr)
+        a = np.hstack((sg, -np.eye(m)))
+        slot = self._slots.get(key)
+        if slot is None:
+            h = np.diag(np.concatenate((np.full(nu, hu), np.full(m, hr))))
+            slot = self._slot(key, h, a, nu + m, m)
+        return self._run(slot, a, sw, lb, ub)
+
+    def _ls(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        return self._lifted("L", sg, sw, lb, ub, 0.0, 1.0)
+
+    def _wls(
+        self,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float,
+        pw: Power | None,
+    ) -> RawSolve:
+        return self._lifted("W", sg, sw, lb, ub, 1.0, gamma)

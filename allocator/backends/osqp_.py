@@ -1,0 +1,166 @@
+"""OSQP backend (native ``osqp.OSQP``): operator-splitting (ADMM) QP solver.
+
+OSQP (Stellato, Banjac, Goulart, Bemporad, Boyd, "OSQP: an operator splitting solver
+for quadratic programs", Math. Prog. Comp. 12, 2020). One solver object is set up per
+structure (form, active coils): the sparsity of the constraint matrix is fixed, so each
+sample only updates its values (``Ax``) and the bound vectors and re-solves,
+warm-started from the previous primal-dual pair. At OSQP's default ``eps_abs = eps_rel =
+1e-3`` the currents are up to 0.1 A wrong; the defaults here (tolerances 1e-9 and
+solution polishing) keep them within 1e-6 A of the reference. "Solved inaccurate",
+iteration or time limits count as ``"solver_failed"``; "primal infeasible" (also
+inaccurate) switches the priority driver to its two stages.
+
+Warm start: yes. Cones: no (the ohmic-power limit raises
+:class:`~allocator.UnsupportedLimit`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..errors import SolverError
+from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+
+__all__ = ["DEFAULT_SETTINGS", "OsqpBackend"]
+
+#: Settings that keep every answer within 1e-6 A of the reference.
+DEFAULT_SETTINGS: dict[str, Any] = {
+    "eps_abs": 1e-9,
+    "eps_rel": 1e-9,
+    "polishing": True,
+    "polish_refine_iter": 10,
+    "max_iter": 20000,
+    "verbose": False,
+    "warm_starting": True,
+}
+
+
+class _Slot:
+    """One OSQP solver and the value buffers of its structure."""
+
+    __slots__ = ("axbuf", "l", "solver", "tail", "u")
+
+    def __init__(self, solver: Any, axbuf: FloatArray, tail: FloatArray, l: FloatArray, u: FloatArray) -> None:  # noqa: E741
+        self.solver = solver
+        self.axbuf = axbuf
+        self.tail = tail
+        self.l = l
+        self.u = u
+
+
+def _pattern(m: int, nu: int, lifted: bool) -> tuple[FloatArray, Any, Any]:
+    """CSC index arrays of A = [G; I] (E) or [[SG, -I]; [I, 0]] (lifted)."""
+    rows = []
+    for j in range(nu):
+        rows.extend(range(m))
+        rows.append(m + j)
+    counts = [m + 1] * nu
+    if lifted:
+        rows.extend(range(m))
+        counts += [1] * m
+    indptr = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    indices = np.asarray(rows, dtype=np.int64)
+    return np.zeros(indices.shape[0]), indices, indptr
+
+
+class OsqpBackend(QpBackend):
+    """Registry backend ``"osqp"``.
+
+    Parameters
+    ----------
+    **settings
+        OSQP settings, applied over :data:`DEFAULT_SETTINGS` and passed through
+        unchanged (e.g. ``warm_starting=False`` to measure cold starts).
+    """
+
+    name = "osqp"
+    cones = False
+
+    def __init__(self, **settings: Any) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp = osqp
+        self._sp = sp
+        self.settings = settings_with(DEFAULT_SETTINGS, settings)
+        self._slots: dict[tuple[Any, ...], _Slot] = {}
+
+    def _make(self, key: tuple[Any, ...], m: int, nu: int, hu: float, hr: float | None) -> _Slot:
+        sp = self._sp
+        lifted = hr is not None
+        data, indices, indptr = _pattern(m, nu, lifted)
+        nx = nu + (m if lifted else 0)
+        rows_a = m + nu
+        axbuf = np.ones((nu, m + 1))
+        tail = -np.ones(m) if lifted else np.zeros(0)
+        data[:] = np.concatenate((axbuf.ravel(), tail))
+        a = sp.csc_matrix((data, indices, indptr), shape=(rows_a, nx))
+        diag = np.full(nx, hu)
+        if lifted:
+            diag[nu:] = hr
+        on = np.flatnonzero(diag)
+        p = sp.csc_matrix((diag[on], (on, on)), shape=(nx, nx))
+        l = np.zeros(rows_a)  # noqa: E741
+        u = np.zeros(rows_a)
+        solver = self._osqp.OSQP()
+        try:
+            solver.setup(p, np.zeros(nx), a, l, u, **self.settings)
+        except Exception as exc:  # osqp raises its own error types on bad settings
+            raise SolverError(f"osqp: setup failed: {exc}") from exc
+        slot = _Slot(solver, axbuf, tail, l, u)
+        self._slots[key] = slot
+        return slot
+
+    def _run(self, slot: _Slot, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray) -> RawSolve:
+        m = b.shape[0]
+        slot.axbuf[:, :m] = g.T
+        slot.l[:m] = b
+        slot.u[:m] = b
+        slot.l[m:] = lb
+        slot.u[m:] = ub
+        ax = slot.axbuf.ravel() if slot.tail.shape[0] == 0 else np.concatenate((slot.axbuf.ravel(), slot.tail))
+        solver = slot.solver
+        solver.update(Ax=ax, l=slot.l, u=slot.u)
+        res = solver.solve(raise_error=False)
+        info = res.info
+        iters = int(info.iter)
+        val = int(info.status_val)
+        if val == 1:
+            return RawSolve(np.array(res.x, dtype=np.float64), SOLVED, iters, "")
+        msg = f"OSQP status {info.status!r}"
+        state = INFEASIBLE if val in (3, 4) else FAILED
+        x = None if res.x is None else np.array(res.x, dtype=np.float64)
+        return RawSolve(x, state, iters, msg)
+
+    def _eq(
+        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        m, nu = g.shape
+        key = ("E", m, nu)
+        slot = self._slots.get(key) or self._make(key, m, nu, 1.0, None)
+        return self._run(slot, g, b, lb, ub)
+
+    def _ls(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    ) -> RawSolve:
+        m, nu = sg.shape
+        key = ("L", m, nu)
+        slot = self._slots.get(key) or self._make(key, m, nu, 0.0, 1.0)
+        return self._run(slot, sg, sw, lb, ub)
+
+    def _wls(
+        self,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float,
+        pw: Power | None,
+    ) -> RawSolve:
+        m, nu = sg.shape
+        key = ("W", m, nu, gamma)
+        slot = self._slots.get(key) or self._make(key, m, nu, 1.0, gamma)
+        return self._run(slot, sg, sw, lb, ub)

@@ -1,0 +1,208 @@
+"""Current limits derived from amplifier and coil physics.
+
+Two boxes bound each coil current at the next sample:
+
+* the amplifier's **peak current**, :math:`|i_k| \\le i_{peak,k}`;
+* the **voltage-slew window**. Coil ``k`` is an R-L circuit driven by an amplifier of
+  supply :math:`\\pm V_k`, with back-EMF :math:`e_k`:
+
+  .. math::
+
+      v_k = R_k i_k + L_k \\frac{di_k}{dt} + e_k, \\qquad
+      e_k = \\Gamma_{:,k}(p)^\\top \\begin{bmatrix} v_x & v_z & \\omega_y \\end{bmatrix}^\\top
+
+  (reciprocity: the wrench per ampere of a coil is also its back-EMF per unit
+  velocity). Holding :math:`v_k` and :math:`e_k` constant over one sample
+  :math:`\\Delta t` (zero-order hold) the exact step of this linear ODE is
+
+  .. math::
+
+      i_k^{+} = a_k\\, i_k + (1 - a_k)\\,\\frac{v_k - e_k}{R_k}, \\qquad
+      a_k = e^{-R_k \\Delta t / L_k},
+
+  monotone in :math:`v_k`, so :math:`v_k \\in [-V_k, V_k]` gives the reachable box
+
+  .. math::
+
+      a_k i_k + (1-a_k)\\frac{-V_k - e_k}{R_k} \\;\\le\\; i_k^{+} \\;\\le\\;
+      a_k i_k + (1-a_k)\\frac{V_k - e_k}{R_k}.
+
+The box moves with the previous current, so a trajectory carries it sample to sample
+(see :meth:`plants.maglev_linear.LinearMaglevActuator.commutate_path`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import FloatArray, as_float_array
+from .errors import ProblemError
+from .problem import Limits
+
+__all__ = ["Amplifier", "back_emf", "peak_limits", "slew_window"]
+
+
+def back_emf(effectiveness: object, velocity: object) -> FloatArray:
+    """Back-EMF of every coil, :math:`e = \\Gamma^\\top \\nu` [V].
+
+    Parameters
+    ----------
+    effectiveness
+        :math:`\\Gamma`, shape (m, n) [N/A, N·m/A].
+    velocity
+        Velocity twist :math:`\\nu`, shape (m,): for the maglev actuator
+        ``[vx, vz, wy]`` of the centre of mass [m/s, m/s, rad/s].
+
+    Returns
+    -------
+    numpy.ndarray
+        :math:`e`, shape (n,) [V].
+    """
+    gam = as_float_array(effectiveness, "effectiveness", shape=(None, None))
+    nu = as_float_array(velocity, "velocity", shape=(gam.shape[0],))
+    return np.asarray(gam.T @ nu, dtype=np.float64)
+
+
+def peak_limits(peak_current: object, n: int, weights: object = None) -> Limits:
+    """The amplifier box :math:`|i_k| \\le d_k\\, i_{peak,k}`.
+
+    Parameters
+    ----------
+    peak_current
+        :math:`i_{peak}` [A], a scalar or shape (n,), each > 0 (``inf`` allowed).
+    n
+        Number of coils.
+    weights
+        Optional fading weights :math:`d_k \\in [0, 1]` that scale the bound (the
+        commutation layer's rule, so the attainable wrench set shrinks continuously
+        at a switch); ``None`` means no scaling.
+    """
+    peak = _positive(peak_current, "peak_current", n)
+    if weights is not None:
+        d = as_float_array(weights, "weights", shape=(n,))
+        if ((d < 0) | (d > 1)).any():
+            raise ProblemError(f"weights: every weight must lie in [0, 1], got {d}")
+        with np.errstate(invalid="ignore"):
+            peak = np.where(d == 0.0, 0.0, d * peak)
+    return Limits(-peak, peak)
+
+
+def slew_window(
+    previous_currents: object,
+    dt: float,
+    supply_voltage: object,
+    resistance: object,
+    inductance: object,
+    emf: object = 0.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Currents reachable in one sample from ``previous_currents`` (exact R-L step).
+
+    .. math::
+
+        i^{\\pm} = a\\, i_{prev} + (1 - a)\\,\\frac{\\pm V - e}{R},
+        \\qquad a = e^{-R\\,\\Delta t / L}
+
+    Parameters
+    ----------
+    previous_currents
+        :math:`i_{prev}` [A], shape (n,).
+    dt
+        Sample time :math:`\\Delta t` [s], > 0.
+    supply_voltage, resistance, inductance
+        :math:`V` [V], :math:`R` [Ω], :math:`L` [H]: scalars or shape (n,), > 0.
+    emf
+        Back-EMF :math:`e` [V] (see :func:`back_emf`), scalar or shape (n,).
+
+    Returns
+    -------
+    lower, upper
+        The window, each shape (n,) [A].
+    """
+    i_prev = as_float_array(previous_currents, "previous_currents", shape=(None,))
+    n = i_prev.shape[0]
+    if not (np.isfinite(dt) and dt > 0):
+        raise ProblemError(f"dt: must be finite and > 0, got {dt}")
+    v = _positive(supply_voltage, "supply_voltage", n, finite=True)
+    r = _positive(resistance, "resistance", n, finite=True)
+    ind = _positive(inductance, "inductance", n, finite=True)
+    e = np.broadcast_to(as_float_array(emf, "emf"), (n,)).astype(np.float64)
+    a = np.exp(-r * float(dt) / ind)
+    lower = a * i_prev + (1.0 - a) * (-v - e) / r
+    upper = a * i_prev + (1.0 - a) * (v - e) / r
+    return np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+
+
+def _positive(value: object, field: str, n: int, *, finite: bool = False) -> FloatArray:
+    arr = as_float_array(value, field, allow_inf=not finite)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ProblemError(f"{field}: expected a scalar or {n} entries, got shape {arr.shape}")
+    if (arr <= 0).any():
+        k = int(np.argmax(arr <= 0))
+        raise ProblemError(f"{field}: must be > 0, got {arr[k]} for coil {k}")
+    return arr
+
+
+@dataclass(frozen=True, init=False)
+class Amplifier:
+    """Per-coil amplifier and coil data from which current limits follow.
+
+    Parameters
+    ----------
+    peak_current
+        Peak current :math:`i_{peak}` [A] (scalar or one per coil; ``inf`` = none).
+    supply_voltage
+        Supply :math:`V` [V]: the amplifier drives :math:`v \\in [-V, V]`.
+    resistance, inductance
+        Coil :math:`R` [Ω] and :math:`L` [H].
+    """
+
+    peak_current: FloatArray
+    supply_voltage: FloatArray
+    resistance: FloatArray
+    inductance: FloatArray
+
+    def __init__(
+        self,
+        peak_current: object,
+        supply_voltage: object,
+        resistance: object,
+        inductance: object,
+    ) -> None:
+        for name, value, finite in (
+            ("peak_current", peak_current, False),
+            ("supply_voltage", supply_voltage, True),
+            ("resistance", resistance, True),
+            ("inductance", inductance, True),
+        ):
+            arr = as_float_array(value, f"Amplifier.{name}", allow_inf=not finite)
+            if arr.ndim > 1:
+                raise ProblemError(f"Amplifier.{name}: expected a scalar or 1-D array, got {arr.shape}")
+            if (arr <= 0).any():
+                raise ProblemError(f"Amplifier.{name}: must be > 0, got {arr}")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    def time_constant(self) -> FloatArray:
+        """Coil time constants :math:`L/R` [s]."""
+        return np.asarray(self.inductance / self.resistance, dtype=np.float64)
+
+    def peak_box(self, n: int, weights: object = None) -> tuple[FloatArray, FloatArray]:
+        """The peak box of ``n`` coils, scaled by ``weights`` (see :func:`peak_limits`)."""
+        lim = peak_limits(self.peak_current, n, weights)
+        return lim.box(n)
+
+    def slew_box(
+        self, previous_currents: object, dt: float, emf: object = 0.0
+    ) -> tuple[FloatArray, FloatArray]:
+        """The slew window from ``previous_currents`` (see :func:`slew_window`)."""
+        return slew_window(
+            previous_currents, dt, self.supply_voltage, self.resistance, self.inductance, emf
+        )
+
+    def max_slew_rate(self) -> FloatArray:
+        """Largest :math:`|di/dt|` from zero current and zero back-EMF, :math:`V/L` [A/s]."""
+        return np.asarray(self.supply_voltage / self.inductance, dtype=np.float64)
