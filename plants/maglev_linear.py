@@ -29,7 +29,7 @@ back-EMF are mutually consistent for any θ.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +40,10 @@ from allocator.errors import ProblemError
 
 from .maglev_fast import MaglevCommutator
 from .maglev_params import MaglevParameters
+
+if TYPE_CHECKING:
+    from allocator import Allocator
+    from allocator.limits import Amplifier
 
 __all__ = ["LinearMaglevActuator"]
 
@@ -169,16 +173,43 @@ class LinearMaglevActuator:
         n_active: int = 5,
         backend: str = "closed-form",
         limits: Limits | None = None,
+        amplifier: Amplifier | None = None,
+        previous_currents: object = None,
+        velocity: object = None,
+        dt: float | None = None,
+        mode: str = "priority",
+        gamma: float = 1e6,
+        priority_weights: object = None,
+        solver: Allocator | None = None,
         **settings: Any,
     ) -> AllocationResult:
         """Currents of all N coils that produce ``wrench`` at pose (px, pz, θ).
 
         .. math::
 
-            \\min_i \\sum_k i_k^2/d_k(p_x) \\quad\\text{s.t.}\\quad \\Gamma(p)\\,i = w
+            \\min_i \\sum_k i_k^2/d_k(p_x) \\quad\\text{s.t.}\\quad \\Gamma(p)\\,i = w,
+            \\quad i_{lo} \\le i \\le i_{hi}
 
         with the raised-cosine weights :math:`d(p_x)` of the ``n_active`` scheme (0 for
-        inactive coils, which therefore carry no current).
+        inactive coils, which therefore carry no current). The box is the intersection
+        of
+
+        * ``limits`` (a ready box for all N coils);
+        * the amplifier's peak current scaled by the fading weight,
+          :math:`|i_k| \\le d_k\\, i_{peak,k}`, so that the attainable wrench set shrinks
+          continuously at a switch and the currents stay continuous there even where
+          the demand becomes unreachable;
+        * with ``previous_currents``, the voltage-slew window of
+          :func:`allocator.limits.slew_window`: :math:`a\\,i_{prev} + (1-a)(\\pm V - e)/R`,
+          :math:`a = e^{-R\\Delta t/L}`, back-EMF :math:`e = \\Gamma^\\top [v_x, v_z, \\omega_y]`.
+
+        Where the slew window misses the other bounds of a coil, physics wins: that coil
+        is held at the window's edge nearest to them (``extras["slew_overrides"]`` lists
+        such coils, and the message says so). A coil with :math:`d_k = 0` that cannot
+        reach 0 within one sample is held there with a weight floor of 1e-6
+        (``extras["forced_coils"]``). The generic allocator then solves exactly this
+        problem on the active coils; when the demand is out of reach it reports
+        ``"wrench_limited"`` and the shortfall ``wrench_error`` (N, N, N·m).
 
         Parameters
         ----------
@@ -189,18 +220,159 @@ class LinearMaglevActuator:
         n_active
             Active coils (5..10).
         backend
-            Allocator backend name.
+            Allocator backend name (ignored when ``solver`` is given).
         limits
             Optional :class:`allocator.Limits` box for all N coils.
+        amplifier
+            Optional :class:`allocator.limits.Amplifier` (peak current, supply, R, L).
+        previous_currents
+            Currents of all N coils at the previous sample [A]; needs ``amplifier``.
+        velocity
+            Velocity twist ``[vx, vz, wy]`` of the centre of mass [m/s, m/s, rad/s] for
+            the back-EMF (default 0).
+        dt
+            Sample time [s] of the slew window (default ``1/params.sample_rate``).
+        mode, gamma
+            Infeasible-demand handling (see :class:`allocator.Allocator`).
+        priority_weights
+            :math:`s` of the wrench error :math:`\\lVert S(\\Gamma i - w)\\rVert`. Default
+            ``(1, 1, 2/array_length)``: the torque divided by half the magnet-array
+            length (0.1115 m), the force at the translator's end that gives that torque,
+            so that N and N·m errors are weighed alike.
+        solver
+            A persistent :class:`allocator.Allocator` to use (trajectories).
         **settings
             Passed to the backend.
         """
+        from allocator import Allocator as _Allocator
+
         sch = self.scheme(n_active)
         _check_pose(px, pz, theta)
         d = sch.full_weights(sch.check_position(px))
         gam = self.effectiveness_many(px, pz, theta)[0]
-        problem = AllocationProblem(gam, wrench, d, limits=limits)
-        return allocate(problem, backend=backend, **settings)
+        n = self.n_coils
+        if limits is not None and not isinstance(limits, Limits):
+            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
+        lo, hi = (np.full(n, -np.inf), np.full(n, np.inf)) if limits is None else limits.box(n)
+        overrides: list[int] = []
+        forced: list[int] = []
+        if amplifier is not None:
+            plo, phi = amplifier.peak_box(n, weights=d)
+            lo, hi = np.maximum(lo, plo), np.minimum(hi, phi)
+            if previous_currents is not None:
+                step = 1.0 / self.params.sample_rate if dt is None else float(dt)
+                nu = np.zeros(3) if velocity is None else as_float_array(velocity, "velocity", shape=(3,))
+                i_prev = as_float_array(previous_currents, "previous_currents", shape=(n,))
+                slo, shi = amplifier.slew_box(i_prev, step, gam.T @ nu)
+                below = shi < lo  # the window lies entirely below the other bounds
+                above = slo > hi
+                lo, hi = np.maximum(lo, slo), np.minimum(hi, shi)
+                lo[below] = hi[below] = shi[below]
+                lo[above] = hi[above] = slo[above]
+                overrides = [int(k) for k in np.flatnonzero(below | above)]
+                stuck = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
+                if stuck.any():
+                    forced = [int(k) for k in np.flatnonzero(stuck)]
+                    d = d.copy()
+                    d[stuck] = 1e-6
+        elif previous_currents is not None:
+            raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")
+        s = (
+            np.array([1.0, 1.0, 2.0 / self.params.array_length])
+            if priority_weights is None
+            else priority_weights
+        )
+        box = None
+        if np.isfinite(lo).any() or np.isfinite(hi).any():
+            box = Limits(lo, hi)
+        problem = AllocationProblem(gam, wrench, d, limits=box, priority_weights=s)
+        if solver is None:
+            solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
+        res = solver.solve(problem)
+        if overrides:
+            res.extras["slew_overrides"] = overrides
+            note = f"slew window overrides the other bounds of coils {overrides}"
+            res.message = f"{res.message}; {note}" if res.message else note
+        if forced:
+            res.extras["forced_coils"] = forced
+        return res
+
+    def commutate_path(
+        self,
+        wrenches: object,
+        px: object,
+        pz: object,
+        *,
+        theta: object = None,
+        n_active: int = 5,
+        backend: str = "daqp",
+        limits: Limits | None = None,
+        amplifier: Amplifier | None = None,
+        velocity: object = None,
+        dt: float | None = None,
+        initial_currents: object = None,
+        mode: str = "priority",
+        gamma: float = 1e6,
+        priority_weights: object = None,
+        **settings: Any,
+    ) -> list[AllocationResult]:
+        """Constrained commutation along a trajectory, carrying the slew window.
+
+        One persistent :class:`allocator.Allocator` (solver objects set up once,
+        warm-started sample to sample) runs :meth:`commutate` at each of the k samples;
+        the currents of sample j are the ``previous_currents`` of sample j + 1, so the
+        slew window moves with them.
+
+        Parameters
+        ----------
+        wrenches
+            Demanded wrenches, shape (k, 3).
+        px, pz, theta
+            Poses: px (k,) [m]; pz and theta scalars or (k,).
+        velocity
+            Velocity twists (k, 3) for the back-EMF, or ``None`` (zero).
+        initial_currents
+            Currents before the first sample (all N coils); ``None`` means no slew
+            window at the first sample (only the peak box), like QCAT's ``alloc_sim``
+            starting from the position-limited solution.
+        backend, limits, amplifier, dt, mode, gamma, priority_weights, **settings
+            As in :meth:`commutate`.
+
+        Returns
+        -------
+        list of AllocationResult
+            One per sample; currents cover all N coils. A failed sample keeps the
+            previous currents as the next sample's ``previous_currents``.
+        """
+        from allocator import Allocator as _Allocator
+
+        x = as_float_array(px, "px", shape=(None,))
+        k = x.shape[0]
+        w = as_float_array(wrenches, "wrenches", shape=(k, 3))
+        z = as_float_array(np.broadcast_to(np.asarray(pz, dtype=np.float64), (k,)), "pz", shape=(k,))
+        th = (
+            np.zeros(k)
+            if theta is None
+            else as_float_array(np.broadcast_to(np.asarray(theta, dtype=np.float64), (k,)), "theta", shape=(k,))
+        )
+        vel = None if velocity is None else as_float_array(velocity, "velocity", shape=(k, 3))
+        prev = None if initial_currents is None else as_float_array(
+            initial_currents, "initial_currents", shape=(self.n_coils,)
+        )
+        solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
+        out: list[AllocationResult] = []
+        for j in range(k):
+            res = self.commutate(
+                w[j], float(x[j]), float(z[j]), theta=float(th[j]), n_active=n_active,
+                limits=limits, amplifier=amplifier,
+                previous_currents=prev if amplifier is not None else None,
+                velocity=None if vel is None else vel[j], dt=dt,
+                priority_weights=priority_weights, solver=solver,
+            )
+            out.append(res)
+            if np.isfinite(res.currents).all():
+                prev = res.currents
+        return out
 
     def commutate_trajectory(
         self,
