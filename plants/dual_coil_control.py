@@ -23,6 +23,7 @@ returns its roots. Import cost: numpy; scipy and python-control load inside func
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -216,7 +217,10 @@ def loop_margins(stage: DualCoilStage, gains: ControllerGains) -> dict[str, Any]
     c = _controller_polys(stage, gains)
     ts = stage.params.ts
     loop = control.tf(bg, ag, ts) * control.tf(c["bc"], c["ac"], ts)
-    gm, pm, wcg, wcp = control.margin(loop)
+    with warnings.catch_warnings():
+        # python-control notes that it falls back to its frequency-response method
+        warnings.simplefilter("ignore", UserWarning)
+        gm, pm, wcg, wcp = control.margin(loop)
     return {
         "gain_margin_dB": float(20 * np.log10(gm)) if np.isfinite(gm) and gm > 0 else None,
         "phase_margin_deg": float(pm) if np.isfinite(pm) else None,

@@ -72,15 +72,15 @@ _SOURCES: dict[str, tuple[str, str]] = {
     "stroke": ("m", "[PAPER] abstract/§2.1: ±5 mm range"),
     "current_noise_macro": (
         "A",
-        "estimate: d2, rms drive current noise per sample from the ≈70 mV supply ripple (§2.3) at ≈60 dB rejection over 11.9 Ω (≈6 µA); Johnson noise of the coil (≈10 nA) is negligible",
+        "estimate: d2, rms drive current noise per sample (supply ripple ≈70 mV, §2.3, through the drive's rejection; Johnson noise of the coil ≈10 nA is negligible). 2 µA: bounded by the paper's 10 nm closed-loop resolution, which ≥ 6 µA would prevent (docs/stage.md)",
     ),
     "current_noise_micro": (
         "A",
-        "estimate: d6, the same reasoning with 20 V supply and 4.9 Ω (≈ 3 µA)",
+        "estimate: d6, the same reasoning for the 20 V micro drive: 1 µA",
     ),
     "force_noise": (
         "N",
-        "estimate: d4, rms white mechanical disturbance force per sample (floor vibration, wire forces); 0.1 mN keeps it below the macro DAC step (1.8 mN)",
+        "estimate: d4, rms white mechanical disturbance force per sample (floor vibration, wire forces): 20 µN, bounded like d2 by the paper's 10 nm resolution (0.1 mN alone gives ≈ 17 nm rms open loop)",
     ),
 }
 
@@ -199,9 +199,9 @@ class StageParameters:
     encoder_resolution: float = 10e-9
     sample_rate: float = 1000.0
     stroke: float = 5e-3
-    current_noise_macro: float = 6e-6
-    current_noise_micro: float = 3e-6
-    force_noise: float = 1e-4
+    current_noise_macro: float = 2e-6
+    current_noise_micro: float = 1e-6
+    force_noise: float = 2e-5
 
     _SIGNED = ("i0_macro", "i0_micro")
     _NONNEG = (

@@ -1,0 +1,525 @@
+"""Plots (like the paper's Figs. 5, 6, 8-13) and ``report.md`` of ``coilbench stage``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plants._params import markdown_table
+from plants.dual_coil_stage import DualCoilStage
+
+from .report import md_table, save_figure
+from .stage_experiments import MODES, RES_HOLD, RES_PRE
+
+__all__ = ["plots", "report_md"]
+
+_LABEL = {
+    "macro": "macro only",
+    "macro_micro": "macro + micro (paper)",
+    "allocation": "allocation split",
+}
+_COLOR = {"macro": "tab:red", "macro_micro": "tab:blue", "allocation": "tab:green"}
+
+
+def _dec(n: int, quick: bool) -> slice:
+    return slice(None, None, max(1, n // (1500 if quick else 6000)))
+
+
+def plots(
+    out: Path,
+    stage: DualCoilStage,
+    traces: dict[str, Any],
+    nofc: Any,
+    resolution: dict[str, Any],
+    ident: dict[str, Any],
+    id_traces: dict[str, Any],
+    quick: bool,
+) -> list[str]:
+    """Write every PNG into ``out``; returns their names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names: list[str] = []
+    for name, (sims, start) in traces.items():
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6))
+        ref = sims["macro"]
+        sl = _dec(ref.t.size, quick)
+        ax1.plot(ref.t[sl], ref.reference[sl] * 1e3, "k", lw=1.0, label="reference")
+        scale, unit = (1e9, "nm") if name.startswith("step") else (1e6, "µm")
+        for mode, sim in sims.items():
+            ax1.plot(
+                sim.t[sl],
+                sim.position[sl] * 1e3,
+                color=_COLOR[mode],
+                lw=0.7,
+                ls="--",
+                label=_LABEL[mode],
+            )
+            sel = sim.t >= start
+            ax2.plot(
+                sim.t[sel][_dec(int(sel.sum()), quick)],
+                sim.error()[sel][_dec(int(sel.sum()), quick)] * scale,
+                color=_COLOR[mode],
+                lw=0.6,
+                label=_LABEL[mode],
+            )
+        ax1.axvspan(start, ref.t[-1], color="0.92", zorder=0)
+        ax1.set_ylabel("position [mm]")
+        ax1.set_title(f"{name}: tracking (scored window shaded)")
+        ax1.legend(fontsize=7, loc="upper right")
+        ax2.set_xlabel("time [s]")
+        ax2.set_ylabel(f"error r − x [{unit}]")
+        ax2.set_title("tracking error on the true position")
+        ax2.legend(fontsize=7, loc="upper right")
+        for ax in (ax1, ax2):
+            ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fname = f"tracking_{name}.png"
+        save_figure(fig, out / fname)
+        names.append(fname)
+
+    sims, start = nofc
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    for (mode, fc), sim in sims.items():
+        if mode != "macro_micro":
+            continue
+        sel = sim.t >= start
+        ax.plot(
+            sim.t[sel],
+            sim.error()[sel] * 1e6,
+            lw=0.7,
+            label=f"macro + micro, F-I blocks {'on' if fc else 'off (13.5, 0.5 N/A)'}",
+        )
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("error [µm]")
+    ax.set_title("Fig. 6: 2.5 mm 1 Hz with and without the Force-to-Current blocks")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    save_figure(fig, out / "no_force_compensation.png")
+    names.append("no_force_compensation.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=False)
+    for ax, size in zip(axes, ("10", "50"), strict=True):
+        for mode in MODES:
+            sim = resolution["traces"].get(f"{mode}:{size}")
+            if sim is None:
+                continue
+            ax.plot(
+                sim.t - RES_PRE, sim.position * 1e9, color=_COLOR[mode], lw=0.5, label=_LABEL[mode]
+            )
+        ax.plot(sim.t - RES_PRE, sim.reference * 1e9, "k", lw=1.0, label="reference")
+        ax.set_xlim(-0.1, 5 * RES_HOLD)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("true position [nm]")
+        ax.set_title(f"Fig. 13: {size} nm staircase")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, out / "resolution.png")
+    names.append("resolution.png")
+
+    f = np.logspace(-1, 2, 300)
+    s = 2j * np.pi * f
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5.4), sharex=True)
+    paper = 11.11 / (s**2 + 110.9 * s + 18720)
+    a1.semilogx(f, 20 * np.log10(np.abs(paper)), "k", lw=2, alpha=0.5, label="eq. 20 (paper)")
+    a2.semilogx(f, np.degrees(np.angle(paper)), "k", lw=2, alpha=0.5)
+    for coil, res in ident.items():
+        h = 1.0 / (res["m_kg"] * s**2 + res["c_Ns_per_m"] * s + res["k_N_per_m"])
+        a1.semilogx(f, 20 * np.log10(np.abs(h)), lw=1, ls="--", label=f"identified, {coil} coil")
+        a2.semilogx(f, np.degrees(np.angle(h)), lw=1, ls="--")
+    t, force, y = id_traces["macro"]
+    n = y.size
+    win = np.hanning(n)
+    fy, ff = np.fft.rfft(y * win), np.fft.rfft(force * win)
+    fr = np.fft.rfftfreq(n, t[1] - t[0])
+    band = (fr > ident["macro"]["chirp"]["f0_Hz"]) & (fr < 100.0)
+    etfe = fy[band] / ff[band] * np.exp(1j * np.pi * fr[band] * (t[1] - t[0]))
+    a1.semilogx(
+        fr[band], 20 * np.log10(np.abs(etfe)), ".", ms=1, color="0.5", label="data / force (ETFE)"
+    )
+    a1.set_ylabel("|X/F| [dB m/N]")
+    a2.set_ylabel("phase [deg]")
+    a2.set_xlabel("frequency [Hz]")
+    a1.set_title("Fig. 8: displacement per applied force")
+    a1.legend(fontsize=7)
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3, which="both")
+    save_figure(fig, out / "identification_bode.png")
+    names.append("identification_bode.png")
+
+    x = np.linspace(-stage.params.stroke, stage.params.stroke, 201)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, coil in zip(axes, ("macro", "micro"), strict=True):
+        for push, ls in ((True, "-"), (False, "--")):
+            word = "push" if push else "pull"
+            ax.plot(
+                x * 1e3,
+                stage.k_curve(coil, x, push),
+                ls=ls,
+                color="tab:blue",
+                label=f"model (F-I block), {word}",
+            )
+            ax.plot(
+                x * 1e3,
+                stage.k_curve(coil, x, push, true=True),
+                ls=ls,
+                color="tab:orange",
+                lw=0.8,
+                label=f"true plant, {word}",
+            )
+        ax.axhline(
+            stage.params.k_macro if coil == "macro" else stage.params.k_micro,
+            color="k",
+            lw=0.7,
+            label="average (Fig. 6 case)",
+        )
+        ax.set_xlabel("position [mm]")
+        ax.set_ylabel("force constant [N/A]")
+        ax.set_title(f"Fig. 5 stand-in [ESTIMATE]: {coil} coil")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=6)
+    fig.tight_layout()
+    save_figure(fig, out / "force_constants.png")
+    names.append("force_constants.png")
+    return names
+
+
+def _pct(v: float | None) -> str:
+    return "–" if v is None else f"{v:.1f}"
+
+
+def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) -> str:
+    """The Markdown report."""
+    exps = results["experiments"]
+    rows = []
+    for name, e in exps.items():
+        p = e["paper"]
+        if "rmse_um" not in p.get("macro", {}):
+            continue
+        ours, alloc = e["improvement_pct"], e["allocation_improvement_pct"]
+        printed = p["printed_improvement_pct"]
+        comp = p["improvement_from_values_pct"]
+        rows.append(
+            [
+                name,
+                f"{p['macro']['rmse_um']:.3f} / {p['macro']['maxe_um']:.3f}",
+                f"{e['macro']['rmse_um']:.3f} / {e['macro']['maxe_um']:.3f}",
+                f"{p['macro_micro']['rmse_um']:.3f} / {p['macro_micro']['maxe_um']:.3f}",
+                f"{e['macro_micro']['rmse_um']:.3f} / {e['macro_micro']['maxe_um']:.3f}",
+                f"{e['allocation']['rmse_um']:.3f} / {e['allocation']['maxe_um']:.3f}",
+                f"{_pct(printed['rmse'])} / {_pct(printed['maxe'])}",
+                f"{comp['rmse']:.1f} / {comp['maxe']:.1f}",
+                ", ".join(p["printed_mismatch"]) or "–",
+                f"{ours['rmse']:.1f} / {ours['maxe']:.1f}",
+                f"{alloc['rmse']:.1f} / {alloc['maxe']:.1f}",
+            ]
+        )
+    table2 = md_table(
+        [
+            "experiment",
+            "paper macro RMSE / MAXE [µm]",
+            "ours macro",
+            "paper macro+micro",
+            "ours macro+micro",
+            "ours allocation",
+            "paper printed % (RMSE / MAXE)",
+            "% from paper's values",
+            "printed % off",
+            "ours % macro+micro",
+            "ours % allocation",
+        ],
+        rows,
+    )
+    enc_rows = [
+        [n, *(f"{e[m]['rmse_encoder_um']:.3f} / {e[m]['maxe_encoder_um']:.3f}" for m in MODES)]
+        for n, e in exps.items()
+    ]
+    enc = md_table(["experiment", *(_LABEL[m] for m in MODES)], enc_rows)
+    st = exps["step_5mm"]
+    step = md_table(
+        [
+            "mode",
+            "hold RMSE [nm]",
+            "hold MAXE [nm]",
+            "ramp + settling RMSE [µm]",
+            "ramp + settling MAXE [µm]",
+            "paper band [nm]",
+        ],
+        [
+            [
+                _LABEL[m],
+                st[m]["rmse_um"] * 1e3,
+                st[m]["maxe_um"] * 1e3,
+                st[m]["ramp_and_settling"]["rmse_um"],
+                st[m]["ramp_and_settling"]["maxe_um"],
+                {"macro": "±40", "macro_micro": "±10"}.get(m, "–"),
+            ]
+            for m in MODES
+        ],
+    )
+    ev_rows = [[n, *(_events(e[m]["events"]) for m in MODES)] for n, e in exps.items()]
+    events = md_table(["experiment", *(_LABEL[m] for m in MODES)], ev_rows)
+    nf = results["no_force_compensation"]
+    nofc = md_table(
+        ["case", "RMSE [µm]", "MAXE [µm]", "paper RMSE [µm]", "paper MAXE [µm]"],
+        [
+            ["macro + micro, F-I blocks off", nf["rmse_um"], nf["maxe_um"], 8.01, 24.88],
+            [
+                "macro + micro, F-I blocks on",
+                nf["with_compensation"]["rmse_um"],
+                nf["with_compensation"]["maxe_um"],
+                0.058,
+                0.136,
+            ],
+            [
+                "macro only, F-I off",
+                nf["macro_only_without"]["rmse_um"],
+                nf["macro_only_without"]["maxe_um"],
+                None,
+                None,
+            ],
+            [
+                "macro only, F-I on",
+                nf["macro_only_with"]["rmse_um"],
+                nf["macro_only_with"]["maxe_um"],
+                None,
+                None,
+            ],
+            [
+                "macro + micro, F-I off, plant-parameters §4.2 curves unscaled",
+                nf["stand_in_curves_unscaled"]["rmse_um"],
+                nf["stand_in_curves_unscaled"]["maxe_um"],
+                None,
+                None,
+            ],
+        ],
+    )
+    res = results["resolution"]
+    res_rows = [[f"seed {s}", *(v[m] for m in MODES)] for s, v in res["seeds"].items()]
+    res_rows.append(["paper", 50, 10, None])
+    restab = md_table(["run", *(_LABEL[m] for m in MODES)], res_rows)
+    detail_rows = []
+    for m in MODES:
+        for size, d in res["detail"][m]["sizes"].items():
+            detail_rows.append(
+                [
+                    _LABEL[m],
+                    size,
+                    " ".join(f"{v:.1f}" for v in d["rise_nm"]),
+                    " ".join(f"{v:.1f}" for v in d["noise_nm"]),
+                    all(d["resolved"]),
+                ]
+            )
+    resdetail = md_table(
+        ["mode", "step [nm]", "plateau rises [nm]", "holding noise (rms) [nm]", "all resolved"],
+        detail_rows,
+    )
+    idf = results["identification"]
+    idm = idf["micro_coil"]
+    idtab = md_table(
+        [
+            "quantity",
+            "simulated plant",
+            "paper eq. 20 (macro)",
+            "identified (macro coil)",
+            "error [%]",
+            "identified (micro coil)",
+            "error [%]",
+            "paper (micro coil)",
+        ],
+        [
+            [
+                q,
+                idf["true"][k],
+                idf["paper"][k],
+                idf[k],
+                idf["error_pct"][k],
+                idm[k],
+                idm["error_pct"][k],
+                idm["paper"][k],
+            ]
+            for q, k in (("m [kg]", "m_kg"), ("c [N·s/m]", "c_Ns_per_m"), ("k [N/m]", "k_N_per_m"))
+        ]
+        + [
+            ["fit [%]", None, 94.0, idf["fit_pct"], None, idm["fit_pct"], None, 91.0],
+            [
+                "natural frequency [Hz]",
+                stage.params.natural_frequency,
+                21.78,
+                idf["natural_frequency_Hz"],
+                None,
+                idm["natural_frequency_Hz"],
+                None,
+                21.76,
+            ],
+        ],
+    )
+    stab = results["stability"]
+    sel = [r for r in stab["rows"] if r["n"] == 200.0]
+    stab1 = md_table(
+        ["gains", "error unit", "Kp", "max |z| macro loop", "max |z| macro + micro"],
+        [[r["gains"], r["error_unit"], r["kp"], r["macro"], r["macro_micro"]] for r in sel],
+        digits=5,
+    )
+    sel2 = [r for r in stab["rows"] if r["error_unit"] == "m"]
+    stab2 = md_table(
+        ["gains", "N [1/s]", "Kp", "max |z| macro", "max |z| macro + micro"],
+        [[r["gains"], r["n"], r["kp"], r["macro"], r["macro_micro"]] for r in sel2],
+        digits=5,
+    )
+    micro_alone = md_table(
+        ["micro Kp [N/N] (Ki 18)", "max |z| micro loop alone"],
+        list(stab["micro_alone"].items()),
+        digits=5,
+    )
+    marg = md_table(
+        [
+            "Kp",
+            "gain margin [dB]",
+            "phase margin [deg]",
+            "gain crossover [Hz]",
+            "phase crossover [Hz]",
+        ],
+        [
+            [
+                kp,
+                v["gain_margin_dB"],
+                v["phase_margin_deg"],
+                v["gain_crossover_Hz"],
+                v["phase_crossover_Hz"],
+            ]
+            for kp, v in stab["macro_margins"].items()
+        ],
+    )
+    ns = md_table(
+        ["experiment : N", "macro RMSE / MAXE [µm]", "macro + micro RMSE / MAXE [µm]"],
+        [
+            [
+                k,
+                f"{v['macro']['rmse_um']:.3f} / {v['macro']['maxe_um']:.3f}",
+                f"{v['macro_micro']['rmse_um']:.3f} / {v['macro_micro']['maxe_um']:.3f}",
+            ]
+            for k, v in results["derivative_filter_sensitivity"].items()
+        ],
+    )
+    checks = md_table(
+        ["bad input", "error type", "message / failure"],
+        [
+            [
+                k,
+                v.get("error") or "–",
+                (v.get("message") or v.get("failure") or "").replace("|", "/"),
+            ]
+            for k, v in results["input_checks"].items()
+        ],
+    )
+    figs = "\n\n".join(f"![{p}]({p})" for p in pngs)
+    mode = "`--quick` (short records, one resolution seed)" if results["quick"] else "default size"
+    return f"""# Dual-coil (macro–micro) stage of seed 001
+
+Simulated CEDAPS: mass-spring-damper m = {stage.params.mass} kg, c = {stage.params.damping} N·s/m,
+k = {stage.params.stiffness} N/m (eq. 20), macro and micro coils with position- and direction-dependent
+force constants (stand-ins for Fig. 5, [ESTIMATE]), 16-bit ±10 V DACs, drives of eqs. 15-16 with
+5 kHz bandwidth and supply limits, 10 nm encoder, 1 kHz control. Run at {mode}. Errors are
+`r − x` on the **true** position (the encoder-based figures, what the paper could measure, are
+listed below). Modes: *macro only* (micro drive off), *macro + micro* = the paper's scheme
+(micro PI force loop on F_cmd − P⁻¹y), *allocation* = the project's split (demand on Γ = [K_M, K_µ];
+macro current on its DAC grid, micro coil the remainder within its current limit, solved by
+`allocator` with backend `{exps["sine_0.5mm_1Hz"]["allocation"]["events"]["allocator_backend"]}`).
+See docs/stage.md for the model and every choice.
+
+## Table 2, random path: paper vs ours (RMSE / MAXE in µm)
+
+{table2}
+
+"printed % off": the printed percentage lies outside what the paper's own values allow after
+rounding (each value ± half a unit of its last digit, the percentage ± 0.05). §5.1 quotes a
+41-80 % MAXE reduction, which matches the values (41.6-80.3 %) rather than the printed
+percentages (51.6-70.3 %). Fig. 6 gives 0.058 / 0.136 µm for the same experiment as Table 2's
+2.5 mm row (0.066 / 0.188 µm).
+
+Encoder-based errors (µm, RMSE / MAXE):
+
+{enc}
+
+## 5 mm step along the 0.0625 m/s ramp (Fig. 12)
+
+Scored on the hold from 0.5 s after the ramp ends (the micro PI recovers from the ramp, where
+its DAC saturates for a few samples); the ramp itself is dominated by the 1.5-sample lag of the
+backward-difference feed-forward (≈ 0.0625 m/s × 1.5 ms ≈ 94 µm).
+
+{step}
+
+Hardware events per run (DAC saturation / drive voltage limit / micro limit in the split):
+
+{events}
+
+## Removing the Force-to-Current blocks (Fig. 6)
+
+{nofc}
+
+Ratio without / with the F-I blocks: RMSE {nf["ratio_rmse"]:.0f}×, MAXE {nf["ratio_maxe"]:.0f}× (paper 138× and 183×).
+
+## Closed-loop resolution (Fig. 13)
+
+Criterion: {res["criterion"]}. Resolution [nm] (None: not even 100 nm):
+
+{restab}
+
+Detail (seed of the main run):
+
+{resdetail}
+
+## Identification (section 4.1, eq. 20)
+
+0.1 N logarithmic swept sine through the F-I and C-V blocks, open loop; ARX fit of the exact ZOH
+structure mapped to continuous m, c, k.
+
+{idtab}
+
+## Stability of the paper's gains in our discrete loop
+
+Linearised loop (inverse blocks exact, quantisers removed), ZOH plant with the 5 kHz drive lag,
+max |z| of the closed-loop poles (stable < 1). N = 200 1/s:
+
+{stab1}
+
+Derivative filter N (error in metres):
+
+{stab2}
+
+Micro PI loop alone:
+
+{micro_alone}
+
+Macro loop margins (python-control, ours N = 200):
+
+{marg}
+
+Tracking sensitivity to N:
+
+{ns}
+
+## Bad inputs
+
+{checks}
+
+## Parameters
+
+{markdown_table(stage.table())}
+
+## Plots
+
+{figs}
+"""
+
+
+def _events(ev: dict[str, Any]) -> str:
+    keys = ("dac_macro", "dac_micro", "volt_macro", "volt_micro", "micro_limited")
+    vals = [f"{k}={ev[k]}" for k in keys if ev.get(k)]
+    return ", ".join(vals) or "none"
