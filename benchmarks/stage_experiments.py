@@ -163,7 +163,8 @@ def paper_improvements(name: str) -> dict[str, Any]:
 
     A printed percentage disagrees when it lies outside the range the improvement can
     take with both printed values anywhere inside their rounding interval (± half a
-    unit of the last printed digit), widened by 0.05 for the rounding of the percentage.
+    unit of the last printed digit), widened by the rounding of the percentage itself
+    (0.05; 0.5 for the whole percentages of §5.1).
     """
     if name == "step_5mm":
         return {
@@ -179,17 +180,21 @@ def paper_improvements(name: str) -> dict[str, Any]:
     }
     computed: dict[str, float] = {}
     mismatch: list[str] = []
+    pct_tol = 0.5 if name == "random_path" else 0.05  # §5.1 prints whole percentages
     for key, base, new, printed in (("rmse", mr, ur, pr), ("maxe", mm, um, pm)):
         computed[key] = 100.0 * (1.0 - new / base)
         hb, hn = _half_unit(base), _half_unit(new)
         lo = 100.0 * (1.0 - (new + hn) / (base - hb))
         hi = 100.0 * (1.0 - (new - hn) / (base + hb))
-        if printed is not None and not (lo - 0.05 <= printed <= hi + 0.05):
+        if printed is not None and not (lo - pct_tol <= printed <= hi + pct_tol):
             mismatch.append(key)
     out["improvement_from_values_pct"] = computed
     out["printed_mismatch"] = mismatch
     if name == "random_path":
-        out["note"] = "§4.3 text; the percentages are those of §5.1 (66 % and 64 %)"
+        out["note"] = (
+            "§4.3 text; the percentages are those of §5.1 (66 % and 64 %); 66.6 % is "
+            "printed as 66 % (truncated)"
+        )
     return out
 
 

@@ -207,9 +207,9 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
         rows.append(
             [
                 name,
-                f"{p['macro']['rmse_um']:.3f} / {p['macro']['maxe_um']:.3f}",
+                f"{p['macro']['rmse_um']:g} / {p['macro']['maxe_um']:g}",
                 f"{e['macro']['rmse_um']:.3f} / {e['macro']['maxe_um']:.3f}",
-                f"{p['macro_micro']['rmse_um']:.3f} / {p['macro_micro']['maxe_um']:.3f}",
+                f"{p['macro_micro']['rmse_um']:g} / {p['macro_micro']['maxe_um']:g}",
                 f"{e['macro_micro']['rmse_um']:.3f} / {e['macro_micro']['maxe_um']:.3f}",
                 f"{e['allocation']['rmse_um']:.3f} / {e['allocation']['maxe_um']:.3f}",
                 f"{_pct(printed['rmse'])} / {_pct(printed['maxe'])}",
@@ -362,18 +362,24 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
     stab = results["stability"]
     sel = [r for r in stab["rows"] if r["n"] == 200.0]
     stab1 = md_table(
-        ["gains", "error unit", "Kp", "max |z| macro loop", "max |z| macro + micro"],
+        [
+            "gains",
+            "error unit",
+            "Kp",
+            "max pole modulus, macro loop",
+            "max pole modulus, macro + micro",
+        ],
         [[r["gains"], r["error_unit"], r["kp"], r["macro"], r["macro_micro"]] for r in sel],
         digits=5,
     )
     sel2 = [r for r in stab["rows"] if r["error_unit"] == "m"]
     stab2 = md_table(
-        ["gains", "N [1/s]", "Kp", "max |z| macro", "max |z| macro + micro"],
+        ["gains", "N [1/s]", "Kp", "max pole modulus, macro", "max pole modulus, macro + micro"],
         [[r["gains"], r["n"], r["kp"], r["macro"], r["macro_micro"]] for r in sel2],
         digits=5,
     )
     micro_alone = md_table(
-        ["micro Kp [N/N] (Ki 18)", "max |z| micro loop alone"],
+        ["micro Kp [N/N] (Ki 18)", "max pole modulus, micro loop alone"],
         list(stab["micro_alone"].items()),
         digits=5,
     )
@@ -485,7 +491,7 @@ structure mapped to continuous m, c, k.
 ## Stability of the paper's gains in our discrete loop
 
 Linearised loop (inverse blocks exact, quantisers removed), ZOH plant with the 5 kHz drive lag,
-max |z| of the closed-loop poles (stable < 1). N = 200 1/s:
+largest modulus of the closed-loop poles (stable below 1). N = 200 1/s:
 
 {stab1}
 

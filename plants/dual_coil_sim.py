@@ -30,10 +30,12 @@ from allocator.errors import ProblemError
 from .dual_coil_control import ControllerGains, check_stable
 from .dual_coil_stage import DualCoilStage
 
-__all__ = ["MODES", "SimMode", "SimResult", "simulate"]
+__all__ = ["MODES", "SATURATION_FAILURE", "SimMode", "SimResult", "simulate"]
 
 SimMode = Literal["macro", "macro_micro", "allocation", "open_loop"]
 MODES = ("macro", "macro_micro", "allocation", "open_loop")
+#: Fraction of samples with a saturated DAC above which a run is reported as failed.
+SATURATION_FAILURE = 0.05
 FloatArray = NDArray[np.float64]
 
 
@@ -55,7 +57,8 @@ class SimResult:
         ``volt_micro`` (drive voltage limit), ``micro_limited`` (allocation: the micro
         current limit prevented the demand), ``allocator_backend``.
     failure
-        ``None``, or why the run stopped early (divergence beyond the end stops).
+        ``None``, or why the run failed: divergence beyond the end stops (the run stops
+        there), or a DAC saturated in more than 5 % of the samples.
     """
 
     t: FloatArray
@@ -298,6 +301,12 @@ def simulate(
             last = k + 1
             break
     ev["allocator_backend"] = alloc_name
+    sat_frac = max(ev["dac_macro"], ev["dac_micro"]) / last
+    if failure is None and sat_frac > SATURATION_FAILURE:
+        failure = (
+            f"DAC saturated in {max(ev['dac_macro'], ev['dac_micro'])} of {last} samples "
+            f"(macro {ev['dac_macro']}, micro {ev['dac_micro']}): an unstable or infeasible loop"
+        )
     sl = slice(0, last)
     arr = {key: np.asarray(val[sl], dtype=np.float64) for key, val in out.items()}
     return SimResult(
