@@ -1,8 +1,10 @@
-"""``coilbench commutation``: the paper's open-loop commutation experiment (seed 000 §V).
+"""``coilbench commutation``: the paper's commutation experiment (seed 000 §V) and more.
 
 Constant wrench Fx = 10 N, Fz = 10 N, Ty = 0, mechanical clearance 2 mm, θ = 0, the
 translator swept over each scheme's whole stroke at 0.02 m/s; the commutation model's
-currents, losses, slew and conditioning per number of active coils.
+currents, losses, slew and conditioning per number of active coils (5 to 10). On the true
+plant (:mod:`benchmarks.commutation_true`): the open-loop wrench ripple before and after
+calibration, and closed-loop tracking on the slow sweep and the fast move.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ import numpy as np
 
 from plants.maglev_linear import LinearMaglevActuator
 
+from .commutation_plots import delay_plot, tracking_plot, wrench_plot
+from .commutation_report import true_plant_report
+from .commutation_true import SEEDS, TrueBench
 from .report import Progress, atomic_write_json, atomic_write_text, md_table, run_meta, save_figure
 
 __all__ = ["DEFAULT_ACTIVE", "SWEEP_SPEED", "WRENCH", "run", "summary", "sweep"]
@@ -23,7 +28,7 @@ NAME = "commutation"
 WRENCH = np.array([10.0, 10.0, 0.0])  # [N, N, N·m], seed 000 §V
 SWEEP_SPEED = 0.02  # [m/s], seed 000 §V
 CLEARANCE = 2e-3  # [m], seed 000 §V
-DEFAULT_ACTIVE = (5, 6, 7)
+DEFAULT_ACTIVE = (5, 6, 7, 8, 9, 10)
 
 
 def sweep(act: LinearMaglevActuator, n_active: int, step: float) -> dict[str, Any]:
@@ -100,8 +105,16 @@ def _plots(act: LinearMaglevActuator, sweeps: dict[int, dict[str, Any]], out: Pa
         for a in sch.alphas:
             start = sch.alpha_start(a) * 1e3
             ax.axvline(start, color="0.6", lw=0.6, ls="--")
-            ax.text(start + 0.5 * sch.pitch * 1e3, 0.96, f"α={a}", transform=ax.get_xaxis_transform(),
-                    ha="center", va="top", fontsize=8, color="0.3")
+            ax.text(
+                start + 0.5 * sch.pitch * 1e3,
+                0.96,
+                f"α={a}",
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="top",
+                fontsize=8,
+                color="0.3",
+            )
         ax.set_xlabel("translator position $p_x$ [mm]")
         ax.set_ylabel("coil current [A]")
         ax.set_title(f"{n} active coils: Fx = 10 N, Fz = 10 N, Ty = 0, clearance 2 mm, θ = 0")
@@ -141,15 +154,39 @@ def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMag
         for n, s in schemes.items()
     ]
     table = md_table(
-        ["active", "stroke [mm]", "stroke [τn]", "switch periods", "mean loss [W]",
-         "peak loss [W]", "peak current [A]", "peak \\|di/dt\\| [A/s]", "max rel. wrench error",
-         "cond(ΓDΓᵀ) min", "cond(ΓDΓᵀ) max"],
+        [
+            "active",
+            "stroke [mm]",
+            "stroke [τn]",
+            "switch periods",
+            "mean loss [W]",
+            "peak loss [W]",
+            "peak current [A]",
+            "peak \\|di/dt\\| [A/s]",
+            "max rel. wrench error",
+            "cond(ΓDΓᵀ) min",
+            "cond(ΓDΓᵀ) max",
+        ],
         rows,
     )
     cont = md_table(
-        ["active", "samples", "step [µm]", "largest step change [A]", "largest change at an α switch [A]"],
-        [[n, s["samples"], s["step_um"], s["max_step_change_A"], s["max_step_change_at_switch_A"]]
-         for n, s in schemes.items()],
+        [
+            "active",
+            "samples",
+            "step [µm]",
+            "largest step change [A]",
+            "largest change at an α switch [A]",
+        ],
+        [
+            [
+                n,
+                s["samples"],
+                s["step_um"],
+                s["max_step_change_A"],
+                s["max_step_change_at_switch_A"],
+            ]
+            for n, s in schemes.items()
+        ],
     )
     p = act.params
     figs = "\n\n".join(f"![{name}]({name})" for name in plots)
@@ -185,35 +222,75 @@ def run(
         act.scheme(n)  # validate before any work
     # 4 kHz sample rate at 0.02 m/s is a 5 µm step; --quick uses 0.25 mm
     step = 0.25e-3 if quick else SWEEP_SPEED / act.params.sample_rate
-    prog = Progress(NAME, len(schemes_n), enabled=verbose)
+    prog = Progress(NAME, 2 * len(schemes_n) + 1, enabled=verbose)
+    bench = TrueBench(act, WRENCH, CLEARANCE, quick)
+    prog.step("true plant tables and calibration")
     sweeps: dict[int, dict[str, Any]] = {}
     schemes: dict[str, dict[str, Any]] = {}
+    ripples: dict[int, dict[str, Any]] = {}
+    runs: dict[int, dict[str, Any]] = {}
     for n in schemes_n:
         sweeps[n] = sweep(act, n, step)
         schemes[str(n)] = scheme_metrics(act, n, sweeps[n])
-        prog.step(f"{n} active coils, {sweeps[n]['x'].size} samples")
+        ripples[n] = bench.ripple(n, sweeps[n]["x"])
+        schemes[str(n)]["ripple"] = ripples[n]["metrics"]
+        prog.step(f"{n} active coils, {sweeps[n]['x'].size} samples, ripple")
+        schemes[str(n)]["tracking"], runs[n] = bench.tracking(n)
+        fast = schemes[str(n)]["tracking"]["fast"]
+        schemes[str(n)]["headroom"] = {
+            "fast_max_slew_A_per_s": fast["max_slew_A_per_s"],
+            "fast_peak_voltage_V": fast["peak_voltage_V"],
+            "fast_voltage_headroom_used": fast["voltage_headroom_used"],
+            "supply_voltage_V": act.params.supply_voltage,
+            "peak_current_A": fast["peak_current_A"],
+            "peak_current_limit_A": act.params.peak_current,
+        }
+        prog.step(f"{n} active coils, closed loop")
     out.mkdir(parents=True, exist_ok=True)
     plots = _plots(act, sweeps, out)
+    true_plots = [
+        wrench_plot(
+            n, sweeps[n]["x"], sweeps[n]["achieved"], r["true_raw"], r["true_calibrated"], out
+        )
+        for n, r in ripples.items()
+    ]
+    true_plots.append(tracking_plot(runs, out))
+    first = schemes_n[0]
+    true_plots.append(delay_plot(first, runs[first], out))
     results = {
         "schemes": schemes,
         "wrench": WRENCH.tolist(),
         "clearance_m": CLEARANCE,
         "sweep_speed_m_per_s": SWEEP_SPEED,
-        "plots": plots,
-        "meta": run_meta({}),
+        "calibration": bench.calibration_summary(),
+        "plots": plots + true_plots,
+        "meta": run_meta(dict(SEEDS)),
     }
     atomic_write_json(out / "results.json", results)
-    atomic_write_text(out / "report.md", _report(schemes, plots, act))
+    text = _report(schemes, plots, act) + "\n" + true_plant_report(schemes, bench, true_plots)
+    atomic_write_text(out / "report.md", text)
     return results
 
 
 def summary(results: dict[str, Any]) -> str:
     """A plain-text table for the terminal."""
-    lines = [f"{'active':>6} {'stroke mm':>10} {'periods':>7} {'mean W':>8} {'peak W':>8} {'peak A':>7} {'max err':>9}"]
+    head = (
+        f"{'active':>6} {'stroke mm':>10} {'periods':>7} {'mean W':>8} {'peak W':>8} "
+        f"{'peak A':>7} {'max err':>9} {'Fx rip N':>9} {'cal N':>7} {'fast x um':>9} "
+        f"{'θ urad':>7} {'v m/s':>6}"
+    )
+    lines = [head]
     for n, s in results["schemes"].items():
+        rip = s.get("ripple", {})
+        fast = s.get("tracking", {}).get("fast", {})
         lines.append(
             f"{n:>6} {s['stroke_mm']:10.2f} {s['switch_periods']:7d} {s['mean_loss_W']:8.3f} "
-            f"{s['peak_loss_W']:8.3f} {s['peak_current_A']:7.3f} {s['max_wrench_error']:9.2e}"
+            f"{s['peak_loss_W']:8.3f} {s['peak_current_A']:7.3f} {s['max_wrench_error']:9.2e} "
+            f"{rip.get('fx_rms_N', float('nan')):9.3f} "
+            f"{rip.get('calibrated', {}).get('fx_rms_N', float('nan')):7.3f} "
+            f"{fast.get('x_peak_um', float('nan')):9.2f} "
+            f"{fast.get('theta_peak_urad', float('nan')):7.1f} "
+            f"{fast.get('top_speed_m_per_s', float('nan')):6.3f}"
         )
     return "\n".join(lines)
 
