@@ -164,6 +164,30 @@ def _n_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
     return out
 
 
+def model_sensitivity(quick: bool) -> dict[str, Any]:
+    """How the estimated parameters move the results (default size only)."""
+    if quick:
+        return {}
+    exp = next(e for e in EXPERIMENTS if e.name == "sine_5mm_1Hz")
+    out: dict[str, Any] = {"k_uncertainty": {}, "noise_x3_resolution_nm": {}}
+    for u in (0.0, 0.001, 0.003):
+        st = DualCoilStage(StageParameters(k_uncertainty=u), seed=PLANT_SEED)
+        res, _ = run_experiment(
+            st, exp, quick=False, seed=NOISE_SEED, modes=("macro", "macro_micro")
+        )
+        out["k_uncertainty"][f"{u:g}"] = {
+            m: {k: res[m][k] for k in ("rmse_um", "maxe_um")} for m in ("macro", "macro_micro")
+        }
+    noisy = DualCoilStage(
+        StageParameters(current_noise_macro=6e-6, current_noise_micro=3e-6, force_noise=1e-4),
+        seed=PLANT_SEED,
+    )
+    rt = resolution_test(noisy, seed=NOISE_SEED)
+    out["noise_x3_resolution_nm"] = {m: rt["modes"][m]["resolution_nm"] for m in MODES}
+    out["noise_x3_holding_noise_nm"] = {m: rt["modes"][m]["sizes"]["10"]["noise_nm"] for m in MODES}
+    return out
+
+
 def run(
     out: Path, *, quick: bool = False, active: list[int] | None = None, verbose: bool = True
 ) -> dict[str, Any]:
@@ -210,6 +234,7 @@ def run(
     id_traces = {coil: ident[coil].pop("_trace") for coil in ident}
     prog.step("identification")
     n_sens = _n_sensitivity(stage, quick)
+    model_sens = model_sensitivity(quick)
     out.mkdir(parents=True, exist_ok=True)
     pngs = plots(out, stage, traces, nofc_traces, main_res, ident, id_traces, quick)
     prog.step("plots")
@@ -221,6 +246,7 @@ def run(
         "no_force_compensation": nofc,
         "stability": stability,
         "derivative_filter_sensitivity": n_sens,
+        "model_sensitivity": model_sens,
         "input_checks": checks,
         "gains": {"ours": ControllerGains().__dict__, "paper": PAPER_GAINS.__dict__},
         "plant": {p.name: p.value for p in stage.table()},

@@ -137,7 +137,7 @@ def plots(
     win = np.hanning(n)
     fy, ff = np.fft.rfft(y * win), np.fft.rfft(force * win)
     fr = np.fft.rfftfreq(n, t[1] - t[0])
-    band = (fr > ident["macro"]["chirp"]["f0_Hz"]) & (fr < 100.0)
+    band = (fr > ident["macro"]["chirp"]["f0_Hz"]) & (fr < 80.0)
     etfe = fy[band] / ff[band] * np.exp(1j * np.pi * fr[band] * (t[1] - t[0]))
     a1.semilogx(
         fr[band], 20 * np.log10(np.abs(etfe)), ".", ms=1, color="0.5", label="data / force (ETFE)"
@@ -413,6 +413,25 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
             for k, v in results["derivative_filter_sensitivity"].items()
         ],
     )
+    msens = results.get("model_sensitivity") or {}
+    if msens:
+        sens_rows = [
+            [
+                f"k_uncertainty = {u}",
+                f"{v['macro']['rmse_um']:.3f} / {v['macro']['maxe_um']:.3f}",
+                f"{v['macro_micro']['rmse_um']:.3f} / {v['macro_micro']['maxe_um']:.3f}",
+            ]
+            for u, v in msens["k_uncertainty"].items()
+        ]
+        model_sens = (
+            "sine 5 mm 1 Hz, RMSE / MAXE [µm] (paper macro 0.779 / 1.768):\n\n"
+            + md_table(["plant", "macro", "macro + micro"], sens_rows)
+            + "\n\nResolution [nm] with the noise estimates d2, d4, d6 three to five times larger "
+            "(6 µA, 3 µA, 0.1 mN): "
+            + ", ".join(f"{_LABEL[m]} {v}" for m, v in msens["noise_x3_resolution_nm"].items())
+        )
+    else:
+        model_sens = "(default size only)"
     checks = md_table(
         ["bad input", "error type", "message / failure"],
         [
@@ -510,6 +529,10 @@ Macro loop margins (python-control, ours N = 200):
 Tracking sensitivity to N:
 
 {ns}
+
+## Sensitivity to the estimated parameters
+
+{model_sens}
 
 ## Bad inputs
 
