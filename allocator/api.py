@@ -105,9 +105,7 @@ class Allocator:
         self.gamma = float(gamma)
         self.backend_name = backend
         self._backend: Backend = make_backend(backend, **settings)
-        self._qp: QpBackend | None = (
-            self._backend if isinstance(self._backend, QpBackend) else None
-        )
+        self._qp: QpBackend | None = self._backend if isinstance(self._backend, QpBackend) else None
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
 
@@ -192,7 +190,6 @@ class Allocator:
         if check:
             _check_values(gam, w, d, lo, hi, n)
         if priority_weights is None:
-
             s = self._ones.get(gam.shape[0])
             if s is None:
                 s = np.ones(gam.shape[0])
@@ -213,8 +210,13 @@ class Allocator:
             gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma
         )
         res = AllocationResult(
-            problem, i, status, qp.name, solve_time_s=time.perf_counter() - t0,
-            iterations=iters, message=msg,
+            problem,
+            i,
+            status,
+            qp.name,
+            solve_time_s=time.perf_counter() - t0,
+            iterations=iters,
+            message=msg,
         )
         if stages != 1:
             res.extras["stages"] = stages

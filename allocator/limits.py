@@ -180,7 +180,9 @@ class Amplifier:
         ):
             arr = as_float_array(value, f"Amplifier.{name}", allow_inf=not finite)
             if arr.ndim > 1:
-                raise ProblemError(f"Amplifier.{name}: expected a scalar or 1-D array, got {arr.shape}")
+                raise ProblemError(
+                    f"Amplifier.{name}: expected a scalar or 1-D array, got {arr.shape}"
+                )
             if (arr <= 0).any():
                 raise ProblemError(f"Amplifier.{name}: must be > 0, got {arr}")
             arr.setflags(write=False)

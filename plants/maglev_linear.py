@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from allocator import AllocationProblem, AllocationResult, Limits, allocate
+from allocator import AllocationProblem, AllocationResult, Limits
 from allocator._validate import FloatArray, as_float_array
 from allocator.commutation import CommutationScheme
 from allocator.errors import ProblemError

@@ -46,6 +46,7 @@ from ..problem import AllocationProblem
 from ..result import AllocationResult, Status
 
 __all__ = [
+    "ALMOST",
     "FAILED",
     "INFEASIBLE",
     "SOLVED",
@@ -59,7 +60,7 @@ __all__ = [
 #: ``"optimal"`` against ``"wrench_limited"`` after a fallback or a WLS solve).
 WRENCH_TOL = 1e-7
 
-SOLVED, INFEASIBLE, FAILED = 0, 1, 2
+SOLVED, INFEASIBLE, FAILED, ALMOST = 0, 1, 2, 3
 
 
 class RawSolve(NamedTuple):
@@ -143,8 +144,13 @@ class QpBackend:
             gamma,
         )
         res = AllocationResult(
-            problem, i, status, self.name, solve_time_s=time.perf_counter() - t0,
-            iterations=iters, message=msg,
+            problem,
+            i,
+            status,
+            self.name,
+            solve_time_s=time.perf_counter() - t0,
+            iterations=iters,
+            message=msg,
         )
         if stages != 1:
             res.extras["stages"] = stages
@@ -224,7 +230,7 @@ class QpBackend:
         raw = self._eq(g, w, lb, ub, pw)
         if raw.state == SOLVED and raw.x is not None:
             return raw.x, "optimal", raw.iterations, raw.message, 1
-        if raw.state == FAILED:
+        if raw.state in (FAILED, ALMOST):
             return _failed(raw, nu, "equality QP")
         # the equality QP is infeasible: exact priority in two stages
         tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(w))))
@@ -237,13 +243,40 @@ class QpBackend:
             p1 = float(np.linalg.norm(pw.coef * u1))
             if p1 > pw.root_max:
                 u1 = u1 * (pw.root_max / p1)
-        raw2 = self._eq(g, g @ u1, lb, ub, pw)
-        if raw2.state != SOLVED or raw2.x is None:
-            return _failed(raw2, nu, "stage 2 (least loss)")
-        u = raw2.x
+        z = g @ u1
+        raw2 = self._eq(g, z, lb, ub, pw)
+        if raw2.state == SOLVED and raw2.x is not None:
+            u = raw2.x
+            msg2 = raw2.message
+        elif raw2.state == ALMOST and raw2.x is not None and _feasible(raw2.x, lb, ub, pw):
+            # with the cone active the stage-2 feasible set is (nearly) one point
+            u = raw2.x
+            msg2 = f"stage 2: {raw2.message}, accepted: feasible set is nearly one point"
+        else:
+            # nearly a single feasible point: polish on the active set of stage 1
+            ur = None
+            if pw is None:
+                for cand in (raw2.x, u1):
+                    if cand is not None and np.all(np.isfinite(cand)):
+                        ur = refine_eq(g, z, lb, ub, np.asarray(cand[:nu]))
+                        if ur is not None:
+                            break
+            if ur is None:
+                # stage 1's point respects every limit and minimises the wrench error;
+                # its loss is not minimal, so the status stays "solver_failed"
+                return (
+                    u1,
+                    "solver_failed",
+                    _add(_add(raw.iterations, raw1.iterations), raw2.iterations),
+                    f"stage 2 (least loss): {raw2.message}; returned the stage-1 currents "
+                    "(within the limits, least wrench error, loss not minimised)",
+                    3,
+                )
+            u = ur
+            msg2 = f"stage 2: {raw2.message}; active-set polish accepted"
         met = float(np.max(np.abs(g @ u - w))) <= tol
         iters = _add(_add(raw.iterations, raw1.iterations), raw2.iterations)
-        return u, ("optimal" if met else "wrench_limited"), iters, raw2.message, 3
+        return u, ("optimal" if met else "wrench_limited"), iters, msg2, 3
 
 
 def refine_wls(
@@ -256,42 +289,86 @@ def refine_wls(
 ) -> FloatArray | None:
     """Exact WLS solution on the active set that ``u`` identifies, or ``None``.
 
-    With the bounds active at ``u`` (within 1e-7 in scaled units) held, the free
-    variables :math:`F` of :math:`\min \tfrac12(u^\top u + \gamma\lVert S G u - S w\rVert^2)`
+    With the bounds active at ``u`` held (within 1e-7, then 1e-5, then 1e-3 of ``max|u|``), the free
+    variables :math:`F` of :math:`\\min \\tfrac12(u^\\top u + \\gamma\\lVert S G u - S w\\rVert^2)`
     follow from one m × m solve (push-through identity, no dense n × n Hessian):
 
     .. math::
 
-        u_F = G_F^\top \left(G_F G_F^\top + \gamma^{-1} I\right)^{-1}
-              (S w - G_A u_A), \qquad G = S\Gamma D^{1/2}.
+        u_F = G_F^\\top \\left(G_F G_F^\\top + \\gamma^{-1} I\\right)^{-1}
+              (S w - G_A u_A), \\qquad G = S\\Gamma D^{1/2}.
 
     The candidate is accepted only if it satisfies the KKT conditions: free variables
-    inside their bounds and the gradient :math:`u + \gamma G^\top(Gu - Sw)` pointing out
+    inside their bounds and the gradient :math:`u + \\gamma G^\\top(Gu - Sw)` pointing out
     of every active bound. Interior-point and ADMM solvers meet their tolerances while
-    the loss term, :math:`10^{-6}` of the objective at :math:`\gamma = 10^6`, is still
+    the loss term, :math:`10^{-6}` of the objective at :math:`\\gamma = 10^6`, is still
     0.1-1e-4 A off; this polish makes them exact.
     """
-    tol_a = 1e-7 * max(1.0, float(np.max(np.abs(u))))
-    at_lo = u <= lb + tol_a
-    at_hi = (u >= ub - tol_a) & ~at_lo
-    free = ~(at_lo | at_hi)
-    uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
-    gf = sg[:, free]
-    rhs = sw - sg @ uu
+    scale = max(1.0, float(np.max(np.abs(u))))
     m = sg.shape[0]
-    try:
-        lam = np.linalg.solve(gf @ gf.T + np.eye(m) / gamma, rhs)
-    except np.linalg.LinAlgError:
-        return None
-    uu[free] = gf.T @ lam
-    slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-    if ((uu < lb - slack) | (uu > ub + slack)).any():
-        return None
-    grad = uu + gamma * (sg.T @ (sg @ uu - sw))
-    gtol = 1e-9 * max(1.0, float(np.max(np.abs(grad))), gamma * float(np.max(np.abs(sw))))
-    if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
-        return None
-    return np.asarray(uu, dtype=np.float64)
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+        gf = sg[:, free]
+        rhs = sw - sg @ uu
+        try:
+            lam = np.linalg.solve(gf @ gf.T + np.eye(m) / gamma, rhs)
+        except np.linalg.LinAlgError:
+            continue
+        uu[free] = gf.T @ lam
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        grad = uu + gamma * (sg.T @ (sg @ uu - sw))
+        gtol = 1e-9 * max(1.0, float(np.max(np.abs(grad))), gamma * float(np.max(np.abs(sw))))
+        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+            continue
+        return np.asarray(uu, dtype=np.float64)
+    return None
+
+
+def refine_eq(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray | None:
+    """Exact solution of form E on the active set that ``u`` identifies, or ``None``.
+
+    With the bounds active at ``u`` held, the free variables are the least-norm
+    solution of :math:`G_F u_F = b - G_A u_A`; the candidate is accepted only if it
+    meets the equality (1e-9 relative), stays in its bounds and the bound multipliers
+    :math:`\\nu = u - G^\\top\\lambda` have the right signs. Used when an iterative
+    solver reports "inaccurate" on a stage-2 problem whose feasible set is nearly a
+    single point (many bounds active after stage 1).
+    """
+    scale = max(1.0, float(np.max(np.abs(u))))
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+        gf = g[:, free]
+        rhs = b - g @ uu
+        lam, *_ = np.linalg.lstsq(gf @ gf.T, rhs, rcond=None)
+        uu[free] = gf.T @ lam
+        if float(np.max(np.abs(g @ uu - b))) > 1e-9 * max(1.0, float(np.max(np.abs(b)))):
+            continue
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        nu_ = uu - g.T @ lam
+        ntol = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if (nu_[at_lo] < -ntol).any() or (nu_[at_hi] > ntol).any():
+            continue
+        return np.asarray(uu, dtype=np.float64)
+    return None
+
+
+def _feasible(u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None) -> bool:
+    """Box (1e-9 A-scaled) and cone (1e-9 relative) feasibility of scaled ``u``."""
+    if ((u < lb - 1e-9) | (u > ub + 1e-9)).any():
+        return False
+    return pw is None or float(np.linalg.norm(pw.coef * u)) <= pw.root_max * (1 + 1e-9)
 
 
 def _add(a: int | None, b: int | None) -> int | None:

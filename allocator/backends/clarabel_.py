@@ -23,7 +23,7 @@ import numpy as np
 
 from .._validate import FloatArray
 from ..errors import SolverError
-from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 
 __all__ = ["DEFAULT_SETTINGS", "ClarabelBackend"]
 
@@ -42,7 +42,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 class _Slot:
     """One Clarabel solver, its constraint-matrix builder and finite-bound masks."""
 
-    __slots__ = ("fin_lo", "fin_hi", "nx", "solver")
+    __slots__ = ("fin_hi", "fin_lo", "nx", "solver")
 
     def __init__(self, solver: Any, fin_lo: Any, fin_hi: Any, nx: int) -> None:
         self.solver = solver
@@ -75,8 +75,8 @@ class ClarabelBackend(QpBackend):
 
     def _matrix(
         self, g: FloatArray, fin_lo: Any, fin_hi: Any, lifted: bool, pw: Power | None
-    ) -> tuple[Any, FloatArray]:
-        """Constraint matrix (CSC) and the cone layout: zero, nonnegative, SOC."""
+    ) -> Any:
+        """Constraint matrix (CSC) in the cone order: zero, nonnegative, SOC."""
         m, nu = g.shape
         nx = nu + (m if lifted else 0)
         eye = np.eye(nu, nx)
@@ -85,8 +85,7 @@ class ClarabelBackend(QpBackend):
             soc = np.zeros((nu + 1, nx))
             soc[1:, :nu] = -np.diag(pw.coef)
             blocks.append(soc)
-        dense = np.vstack(blocks)
-        return self._sp.csc_matrix(dense), dense
+        return self._sp.csc_matrix(np.vstack(blocks))
 
     def _solve(
         self,
@@ -105,7 +104,7 @@ class ClarabelBackend(QpBackend):
         fin_lo = np.isfinite(lb)
         fin_hi = np.isfinite(ub)
         key = (form, m, nu, hr, fin_lo.tobytes(), fin_hi.tobytes(), pw is not None)
-        a, dense = self._matrix(g, fin_lo, fin_hi, lifted, pw)
+        a = self._matrix(g, fin_lo, fin_hi, lifted, pw)
         rhs = [b, ub[fin_hi], -lb[fin_lo]]
         if pw is not None:
             rhs.append(np.concatenate(([pw.root_max], np.zeros(nu))))
@@ -141,11 +140,16 @@ class ClarabelBackend(QpBackend):
         status = sol.status
         iters = int(sol.iterations)
         name = str(status)
-        if status == cl.SolverStatus.Solved:
+        if status == cl.SolverStatus.Solved or (
+            form == "L" and status == cl.SolverStatus.AlmostSolved
+        ):
+            # stage 1 only fixes the attainable wrench; stage 2 must be fully solved
             return RawSolve(np.asarray(sol.x, dtype=np.float64), SOLVED, iters, "")
         msg = f"Clarabel status {name}"
         if status in (cl.SolverStatus.PrimalInfeasible, cl.SolverStatus.AlmostPrimalInfeasible):
             return RawSolve(None, INFEASIBLE, iters, msg)
+        if status == cl.SolverStatus.AlmostSolved:
+            return RawSolve(np.asarray(sol.x, dtype=np.float64), ALMOST, iters, msg)
         return RawSolve(np.asarray(sol.x, dtype=np.float64), FAILED, iters, msg)
 
     def _eq(

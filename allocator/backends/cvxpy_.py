@@ -21,15 +21,19 @@ import numpy as np
 
 from .._validate import FloatArray
 from ..errors import BackendNotFound, SolverError
-from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 
 __all__ = ["DEFAULT_SETTINGS", "CvxpyBackend"]
 
 #: Per-solver settings (cvxpy solver names) that keep answers within 1e-6 A.
 DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
-    "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10,
-                 "tol_ktratio": 1e-8},
-    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000},
+    "CLARABEL": {
+        "tol_gap_abs": 1e-10,
+        "tol_gap_rel": 1e-10,
+        "tol_feas": 1e-10,
+        "tol_ktratio": 1e-8,
+    },
+    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
     "SCS": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000},
     "PIQP": {"eps_abs": 1e-10, "eps_rel": 1e-10},
     "PROXQP": {"eps_abs": 1e-9, "eps_rel": 1e-9},
@@ -41,9 +45,25 @@ class _Model:
 
     __slots__ = ("b", "coef", "g", "hi", "lo", "problem", "root", "x")
 
-    def __init__(self, **kw: Any) -> None:
-        for k, v in kw.items():
-            setattr(self, k, v)
+    def __init__(
+        self,
+        problem: Any,
+        g: Any,
+        b: Any,
+        lo: Any,
+        hi: Any,
+        root: Any,
+        coef: Any,
+        x: Any,
+    ) -> None:
+        self.problem = problem
+        self.g = g
+        self.b = b
+        self.lo = lo
+        self.hi = hi
+        self.root = root
+        self.coef = coef
+        self.x = x
 
 
 class CvxpyBackend(QpBackend):
@@ -106,7 +126,9 @@ class CvxpyBackend(QpBackend):
         else:
             r = cp.Variable(m)
             cons.append(g @ u - r == b)
-            obj = cp.sum_squares(r) if form == "L" else cp.sum_squares(u) + gamma * cp.sum_squares(r)
+            obj = (
+                cp.sum_squares(r) if form == "L" else cp.sum_squares(u) + gamma * cp.sum_squares(r)
+            )
             x = cp.hstack([u, r])
         problem = cp.Problem(cp.Minimize(0.5 * obj), cons)
         model = _Model(problem=problem, g=g, b=b, lo=lo, hi=hi, root=root, coef=coef, x=x)
@@ -114,8 +136,14 @@ class CvxpyBackend(QpBackend):
         return model
 
     def _solve(
-        self, form: str, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray,
-        pw: Power | None, gamma: float = 0.0,
+        self,
+        form: str,
+        g: FloatArray,
+        b: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        pw: Power | None,
+        gamma: float = 0.0,
     ) -> RawSolve:
         cp = self._cp
         m, nu = g.shape
@@ -140,11 +168,15 @@ class CvxpyBackend(QpBackend):
         status = model.problem.status
         stats = model.problem.solver_stats
         iters = None if stats is None or stats.num_iters is None else int(stats.num_iters)
-        if status == cp.OPTIMAL and model.x.value is not None:
+        ok = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) if form == "L" else (cp.OPTIMAL,)
+        if status in ok and model.x.value is not None:
+            # stage 1 only fixes the attainable wrench; stage 2 must be fully solved
             return RawSolve(np.asarray(model.x.value, dtype=np.float64), SOLVED, iters, "")
         msg = f"cvxpy/{self.solver_name} status {status!r}"
         if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
             return RawSolve(None, INFEASIBLE, iters, msg)
+        if status == cp.OPTIMAL_INACCURATE and model.x.value is not None:
+            return RawSolve(np.asarray(model.x.value, dtype=np.float64), ALMOST, iters, msg)
         x = None if model.x.value is None else np.asarray(model.x.value, dtype=np.float64)
         return RawSolve(x, FAILED, iters, msg)
 

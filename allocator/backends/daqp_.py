@@ -126,7 +126,9 @@ class DaqpBackend(QpBackend):
                     return x * sq, "optimal", info["iterations"], "", 1
         return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma)
 
-    def _run(self, slot: _Slot, a: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray) -> RawSolve:
+    def _run(
+        self, slot: _Slot, a: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray
+    ) -> RawSolve:
         nu = lb.shape[0]
         slot.bl[:nu] = lb
         slot.bu[:nu] = ub
@@ -152,8 +154,14 @@ class DaqpBackend(QpBackend):
         return self._run(slot, g, b, lb, ub)
 
     def _lifted(
-        self, form: str, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray,
-        hu: float, hr: float,
+        self,
+        form: str,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        hu: float,
+        hr: float,
     ) -> RawSolve:
         m, nu = sg.shape
         key = (form, m, nu, hr)

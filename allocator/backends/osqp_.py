@@ -5,8 +5,9 @@ for quadratic programs", Math. Prog. Comp. 12, 2020). One solver object is set u
 structure (form, active coils): the sparsity of the constraint matrix is fixed, so each
 sample only updates its values (``Ax``) and the bound vectors and re-solves,
 warm-started from the previous primal-dual pair. At OSQP's default ``eps_abs = eps_rel =
-1e-3`` the currents are up to 0.1 A wrong; the defaults here (tolerances 1e-9 and
-solution polishing) keep them within 1e-6 A of the reference. "Solved inaccurate",
+1e-3`` the currents are up to 0.1 A wrong; the defaults here (tolerances 1e-6, solution
+polishing, and a warm-started re-solve at 1e-10 whenever polishing fails) keep them
+within 1e-6 A of the reference. "Solved inaccurate",
 iteration or time limits count as ``"solver_failed"``; "primal infeasible" (also
 inaccurate) switches the priority driver to its two stages.
 
@@ -26,10 +27,12 @@ from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, setting
 
 __all__ = ["DEFAULT_SETTINGS", "OsqpBackend"]
 
-#: Settings that keep every answer within 1e-6 A of the reference.
+#: Settings that keep every answer within 1e-6 A of the reference: ADMM to 1e-6, then
+#: solution polishing (an exact solve on the identified active set). When polishing
+#: fails, the same sample is re-solved, warm-started, at :data:`TIGHT_EPS`.
 DEFAULT_SETTINGS: dict[str, Any] = {
-    "eps_abs": 1e-9,
-    "eps_rel": 1e-9,
+    "eps_abs": 1e-6,
+    "eps_rel": 1e-6,
     "polishing": True,
     "polish_refine_iter": 10,
     "max_iter": 20000,
@@ -38,22 +41,28 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 }
 
 
+#: Tolerance of the re-solve after an unsuccessful polish.
+TIGHT_EPS = 1e-10
+
+
 class _Slot:
     """One OSQP solver and the value buffers of its structure."""
 
-    __slots__ = ("axbuf", "l", "solver", "tail", "u")
+    __slots__ = ("axbuf", "lower", "solver", "tail", "upper")
 
-    def __init__(self, solver: Any, axbuf: FloatArray, tail: FloatArray, l: FloatArray, u: FloatArray) -> None:  # noqa: E741
+    def __init__(
+        self, solver: Any, axbuf: FloatArray, tail: FloatArray, lower: FloatArray, upper: FloatArray
+    ) -> None:
         self.solver = solver
         self.axbuf = axbuf
         self.tail = tail
-        self.l = l
-        self.u = u
+        self.lower = lower
+        self.upper = upper
 
 
 def _pattern(m: int, nu: int, lifted: bool) -> tuple[FloatArray, Any, Any]:
     """CSC index arrays of A = [G; I] (E) or [[SG, -I]; [I, 0]] (lifted)."""
-    rows = []
+    rows: list[int] = []
     for j in range(nu):
         rows.extend(range(m))
         rows.append(m + j)
@@ -86,6 +95,8 @@ class OsqpBackend(QpBackend):
         self._osqp = osqp
         self._sp = sp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
+        self._eps = (float(self.settings["eps_abs"]), float(self.settings["eps_rel"]))
+        self._retry = bool(self.settings.get("polishing")) and min(self._eps) > TIGHT_EPS
         self._slots: dict[tuple[Any, ...], _Slot] = {}
 
     def _make(self, key: tuple[Any, ...], m: int, nu: int, hu: float, hr: float | None) -> _Slot:
@@ -103,31 +114,45 @@ class OsqpBackend(QpBackend):
             diag[nu:] = hr
         on = np.flatnonzero(diag)
         p = sp.csc_matrix((diag[on], (on, on)), shape=(nx, nx))
-        l = np.zeros(rows_a)  # noqa: E741
-        u = np.zeros(rows_a)
+        lower = np.zeros(rows_a)
+        upper = np.zeros(rows_a)
         solver = self._osqp.OSQP()
         try:
-            solver.setup(p, np.zeros(nx), a, l, u, **self.settings)
+            solver.setup(p, np.zeros(nx), a, lower, upper, **self.settings)
         except Exception as exc:  # osqp raises its own error types on bad settings
             raise SolverError(f"osqp: setup failed: {exc}") from exc
-        slot = _Slot(solver, axbuf, tail, l, u)
+        slot = _Slot(solver, axbuf, tail, lower, upper)
         self._slots[key] = slot
         return slot
 
-    def _run(self, slot: _Slot, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray) -> RawSolve:
+    def _run(
+        self, slot: _Slot, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray
+    ) -> RawSolve:
         m = b.shape[0]
         slot.axbuf[:, :m] = g.T
-        slot.l[:m] = b
-        slot.u[:m] = b
-        slot.l[m:] = lb
-        slot.u[m:] = ub
-        ax = slot.axbuf.ravel() if slot.tail.shape[0] == 0 else np.concatenate((slot.axbuf.ravel(), slot.tail))
+        slot.lower[:m] = b
+        slot.upper[:m] = b
+        slot.lower[m:] = lb
+        slot.upper[m:] = ub
+        ax = (
+            slot.axbuf.ravel()
+            if slot.tail.shape[0] == 0
+            else np.concatenate((slot.axbuf.ravel(), slot.tail))
+        )
         solver = slot.solver
-        solver.update(Ax=ax, l=slot.l, u=slot.u)
+        solver.update(Ax=ax, l=slot.lower, u=slot.upper)
         res = solver.solve(raise_error=False)
         info = res.info
         iters = int(info.iter)
         val = int(info.status_val)
+        if val in (1, 2) and int(info.status_polish) != 1 and self._retry:
+            # polishing failed: finish this sample at a tight tolerance, warm-started
+            solver.update_settings(eps_abs=TIGHT_EPS, eps_rel=TIGHT_EPS)
+            res = solver.solve(raise_error=False)
+            solver.update_settings(eps_abs=self._eps[0], eps_rel=self._eps[1])
+            info = res.info
+            iters += int(info.iter)
+            val = int(info.status_val)
         if val == 1:
             return RawSolve(np.array(res.x, dtype=np.float64), SOLVED, iters, "")
         msg = f"OSQP status {info.status!r}"

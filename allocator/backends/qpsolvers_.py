@@ -30,15 +30,29 @@ __all__ = ["DEFAULT_SETTINGS", "EXACT_SOLVERS", "QpsolversBackend"]
 
 #: Per-solver settings that keep every answer within 1e-6 A of the reference.
 DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "polish_refine_iter": 10,
-             "max_iter": 20000, "verbose": False},
-    "clarabel": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10,
-                 "tol_ktratio": 1e-8, "verbose": False},
-    "proxqp": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+    "osqp": {
+        "eps_abs": 1e-7,
+        "eps_rel": 1e-7,
+        "polishing": True,
+        "polish_refine_iter": 10,
+        "max_iter": 20000,
+        "verbose": False,
+    },
+    "clarabel": {
+        "tol_gap_abs": 1e-10,
+        "tol_gap_rel": 1e-10,
+        "tol_feas": 1e-10,
+        "tol_ktratio": 1e-8,
+        "verbose": False,
+    },
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
     "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
     "scs": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000, "verbose": False},
-    "highs": {"output_flag": False, "primal_feasibility_tolerance": 1e-10,
-              "dual_feasibility_tolerance": 1e-10},
+    "highs": {
+        "output_flag": False,
+        "primal_feasibility_tolerance": 1e-10,
+        "dual_feasibility_tolerance": 1e-10,
+    },
     "daqp": {"primal_tol": 1e-10},
 }
 
@@ -121,7 +135,13 @@ class QpsolversBackend(QpBackend):
         return self._call(np.ones(nu), np.zeros(nu), g, b, lb, ub)
 
     def _lifted(
-        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, hu: float, hr: float,
+        self,
+        sg: FloatArray,
+        sw: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        hu: float,
+        hr: float,
         center: FloatArray | None = None,
     ) -> RawSolve:
         m, nu = sg.shape
@@ -156,7 +176,9 @@ class QpsolversBackend(QpBackend):
             z = z_new
             if step <= 1e-12 * max(1.0, float(np.max(np.abs(sw)))):
                 return RawSolve(raw.x, SOLVED, total, "")
-        return RawSolve(None, FAILED, total, f"{self.solver_name}: proximal stage 1 did not converge")
+        return RawSolve(
+            None, FAILED, total, f"{self.solver_name}: proximal stage 1 did not converge"
+        )
 
     def _wls(
         self,
