@@ -31,6 +31,7 @@ from .report import Progress, atomic_write_json, atomic_write_text, run_meta
 from .stage_experiments import (
     EXPERIMENTS,
     MODES,
+    RES_SIZES_NM,
     identify,
     paper_improvements,
     reference,
@@ -71,7 +72,11 @@ def stability_study(stage: DualCoilStage, quick: bool = False) -> dict[str, Any]
         f"{kpm:g}": spectral_radius(stage, ours.with_(kp_micro=kpm), "micro")
         for kpm in (0.5, 1.0, 1.5, 2.0)
     }
-    margins = {f"{kp:g}": loop_margins(stage, ours.with_(kp=kp)) for kp in (15.0, 120.0, 180.0)}
+    margins = (
+        {}
+        if quick  # python-control takes about a second to import
+        else {f"{kp:g}": loop_margins(stage, ours.with_(kp=kp)) for kp in (15.0, 120.0, 180.0)}
+    )
     return {"rows": rows, "micro_alone": micro_alone, "macro_margins": margins}
 
 
@@ -210,7 +215,8 @@ def run(
     nofc, nofc_traces = _no_force_compensation(stage, quick)
     prog.step("no force compensation")
     seeds = RESOLUTION_SEEDS[:1] if quick else RESOLUTION_SEEDS
-    res_runs = {seed: resolution_test(stage, seed=seed) for seed in seeds}
+    sizes = (10.0, 20.0, 100.0) if quick else RES_SIZES_NM
+    res_runs = {seed: resolution_test(stage, seed=seed, sizes_nm=sizes) for seed in seeds}
     main_res = res_runs[seeds[0]]
     resolution = {
         "criterion": main_res["criterion"],

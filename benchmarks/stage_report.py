@@ -23,6 +23,9 @@ _LABEL = {
 _COLOR = {"macro": "tab:red", "macro_micro": "tab:blue", "allocation": "tab:green"}
 
 
+_QUICK_TRACKING = ("sine_0.5mm_1Hz", "sine_0.5mm_10Hz", "step_5mm")
+
+
 def _dec(n: int, quick: bool) -> slice:
     return slice(None, None, max(1, n // (1500 if quick else 6000)))
 
@@ -44,7 +47,10 @@ def plots(
     import matplotlib.pyplot as plt
 
     names: list[str] = []
+    dpi = 60 if quick else 110
     for name, (sims, start) in traces.items():
+        if quick and name not in _QUICK_TRACKING:
+            continue
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.6))
         ref = sims["macro"]
         sl = _dec(ref.t.size, quick)
@@ -79,7 +85,7 @@ def plots(
             ax.grid(alpha=0.3)
         fig.tight_layout()
         fname = f"tracking_{name}.png"
-        save_figure(fig, out / fname)
+        save_figure(fig, dpi=dpi, path=out / fname)
         names.append(fname)
 
     sims, start = nofc
@@ -99,15 +105,14 @@ def plots(
     ax.set_title("Fig. 6: 2.5 mm 1 Hz with and without the Force-to-Current blocks")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    save_figure(fig, out / "no_force_compensation.png")
+    save_figure(fig, dpi=dpi, path=out / "no_force_compensation.png")
     names.append("no_force_compensation.png")
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=False)
-    for ax, size in zip(axes, ("10", "50"), strict=True):
+    shown = ("10", "50") if "macro:50" in resolution["traces"] else ("10", "100")
+    for ax, size in zip(axes, shown, strict=True):
         for mode in MODES:
-            sim = resolution["traces"].get(f"{mode}:{size}")
-            if sim is None:
-                continue
+            sim = resolution["traces"][f"{mode}:{size}"]
             ax.plot(
                 sim.t - RES_PRE, sim.position * 1e9, color=_COLOR[mode], lw=0.5, label=_LABEL[mode]
             )
@@ -119,7 +124,7 @@ def plots(
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    save_figure(fig, out / "resolution.png")
+    save_figure(fig, dpi=dpi, path=out / "resolution.png")
     names.append("resolution.png")
 
     f = np.logspace(-1, 2, 300)
@@ -149,7 +154,7 @@ def plots(
     a1.legend(fontsize=7)
     for ax in (a1, a2):
         ax.grid(alpha=0.3, which="both")
-    save_figure(fig, out / "identification_bode.png")
+    save_figure(fig, dpi=dpi, path=out / "identification_bode.png")
     names.append("identification_bode.png")
 
     x = np.linspace(-stage.params.stroke, stage.params.stroke, 201)
@@ -184,7 +189,7 @@ def plots(
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=6)
     fig.tight_layout()
-    save_figure(fig, out / "force_constants.png")
+    save_figure(fig, dpi=dpi, path=out / "force_constants.png")
     names.append("force_constants.png")
     return names
 

@@ -207,7 +207,9 @@ def simulate(
     kp, ki, kd, nf, sc = g.kp, g.ki, g.kd, g.n, g.error_scale
     kpu, kiu = g.kp_micro, g.ki_micro
     fd = 1.0 - nf * ts
-    k_model, k_true, dac = stage.k_model, stage.k_true, stage.dac
+    k_model, dac = stage.k_model, stage.dac
+    tm, tu = _true_k_constants(stage, "macro"), _true_k_constants(stage, "micro")
+    inv_stroke, wr = 1.0 / p.stroke, 2.0 * math.pi / p.k_ripple_period
     refl = ref.tolist()
 
     out = {k: [0.0] * n for k in ("x", "y", "f", "im", "iu", "vm", "vu")}
@@ -272,8 +274,20 @@ def simulate(
         out["x"][k], out["y"][k], out["im"][k], out["iu"][k] = x, y, im, iu
         dist = n_f[k]
         for _ in range(substeps):
-            kt_m = k_true("macro", x, imc)
-            kt_u = k_true("micro", x, iuc)
+            # k_true inlined (the hot path): model curve times the seeded mismatch
+            uu = x * inv_stroke
+            kt_m = (
+                tm[0]
+                * (1.0 - tm[1] * uu * uu)
+                * (tm[2] if imc >= 0.0 else tm[3])
+                * (1.0 + tm[4] + tm[5] * math.sin(wr * x + tm[6]))
+            )
+            kt_u = (
+                tu[0]
+                * (1.0 - tu[1] * uu * uu)
+                * (tu[2] if iuc >= 0.0 else tu[3])
+                * (1.0 + tu[4] + tu[5] * math.sin(wr * x + tu[6]))
+            )
             f0m = fcm = 0.0
             vreq = rm * im + lm * wd * (imc - im) + kt_m * v
             if abs(vreq) > vam:
@@ -323,6 +337,17 @@ def simulate(
         events=ev,
         failure=failure,
     )
+
+
+def _true_k_constants(stage: DualCoilStage, coil: str) -> tuple[float, ...]:
+    """(K̄/(1 − a/3), a, 1 + s, 1 − s, δ0, δ1, φ) of :meth:`DualCoilStage.k_true`."""
+    p = stage.params
+    if coil == "macro":
+        kbar, a, s = p.k_macro, p.k_macro_curvature, p.k_macro_asymmetry
+    else:
+        kbar, a, s = p.k_micro, p.k_micro_curvature, p.k_micro_asymmetry
+    d0, d1, ph = stage.mismatch(coil)
+    return (kbar / (1.0 - a / 3.0), a, 1.0 + s, 1.0 - s, d0, d1, ph)
 
 
 def _slew(

@@ -311,3 +311,17 @@ def test_input_checks_reported(quick_results: dict) -> None:
     assert checks["paper_micro_gains"]["error"] == "UnstableLoop"
     assert checks["sample_rate_2kHz"]["error"] == "SampleRateError"
     assert "saturat" in checks["paper_micro_gains_unchecked_run"]["failure"]
+
+
+def test_inlined_true_force_constant_matches_method(stage: DualCoilStage) -> None:
+    import math as _m
+
+    from plants.dual_coil_sim import _true_k_constants
+
+    for coil in ("macro", "micro"):
+        kb, a, sp, sm, d0, d1, ph = _true_k_constants(stage, coil)
+        for x, i in ((-4e-3, 0.3), (1e-3, -0.2), (4.9e-3, 1.0)):
+            u = x / stage.params.stroke
+            k = kb * (1 - a * u * u) * (sp if i >= 0 else sm)
+            k *= 1 + d0 + d1 * _m.sin(2 * _m.pi * x / stage.params.k_ripple_period + ph)
+            assert k == pytest.approx(stage.k_true(coil, x, i), rel=1e-12)
