@@ -41,7 +41,7 @@ def wrench_plot(
 ) -> str:
     """Predicted (model) vs true wrench along the stroke, before and after calibration."""
     plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
     s = _thin(x.size)
     xm = x[s] * 1e3
     for j, (ax, (label, scale)) in enumerate(zip(axes, _ROWS, strict=True)):
@@ -63,7 +63,7 @@ def wrench_plot(
 def tracking_plot(runs: dict[int, dict[str, ClosedLoopResult]], out: Path) -> str:
     """Tracking error vs time, slow sweep (top) and fast move (bottom), every scheme."""
     plt = _plt()
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5))
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7), layout="constrained")
     for row, kind in enumerate(("slow", "fast")):
         for n, r in runs.items():
             run = r[kind]
@@ -87,7 +87,7 @@ def tracking_plot(runs: dict[int, dict[str, ClosedLoopResult]], out: Path) -> st
 def delay_plot(n: int, runs: dict[str, ClosedLoopResult], out: Path) -> str:
     """Fast move with and without delay compensation of the commutation."""
     plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
     on, off = runs["fast"], runs["fast_uncompensated"]
     axes[0].plot(on.t, np.gradient(on.reference[:, 0], on.t), color="k")
     axes[0].set_ylabel("reference speed [m/s]")

@@ -42,6 +42,8 @@ FAST_ACCEL = 14.0  # [m/s²], ref. [10] of seed 000
 FAST_SPEED = 1.4  # [m/s], ref. [10] of seed 000
 FAST_FRACTION = 0.8  # the move spans 80 % of the scheme's stroke
 JERK_TIME = 5e-3  # [s] jerk ramps of the setpoints (estimate: 2800 m/s³)
+SLOW_SPEED = 0.02  # [m/s], seed 000 §V
+SLOW_ACCEL, SLOW_JERK_TIME = 0.5, 20e-3  # gentle start and stop of the slow sweep
 STROKE_MARGIN = 1e-3  # [m] slow sweep stays this far inside the stroke
 PLANAR_REFERENCE = {"x_um": 30.0, "theta_urad": 100.0}  # ref. [10] at 1.4 m/s, 14 m/s²
 RIPPLE_KEYS = ("fx", "fz", "ty")
@@ -156,9 +158,9 @@ class TrueBench:
         slow = move(
             lo + STROKE_MARGIN,
             length,
-            v_max=0.02,
-            accel=FAST_ACCEL,
-            jerk_time=JERK_TIME,
+            v_max=SLOW_SPEED,
+            accel=SLOW_ACCEL,
+            jerk_time=SLOW_JERK_TIME,
             dt=self.dt,
             dwell_after=0.02,
             pz=self.clearance,

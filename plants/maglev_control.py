@@ -192,6 +192,7 @@ def simulate(
     *,
     settings: ControllerSettings | None = None,
     offset_correction: FloatArray | None = None,
+    settle: float = 0.1,
 ) -> ClosedLoopResult:
     """Run the closed loop along ``setpoint`` and return every sample.
 
@@ -210,6 +211,9 @@ def simulate(
         Controller settings (bandwidths, delay, delay compensation, gravity).
     offset_correction
         Estimated amplifier offsets over gains [A] (calibration), or None.
+    settle
+        Time [s] the translator first levitates at the start of the setpoint, not recorded
+        (the integrators absorb the static model error before the move starts).
 
     Raises
     ------
@@ -233,7 +237,10 @@ def simulate(
     gains.append(_gains(m_diag[2], cfg.bandwidth_theta_hz))
     kp, ki, kd = (np.array(g) for g in zip(*gains, strict=True))
     lead = cfg.delay_samples * dt + 0.5 * dt + 1.0 / (2.0 * math.pi * p.current_bandwidth)
+    if not (math.isfinite(settle) and settle >= 0):
+        raise ProblemError(f"settle: must be finite and >= 0, got {settle}")
     n, nc = setpoint.t.size, plant.n_coils
+    pre = int(math.ceil(settle / dt))
     a_ff = np.interp(setpoint.t + lead, setpoint.t, setpoint.a)
     w_grav = np.array([0.0, p.mass * cfg.gravity, 0.0])
     ref = np.column_stack([setpoint.x, np.full(n, setpoint.pz), np.full(n, setpoint.theta)])
@@ -248,14 +255,16 @@ def simulate(
     prev = body.pose()
     saturated = 0
     lo, hi = com.scheme.stroke
-    for k in range(n):
+    for kk in range(-pre, n):
+        k = max(kk, 0)
         pose = body.pose()
         vel = (pose - prev) / dt
         prev = pose
         e = ref[k] - pose
         integ += e * dt
         w = kp * e + ki * integ + kd * (ref_v[k] - vel) + w_grav
-        w[0] += m_diag[0] * a_ff[k]
+        if kk >= 0:
+            w[0] += m_diag[0] * a_ff[k]
         xc = float(pose[0] + vel[0] * lead) if cfg.delay_compensation else float(pose[0])
         if not lo <= xc <= hi:
             raise OutOfStroke(
@@ -268,10 +277,11 @@ def simulate(
         mid = body.mid_pose(dt)
         gam = plant.effectiveness_one(float(mid[0]), float(mid[1]), float(mid[2]))
         step = loops.step(plant.amplifier(i_applied), gam.T @ body.v)
-        saturated += int(step.saturated)
-        out_wt[k] = body.step(gam, step.q1, step.q2, dt)
-        out_pose[k], out_cmd[k], out_wd[k] = pose, i_applied, w
-        out_i[k], out_v[k] = loops.i, step.v_peak
+        w_true = body.step(gam, step.q1, step.q2, dt)
+        if kk >= 0:
+            saturated += int(step.saturated)
+            out_wt[k], out_pose[k], out_cmd[k], out_wd[k] = w_true, pose, i_applied, w
+            out_i[k], out_v[k] = loops.i, step.v_peak
         i_applied = i_new
     return ClosedLoopResult(
         t=setpoint.t,

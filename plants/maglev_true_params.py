@@ -42,14 +42,16 @@ _SOURCES: dict[str, tuple[str, str]] = {
     ),
     "harmonic_3": (
         "-",
-        "[ESTIMATE] 3rd x-harmonic of the underside Bz relative to the 1st: the (3,1)/(1,3) "
-        "harmonics are ≈ 14 % after the height average (plant-parameters §2.3); −0.25 at the "
-        "underside gives ≈ 2 % per-coil force harmonic at 2 mm, the 'few %'",
+        "[ESTIMATE] 3rd x-harmonic of the underside Bz over the 1st, chosen so that each coil's "
+        "force carries ≈ 2 % 3rd harmonic at 2 mm, the 'few %' of plant-parameters §2.3 (its "
+        "(3,1)/(1,3) harmonics are ≈ 14 % after the height average; an ideal 4·τn coil cancels "
+        "them along its length, real end turns and length tolerances do not)",
     ),
     "harmonic_5": (
         "-",
-        "[ESTIMATE] 5th x-harmonic of the underside Bz relative to the 1st, 1/5 of a "
-        "4-segment Halbach's 5th harmonic scaled like the 3rd; ≈ 0.2 % per-coil force",
+        "[ESTIMATE] 5th x-harmonic of the underside Bz over the 1st, between a 2-D "
+        "checkerboard's (5,5) term (≈ 0.03) and a 4-segment Halbach's strong-side 5th (≈ 0.26); "
+        "≈ 0.16 % per-coil force at 2 mm",
     ),
     "coil_offset_std": (
         "m",
