@@ -240,7 +240,7 @@ def simulate(
     if not (math.isfinite(settle) and settle >= 0):
         raise ProblemError(f"settle: must be finite and >= 0, got {settle}")
     n, nc = setpoint.t.size, plant.n_coils
-    pre = int(math.ceil(settle / dt))
+    pre = math.ceil(settle / dt)
     a_ff = np.interp(setpoint.t + lead, setpoint.t, setpoint.a)
     w_grav = np.array([0.0, p.mass * cfg.gravity, 0.0])
     ref = np.column_stack([setpoint.x, np.full(n, setpoint.pz), np.full(n, setpoint.theta)])
