@@ -166,6 +166,13 @@ def _n_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
             out[f"{name}:N={n:g}"] = {
                 m: {k: res[m][k] for k in ("rmse_um", "maxe_um")} for m in ("macro", "macro_micro")
             }
+    hold = np.zeros(1000 if quick else 2500)
+    for n in (100.0, 200.0, 300.0):
+        row = {}
+        for mode in ("macro", "macro_micro"):
+            sim = simulate(stage, hold, mode=mode, gains=ControllerGains(n=n), seed=NOISE_SEED)
+            row[mode] = {"holding_noise_nm": float(np.std(sim.position[500:]) * 1e9)}
+        out[f"hold_at_0:N={n:g}"] = row
     return out
 
 

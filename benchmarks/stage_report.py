@@ -410,11 +410,7 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
     ns = md_table(
         ["experiment : N", "macro RMSE / MAXE [µm]", "macro + micro RMSE / MAXE [µm]"],
         [
-            [
-                k,
-                f"{v['macro']['rmse_um']:.3f} / {v['macro']['maxe_um']:.3f}",
-                f"{v['macro_micro']['rmse_um']:.3f} / {v['macro_micro']['maxe_um']:.3f}",
-            ]
+            [k, _ns_cell(v["macro"]), _ns_cell(v["macro_micro"])]
             for k, v in results["derivative_filter_sensitivity"].items()
         ],
     )
@@ -551,6 +547,12 @@ Tracking sensitivity to N:
 
 {figs}
 """
+
+
+def _ns_cell(v: dict[str, float]) -> str:
+    if "holding_noise_nm" in v:
+        return f"holding noise {v['holding_noise_nm']:.1f} nm rms"
+    return f"{v['rmse_um']:.3f} / {v['maxe_um']:.3f}"
 
 
 def _events(ev: dict[str, Any]) -> str:
