@@ -25,6 +25,7 @@ __all__ = ["SUBCOMMANDS", "main"]
 #: Subcommand name -> module, in the order a plain ``coilbench`` runs them.
 SUBCOMMANDS: dict[str, str] = {
     "commutation": "benchmarks.commutation",
+    "solvers": "benchmarks.solvers",
     "stage": "benchmarks.stage",
 }
 

@@ -85,7 +85,12 @@ class ClarabelBackend(QpBackend):
             soc = np.zeros((nu + 1, nx))
             soc[1:, :nu] = -np.diag(pw.coef)
             blocks.append(soc)
-        return self._sp.csc_matrix(np.vstack(blocks))
+        dense = np.vstack(blocks)
+        # fixed sparsity pattern (structural nonzeros), so that an entry of Γ that happens
+        # to be exactly 0 keeps its slot and ``update(A=data)`` stays aligned
+        pattern = np.vstack([np.ones_like(blk) if j == 0 else (blk != 0) for j, blk in enumerate(blocks)])
+        rows, cols = np.nonzero(pattern.T)  # column-major order: (col, row) pairs
+        return self._sp.csc_matrix((dense[cols, rows], (cols, rows)), shape=dense.shape)
 
     def _solve(
         self,

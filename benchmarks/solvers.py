@@ -1,0 +1,506 @@
+"""``coilbench solvers``: every available backend on the same allocation scenarios.
+
+Scenarios (:mod:`benchmarks.scenarios`): ``sweep``, ``peak_limit_ok``,
+``peak_limit_short``, ``fast_move``, ``coil_failure`` (maglev actuator, reference cvxpy +
+Clarabel at tolerance 1e-10 in unscaled currents), ``f18_sls``, ``f18_wls``, ``admire7``
+(aircraft cases, published references). Each backend runs in a persistent
+:class:`allocator.Allocator` through :meth:`~allocator.Allocator.solve_arrays`, sample
+after sample (warm-started where the solver can), timed per call. The slow paths
+(cvxpy, and qpsolvers to OSQP, Clarabel, HiGHS or SCS, which rebuild the solver on
+every call) run on the first :data:`SLOW_CAP` samples of a scenario.
+
+A sample succeeds when its status is ``"optimal"`` or ``"wrench_limited"`` and both its
+bound violation and its deviation from the reference are at most 1e-6 A.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import allocator
+from allocator import Allocator
+from allocator._validate import FloatArray
+from allocator.errors import AllocatorError
+from plants.maglev_linear import LinearMaglevActuator
+
+from . import scenarios as sc
+from .report import Progress, atomic_write_json, atomic_write_text, md_table, run_meta, save_figure
+
+__all__ = ["NAME", "SLOW", "TOL", "run", "run_backend", "summary"]
+
+NAME = "solvers"
+TOL = 1e-6  # [A]
+#: Backends that rebuild a solver (or a cvxpy canonicalisation) on every call.
+SLOW = ("cvxpy", "qpsolvers:osqp", "qpsolvers:clarabel", "qpsolvers:highs", "qpsolvers:scs")
+SLOW_CAP = {"default": 200, "quick": 8}
+SAMPLES = {"default": 500, "quick": 24}
+SCENARIO_ORDER = (
+    "sweep", "peak_limit_ok", "peak_limit_short", "fast_move", "coil_failure",
+    "f18_sls", "f18_wls", "admire7",
+)
+
+
+def _is_slow(name: str) -> bool:
+    return name.startswith("cvxpy") or name in SLOW
+
+
+def backends() -> list[str]:
+    """The closed form and every available constrained backend."""
+    return ["closed-form", *allocator.available_backends()]
+
+
+def _met(s: sc.Sample) -> bool:
+    if s.reference is None:
+        return False
+    err = float(np.max(np.abs(s.effectiveness @ s.reference - s.wrench)))
+    return err <= 1e-7 * max(1.0, float(np.max(np.abs(s.wrench))))
+
+
+def run_backend(name: str, scen: sc.Scenario, cap: int | None) -> dict[str, Any]:
+    """Run one backend along one scenario; the ``results.json`` metrics."""
+    al = Allocator(name, mode=scen.mode, gamma=scen.gamma)
+    samples = scen.samples if cap is None else scen.samples[:cap]
+    times: list[float] = []
+    ok = 0
+    eq_res: list[float] = []
+    viol: list[float] = []
+    dev: list[float] = []
+    iters: list[int] = []
+    statuses: dict[str, int] = {}
+    currents = []
+    perf = time.perf_counter
+    for s in samples:
+        t0 = perf()
+        try:
+            res = al.solve_arrays(
+                s.effectiveness, s.wrench, s.weights, s.lower, s.upper, s.priority_weights
+            )
+        except AllocatorError as exc:
+            times.append(perf() - t0)
+            key = type(exc).__name__
+            statuses[key] = statuses.get(key, 0) + 1
+            currents.append(np.full(s.weights.shape, np.nan))
+            continue
+        times.append(perf() - t0)
+        statuses[res.status] = statuses.get(res.status, 0) + 1
+        i = res.currents
+        currents.append(i)
+        finite = bool(np.isfinite(i).all())
+        v = res.bound_violation if finite else np.inf
+        dv = float(np.max(np.abs(i - s.reference))) if finite and s.reference is not None else np.inf
+        viol.append(v)
+        dev.append(dv)
+        if _met(s) and finite:
+            eq_res.append(res.relative_wrench_error)
+        if res.iterations is not None:
+            iters.append(int(res.iterations))
+        if res.ok and v <= TOL and dv <= TOL:
+            ok += 1
+    t_us = np.asarray(times[1:] if len(times) > 1 else times) * 1e6
+    n = len(samples)
+    return {
+        "median_us": float(np.median(t_us)),
+        "p99_us": float(np.percentile(t_us, 99)),
+        "max_us": float(np.max(t_us)),
+        "setup_us": float(times[0] * 1e6),
+        "success_rate": ok / n if n else None,
+        "max_equality_residual": float(max(eq_res)) if eq_res else None,
+        "max_bound_violation": float(max(viol)) if viol else None,
+        "max_deviation_from_reference": float(max(dev)) if dev else None,
+        "median_iterations": float(np.median(iters)) if iters else None,
+        "samples": n,
+        "statuses": statuses,
+        "_currents": np.array(currents),
+    }
+
+
+# ---- raw solver calls (performance comparison) --------------------------------------------
+def _raw_daqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    import daqp
+
+    from allocator.backends.daqp_ import DEFAULT_SETTINGS
+
+    m, n = s0.effectiveness.shape
+    model = daqp.Model()
+    sense = np.zeros(n + m, dtype=np.int32)
+    sense[n:] = 5
+    bu0 = np.concatenate((np.full(n, np.inf), s0.wrench))
+    model.setup(np.eye(n), np.zeros(n), s0.effectiveness, bu0, -bu0, sense)
+    model.settings = dict(DEFAULT_SETTINGS)
+
+    def solve(s: sc.Sample) -> FloatArray:
+        sq = np.sqrt(s.weights)
+        bu = np.concatenate((s.upper / sq, s.wrench))
+        bl = np.concatenate((s.lower / sq, s.wrench))
+        model.update(A=s.effectiveness * sq, bupper=bu, blower=bl)
+        x, _f, _flag, _info = model.solve()
+        return np.asarray(x * sq)
+
+    return solve
+
+
+def _raw_osqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    import osqp
+    import scipy.sparse as sp
+
+    from allocator.backends.osqp_ import DEFAULT_SETTINGS
+
+    m, n = s0.effectiveness.shape
+    a = sp.csc_matrix(np.vstack((np.ones((m, n)), np.eye(n))))
+    solver = osqp.OSQP()
+    big = np.full(m + n, 1e3)
+    solver.setup(sp.identity(n, format="csc"), np.zeros(n), a, -big, big, **DEFAULT_SETTINGS)
+
+    def solve(s: sc.Sample) -> FloatArray:
+        sq = np.sqrt(s.weights)
+        g = s.effectiveness * sq
+        ax = np.vstack((g, np.ones((1, n)))).T.ravel()
+        lo = np.concatenate((s.wrench, s.lower / sq))
+        hi = np.concatenate((s.wrench, s.upper / sq))
+        solver.update(Ax=ax, l=lo, u=hi)
+        res = solver.solve(raise_error=False)
+        return np.asarray(res.x * sq)
+
+    return solve
+
+
+def _raw_clarabel(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    import clarabel
+    import scipy.sparse as sp
+
+    from allocator.backends.clarabel_ import DEFAULT_SETTINGS
+
+    m, n = s0.effectiveness.shape
+    eye = np.eye(n)
+    st = clarabel.DefaultSettings()
+    for k, v in DEFAULT_SETTINGS.items():
+        setattr(st, k, v)
+    a0 = sp.csc_matrix(np.vstack((np.ones((m, n)), eye, -eye)))
+    b0 = np.concatenate((s0.wrench, np.ones(2 * n)))
+    cones = [clarabel.ZeroConeT(m), clarabel.NonnegativeConeT(2 * n)]
+    solver = clarabel.DefaultSolver(sp.identity(n, format="csc"), np.zeros(n), a0, b0, cones, st)
+
+    def solve(s: sc.Sample) -> FloatArray:
+        sq = np.sqrt(s.weights)
+        a = sp.csc_matrix(np.vstack((s.effectiveness * sq, eye, -eye)))
+        b = np.concatenate((s.wrench, s.upper / sq, -s.lower / sq))
+        solver.update(A=a.data, b=b)
+        return np.asarray(solver.solve().x) * sq
+
+    return solve
+
+
+RAW: dict[str, Callable[[sc.Sample], Callable[[sc.Sample], FloatArray]]] = {
+    "daqp": _raw_daqp,
+    "osqp": _raw_osqp,
+    "clarabel": _raw_clarabel,
+}
+
+
+def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
+    """Ours (persistent Allocator, per-sample arrays) against the raw solver calls.
+
+    Same samples (every coil weighted > 0, all finite bounds), interleaved sample by
+    sample, each side with its own warm-started solver object; two passes.
+    """
+    samples = [s for s in scen.samples if (s.weights > 0).all()]
+    out: dict[str, Any] = {}
+    passes = 1 if quick else 2
+    perf = time.perf_counter
+    cf = Allocator("closed-form")
+    cf_t = []
+    for _ in range(passes):
+        for s in samples:
+            t0 = perf()
+            cf.solve_arrays(s.effectiveness, s.wrench, s.weights)
+            cf_t.append(perf() - t0)
+    cf_med = float(np.median(cf_t) * 1e6)
+    for name, make in RAW.items():
+        if name not in allocator.available_backends():
+            continue
+        ours = Allocator(name)
+        ours_problem = Allocator(name)
+        raw = make(samples[0])
+        t_ours, t_raw, t_prob, t_nocheck = [], [], [], []
+        worst = 0.0
+        for _ in range(passes):
+            for s in samples:
+                t0 = perf()
+                r = ours.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper)
+                t1 = perf()
+                x = raw(s)
+                t2 = perf()
+                ours_problem.solve(
+                    allocator.AllocationProblem(
+                        s.effectiveness, s.wrench, s.weights, allocator.Limits(s.lower, s.upper)
+                    )
+                )
+                t3 = perf()
+                t_ours.append(t1 - t0)
+                t_raw.append(t2 - t1)
+                t_prob.append(t3 - t2)
+                worst = max(worst, float(np.max(np.abs(r.currents - x))))
+        nocheck = Allocator(name)
+        for s in samples:
+            t0 = perf()
+            nocheck.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False)
+            t_nocheck.append(perf() - t0)
+        om, rm = float(np.median(t_ours) * 1e6), float(np.median(t_raw) * 1e6)
+        out[name] = {
+            "ours_median_us": om,
+            "raw_median_us": rm,
+            "ratio": om / rm,
+            "ours_unchecked_median_us": float(np.median(t_nocheck) * 1e6),
+            "ours_with_problem_construction_median_us": float(np.median(t_prob) * 1e6),
+            "max_difference_A": worst,
+            "samples": len(t_ours),
+        }
+    out["closed_form_median_us"] = cf_med
+    constrained = [v["ours_median_us"] for k, v in out.items() if isinstance(v, dict)]
+    if constrained:
+        out["best_constrained_vs_closed_form"] = min(constrained) / cf_med
+    act = LinearMaglevActuator()
+    com = act.commutator(sc.N_ACTIVE)
+    x0, x1 = act.scheme(sc.N_ACTIVE).stroke
+    xs = np.linspace(x0, x1, 200 if quick else 2000)
+    w = (10.0, 10.0, 0.0)
+    ts = []
+    for x in xs:
+        t0 = perf()
+        com.currents(w, float(x), sc.CLEARANCE)
+        ts.append(perf() - t0)
+    out["commutation_sample_us"] = float(np.median(ts) * 1e6)
+    k = 20_000 if quick else 200_000
+    xk = np.linspace(x0, x1, k)
+    wk = np.broadcast_to(np.array(w), (k, 3))
+    t0 = perf()
+    act.commutate_trajectory(wk, xk, sc.CLEARANCE, n_active=sc.N_ACTIVE)
+    out["trajectory_samples_per_s"] = k / (perf() - t0)
+    out["scenario"] = scen.name
+    return out
+
+
+# ---- report ------------------------------------------------------------------------------
+def _plots(
+    out: Path, results: dict[str, Any], scen: dict[str, sc.Scenario], curr: dict[str, Any]
+) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    table = results["scenarios"]
+    bk = sorted({b for s in table.values() for b in s}, key=lambda b: (b != "closed-form", b))
+    fig, ax = plt.subplots(figsize=(10, 4.8))
+    for j, sname in enumerate(SCENARIO_ORDER):
+        if sname not in table:
+            continue
+        xs, med, p99 = [], [], []
+        for k, b in enumerate(bk):
+            r = table[sname].get(b)
+            if r is None:
+                continue
+            xs.append(k + (j - 3.5) * 0.08)
+            med.append(r["median_us"])
+            p99.append(r["p99_us"])
+        ax.errorbar(xs, med, yerr=[np.zeros(len(med)), np.array(p99) - np.array(med)], fmt="o",
+                    ms=4, capsize=2, label=sname)
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(bk)))
+    ax.set_xticklabels(bk, rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel("solve time per sample [µs] (median, bar to p99)")
+    ax.set_title("Latency per backend and scenario (persistent Allocator.solve_arrays)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=4)
+    save_figure(fig, out / "latency.png")
+    names.append("latency.png")
+
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9.5))
+    for ax, sname, title in (
+        (axes[0], "sweep", "no limits (closed form)"),
+        (axes[1], "peak_limit_short", f"|i_k| <= d_k·{sc.PEAK_SHORT} A (DAQP, exact priority)"),
+    ):
+        s = scen[sname]
+        x_mm = np.array([float(np.mean(sm.effectiveness[0])) for sm in s.samples])  # placeholder
+        x_mm = np.linspace(*[v * 1e3 for v in LinearMaglevActuator().scheme(sc.N_ACTIVE).stroke], len(s.samples))
+        i = curr.get(sname)
+        if i is not None:
+            for c in range(i.shape[1]):
+                ax.plot(x_mm, i[:, c], lw=1.0, label=f"active coil {c + 1}")
+        if sname == "peak_limit_short":
+            bound = np.array([sm.upper for sm in s.samples])
+            ax.plot(x_mm, bound, color="0.5", lw=0.6, ls=":")
+            ax.plot(x_mm, -bound, color="0.5", lw=0.6, ls=":")
+        ax.set_xlabel("translator position $p_x$ [mm]")
+        ax.set_ylabel("current [A]")
+        ax.set_title(f"{sname}: {title}")
+        ax.grid(alpha=0.3)
+    fm = scen["fast_move"]
+    t = np.asarray(fm.info["t"]) * 1e3
+    i_full = np.asarray(fm.info["currents_daqp"])
+    ax = axes[2]
+    for c in range(i_full.shape[1]):
+        if np.any(i_full[:, c] != 0):
+            ax.plot(t[: i_full.shape[0]], i_full[:, c], lw=1.0, label=f"coil {c + 1}")
+    ax.set_xlabel("time [ms]")
+    ax.set_ylabel("current [A]")
+    ax.set_title(
+        f"fast_move: {sc.FAST_SUPPLY:g} V slew window + 10 A peak (DAQP); "
+        f"slew binds on {100 * fm.info['slew_binding_fraction']:.1f} % of samples"
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=5)
+    fig.tight_layout()
+    save_figure(fig, out / "currents.png")
+    names.append("currents.png")
+    return names
+
+
+def _report(results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[str], quick: bool) -> str:
+    parts = ["# Solvers on the same allocation scenarios\n"]
+    parts.append(
+        "Every backend runs in a persistent `allocator.Allocator` through `solve_arrays`, "
+        "sample after sample (warm-started where the solver can). Times are per call, "
+        "first call (solver set-up) excluded and reported as `setup_us` in results.json. "
+        f"Slow paths ({', '.join(SLOW)}, and every `cvxpy:*`) run on the first "
+        f"{SLOW_CAP['quick' if quick else 'default']} samples of each scenario. A sample "
+        "succeeds when its status is optimal or wrench_limited and its bound violation and "
+        "deviation from the reference are both <= 1e-6 A. `max eq. residual` is the "
+        "relative wrench error over the samples whose reference meets the demand.\n"
+    )
+    parts.append(md_table(
+        ["scenario", "samples", "what"],
+        [[n, len(s.samples), s.description] for n, s in scen.items()],
+    ))
+    fm = scen["fast_move"].info
+    parts.append(
+        f"\n`fast_move`: top speed {fm['top_speed_m_per_s']:.3f} m/s, move "
+        f"{fm['move_m'] * 1e3:.1f} mm, supply {fm['supply_V']:g} V at {fm['sample_rate_Hz']:g} Hz: "
+        f"the slew window binds on {100 * fm['slew_binding_fraction']:.1f} % of the samples.\n"
+    )
+    cf = scen["coil_failure"].info
+    conds = np.asarray(cf["cond_gram"])
+    parts.append(
+        f"`coil_failure`: coil {cf['failed_coil'] + 1} dead; cond(Γ D Γᵀ) median "
+        f"{np.median(conds):.3g}, max {np.max(conds):.3g} over the active sets.\n"
+    )
+    for sname, rows in results["scenarios"].items():
+        parts.append(f"\n## {sname}\n")
+        parts.append(md_table(
+            ["backend", "samples", "median [µs]", "p99 [µs]", "max [µs]", "success",
+             "max eq. residual", "max bound viol. [A]", "max dev. [A]", "median iter."],
+            [[b, r["samples"], r["median_us"], r["p99_us"], r["max_us"], r["success_rate"],
+              r["max_equality_residual"], r["max_bound_violation"],
+              r["max_deviation_from_reference"], r["median_iterations"]] for b, r in rows.items()],
+            digits=3,
+        ))
+    perf = results["performance"]
+    parts.append("\n## Performance: persistent allocator against the raw solver\n")
+    parts.append(
+        f"Scenario `{perf['scenario']}` (samples with every weight > 0), interleaved sample "
+        "by sample. *ours*: `Allocator.solve_arrays` with its cheap checks; *raw*: the "
+        "solver's own persistent object, arrays built from Γ, w, d and the bounds (scaling "
+        "included), update + warm-started solve. *unchecked*: `solve_arrays(check=False)`; "
+        "*with problem*: `AllocationProblem(...)` construction + `Allocator.solve`.\n"
+    )
+    parts.append(md_table(
+        ["backend", "ours [µs]", "raw [µs]", "ratio", "unchecked [µs]", "with problem [µs]",
+         "max |ours − raw| [A]"],
+        [[k, v["ours_median_us"], v["raw_median_us"], v["ratio"], v["ours_unchecked_median_us"],
+          v["ours_with_problem_construction_median_us"], v["max_difference_A"]]
+         for k, v in perf.items() if isinstance(v, dict)],
+        digits=3,
+    ))
+    parts.append(
+        f"\nClosed form (`Allocator('closed-form').solve_arrays`): {perf['closed_form_median_us']:.2f} µs "
+        f"median; best constrained / closed form = {perf.get('best_constrained_vs_closed_form', float('nan')):.2f}. "
+        f"One commutation sample (Γ build + closed form, `MaglevCommutator.currents`): "
+        f"{perf['commutation_sample_us']:.2f} µs; batched trajectory: "
+        f"{perf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s.\n"
+    )
+    meta = results["meta"]
+    deps = ", ".join(f"{k} {v}" for k, v in meta["dependencies"].items() if v)
+    parts.append(f"\nCPU: {meta['cpu']} ({meta['cpu_count']} cores); Python {meta['python']}; {deps}.\n")
+    parts.append("\n" + "\n\n".join(f"![{p}]({p})" for p in plots) + "\n")
+    return "\n".join(parts)
+
+
+def run(
+    out: Path, *, quick: bool = False, active: list[int] | None = None, verbose: bool = True
+) -> dict[str, Any]:
+    """Run every backend on every scenario; write report.md, results.json, PNGs."""
+    size = "quick" if quick else "default"
+    k = SAMPLES[size]
+    cap = SLOW_CAP[size]
+    prog = Progress(NAME, 10, enabled=verbose)
+    scen_list = sc.maglev_scenarios(k, quick)
+    prog.step("maglev scenarios and cvxpy references built")
+    scen_list += [sc.f18("priority"), sc.f18("wls"), sc.admire7()]
+    scen = {s.name: s for s in scen_list}
+    names = backends()
+    table: dict[str, dict[str, Any]] = {}
+    currents: dict[str, Any] = {}
+    for s in scen_list:
+        rows: dict[str, Any] = {}
+        for b in names:
+            if s.mode == "wls" and b == "closed-form":
+                continue
+            r = run_backend(b, s, cap if _is_slow(b) else None)
+            i = r.pop("_currents")
+            if (s.name, b) in (("sweep", "closed-form"), ("peak_limit_short", "daqp")):
+                currents[s.name] = i
+            rows[b] = r
+        table[s.name] = rows
+        prog.step(f"{s.name}: {len(s.samples)} samples x {len(rows)} backends")
+    perf = performance(scen["peak_limit_ok"], quick)
+    prog.step("performance")
+    results: dict[str, Any] = {
+        "scenarios": table,
+        "performance": perf,
+        "settings": {
+            "samples_per_maglev_scenario": k,
+            "slow_cap": cap,
+            "slow_backends": list(SLOW) + ["cvxpy:*"],
+            "tolerance_A": TOL,
+            "reference": "cvxpy + Clarabel, tol 1e-10, unscaled currents (maglev); "
+            "QCAT/DBB published references (aircraft)",
+        },
+        "meta": run_meta({}),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    plots = _plots(out, results, scen, currents)
+    results["plots"] = plots
+    atomic_write_json(out / "results.json", results)
+    atomic_write_text(out / "report.md", _report(results, scen, plots, quick))
+    return results
+
+
+def summary(results: dict[str, Any]) -> str:
+    """Median latency [µs] and success rate per scenario and backend."""
+    lines = []
+    for sname, rows in results["scenarios"].items():
+        cells = ", ".join(
+            f"{b} {r['median_us']:.0f}µs/{100 * (r['success_rate'] or 0):.0f}%" for b, r in rows.items()
+        )
+        lines.append(f"{sname}: {cells}")
+    perf = results["performance"]
+    lines.append(
+        "performance: "
+        + ", ".join(
+            f"{k} {v['ours_median_us']:.1f}/{v['raw_median_us']:.1f} µs (x{v['ratio']:.2f})"
+            for k, v in perf.items()
+            if isinstance(v, dict)
+        )
+    )
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of this subcommand (besides the common ones)."""
