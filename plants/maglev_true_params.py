@@ -72,7 +72,7 @@ _SOURCES: dict[str, tuple[str, str]] = {
     "gap_step": ("m", "[CHOICE] gap step of the table (linear interpolation of F·e^(λg))"),
     "grid_step": ("m", "[CHOICE] position step of the FFT grid and of the table"),
     "grid_span": ("m", "[CHOICE] periodic FFT window; ≥ 7× the array, wrap-around negligible"),
-    "table_half_width": ("m", "[CHOICE] |u| beyond which a coil's force is taken as 0"),
+    "table_half_width": ("m", "[CHOICE] coil abscissa abs(u) beyond which its force is taken as 0"),
 }
 
 

@@ -202,3 +202,13 @@ def test_gap_outside_the_table_is_a_clear_error():
         true.effectiveness_many(0.0, 9e-3)
     with pytest.raises(ProblemError, match="tolerances: expected 10 coils"):
         TrueMaglevActuator(tolerances=Tolerances.none(4))
+
+
+def test_docs_parameter_table_in_sync():
+    from pathlib import Path
+
+    from plants._params import markdown_table
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "true_plant.md").read_text()
+    for row in markdown_table(TrueMaglevParameters().table()).splitlines()[2:]:
+        assert row in text, f"docs/true_plant.md is stale: missing {row!r}"
