@@ -114,28 +114,6 @@ def test_plant_discretisation_matches_python_control(stage: DualCoilStage) -> No
     np.testing.assert_allclose(ours, ref, rtol=1e-6)
 
 
-def test_macro_loop_poles_by_direct_simulation(stage: DualCoilStage) -> None:
-    # independent check: iterate the linear difference equations and compare the decay
-    # rate with the spectral radius of the computed poles
-    g = ControllerGains()
-    rho = spectral_radius(stage, g, "macro")
-    num, den = plant_polynomials(stage)
-    ts = stage.params.ts
-    a1 = np.array([1.0, -1.0])
-    a2 = np.array([1.0, -1.0 + g.n * ts])
-    ac = np.polymul(a1, a2)
-    bc = g.kp * np.polyadd(np.polyadd(ac, g.ki * ts * a2), g.kd * g.n * np.polymul(a1, a1))
-    ch = np.polyadd(np.polymul(den, ac), np.polymul(num, bc))
-    ch = ch / ch[0]
-    y = np.zeros(8000)
-    y[: ch.size - 1] = np.random.default_rng(0).standard_normal(ch.size - 1)
-    for k in range(ch.size - 1, y.size):
-        y[k] = -np.dot(ch[1:], y[k - 1 :: -1][: ch.size - 1])
-    rate = (np.abs(y[-200:]).max() / np.abs(y[-1200:-1000]).max()) ** (1 / 1000)
-    assert rate == pytest.approx(rho, abs=2e-3)
-    assert rho < 1.0
-
-
 def test_paper_gains_stability_findings(stage: DualCoilStage) -> None:
     # the paper's macro PID (error in metres) is stable for Kp 15, 120, 180 at N = 200
     for kp in (15.0, 120.0, 180.0):
@@ -325,3 +303,50 @@ def test_inlined_true_force_constant_matches_method(stage: DualCoilStage) -> Non
             k = kb * (1 - a * u * u) * (sp if i >= 0 else sm)
             k *= 1 + d0 + d1 * _m.sin(2 * _m.pi * x / stage.params.k_ripple_period + ph)
             assert k == pytest.approx(stage.k_true(coil, x, i), rel=1e-12)
+
+
+def _linear_stage() -> DualCoilStage:
+    # quantisers, noise and every nonlinearity switched off: the simulated loop is then the
+    # linear loop of closed_loop_poles, computed independently by the sub-stepped plant
+    return DualCoilStage(
+        StageParameters(
+            dac_bits=32,
+            encoder_resolution=1e-15,
+            current_noise_macro=0.0,
+            current_noise_micro=0.0,
+            force_noise=0.0,
+            k_uncertainty=0.0,
+            k_macro_curvature=0.0,
+            k_macro_asymmetry=0.0,
+            k_micro_curvature=0.0,
+            k_micro_asymmetry=0.0,
+        )
+    )
+
+
+def _decay_rate(e: np.ndarray, a: int, b: int, width: int = 60) -> float:
+    return float(
+        (np.max(np.abs(e[b : b + width])) / np.max(np.abs(e[a : a + width]))) ** (1.0 / (b - a))
+    )
+
+
+@pytest.mark.parametrize("kp", [15.0, 180.0])
+def test_simulated_macro_loop_decays_at_the_pole_rate(kp: float) -> None:
+    lin = _linear_stage()
+    g = ControllerGains(kp=kp)
+    rho = spectral_radius(lin, g, "macro")
+    ref = np.full(700, 1e-3)  # large against the 32-bit DAC floor
+    ref[:5] = 0.0
+    sim = simulate(lin, ref, mode="macro", gains=g)
+    assert _decay_rate(sim.error(), 100, 500) == pytest.approx(rho, abs=3e-3)
+
+
+def test_simulated_paper_micro_gains_grow_at_the_pole_rate() -> None:
+    lin = _linear_stage()
+    rho = spectral_radius(lin, PAPER_GAINS, "macro_micro")
+    assert rho > 1.0
+    ref = np.full(400, 1e-9)
+    ref[:5] = 0.0
+    sim = simulate(lin, ref, mode="macro_micro", gains=PAPER_GAINS, check_gains=False)
+    # before the micro DAC saturates the oscillation grows at the unstable pole's rate
+    assert _decay_rate(sim.error(), 20, 120, width=20) == pytest.approx(rho, abs=5e-3)
