@@ -8,9 +8,9 @@ around the reference trajectory, and every backend then solves that sequence in 
 (its solver warm-started sample to sample).
 
 Maglev scenarios use :class:`plants.maglev_linear.LinearMaglevActuator` (6 active coils,
-clearance 2 mm, θ = 0, parameters of :mod:`plants.maglev_params`); their reference is an
-independent cvxpy + Clarabel model in the *unscaled* currents at gap/feasibility
-tolerance 1e-10 (:func:`reference_priority`). The aircraft scenarios use the QCAT / DBB
+clearance 2 mm, θ = 0, parameters of :mod:`plants.maglev_params`); their reference is a
+separate cvxpy + Clarabel model at gap/feasibility tolerance 1e-10
+(:func:`reference_priority`). The aircraft scenarios use the QCAT / DBB
 data shipped in ``benchmarks/data`` and their published references.
 """
 
@@ -93,42 +93,46 @@ class Scenario:
 
 # ---- reference ---------------------------------------------------------------------------
 def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, str]:
-    """Exact-priority reference by cvxpy + Clarabel in the unscaled currents.
+    """Exact-priority reference by cvxpy + Clarabel (a separate model of the same problem).
 
-    Independent of the allocator's scaled forms: coils with d = 0 are fixed to 0,
-    the loss is :math:`\\sum_k i_k^2/d_k`; first :math:`\\Gamma i = w` within the box,
-    and when that is infeasible :math:`\\min \\lVert S(\\Gamma i - w)\\rVert^2` and then
-    the least loss with :math:`S\\Gamma i` fixed at the stage-1 optimum.
+    Coils with d = 0 are fixed to 0; the others are modelled in
+    :math:`u_k = i_k/\sqrt{d_k}` (the loss :math:`\sum_k i_k^2/d_k = \lVert u\rVert^2`;
+    in the currents themselves a weight of 1e-3 puts 1e3 on the diagonal and Clarabel
+    ends 5e-6 A off). First :math:`\Gamma i = w` within the box; when that is
+    infeasible :math:`\min \lVert S(\Gamma i - w)\rVert^2`, then the least loss with
+    :math:`\Gamma i` fixed at the stage-1 optimum.
     """
     import cvxpy as cp
 
     gam, w, d = s.effectiveness, s.wrench, s.weights
     lo, hi, sw = s.lower, s.upper, s.priority_weights
     on = np.flatnonzero(d > 0)
-    g = gam[:, on]
-    i = cp.Variable(on.size)
+    sq = np.sqrt(d[on])
+    g = gam[:, on] * sq
+    lb, ub = lo[on] / sq, hi[on] / sq
+    u = cp.Variable(on.size)
     box = []
-    fl, fh = np.isfinite(lo[on]), np.isfinite(hi[on])
+    fl, fh = np.isfinite(lb), np.isfinite(ub)
     if fl.any():
-        box.append(i[np.flatnonzero(fl)] >= lo[on][fl])
+        box.append(u[np.flatnonzero(fl)] >= lb[fl])
     if fh.any():
-        box.append(i[np.flatnonzero(fh)] <= hi[on][fh])
-    loss = cp.sum(cp.multiply(1.0 / d[on], cp.square(i)))
+        box.append(u[np.flatnonzero(fh)] <= ub[fh])
+    loss = cp.sum_squares(u)
     opts = {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol}
-    prob = cp.Problem(cp.Minimize(loss), [*box, g @ i == w])
+    prob = cp.Problem(cp.Minimize(loss), [*box, g @ u == w])
     prob.solve(solver="CLARABEL", **opts)
     status = "optimal"
     if prob.status != cp.OPTIMAL:
-        stage1 = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(sw, g @ i - w))), box)
+        stage1 = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(sw, g @ u - w))), box)
         stage1.solve(solver="CLARABEL", **opts)
-        z = np.asarray(g @ np.clip(i.value, lo[on], hi[on]))
-        prob = cp.Problem(cp.Minimize(loss), [*box, g @ i == z])
+        z = np.asarray(g @ np.clip(u.value, lb, ub))
+        prob = cp.Problem(cp.Minimize(loss), [*box, g @ u == z])
         prob.solve(solver="CLARABEL", **opts)
         status = "wrench_limited"
         if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"reference stage 2 failed: {prob.status}")
     out = np.zeros(d.shape[0])
-    out[on] = i.value
+    out[on] = sq * np.asarray(u.value)
     return out, status
 
 

@@ -2,7 +2,7 @@
 
 Scenarios (:mod:`benchmarks.scenarios`): ``sweep``, ``peak_limit_ok``,
 ``peak_limit_short``, ``fast_move``, ``coil_failure`` (maglev actuator, reference cvxpy +
-Clarabel at tolerance 1e-10 in unscaled currents), ``f18_sls``, ``f18_wls``, ``admire7``
+Clarabel at tolerance 1e-10), ``f18_sls``, ``f18_wls``, ``admire7``
 (aircraft cases, published references). Each backend runs in a persistent
 :class:`allocator.Allocator` through :meth:`~allocator.Allocator.solve_arrays`, sample
 after sample (warm-started where the solver can), timed per call. The slow paths
@@ -469,7 +469,7 @@ def run(
             "slow_cap": cap,
             "slow_backends": list(SLOW) + ["cvxpy:*"],
             "tolerance_A": TOL,
-            "reference": "cvxpy + Clarabel, tol 1e-10, unscaled currents (maglev); "
+            "reference": "cvxpy + Clarabel, tol 1e-10, separate model (maglev); "
             "QCAT/DBB published references (aircraft)",
         },
         "meta": run_meta({}),

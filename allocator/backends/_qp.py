@@ -92,6 +92,8 @@ class QpBackend:
     #: True for tolerance-based solvers, whose WLS answers get the active-set polish
     #: of :func:`refine_wls` (exact active-set solvers need none).
     refine_wls: bool = True
+    #: True when INFEASIBLE really means "proven infeasible" (not "no solution found").
+    detects_infeasibility: bool = True
 
     # ---- kernels (scaled data; override) -------------------------------------------------
     def _eq(
@@ -261,6 +263,14 @@ class QpBackend:
                         ur = refine_eq(g, z, lb, ub, np.asarray(cand[:nu]))
                         if ur is not None:
                             break
+            if ur is None and raw2.state == INFEASIBLE and self.detects_infeasibility:
+                # the solver finds {G u = G u1, box} empty although u1 lies in it: the
+                # set is numerically a single point, so u1 is the stage-2 answer
+                ur = u1
+                msg2 = (
+                    f"stage 2: {raw2.message} on a set that contains the stage-1 point; "
+                    "returned it (stage-2 feasible set numerically one point)"
+                )
             if ur is None:
                 # stage 1's point respects every limit and minimises the wrench error;
                 # its loss is not minimal, so the status stays "solver_failed"
@@ -272,8 +282,9 @@ class QpBackend:
                     "(within the limits, least wrench error, loss not minimised)",
                     3,
                 )
+            elif ur is not u1:
+                msg2 = f"stage 2: {raw2.message}; active-set polish accepted"
             u = ur
-            msg2 = f"stage 2: {raw2.message}; active-set polish accepted"
         met = float(np.max(np.abs(g @ u - w))) <= tol
         iters = _add(_add(raw.iterations, raw1.iterations), raw2.iterations)
         return u, ("optimal" if met else "wrench_limited"), iters, msg2, 3

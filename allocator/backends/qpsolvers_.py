@@ -46,7 +46,7 @@ DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
         "verbose": False,
     },
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
-    "piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "piqp": {"eps_abs": 1e-11, "eps_rel": 1e-11},
     "scs": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000, "verbose": False},
     "highs": {
         "output_flag": False,
@@ -90,6 +90,7 @@ class QpsolversBackend(QpBackend):
     """
 
     cones = False
+    detects_infeasibility = False
 
     def __init__(self, solver_name: str, **settings: Any) -> None:
         import qpsolvers

@@ -1,0 +1,177 @@
+"""Limits: validation, the physics helpers against independent truth, and commutation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from allocator import AllocationProblem, Limits, ProblemError
+from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
+from plants.maglev_linear import LinearMaglevActuator
+
+
+# ---- Limits / problem validation ------------------------------------------------------
+def test_limits_reject_nan_and_crossed_bounds() -> None:
+    with pytest.raises(ProblemError, match="limits.lower: NaN"):
+        Limits([0.0, np.nan], 1.0)
+    with pytest.raises(ProblemError, match=r"lower 2.0 > upper 1.0 for coil 1"):
+        Limits([0.0, 2.0], [1.0, 1.0])
+    with pytest.raises(ProblemError, match=r"limits.lower: \+inf"):
+        Limits([np.inf, 0.0], None)
+    with pytest.raises(ProblemError, match="limits.max_power: needs limits.resistance"):
+        Limits(max_power=3.0)
+
+
+def test_inf_means_no_bound() -> None:
+    lim = Limits([-np.inf, -1.0], [np.inf, 1.0])
+    p = AllocationProblem(np.eye(2), [5.0, 0.5], limits=lim)
+    assert p.lower[0] == -np.inf and p.upper[1] == 1.0
+
+
+def test_zero_weight_coil_must_admit_zero() -> None:
+    with pytest.raises(ProblemError, match="coil 1 has weight 0"):
+        AllocationProblem(np.ones((1, 3)), [1.0], [1.0, 0.0, 1.0], Limits([-1, 0.2, -1], 1.0))
+
+
+def test_power_limit_with_no_feasible_point() -> None:
+    with pytest.raises(ProblemError, match="no feasible point"):
+        AllocationProblem(
+            np.eye(2), [1.0, 1.0], limits=Limits([1.0, 1.0], 2.0, resistance=1.0, max_power=1.0)
+        )
+
+
+# ---- physics helpers -------------------------------------------------------------------
+def test_slew_window_is_the_exact_rl_step() -> None:
+    """Compare with a numerical integration of L di/dt = v - R i - e at v = ±V."""
+    r, ind, v, e, i0, dt = 2.5, 2.3e-3, 24.0, 3.0, 1.7, 2.5e-4
+    lo, hi = slew_window([i0], dt, v, r, ind, e)
+    for volt, edge in ((-v, lo[0]), (v, hi[0])):
+        sol = solve_ivp(
+            lambda _t, i, volt=volt: [(volt - r * i[0] - e) / ind],
+            (0.0, dt), [i0], rtol=1e-12, atol=1e-14,
+        )
+        assert sol.y[0, -1] == pytest.approx(edge, abs=1e-9)
+    # long dt: the window tends to the steady state (±V − e)/R
+    lo, hi = slew_window([i0], 1.0, v, r, ind, e)
+    assert hi[0] == pytest.approx((v - e) / r) and lo[0] == pytest.approx((-v - e) / r)
+
+
+def test_slew_window_validation() -> None:
+    with pytest.raises(ProblemError, match="dt"):
+        slew_window([0.0], 0.0, 24.0, 2.5, 2.3e-3)
+    with pytest.raises(ProblemError, match="inductance"):
+        slew_window([0.0, 0.0], 1e-4, 24.0, 2.5, [2.3e-3, -1.0])
+    with pytest.raises(ProblemError, match="previous_currents: NaN"):
+        slew_window([np.nan], 1e-4, 24.0, 2.5, 2.3e-3)
+
+
+def test_back_emf_reciprocity() -> None:
+    """Electrical power Σ e_k i_k equals mechanical power wrench · twist."""
+    act = LinearMaglevActuator()
+    gam = act.effectiveness(0.013, 2e-3, 0.002)
+    rng = np.random.default_rng(1)
+    i = rng.normal(size=10)
+    nu = np.array([1.2, -0.05, 0.3])
+    e = back_emf(gam, nu)
+    assert float(e @ i) == pytest.approx(float((gam @ i) @ nu), rel=1e-12)
+
+
+def test_peak_limits_scale_with_weights() -> None:
+    lim = peak_limits(10.0, 3, [1.0, 0.25, 0.0])
+    lo, hi = lim.box(3)
+    np.testing.assert_array_equal(hi, [10.0, 2.5, 0.0])
+    np.testing.assert_array_equal(lo, [-10.0, -2.5, 0.0])
+    with pytest.raises(ProblemError, match="peak_current"):
+        peak_limits(-1.0, 3)
+
+
+def test_amplifier_validation() -> None:
+    with pytest.raises(ProblemError, match="Amplifier.supply_voltage"):
+        Amplifier(10.0, -5.0, 2.5, 2.3e-3)
+    with pytest.raises(ProblemError, match="Amplifier.inductance: NaN"):
+        Amplifier(10.0, 24.0, 2.5, np.nan)
+    amp = Amplifier(10.0, 24.0, 2.5, 2.3e-3)
+    assert float(amp.time_constant()) == pytest.approx(0.92e-3)
+
+
+# ---- commutation with limits -------------------------------------------------------------
+ACT = LinearMaglevActuator()
+P = ACT.params
+
+
+def _amp(volt: float = 50.0, peak: float = 10.0) -> Amplifier:
+    return Amplifier(peak, volt, P.resistance, P.inductance)
+
+
+def test_commutate_peak_box_scaled_by_weight() -> None:
+    pytest.importorskip("daqp")
+    sch = ACT.scheme(6)
+    x = sch.alpha_start(sch.alphas[2]) + 0.05 * sch.pitch  # an outer coil fading
+    d = sch.full_weights(x)
+    res = ACT.commutate([10.0, 10.0, 0.0], x, 2e-3, n_active=6, backend="daqp", amplifier=_amp(peak=1.0))
+    assert res.ok
+    assert np.all(np.abs(res.currents) <= d * 1.0 + 1e-9)
+    assert res.currents.shape == (10,)
+    assert np.all(res.currents[d == 0] == 0.0)
+
+
+def test_commutate_unreachable_demand_is_wrench_limited() -> None:
+    pytest.importorskip("daqp")
+    res = ACT.commutate([80.0, 80.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=_amp(peak=1.0))
+    assert res.status == "wrench_limited"
+    assert res.bound_violation <= 1e-9
+    assert np.max(np.abs(res.wrench_error)) > 1.0
+
+
+def test_commutate_slew_window_and_override() -> None:
+    pytest.importorskip("daqp")
+    amp = _amp(volt=12.0)
+    dt = 1.0 / P.sample_rate
+    start = ACT.commutate([0.0, 20.0, 0.0], 0.01, 2e-3, n_active=6).currents
+    res = ACT.commutate(
+        [40.0, 20.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=amp,
+        previous_currents=start, velocity=[1.0, 0.0, 0.0],
+    )
+    e = ACT.effectiveness(0.01, 2e-3).T @ np.array([1.0, 0.0, 0.0])
+    lo, hi = amp.slew_box(start, dt, e)
+    assert res.ok
+    assert np.all(res.currents >= lo - 1e-9) and np.all(res.currents <= hi + 1e-9)
+    # a previous current far above the peak box: the window lies above it, physics wins
+    k = int(np.argmax(ACT.scheme(6).full_weights(0.01)))  # a coil with d = 1: 10 A box
+    high = start.copy()
+    high[k] = 16.0  # one sample later it is still above 11 A
+    res = ACT.commutate(
+        [0.0, 20.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=amp,
+        previous_currents=high,
+    )
+    assert k in res.extras["slew_overrides"]
+    assert "slew window" in res.message
+    lo4, _ = amp.slew_box(high, dt, ACT.effectiveness(0.01, 2e-3).T @ np.zeros(3))
+    assert lo4[k] > 10.0
+    assert res.currents[k] == pytest.approx(lo4[k])
+
+
+def test_commutate_needs_amplifier_for_previous_currents() -> None:
+    with pytest.raises(ProblemError, match="amplifier"):
+        ACT.commutate([1.0, 1.0, 0.0], 0.0, 2e-3, previous_currents=np.zeros(10))
+
+
+def test_commutate_path_carries_the_window() -> None:
+    pytest.importorskip("daqp")
+    amp = _amp(volt=12.0)
+    k = 60
+    px = np.linspace(-0.02, 0.01, k)
+    wr = np.tile([30.0, 24.5, 0.0], (k, 1))
+    wr[:10, 0] = 0.0  # a force step at sample 10
+    res = ACT.commutate_path(wr, px, 2e-3, n_active=6, backend="daqp", amplifier=amp)
+    cur = np.array([r.currents for r in res])
+    dt = 1.0 / P.sample_rate
+    for j in range(1, k):
+        e = res[j].problem.effectiveness.T @ np.zeros(3)
+        lo, hi = amp.slew_box(cur[j - 1], dt, e)
+        assert np.all(cur[j] >= lo - 1e-7) and np.all(cur[j] <= hi + 1e-7), j
+    statuses = {r.status for r in res}
+    assert statuses <= {"optimal", "wrench_limited"}
+    assert "wrench_limited" in statuses  # the step needs more than 12 V in one sample
+    assert res[-1].status == "optimal"  # and is met a few samples later
