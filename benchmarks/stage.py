@@ -38,7 +38,8 @@ from .stage_experiments import (
     resolution_test,
     run_experiment,
 )
-from .stage_report import plots, report_md
+from .stage_plots import plots
+from .stage_report import report_md
 
 __all__ = ["NAME", "run", "summary"]
 
