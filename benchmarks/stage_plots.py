@@ -22,7 +22,7 @@ LABEL = {
 COLOR = {"macro": "tab:red", "macro_micro": "tab:blue", "allocation": "tab:green"}
 
 
-_QUICK_TRACKING = ("sine_0.5mm_1Hz", "sine_0.5mm_10Hz", "step_5mm")
+_QUICK_TRACKING = ("sine_0.5mm_1Hz",)
 
 
 def _dec(n: int, quick: bool) -> slice:
