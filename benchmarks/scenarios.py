@@ -96,11 +96,11 @@ def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, st
     """Exact-priority reference by cvxpy + Clarabel (a separate model of the same problem).
 
     Coils with d = 0 are fixed to 0; the others are modelled in
-    :math:`u_k = i_k/\sqrt{d_k}` (the loss :math:`\sum_k i_k^2/d_k = \lVert u\rVert^2`;
+    :math:`u_k = i_k/\\sqrt{d_k}` (the loss :math:`\\sum_k i_k^2/d_k = \\lVert u\\rVert^2`;
     in the currents themselves a weight of 1e-3 puts 1e3 on the diagonal and Clarabel
-    ends 5e-6 A off). First :math:`\Gamma i = w` within the box; when that is
-    infeasible :math:`\min \lVert S(\Gamma i - w)\rVert^2`, then the least loss with
-    :math:`\Gamma i` fixed at the stage-1 optimum.
+    ends 5e-6 A off). First :math:`\\Gamma i = w` within the box; when that is
+    infeasible :math:`\\min \\lVert S(\\Gamma i - w)\\rVert^2`, then the least loss with
+    :math:`\\Gamma i` fixed at the stage-1 optimum.
     """
     import cvxpy as cp
 
@@ -125,7 +125,7 @@ def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, st
     if prob.status != cp.OPTIMAL:
         stage1 = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(sw, g @ u - w))), box)
         stage1.solve(solver="CLARABEL", **opts)
-        z = np.asarray(g @ np.clip(u.value, lb, ub))
+        z = np.asarray(g @ np.clip(np.asarray(u.value), lb, ub))
         prob = cp.Problem(cp.Minimize(loss), [*box, g @ u == z])
         prob.solve(solver="CLARABEL", **opts)
         status = "wrench_limited"
@@ -156,13 +156,17 @@ def _active_sample(
     d_full: FloatArray | None = None,
 ) -> Sample:
     sch = act.scheme(N_ACTIVE)
-    _, idx = sch.locate(px)
-    idx = np.asarray(idx)
+    _, active = sch.locate(px)
+    idx = np.asarray(active)
     d = sch.full_weights(px) if d_full is None else d_full
     gam = act.effectiveness(px, CLEARANCE)
     return Sample(
-        np.ascontiguousarray(gam[:, idx]), np.array(wrench, dtype=np.float64),
-        np.ascontiguousarray(d[idx]), lo_full[idx].copy(), hi_full[idx].copy(), _priority(act),
+        np.ascontiguousarray(gam[:, idx]),
+        np.array(wrench, dtype=np.float64),
+        np.ascontiguousarray(d[idx]),
+        lo_full[idx].copy(),
+        hi_full[idx].copy(),
+        _priority(act),
     )
 
 
@@ -233,7 +237,9 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
     pos = np.where(
         t < ta,
         0.5 * a * t**2,
-        np.where(t < ta + tc, 0.5 * a * ta**2 + vmax * (t - ta), length - 0.5 * a * (total - t) ** 2),
+        np.where(
+            t < ta + tc, 0.5 * a * ta**2 + vmax * (t - ta), length - 0.5 * a * (total - t) ** 2
+        ),
     )
     px = x0 + 0.1 * (x1 - x0) + pos
     wr = np.stack([p.mass * acc, np.full_like(t, p.mass * 9.81), np.zeros_like(t)], axis=1)
@@ -241,7 +247,13 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
     amp = Amplifier(p.peak_current, FAST_SUPPLY, p.resistance, p.inductance)
     hover = act.commutate([0.0, p.mass * 9.81, 0.0], float(px[0]), CLEARANCE, n_active=N_ACTIVE)
     path = act.commutate_path(
-        wr, px, CLEARANCE, n_active=N_ACTIVE, backend="daqp", amplifier=amp, velocity=twist,
+        wr,
+        px,
+        CLEARANCE,
+        n_active=N_ACTIVE,
+        backend="daqp",
+        amplifier=amp,
+        velocity=twist,
         initial_currents=hover.currents,
     )
     samples = []
@@ -249,13 +261,16 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
     prev = hover.currents
     for j, res in enumerate(path):
         prob = res.problem
-        _, idx = sch.locate(float(px[j]))
-        idx = np.asarray(idx)
+        _, active = sch.locate(float(px[j]))
+        idx = np.asarray(active)
         samples.append(
             Sample(
-                np.ascontiguousarray(prob.effectiveness[:, idx]), prob.wrench.copy(),
-                np.ascontiguousarray(prob.weights[idx]), prob.lower[idx].copy(),
-                prob.upper[idx].copy(), prob.priority_weights.copy(),
+                np.ascontiguousarray(prob.effectiveness[:, idx]),
+                prob.wrench.copy(),
+                np.ascontiguousarray(prob.weights[idx]),
+                prob.lower[idx].copy(),
+                prob.upper[idx].copy(),
+                prob.priority_weights.copy(),
             )
         )
         slo, shi = amp.slew_box(prev, 1.0 / p.sample_rate, prob.effectiveness.T @ twist[j])
@@ -297,7 +312,9 @@ def maglev_scenarios(k: int, quick: bool) -> list[Scenario]:
 def f18_data() -> dict[str, Any]:
     """QCAT's F-18 data and the rate-limited references (SLS and WLS)."""
     raw = json.loads((DATA / "qcat_f18.json").read_text())
-    out: dict[str, Any] = {k: np.asarray(raw[k], dtype=np.float64) for k in ("B", "plim", "rlim", "v", "tn")}
+    out: dict[str, Any] = {
+        k: np.asarray(raw[k], dtype=np.float64) for k in ("B", "plim", "rlim", "v", "tn")
+    }
     out["T"] = float(raw["T1"])
     for kind in ("sls", "wls"):
         tab = np.loadtxt(DATA / f"f18_ref_ratelimited_{kind}.csv", delimiter=",", skiprows=1)
@@ -325,7 +342,9 @@ def f18(mode: str) -> Scenario:
     for t in range(v.shape[1]):
         lo = np.maximum(plim[:, 0], prev + rlim[:, 0] * t_step)
         hi = np.minimum(plim[:, 1], prev + rlim[:, 1] * t_step)
-        samples.append(Sample(b, v[:, t].copy(), np.ones(8), lo, hi, np.ones(3), ref[t].copy(), None))
+        samples.append(
+            Sample(b, v[:, t].copy(), np.ones(8), lo, hi, np.ones(3), ref[t].copy(), None)
+        )
         prev = ref[t]
     name = "f18_sls" if mode == "priority" else "f18_wls"
     desc = f"F-18 3x8 rate-limited sequence (QCAT qp_sim semantics), {mode}, vs the _{'sls' if mode == 'priority' else 'wls'} reference"
@@ -339,8 +358,16 @@ def admire7() -> Scenario:
     lo = np.asarray(raw["umin"], dtype=np.float64)
     hi = np.asarray(raw["umax"], dtype=np.float64)
     samples = [
-        Sample(b, np.asarray(c["v"], dtype=np.float64), np.ones(7), lo, hi, np.ones(3),
-               np.asarray(c["u_sls"], dtype=np.float64), None)
+        Sample(
+            b,
+            np.asarray(c["v"], dtype=np.float64),
+            np.ones(7),
+            lo,
+            hi,
+            np.ones(3),
+            np.asarray(c["u_sls"], dtype=np.float64),
+            None,
+        )
         for c in raw["cases"]
     ]
     return Scenario("admire7", "ADMIRE 3x7, 12 demands, exact SLS references", samples)

@@ -41,8 +41,14 @@ SLOW = ("cvxpy", "qpsolvers:osqp", "qpsolvers:clarabel", "qpsolvers:highs", "qps
 SLOW_CAP = {"default": 200, "quick": 8}
 SAMPLES = {"default": 500, "quick": 24}
 SCENARIO_ORDER = (
-    "sweep", "peak_limit_ok", "peak_limit_short", "fast_move", "coil_failure",
-    "f18_sls", "f18_wls", "admire7",
+    "sweep",
+    "peak_limit_ok",
+    "peak_limit_short",
+    "fast_move",
+    "coil_failure",
+    "f18_sls",
+    "f18_wls",
+    "admire7",
 )
 
 
@@ -93,7 +99,9 @@ def run_backend(name: str, scen: sc.Scenario, cap: int | None) -> dict[str, Any]
         currents.append(i)
         finite = bool(np.isfinite(i).all())
         v = res.bound_violation if finite else np.inf
-        dv = float(np.max(np.abs(i - s.reference))) if finite and s.reference is not None else np.inf
+        dv = (
+            float(np.max(np.abs(i - s.reference))) if finite and s.reference is not None else np.inf
+        )
         viol.append(v)
         dev.append(dv)
         if _met(s) and finite:
@@ -249,7 +257,9 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
         nocheck = Allocator(name)
         for s in samples:
             t0 = perf()
-            nocheck.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False)
+            nocheck.solve_arrays(
+                s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False
+            )
             t_nocheck.append(perf() - t0)
         om, rm = float(np.median(t_ours) * 1e6), float(np.median(t_raw) * 1e6)
         out[name] = {
@@ -310,8 +320,15 @@ def _plots(
             xs.append(k + (j - 3.5) * 0.08)
             med.append(r["median_us"])
             p99.append(r["p99_us"])
-        ax.errorbar(xs, med, yerr=[np.zeros(len(med)), np.array(p99) - np.array(med)], fmt="o",
-                    ms=4, capsize=2, label=sname)
+        ax.errorbar(
+            xs,
+            med,
+            yerr=[np.zeros(len(med)), np.array(p99) - np.array(med)],
+            fmt="o",
+            ms=4,
+            capsize=2,
+            label=sname,
+        )
     ax.set_yscale("log")
     ax.set_xticks(range(len(bk)))
     ax.set_xticklabels(bk, rotation=35, ha="right", fontsize=8)
@@ -328,8 +345,8 @@ def _plots(
         (axes[1], "peak_limit_short", f"|i_k| <= d_k·{sc.PEAK_SHORT} A (DAQP, exact priority)"),
     ):
         s = scen[sname]
-        x_mm = np.array([float(np.mean(sm.effectiveness[0])) for sm in s.samples])  # placeholder
-        x_mm = np.linspace(*[v * 1e3 for v in LinearMaglevActuator().scheme(sc.N_ACTIVE).stroke], len(s.samples))
+        x_lo, x_hi = LinearMaglevActuator().scheme(sc.N_ACTIVE).stroke
+        x_mm = np.linspace(x_lo * 1e3, x_hi * 1e3, len(s.samples))
         i = curr.get(sname)
         if i is not None:
             for c in range(i.shape[1]):
@@ -363,7 +380,9 @@ def _plots(
     return names
 
 
-def _report(results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[str], quick: bool) -> str:
+def _report(
+    results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[str], quick: bool
+) -> str:
     parts = ["# Solvers on the same allocation scenarios\n"]
     parts.append(
         "Every backend runs in a persistent `allocator.Allocator` through `solve_arrays`, "
@@ -375,10 +394,12 @@ def _report(results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[s
         "deviation from the reference are both <= 1e-6 A. `max eq. residual` is the "
         "relative wrench error over the samples whose reference meets the demand.\n"
     )
-    parts.append(md_table(
-        ["scenario", "samples", "what"],
-        [[n, len(s.samples), s.description] for n, s in scen.items()],
-    ))
+    parts.append(
+        md_table(
+            ["scenario", "samples", "what"],
+            [[n, len(s.samples), s.description] for n, s in scen.items()],
+        )
+    )
     fm = scen["fast_move"].info
     parts.append(
         f"\n`fast_move`: top speed {fm['top_speed_m_per_s']:.3f} m/s, move "
@@ -393,14 +414,38 @@ def _report(results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[s
     )
     for sname, rows in results["scenarios"].items():
         parts.append(f"\n## {sname}\n")
-        parts.append(md_table(
-            ["backend", "samples", "median [µs]", "p99 [µs]", "max [µs]", "success",
-             "max eq. residual", "max bound viol. [A]", "max dev. [A]", "median iter."],
-            [[b, r["samples"], r["median_us"], r["p99_us"], r["max_us"], r["success_rate"],
-              r["max_equality_residual"], r["max_bound_violation"],
-              r["max_deviation_from_reference"], r["median_iterations"]] for b, r in rows.items()],
-            digits=3,
-        ))
+        parts.append(
+            md_table(
+                [
+                    "backend",
+                    "samples",
+                    "median [µs]",
+                    "p99 [µs]",
+                    "max [µs]",
+                    "success",
+                    "max eq. residual",
+                    "max bound viol. [A]",
+                    "max dev. [A]",
+                    "median iter.",
+                ],
+                [
+                    [
+                        b,
+                        r["samples"],
+                        r["median_us"],
+                        r["p99_us"],
+                        r["max_us"],
+                        r["success_rate"],
+                        r["max_equality_residual"],
+                        r["max_bound_violation"],
+                        r["max_deviation_from_reference"],
+                        r["median_iterations"],
+                    ]
+                    for b, r in rows.items()
+                ],
+                digits=3,
+            )
+        )
     perf = results["performance"]
     parts.append("\n## Performance: persistent allocator against the raw solver\n")
     parts.append(
@@ -410,14 +455,33 @@ def _report(results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[s
         "included), update + warm-started solve. *unchecked*: `solve_arrays(check=False)`; "
         "*with problem*: `AllocationProblem(...)` construction + `Allocator.solve`.\n"
     )
-    parts.append(md_table(
-        ["backend", "ours [µs]", "raw [µs]", "ratio", "unchecked [µs]", "with problem [µs]",
-         "max |ours − raw| [A]"],
-        [[k, v["ours_median_us"], v["raw_median_us"], v["ratio"], v["ours_unchecked_median_us"],
-          v["ours_with_problem_construction_median_us"], v["max_difference_A"]]
-         for k, v in perf.items() if isinstance(v, dict)],
-        digits=3,
-    ))
+    parts.append(
+        md_table(
+            [
+                "backend",
+                "ours [µs]",
+                "raw [µs]",
+                "ratio",
+                "unchecked [µs]",
+                "with problem [µs]",
+                "max |ours − raw| [A]",
+            ],
+            [
+                [
+                    k,
+                    v["ours_median_us"],
+                    v["raw_median_us"],
+                    v["ratio"],
+                    v["ours_unchecked_median_us"],
+                    v["ours_with_problem_construction_median_us"],
+                    v["max_difference_A"],
+                ]
+                for k, v in perf.items()
+                if isinstance(v, dict)
+            ],
+            digits=3,
+        )
+    )
     parts.append(
         f"\nClosed form (`Allocator('closed-form').solve_arrays`): {perf['closed_form_median_us']:.2f} µs "
         f"median; best constrained / closed form = {perf.get('best_constrained_vs_closed_form', float('nan')):.2f}. "
@@ -427,7 +491,9 @@ def _report(results: dict[str, Any], scen: dict[str, sc.Scenario], plots: list[s
     )
     meta = results["meta"]
     deps = ", ".join(f"{k} {v}" for k, v in meta["dependencies"].items() if v)
-    parts.append(f"\nCPU: {meta['cpu']} ({meta['cpu_count']} cores); Python {meta['python']}; {deps}.\n")
+    parts.append(
+        f"\nCPU: {meta['cpu']} ({meta['cpu_count']} cores); Python {meta['python']}; {deps}.\n"
+    )
     parts.append("\n" + "\n\n".join(f"![{p}]({p})" for p in plots) + "\n")
     return "\n".join(parts)
 
@@ -467,7 +533,7 @@ def run(
         "settings": {
             "samples_per_maglev_scenario": k,
             "slow_cap": cap,
-            "slow_backends": list(SLOW) + ["cvxpy:*"],
+            "slow_backends": [*SLOW, "cvxpy:*"],
             "tolerance_A": TOL,
             "reference": "cvxpy + Clarabel, tol 1e-10, separate model (maglev); "
             "QCAT/DBB published references (aircraft)",
@@ -487,7 +553,8 @@ def summary(results: dict[str, Any]) -> str:
     lines = []
     for sname, rows in results["scenarios"].items():
         cells = ", ".join(
-            f"{b} {r['median_us']:.0f}µs/{100 * (r['success_rate'] or 0):.0f}%" for b, r in rows.items()
+            f"{b} {r['median_us']:.0f}µs/{100 * (r['success_rate'] or 0):.0f}%"
+            for b, r in rows.items()
         )
         lines.append(f"{sname}: {cells}")
     perf = results["performance"]

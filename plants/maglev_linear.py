@@ -261,7 +261,11 @@ class LinearMaglevActuator:
             lo, hi = np.maximum(lo, plo), np.minimum(hi, phi)
             if previous_currents is not None:
                 step = 1.0 / self.params.sample_rate if dt is None else float(dt)
-                nu = np.zeros(3) if velocity is None else as_float_array(velocity, "velocity", shape=(3,))
+                nu = (
+                    np.zeros(3)
+                    if velocity is None
+                    else as_float_array(velocity, "velocity", shape=(3,))
+                )
                 i_prev = as_float_array(previous_currents, "previous_currents", shape=(n,))
                 slo, shi = amplifier.slew_box(i_prev, step, gam.T @ nu)
                 below = shi < lo  # the window lies entirely below the other bounds
@@ -349,25 +353,38 @@ class LinearMaglevActuator:
         x = as_float_array(px, "px", shape=(None,))
         k = x.shape[0]
         w = as_float_array(wrenches, "wrenches", shape=(k, 3))
-        z = as_float_array(np.broadcast_to(np.asarray(pz, dtype=np.float64), (k,)), "pz", shape=(k,))
+        z = as_float_array(
+            np.broadcast_to(np.asarray(pz, dtype=np.float64), (k,)), "pz", shape=(k,)
+        )
         th = (
             np.zeros(k)
             if theta is None
-            else as_float_array(np.broadcast_to(np.asarray(theta, dtype=np.float64), (k,)), "theta", shape=(k,))
+            else as_float_array(
+                np.broadcast_to(np.asarray(theta, dtype=np.float64), (k,)), "theta", shape=(k,)
+            )
         )
         vel = None if velocity is None else as_float_array(velocity, "velocity", shape=(k, 3))
-        prev = None if initial_currents is None else as_float_array(
-            initial_currents, "initial_currents", shape=(self.n_coils,)
+        prev = (
+            None
+            if initial_currents is None
+            else as_float_array(initial_currents, "initial_currents", shape=(self.n_coils,))
         )
         solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
         out: list[AllocationResult] = []
         for j in range(k):
             res = self.commutate(
-                w[j], float(x[j]), float(z[j]), theta=float(th[j]), n_active=n_active,
-                limits=limits, amplifier=amplifier,
+                w[j],
+                float(x[j]),
+                float(z[j]),
+                theta=float(th[j]),
+                n_active=n_active,
+                limits=limits,
+                amplifier=amplifier,
                 previous_currents=prev if amplifier is not None else None,
-                velocity=None if vel is None else vel[j], dt=dt,
-                priority_weights=priority_weights, solver=solver,
+                velocity=None if vel is None else vel[j],
+                dt=dt,
+                priority_weights=priority_weights,
+                solver=solver,
             )
             out.append(res)
             if np.isfinite(res.currents).all():

@@ -13,13 +13,13 @@ from plants.maglev_linear import LinearMaglevActuator
 
 # ---- Limits / problem validation ------------------------------------------------------
 def test_limits_reject_nan_and_crossed_bounds() -> None:
-    with pytest.raises(ProblemError, match="limits.lower: NaN"):
+    with pytest.raises(ProblemError, match=r"limits\.lower: NaN"):
         Limits([0.0, np.nan], 1.0)
     with pytest.raises(ProblemError, match=r"lower 2.0 > upper 1.0 for coil 1"):
         Limits([0.0, 2.0], [1.0, 1.0])
     with pytest.raises(ProblemError, match=r"limits.lower: \+inf"):
         Limits([np.inf, 0.0], None)
-    with pytest.raises(ProblemError, match="limits.max_power: needs limits.resistance"):
+    with pytest.raises(ProblemError, match=r"limits\.max_power: needs limits\.resistance"):
         Limits(max_power=3.0)
 
 
@@ -49,7 +49,10 @@ def test_slew_window_is_the_exact_rl_step() -> None:
     for volt, edge in ((-v, lo[0]), (v, hi[0])):
         sol = solve_ivp(
             lambda _t, i, volt=volt: [(volt - r * i[0] - e) / ind],
-            (0.0, dt), [i0], rtol=1e-12, atol=1e-14,
+            (0.0, dt),
+            [i0],
+            rtol=1e-12,
+            atol=1e-14,
         )
         assert sol.y[0, -1] == pytest.approx(edge, abs=1e-9)
     # long dt: the window tends to the steady state (±V − e)/R
@@ -87,9 +90,9 @@ def test_peak_limits_scale_with_weights() -> None:
 
 
 def test_amplifier_validation() -> None:
-    with pytest.raises(ProblemError, match="Amplifier.supply_voltage"):
+    with pytest.raises(ProblemError, match=r"Amplifier\.supply_voltage"):
         Amplifier(10.0, -5.0, 2.5, 2.3e-3)
-    with pytest.raises(ProblemError, match="Amplifier.inductance: NaN"):
+    with pytest.raises(ProblemError, match=r"Amplifier\.inductance: NaN"):
         Amplifier(10.0, 24.0, 2.5, np.nan)
     amp = Amplifier(10.0, 24.0, 2.5, 2.3e-3)
     assert float(amp.time_constant()) == pytest.approx(0.92e-3)
@@ -109,7 +112,9 @@ def test_commutate_peak_box_scaled_by_weight() -> None:
     sch = ACT.scheme(6)
     x = sch.alpha_start(sch.alphas[2]) + 0.05 * sch.pitch  # an outer coil fading
     d = sch.full_weights(x)
-    res = ACT.commutate([10.0, 10.0, 0.0], x, 2e-3, n_active=6, backend="daqp", amplifier=_amp(peak=1.0))
+    res = ACT.commutate(
+        [10.0, 10.0, 0.0], x, 2e-3, n_active=6, backend="daqp", amplifier=_amp(peak=1.0)
+    )
     assert res.ok
     assert np.all(np.abs(res.currents) <= d * 1.0 + 1e-9)
     assert res.currents.shape == (10,)
@@ -118,7 +123,9 @@ def test_commutate_peak_box_scaled_by_weight() -> None:
 
 def test_commutate_unreachable_demand_is_wrench_limited() -> None:
     pytest.importorskip("daqp")
-    res = ACT.commutate([80.0, 80.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=_amp(peak=1.0))
+    res = ACT.commutate(
+        [80.0, 80.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=_amp(peak=1.0)
+    )
     assert res.status == "wrench_limited"
     assert res.bound_violation <= 1e-9
     assert np.max(np.abs(res.wrench_error)) > 1.0
@@ -130,8 +137,14 @@ def test_commutate_slew_window_and_override() -> None:
     dt = 1.0 / P.sample_rate
     start = ACT.commutate([0.0, 20.0, 0.0], 0.01, 2e-3, n_active=6).currents
     res = ACT.commutate(
-        [40.0, 20.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=amp,
-        previous_currents=start, velocity=[1.0, 0.0, 0.0],
+        [40.0, 20.0, 0.0],
+        0.01,
+        2e-3,
+        n_active=6,
+        backend="daqp",
+        amplifier=amp,
+        previous_currents=start,
+        velocity=[1.0, 0.0, 0.0],
     )
     e = ACT.effectiveness(0.01, 2e-3).T @ np.array([1.0, 0.0, 0.0])
     lo, hi = amp.slew_box(start, dt, e)
@@ -142,7 +155,12 @@ def test_commutate_slew_window_and_override() -> None:
     high = start.copy()
     high[k] = 16.0  # one sample later it is still above 11 A
     res = ACT.commutate(
-        [0.0, 20.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", amplifier=amp,
+        [0.0, 20.0, 0.0],
+        0.01,
+        2e-3,
+        n_active=6,
+        backend="daqp",
+        amplifier=amp,
         previous_currents=high,
     )
     assert k in res.extras["slew_overrides"]

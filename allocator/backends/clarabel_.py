@@ -88,7 +88,9 @@ class ClarabelBackend(QpBackend):
         dense = np.vstack(blocks)
         # fixed sparsity pattern (structural nonzeros), so that an entry of Γ that happens
         # to be exactly 0 keeps its slot and ``update(A=data)`` stays aligned
-        pattern = np.vstack([np.ones_like(blk) if j == 0 else (blk != 0) for j, blk in enumerate(blocks)])
+        pattern = np.vstack(
+            [np.ones_like(blk) if j == 0 else (blk != 0) for j, blk in enumerate(blocks)]
+        )
         rows, cols = np.nonzero(pattern.T)  # column-major order: (col, row) pairs
         return self._sp.csc_matrix((dense[cols, rows], (cols, rows)), shape=dense.shape)
 
