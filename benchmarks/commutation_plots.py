@@ -39,7 +39,10 @@ def wrench_plot(
     calibrated: FloatArray,
     out: Path,
 ) -> str:
-    """Predicted (model) vs true wrench along the stroke, before and after calibration."""
+    """Predicted vs true wrench along the stroke.
+
+    Before and after calibration.
+    """
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True, layout="constrained")
     s = _thin(x.size)
@@ -61,7 +64,10 @@ def wrench_plot(
 
 
 def tracking_plot(runs: dict[int, dict[str, ClosedLoopResult]], out: Path) -> str:
-    """Tracking error vs time, slow sweep (top) and fast move (bottom), every scheme."""
+    """Tracking error vs time for every scheme.
+
+    Slow sweep on top, fast move below.
+    """
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(13, 7), layout="constrained")
     for row, kind in enumerate(("slow", "fast")):
@@ -85,7 +91,7 @@ def tracking_plot(runs: dict[int, dict[str, ClosedLoopResult]], out: Path) -> st
 
 
 def delay_plot(n: int, runs: dict[str, ClosedLoopResult], out: Path) -> str:
-    """Fast move with and without delay compensation of the commutation."""
+    """Fast move with and without delay compensation."""
     plt = _plt()
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout="constrained")
     on, off = runs["fast"], runs["fast_uncompensated"]

@@ -158,7 +158,7 @@ def _calibration_table(bench: TrueBench) -> str:
 def true_plant_report(
     schemes: dict[str, dict[str, Any]], bench: TrueBench, plots: list[str]
 ) -> str:
-    """Markdown sections: true plant, calibration, ripple, tracking, figures."""
+    """Markdown: true plant, calibration, ripple, tracking, figures."""
     tp = bench.plant.params
     demand = float(np.max(np.abs(bench.wrench)))
     figs = "\n\n".join(f"![{name}]({name})" for name in plots)

@@ -1,4 +1,4 @@
-"""The true-plant part of ``coilbench commutation``: ripple, calibration, closed loop.
+"""The true-plant part of ``coilbench commutation``.
 
 * Open-loop ripple (the analogue of Figs. 13-18): the commutation model's currents for the
   constant wrench of §V along each scheme's stroke, through the seeded amplifiers, into the
@@ -51,7 +51,10 @@ RIPPLE_UNITS = ("N", "N", "Nm")
 
 
 def ripple_metrics(error: FloatArray) -> dict[str, float]:
-    """RMS and peak of a wrench error (k, 3), mean included (design.md ``ripple``)."""
+    """RMS and peak of a wrench error (k, 3), mean included.
+
+    The ``ripple`` keys of design.md.
+    """
     out: dict[str, float] = {}
     for j, (key, unit) in enumerate(zip(RIPPLE_KEYS, RIPPLE_UNITS, strict=True)):
         out[f"{key}_rms_{unit}"] = float(np.sqrt(np.mean(error[:, j] ** 2)))
@@ -61,7 +64,7 @@ def ripple_metrics(error: FloatArray) -> dict[str, float]:
 
 
 class TrueBench:
-    """The seeded true actuator, its calibration and the experiments on it.
+    """The seeded true actuator, its calibration and experiments.
 
     Parameters
     ----------
@@ -114,7 +117,7 @@ class TrueBench:
         return plant.wrench_many(i, x, self.clearance)
 
     def ripple(self, n: int, x: FloatArray) -> dict[str, Any]:
-        """Ripple metrics and the sampled true wrench before/after calibration."""
+        """Ripple metrics and the true wrench, before/after calibration."""
         raw = self._true_wrench(self.plant, self.model, x, n, None)
         cal = self._true_wrench(
             self.plant, self.calibrated, x, n, self.calibration.offset_correction
@@ -191,7 +194,7 @@ class TrueBench:
         )
 
     def tracking(self, n: int) -> tuple[dict[str, Any], dict[str, ClosedLoopResult]]:
-        """``tracking`` metrics of scheme ``n`` and the runs (for the plots)."""
+        """``tracking`` metrics of scheme ``n`` and the runs for plots."""
         slow, fast = self.setpoints(n)
         runs = {
             "slow": self.track(n, slow),

@@ -1,4 +1,6 @@
-"""Calibration of coil positions and amplifier offsets on the load cell (seed 000, §V).
+"""Load-cell calibration of coil positions and amplifier offsets.
+
+As in seed 000, section V.
 
 Per coil :math:`k`, with only amplifier :math:`k` enabled, the H-drive sweeps the
 translator around a position where the coil's :math:`F_x` must vanish and the load cell
@@ -118,7 +120,7 @@ def _order(c: float, tau_n: float, lo: float, hi: float) -> int:
 
 
 def _crossing(x: FloatArray, f: FloatArray, centre: float, half: float) -> tuple[float, float]:
-    """Zero of a line fitted to f(x) within ``half`` of ``centre``; returns (x*, slope)."""
+    """Zero and slope of a line fitted to f(x) near ``centre``."""
     sel = np.abs(x - centre) <= half + 1e-12
     if sel.sum() < 3:
         raise ProblemError(f"fit_half_width: only {int(sel.sum())} sweep points in the fit window")
@@ -136,7 +138,9 @@ def calibrate(
     settings: CalibrationSettings | None = None,
     seed: int = 0,
 ) -> CalibrationResult:
-    """Estimate coil positions and amplifier offsets from simulated load-cell sweeps.
+    """Estimate coil positions and amplifier offsets.
+
+    From simulated load-cell sweeps.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Closed-loop long-stroke control of the true maglev plant (seed 000 and its ref. [10]).
+"""Closed-loop long-stroke control of the true maglev plant.
 
 Per sample :math:`T = 1/f_s` (``sample_rate``, 4 kHz estimate): measure the pose, compute
 the wrench with a PID per DOF plus acceleration and gravity feed-forward,
@@ -71,7 +71,9 @@ class ControllerSettings:
 
 
 class Commutator:
-    """Per-sample closed-form commutation (eq. 16) with the (calibrated) model.
+    """Per-sample closed-form commutation (eq. 16).
+
+    With the (possibly calibrated) model.
 
     The same Γ and weights as :meth:`LinearMaglevActuator.effectiveness_many` and
     :meth:`CommutationScheme.full_weights_many`, evaluated for the active coils only with
@@ -106,7 +108,10 @@ class Commutator:
         self._centres = np.asarray(model.coil_centres, dtype=np.float64)
 
     def currents(self, wrench: FloatArray, px: float, pz: float, theta: float) -> FloatArray:
-        """Commanded currents (N,) for ``wrench`` at the pose (px inside the stroke)."""
+        """Commanded currents (N,) for ``wrench`` at the pose.
+
+        ``px`` must lie inside the stroke.
+        """
         sch, p = self.scheme, self.model.params
         na, pitch = sch.n_active, sch.pitch
         alpha = min(max(math.floor((px - sch.r_min) / pitch), self._alpha_lo), self._alpha_hi)
@@ -138,7 +143,7 @@ class Commutator:
 
 @dataclass
 class ClosedLoopResult:
-    """Time series of one closed-loop run (one row per controller sample)."""
+    """Time series of one closed-loop run, one row per sample."""
 
     t: FloatArray
     reference: FloatArray
@@ -159,7 +164,7 @@ class ClosedLoopResult:
         return np.asarray(self.reference - self.pose, dtype=np.float64)
 
     def metrics(self) -> dict[str, float]:
-        """RMS and peak errors [µm, µrad] and the slew and voltage headroom used."""
+        """RMS and peak errors [µm, µrad], slew and voltage used."""
         e = self.error
         dt = float(self.t[1] - self.t[0])
         slew = np.abs(np.diff(self.currents, axis=0)) / dt

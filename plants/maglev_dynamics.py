@@ -1,4 +1,4 @@
-"""Dynamics of the maglev actuator: current amplifiers, coils and the rigid translator.
+"""Dynamics of the maglev actuator: amplifiers, coils, translator.
 
 Per coil (all coils alike, :math:`R`, :math:`L` of
 :class:`~plants.maglev_params.MaglevParameters`): an analog PI current loop drives the coil
@@ -109,18 +109,24 @@ class CurrentLoops:
         self.xi: FloatArray = np.zeros(n)
 
     def voltage(self, r: FloatArray, i: FloatArray, xi: FloatArray) -> FloatArray:
-        """Unsaturated output-stage voltage :math:`K_p(r - i) + K_i\\xi` [V]."""
+        """Unsaturated output-stage voltage [V].
+
+        :math:`K_p(r - i) + K_i\\xi`.
+        """
         return np.asarray(self.kp * (r - i) + self.ki * xi, dtype=np.float64)
 
     def set_steady(self, r: FloatArray, e: FloatArray | None = None) -> None:
-        """Start at the steady state for a constant reference ``r`` (and back-EMF ``e``)."""
+        """Start at the steady state for a constant reference ``r``.
+
+        With a constant back-EMF ``e`` (default 0).
+        """
         r = np.asarray(r, dtype=np.float64)
         emf = np.zeros_like(r) if e is None else np.asarray(e, dtype=np.float64)
         self.i = r.copy()
         self.xi = (self.R * r + emf) / self.ki
 
     def step(self, r: FloatArray, e: FloatArray) -> StepResult:
-        """Advance one sample with reference ``r`` [A] and back-EMF ``e`` [V] held."""
+        """Advance one sample with ``r`` [A] and back-EMF ``e`` [V] held."""
         ph, gm = self._phi, self._gam
         i0, xi0 = self.i, self.xi
         v0 = self.kp * (r - i0) + self.ki * xi0
@@ -157,7 +163,9 @@ class CurrentLoops:
 
 
 class RigidTranslator:
-    """3-DOF rigid translator: centre of mass (x_c, z_c, θ) and its twist.
+    """3-DOF rigid translator: centre of mass and its twist.
+
+    The state is (x_c, z_c, θ) and its rate.
 
     Parameters
     ----------
@@ -182,13 +190,13 @@ class RigidTranslator:
         self.v = np.zeros(3)
 
     def pose(self, p: FloatArray | None = None) -> FloatArray:
-        """Pose (px, pz, θ) of the reference point O for a centre-of-mass state ``p``."""
+        """Pose (px, pz, θ) of O for a centre-of-mass state ``p``."""
         q = self.p if p is None else p
         th = float(q[2])
         return np.array([q[0] - math.sin(th) * self.h, q[1] - math.cos(th) * self.h, th])
 
     def mid_pose(self, dt: float) -> FloatArray:
-        """Pose predicted half a sample ahead (where Γ is frozen for the step)."""
+        """Pose half a sample ahead, where Γ is frozen for the step."""
         return self.pose(self.p + 0.5 * dt * self.v)
 
     def step(self, gamma: FloatArray, q1: FloatArray, q2: FloatArray, dt: float) -> FloatArray:

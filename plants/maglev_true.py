@@ -1,4 +1,4 @@
-"""The "true" maglev actuator: a finite magnet array acting on real coils (seed 000).
+"""The true maglev actuator of seed 000: finite array, real coils.
 
 The commutation model (:mod:`plants.maglev_linear`) is the first harmonic of an infinite
 array. This plant is what the load cell of section V would measure: a finite array, 3rd and
@@ -74,7 +74,7 @@ MU0 = 4e-7 * math.pi
 
 
 def _harmonics(tp: TrueMaglevParameters) -> list[tuple[int, float]]:
-    """(order n, magnetisation amplitude a_n [A/m]) of the truncated Fourier series."""
+    """Orders n and magnetisation amplitudes a_n [A/m] of the series."""
     p = tp.base
     k0 = math.pi / p.tau_n
     f_b = math.sin(k0 * tp.bundle_width / 2) / (k0 * tp.bundle_width / 2)
@@ -88,14 +88,16 @@ def _harmonics(tp: TrueMaglevParameters) -> list[tuple[int, float]]:
 
 
 def underside_amplitude(tp: TrueMaglevParameters) -> float:
-    """First-harmonic :math:`B_z` amplitude at the magnet underside, infinite array [T]."""
+    """First-harmonic underside :math:`B_z` of the infinite array [T]."""
     k0 = math.pi / tp.base.tau_n
     n, a1 = _harmonics(tp)[0]
     return float(MU0 * a1 * (1.0 - math.exp(-n * k0 * tp.magnet_height)))
 
 
 def effective_force_depth(tp: TrueMaglevParameters) -> float:
-    """Depth below the coil top at which the first-harmonic force acts, for torque [m].
+    """Depth of the first-harmonic force below the coil top [m].
+
+    The point at which the force acts for the torque.
 
     The centroid of the :math:`e^{k_0 z}` force density over the coil height plus the couple
     of the vertical force density across each bundle (its x-moment, :math:`-R'(k_0)/R(k_0)`
@@ -117,7 +119,7 @@ def effective_force_depth(tp: TrueMaglevParameters) -> float:
 
 
 def _spectrum(tp: TrueMaglevParameters) -> tuple[FloatArray, FloatArray, int]:
-    """Non-negative FFT wavenumbers k and the source term μ0/2 (1 − e^{−kh}) C(k)."""
+    """FFT wavenumbers k >= 0 and the source μ0/2 (1 − e^{−kh}) C(k)."""
     n_fft = round(tp.grid_span / tp.grid_step)
     k = np.asarray(2.0 * np.pi * np.fft.rfftfreq(n_fft, d=tp.grid_step), dtype=np.float64)
     length = tp.base.array_length
@@ -130,7 +132,10 @@ def _spectrum(tp: TrueMaglevParameters) -> tuple[FloatArray, FloatArray, int]:
 
 
 def field_on_grid(tp: TrueMaglevParameters, z: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Field (x, Bx, Bz) of the finite array at height ``z`` < 0 on the FFT grid [m, T, T]."""
+    """Field (x, Bx, Bz) at height ``z`` < 0 on the FFT grid.
+
+    Units m, T, T.
+    """
     if not z < 0:
         raise ProblemError(f"z: the field is evaluated below the array (z < 0), got {z}")
     k, src, n_fft = _spectrum(tp)
@@ -142,7 +147,9 @@ def field_on_grid(tp: TrueMaglevParameters, z: float) -> tuple[FloatArray, Float
 
 
 class CoilTable:
-    """Per-ampere force and moment of one coil as a function of (u, gap), tabulated.
+    """Tabulated per-ampere force and moment of one coil.
+
+    A function of (u, gap).
 
     ``u`` is the coil's force-point abscissa in the translator frame (coil centre minus
     array centre) and ``gap`` the clearance of the coil top below the magnet underside.
@@ -191,7 +198,10 @@ class CoilTable:
         self.flat = tables.reshape(3, -1)
 
     def lookup(self, u: FloatArray, gap: FloatArray) -> FloatArray:
-        """Bilinear lookup; returns (3, *u.shape): Fx, Fz [N/A], moment [N·m/A]."""
+        """Bilinear lookup of Fx, Fz [N/A] and moment [N·m/A].
+
+        Returns shape (3, *u.shape).
+        """
         lo, hi = self.gaps[0], self.gaps[-1]
         if not (gap.min() >= lo - 1e-12 and gap.max() <= hi + 1e-12):
             v = float(gap.min() if gap.min() < lo else gap.max())
@@ -220,12 +230,12 @@ class CoilTable:
 
 @functools.lru_cache(maxsize=8)
 def coil_table(tp: TrueMaglevParameters) -> CoilTable:
-    """The (cached) coil table of a parameter set (about 0.1 s to build)."""
+    """The cached coil table of a parameter set (0.15 s to build)."""
     return CoilTable(tp)
 
 
 class TrueMaglevActuator:
-    """The "measured" maglev actuator: finite array, harmonics, tolerances.
+    """The "measured" actuator: finite array, harmonics, tolerances.
 
     Parameters
     ----------
@@ -272,7 +282,10 @@ class TrueMaglevActuator:
         return int(self.params.base.n_coils)
 
     def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
-        """True Γ for k poses, shape (k, 3, N), per ampere of actual coil current."""
+        """True Γ for k poses, shape (k, 3, N).
+
+        Per ampere of actual coil current.
+        """
         x, z, th = np.broadcast_arrays(
             np.asarray(px, dtype=np.float64).reshape(-1),
             np.asarray(pz, dtype=np.float64).reshape(-1),
@@ -295,7 +308,10 @@ class TrueMaglevActuator:
         return np.stack([fx, fz, ty], axis=1)
 
     def effectiveness_one(self, px: float, pz: float, theta: float) -> FloatArray:
-        """True Γ (3, N) at one pose; the same as :meth:`effectiveness_many`, leaner."""
+        """True Γ (3, N) at one pose.
+
+        The same as :meth:`effectiveness_many`, with less overhead.
+        """
         p = self.params.base
         f, arm = p.force_depth, p.com_height
         cth, sth = math.cos(theta), math.sin(theta)
@@ -311,7 +327,10 @@ class TrueMaglevActuator:
         return np.stack([fx, fz, ty])
 
     def amplifier(self, commanded: object) -> FloatArray:
-        """Actual coil currents :math:`g_k i_{k,cmd} + o_k` for commands (..., N) [A]."""
+        """Actual coil currents for commands (..., N) [A].
+
+        :math:`i_k = g_k i_{k,cmd} + o_k`.
+        """
         i = np.asarray(commanded, dtype=np.float64)
         tol = self.tolerances
         return np.asarray(tol.amp_gains * i + tol.amp_offsets, dtype=np.float64)
@@ -319,11 +338,17 @@ class TrueMaglevActuator:
     def wrench_many(
         self, commanded: object, px: object, pz: object, theta: object = 0.0
     ) -> FloatArray:
-        """True wrench (k, 3) for commanded currents (k, N) through the static amplifiers."""
+        """True wrench (k, 3) for commanded currents (k, N).
+
+        Through the static amplifier model.
+        """
         i = as_float_array(commanded, "commanded", shape=(None, self.n_coils))
         gam = self.effectiveness_many(px, pz, theta)
         return np.asarray(np.einsum("kmn,kn->km", gam, self.amplifier(i)), dtype=np.float64)
 
     def back_emf(self, gamma: FloatArray, twist: FloatArray) -> FloatArray:
-        """Back-EMF per coil [V], :math:`e = \\Gamma^T [v_x, v_z, \\omega_y]` (reciprocity)."""
+        """Back-EMF per coil [V] (reciprocity).
+
+        :math:`e = \\Gamma^T [v_x, v_z, \\omega_y]`.
+        """
         return np.asarray(np.einsum("...mn,...m->...n", gamma, twist), dtype=np.float64)

@@ -1,4 +1,4 @@
-"""Parameters of the "true" maglev actuator and its tolerances (seed 000, section V).
+"""Parameters of the true maglev actuator and its tolerances.
 
 The true plant (:mod:`plants.maglev_true`) shares the device data of
 :class:`~plants.maglev_params.MaglevParameters` and adds what the commutation model leaves
@@ -78,7 +78,9 @@ _SOURCES: dict[str, tuple[str, str]] = {
 
 @dataclass(frozen=True)
 class TrueMaglevParameters:
-    """Parameters of the true (finite-array, toleranced) maglev actuator.
+    """Parameters of the true maglev actuator.
+
+    Finite array, harmonics and tolerance spreads.
 
     Parameters
     ----------
@@ -155,7 +157,7 @@ class TrueMaglevParameters:
             )
 
     def ideal(self) -> TrueMaglevParameters:
-        """The same device without harmonics and tolerances (first harmonic only)."""
+        """The same device with no harmonics and no tolerances."""
         from dataclasses import replace
 
         return replace(
@@ -168,7 +170,10 @@ class TrueMaglevParameters:
         )
 
     def table(self) -> tuple[Param, ...]:
-        """Every own parameter with its unit and source (``base`` has its own table)."""
+        """Every own parameter with its unit and source.
+
+        ``base`` has its own table.
+        """
         out = []
         for f in fields(self):
             if f.name == "base":
@@ -180,7 +185,9 @@ class TrueMaglevParameters:
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Manufacturing tolerances of one actuator, drawn once from a seeded generator.
+    """Manufacturing tolerances of one actuator.
+
+    Drawn once from a seeded generator.
 
     Parameters
     ----------
@@ -205,7 +212,10 @@ class Tolerances:
 
     @classmethod
     def draw(cls, params: TrueMaglevParameters, seed: int) -> Tolerances:
-        """Normal draws with the standard deviations of ``params`` (deterministic in ``seed``)."""
+        """Normal draws with the spreads of ``params``.
+
+        Deterministic in ``seed``.
+        """
         n = params.base.n_coils
         rng = np.random.default_rng(seed)
         coil = rng.normal(0.0, params.coil_offset_std, n) if params.coil_offset_std else np.zeros(n)

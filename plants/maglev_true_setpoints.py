@@ -1,4 +1,4 @@
-"""Setpoint profiles for the closed-loop runs on the true maglev plant.
+"""Setpoints for the closed-loop runs on the true maglev plant.
 
 A point-to-point move with a trapezoidal acceleration (jerk-limited): jerk ramps of
 duration :math:`t_j`, constant acceleration :math:`a`, a cruise at :math:`v`, and the mirror
@@ -53,7 +53,10 @@ class Setpoint:
     theta: float = 0.0
 
     def check_stroke(self, scheme: CommutationScheme, margin: float = 0.0) -> None:
-        """Raise :class:`~allocator.errors.OutOfStroke` if x leaves the stroke (± margin)."""
+        """Raise if x leaves the stroke less ``margin``.
+
+        Raises :class:`~allocator.errors.OutOfStroke`.
+        """
         lo, hi = scheme.stroke
         bad = (self.x < lo + margin) | (self.x > hi - margin)
         if bad.any():
@@ -66,7 +69,10 @@ class Setpoint:
 
 
 def top_speed(distance: float, v_max: float, accel: float, jerk_time: float) -> float:
-    """Cruise speed of a move of ``distance`` [m] (see the module docstring)."""
+    """Cruise speed of a move of ``distance`` [m].
+
+    See the module docstring.
+    """
     for name, val in (("distance", distance), ("v_max", v_max), ("accel", accel)):
         if not (math.isfinite(val) and val > 0):
             raise ProblemError(f"{name}: must be finite and > 0, got {val}")
@@ -88,7 +94,9 @@ def move(
     dwell_after: float = 0.05,
     pz: float = 2e-3,
 ) -> Setpoint:
-    """Jerk-limited move from ``start`` by ``distance`` (> 0 forward, < 0 back) [m].
+    """Jerk-limited move from ``start`` by ``distance`` [m].
+
+    ``distance`` > 0 moves forward, < 0 back.
 
     Parameters
     ----------
