@@ -165,7 +165,7 @@ def true_plant_report(
     ref = PLANAR_REFERENCE
     first = next(iter(schemes))
     on, off = schemes[first]["tracking"]["fast"], schemes[first]["tracking"]["fast_uncompensated"]
-    mode = "`--quick`: the slow sweep covers only 3 mm" if bench.quick else "full run"
+    mode = "`--quick` (the slow sweep covers only 3 mm)" if bench.quick else "default size"
     return f"""## The true plant (docs/true_plant.md)
 
 A finite magnet array ({tp.base.array_length * 1e3:g} mm, 2-D Fourier/charge model of the
