@@ -150,6 +150,27 @@ def _no_force_compensation(stage: DualCoilStage, quick: bool) -> tuple[dict[str,
     return out, (sims, start)
 
 
+def micro_limit_demo(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
+    """The split with the micro current limited below the macro LSB residual.
+
+    The macro DAC step is about 1.8 mN, so the residual needs up to about 1.8 mA of micro
+    current; with 0.5 mA the allocator reports ``wrench_limited`` in some samples.
+    """
+    exp = next(e for e in EXPERIMENTS if e.name == "sine_0.5mm_1Hz")
+    ref, start = reference(exp, stage.params.ts, quick, NOISE_SEED)
+    out: dict[str, Any] = {}
+    for limit in (None, 2e-3, 5e-4):
+        sim = simulate(stage, ref, mode="allocation", seed=NOISE_SEED, micro_limit=limit)
+        key = "hardware" if limit is None else f"{limit * 1e3:g} mA"
+        out[key] = {
+            **sim.metrics(start),
+            "micro_limited_samples": sim.events["micro_limited"],
+            "samples": int(sim.t.size),
+            "peak_micro_current_mA": float(np.max(np.abs(sim.current_micro)) * 1e3),
+        }
+    return out
+
+
 def _n_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
     names = ("sine_0.5mm_1Hz",) if quick else ("sine_0.5mm_1Hz", "sine_0.5mm_10Hz")
     out: dict[str, Any] = {}
@@ -249,6 +270,7 @@ def run(
     prog.step("identification")
     n_sens = _n_sensitivity(stage, quick)
     model_sens = model_sensitivity(quick)
+    limit_demo = micro_limit_demo(stage, quick)
     out.mkdir(parents=True, exist_ok=True)
     pngs = plots(out, stage, traces, nofc_traces, main_res, ident, id_traces, quick)
     prog.step("plots")
@@ -261,6 +283,7 @@ def run(
         "stability": stability,
         "derivative_filter_sensitivity": n_sens,
         "model_sensitivity": model_sens,
+        "micro_limit_demo": limit_demo,
         "input_checks": checks,
         "gains": {"ours": ControllerGains().__dict__, "paper": PAPER_GAINS.__dict__},
         "plant": {p.name: p.value for p in stage.table()},

@@ -253,6 +253,27 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
         )
     else:
         model_sens = "(default size only)"
+    demo = md_table(
+        [
+            "micro current limit",
+            "RMSE [µm]",
+            "MAXE [µm]",
+            "samples limited",
+            "of",
+            "peak micro current [mA]",
+        ],
+        [
+            [
+                k,
+                v["rmse_um"],
+                v["maxe_um"],
+                v["micro_limited_samples"],
+                v["samples"],
+                v["peak_micro_current_mA"],
+            ]
+            for k, v in results["micro_limit_demo"].items()
+        ],
+    )
     checks = md_table(
         ["bad input", "error type", "message / failure"],
         [
@@ -304,6 +325,13 @@ backward-difference feed-forward (≈ 0.0625 m/s × 1.5 ms ≈ 94 µm).
 Hardware events per run (DAC saturation / drive voltage limit / micro limit in the split):
 
 {events}
+
+The split's micro current limit at work (sine 0.5 mm 1 Hz; the allocator returns `wrench_limited`
+when the residual of the macro DAC grid needs more micro current than allowed; those samples are
+counted, and the commanded micro current stays inside the limit; the peak below is the true drive
+current, which adds the micro DAC step of 61 µA and the drive noise):
+
+{demo}
 
 ## Removing the Force-to-Current blocks (Fig. 6)
 

@@ -125,6 +125,7 @@ def simulate(
     force_input: FloatArray | None = None,
     open_loop_coil: str = "macro",
     backend: str | None = None,
+    micro_limit: float | None = None,
     substeps: int = 5,
     check_gains: bool = True,
 ) -> SimResult:
@@ -152,6 +153,9 @@ def simulate(
     backend
         Allocator backend of ``"allocation"`` mode (default: ``"daqp"`` when available,
         else the explicit residual, counted in ``events["allocator_backend"]``).
+    micro_limit
+        Micro current limit [A] of the allocation split (default: the hardware limit
+        :meth:`~plants.dual_coil_params.StageParameters.current_limit`).
     substeps
         Plant sub-steps per sample (≥ 1).
     """
@@ -202,7 +206,9 @@ def simulate(
     km_avg, ku_avg = p.k_macro, p.k_micro
     vam, vau = p.supply_macro - p.drive_drop, p.supply_micro - p.drive_drop
     rm, lm, ru, lu = p.r_macro, p.l_macro, p.r_micro, p.l_micro
-    imax_u = p.current_limit("micro")
+    imax_u = p.current_limit("micro") if micro_limit is None else float(micro_limit)
+    if not (math.isfinite(imax_u) and imax_u > 0.0):
+        raise ProblemError(f"micro_limit: must be finite and > 0, got {micro_limit}")
     res = p.encoder_resolution
     kp, ki, kd, nf, sc = g.kp, g.ki, g.kd, g.n, g.error_scale
     kpu, kiu = g.kp_micro, g.ki_micro

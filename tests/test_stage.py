@@ -230,11 +230,18 @@ def test_paper_table2_percentages() -> None:
 # ---- the subcommand, --quick -------------------------------------------------------------
 @pytest.fixture(scope="module")
 def quick_results(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    from benchmarks import stage as stage_cmd
+    from benchmarks.cli import main
 
-    out = tmp_path_factory.mktemp("reports") / "stage"
-    stage_cmd.run(out, quick=True, verbose=False)
-    return {"json": json.loads((out / "results.json").read_text()), "out": out}
+    root = tmp_path_factory.mktemp("reports")
+    rc = main(["stage", "--quick", "-q", "--out", str(root), "--json", str(root / "all.json")])
+    assert rc == 0
+    out = root / "stage"
+    res = json.loads((out / "results.json").read_text())
+    assert (
+        json.loads((root / "all.json").read_text())["experiments"].keys()
+        == res["experiments"].keys()
+    )
+    return {"json": res, "out": out}
 
 
 def test_results_json_keys(quick_results: dict) -> None:
@@ -281,6 +288,16 @@ def test_resolution_needs_micro_coil(quick_results: dict) -> None:
     assert r["macro"] is None or r["macro"] > 10
     assert r["allocation"] == 10
     assert r["macro_micro"] is not None and r["macro_micro"] <= 20
+
+
+def test_micro_limit_reported_not_clipped(quick_results: dict) -> None:
+    demo = quick_results["json"]["micro_limit_demo"]
+    assert demo["hardware"]["micro_limited_samples"] == 0
+    assert demo["0.5 mA"]["micro_limited_samples"] > 0
+    # the commanded current respects the limit; the true one adds at most the micro DAC
+    # step (61 µA) and noise
+    assert demo["0.5 mA"]["peak_micro_current_mA"] < 0.5 + 0.07
+    assert demo["0.5 mA"]["rmse_um"] > demo["hardware"]["rmse_um"]
 
 
 def test_input_checks_reported(quick_results: dict) -> None:
