@@ -150,6 +150,27 @@ def _no_force_compensation(stage: DualCoilStage, quick: bool) -> tuple[dict[str,
     return out, (sims, start)
 
 
+def micro_gain_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
+    """Improvement of the paper's micro scheme for micro PI gains 1.0 and 1.5 N/N."""
+    if quick:
+        return {}
+    out: dict[str, Any] = {}
+    for kpm in (1.0, 1.5):
+        row: dict[str, Any] = {}
+        for exp in EXPERIMENTS[:6]:
+            g = ControllerGains(kp_micro=kpm)
+            rho = spectral_radius(stage, g.with_(kp=exp.kp), "macro_micro")
+            if rho >= 1.0:
+                row[exp.name] = {"unstable_spectral_radius": rho}
+                continue
+            res, _ = run_experiment(
+                stage, exp, quick=False, seed=NOISE_SEED, gains=g, modes=("macro", "macro_micro")
+            )
+            row[exp.name] = {"improvement_pct": res["improvement_pct"], "spectral_radius": rho}
+        out[f"{kpm:g}"] = row
+    return out
+
+
 def micro_limit_demo(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
     """The split with the micro current limited below the macro LSB residual.
 
@@ -271,6 +292,7 @@ def run(
     n_sens = _n_sensitivity(stage, quick)
     model_sens = model_sensitivity(quick)
     limit_demo = micro_limit_demo(stage, quick)
+    micro_gain = micro_gain_sensitivity(stage, quick)
     out.mkdir(parents=True, exist_ok=True)
     pngs = plots(out, stage, traces, nofc_traces, main_res, ident, id_traces, quick)
     prog.step("plots")
@@ -284,6 +306,7 @@ def run(
         "derivative_filter_sensitivity": n_sens,
         "model_sensitivity": model_sens,
         "micro_limit_demo": limit_demo,
+        "micro_gain_sensitivity": micro_gain,
         "input_checks": checks,
         "gains": {"ours": ControllerGains().__dict__, "paper": PAPER_GAINS.__dict__},
         "plant": {p.name: p.value for p in stage.table()},

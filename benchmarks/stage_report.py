@@ -253,6 +253,21 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
         )
     else:
         model_sens = "(default size only)"
+    mg = results.get("micro_gain_sensitivity") or {}
+    if mg:
+        mg_rows = []
+        for kpm, row in mg.items():
+            for name, v in row.items():
+                if "unstable_spectral_radius" in v:
+                    mg_rows.append([kpm, name, f"unstable ({v['unstable_spectral_radius']:.4f})"])
+                else:
+                    imp = v["improvement_pct"]
+                    mg_rows.append([kpm, name, f"{imp['rmse']:.1f} / {imp['maxe']:.1f}"])
+        micro_gain = md_table(
+            ["micro Kp [N/N]", "experiment", "macro+micro improvement % (RMSE / MAXE)"], mg_rows
+        )
+    else:
+        micro_gain = "(default size only)"
     demo = md_table(
         [
             "micro current limit",
@@ -374,6 +389,10 @@ Micro PI loop alone:
 Macro loop margins (python-control, ours N = 200):
 
 {marg}
+
+Micro PI gain (paper scheme; Ki 18):
+
+{micro_gain}
 
 Tracking sensitivity to N:
 
