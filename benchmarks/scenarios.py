@@ -9,13 +9,14 @@ around the reference trajectory, and every backend then solves that sequence in 
 
 Maglev scenarios use :class:`plants.maglev_linear.LinearMaglevActuator` (6 active coils,
 clearance 2 mm, θ = 0, parameters of :mod:`plants.maglev_params`); their reference is a
-separate cvxpy + Clarabel model at gap/feasibility tolerance 1e-10
-(:func:`reference_priority`). The aircraft scenarios use the QCAT / DBB
+separate cvxpy + Clarabel model at gap/feasibility tolerance 1e-10, stage 1 by scipy's
+BVLS, each answer made exact on its active face (:func:`reference_priority`). The aircraft scenarios use the QCAT / DBB
 data shipped in ``benchmarks/data`` and their published references.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,17 +93,55 @@ class Scenario:
 
 
 # ---- reference ---------------------------------------------------------------------------
-def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, str]:
-    """Exact-priority reference by cvxpy + Clarabel (a separate model of the same problem).
+def _exact_on_face(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray, band: float = 1e-4
+) -> FloatArray:
+    """Exact minimiser of ‖u‖² s.t. g u = b, lb ≤ u ≤ ub near an approximate ``u``.
 
-    Coils with d = 0 are fixed to 0; the others are modelled in
-    :math:`u_k = i_k/\\sqrt{d_k}` (the loss :math:`\\sum_k i_k^2/d_k = \\lVert u\\rVert^2`;
-    in the currents themselves a weight of 1e-3 puts 1e3 on the diagonal and Clarabel
-    ends 5e-6 A off). First :math:`\\Gamma i = w` within the box; when that is
-    infeasible :math:`\\min \\lVert S(\\Gamma i - w)\\rVert^2`, then the least loss with
-    :math:`\\Gamma i` fixed at the stage-1 optimum.
+    Interior-point answers are accurate to about the square root of their gap where a
+    bound is nearly active (5e-6 A seen here at tolerance 1e-10). Every coil within
+    ``band`` of a bound is tried both free and at that bound; each candidate is a
+    least-norm solve on its free coils; the cheapest candidate that meets the equality
+    (1e-10) and the bounds (1e-12) is exact. Falls back to ``u``.
+    """
+    near_lo = u - lb < band
+    near_hi = (ub - u < band) & ~near_lo
+    unc = np.flatnonzero(near_lo | near_hi)
+    if unc.size > 10:
+        return u
+    best, best_cost = u, np.inf
+    scale = max(1.0, float(np.max(np.abs(b))))
+    for combo in itertools.product((False, True), repeat=unc.size):
+        at = np.zeros(u.shape[0], dtype=bool)
+        at[unc[np.array(combo, dtype=bool)]] = True
+        cand = np.where(at & near_lo, lb, np.where(at & near_hi, ub, 0.0))
+        free = ~at
+        gf = g[:, free]
+        lam, *_ = np.linalg.lstsq(gf @ gf.T, b - g @ cand, rcond=None)
+        cand[free] = gf.T @ lam
+        if float(np.max(np.abs(g @ cand - b))) > 1e-10 * scale:
+            continue
+        if ((cand < lb - 1e-12) | (cand > ub + 1e-12)).any():
+            continue
+        cost = float(cand @ cand)
+        if cost < best_cost:
+            best, best_cost = cand, cost
+    return np.asarray(best, dtype=np.float64)
+
+
+def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, str]:
+    """Exact-priority reference: cvxpy + Clarabel, made exact on its active face.
+
+    A separate model of the same problem: coils with d = 0 are fixed to 0; the others
+    are modelled in :math:`u_k = i_k/\\sqrt{d_k}` (loss :math:`\\lVert u\\rVert^2`).
+    First :math:`\\Gamma i = w` within the box by cvxpy + Clarabel (tolerance 1e-10);
+    when that is infeasible, stage 1 :math:`\\min \\lVert S(\\Gamma i - w)\\rVert^2`
+    by scipy's bounded-variable least squares (an exact active-set method), then the
+    least loss at the stage-1 wrench by cvxpy + Clarabel. Each Clarabel answer is then
+    made exact on its active face (:func:`_exact_on_face`).
     """
     import cvxpy as cp
+    from scipy.optimize import lsq_linear
 
     gam, w, d = s.effectiveness, s.wrench, s.weights
     lo, hi, sw = s.lower, s.upper, s.priority_weights
@@ -119,20 +158,21 @@ def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, st
         box.append(u[np.flatnonzero(fh)] <= ub[fh])
     loss = cp.sum_squares(u)
     opts = {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol}
+    target = w
     prob = cp.Problem(cp.Minimize(loss), [*box, g @ u == w])
     prob.solve(solver="CLARABEL", **opts)
     status = "optimal"
     if prob.status != cp.OPTIMAL:
-        stage1 = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(sw, g @ u - w))), box)
-        stage1.solve(solver="CLARABEL", **opts)
-        z = np.asarray(g @ np.clip(np.asarray(u.value), lb, ub))
-        prob = cp.Problem(cp.Minimize(loss), [*box, g @ u == z])
+        res = lsq_linear(sw[:, None] * g, sw * w, bounds=(lb, ub), method="bvls", tol=1e-15)
+        target = g @ np.clip(res.x, lb, ub)
+        prob = cp.Problem(cp.Minimize(loss), [*box, g @ u == target])
         prob.solve(solver="CLARABEL", **opts)
         status = "wrench_limited"
         if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"reference stage 2 failed: {prob.status}")
+    uu = _exact_on_face(g, target, lb, ub, np.asarray(u.value, dtype=np.float64))
     out = np.zeros(d.shape[0])
-    out[on] = sq * np.asarray(u.value)
+    out[on] = sq * uu
     return out, status
 
 

@@ -2,7 +2,7 @@
 
 Scenarios (:mod:`benchmarks.scenarios`): ``sweep``, ``peak_limit_ok``,
 ``peak_limit_short``, ``fast_move``, ``coil_failure`` (maglev actuator, reference cvxpy +
-Clarabel at tolerance 1e-10), ``f18_sls``, ``f18_wls``, ``admire7``
+Clarabel at tolerance 1e-10, made exact on its active face), ``f18_sls``, ``f18_wls``, ``admire7``
 (aircraft cases, published references). Each backend runs in a persistent
 :class:`allocator.Allocator` through :meth:`~allocator.Allocator.solve_arrays`, sample
 after sample (warm-started where the solver can), timed per call. The slow paths
@@ -535,7 +535,8 @@ def run(
             "slow_cap": cap,
             "slow_backends": [*SLOW, "cvxpy:*"],
             "tolerance_A": TOL,
-            "reference": "cvxpy + Clarabel, tol 1e-10, separate model (maglev); "
+            "reference": "cvxpy + Clarabel, tol 1e-10, separate model, stage 1 by scipy BVLS, "
+            "made exact on the active face (maglev); "
             "QCAT/DBB published references (aircraft)",
         },
         "meta": run_meta({}),
