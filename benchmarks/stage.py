@@ -1,4 +1,4 @@
-"""``coilbench stage``: the dual-coil (macro–micro) stage experiments of seed 001.
+"""``coilbench stage``: dual-coil stage experiments (seed 001).
 
 Sinusoids (Table 2, Figs. 9-10), a random path (Fig. 11), the ramped 5 mm step (Fig. 12),
 closed-loop resolution (Fig. 13), the effect of removing the Force-to-Current blocks
@@ -51,7 +51,7 @@ N_SENSITIVITY = (50.0, 100.0, 200.0, 300.0, 400.0, 600.0)
 
 
 def stability_study(stage: DualCoilStage, quick: bool = False) -> dict[str, Any]:
-    """Spectral radius of the discrete loop for the paper's gains and our choices."""
+    """Spectral radius of the loop: paper's gains and our choices."""
     ours = ControllerGains()
     rows: list[dict[str, Any]] = []
     for label, base in (("paper micro PI 2/18", PAPER_GAINS), ("ours micro PI 1/18", ours)):
@@ -82,7 +82,7 @@ def stability_study(stage: DualCoilStage, quick: bool = False) -> dict[str, Any]
 
 
 def input_checks(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
-    """Bad inputs and what they give: typed errors or a reported failure."""
+    """Bad inputs and what they give (typed errors or failures)."""
     out: dict[str, Any] = {}
     t = np.arange(400 if quick else 1000) * stage.params.ts
     ref = 0.5e-3 * np.sin(2 * np.pi * t)
@@ -151,7 +151,7 @@ def _no_force_compensation(stage: DualCoilStage, quick: bool) -> tuple[dict[str,
 
 
 def micro_gain_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
-    """Improvement of the paper's micro scheme for micro PI gains 1.0 and 1.5 N/N."""
+    """Micro-scheme improvement for micro PI gains 1.0 and 1.5 N/N."""
     if quick:
         return {}
     out: dict[str, Any] = {}
@@ -172,7 +172,7 @@ def micro_gain_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
 
 
 def micro_limit_demo(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
-    """The split with the micro current limited below the macro LSB residual.
+    """The split with the micro current limited below the residual.
 
     The macro DAC step is about 1.8 mN, so the residual needs up to about 1.8 mA of micro
     current; with 0.5 mA the allocator reports ``wrench_limited`` in some samples.
@@ -220,7 +220,10 @@ def _n_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
 
 
 def model_sensitivity(quick: bool) -> dict[str, Any]:
-    """How the estimated parameters move the results (default size only)."""
+    """How the estimated parameters move the results.
+
+    Default size only (empty for ``--quick``).
+    """
     if quick:
         return {}
     exp = next(e for e in EXPERIMENTS if e.name == "sine_5mm_1Hz")
@@ -246,7 +249,10 @@ def model_sensitivity(quick: bool) -> dict[str, Any]:
 def run(
     out: Path, *, quick: bool = False, active: list[int] | None = None, verbose: bool = True
 ) -> dict[str, Any]:
-    """Run every experiment, write ``report.md``, ``results.json`` and PNGs into ``out``."""
+    """Run every experiment and write the report into ``out``.
+
+    Writes ``report.md``, ``results.json`` and the PNG plots.
+    """
     del active  # not used by this subcommand
     stage = DualCoilStage(seed=PLANT_SEED)
     stage.check_sample_rate()

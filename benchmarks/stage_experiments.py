@@ -1,4 +1,6 @@
-"""Experiments of seed 001 on the simulated dual-coil stage (used by ``coilbench stage``).
+"""Experiments of seed 001 on the simulated dual-coil stage.
+
+Used by ``coilbench stage``.
 
 References (sinusoids, a random path, the ramped 5 mm step, the resolution staircase),
 the runs in each controller mode, the closed-loop resolution test with its criterion,
@@ -96,7 +98,7 @@ def _fade(t: NDArray[np.floating[Any]]) -> FloatArray:
 
 
 def reference(exp: Experiment, ts: float, quick: bool, seed: int) -> tuple[FloatArray, float]:
-    """The reference of one experiment and the time [s] from which it is scored."""
+    """Reference of one experiment and the time [s] it is scored from."""
     dur = exp.measure_quick if quick else exp.measure
     if exp.kind == "sine":
         t = np.arange(round((SETTLE + dur) / ts)) * ts
@@ -129,7 +131,10 @@ def run_experiment(
     gains: ControllerGains | None = None,
     modes: tuple[str, ...] = MODES,
 ) -> tuple[dict[str, Any], dict[str, SimResult]]:
-    """Run one experiment in each mode; metrics (µm) on the true position and the encoder."""
+    """Run one experiment in each mode.
+
+    Metrics (µm) on the true position and on the encoder reading.
+    """
     g = (gains or ControllerGains()).with_(kp=exp.kp)
     ref, start = reference(exp, stage.params.ts, quick, seed)
     out: dict[str, Any] = {}
@@ -159,7 +164,7 @@ def _improvement(base: dict[str, Any], new: dict[str, Any]) -> dict[str, float]:
 
 
 def paper_improvements(name: str) -> dict[str, Any]:
-    """Table 2 values, the improvements computed from them, and which printed % disagree.
+    """Table 2 values, improvements from them, disagreeing prints.
 
     A printed percentage disagrees when it lies outside the range the improvement can
     take with both printed values anywhere inside their rounding interval (± half a
@@ -226,7 +231,7 @@ def resolution_test(
     sizes_nm: tuple[float, ...] = RES_SIZES_NM,
     hold: float = RES_HOLD,
 ) -> dict[str, Any]:
-    """Closed-loop resolution with the stated criterion (see ``RES_CRITERION``)."""
+    """Closed-loop resolution with the criterion ``RES_CRITERION``."""
     ts = stage.params.ts
     n_hold = round(hold / ts)
     n_pre = round(RES_PRE / ts)
@@ -260,7 +265,7 @@ def resolution_test(
 def identify(
     stage: DualCoilStage, *, quick: bool, seed: int, coil: str = "macro"
 ) -> dict[str, Any]:
-    """Swept-sine identification of m, c, k (section 4.1) through the inverse blocks.
+    """Swept-sine identification of m, c, k (section 4.1).
 
     A 0.1 N logarithmic chirp (0.1-100 Hz, 20 s; ``--quick`` 0.5-100 Hz, 4 s) is applied
     open loop through the Force-to-Current and Current-to-Voltage blocks of ``coil``. The

@@ -1,4 +1,4 @@
-"""Plots of ``coilbench stage``, like the paper's Figs. 5, 6, 8-13."""
+"""Plots of ``coilbench stage`` like the paper's Figs. 5-13."""
 
 from __future__ import annotations
 

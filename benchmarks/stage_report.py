@@ -1,4 +1,4 @@
-"""``report.md`` of ``coilbench stage``: paper vs ours, side by side."""
+"""``report.md`` of ``coilbench stage``: paper vs ours."""
 
 from __future__ import annotations
 

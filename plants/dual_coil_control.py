@@ -1,4 +1,4 @@
-"""Controllers of the dual-coil stage and the stability of the discrete loop.
+"""Controllers of the dual-coil stage and loop stability.
 
 Macro coil: feed-forward (eq. 18 with the acceleration term corrected) plus an ISA PID
 (eq. 17); both produce a force that the Force-to-Current and Current-to-Voltage blocks turn
@@ -52,7 +52,9 @@ Poly = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ControllerGains:
-    """Gains of the macro PID (eq. 17) and the micro PI, with the two unstated choices.
+    """Gains of the macro PID (eq. 17) and the micro PI.
+
+    Also the two choices the paper does not state (N and the error unit).
 
     Parameters
     ----------
@@ -100,7 +102,7 @@ PAPER_GAINS = ControllerGains(kp=15.0, ki=11000.0, kd=1.0, n=200.0, kp_micro=2.0
 
 
 def plant_polynomials(stage: DualCoilStage) -> tuple[Poly, Poly]:
-    """ZOH discretisation of drive lag × mass-spring-damper: (numerator, denominator) in z.
+    """ZOH discretisation of the plant: (numerator, denominator) in z.
 
     .. math::
 
@@ -185,7 +187,7 @@ def spectral_radius(stage: DualCoilStage, gains: ControllerGains, mode: LoopMode
 
 
 def check_stable(stage: DualCoilStage, gains: ControllerGains, mode: LoopMode) -> float:
-    """Raise :class:`UnstableLoop` unless every closed-loop pole has :math:`|z| < 1`.
+    """Raise :class:`UnstableLoop` unless every pole has |z| < 1.
 
     Also checks the derivative filter itself (:math:`0 < N T_s < 2`). Returns the
     spectral radius.
@@ -207,7 +209,9 @@ def check_stable(stage: DualCoilStage, gains: ControllerGains, mode: LoopMode) -
 
 
 def loop_margins(stage: DualCoilStage, gains: ControllerGains) -> dict[str, Any]:
-    """Gain/phase margins of the macro loop :math:`L = G C` (python-control).
+    """Gain and phase margins of the macro loop :math:`L = GC`.
+
+    Computed with python-control.
 
     Returns gain margin [dB], phase margin [deg] and their crossover frequencies [Hz].
     """

@@ -1,4 +1,6 @@
-"""Parameters of the dual-coil (macro–micro) flexure stage (seed 001), all in one place.
+"""Parameters of the dual-coil flexure stage (seed 001).
+
+All in one place: every parameter of the macro–micro stage with unit and source.
 
 Tags as in ``shared/plant-parameters.md``: ``[PAPER]`` stated in seed 001 (section or
 equation named), ``[DERIVED]`` follows from paper facts, ``estimate:`` with its reasoning.
@@ -93,7 +95,7 @@ def flexure_stiffness(
     length_1: float = 18e-3,
     count: int = 1,
 ) -> float:
-    """Stiffness of ``count`` parallel compound parallelogram flexures (eq. 3).
+    """Stiffness of parallel compound parallelogram flexures (eq. 3).
 
     .. math::
 
@@ -133,7 +135,9 @@ def flexure_stiffness(
 
 @dataclass(frozen=True)
 class StageParameters:
-    """Parameters of the CEDAPS dual-coil stage (SI units; sources in :meth:`table`).
+    """Parameters of the CEDAPS dual-coil stage (SI units).
+
+    Sources and units of every field are in :meth:`table`.
 
     Parameters
     ----------
@@ -263,7 +267,12 @@ class StageParameters:
         return math.sqrt(self.stiffness / self.mass) / (2.0 * math.pi)
 
     def open_loop_resolution(self, coil: str) -> float:
-        """Open-loop resolution :math:`X_{min} = V_{min} g K / k_s` [m] (eq. 12)."""
+        """Open-loop resolution of one coil [m] (eq. 12).
+
+        .. math::
+
+            X_{min} = V_{min}\\, g\\, \\bar K / k_s
+        """
         if coil not in ("macro", "micro"):
             raise ProblemError(f"coil: expected 'macro' or 'micro', got {coil!r}")
         g, k = (self.g_macro, self.k_macro) if coil == "macro" else (self.g_micro, self.k_micro)

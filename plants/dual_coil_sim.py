@@ -1,4 +1,4 @@
-"""Sampled simulation of the dual-coil stage under its controllers.
+"""Sampled simulation of the dual-coil stage in closed loop.
 
 Per 1 kHz sample: encoder → controller → Force-to-Current → Current-to-Voltage → DAC
 (quantised, saturation counted) → drives (eqs. 15-16 plus current noise) → plant. The
@@ -41,7 +41,9 @@ FloatArray = NDArray[np.float64]
 
 @dataclass
 class SimResult:
-    """Sampled signals and event counts of one run (SI units; index k = time k·Ts).
+    """Sampled signals and event counts of one run.
+
+    SI units; index k is the time k·Ts.
 
     Parameters
     ----------
@@ -75,14 +77,17 @@ class SimResult:
     failure: str | None = None
 
     def error(self, encoder: bool = False) -> FloatArray:
-        """Tracking error :math:`r - x` [m] (true position, or the encoder reading)."""
+        """Tracking error :math:`r - x` [m] (true or encoder position)."""
         y = self.measured if encoder else self.position
         return np.asarray(self.reference - y, dtype=np.float64)
 
     def metrics(
         self, start: float = 0.0, stop: float | None = None, encoder: bool = False
     ) -> dict[str, float]:
-        """RMSE (eq. 22) and MAXE (eq. 23) in µm over ``start <= t < stop``."""
+        """RMSE (eq. 22) and MAXE (eq. 23) in µm over a window.
+
+        The window is ``start <= t < stop``; NaN for a failed run.
+        """
         sel = self.t >= start - 1e-12
         if stop is not None:
             sel &= self.t < stop - 1e-12
@@ -129,7 +134,7 @@ def simulate(
     substeps: int = 5,
     check_gains: bool = True,
 ) -> SimResult:
-    """Run the stage for ``len(reference)`` samples from rest at x = 0.
+    """Run the stage for ``len(reference)`` samples from rest.
 
     Parameters
     ----------
@@ -346,7 +351,10 @@ def simulate(
 
 
 def _true_k_constants(stage: DualCoilStage, coil: str) -> tuple[float, ...]:
-    """(K̄/(1 − a/3), a, 1 + s, 1 − s, δ0, δ1, φ) of :meth:`DualCoilStage.k_true`."""
+    """Constants of :meth:`DualCoilStage.k_true` for the hot loop.
+
+    (K̄/(1 − a/3), a, 1 + s, 1 − s, δ0, δ1, φ).
+    """
     p = stage.params
     if coil == "macro":
         kbar, a, s = p.k_macro, p.k_macro_curvature, p.k_macro_asymmetry
@@ -359,7 +367,10 @@ def _true_k_constants(stage: DualCoilStage, coil: str) -> tuple[float, ...]:
 def _slew(
     i: float, ic: float, vreq: float, va: float, r: float, ell: float, emf: float, h: float
 ) -> float:
-    """Current after one sub-step at the drive's voltage limit (not past the set-point)."""
+    """Current after one sub-step at the drive's voltage limit.
+
+    It does not pass the set-point.
+    """
     vlim = math.copysign(va, vreq)
     i1 = i + h * (vlim - r * i - emf) / ell
     return min(i1, ic) if ic >= i else max(i1, ic)
@@ -388,7 +399,7 @@ def _make_allocator(backend: str | None) -> tuple[Any, str]:
 def _split(
     alloc: Any, km: float, ku: float, iq: float, w: float, imax: float
 ) -> tuple[float, bool]:
-    """Micro current of the split: Γ = [K_M, K_µ], the macro current fixed at ``iq``.
+    """Micro current of the split Γ = [K_M, K_µ], i_M fixed at ``iq``.
 
     .. math::
 

@@ -55,7 +55,10 @@ _LAZY = {
 
 
 def __getattr__(name: str) -> object:
-    """Lazy re-exports of the controller and simulation (no import cycle, light import)."""
+    """Lazy re-exports of the controller and the simulation.
+
+    No import cycle, and ``import plants.dual_coil_stage`` stays light.
+    """
     if name in _LAZY:
         import importlib
 
@@ -72,7 +75,7 @@ class ReferenceOutOfRange(OutOfStroke):
 
 
 class UnstableLoop(StageError, ValueError):
-    """Controller gains for which the discrete closed loop has a pole with |z| ≥ 1."""
+    """Gains that put a discrete closed-loop pole at |z| ≥ 1."""
 
 
 class SampleRateError(StageError, ValueError):
@@ -88,7 +91,9 @@ class _Mismatch:
 
 @dataclass
 class DualCoilStage:
-    """The CEDAPS stage: true plant, its hardware chain and the models the controller uses.
+    """The CEDAPS stage: true plant, hardware chain, models.
+
+    The models are those the controller uses (the Force-to-Current curves).
 
     Parameters
     ----------
@@ -127,13 +132,16 @@ class DualCoilStage:
         raise ProblemError(f"coil: expected 'macro' or 'micro', got {coil!r}")
 
     def k_model(self, coil: str, x: float, current: float) -> float:
-        """Model force constant :math:`K(x, \\mathrm{sign}\\, i)` [N/A] (the F-I curve)."""
+        """Model force constant [N/A], the Force-to-Current curve.
+
+        :math:`K(x, \\mathrm{sign}\\, i)`, push for ``current >= 0``.
+        """
         kbar, a, s = self._shape(coil)
         u = x / self.params.stroke
         return kbar / (1.0 - a / 3.0) * (1.0 - a * u * u) * (1.0 + s if current >= 0.0 else 1.0 - s)
 
     def k_true(self, coil: str, x: float, current: float) -> float:
-        """True force constant [N/A]: the model curve times the seeded mismatch."""
+        """True force constant [N/A] (model curve × seeded mismatch)."""
         mm = self._mismatch[coil]
         rel = mm.offset + mm.ripple * math.sin(
             2.0 * math.pi * x / self.params.k_ripple_period + mm.phase
@@ -146,7 +154,10 @@ class DualCoilStage:
         return mm.offset, mm.ripple, mm.phase
 
     def k_curve(self, coil: str, x: np.ndarray, push: bool, true: bool = False) -> np.ndarray:
-        """Force constant along positions ``x`` [m] for push (``True``) or pull, vectorised."""
+        """Force constant along positions ``x`` [m], vectorised.
+
+        ``push`` selects push (``True``) or pull; ``true`` the true plant.
+        """
         kbar, a, s = self._shape(coil)
         xa = np.asarray(x, dtype=np.float64)
         k = (
@@ -166,7 +177,10 @@ class DualCoilStage:
 
     # ---- hardware chain -------------------------------------------------------------
     def drive(self, coil: str) -> tuple[float, float]:
-        """Transconductance [A/V] and offset [A] of a drive: :math:`I = gV + i_0`."""
+        """Transconductance [A/V] and offset [A] of a drive.
+
+        :math:`I = gV + i_0` (eqs. 15-16).
+        """
         p = self.params
         if coil == "macro":
             return p.g_macro, p.i0_macro
@@ -195,7 +209,7 @@ class DualCoilStage:
         return round(x / res) * res
 
     def check_reference(self, reference: np.ndarray, name: str = "reference") -> None:
-        """Raise :class:`ReferenceOutOfRange` if any sample lies beyond the stroke."""
+        """Raise :class:`ReferenceOutOfRange` beyond the stroke."""
         r = np.asarray(reference, dtype=np.float64)
         if r.ndim != 1 or r.size == 0:
             raise ProblemError(f"{name}: expected a non-empty 1-D array, got shape {r.shape}")
@@ -208,7 +222,7 @@ class DualCoilStage:
             )
 
     def check_sample_rate(self, sample_rate: float | None = None) -> None:
-        """Raise :class:`SampleRateError` when the drives or coils cannot follow ``fs``.
+        """Raise :class:`SampleRateError` if the drives cannot follow.
 
         The current loop must follow a new set-point within one sample: ``fs`` may not
         exceed the drive bandwidth nor the electrical cutoff :math:`R/(2\\pi L)` of either
@@ -231,7 +245,7 @@ class DualCoilStage:
                 )
 
     def table(self) -> tuple[Param, ...]:
-        """Parameters with units and sources, plus this instance's seeded mismatch."""
+        """Parameters with units and sources, plus the seeded mismatch."""
         out = list(self.params.table())
         for coil in COILS:
             d0, d1, ph = self.mismatch(coil)
