@@ -47,7 +47,7 @@ _SOURCES: dict[str, tuple[str, str]] = {
     ),
     "k_ripple_period": (
         "m",
-        "estimate: period of the position-dependent part of that mismatch (4 mm, of the order of the magnet arc pitch)",
+        "estimate: period of the position-dependent part of that mismatch, 4 mm: shorter than the stroke so that the mismatch varies along it (no paper basis)",
     ),
     "g_macro": ("A/V", "[PAPER] eq. 15: measured macro drive transconductance 0.4318 A/V"),
     "i0_macro": ("A", "[PAPER] eq. 15: macro drive zero offset −0.0047 A"),
