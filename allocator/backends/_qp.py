@@ -94,6 +94,10 @@ class QpBackend:
     refine_wls: bool = True
     #: True when INFEASIBLE really means "proven infeasible" (not "no solution found").
     detects_infeasibility: bool = True
+    #: True for interior-point-like solvers: an answer of form E with a coil *near* (not
+    #: at) a bound gets the active-set polish of :func:`refine_eq` (an interior point is
+    #: accurate to about the square root of its gap there: 5e-6 A at gap 1e-10).
+    polish_eq: bool = False
 
     # ---- kernels (scaled data; override) -------------------------------------------------
     def _eq(
@@ -231,7 +235,10 @@ class QpBackend:
             return u, ("optimal" if met else "wrench_limited"), raw.iterations, msg, 1
         raw = self._eq(g, w, lb, ub, pw)
         if raw.state == SOLVED and raw.x is not None:
-            return raw.x, "optimal", raw.iterations, raw.message, 1
+            u = raw.x
+            if self.polish_eq and pw is None:
+                u = _polish_near(g, w, lb, ub, u)
+            return u, "optimal", raw.iterations, raw.message, 1
         if raw.state in (FAILED, ALMOST):
             return _failed(raw, nu, "equality QP")
         # the equality QP is infeasible: exact priority in two stages
@@ -249,6 +256,8 @@ class QpBackend:
         raw2 = self._eq(g, z, lb, ub, pw)
         if raw2.state == SOLVED and raw2.x is not None:
             u = raw2.x
+            if self.polish_eq and pw is None:
+                u = _polish_near(g, z, lb, ub, u)
             msg2 = raw2.message
         elif raw2.state == ALMOST and raw2.x is not None and _feasible(raw2.x, lb, ub, pw):
             # with the cone active the stage-2 feasible set is (nearly) one point
@@ -373,6 +382,18 @@ def refine_eq(
             continue
         return np.asarray(uu, dtype=np.float64)
     return None
+
+
+def _polish_near(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray:
+    """``u`` polished by :func:`refine_eq` when a coil is near but not at a bound."""
+    gap = np.minimum(u - lb, ub - u)
+    scale = max(1.0, float(np.max(np.abs(u))))
+    if not ((gap > 1e-12 * scale) & (gap < 1e-4 * scale)).any():
+        return u
+    ur = refine_eq(g, b, lb, ub, u)
+    return u if ur is None else ur
 
 
 def _feasible(u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None) -> bool:

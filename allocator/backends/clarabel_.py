@@ -63,6 +63,7 @@ class ClarabelBackend(QpBackend):
 
     name = "clarabel"
     cones = True
+    polish_eq = True
 
     def __init__(self, **settings: Any) -> None:
         import clarabel

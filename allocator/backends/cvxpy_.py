@@ -79,6 +79,7 @@ class CvxpyBackend(QpBackend):
     """
 
     cones = True
+    polish_eq = True
 
     def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
         import cvxpy as cp

@@ -105,6 +105,7 @@ class QpsolversBackend(QpBackend):
         self.solver_name = solver_name
         self.name = f"qpsolvers:{solver_name}"
         self.refine_wls = solver_name not in EXACT_SOLVERS
+        self.polish_eq = solver_name not in EXACT_SOLVERS
         self.settings = settings_with(DEFAULT_SETTINGS.get(solver_name, {}), settings)
 
     def _call(
