@@ -30,7 +30,7 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 _DESCRIPTIONS = {
-    "commutation": "5/6/7 (or --active) coils on the maglev actuator: loss, stroke, slew",
+    "commutation": "5-10 (or --active) coils on the maglev actuator: loss, stroke, slew, ripple, tracking",
     "solvers": "every available backend on the same scenarios",
     "stage": "the dual-coil stage experiments of seed 001",
 }
