@@ -9,7 +9,7 @@ import numpy as np
 
 from ._validate import FloatArray
 from .backends import Backend, make_backend
-from .backends._qp import QpBackend
+from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
 from .problem import AllocationProblem, Limits
 from .result import AllocationResult
@@ -17,13 +17,6 @@ from .result import AllocationResult
 __all__ = ["MODES", "Allocator", "allocate"]
 
 MODES = ("priority", "wls")
-
-_INF = float("inf")
-_sum = np.add.reduce
-_min = np.minimum.reduce
-_max = np.maximum.reduce
-_all = np.logical_and.reduce
-_le = np.less_equal
 
 
 def _check_mode(mode: str, gamma: float) -> None:
@@ -33,38 +26,14 @@ def _check_mode(mode: str, gamma: float) -> None:
         raise ProblemError(f"gamma: must be finite and > 0, got {gamma!r}")
 
 
+_F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
+
+
 def _as_f64(value: object) -> FloatArray:
-    if type(value) is np.ndarray and value.dtype == np.float64:
+    if type(value) is _NDARRAY and value.dtype is _F64:
         return value
     return np.asarray(value, dtype=np.float64)
-
-
-def _check_values(
-    gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray, n: int
-) -> None:
-    """The cheap per-sample checks of :meth:`Allocator.solve_arrays`."""
-    if not abs(float(_sum(gam, None)) + float(_sum(w))) < _INF:
-        for name, arr in (("effectiveness", gam), ("wrench", w)):
-            if not np.isfinite(arr).all():
-                raise ProblemError(f"{name}: contains NaN or inf")
-    if not (_min(d) >= 0.0 and _max(d) <= 1.0):
-        raise ProblemError(f"weights: every weight must lie in [0, 1], got {d}")
-    if not _all(_le(lo, hi)):
-        k = int(np.argmax(~(lo <= hi)))
-        raise ProblemError(
-            f"lower/upper: coil {k} has bounds [{lo[k]}, {hi[k]}] (NaN or lower > upper)"
-        )
-    nz = np.count_nonzero(d)
-    if nz < n:
-        if nz == 0:
-            raise ProblemError("weights: all weights are zero, so every current is forced to 0")
-        bad = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise ProblemError(
-                f"lower/upper: coil {k} has weight 0 (current forced to 0) but bounds "
-                f"[{lo[k]}, {hi[k]}] exclude 0"
-            )
 
 
 class Allocator:
@@ -187,8 +156,6 @@ class Allocator:
             hi = _as_f64(upper)
         if lo.shape != (n,) or hi.shape != (n,):
             raise ProblemError(f"lower/upper: expected shape ({n},), got {lo.shape}, {hi.shape}")
-        if check:
-            _check_values(gam, w, d, lo, hi, n)
         if priority_weights is None:
             s = self._ones.get(gam.shape[0])
             if s is None:
@@ -202,12 +169,14 @@ class Allocator:
             s_arg = s
         qp = self._qp
         if qp is None:
+            if check:
+                check_sample_values(gam, w, d, lo, hi)
             limits = None if lower is None and upper is None else Limits._trusted(lo, hi)
             problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, limits)
             return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
         problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, None)
         i, status, iters, msg, stages = qp.solve_core(
-            gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma
+            gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma, check=check
         )
         res = AllocationResult(
             problem,

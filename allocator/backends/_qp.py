@@ -41,7 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .._validate import FloatArray
-from ..errors import UnsupportedLimit
+from ..errors import ProblemError, UnsupportedLimit
 from ..problem import AllocationProblem
 from ..result import AllocationResult, Status
 
@@ -54,6 +54,7 @@ __all__ = [
     "Power",
     "QpBackend",
     "RawSolve",
+    "check_sample_values",
 ]
 
 #: The demand counts as met when ‖Γi − w‖∞ ≤ WRENCH_TOL·max(1, ‖w‖∞) (decides
@@ -61,6 +62,13 @@ __all__ = [
 WRENCH_TOL = 1e-7
 
 SOLVED, INFEASIBLE, FAILED, ALMOST = 0, 1, 2, 3
+
+_INF = float("inf")
+_sum = np.add.reduce
+_min = np.minimum.reduce
+_max = np.maximum.reduce
+_all = np.logical_and.reduce
+_le = np.less_equal
 
 
 class RawSolve(NamedTuple):
@@ -173,12 +181,17 @@ class QpBackend:
         power: tuple[FloatArray, float] | None,
         mode: str,
         gamma: float,
+        *,
+        check: bool = False,
     ) -> tuple[FloatArray, Status, int | None, str, int]:
-        """Scale, drive the kernels and unscale: the per-sample path (no checks).
+        """Scale, drive the kernels and unscale: the per-sample path.
 
         Returns currents (n,), status, iterations, message and the number of QPs.
-        ``s`` ``None`` means :math:`S = I`.
+        ``s`` ``None`` means :math:`S = I`. ``check`` runs
+        :func:`check_sample_values` first.
         """
+        if check:
+            check_sample_values(gam, w, d, lo, hi)
         n = d.shape[0]
         if np.count_nonzero(d) == n:
             on = None
@@ -299,6 +312,39 @@ class QpBackend:
         return u, ("optimal" if met else "wrench_limited"), iters, msg2, 3
 
 
+def check_sample_values(
+    gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
+) -> None:
+    """The cheap per-sample value checks of :meth:`allocator.Allocator.solve_arrays`.
+
+    Γ and w finite, 0 ≤ d ≤ 1 with some d > 0, lower ≤ upper (which also rejects NaN),
+    coils with d = 0 admit 0. Raises :class:`~allocator.ProblemError` naming the field.
+    """
+    n = d.shape[0]
+    if not abs(float(_sum(gam, None)) + float(_sum(w))) < _INF:
+        for name, arr in (("effectiveness", gam), ("wrench", w)):
+            if not np.isfinite(arr).all():
+                raise ProblemError(f"{name}: contains NaN or inf")
+    if not (_min(d) >= 0.0 and _max(d) <= 1.0):
+        raise ProblemError(f"weights: every weight must lie in [0, 1], got {d}")
+    if not _all(_le(lo, hi)):
+        k = int(np.argmax(~(lo <= hi)))
+        raise ProblemError(
+            f"lower/upper: coil {k} has bounds [{lo[k]}, {hi[k]}] (NaN or lower > upper)"
+        )
+    nz = np.count_nonzero(d)
+    if nz < n:
+        if nz == 0:
+            raise ProblemError("weights: all weights are zero, so every current is forced to 0")
+        bad = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ProblemError(
+                f"lower/upper: coil {k} has weight 0 (current forced to 0) but bounds "
+                f"[{lo[k]}, {hi[k]}] exclude 0"
+            )
+
+
 def refine_wls(
     sg: FloatArray,
     sw: FloatArray,
@@ -369,7 +415,11 @@ def refine_eq(
         uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
         gf = g[:, free]
         rhs = b - g @ uu
-        lam, *_ = np.linalg.lstsq(gf @ gf.T, rhs, rcond=None)
+        gram = gf @ gf.T
+        try:
+            lam = np.linalg.solve(gram, rhs)
+        except np.linalg.LinAlgError:  # fewer free coils than wrench components
+            lam = np.linalg.lstsq(gram, rhs, rcond=None)[0]
         uu[free] = gf.T @ lam
         if float(np.max(np.abs(g @ uu - b))) > 1e-9 * max(1.0, float(np.max(np.abs(b)))):
             continue
@@ -387,10 +437,10 @@ def refine_eq(
 def _polish_near(
     g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
 ) -> FloatArray:
-    """``u`` polished by :func:`refine_eq` when a coil is near but not at a bound."""
+    """``u`` polished by :func:`refine_eq` when a coil is near (1e-9 to 1e-4 of max|u|) a bound."""
     gap = np.minimum(u - lb, ub - u)
     scale = max(1.0, float(np.max(np.abs(u))))
-    if not ((gap > 1e-12 * scale) & (gap < 1e-4 * scale)).any():
+    if not ((gap > 1e-9 * scale) & (gap < 1e-4 * scale)).any():
         return u
     ur = refine_eq(g, b, lb, ub, u)
     return u if ur is None else ur

@@ -21,11 +21,27 @@ import numpy as np
 
 from .._validate import FloatArray
 from ..result import Status
-from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._qp import (
+    FAILED,
+    INFEASIBLE,
+    SOLVED,
+    Power,
+    QpBackend,
+    RawSolve,
+    check_sample_values,
+    settings_with,
+)
 
 __all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
 
-_count_nonzero = np.count_nonzero
+_min = np.minimum.reduce
+_sqrt = np.sqrt
+_divide = np.divide
+_sum = np.add.reduce
+_max = np.maximum.reduce
+_all = np.logical_and.reduce
+_le = np.less_equal
+_INF = float("inf")
 
 #: Settings that keep every answer within 1e-6 A of the reference.
 DEFAULT_SETTINGS: dict[str, Any] = {"primal_tol": 1e-10}
@@ -46,13 +62,16 @@ _EXITFLAGS = {
 class _Slot:
     """One DAQP workspace and the buffers of its structure."""
 
-    __slots__ = ("bl", "bu", "model", "nb")
+    __slots__ = ("bl", "bl_head", "bl_tail", "bu", "bu_head", "bu_tail", "model", "nb")
 
     def __init__(self, model: Any, nb: int, bl: FloatArray, bu: FloatArray) -> None:
         self.model = model
         self.nb = nb
         self.bl = bl
         self.bu = bu
+        # views made once: the bound part and the equality part of each vector
+        self.bl_head, self.bl_tail = bl[:nb], bl[nb:]
+        self.bu_head, self.bu_tail = bu[:nb], bu[nb:]
 
 
 class DaqpBackend(QpBackend):
@@ -102,29 +121,46 @@ class DaqpBackend(QpBackend):
         power: tuple[FloatArray, float] | None,
         mode: str,
         gamma: float,
+        *,
+        check: bool = False,
     ) -> tuple[FloatArray, Status, int | None, str, int]:
         """The common sample inlined (every coil active, equality QP feasible).
 
-        Anything else (a coil with weight 0, WLS, an infeasible demand) goes through
-        the generic driver of :class:`~allocator.backends._qp.QpBackend`.
+        With ``check`` the value checks are fused into the arrays built anyway:
+        ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
+        crossed bounds), one sum over ``Γ√d`` and w (non-finite
+        Γ, w or d) and ``max d ≤ 1``; on a failure :func:`~allocator.backends._qp.check_sample_values`
+        names the field. Anything else (a coil with weight 0, WLS, an infeasible demand)
+        goes through the generic driver of :class:`~allocator.backends._qp.QpBackend`.
         """
         n = d.shape[0]
-        if mode == "priority" and power is None and _count_nonzero(d) == n:
+        if mode == "priority" and power is None and _min(d) > 0.0:
             m = w.shape[0]
             slot = self._slots.get(("E", m, n))
             if slot is not None:
-                sq = np.sqrt(d)
+                sq = _sqrt(d)
                 bl, bu = slot.bl, slot.bu
-                np.divide(lo, sq, out=bl[:n])
-                np.divide(hi, sq, out=bu[:n])
-                bl[n:] = w
-                bu[n:] = w
+                _divide(lo, sq, out=slot.bl_head)
+                _divide(hi, sq, out=slot.bu_head)
+                slot.bl_tail[:] = w
+                slot.bu_tail[:] = w
+                g = gam * sq
+                if check:
+                    # bl <= bu fails on NaN in a bound or in w and on crossed bounds;
+                    # the sums on non-finite Γ, w or d
+                    if not (
+                        _all(_le(bl, bu))
+                        and abs(float(_sum(g, None)) + float(_sum(w))) < _INF
+                        and _max(d) <= 1.0
+                    ):
+                        check_sample_values(gam, w, d, lo, hi)
+                    check = False  # done
                 model = slot.model
-                model.update(A=gam * sq, bupper=bu, blower=bl)
+                model.update(A=g, bupper=bu, blower=bl)
                 x, _fval, flag, info = model.solve()
                 if flag == 1:
                     return x * sq, "optimal", info["iterations"], "", 1
-        return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma)
+        return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma, check=check)
 
     def _run(
         self, slot: _Slot, a: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray
