@@ -71,6 +71,8 @@ class Sample:
     priority_weights: FloatArray
     reference: FloatArray | None = None
     reference_status: str | None = None
+    #: indices (0..9) of the actuator coils these columns belong to (maglev only)
+    coils: Any = None
 
 
 @dataclass
@@ -207,6 +209,7 @@ def _active_sample(
         lo_full[idx].copy(),
         hi_full[idx].copy(),
         _priority(act),
+        coils=idx,
     )
 
 
@@ -311,6 +314,7 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
                 prob.lower[idx].copy(),
                 prob.upper[idx].copy(),
                 prob.priority_weights.copy(),
+                coils=idx,
             )
         )
         slo, shi = amp.slew_box(prev, 1.0 / p.sample_rate, prob.effectiveness.T @ twist[j])

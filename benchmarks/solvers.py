@@ -349,16 +349,21 @@ def _plots(
         x_mm = np.linspace(x_lo * 1e3, x_hi * 1e3, len(s.samples))
         i = curr.get(sname)
         if i is not None:
-            for c in range(i.shape[1]):
-                ax.plot(x_mm, i[:, c], lw=1.0, label=f"active coil {c + 1}")
+            full = np.zeros((i.shape[0], 10))
+            for j, smp in enumerate(s.samples):
+                full[j, smp.coils] = i[j]
+            for c in range(full.shape[1]):
+                if np.any(full[:, c] != 0):
+                    ax.plot(x_mm, full[:, c], lw=1.0, label=f"coil {c + 1}")
         if sname == "peak_limit_short":
-            bound = np.array([sm.upper for sm in s.samples])
-            ax.plot(x_mm, bound, color="0.5", lw=0.6, ls=":")
-            ax.plot(x_mm, -bound, color="0.5", lw=0.6, ls=":")
+            env = np.max(np.array([sm.upper for sm in s.samples]), axis=1)
+            ax.plot(x_mm, env, color="0.5", lw=0.6, ls=":")
+            ax.plot(x_mm, -env, color="0.5", lw=0.6, ls=":")
         ax.set_xlabel("translator position $p_x$ [mm]")
         ax.set_ylabel("current [A]")
         ax.set_title(f"{sname}: {title}")
         ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, ncol=5)
     fm = scen["fast_move"]
     t = np.asarray(fm.info["t"]) * 1e3
     i_full = np.asarray(fm.info["currents_daqp"])
