@@ -287,7 +287,10 @@ class LinearMaglevActuator:
             else priority_weights
         )
         box = None
-        if np.isfinite(lo).any() or np.isfinite(hi).any():
+        if limits is not None and limits.max_power is not None:
+            # keep the ohmic-power cone of the ready box
+            box = Limits(lo, hi, limits.resistance, limits.max_power)
+        elif np.isfinite(lo).any() or np.isfinite(hi).any():
             box = Limits(lo, hi)
         problem = AllocationProblem(gam, wrench, d, limits=box, priority_weights=s)
         if solver is None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from allocator import AllocationProblem, Limits, ProblemError
+from allocator import AllocationProblem, Limits, ProblemError, UnsupportedLimit
 from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
 from plants.maglev_linear import LinearMaglevActuator
 
@@ -193,3 +193,23 @@ def test_commutate_path_carries_the_window() -> None:
     assert statuses <= {"optimal", "wrench_limited"}
     assert "wrench_limited" in statuses  # the step needs more than 12 V in one sample
     assert res[-1].status == "optimal"  # and is met a few samples later
+
+
+def test_commutate_keeps_the_power_limit() -> None:
+    pytest.importorskip("clarabel")
+    free = ACT.commutate([10.0, 10.0, 0.0], 0.01, 2e-3, n_active=6)
+    p_free = float(ACT.loss_W(free.currents))
+    lim = Limits(-10.0, 10.0, resistance=P.resistance, max_power=0.5 * p_free)
+    res = ACT.commutate(
+        [10.0, 10.0, 0.0],
+        0.01,
+        2e-3,
+        n_active=6,
+        backend="clarabel",
+        limits=lim,
+        amplifier=_amp(),
+    )
+    assert res.status == "wrench_limited"
+    assert float(ACT.loss_W(res.currents)) <= 0.5 * p_free * (1 + 1e-6)
+    with pytest.raises(UnsupportedLimit):
+        ACT.commutate([10.0, 10.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", limits=lim)

@@ -272,9 +272,14 @@ class QpBackend:
             if self.polish_eq and pw is None:
                 u = _polish_near(g, z, lb, ub, u)
             msg2 = raw2.message
-        elif raw2.state == ALMOST and raw2.x is not None and _feasible(raw2.x, lb, ub, pw):
-            # with the cone active the stage-2 feasible set is (nearly) one point
-            u = raw2.x
+        elif (
+            raw2.state == ALMOST
+            and raw2.x is not None
+            and (near := _into_ball(raw2.x, lb, ub, pw)) is not None
+        ):
+            # with the cone active the stage-2 feasible set is (nearly) one point; the
+            # answer, pulled onto the ball where it is 1e-7 outside, is within all limits
+            u = near
             msg2 = f"stage 2: {raw2.message}, accepted: feasible set is nearly one point"
         else:
             # nearly a single feasible point: polish on the active set of stage 1
@@ -446,11 +451,22 @@ def _polish_near(
     return u if ur is None else ur
 
 
-def _feasible(u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None) -> bool:
-    """Box (1e-9 A-scaled) and cone (1e-9 relative) feasibility of scaled ``u``."""
-    if ((u < lb - 1e-9) | (u > ub + 1e-9)).any():
-        return False
-    return pw is None or float(np.linalg.norm(pw.coef * u)) <= pw.root_max * (1 + 1e-9)
+def _into_ball(
+    u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+) -> FloatArray | None:
+    """``u`` if it meets the box (1e-9) and the cone; within 1e-7 of the cone's
+    boundary it is scaled onto it (exactly feasible then, if the box still holds).
+    ``None`` when it is not (nearly) feasible."""
+    x = np.asarray(u, dtype=np.float64)
+    if pw is not None:
+        norm = float(np.linalg.norm(pw.coef * x))
+        if norm > pw.root_max * (1 + 1e-7):
+            return None
+        if norm > pw.root_max:
+            x = x * (pw.root_max / norm)
+    if ((x < lb - 1e-9) | (x > ub + 1e-9)).any():
+        return None
+    return x
 
 
 def _add(a: int | None, b: int | None) -> int | None:
