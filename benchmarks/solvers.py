@@ -146,7 +146,9 @@ def _raw_daqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
         sq = np.sqrt(s.weights)
         bu = np.concatenate((s.upper / sq, s.wrench))
         bl = np.concatenate((s.lower / sq, s.wrench))
-        model.update(A=s.effectiveness * sq, bupper=bu, blower=bl)
+        # the working set reset, as in the backend (DAQP's reuse after an update of A
+        # is unreliable, docs/constrained.md)
+        model.update(A=s.effectiveness * sq, bupper=bu, blower=bl, sense=sense)
         x, _f, _flag, _info = model.solve()
         return np.asarray(x * sq)
 

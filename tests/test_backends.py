@@ -45,9 +45,9 @@ CANDIDATES = [
 ]
 #: iterative solvers whose fallback paths are slow: fewer cases for them
 SLOW = {"qpsolvers:highs", "cvxpy:OSQP"}
-#: rebuilt-every-call OSQP (no warm-started tight re-solve): stage 2 of the priority
+#: rebuilt-every-call OSQP (no tight re-solve) and quadprog: stage 2 of the priority
 #: fallback, whose feasible set can shrink to nearly one point, may end "inaccurate"
-FRAGILE_STAGE2 = {"qpsolvers:osqp"}
+FRAGILE_STAGE2 = {"qpsolvers:osqp", "qpsolvers:quadprog"}
 
 
 def _available(name: str) -> bool:
@@ -324,5 +324,5 @@ def test_unknown_mode_and_keywords() -> None:
 def test_registry_capabilities() -> None:
     assert REGISTRY["clarabel"].cones and REGISTRY["cvxpy"].cones
     assert not REGISTRY["daqp"].cones and not REGISTRY["osqp"].cones
-    assert REGISTRY["osqp"].warm_start and REGISTRY["daqp"].warm_start
+    assert REGISTRY["osqp"].warm_start and not REGISTRY["daqp"].warm_start
     assert not REGISTRY["closed-form"].bounds

@@ -77,7 +77,7 @@ REGISTRY: dict[str, BackendInfo] = {
     for info in (
         BackendInfo("closed-form", ".closed_form", "ClosedFormBackend", bounds=False),
         BackendInfo(
-            "daqp", ".daqp_", "DaqpBackend", ("daqp",), "daqp", warm_start=True, updatable=True
+            "daqp", ".daqp_", "DaqpBackend", ("daqp",), "daqp", warm_start=False, updatable=True
         ),
         BackendInfo(
             "osqp", ".osqp_", "OsqpBackend", ("osqp",), "osqp", warm_start=True, updatable=True

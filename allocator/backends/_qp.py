@@ -233,7 +233,15 @@ class QpBackend:
         if mode == "wls":
             tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(w))))
             sg, sw = (g, w) if s is None else (g * s[:, None], s * w)
-            raw = self._wls(sg, sw, lb, ub, gamma, pw)
+            raw = _finite(self._wls(sg, sw, lb, ub, gamma, pw))
+            if raw.state in (FAILED, ALMOST) and raw.x is not None and pw is None:
+                # a solver limit: the answer is still accepted if the active-set polish
+                # proves it optimal (KKT checked)
+                ur = refine_wls(sg, sw, lb, ub, gamma, np.clip(raw.x[:nu], lb, ub))
+                if ur is not None:
+                    met = float(np.max(np.abs(g @ ur - w))) <= tol
+                    msg = f"{raw.message}; active-set polish accepted (KKT verified)"
+                    return ur, ("optimal" if met else "wrench_limited"), raw.iterations, msg, 1
             if raw.state != SOLVED or raw.x is None:
                 return _failed(raw, nu, "WLS")
             u = raw.x[:nu]
@@ -246,27 +254,37 @@ class QpBackend:
                     msg = (msg + "; " if msg else "") + "active-set polish rejected"
             met = float(np.max(np.abs(g @ u - w))) <= tol
             return u, ("optimal" if met else "wrench_limited"), raw.iterations, msg, 1
-        raw = self._eq(g, w, lb, ub, pw)
+        raw = _finite(self._eq(g, w, lb, ub, pw))
         if raw.state == SOLVED and raw.x is not None:
             u = raw.x
             if self.polish_eq and pw is None:
                 u = _polish_near(g, w, lb, ub, u)
             return u, "optimal", raw.iterations, raw.message, 1
         if raw.state in (FAILED, ALMOST):
+            if raw.x is not None and pw is None:
+                ur = refine_eq(g, w, lb, ub, np.clip(raw.x[:nu], lb, ub))
+                if ur is not None:
+                    msg = f"{raw.message}; active-set polish accepted (KKT verified)"
+                    return ur, "optimal", raw.iterations, msg, 1
             return _failed(raw, nu, "equality QP")
         # the equality QP is infeasible: exact priority in two stages
         tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(w))))
         sg, sw = (g, w) if s is None else (g * s[:, None], s * w)
-        raw1 = self._ls(sg, sw, lb, ub, pw)
+        raw1 = _finite(self._ls(sg, sw, lb, ub, pw))
         if raw1.state != SOLVED or raw1.x is None:
             return _failed(raw1, nu, "stage 1 (least wrench error)")
         u1 = np.clip(raw1.x[:nu], lb, ub)
+        if pw is None:
+            # only the wrench of stage 1 matters: make it exact on its active face
+            ur1 = refine_ls(sg, sw, lb, ub, u1)
+            if ur1 is not None:
+                u1 = ur1
         if pw is not None:
             p1 = float(np.linalg.norm(pw.coef * u1))
             if p1 > pw.root_max:
                 u1 = u1 * (pw.root_max / p1)
         z = g @ u1
-        raw2 = self._eq(g, z, lb, ub, pw)
+        raw2 = _finite(self._eq(g, z, lb, ub, pw))
         if raw2.state == SOLVED and raw2.x is not None:
             u = raw2.x
             if self.polish_eq and pw is None:
@@ -437,6 +455,49 @@ def refine_eq(
             continue
         return np.asarray(uu, dtype=np.float64)
     return None
+
+
+def refine_ls(
+    sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray | None:
+    """Exact stage-1 minimiser on the active face that ``u`` identifies, or ``None``.
+
+    With the bounds active at ``u`` held (within 1e-7, 1e-5, 1e-3 of ``max|u|``), the
+    free variables are the least-squares solution of :math:`S G_F u_F \\approx S w - S G_A
+    u_A` nearest to ``u``; accepted when they stay in their bounds and the gradient
+    :math:`G^\\top S^2 (G u - w)` points out of every active bound and vanishes on the
+    free ones (1e-9 relative). Solver tolerances (DAQP's proximal iterations, an
+    interior point) otherwise leave the stage-1 wrench, and with it stage 2, up to
+    1e-6 A off.
+    """
+    scale = max(1.0, float(np.max(np.abs(u))))
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+        gf = sg[:, free]
+        if gf.shape[1]:
+            step = np.linalg.lstsq(gf, sw - sg @ uu, rcond=None)[0]
+            uu[free] += step
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        grad = sg.T @ (sg @ uu - sw)
+        gtol = 1e-9 * max(1.0, float(np.max(np.abs(sg))) * float(np.max(np.abs(sw))))
+        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+            continue
+        if (np.abs(grad[free]) > gtol).any():
+            continue
+        return np.asarray(np.clip(uu, lb, ub), dtype=np.float64)
+    return None
+
+
+def _finite(raw: RawSolve) -> RawSolve:
+    """A "solved" answer with NaN or inf in it is a failure."""
+    if raw.state == SOLVED and raw.x is not None and not np.isfinite(raw.x).all():
+        return RawSolve(raw.x, FAILED, raw.iterations, "solver returned non-finite values")
+    return raw
 
 
 def _polish_near(

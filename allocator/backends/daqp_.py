@@ -4,12 +4,15 @@ DAQP (Arnström, Bemporad, Axehill, "A dual active-set solver for embedded quadr
 programming using recursive LDLᵀ updates", IEEE TAC 67(8), 2022) solves these small
 dense QPs exactly (finite termination, no tolerance on optimality) and flags
 infeasibility, which the priority driver uses to switch to its two stages. One
-``daqp.Model`` is set up per structure (form, active coils) and then updated in place;
-the previous active set is reused, so a trajectory is warm-started for free. Stage 1's
+``daqp.Model`` is set up per structure (form, active coils) and then updated in place.
+The working set is reset on every update (``sense`` passed explicitly): DAQP 0.11's
+reuse of the previous working set after an update of A returned wrong answers flagged
+optimal (0.3 A off, or NaN) on 127 of 800 solves of a random problem sequence here; on
+these small problems a cold start costs about 1 µs more. Stage 1's
 Hessian is singular in the currents; DAQP's proximal-point iterations (``eps_prox``
 automatic, its default) handle it exactly.
 
-Warm start: yes (active set). Cones: no (the ohmic-power limit raises
+Warm start: no (see above). Cones: no (the ohmic-power limit raises
 :class:`~allocator.UnsupportedLimit`). Default settings: ``primal_tol=1e-10``.
 """
 
@@ -62,10 +65,21 @@ _EXITFLAGS = {
 class _Slot:
     """One DAQP workspace and the buffers of its structure."""
 
-    __slots__ = ("bl", "bl_head", "bl_tail", "bu", "bu_head", "bu_tail", "model", "nb")
+    __slots__ = (
+        "bl",
+        "bl_head",
+        "bl_tail",
+        "bu",
+        "bu_head",
+        "bu_tail",
+        "model",
+        "nb",
+        "sense",
+    )
 
-    def __init__(self, model: Any, nb: int, bl: FloatArray, bu: FloatArray) -> None:
+    def __init__(self, model: Any, nb: int, bl: FloatArray, bu: FloatArray, sense: Any) -> None:
         self.model = model
+        self.sense = sense
         self.nb = nb
         self.bl = bl
         self.bu = bu
@@ -106,7 +120,7 @@ class DaqpBackend(QpBackend):
             model = self._daqp.Model()
             model.setup(h, np.zeros(nx), a, bu, bl, sense)
             model.settings = self.settings
-            slot = _Slot(model, nb, bl, bu)
+            slot = _Slot(model, nb, bl, bu, sense)
             self._slots[key] = slot
         return slot
 
@@ -156,9 +170,9 @@ class DaqpBackend(QpBackend):
                         check_sample_values(gam, w, d, lo, hi)
                     check = False  # done
                 model = slot.model
-                model.update(A=g, bupper=bu, blower=bl)
+                model.update(A=g, bupper=bu, blower=bl, sense=slot.sense)
                 x, _fval, flag, info = model.solve()
-                if flag == 1:
+                if flag == 1 and abs(float(_sum(x))) < _INF:
                     return x * sq, "optimal", info["iterations"], "", 1
         return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma, check=check)
 
@@ -170,7 +184,7 @@ class DaqpBackend(QpBackend):
         slot.bu[:nu] = ub
         slot.bl[slot.nb :] = b
         slot.bu[slot.nb :] = b
-        slot.model.update(A=a, bupper=slot.bu, blower=slot.bl)
+        slot.model.update(A=a, bupper=slot.bu, blower=slot.bl, sense=slot.sense)
         x, _fval, flag, info = slot.model.solve()
         iters = int(info["iterations"])
         if flag == 1:

@@ -7,7 +7,9 @@ sample only updates its values (``Ax``) and the bound vectors and re-solves,
 warm-started from the previous primal-dual pair. At OSQP's default ``eps_abs = eps_rel =
 1e-3`` the currents are up to 0.1 A wrong; the defaults here (tolerances 1e-6, solution
 polishing, and a warm-started re-solve at 1e-10 whenever polishing fails) keep them
-within 1e-6 A of the reference. "Solved inaccurate",
+within 1e-6 A of the reference. A solve that hits the iteration limit (a warm start,
+or a step size adapted on earlier samples, far from this one) is repeated once on a
+freshly set-up solver. "Solved inaccurate",
 iteration or time limits count as ``"solver_failed"``; "primal infeasible" (also
 inaccurate) switches the priority driver to its two stages.
 
@@ -160,21 +162,40 @@ class OsqpBackend(QpBackend):
         x = None if res.x is None else np.array(res.x, dtype=np.float64)
         return RawSolve(x, state, iters, msg)
 
+    def _solve_fresh_on_limit(
+        self,
+        key: tuple[Any, ...],
+        m: int,
+        nu: int,
+        hu: float,
+        hr: float | None,
+        g: FloatArray,
+        b: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+    ) -> RawSolve:
+        slot = self._slots.get(key) or self._make(key, m, nu, hu, hr)
+        raw = self._run(slot, g, b, lb, ub)
+        if raw.state == FAILED and raw.message.endswith("'maximum iterations reached'"):
+            fresh = self._make(key, m, nu, hu, hr)  # replaces the slot
+            again = self._run(fresh, g, b, lb, ub)
+            iters = (raw.iterations or 0) + (again.iterations or 0)
+            return RawSolve(again.x, again.state, iters, again.message)
+        return raw
+
     def _eq(
         self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
     ) -> RawSolve:
         m, nu = g.shape
         key = ("E", m, nu)
-        slot = self._slots.get(key) or self._make(key, m, nu, 1.0, None)
-        return self._run(slot, g, b, lb, ub)
+        return self._solve_fresh_on_limit(key, m, nu, 1.0, None, g, b, lb, ub)
 
     def _ls(
         self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
     ) -> RawSolve:
         m, nu = sg.shape
         key = ("L", m, nu)
-        slot = self._slots.get(key) or self._make(key, m, nu, 0.0, 1.0)
-        return self._run(slot, sg, sw, lb, ub)
+        return self._solve_fresh_on_limit(key, m, nu, 0.0, 1.0, sg, sw, lb, ub)
 
     def _wls(
         self,
@@ -187,5 +208,4 @@ class OsqpBackend(QpBackend):
     ) -> RawSolve:
         m, nu = sg.shape
         key = ("W", m, nu, gamma)
-        slot = self._slots.get(key) or self._make(key, m, nu, 1.0, gamma)
-        return self._run(slot, sg, sw, lb, ub)
+        return self._solve_fresh_on_limit(key, m, nu, 1.0, gamma, sg, sw, lb, ub)
