@@ -143,7 +143,7 @@ class DaqpBackend(QpBackend):
         With ``check`` the value checks are fused into the arrays built anyway:
         ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
         crossed bounds), one sum over ``Γ√d`` and w (non-finite
-        Γ, w or d) and ``max d ≤ 1``; on a failure :func:`~allocator.backends._qp.check_sample_values`
+        Γ, w or d) and ``max d ≤ 1``; on a failure :func:`~allocator.backends._polish.check_sample_values`
         names the field. Anything else (a coil with weight 0, WLS, an infeasible demand)
         goes through the generic driver of :class:`~allocator.backends._qp.QpBackend`.
         """

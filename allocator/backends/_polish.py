@@ -1,0 +1,228 @@
+"""Active-set polish and cheap checks shared by the QP backends (internal).
+
+Tolerance-based solvers (ADMM, interior point) meet their tolerances a little away from
+the optimum where a bound is nearly active, or where the loss is a tiny part of the
+objective (WLS with γ = 1e6). Each function here takes a solver's answer, holds the
+bounds active at it, solves the remaining equality-constrained least-norm / least-squares
+problem exactly, and accepts the candidate only if it satisfies the KKT conditions of the
+form in question, so a polish can never make an answer worse than "rejected".
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..errors import ProblemError
+
+__all__ = [
+    "Power",
+    "check_sample_values",
+    "into_ball",
+    "polish_near",
+    "refine_eq",
+    "refine_ls",
+    "refine_wls",
+]
+
+_INF = float("inf")
+_sum = np.add.reduce
+_min = np.minimum.reduce
+_max = np.maximum.reduce
+_all = np.logical_and.reduce
+_le = np.less_equal
+
+
+class Power(NamedTuple):
+    """Scaled ohmic cone :math:`\\lVert \\mathrm{diag}(c)\\,u\\rVert \\le \\sqrt{P_{max}}`."""
+
+    coef: FloatArray
+    root_max: float
+
+
+def check_sample_values(
+    gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
+) -> None:
+    """The cheap per-sample value checks of :meth:`allocator.Allocator.solve_arrays`.
+
+    Γ and w finite, 0 ≤ d ≤ 1 with some d > 0, lower ≤ upper (which also rejects NaN),
+    coils with d = 0 admit 0. Raises :class:`~allocator.ProblemError` naming the field.
+    """
+    n = d.shape[0]
+    if not abs(float(_sum(gam, None)) + float(_sum(w))) < _INF:
+        for name, arr in (("effectiveness", gam), ("wrench", w)):
+            if not np.isfinite(arr).all():
+                raise ProblemError(f"{name}: contains NaN or inf")
+    if not (_min(d) >= 0.0 and _max(d) <= 1.0):
+        raise ProblemError(f"weights: every weight must lie in [0, 1], got {d}")
+    if not _all(_le(lo, hi)):
+        k = int(np.argmax(~(lo <= hi)))
+        raise ProblemError(
+            f"lower/upper: coil {k} has bounds [{lo[k]}, {hi[k]}] (NaN or lower > upper)"
+        )
+    nz = np.count_nonzero(d)
+    if nz < n:
+        if nz == 0:
+            raise ProblemError("weights: all weights are zero, so every current is forced to 0")
+        bad = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ProblemError(
+                f"lower/upper: coil {k} has weight 0 (current forced to 0) but bounds "
+                f"[{lo[k]}, {hi[k]}] exclude 0"
+            )
+
+
+def refine_wls(
+    sg: FloatArray,
+    sw: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    gamma: float,
+    u: FloatArray,
+) -> FloatArray | None:
+    """Exact WLS solution on the active set that ``u`` identifies, or ``None``.
+
+    With the bounds active at ``u`` held (within 1e-7, then 1e-5, then 1e-3 of ``max|u|``), the free
+    variables :math:`F` of :math:`\\min \\tfrac12(u^\\top u + \\gamma\\lVert S G u - S w\\rVert^2)`
+    follow from one m × m solve (push-through identity, no dense n × n Hessian):
+
+    .. math::
+
+        u_F = G_F^\\top \\left(G_F G_F^\\top + \\gamma^{-1} I\\right)^{-1}
+              (S w - G_A u_A), \\qquad G = S\\Gamma D^{1/2}.
+
+    The candidate is accepted only if it satisfies the KKT conditions: free variables
+    inside their bounds and the gradient :math:`u + \\gamma G^\\top(Gu - Sw)` pointing out
+    of every active bound. Interior-point and ADMM solvers meet their tolerances while
+    the loss term, :math:`10^{-6}` of the objective at :math:`\\gamma = 10^6`, is still
+    0.1-1e-4 A off; this polish makes them exact.
+    """
+    scale = max(1.0, float(np.max(np.abs(u))))
+    m = sg.shape[0]
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+        gf = sg[:, free]
+        rhs = sw - sg @ uu
+        try:
+            lam = np.linalg.solve(gf @ gf.T + np.eye(m) / gamma, rhs)
+        except np.linalg.LinAlgError:
+            continue
+        uu[free] = gf.T @ lam
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        grad = uu + gamma * (sg.T @ (sg @ uu - sw))
+        gtol = 1e-9 * max(1.0, float(np.max(np.abs(grad))), gamma * float(np.max(np.abs(sw))))
+        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+            continue
+        return np.asarray(uu, dtype=np.float64)
+    return None
+
+
+def refine_eq(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray | None:
+    """Exact solution of form E on the active set that ``u`` identifies, or ``None``.
+
+    With the bounds active at ``u`` held, the free variables are the least-norm
+    solution of :math:`G_F u_F = b - G_A u_A`; the candidate is accepted only if it
+    meets the equality (1e-9 relative), stays in its bounds and the bound multipliers
+    :math:`\\nu = u - G^\\top\\lambda` have the right signs. Used when an iterative
+    solver reports "inaccurate" on a stage-2 problem whose feasible set is nearly a
+    single point (many bounds active after stage 1).
+    """
+    scale = max(1.0, float(np.max(np.abs(u))))
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+        gf = g[:, free]
+        rhs = b - g @ uu
+        gram = gf @ gf.T
+        try:
+            lam = np.linalg.solve(gram, rhs)
+        except np.linalg.LinAlgError:  # fewer free coils than wrench components
+            lam = np.linalg.lstsq(gram, rhs, rcond=None)[0]
+        uu[free] = gf.T @ lam
+        if float(np.max(np.abs(g @ uu - b))) > 1e-9 * max(1.0, float(np.max(np.abs(b)))):
+            continue
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        nu_ = uu - g.T @ lam
+        ntol = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if (nu_[at_lo] < -ntol).any() or (nu_[at_hi] > ntol).any():
+            continue
+        return np.asarray(uu, dtype=np.float64)
+    return None
+
+
+def refine_ls(
+    sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray | None:
+    """Exact stage-1 minimiser on the active face that ``u`` identifies, or ``None``.
+
+    With the bounds active at ``u`` held (within 1e-7, 1e-5, 1e-3 of ``max|u|``), the
+    free variables are the least-squares solution of :math:`S G_F u_F \\approx S w - S G_A
+    u_A` nearest to ``u``; accepted when they stay in their bounds and the gradient
+    :math:`G^\\top S^2 (G u - w)` points out of every active bound and vanishes on the
+    free ones (1e-9 relative). Solver tolerances (DAQP's proximal iterations, an
+    interior point) otherwise leave the stage-1 wrench, and with it stage 2, up to
+    1e-6 A off.
+    """
+    scale = max(1.0, float(np.max(np.abs(u))))
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+        gf = sg[:, free]
+        if gf.shape[1]:
+            step = np.linalg.lstsq(gf, sw - sg @ uu, rcond=None)[0]
+            uu[free] += step
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        grad = sg.T @ (sg @ uu - sw)
+        gtol = 1e-9 * max(1.0, float(np.max(np.abs(sg))) * float(np.max(np.abs(sw))))
+        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+            continue
+        if (np.abs(grad[free]) > gtol).any():
+            continue
+        return np.asarray(np.clip(uu, lb, ub), dtype=np.float64)
+    return None
+
+
+def polish_near(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray:
+    """``u`` polished by :func:`refine_eq` when a coil is near (1e-9 to 1e-4 of max|u|) a bound."""
+    gap = np.minimum(u - lb, ub - u)
+    scale = max(1.0, float(np.max(np.abs(u))))
+    if not ((gap > 1e-9 * scale) & (gap < 1e-4 * scale)).any():
+        return u
+    ur = refine_eq(g, b, lb, ub, u)
+    return u if ur is None else ur
+
+
+def into_ball(u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None) -> FloatArray | None:
+    """``u`` if it meets the box (1e-9) and the cone; within 1e-7 of the cone's
+    boundary it is scaled onto it (exactly feasible then, if the box still holds).
+    ``None`` when it is not (nearly) feasible."""
+    x = np.asarray(u, dtype=np.float64)
+    if pw is not None:
+        norm = float(np.linalg.norm(pw.coef * x))
+        if norm > pw.root_max * (1 + 1e-7):
+            return None
+        if norm > pw.root_max:
+            x = x * (pw.root_max / norm)
+    if ((x < lb - 1e-9) | (x > ub + 1e-9)).any():
+        return None
+    return x

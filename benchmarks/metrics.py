@@ -1,0 +1,265 @@
+"""Metrics of ``coilbench solvers``: per-backend runs and the raw-solver comparison.
+
+:func:`run_backend` runs one backend along one scenario in a persistent
+:class:`allocator.Allocator` (``solve_arrays``, timed per call) and returns the metrics
+of ``solvers/results.json``; :func:`performance` times the persistent allocator against
+the raw use of the same solver (its own persistent object, arrays built from Γ, w, d
+and the bounds), sample by sample, interleaved.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import allocator
+from allocator import Allocator
+from allocator._validate import FloatArray
+from allocator.errors import AllocatorError
+from plants.maglev_linear import LinearMaglevActuator
+
+from . import scenarios as sc
+
+__all__ = ["RAW", "TOL", "performance", "run_backend"]
+
+TOL = 1e-6  # [A]
+
+
+def _met(s: sc.Sample) -> bool:
+    if s.reference is None:
+        return False
+    err = float(np.max(np.abs(s.effectiveness @ s.reference - s.wrench)))
+    return err <= 1e-7 * max(1.0, float(np.max(np.abs(s.wrench))))
+
+
+def run_backend(name: str, scen: sc.Scenario, cap: int | None) -> dict[str, Any]:
+    """Run one backend along one scenario; the ``results.json`` metrics."""
+    al = Allocator(name, mode=scen.mode, gamma=scen.gamma)
+    samples = scen.samples if cap is None else scen.samples[:cap]
+    times: list[float] = []
+    ok = 0
+    eq_res: list[float] = []
+    viol: list[float] = []
+    dev: list[float] = []
+    iters: list[int] = []
+    statuses: dict[str, int] = {}
+    currents = []
+    perf = time.perf_counter
+    for s in samples:
+        t0 = perf()
+        try:
+            res = al.solve_arrays(
+                s.effectiveness, s.wrench, s.weights, s.lower, s.upper, s.priority_weights
+            )
+        except AllocatorError as exc:
+            times.append(perf() - t0)
+            key = type(exc).__name__
+            statuses[key] = statuses.get(key, 0) + 1
+            currents.append(np.full(s.weights.shape, np.nan))
+            continue
+        times.append(perf() - t0)
+        statuses[res.status] = statuses.get(res.status, 0) + 1
+        i = res.currents
+        currents.append(i)
+        finite = bool(np.isfinite(i).all())
+        v = res.bound_violation if finite else np.inf
+        dv = (
+            float(np.max(np.abs(i - s.reference))) if finite and s.reference is not None else np.inf
+        )
+        viol.append(v)
+        dev.append(dv)
+        if _met(s) and finite:
+            eq_res.append(res.relative_wrench_error)
+        if res.iterations is not None:
+            iters.append(int(res.iterations))
+        if res.ok and v <= TOL and dv <= TOL:
+            ok += 1
+    t_us = np.asarray(times[1:] if len(times) > 1 else times) * 1e6
+    n = len(samples)
+    return {
+        "median_us": float(np.median(t_us)),
+        "p99_us": float(np.percentile(t_us, 99)),
+        "max_us": float(np.max(t_us)),
+        "setup_us": float(times[0] * 1e6),
+        "success_rate": ok / n if n else None,
+        "max_equality_residual": float(max(eq_res)) if eq_res else None,
+        "max_bound_violation": float(max(viol)) if viol else None,
+        "max_deviation_from_reference": float(max(dev)) if dev else None,
+        "median_iterations": float(np.median(iters)) if iters else None,
+        "samples": n,
+        "statuses": statuses,
+        "_currents": np.array(currents),
+    }
+
+
+# ---- raw solver calls (performance comparison) --------------------------------------------
+def _raw_daqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    import daqp
+
+    from allocator.backends.daqp_ import DEFAULT_SETTINGS
+
+    m, n = s0.effectiveness.shape
+    model = daqp.Model()
+    sense = np.zeros(n + m, dtype=np.int32)
+    sense[n:] = 5
+    bu0 = np.concatenate((np.full(n, np.inf), s0.wrench))
+    model.setup(np.eye(n), np.zeros(n), s0.effectiveness, bu0, -bu0, sense)
+    model.settings = dict(DEFAULT_SETTINGS)
+
+    def solve(s: sc.Sample) -> FloatArray:
+        sq = np.sqrt(s.weights)
+        bu = np.concatenate((s.upper / sq, s.wrench))
+        bl = np.concatenate((s.lower / sq, s.wrench))
+        # the working set reset, as in the backend (DAQP's reuse after an update of A
+        # is unreliable, docs/constrained.md)
+        model.update(A=s.effectiveness * sq, bupper=bu, blower=bl, sense=sense)
+        x, _f, _flag, _info = model.solve()
+        return np.asarray(x * sq)
+
+    return solve
+
+
+def _raw_osqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    import osqp
+    import scipy.sparse as sp
+
+    from allocator.backends.osqp_ import DEFAULT_SETTINGS
+
+    m, n = s0.effectiveness.shape
+    a = sp.csc_matrix(np.vstack((np.ones((m, n)), np.eye(n))))
+    solver = osqp.OSQP()
+    big = np.full(m + n, 1e3)
+    solver.setup(sp.identity(n, format="csc"), np.zeros(n), a, -big, big, **DEFAULT_SETTINGS)
+
+    def solve(s: sc.Sample) -> FloatArray:
+        sq = np.sqrt(s.weights)
+        g = s.effectiveness * sq
+        ax = np.vstack((g, np.ones((1, n)))).T.ravel()
+        lo = np.concatenate((s.wrench, s.lower / sq))
+        hi = np.concatenate((s.wrench, s.upper / sq))
+        solver.update(Ax=ax, l=lo, u=hi)
+        res = solver.solve(raise_error=False)
+        return np.asarray(res.x * sq)
+
+    return solve
+
+
+def _raw_clarabel(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    import clarabel
+    import scipy.sparse as sp
+
+    from allocator.backends.clarabel_ import DEFAULT_SETTINGS
+
+    m, n = s0.effectiveness.shape
+    eye = np.eye(n)
+    st = clarabel.DefaultSettings()
+    for k, v in DEFAULT_SETTINGS.items():
+        setattr(st, k, v)
+    a0 = sp.csc_matrix(np.vstack((np.ones((m, n)), eye, -eye)))
+    b0 = np.concatenate((s0.wrench, np.ones(2 * n)))
+    cones = [clarabel.ZeroConeT(m), clarabel.NonnegativeConeT(2 * n)]
+    solver = clarabel.DefaultSolver(sp.identity(n, format="csc"), np.zeros(n), a0, b0, cones, st)
+
+    def solve(s: sc.Sample) -> FloatArray:
+        sq = np.sqrt(s.weights)
+        a = sp.csc_matrix(np.vstack((s.effectiveness * sq, eye, -eye)))
+        b = np.concatenate((s.wrench, s.upper / sq, -s.lower / sq))
+        solver.update(A=a.data, b=b)
+        return np.asarray(solver.solve().x) * sq
+
+    return solve
+
+
+RAW: dict[str, Callable[[sc.Sample], Callable[[sc.Sample], FloatArray]]] = {
+    "daqp": _raw_daqp,
+    "osqp": _raw_osqp,
+    "clarabel": _raw_clarabel,
+}
+
+
+def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
+    """Ours (persistent Allocator, per-sample arrays) against the raw solver calls.
+
+    Same samples (every coil weighted > 0, all finite bounds), interleaved sample by
+    sample, each side with its own warm-started solver object; two passes.
+    """
+    samples = [s for s in scen.samples if (s.weights > 0).all()]
+    out: dict[str, Any] = {}
+    passes = 1 if quick else 2
+    perf = time.perf_counter
+    cf = Allocator("closed-form")
+    cf_t = []
+    for _ in range(passes):
+        for s in samples:
+            t0 = perf()
+            cf.solve_arrays(s.effectiveness, s.wrench, s.weights)
+            cf_t.append(perf() - t0)
+    cf_med = float(np.median(cf_t) * 1e6)
+    for name, make in RAW.items():
+        if name not in allocator.available_backends():
+            continue
+        ours = Allocator(name)
+        ours_problem = Allocator(name)
+        raw = make(samples[0])
+        t_ours, t_raw, t_prob, t_nocheck = [], [], [], []
+        worst = 0.0
+        for _ in range(passes):
+            for s in samples:
+                t0 = perf()
+                r = ours.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper)
+                t1 = perf()
+                x = raw(s)
+                t2 = perf()
+                ours_problem.solve(
+                    allocator.AllocationProblem(
+                        s.effectiveness, s.wrench, s.weights, allocator.Limits(s.lower, s.upper)
+                    )
+                )
+                t3 = perf()
+                t_ours.append(t1 - t0)
+                t_raw.append(t2 - t1)
+                t_prob.append(t3 - t2)
+                worst = max(worst, float(np.max(np.abs(r.currents - x))))
+        nocheck = Allocator(name)
+        for s in samples:
+            t0 = perf()
+            nocheck.solve_arrays(
+                s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False
+            )
+            t_nocheck.append(perf() - t0)
+        om, rm = float(np.median(t_ours) * 1e6), float(np.median(t_raw) * 1e6)
+        out[name] = {
+            "ours_median_us": om,
+            "raw_median_us": rm,
+            "ratio": om / rm,
+            "ours_unchecked_median_us": float(np.median(t_nocheck) * 1e6),
+            "ours_with_problem_construction_median_us": float(np.median(t_prob) * 1e6),
+            "max_difference_A": worst,
+            "samples": len(t_ours),
+        }
+    out["closed_form_median_us"] = cf_med
+    constrained = [v["ours_median_us"] for k, v in out.items() if isinstance(v, dict)]
+    if constrained:
+        out["best_constrained_vs_closed_form"] = min(constrained) / cf_med
+    act = LinearMaglevActuator()
+    com = act.commutator(sc.N_ACTIVE)
+    x0, x1 = act.scheme(sc.N_ACTIVE).stroke
+    xs = np.linspace(x0, x1, 200 if quick else 2000)
+    w = (10.0, 10.0, 0.0)
+    ts = []
+    for x in xs:
+        t0 = perf()
+        com.currents(w, float(x), sc.CLEARANCE)
+        ts.append(perf() - t0)
+    out["commutation_sample_us"] = float(np.median(ts) * 1e6)
+    k = 20_000 if quick else 200_000
+    xk = np.linspace(x0, x1, k)
+    wk = np.broadcast_to(np.array(w), (k, 3))
+    t0 = perf()
+    act.commutate_trajectory(wk, xk, sc.CLEARANCE, n_active=sc.N_ACTIVE)
+    out["trajectory_samples_per_s"] = k / (perf() - t0)
+    out["scenario"] = scen.name
+    return out
