@@ -231,7 +231,7 @@ def peak_limit(act: LinearMaglevActuator, k: int, peak: float, name: str) -> Sce
     for x in _positions(act, k):
         d = act.scheme(N_ACTIVE).full_weights(x)
         samples.append(_active_sample(act, x, WRENCH, -d * peak, d * peak))
-    desc = f"sweep with |i_k| <= d_k * {peak} A (unconstrained max |i_k|/d_k is 1.51 A)"
+    desc = f"sweep with abs(i_k) <= d_k·{peak} A (unconstrained max of abs(i_k)/d_k: 1.51 A)"
     return Scenario(name, desc, _with_reference(samples), info={"peak_current_A": peak})
 
 
