@@ -7,10 +7,12 @@ ohmic-power limit :math:`\\sum_k R_k i_k^2 \\le P_{max}`, a second-order cone
 is set up per structure (form, active coils, which bounds are finite, cone present) with
 presolve off, so that each sample updates the values of A and b in place. An
 interior-point method has no warm start: every solve starts from its own initial point.
-The defaults tighten the gap and feasibility tolerances to 1e-10 (Clarabel's 1e-8 leaves
-currents up to about 1e-5 A off on some steps). "Almost solved" and iteration, time or
-numerical failures count as ``"solver_failed"``; (almost) primal infeasible switches the
-priority driver to its two stages.
+The defaults tighten the gap and feasibility tolerances to 1e-10: at Clarabel's 1e-8
+the currents are up to 7.7e-5 A off on the ``fast_move`` scenario here, at 1e-10 still
+7.4e-6 A where a bound is nearly active, which the near-bound active-set polish
+(:func:`~allocator.backends._polish.polish_near`) brings to 1.6e-7 A. "Almost solved"
+and iteration, time or numerical failures count as ``"solver_failed"``; (almost) primal
+infeasible switches the priority driver to its two stages.
 
 Warm start: no. Cones: the second-order cone (ohmic power).
 """

@@ -4,14 +4,14 @@ OSQP (Stellato, Banjac, Goulart, Bemporad, Boyd, "OSQP: an operator splitting so
 for quadratic programs", Math. Prog. Comp. 12, 2020). One solver object is set up per
 structure (form, active coils): the sparsity of the constraint matrix is fixed, so each
 sample only updates its values (``Ax``) and the bound vectors and re-solves,
-warm-started from the previous primal-dual pair. At OSQP's default ``eps_abs = eps_rel =
-1e-3`` the currents are up to 0.1 A wrong; the defaults here (tolerances 1e-6, solution
-polishing, and a warm-started re-solve at 1e-10 whenever polishing fails) keep them
-within 1e-6 A of the reference. A solve that hits the iteration limit (a warm start,
-or a step size adapted on earlier samples, far from this one) is repeated once on a
-freshly set-up solver. "Solved inaccurate",
-iteration or time limits count as ``"solver_failed"``; "primal infeasible" (also
-inaccurate) switches the priority driver to its two stages.
+warm-started from the previous primal-dual pair. At OSQP's default
+``eps_abs = eps_rel = 1e-3`` (no polishing) the currents are up to 0.017 A off on the
+maglev scenarios here; the defaults here (tolerances 1e-6, solution polishing, and a
+warm-started re-solve at 1e-10 whenever polishing fails) keep them within 1e-6 A of the
+reference. A solve that hits the iteration limit (a warm start, or a step size adapted
+on earlier samples, far from this one) is repeated once on a freshly set-up solver.
+"Solved inaccurate", iteration or time limits count as ``"solver_failed"``; "primal
+infeasible" (also inaccurate) switches the priority driver to its two stages.
 
 Warm start: yes. Cones: no (the ohmic-power limit raises
 :class:`~allocator.UnsupportedLimit`).

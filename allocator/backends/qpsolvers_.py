@@ -10,9 +10,9 @@ comparable on the same problems. qpsolvers cannot tell infeasibility from failur
 and the status follows from their results.
 
 Per-solver default settings keep every answer within 1e-6 A of the reference (e.g.
-proxqp at its default ``eps_abs = 1e-3`` reports "solved" with currents 0.2 A wrong on
-some steps). quadprog needs a positive-definite Hessian, so its stage 1 is solved by
-proximal-point iterations. Warm start: no. Cones: no.
+proxqp at ``eps_abs = 1e-3`` reports "solved" 0.058 A off on ``peak_limit_short``).
+quadprog needs a positive-definite Hessian, so its stage 1 is solved by proximal-point
+iterations. Warm start: no. Cones: no.
 """
 
 from __future__ import annotations
