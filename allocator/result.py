@@ -31,7 +31,12 @@ class AllocationResult:
         ``"optimal"`` (demand met within tolerance, limits respected),
         ``"wrench_limited"`` (limits prevent the demand; currents respect them and
         :attr:`wrench_error` says by how much), ``"limits_violated"`` (the closed form
-        was given limits that eq. 16 breaks) or ``"solver_failed"``.
+        was given limits that eq. 16 breaks) or ``"solver_failed"`` (including
+        "solved inaccurate", iteration and time limits; :attr:`message` says why).
+        The demand counts as met when :math:`\\lVert\\Gamma i - w\\rVert_\\infty \\le
+        10^{-9}\\max(1, \\lVert w\\rVert_\\infty)` (closed form) or :math:`10^{-7}\\max(1,
+        \\lVert w\\rVert_\\infty)` after a fallback or a WLS solve; on a QP backend's
+        common path (equality QP solved) the solver's own tolerance decides.
     backend
         Registry name of the backend that produced the result.
     solve_time_s
@@ -41,7 +46,9 @@ class AllocationResult:
     message
         Solver message (e.g. the reason of a failure).
     extras
-        Raw solver output, backend-specific.
+        Backend-specific details: ``"stages"`` (3 when the priority fallback ran),
+        ``"slew_overrides"`` and ``"forced_coils"`` (set by the maglev commutation
+        layer, see :meth:`plants.maglev_linear.LinearMaglevActuator.commutate`).
     """
 
     problem: AllocationProblem = field(repr=False)
