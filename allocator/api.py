@@ -125,9 +125,9 @@ class Allocator:
         priority_weights
             :math:`s > 0` (m,), or ``None`` for :math:`S = I`.
         check
-            ``False`` skips the value checks (not the shape check), for callers that
-            validated a whole trajectory at once (e.g.
-            :meth:`plants.maglev_linear.LinearMaglevActuator.commutate_path`).
+            ``False`` skips the value checks (not the shape checks), for callers
+            that validated a whole trajectory's arrays at once. NaN or inf then reach
+            the solver unchecked.
 
         Raises
         ------
