@@ -326,9 +326,14 @@ class LinearMaglevActuator:
         """Constrained commutation along a trajectory, carrying the slew window.
 
         One persistent :class:`allocator.Allocator` (solver objects set up once,
-        warm-started sample to sample) runs :meth:`commutate` at each of the k samples;
-        the currents of sample j are the ``previous_currents`` of sample j + 1, so the
-        slew window moves with them.
+        updated sample to sample) solves the problem :meth:`commutate` would build at
+        each of the k samples; the currents of sample j are the ``previous_currents``
+        of sample j + 1, so the slew window moves with them. Γ, the weights and the
+        peak boxes are computed for the whole trajectory at once and validated in bulk;
+        each sample then costs the slew window and one
+        :meth:`~allocator.Allocator.solve_arrays` call on the coils with weight > 0
+        (with an ohmic-power limit, or the closed form, each sample goes through
+        :meth:`commutate` instead).
 
         Parameters
         ----------
@@ -355,6 +360,7 @@ class LinearMaglevActuator:
 
         x = as_float_array(px, "px", shape=(None,))
         k = x.shape[0]
+        n = self.n_coils
         w = as_float_array(wrenches, "wrenches", shape=(k, 3))
         z = as_float_array(
             np.broadcast_to(np.asarray(pz, dtype=np.float64), (k,)), "pz", shape=(k,)
@@ -370,28 +376,122 @@ class LinearMaglevActuator:
         prev = (
             None
             if initial_currents is None
-            else as_float_array(initial_currents, "initial_currents", shape=(self.n_coils,))
+            else as_float_array(initial_currents, "initial_currents", shape=(n,))
         )
+        if limits is not None and not isinstance(limits, Limits):
+            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
         solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
-        out: list[AllocationResult] = []
+        if (limits is not None and limits.max_power is not None) or backend == "closed-form":
+            # the ohmic-power cone (or the closed form's limit check) needs full problems
+            out: list[AllocationResult] = []
+            for j in range(k):
+                res = self.commutate(
+                    w[j],
+                    float(x[j]),
+                    float(z[j]),
+                    theta=float(th[j]),
+                    n_active=n_active,
+                    limits=limits,
+                    amplifier=amplifier,
+                    previous_currents=prev if amplifier is not None else None,
+                    velocity=None if vel is None else vel[j],
+                    dt=dt,
+                    priority_weights=priority_weights,
+                    solver=solver,
+                )
+                out.append(res)
+                if np.isfinite(res.currents).all():
+                    prev = res.currents
+            return out
+        # validate everything at once, then one cheap solve per sample
+        if (z <= 0).any():
+            j = int(np.argmax(z <= 0))
+            raise ProblemError(f"pz[{j}]: mechanical clearance must be > 0, got {z[j]}")
+        if (np.abs(th) > 0.1).any():
+            j = int(np.argmax(np.abs(th) > 0.1))
+            raise ProblemError(f"theta[{j}]: {th[j]} rad is beyond the small-angle range")
+        sch = self.scheme(n_active)
+        d_all = sch.full_weights_many(x)
+        gam_all = self.effectiveness_many(x, z, th)
+        lo_all, hi_all = (
+            (np.full(n, -np.inf), np.full(n, np.inf)) if limits is None else limits.box(n)
+        )
+        lo_all = np.broadcast_to(lo_all, (k, n)).copy()
+        hi_all = np.broadcast_to(hi_all, (k, n)).copy()
+        if amplifier is not None:
+            peak = np.broadcast_to(amplifier.peak_current, (n,))
+            cap = np.where(d_all == 0.0, 0.0, d_all * peak)
+            lo_all = np.maximum(lo_all, -cap)
+            hi_all = np.minimum(hi_all, cap)
+            step = 1.0 / self.params.sample_rate if dt is None else float(dt)
+            if not (np.isfinite(step) and step > 0):
+                raise ProblemError(f"dt: must be finite and > 0, got {dt}")
+            r = np.broadcast_to(amplifier.resistance, (n,))
+            a = np.exp(-r * step / np.broadcast_to(amplifier.inductance, (n,)))
+            gain = (1.0 - a) / r
+            volt = np.broadcast_to(amplifier.supply_voltage, (n,))
+            emf = np.zeros((k, n)) if vel is None else np.einsum("kmn,km->kn", gam_all, vel)
+        if not (np.isfinite(gam_all).all() and np.isfinite(w).all()):
+            raise ProblemError("wrenches/poses: NaN or inf in the demand or the model")
+        s = (
+            np.array([1.0, 1.0, 2.0 / self.params.array_length])
+            if priority_weights is None
+            else as_float_array(priority_weights, "priority_weights", shape=(3,))
+        )
+        if (s <= 0).any():
+            raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
+        if (lo_all > hi_all).any():
+            j, c = np.argwhere(lo_all > hi_all)[0]
+            raise ProblemError(f"limits: lower > upper for coil {c} at sample {j}")
+        out = []
         for j in range(k):
-            res = self.commutate(
-                w[j],
-                float(x[j]),
-                float(z[j]),
-                theta=float(th[j]),
-                n_active=n_active,
-                limits=limits,
-                amplifier=amplifier,
-                previous_currents=prev if amplifier is not None else None,
-                velocity=None if vel is None else vel[j],
-                dt=dt,
-                priority_weights=priority_weights,
-                solver=solver,
+            d = d_all[j]
+            lo, hi = lo_all[j], hi_all[j]
+            overrides: list[int] = []
+            forced: list[int] = []
+            if amplifier is not None and prev is not None:
+                slo = a * prev + gain * (-volt - emf[j])
+                shi = a * prev + gain * (volt - emf[j])
+                below = shi < lo
+                above = slo > hi
+                lo, hi = np.maximum(lo, slo), np.minimum(hi, shi)
+                lo[below] = hi[below] = shi[below]
+                lo[above] = hi[above] = slo[above]
+                if below.any() or above.any():
+                    overrides = [int(c) for c in np.flatnonzero(below | above)]
+                stuck = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
+                if stuck.any():
+                    forced = [int(c) for c in np.flatnonzero(stuck)]
+                    d = d.copy()
+                    d[stuck] = 1e-6
+            on = np.flatnonzero(d > 0.0)
+            gam = gam_all[j]
+            sub = solver.solve_arrays(
+                np.ascontiguousarray(gam[:, on]), w[j], d[on], lo[on], hi[on], s, check=False
             )
+            cur = np.zeros(n)
+            cur[on] = sub.currents
+            box = Limits._trusted(lo, hi)
+            problem = AllocationProblem._trusted(gam, w[j], d, lo, hi, s, box)
+            res = AllocationResult(
+                problem,
+                cur,
+                sub.status,
+                sub.backend,
+                solve_time_s=sub.solve_time_s,
+                iterations=sub.iterations,
+                message=sub.message,
+                extras=dict(sub.extras),
+            )
+            if overrides:
+                res.extras["slew_overrides"] = overrides
+                note = f"slew window overrides the other bounds of coils {overrides}"
+                res.message = f"{res.message}; {note}" if res.message else note
+            if forced:
+                res.extras["forced_coils"] = forced
             out.append(res)
-            if np.isfinite(res.currents).all():
-                prev = res.currents
+            if np.isfinite(cur).all():
+                prev = cur
         return out
 
     def commutate_trajectory(

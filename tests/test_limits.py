@@ -213,3 +213,54 @@ def test_commutate_keeps_the_power_limit() -> None:
     assert float(ACT.loss_W(res.currents)) <= 0.5 * p_free * (1 + 1e-6)
     with pytest.raises(UnsupportedLimit):
         ACT.commutate([10.0, 10.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", limits=lim)
+
+
+def test_commutate_path_equals_commutate_loop() -> None:
+    """The bulk-validated path solves exactly the problems commutate() builds."""
+    pytest.importorskip("daqp")
+    amp = _amp(volt=12.0)
+    k = 80
+    sch = ACT.scheme(6)
+    x0 = sch.alpha_start(sch.alphas[1]) - 0.3 * sch.pitch  # crosses a switch
+    px = np.linspace(x0, x0 + 0.8 * sch.pitch, k)
+    wr = np.tile([25.0, 24.5, 0.1], (k, 1))
+    wr[40:, 0] = -25.0  # a force step
+    vel = np.tile([1.0, 0.0, 0.0], (k, 1))
+    start = ACT.commutate([0.0, 24.5, 0.0], px[0], 2e-3, n_active=6).currents
+    path = ACT.commutate_path(
+        wr,
+        px,
+        2e-3,
+        n_active=6,
+        backend="daqp",
+        amplifier=amp,
+        velocity=vel,
+        initial_currents=start,
+    )
+    prev = start
+    for j in range(k):
+        ref = ACT.commutate(
+            wr[j],
+            float(px[j]),
+            2e-3,
+            n_active=6,
+            backend="daqp",
+            amplifier=amp,
+            previous_currents=prev,
+            velocity=vel[j],
+        )
+        assert path[j].status == ref.status, j
+        np.testing.assert_allclose(path[j].currents, ref.currents, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(path[j].problem.lower, ref.problem.lower, atol=1e-12)
+        np.testing.assert_allclose(path[j].problem.upper, ref.problem.upper, atol=1e-12)
+        assert path[j].extras.get("slew_overrides") == ref.extras.get("slew_overrides")
+        assert path[j].currents.shape == (10,)
+        prev = ref.currents
+    assert any(r.status == "wrench_limited" for r in path)
+
+
+def test_commutate_path_validates_in_bulk() -> None:
+    with pytest.raises(ProblemError, match=r"pz\[1\]"):
+        ACT.commutate_path(np.zeros((2, 3)), [0.0, 0.001], [2e-3, -1e-3], backend="daqp")
+    with pytest.raises(ProblemError, match="wrenches"):
+        ACT.commutate_path(np.full((2, 3), np.nan), [0.0, 0.001], 2e-3, backend="daqp")
