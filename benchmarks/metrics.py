@@ -241,7 +241,9 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
             "samples": len(t_ours),
         }
     out["closed_form_median_us"] = cf_med
-    constrained = [v["ours_median_us"] for k, v in out.items() if isinstance(v, dict)]
+    constrained = [
+        v["ours_median_us"] for k, v in out.items() if isinstance(v, dict) and "ours_median_us" in v
+    ]
     if constrained:
         out["best_constrained_vs_closed_form"] = min(constrained) / cf_med
     act = LinearMaglevActuator()
@@ -261,5 +263,32 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
     t0 = perf()
     act.commutate_trajectory(wk, xk, sc.CLEARANCE, n_active=sc.N_ACTIVE)
     out["trajectory_samples_per_s"] = k / (perf() - t0)
+    # constrained commutation along a trajectory (commutate_path: Γ, weights, peak and
+    # slew boxes, one persistent solver), 12 V slew window, wall time per sample
+    from allocator.limits import Amplifier
+
+    p = act.params
+    amp = Amplifier(p.peak_current, sc.FAST_SUPPLY, p.resistance, p.inductance)
+    kp = 100 if quick else 800
+    xp = np.linspace(x0 + 0.1 * (x1 - x0), x1 - 0.1 * (x1 - x0), kp)
+    wp = np.tile([20.0, p.mass * 9.81, 0.0], (kp, 1))
+    vp = np.tile([1.0, 0.0, 0.0], (kp, 1))
+    path_us: dict[str, float] = {}
+    for name in ("daqp", "osqp"):
+        if name not in allocator.available_backends():
+            continue
+        for j in (5, kp):  # the first call imports the solver and sets it up
+            t0 = perf()
+            act.commutate_path(
+                wp[:j],
+                xp[:j],
+                sc.CLEARANCE,
+                n_active=sc.N_ACTIVE,
+                backend=name,
+                amplifier=amp,
+                velocity=vp[:j],
+            )
+        path_us[name] = (perf() - t0) / kp * 1e6
+    out["constrained_path_sample_us"] = path_us
     out["scenario"] = scen.name
     return out

@@ -242,7 +242,7 @@ def _report(
                     v["max_difference_A"],
                 ]
                 for k, v in perf.items()
-                if isinstance(v, dict)
+                if isinstance(v, dict) and "ours_median_us" in v
             ],
             digits=3,
         )
@@ -252,7 +252,13 @@ def _report(
         f"median; best constrained / closed form = {perf.get('best_constrained_vs_closed_form', float('nan')):.2f}. "
         f"One commutation sample (Γ build + closed form, `MaglevCommutator.currents`): "
         f"{perf['commutation_sample_us']:.2f} µs; batched trajectory: "
-        f"{perf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s.\n"
+        f"{perf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s. Constrained commutation "
+        "along a trajectory (`commutate_path`, d-scaled 10 A peak and 12 V slew window, one "
+        "persistent solver), wall time per sample: "
+        + ", ".join(
+            f"{b} {v:.1f} µs" for b, v in perf.get("constrained_path_sample_us", {}).items()
+        )
+        + ".\n"
     )
     meta = results["meta"]
     deps = ", ".join(f"{k} {v}" for k, v in meta["dependencies"].items() if v)
@@ -329,7 +335,7 @@ def summary(results: dict[str, Any]) -> str:
         + ", ".join(
             f"{k} {v['ours_median_us']:.1f}/{v['raw_median_us']:.1f} µs (x{v['ratio']:.2f})"
             for k, v in perf.items()
-            if isinstance(v, dict)
+            if isinstance(v, dict) and "ours_median_us" in v
         )
     )
     return "\n".join(lines)
