@@ -7,7 +7,7 @@ infeasibility, which the priority driver uses to switch to its two stages. One
 ``daqp.Model`` is set up per structure (form, active coils) and then updated in place.
 The working set is reset on every update (``sense`` passed explicitly): DAQP 0.11's
 reuse of the previous working set after an update of A returned wrong answers flagged
-optimal (0.3 A off, or NaN) on 127 of 800 solves of a random problem sequence here; on
+optimal (0.3 A off, or NaN) on 127 of 400 solves of a random problem sequence here; on
 these small problems a cold start costs about 1 µs more. Stage 1's
 Hessian is singular in the currents; DAQP's proximal-point iterations (``eps_prox``
 automatic, its default) handle it exactly.
