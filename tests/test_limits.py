@@ -264,3 +264,19 @@ def test_commutate_path_validates_in_bulk() -> None:
         ACT.commutate_path(np.zeros((2, 3)), [0.0, 0.001], [2e-3, -1e-3], backend="daqp")
     with pytest.raises(ProblemError, match="wrenches"):
         ACT.commutate_path(np.full((2, 3), np.nan), [0.0, 0.001], 2e-3, backend="daqp")
+
+
+def test_docs_constrained_example_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    """The usage example of docs/constrained.md runs and prints what the text says."""
+    pytest.importorskip("daqp")
+    pytest.importorskip("osqp")
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "constrained.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    exec(compile(code, "docs/constrained.md", "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("wrench_limited")
+    assert out[1] == "93 of 400 samples wrench-limited"
+    assert out[2].startswith("priority wrench_limited [1.  1.  0.4]")
+    assert out[4].startswith("optimal")

@@ -15,6 +15,7 @@ Warm start: no (the interior-point solvers have none). Cones: the second-order c
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -161,7 +162,10 @@ class CvxpyBackend(QpBackend):
             model.coef.value = pw.coef
             model.root.value = pw.root_max
         try:
-            model.problem.solve(solver=self.solver_name, **self.settings)
+            with warnings.catch_warnings():
+                # "solution may be inaccurate" is reported through the status instead
+                warnings.simplefilter("ignore", UserWarning)
+                model.problem.solve(solver=self.solver_name, **self.settings)
         except cp.error.SolverError as exc:
             return RawSolve(None, FAILED, None, f"cvxpy/{self.solver_name}: {exc}")
         except Exception as exc:  # a solver's own exception types
