@@ -326,3 +326,12 @@ def test_registry_capabilities() -> None:
     assert not REGISTRY["daqp"].cones and not REGISTRY["osqp"].cones
     assert REGISTRY["osqp"].warm_start and not REGISTRY["daqp"].warm_start
     assert not REGISTRY["closed-form"].bounds
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp", "clarabel"])
+def test_unknown_solver_setting_is_an_error(name: str) -> None:
+    if not _available(name):
+        pytest.skip(f"{name} is not installed")
+    prob = AllocationProblem(np.eye(2), [1.0, 1.0], limits=Limits(-2.0, 2.0))
+    with pytest.raises(allocator.SolverError, match="foo"):
+        Allocator(name, foo=1).solve(prob)

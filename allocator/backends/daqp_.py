@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._validate import FloatArray
+from ..errors import SolverError
 from ..result import Status
 from ._qp import (
     FAILED,
@@ -107,6 +108,10 @@ class DaqpBackend(QpBackend):
 
         self._daqp = daqp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
+        known = set(daqp.Model().settings)
+        unknown = sorted(set(self.settings) - known)
+        if unknown:  # DAQP itself ignores unknown keys silently
+            raise SolverError(f"daqp: unknown setting(s) {unknown}; known: {sorted(known)}")
         self._slots: dict[tuple[Any, ...], _Slot] = {}
 
     def _slot(self, key: tuple[Any, ...], h: FloatArray, a: FloatArray, nb: int, m: int) -> _Slot:
