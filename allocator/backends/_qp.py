@@ -79,7 +79,12 @@ SOLVED, INFEASIBLE, FAILED, ALMOST = 0, 1, 2, 3
 
 
 class RawSolve(NamedTuple):
-    """What a kernel returns: solution, state (SOLVED/INFEASIBLE/FAILED), iterations."""
+    """What a kernel returns: solution, state, iterations and the solver's message.
+
+    ``state`` is SOLVED, INFEASIBLE (proven, or for qpsolvers "no solution found"),
+    FAILED (iteration/time limits, numerical trouble) or ALMOST (a reduced-accuracy
+    "almost solved"), each with the solver's own status in ``message``.
+    """
 
     x: FloatArray | None
     state: int
@@ -103,8 +108,9 @@ class QpBackend:
     #: True when INFEASIBLE really means "proven infeasible" (not "no solution found").
     detects_infeasibility: bool = True
     #: True for interior-point-like solvers: an answer of form E with a coil *near* (not
-    #: at) a bound gets the active-set polish of :func:`refine_eq` (an interior point is
-    #: accurate to about the square root of its gap there: 5e-6 A at gap 1e-10).
+    #: at) a bound gets the active-set polish of :func:`refine_eq` through
+    #: :func:`~allocator.backends._polish.polish_near` (an interior point is accurate to
+    #: about the square root of its gap there: 7e-6 A at gap 1e-10 on ``fast_move``).
     polish_eq: bool = False
 
     # ---- kernels (scaled data; override) -------------------------------------------------
