@@ -216,6 +216,8 @@ def test_unknown_qpsolvers_solver() -> None:
     pytest.importorskip("qpsolvers")
     with pytest.raises(BackendNotFound, match="pip install"):
         Allocator("qpsolvers:not_a_solver")
+    with pytest.raises(BackendNotFound, match="qpsolvers:<solver>"):
+        Allocator("qpsolvers")
 
 
 def test_solver_failure_is_reported() -> None:

@@ -83,7 +83,8 @@ class QpsolversBackend(QpBackend):
     Parameters
     ----------
     solver_name
-        A name in ``qpsolvers.available_solvers``.
+        A name in ``qpsolvers.available_solvers`` (required; the registry passes the
+        part after ``"qpsolvers:"``).
     **settings
         Solver settings, applied over the solver's entry of :data:`DEFAULT_SETTINGS`
         and passed through unchanged.
@@ -92,9 +93,14 @@ class QpsolversBackend(QpBackend):
     cones = False
     detects_infeasibility = False
 
-    def __init__(self, solver_name: str, **settings: Any) -> None:
+    def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
         import qpsolvers
 
+        if solver_name is None:
+            raise BackendNotFound(
+                "backend 'qpsolvers' needs a solver: 'qpsolvers:<solver>' with <solver> one "
+                f"of {sorted(qpsolvers.available_solvers)}"
+            )
         if solver_name not in qpsolvers.available_solvers:
             raise BackendNotFound(
                 f"qpsolvers solver {solver_name!r} is not available (found: "
