@@ -37,7 +37,7 @@ def _as_f64(value: object) -> FloatArray:
 
 
 class Allocator:
-    """A persistent allocator: solver objects built once, reused and warm-started.
+    """A persistent allocator: solvers set up once, then reused.
 
     The QP backends keep one solver object per problem structure (form, number of
     active coils, ...), update its values on every call and warm-start it from the
@@ -84,7 +84,7 @@ class Allocator:
         return self._backend
 
     def solve(self, problem: AllocationProblem) -> AllocationResult:
-        """Solve one validated problem, reusing the solver set-up of earlier calls."""
+        """Solve one validated problem, reusing earlier set-ups."""
         if not isinstance(problem, AllocationProblem):
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
         return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
@@ -100,7 +100,7 @@ class Allocator:
         *,
         check: bool = True,
     ) -> AllocationResult:
-        """Per-sample fast path: solve from plain arrays with only cheap checks.
+        """Per-sample fast path: plain arrays, cheap checks only.
 
         .. math::
 

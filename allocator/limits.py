@@ -97,7 +97,9 @@ def slew_window(
     inductance: object,
     emf: object = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
-    """Currents reachable in one sample from ``previous_currents`` (exact R-L step).
+    """Currents reachable in one sample (exact R-L step).
+
+    The window around ``previous_currents`` for supply ±V and back-EMF e.
 
     .. math::
 
@@ -148,7 +150,7 @@ def _positive(value: object, field: str, n: int, *, finite: bool = False) -> Flo
 
 @dataclass(frozen=True, init=False)
 class Amplifier:
-    """Per-coil amplifier and coil data from which current limits follow.
+    """Per-coil amplifier and coil data behind the current limits.
 
     Parameters
     ----------
@@ -193,18 +195,24 @@ class Amplifier:
         return np.asarray(self.inductance / self.resistance, dtype=np.float64)
 
     def peak_box(self, n: int, weights: object = None) -> tuple[FloatArray, FloatArray]:
-        """The peak box of ``n`` coils, scaled by ``weights`` (see :func:`peak_limits`)."""
+        """The peak box of ``n`` coils, scaled by ``weights``.
+
+        See :func:`peak_limits`."""
         lim = peak_limits(self.peak_current, n, weights)
         return lim.box(n)
 
     def slew_box(
         self, previous_currents: object, dt: float, emf: object = 0.0
     ) -> tuple[FloatArray, FloatArray]:
-        """The slew window from ``previous_currents`` (see :func:`slew_window`)."""
+        """The slew window from ``previous_currents``.
+
+        See :func:`slew_window`."""
         return slew_window(
             previous_currents, dt, self.supply_voltage, self.resistance, self.inductance, emf
         )
 
     def max_slew_rate(self) -> FloatArray:
-        """Largest :math:`|di/dt|` from zero current and zero back-EMF, :math:`V/L` [A/s]."""
+        """Largest :math:`|di/dt|`, :math:`V/L` [A/s].
+
+        From zero current and zero back-EMF."""
         return np.asarray(self.supply_voltage / self.inductance, dtype=np.float64)

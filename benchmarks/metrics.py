@@ -36,7 +36,7 @@ def _met(s: sc.Sample) -> bool:
 
 
 def run_backend(name: str, scen: sc.Scenario, cap: int | None) -> dict[str, Any]:
-    """Run one backend along one scenario; the ``results.json`` metrics."""
+    """Run one backend along one scenario; its metrics."""
     al = Allocator(name, mode=scen.mode, gamma=scen.gamma)
     samples = scen.samples if cap is None else scen.samples[:cap]
     times: list[float] = []
@@ -181,7 +181,7 @@ RAW: dict[str, Callable[[sc.Sample], Callable[[sc.Sample], FloatArray]]] = {
 
 
 def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
-    """Ours (persistent Allocator, per-sample arrays) against the raw solver calls.
+    """The persistent allocator against the raw solver calls.
 
     Same samples (every coil weighted > 0, all finite bounds), interleaved sample by
     sample, each side with its own warm-started solver object; two passes.

@@ -61,7 +61,9 @@ FAILED_COIL = 4  # coil 5 of the paper
 
 @dataclass
 class Sample:
-    """One allocation: Γ (m, n), w, d, bounds, priority weights, reference currents."""
+    """One allocation with its reference currents.
+
+    Γ (m, n), w, d, bounds, priority weights, reference currents and status."""
 
     effectiveness: FloatArray
     wrench: FloatArray
@@ -77,7 +79,7 @@ class Sample:
 
 @dataclass
 class Scenario:
-    """A named, ordered list of samples and how to compare with its reference."""
+    """A named, ordered list of samples and its comparison mode."""
 
     name: str
     description: str
@@ -87,7 +89,7 @@ class Scenario:
     info: dict[str, Any] = field(default_factory=dict)
 
     def problem(self, j: int) -> AllocationProblem:
-        """Sample ``j`` as a validated :class:`allocator.AllocationProblem`."""
+        """Sample ``j`` as a validated ``AllocationProblem``."""
         s = self.samples[j]
         bounded = bool(np.isfinite(s.lower).any() or np.isfinite(s.upper).any())
         lim = Limits(s.lower, s.upper) if bounded else None
@@ -132,7 +134,7 @@ def _exact_on_face(
 
 
 def reference_priority(s: Sample, *, tol: float = 1e-10) -> tuple[FloatArray, str]:
-    """Exact-priority reference: cvxpy + Clarabel, made exact on its active face.
+    """Exact-priority reference by cvxpy + Clarabel, then exact.
 
     A separate model of the same problem: coils with d = 0 are fixed to 0; the others
     are modelled in :math:`u_k = i_k/\\sqrt{d_k}` (loss :math:`\\lVert u\\rVert^2`).
@@ -226,7 +228,9 @@ def sweep(act: LinearMaglevActuator, k: int) -> Scenario:
 
 
 def peak_limit(act: LinearMaglevActuator, k: int, peak: float, name: str) -> Scenario:
-    """The sweep with the d-scaled peak box :math:`|i_k| \\le d_k\\, i_{peak}`."""
+    """The sweep with a d-scaled peak box.
+
+    :math:`|i_k| \\le d_k\\, i_{peak}`."""
     samples = []
     for x in _positions(act, k):
         d = act.scheme(N_ACTIVE).full_weights(x)
@@ -236,7 +240,9 @@ def peak_limit(act: LinearMaglevActuator, k: int, peak: float, name: str) -> Sce
 
 
 def coil_failure(act: LinearMaglevActuator, k: int) -> Scenario:
-    """Coil 5 (index 4) dead (weight forced to 0), 10 A peak box, along the sweep."""
+    """The sweep with coil 5 dead and a 10 A d-scaled peak box.
+
+    Coil 5 (index 4) has its weight forced to 0."""
     samples = []
     conds = []
     peak = act.params.peak_current
@@ -256,7 +262,7 @@ def coil_failure(act: LinearMaglevActuator, k: int) -> Scenario:
 
 
 def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
-    """Long-stroke move at 14 m/s² (triangle/trapezoid) with a 12 V slew window.
+    """Long-stroke move at 14 m/s² with a 12 V slew window.
 
     Wrench = [m·a, m·g, 0]; velocity twist [v, 0, 0] for the back-EMF; the move
     starts from the hover currents; 4 kHz. The sequence of boxes is generated once
@@ -341,7 +347,9 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
 
 
 def maglev_scenarios(k: int, quick: bool) -> list[Scenario]:
-    """The five maglev scenarios with ``k`` samples each (``fast_move``: the move)."""
+    """The five maglev scenarios with ``k`` samples each.
+
+    ``fast_move`` is the whole move (``k`` samples with ``quick``)."""
     act = LinearMaglevActuator()
     return [
         sweep(act, k),
@@ -367,7 +375,9 @@ def f18_data() -> dict[str, Any]:
 
 
 def f18(mode: str) -> Scenario:
-    """F-18 (3 × 8) rate-limited sequence, replayed around the reference trajectory.
+    """F-18 (3 × 8) rate-limited sequence, replayed.
+
+    The boxes are built around the reference trajectory.
 
     Box at step t: [max(pmin, u_prev + rmin·T), min(pmax, u_prev + rmax·T)], T = 0.25 s,
     with u_prev the reference at t − 1 (at t = 0 the position-limited WLS solution of

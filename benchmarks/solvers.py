@@ -272,7 +272,9 @@ def _report(
 def run(
     out: Path, *, quick: bool = False, active: list[int] | None = None, verbose: bool = True
 ) -> dict[str, Any]:
-    """Run every backend on every scenario; write report.md, results.json, PNGs."""
+    """Run every backend on every scenario and write the report.
+
+    Writes ``report.md``, ``results.json`` and the PNGs into ``out``."""
     size = "quick" if quick else "default"
     k = SAMPLES[size]
     cap = SLOW_CAP[size]

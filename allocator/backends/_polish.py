@@ -36,7 +36,9 @@ _le = np.less_equal
 
 
 class Power(NamedTuple):
-    """Scaled ohmic cone :math:`\\lVert \\mathrm{diag}(c)\\,u\\rVert \\le \\sqrt{P_{max}}`."""
+    """Scaled ohmic cone of the power limit.
+
+    :math:`\\lVert \\mathrm{diag}(c)\\,u\\rVert \\le \\sqrt{P_{max}}`."""
 
     coef: FloatArray
     root_max: float
@@ -45,7 +47,9 @@ class Power(NamedTuple):
 def check_sample_values(
     gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
 ) -> None:
-    """The cheap per-sample value checks of :meth:`allocator.Allocator.solve_arrays`.
+    """The cheap per-sample value checks of ``solve_arrays``.
+
+    Used by :meth:`allocator.Allocator.solve_arrays`.
 
     Γ and w finite, 0 ≤ d ≤ 1 with some d > 0, lower ≤ upper (which also rejects NaN),
     coils with d = 0 admit 0. Raises :class:`~allocator.ProblemError` naming the field.
@@ -83,7 +87,7 @@ def refine_wls(
     gamma: float,
     u: FloatArray,
 ) -> FloatArray | None:
-    """Exact WLS solution on the active set that ``u`` identifies, or ``None``.
+    """Exact WLS solution on the active set of ``u``, or ``None``.
 
     With the bounds active at ``u`` held (within 1e-7, then 1e-5, then 1e-3 of ``max|u|``), the free
     variables :math:`F` of :math:`\\min \\tfrac12(u^\\top u + \\gamma\\lVert S G u - S w\\rVert^2)`
@@ -128,7 +132,7 @@ def refine_wls(
 def refine_eq(
     g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
 ) -> FloatArray | None:
-    """Exact solution of form E on the active set that ``u`` identifies, or ``None``.
+    """Exact form-E solution on the active set of ``u``, or ``None``.
 
     With the bounds active at ``u`` held, the free variables are the least-norm
     solution of :math:`G_F u_F = b - G_A u_A`; the candidate is accepted only if it
@@ -167,7 +171,7 @@ def refine_eq(
 def refine_ls(
     sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
 ) -> FloatArray | None:
-    """Exact stage-1 minimiser on the active face that ``u`` identifies, or ``None``.
+    """Exact stage-1 minimiser on the active face of ``u``, or None.
 
     With the bounds active at ``u`` held (within 1e-7, 1e-5, 1e-3 of ``max|u|``), the
     free variables are the least-squares solution of :math:`S G_F u_F \\approx S w - S G_A
@@ -203,7 +207,10 @@ def refine_ls(
 def polish_near(
     g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
 ) -> FloatArray:
-    """``u`` polished by :func:`refine_eq` when a coil is near (1e-9 to 1e-4 of max|u|) a bound."""
+    """``u`` polished by :func:`refine_eq` when near a bound.
+
+    Near: 1e-9 to 1e-4 of ``max|u|`` from a bound, not at it.
+    """
     gap = np.minimum(u - lb, ub - u)
     scale = max(1.0, float(np.max(np.abs(u))))
     if not ((gap > 1e-9 * scale) & (gap < 1e-4 * scale)).any():
@@ -213,9 +220,11 @@ def polish_near(
 
 
 def into_ball(u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None) -> FloatArray | None:
-    """``u`` if it meets the box (1e-9) and the cone; within 1e-7 of the cone's
-    boundary it is scaled onto it (exactly feasible then, if the box still holds).
-    ``None`` when it is not (nearly) feasible."""
+    """``u`` if (nearly) feasible, pulled onto the cone, else None.
+
+    The box must hold to 1e-9; within 1e-7 outside the cone's boundary ``u`` is scaled
+    onto it (exactly feasible then, if the box still holds).
+    """
     x = np.asarray(u, dtype=np.float64)
     if pw is not None:
         norm = float(np.linalg.norm(pw.coef * x))

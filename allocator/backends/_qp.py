@@ -79,7 +79,7 @@ SOLVED, INFEASIBLE, FAILED, ALMOST = 0, 1, 2, 3
 
 
 class RawSolve(NamedTuple):
-    """What a kernel returns: solution, state, iterations and the solver's message.
+    """What a kernel returns: solution, state, iterations, message.
 
     ``state`` is SOLVED, INFEASIBLE (proven, or for qpsolvers "no solution found"),
     FAILED (iteration/time limits, numerical trouble) or ALMOST (a reduced-accuracy
@@ -93,7 +93,7 @@ class RawSolve(NamedTuple):
 
 
 class QpBackend:
-    """Base of the QP backends: scaling, the priority driver and the result.
+    """Base of the QP backends: scaling, priority driver, result.
 
     Subclasses implement the kernels :meth:`_eq`, :meth:`_ls` and :meth:`_wls` on
     scaled data and set :attr:`name`, :attr:`cones`.
@@ -364,7 +364,7 @@ def _failed(raw: RawSolve, nu: int, what: str) -> tuple[FloatArray, Status, int 
 
 
 def settings_with(defaults: dict[str, Any], settings: dict[str, Any]) -> dict[str, Any]:
-    """Defaults overridden by the user's settings (passed through unchanged)."""
+    """Defaults overridden by the user's settings (passed through)."""
     out = dict(defaults)
     out.update(settings)
     return out

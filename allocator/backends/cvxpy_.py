@@ -68,7 +68,7 @@ class _Model:
 
 
 class CvxpyBackend(QpBackend):
-    """Registry backend ``"cvxpy"`` (Clarabel) or ``"cvxpy:<SOLVER>"``.
+    """Registry backend ``"cvxpy"`` or ``"cvxpy:<SOLVER>"``.
 
     Parameters
     ----------

@@ -143,7 +143,7 @@ class DaqpBackend(QpBackend):
         *,
         check: bool = False,
     ) -> tuple[FloatArray, Status, int | None, str, int]:
-        """The common sample inlined (every coil active, equality QP feasible).
+        """The common sample inlined (all coils active, demand met).
 
         With ``check`` the value checks are fused into the arrays built anyway:
         ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
