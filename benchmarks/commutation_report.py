@@ -174,9 +174,9 @@ cross-section, underside harmonics h3 = {tp.harmonic_3:g}, h5 = {tp.harmonic_5:g
 tolerances (seed {SEEDS["tolerances"]}; load-cell noise seed {SEEDS["load_cell_noise"]}):
 coil offsets σ = {tp.coil_offset_std * 1e3:g} mm, amplifier offsets σ = {tp.amp_offset_std * 1e3:g} mA,
 gains σ = {tp.amp_gain_std * 100:g} %. Its first harmonic equals the commutation model far from the
-array ends (a test), except that its torque acts {effective_force_depth(tp) * 1e3:.3g} mm below the
-coil top (the couple inside each bundle) instead of the model's {tp.base.force_depth * 1e3:g} mm, a
-mean Ty error of about 1.5 mm × Fx. Run: {mode}.
+array ends (a test); its torque acts {effective_force_depth(tp) * 1e3:.3g} mm below the coil top
+(height centroid plus the couple inside each bundle), the model's `force_depth` =
+{tp.base.force_depth * 1e3:g} mm. Run: {mode}.
 
 {markdown_table(tp.table())}
 

@@ -48,7 +48,7 @@ _SOURCES: dict[str, tuple[str, str]] = {
     ),
     "force_depth": (
         "m",
-        "estimate: 3.8 mm below the coil top, the centroid of the e^(−λz) force density over a 10 mm coil height: 1/λ − h·e^(−λh)/(1 − e^(−λh))",
+        "estimate: 5.26 mm below the coil top, where the first-harmonic force acts for the torque (virtual work): the centroid of the e^(−λz) force density over a 10 mm coil height, 1/λ − h·e^(−λh)/(1 − e^(−λh)) = 3.81 mm, plus the couple of Fz across a 0.5·τn bundle, 1/λ − (c_w/2)·cot(λc_w/2) = τn(1/π − 1/4) = 1.45 mm",
     ),
     "array_length": (
         "m",
@@ -117,7 +117,7 @@ class MaglevParameters:
     mass: float = 2.5
     inertia_yy: float = 0.011
     com_height: float = 8.3e-3
-    force_depth: float = 3.8e-3
+    force_depth: float = 5.26e-3
     array_length: float = 0.223
     peak_current: float = 10.0
     supply_voltage: float = 50.0

@@ -108,8 +108,8 @@ def effective_force_depth(tp: TrueMaglevParameters) -> float:
         f_{eff} = \\frac{1}{k_0} - \\frac{h_c e^{-k_0 h_c}}{1 - e^{-k_0 h_c}}
                   - \\frac{\\cos(k_0 c_w/2) - R(k_0)}{k_0 R(k_0)} .
 
-    The commutation model's ``force_depth`` keeps only the first two terms (3.8 mm); with
-    the estimated 10.6 mm bundle the couple adds 1.45 mm.
+    With the estimated 10.6 mm bundle the couple adds 1.45 mm to the 3.81 mm centroid; the
+    commutation model's ``force_depth`` (5.26 mm) is this value.
     """
     k0 = math.pi / tp.base.tau_n
     hc, cw = tp.coil_height, tp.bundle_width

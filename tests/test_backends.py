@@ -253,8 +253,9 @@ def test_warm_start_cuts_osqp_iterations() -> None:
         "plants.maglev_linear", fromlist=["LinearMaglevActuator"]
     ).LinearMaglevActuator()
     sch = act.scheme(6)
-    x0, x1 = sch.stroke
-    xs = np.linspace(x0 + 1e-3, x0 + 0.4 * (x1 - x0), 120)
+    x0, _ = sch.stroke
+    # the paper's sweep sampled at 4 kHz: 0.02 m/s -> 5 µm between samples
+    xs = x0 + 1e-3 + 5e-6 * np.arange(200)
     counts = {}
     for warm in (True, False):
         # check_termination=1: iterations counted exactly (not in steps of 25)

@@ -280,3 +280,33 @@ def test_docs_constrained_example_runs(capsys: pytest.CaptureFixture[str]) -> No
     assert out[1] == "93 of 400 samples wrench-limited"
     assert out[2].startswith("priority wrench_limited [1.  1.  0.4]")
     assert out[4].startswith("optimal")
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
+@pytest.mark.parametrize("frac", [0.3, 0.5, 0.6])  # below the least power of Γi = w: 0.72
+def test_binding_power_limit_gives_the_trust_region_answer(backend: str, frac: float) -> None:
+    """A binding Σ R i² ≤ P makes stage 1 a trust-region problem with a unique answer
+    i(μ) = (ΓᵀS²Γ + μR)⁻¹ΓᵀS²w on the active coils, μ > 0 from Σ R i² = P (brentq)."""
+    pytest.importorskip(backend)
+    from scipy.optimize import brentq
+
+    w = np.array([10.0, 10.0, 0.0])
+    px, n = 0.01, 6
+    free = ACT.commutate(w, px, 2e-3, n_active=n)
+    p_max = frac * float(ACT.loss_W(free.currents))
+    lim = Limits(-10.0, 10.0, resistance=P.resistance, max_power=p_max)
+    res = ACT.commutate(w, px, 2e-3, n_active=n, backend=backend, limits=lim)
+    assert res.status == "wrench_limited", res.message
+    on = ACT.scheme(n).full_weights(px) > 0
+    s2 = res.problem.priority_weights**2
+    g = ACT.effectiveness(px, 2e-3)[:, on]
+    r = P.resistance
+
+    def current(mu: float) -> np.ndarray:
+        return np.linalg.solve(
+            g.T @ (s2[:, None] * g) + mu * r * np.eye(g.shape[1]), g.T @ (s2 * w)
+        )
+
+    mu = brentq(lambda m: r * float(current(m) @ current(m)) - p_max, 1e-12, 1e6, xtol=1e-15)
+    np.testing.assert_allclose(res.currents[on], current(mu), atol=1e-5)
+    assert float(ACT.loss_W(res.currents)) <= p_max * (1 + 1e-6)

@@ -61,15 +61,19 @@ def test_long_array_converges_to_the_model(theta):
         assert np.all(_rel(gt, gm) < 5e-4)
 
 
-def test_default_torque_arm_differs_by_the_bundle_couple():
-    """With the model's 3.8 mm force depth, Ty differs by (f_eff − f)·Fx, nothing else."""
+def test_default_torque_arm_includes_the_bundle_couple():
+    """The model's force depth is the true plant's first-harmonic torque point (centroid
+    3.81 mm + bundle couple 1.45 mm), so Ty agrees with the defaults, not only after a fix."""
     tp = _long(IDEAL)
+    shift = effective_force_depth(tp) - tp.base.force_depth
+    assert abs(shift) < 1e-5
+    tn = tp.base.tau_n
+    couple = tn * (1 / np.pi - 0.25)  # 1/λ − (c_w/2)·cot(λ c_w/2) for c_w = τn/2
+    assert couple == pytest.approx(1.449e-3, abs=1e-6)
     true, model = _pair(tp)
     x = np.linspace(-0.03, 0.03, 13)
     gt, gm = true.effectiveness_many(x, 2e-3), model.effectiveness_many(x, 2e-3)
-    shift = effective_force_depth(tp) - tp.base.force_depth
-    assert 1.3e-3 < shift < 1.6e-3
-    np.testing.assert_allclose(gt[:, 2, 3:7], gm[:, 2, 3:7] - shift * gm[:, 0, 3:7], atol=2e-4)
+    np.testing.assert_allclose(gt[:, 2, 3:7], gm[:, 2, 3:7], atol=2e-4)
 
 
 def _direct_field(tp: TrueMaglevParameters, x: float, z: float) -> tuple[float, float]:

@@ -22,6 +22,7 @@ __all__ = [
     "check_sample_values",
     "into_ball",
     "polish_near",
+    "refine_ball_ls",
     "refine_eq",
     "refine_ls",
     "refine_wls",
@@ -235,3 +236,67 @@ def into_ball(u: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None) -
     if ((x < lb - 1e-9) | (x > ub + 1e-9)).any():
         return None
     return x
+
+
+def refine_ball_ls(
+    sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power, u: FloatArray
+) -> FloatArray | None:
+    """Exact stage-1 minimiser when the power cone binds, or None.
+
+    With the bounds active at ``u`` held, stage 1 on the free variables is a
+    trust-region problem, :math:`\\min \\lVert S G_F u_F - r\\rVert` subject to
+    :math:`\\lVert C_F u_F\\rVert \\le \\rho`. When the cone binds its solution is
+    :math:`u_F(\\mu) = (G_F^\\top S^2 G_F + \\mu C_F^2)^{-1} G_F^\\top S r` with the unique
+    :math:`\\mu > 0` of :math:`\\lVert C_F u_F(\\mu)\\rVert = \\rho` (the norm falls
+    monotonically in μ; found by Brent's method). Accepted when the free variables stay
+    in their bounds and the KKT signs hold on the active ones. Returns None when the cone
+    does not bind (the box-only minimiser lies inside it), so callers keep their path.
+    An interior point leaves these answers up to 1e-3 A off along the ball, where the
+    wrench error is nearly flat.
+    """
+    from scipy.optimize import brentq
+
+    scale = max(1.0, float(np.max(np.abs(u))))
+    c2 = pw.coef**2
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+        rho2 = pw.root_max**2 - float(np.sum(c2[~free] * uu[~free] ** 2))
+        if not free.any() or rho2 <= 0.0:
+            continue
+        gf = sg[:, free]
+        r = sw - sg[:, ~free] @ uu[~free]
+        h, b, cf = gf.T @ gf, gf.T @ r, c2[free]
+
+        lo_mu = 1e-14 * max(1.0, float(np.max(np.abs(h))))
+        if _ball_excess(lo_mu, h, b, cf, rho2) <= 0.0:
+            return None  # the cone does not bind
+        hi_mu = 1.0
+        while _ball_excess(hi_mu, h, b, cf, rho2) > 0.0:
+            hi_mu *= 10.0
+            if hi_mu > 1e30:
+                return None
+        mu = float(
+            brentq(_ball_excess, lo_mu, hi_mu, args=(h, b, cf, rho2), xtol=1e-300, rtol=1e-15)
+        )
+        uu[free] = np.linalg.solve(h + mu * np.diag(cf), b)
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        grad = sg.T @ (sg @ uu - sw) + mu * c2 * uu
+        gtol = 1e-9 * max(1.0, float(np.max(np.abs(sg))) * float(np.max(np.abs(sw))))
+        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+            continue
+        norm = float(np.sqrt(np.sum(c2 * uu**2)))
+        if norm > pw.root_max:
+            uu = uu * (pw.root_max / norm)
+        return np.asarray(np.clip(uu, lb, ub), dtype=np.float64)
+    return None
+
+
+def _ball_excess(mu: float, h: FloatArray, b: FloatArray, cf: FloatArray, rho2: float) -> float:
+    """Squared cone norm of u(μ) minus ρ², for :func:`refine_ball_ls`."""
+    x = np.linalg.solve(h + mu * np.diag(cf), b)
+    return float(np.sum(cf * x**2)) - rho2

@@ -51,6 +51,7 @@ from ._polish import (
     check_sample_values,
     into_ball,
     polish_near,
+    refine_ball_ls,
     refine_eq,
     refine_ls,
     refine_wls,
@@ -112,6 +113,22 @@ class QpBackend:
     #: :func:`~allocator.backends._polish.polish_near` (an interior point is accurate to
     #: about the square root of its gap there: 7e-6 A at gap 1e-10 on ``fast_move``).
     polish_eq: bool = False
+
+    @staticmethod
+    def _ball_binds(
+        sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, u1: FloatArray
+    ) -> bool:
+        """True when dropping the power cone lowers stage 1's least wrench error.
+
+        The box-only least squares is solved exactly (scipy's BVLS), so the test does not
+        depend on the solver's tolerance.
+        """
+        from scipy.optimize import lsq_linear
+
+        free = lsq_linear(sg, sw, bounds=(lb, ub), method="bvls")
+        r_free = float(np.linalg.norm(sg @ free.x - sw))
+        r_ball = float(np.linalg.norm(sg @ u1 - sw))
+        return r_ball > r_free + 1e-9 * max(1.0, float(np.linalg.norm(sw)))
 
     # ---- kernels (scaled data; override) -------------------------------------------------
     def _eq(
@@ -289,6 +306,15 @@ class QpBackend:
             p1 = float(np.linalg.norm(pw.coef * u1))
             if p1 > pw.root_max:
                 u1 = u1 * (pw.root_max / p1)
+            ub1 = refine_ball_ls(sg, sw, lb, ub, pw, u1)
+            if ub1 is not None:
+                # the cone binds: the stage-1 minimiser is unique (two would put their
+                # midpoint strictly inside the ball with the same error), so it is also
+                # the stage-2 answer; no second solve
+                met = float(np.max(np.abs(g @ ub1 - w))) <= tol
+                iters = _add(raw.iterations, raw1.iterations)
+                msg1 = "the power limit binds: stage 1's unique minimiser (trust-region polish)"
+                return ub1, ("optimal" if met else "wrench_limited"), iters, msg1, 3
         z = g @ u1
         raw2 = _finite(self._eq(g, z, lb, ub, pw))
         if raw2.state == SOLVED and raw2.x is not None:
@@ -314,6 +340,16 @@ class QpBackend:
                         ur = refine_eq(g, z, lb, ub, np.asarray(cand[:nu]))
                         if ur is not None:
                             break
+            if ur is None and pw is not None and self._ball_binds(sg, sw, lb, ub, u1):
+                # The power limit binds at the stage-1 optimum (dropping it lowers the
+                # wrench error), so the stage-1 minimiser is unique: two minimisers would
+                # put their midpoint strictly inside the ball with the same error, and the
+                # limit would not bind. Stage 2's feasible set is that single point.
+                ur = u1
+                msg2 = (
+                    f"stage 2: {raw2.message}; the power limit binds at the stage-1 optimum, "
+                    "whose minimiser is then unique: returned it"
+                )
             if ur is None and raw2.state == INFEASIBLE and self.detects_infeasibility:
                 # the solver finds {G u = G u1, box} empty although u1 lies in it: the
                 # set is numerically a single point, so u1 is the stage-2 answer

@@ -45,7 +45,7 @@ DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
         "tol_ktratio": 1e-8,
         "verbose": False,
     },
-    "proxqp": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100_000},
     "piqp": {"eps_abs": 1e-11, "eps_rel": 1e-11},
     "scs": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000, "verbose": False},
     "highs": {
