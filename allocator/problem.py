@@ -226,14 +226,15 @@ class AllocationProblem:
         Used by :meth:`allocator.Allocator.solve_arrays`, the per-sample fast path.
         """
         prob = object.__new__(cls)
-        setattr_ = object.__setattr__
-        setattr_(prob, "effectiveness", effectiveness)
-        setattr_(prob, "wrench", wrench)
-        setattr_(prob, "weights", weights)
-        setattr_(prob, "limits", limits)
-        setattr_(prob, "priority_weights", priority_weights)
-        setattr_(prob, "lower", lower)
-        setattr_(prob, "upper", upper)
+        prob.__dict__.update(
+            effectiveness=effectiveness,
+            wrench=wrench,
+            weights=weights,
+            limits=limits,
+            priority_weights=priority_weights,
+            lower=lower,
+            upper=upper,
+        )
         return prob
 
     @property

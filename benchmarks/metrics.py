@@ -22,6 +22,7 @@ from allocator.errors import AllocatorError
 from plants.maglev_linear import LinearMaglevActuator
 
 from . import scenarios as sc
+from .performance import closed_form_performance, constrained_peers
 
 __all__ = ["RAW", "TOL", "performance", "run_backend"]
 
@@ -246,23 +247,16 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
     ]
     if constrained:
         out["best_constrained_vs_closed_form"] = min(constrained) / cf_med
+    # closed-form commutation: our fast path against plain numpy (interleaved), and the
+    # batched trajectory throughput at 10^5 samples per call (best of 5)
+    cf_perf = closed_form_performance(n_samples=500 if quick else 3000, batch=100_000)
+    out["commutation_sample_us"] = cf_perf["commutation_sample_us"]
+    out["commutation_sample_p99_us"] = cf_perf["commutation_sample_p99_us"]
+    out["trajectory_samples_per_s"] = cf_perf["trajectory_samples_per_s"]
+    out["closed_form_commutation"] = cf_perf
+    out["peers"] = constrained_peers(samples, 200 if quick else 1000, 30 if quick else 150)
     act = LinearMaglevActuator()
-    com = act.commutator(sc.N_ACTIVE)
     x0, x1 = act.scheme(sc.N_ACTIVE).stroke
-    xs = np.linspace(x0, x1, 200 if quick else 2000)
-    w = (10.0, 10.0, 0.0)
-    ts = []
-    for x in xs:
-        t0 = perf()
-        com.currents(w, float(x), sc.CLEARANCE)
-        ts.append(perf() - t0)
-    out["commutation_sample_us"] = float(np.median(ts) * 1e6)
-    k = 20_000 if quick else 200_000
-    xk = np.linspace(x0, x1, k)
-    wk = np.broadcast_to(np.array(w), (k, 3))
-    t0 = perf()
-    act.commutate_trajectory(wk, xk, sc.CLEARANCE, n_active=sc.N_ACTIVE)
-    out["trajectory_samples_per_s"] = k / (perf() - t0)
     # constrained commutation along a trajectory (commutate_path: Γ, weights, peak and
     # slew boxes, one persistent solver), 12 V slew window, wall time per sample
     from allocator.limits import Amplifier

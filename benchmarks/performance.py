@@ -111,3 +111,130 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
         "trajectory_batch": batch,
         "n_active": n,
     }
+
+
+def _raw_qpsolvers_daqp() -> Any:
+    """qpsolvers → DAQP as a user calls it: one ``solve_qp`` per sample (scaled QP)."""
+    import qpsolvers
+
+    def solve(gam: np.ndarray, w: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Any:
+        sq = np.sqrt(d)
+        n = d.shape[0]
+        x = qpsolvers.solve_qp(
+            np.eye(n), np.zeros(n), A=gam * sq, b=w, lb=lo / sq, ub=hi / sq, solver="daqp"
+        )
+        return x * sq
+
+    return solve
+
+
+def _raw_cvxpy(m: int, n: int) -> Any:
+    """cvxpy with Parameters (DPP) as a user writes it, solved by Clarabel."""
+    import cvxpy as cp
+
+    u = cp.Variable(n)
+    a, b = cp.Parameter((m, n)), cp.Parameter(m)
+    lb, ub = cp.Parameter(n), cp.Parameter(n)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(u)), [a @ u == b, u >= lb, u <= ub])
+
+    def solve(gam: np.ndarray, w: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Any:
+        sq = np.sqrt(d)
+        a.value, b.value, lb.value, ub.value = gam * sq, w, lo / sq, hi / sq
+        prob.solve(solver=cp.CLARABEL)
+        return u.value * sq
+
+    return solve
+
+
+def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dict[str, Any]:
+    """Our best constrained path against the peers a user would reach for, interleaved.
+
+    ``samples`` carry ``effectiveness``, ``wrench``, ``weights``, ``lower``, ``upper``
+    (every weight > 0, the equality QP feasible: the one-solve path). Cases: ours
+    (``Allocator("daqp").solve_arrays``), qpsolvers → DAQP (one ``solve_qp`` call),
+    our ``"qpsolvers:daqp"`` backend, cvxpy with Parameters + Clarabel (raw) and our
+    ``"cvxpy"`` backend; the cvxpy cases run on the first ``cvxpy_cap`` samples only.
+    """
+    import allocator
+
+    avail = allocator.available_backends()
+    if "daqp" not in avail:
+        return {}
+    data = [(s.effectiveness, s.wrench, s.weights, s.lower, s.upper) for s in samples]
+    k = min(n_samples, len(data))
+    ours = allocator.Allocator("daqp")
+    cases: dict[str, Any] = {"ours_daqp": lambda j: ours.solve_arrays(*data[j % k])}
+    if "qpsolvers:daqp" in avail:
+        raw_q = _raw_qpsolvers_daqp()
+        ours_q = allocator.Allocator("qpsolvers:daqp")
+        cases["raw_qpsolvers_daqp"] = lambda j: raw_q(*data[j % k])
+        cases["ours_qpsolvers_daqp"] = lambda j: ours_q.solve_arrays(*data[j % k])
+    times = time_interleaved(cases, k)
+    out: dict[str, Any] = {name: t.as_dict() for name, t in times.items()}
+    if "cvxpy" in avail:
+        m, n = data[0][0].shape
+        raw_c = _raw_cvxpy(m, n)
+        ours_c = allocator.Allocator("cvxpy")
+        kc = min(cvxpy_cap, k)
+        tc = time_interleaved(
+            {
+                "ours_daqp_cvxpy_run": lambda j: ours.solve_arrays(*data[j]),
+                "raw_cvxpy_clarabel": lambda j: raw_c(*data[j]),
+                "ours_cvxpy": lambda j: ours_c.solve_arrays(*data[j]),
+            },
+            kc,
+            warmup=5,
+        )
+        out.update({name: t.as_dict() for name, t in tc.items()})
+    best = out["ours_daqp"]["median_us"]
+    ratios = {}
+    for name in ("raw_qpsolvers_daqp", "ours_qpsolvers_daqp", "raw_cvxpy_clarabel", "ours_cvxpy"):
+        if name in out:
+            ratios[f"speedup_vs_{name}"] = out[name]["median_us"] / best
+    out["ratios"] = ratios
+    return out
+
+
+def report_section(perf: dict[str, Any]) -> str:
+    """Markdown tables of the closed-form and peer comparisons (``performance`` object)."""
+    from .report import md_table
+
+    parts = []
+    cf = perf.get("closed_form_commutation")
+    if cf:
+        rows = [
+            [name, v["median_us"], v["p99_us"], v["max_us"], v["samples"]]
+            for name, v in cf["per_sample"].items()
+        ]
+        parts.append(
+            "### One closed-form commutation sample (5 active coils, Γ build included)\n\n"
+            "Interleaved single calls along the 5-coil sweep. *ours_commutator*: "
+            "`act.commutator(5).currents(w, px, pz)`; *ours_commutate_validated*: "
+            "`act.commutate` (builds and validates an `AllocationProblem`); "
+            "*numpy_with_gamma_build*: eq. 16 as a user writes it in numpy (Γ of all ten "
+            "coils, D, a 3×3 solve); *numpy_eq16_gamma_given*: the numpy solve alone.\n\n"
+            + md_table(["case", "median [µs]", "p99 [µs]", "max [µs]", "samples"], rows, digits=3)
+            + f"\n\nOurs / numpy with Γ build: {cf['ratio_to_numpy']:.2f}. Batched trajectory "
+            f"(`commutate_trajectory`, {cf['trajectory_batch']} samples per call, one thread): "
+            f"{cf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s against "
+            f"{cf['numpy_trajectory_samples_per_s'] / 1e6:.2f} M samples/s for batched plain "
+            "numpy (einsum + `np.linalg.solve`).\n"
+        )
+    peers = perf.get("peers")
+    if peers:
+        rows = [
+            [name, v["median_us"], v["p99_us"], v["max_us"], v["samples"]]
+            for name, v in peers.items()
+            if isinstance(v, dict) and "median_us" in v
+        ]
+        ratios = ", ".join(
+            f"{k.removeprefix('speedup_vs_')} {v:.1f}×" for k, v in peers["ratios"].items()
+        )
+        parts.append(
+            "### One constrained sample against the peers (the one-solve path)\n\n"
+            "Interleaved single calls on the same samples. The cvxpy cases run on fewer "
+            "samples, interleaved with a second DAQP run (*ours_daqp_cvxpy_run*).\n\n"
+            + md_table(["case", "median [µs]", "p99 [µs]", "max [µs]", "samples"], rows, digits=3)
+            + f"\n\nSpeed-up of ours (DAQP) over: {ratios}.\n"
+        )
+    return "\n".join(parts)

@@ -26,6 +26,7 @@ from plants.maglev_linear import LinearMaglevActuator
 
 from . import scenarios as sc
 from .metrics import TOL, performance, run_backend
+from .performance import report_section
 from .report import Progress, atomic_write_json, atomic_write_text, md_table, run_meta, save_figure
 
 __all__ = ["NAME", "SLOW", "TOL", "backends", "run", "run_backend", "summary"]
@@ -260,6 +261,7 @@ def _report(
         )
         + ".\n"
     )
+    parts.append(report_section(perf))
     meta = results["meta"]
     deps = ", ".join(f"{k} {v}" for k, v in meta["dependencies"].items() if v)
     parts.append(

@@ -35,6 +35,10 @@ WRENCH_TOL = 1e-9
 #: Bound tolerance [A] when the closed form checks limits.
 BOUND_TOL = 1e-9
 
+_max = np.maximum.reduce
+_abs = np.abs
+_maximum = np.maximum
+
 
 def gram_singularity(gram: FloatArray) -> FloatArray:
     """Hadamard ratio det(M)/prod(diag(M)) of one or a stack of Gram matrices.
@@ -49,11 +53,45 @@ def gram_singularity(gram: FloatArray) -> FloatArray:
     return np.asarray(ratio, dtype=np.float64)
 
 
+def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
+    """3 × 3 symmetric solve by cofactors (far cheaper than LAPACK at this size).
+
+    Returns ``(λ, ratio)`` with the Hadamard ratio of ``gram``; ``λ`` is None when the
+    ratio is not above :data:`SINGULARITY_RATIO`.
+    """
+    (m00, m01, m02), (_, m11, m12), (_, _, m22) = gram.tolist()
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    prod = m00 * m11 * m22
+    ratio = det / prod if prod > 0.0 else 0.0
+    if not ratio > SINGULARITY_RATIO:
+        return None, ratio
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    w0, w1, w2 = w.tolist()
+    lam = np.array(
+        [
+            (c00 * w0 + c01 * w1 + c02 * w2) / det,
+            (c01 * w0 + c11 * w1 + c12 * w2) / det,
+            (c02 * w0 + c12 * w1 + c22 * w2) / det,
+        ]
+    )
+    return lam, ratio
+
+
 def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
     """Eq. 16 for one problem, raising :class:`SingularProblem` on a singular Γ D Γᵀ."""
     gd = gam * d  # Γ D (columns scaled)
     gram = gd @ gam.T
-    ratio = float(gram_singularity(gram))
+    if gram.shape == (3, 3):
+        lam3, ratio = _solve3(gram, w)
+        if lam3 is not None:
+            return np.asarray(lam3 @ gd, dtype=np.float64)
+    else:
+        ratio = float(gram_singularity(gram))
     if not ratio > SINGULARITY_RATIO:
         raise SingularProblem(
             f"effectiveness/weights: Γ D Γᵀ is singular (det/prod(diag) = {ratio:.3g} "
@@ -143,14 +181,16 @@ class ClosedFormBackend:
         i = closed_form_currents(problem.effectiveness, problem.wrench, problem.weights)
         elapsed = time.perf_counter() - t0
         res = AllocationResult(problem, i, "optimal", self.name, solve_time_s=elapsed)
-        tol = WRENCH_TOL * max(1.0, float(np.max(np.abs(problem.wrench))))
-        err = float(np.max(np.abs(res.wrench_error)))
-        if err > tol:
+        w = problem.wrench
+        tol = WRENCH_TOL * max(1.0, float(_max(_abs(w))))
+        err = float(_max(_abs(problem.effectiveness @ i - w)))
+        if not err <= tol:  # NaN counts as a failure
             res.status = "solver_failed"
             res.message = f"wrench residual {err:.3g} exceeds {tol:.3g}: Γ D Γᵀ ill-conditioned"
         elif problem.limits is not None:
-            viol = res.bound_violation
-            pviol = res.power_violation
+            viol = float(_max(_maximum(problem.lower - i, i - problem.upper)))
+            viol = res.bound_violation if viol > BOUND_TOL else viol
+            pviol = res.power_violation if problem.limits.max_power is not None else 0.0
             if viol > BOUND_TOL or pviol > 0.0:
                 res.status = "limits_violated"
                 res.message = (

@@ -41,6 +41,7 @@ __all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
 _min = np.minimum.reduce
 _sqrt = np.sqrt
 _divide = np.divide
+_multiply = np.multiply
 _sum = np.add.reduce
 _max = np.maximum.reduce
 _all = np.logical_and.reduce
@@ -64,7 +65,14 @@ _EXITFLAGS = {
 
 
 class _Slot:
-    """One DAQP workspace and the buffers of its structure."""
+    r"""One DAQP workspace and the buffers of its structure.
+
+    ``lo_ext``/``hi_ext`` hold ``[bounds (nb) | equality rows (m) | check (nb)]``: DAQP
+    gets views of the first ``nb + m`` entries, and the fast path writes :math:`\sqrt d`
+    into the check part of ``lo_ext`` against ones in ``hi_ext``, so that one comparison
+    ``lo_ext <= hi_ext`` checks the bounds (NaN, crossed), w (NaN) and :math:`d \le 1`.
+    ``gbuf`` holds ``[Γ√d (m·nb) | w (m)]`` for one finiteness sum.
+    """
 
     __slots__ = (
         "bl",
@@ -73,20 +81,34 @@ class _Slot:
         "bu",
         "bu_head",
         "bu_tail",
+        "g",
+        "gbuf",
+        "gbuf_w",
+        "hi_ext",
+        "lo_ext",
         "model",
         "nb",
         "sense",
+        "sq",
     )
 
-    def __init__(self, model: Any, nb: int, bl: FloatArray, bu: FloatArray, sense: Any) -> None:
+    def __init__(self, model: Any, nb: int, m: int, sense: Any) -> None:
         self.model = model
         self.sense = sense
         self.nb = nb
-        self.bl = bl
-        self.bu = bu
+        self.lo_ext = np.full(2 * nb + m, -np.inf)
+        self.hi_ext = np.full(2 * nb + m, np.inf)
+        self.hi_ext[nb + m :] = 1.0
+        self.bl = self.lo_ext[: nb + m]
+        self.bu = self.hi_ext[: nb + m]
+        self.sq = self.lo_ext[nb + m :]
+        self.sq[:] = 0.0
         # views made once: the bound part and the equality part of each vector
-        self.bl_head, self.bl_tail = bl[:nb], bl[nb:]
-        self.bu_head, self.bu_tail = bu[:nb], bu[nb:]
+        self.bl_head, self.bl_tail = self.bl[:nb], self.bl[nb:]
+        self.bu_head, self.bu_tail = self.bu[:nb], self.bu[nb:]
+        self.gbuf = np.zeros(m * nb + m)
+        self.g = self.gbuf[: m * nb].reshape(m, nb)
+        self.gbuf_w = self.gbuf[m * nb :]
 
 
 class DaqpBackend(QpBackend):
@@ -118,14 +140,12 @@ class DaqpBackend(QpBackend):
         slot = self._slots.get(key)
         if slot is None:
             nx = h.shape[0]
-            bl = np.full(nb + m, -np.inf)
-            bu = np.full(nb + m, np.inf)
             sense = np.zeros(nb + m, dtype=np.int32)
             sense[nb:] = 5  # equality rows
             model = self._daqp.Model()
-            model.setup(h, np.zeros(nx), a, bu, bl, sense)
+            slot = _Slot(model, nb, m, sense)
+            model.setup(h, np.zeros(nx), a, slot.bu, slot.bl, sense)
             model.settings = self.settings
-            slot = _Slot(model, nb, bl, bu, sense)
             self._slots[key] = slot
         return slot
 
@@ -157,27 +177,29 @@ class DaqpBackend(QpBackend):
             m = w.shape[0]
             slot = self._slots.get(("E", m, n))
             if slot is not None:
-                sq = _sqrt(d)
-                bl, bu = slot.bl, slot.bu
+                sq = _sqrt(d, out=slot.sq)
+                bl, bu, g = slot.bl, slot.bu, slot.g
                 _divide(lo, sq, out=slot.bl_head)
                 _divide(hi, sq, out=slot.bu_head)
                 slot.bl_tail[:] = w
                 slot.bu_tail[:] = w
-                g = gam * sq
+                _multiply(gam, sq, out=g)
+                checked = check
                 if check:
-                    # bl <= bu fails on NaN in a bound or in w and on crossed bounds;
-                    # the sums on non-finite Γ, w or d
+                    # lo_ext <= hi_ext fails on NaN in a bound or in w, on crossed
+                    # bounds and on d > 1 (√d against 1); the sum on non-finite Γ or w
+                    slot.gbuf_w[:] = w
                     if not (
-                        _all(_le(bl, bu))
-                        and abs(float(_sum(g, None)) + float(_sum(w))) < _INF
-                        and _max(d) <= 1.0
+                        _all(_le(slot.lo_ext, slot.hi_ext))
+                        and abs(float(_sum(slot.gbuf))) < _INF
                     ):
                         check_sample_values(gam, w, d, lo, hi)
                     check = False  # done
                 model = slot.model
                 model.update(A=g, bupper=bu, blower=bl, sense=slot.sense)
                 x, _fval, flag, info = model.solve()
-                if flag == 1 and abs(float(_sum(x))) < _INF:
+                # finite inputs (checked) give a finite x; unchecked ones are tested here
+                if flag == 1 and (checked or abs(float(_sum(x))) < _INF):
                     return x * sq, "optimal", info["iterations"], "", 1
         return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma, check=check)
 
