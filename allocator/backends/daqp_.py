@@ -190,8 +190,7 @@ class DaqpBackend(QpBackend):
                     # bounds and on d > 1 (√d against 1); the sum on non-finite Γ or w
                     slot.gbuf_w[:] = w
                     if not (
-                        _all(_le(slot.lo_ext, slot.hi_ext))
-                        and abs(float(_sum(slot.gbuf))) < _INF
+                        _all(_le(slot.lo_ext, slot.hi_ext)) and abs(float(_sum(slot.gbuf))) < _INF
                     ):
                         check_sample_values(gam, w, d, lo, hi)
                     check = False  # done
