@@ -8,6 +8,7 @@ trajectory figure is the batched throughput at 10⁵ samples per call, one threa
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -96,6 +97,13 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
         },
         n_samples,
     )
+    # the same calls back to back (warm caches, as in a tight real-time loop)
+    ticks = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for j in range(n_samples):
+            com.currents(w_tuple, x[j], CLEARANCE)
+        ticks.append((time.perf_counter() - t0) / n_samples)
     xb = np.linspace(*sch.stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     ours_tp = throughput(lambda: act.commutate_trajectory(wb, xb, CLEARANCE, n_active=n), batch)
@@ -105,6 +113,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
         "per_sample": {k: v.as_dict() for k, v in times.items()},
         "commutation_sample_us": times["ours_commutator"].median_us,
         "commutation_sample_p99_us": times["ours_commutator"].p99_us,
+        "commutation_sample_back_to_back_us": min(ticks) * 1e6,
         "ratio_to_numpy": times["ours_commutator"].median_us / base,
         "trajectory_samples_per_s": ours_tp,
         "numpy_trajectory_samples_per_s": raw_tp,
@@ -214,7 +223,9 @@ def report_section(perf: dict[str, Any]) -> str:
             "*numpy_with_gamma_build*: eq. 16 as a user writes it in numpy (Γ of all ten "
             "coils, D, a 3×3 solve); *numpy_eq16_gamma_given*: the numpy solve alone.\n\n"
             + md_table(["case", "median [µs]", "p99 [µs]", "max [µs]", "samples"], rows, digits=3)
-            + f"\n\nOurs / numpy with Γ build: {cf['ratio_to_numpy']:.2f}. Batched trajectory "
+            + f"\n\nOurs / numpy with Γ build: {cf['ratio_to_numpy']:.2f}. The same commutator "
+            f"calls back to back (warm caches): {cf['commutation_sample_back_to_back_us']:.2f} µs "
+            "per sample. Batched trajectory "
             f"(`commutate_trajectory`, {cf['trajectory_batch']} samples per call, one thread): "
             f"{cf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s against "
             f"{cf['numpy_trajectory_samples_per_s'] / 1e6:.2f} M samples/s for batched plain "
