@@ -71,14 +71,13 @@ class ControllerSettings:
 
 
 class Commutator:
-    """Per-sample closed-form commutation (eq. 16).
+    """Per-sample closed-form commutation (eq. 16) with amplifier-offset correction.
 
-    With the (possibly calibrated) model.
-
-    The same Γ and weights as :meth:`LinearMaglevActuator.effectiveness_many` and
-    :meth:`CommutationScheme.full_weights_many`, evaluated for the active coils only with
-    scalar arithmetic for the window (about 4× faster per sample; a test checks equality
-    with :meth:`LinearMaglevActuator.commutate_trajectory`).
+    The model's persistent :class:`~plants.maglev_fast.MaglevCommutator` (the same Γ and
+    weights as :meth:`LinearMaglevActuator.effectiveness_many` and
+    :meth:`CommutationScheme.full_weights_many`, possibly with calibrated
+    ``coil_offsets``; a test checks equality with
+    :meth:`LinearMaglevActuator.commutate_trajectory`), minus the estimated offsets.
 
     Parameters
     ----------
@@ -98,47 +97,15 @@ class Commutator:
     ) -> None:
         self.model = model
         self.scheme = model.scheme(n_active)
+        self._fast = model.commutator(n_active)
         n = model.n_coils
         self.correction: FloatArray = (
             np.zeros(n) if offset_correction is None else np.asarray(offset_correction, float)
         )
-        sch = self.scheme
-        self._alpha_lo, self._alpha_hi = sch.alphas[0], sch.alphas[-1]
-        self._offset = round(-sch.alphas[0])  # first active coil index at alpha = 0
-        self._centres = np.asarray(model.coil_centres, dtype=np.float64)
 
     def currents(self, wrench: FloatArray, px: float, pz: float, theta: float) -> FloatArray:
-        """Commanded currents (N,) for ``wrench`` at the pose.
-
-        ``px`` must lie inside the stroke.
-        """
-        sch, p = self.scheme, self.model.params
-        na, pitch = sch.n_active, sch.pitch
-        alpha = min(max(math.floor((px - sch.r_min) / pitch), self._alpha_lo), self._alpha_hi)
-        first = alpha + self._offset
-        cw = math.cos(math.pi * (px - alpha * pitch - sch.r_min) / pitch)
-        d = np.ones(na)
-        d[0], d[-1] = 0.5 + 0.5 * cw, 0.5 - 0.5 * cw
-        c = self._centres[first : first + na]
-        f, arm = p.force_depth, p.com_height
-        cth, sth = math.cos(theta), math.sin(theta)
-        dx = c - px
-        depth = pz + f
-        u = cth * dx + sth * depth
-        gap = cth * depth - sth * dx - f
-        decay = np.exp(-p.lam * gap)
-        phase = (math.pi / p.tau_n) * u
-        ftx = -p.k_x * decay * np.sin(phase)
-        ftz = p.k_z * decay * np.cos(phase)
-        fx = cth * ftx + sth * ftz
-        fz = cth * ftz - sth * ftx
-        ty = (-f - (pz + cth * arm)) * fx - (c - (px + sth * arm)) * fz
-        gam = np.stack([fx, fz, ty])
-        gd = gam * d
-        i_act = gd.T @ np.linalg.solve(gd @ gam.T, wrench)
-        out = -self.correction.copy()
-        out[first : first + na] += i_act
-        return out
+        """Commanded currents (N,) for ``wrench`` at the pose (``px`` inside the stroke)."""
+        return self._fast.currents(wrench, px, pz, theta) - self.correction
 
 
 @dataclass

@@ -295,14 +295,7 @@ class LinearMaglevActuator:
         problem = AllocationProblem(gam, wrench, d, limits=box, priority_weights=s)
         if solver is None:
             solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
-        res = solver.solve(problem)
-        if overrides:
-            res.extras["slew_overrides"] = overrides
-            note = f"slew window overrides the other bounds of coils {overrides}"
-            res.message = f"{res.message}; {note}" if res.message else note
-        if forced:
-            res.extras["forced_coils"] = forced
-        return res
+        return _annotate(solver.solve(problem), overrides, forced)
 
     def commutate_path(
         self,
@@ -483,13 +476,7 @@ class LinearMaglevActuator:
                 message=sub.message,
                 extras=dict(sub.extras),
             )
-            if overrides:
-                res.extras["slew_overrides"] = overrides
-                note = f"slew window overrides the other bounds of coils {overrides}"
-                res.message = f"{res.message}; {note}" if res.message else note
-            if forced:
-                res.extras["forced_coils"] = forced
-            out.append(res)
+            out.append(_annotate(res, overrides, forced))
             if np.isfinite(cur).all():
                 prev = cur
         return out
@@ -527,3 +514,14 @@ def _check_pose(px: float, pz: float, theta: float) -> None:
         raise ProblemError(f"pz: mechanical clearance must be > 0, got {pz}")
     if abs(theta) > 0.1:
         raise ProblemError(f"theta: {theta} rad is beyond the small-angle range |θ| <= 0.1 rad")
+
+
+def _annotate(res: AllocationResult, overrides: list[int], forced: list[int]) -> AllocationResult:
+    """Record where the slew window overrode the other bounds, and forced coils."""
+    if overrides:
+        res.extras["slew_overrides"] = overrides
+        note = f"slew window overrides the other bounds of coils {overrides}"
+        res.message = f"{res.message}; {note}" if res.message else note
+    if forced:
+        res.extras["forced_coils"] = forced
+    return res
