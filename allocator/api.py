@@ -27,6 +27,7 @@ def _check_mode(mode: str, gamma: float) -> None:
 
 
 _F64 = np.dtype(np.float64)
+_perf = time.perf_counter
 _NDARRAY = np.ndarray
 
 
@@ -134,17 +135,18 @@ class Allocator:
         ProblemError
             A check above fails (the message names the field).
         """
-        t0 = time.perf_counter()
+        t0 = _perf()
         gam = _as_f64(effectiveness)
         w = _as_f64(wrench)
         d = _as_f64(weights)
-        if gam.ndim != 2 or w.shape != gam.shape[:1] or d.shape != gam.shape[1:]:
+        shape = gam.shape
+        if len(shape) != 2 or w.shape != shape[:1] or d.shape != shape[1:]:
             raise ProblemError(
                 f"effectiveness/wrench/weights: shapes {gam.shape}, {w.shape}, {d.shape} "
                 "do not fit (m, n), (m,), (n,)"
             )
-        n = d.shape[0]
         if lower is None or upper is None:
+            n = shape[1]
             inf = self._unbounded.get(n)
             if inf is None:
                 inf = (np.full(n, -np.inf), np.full(n, np.inf))
@@ -154,13 +156,13 @@ class Allocator:
         else:
             lo = _as_f64(lower)
             hi = _as_f64(upper)
-        if lo.shape != (n,) or hi.shape != (n,):
-            raise ProblemError(f"lower/upper: expected shape ({n},), got {lo.shape}, {hi.shape}")
+        if lo.shape != d.shape or hi.shape != d.shape:
+            raise ProblemError(f"lower/upper: expected shape {d.shape}, got {lo.shape}, {hi.shape}")
         if priority_weights is None:
-            s = self._ones.get(gam.shape[0])
+            s = self._ones.get(shape[0])
             if s is None:
-                s = np.ones(gam.shape[0])
-                self._ones[gam.shape[0]] = s
+                s = np.ones(shape[0])
+                self._ones[shape[0]] = s
             s_arg = None
         else:
             s = _as_f64(priority_weights)
@@ -174,19 +176,11 @@ class Allocator:
             limits = None if lower is None and upper is None else Limits._trusted(lo, hi)
             problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, limits)
             return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
-        problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, None)
         i, status, iters, msg, stages = qp.solve_core(
             gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma, check=check
         )
-        res = AllocationResult(
-            problem,
-            i,
-            status,
-            qp.name,
-            solve_time_s=time.perf_counter() - t0,
-            iterations=iters,
-            message=msg,
-        )
+        problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, None)
+        res = AllocationResult._fast(problem, i, status, qp.name, _perf() - t0, iters, msg)
         if stages != 1:
             res.extras["stages"] = stages
         return res

@@ -60,6 +60,31 @@ class AllocationResult:
     message: str = ""
     extras: dict[str, Any] = field(default_factory=dict, repr=False)
 
+    @classmethod
+    def _fast(
+        cls,
+        problem: AllocationProblem,
+        currents: FloatArray,
+        status: Status,
+        backend: str,
+        solve_time_s: float,
+        iterations: int | None,
+        message: str,
+    ) -> AllocationResult:
+        """Construct without the dataclass ``__init__`` (per-sample path)."""
+        res = object.__new__(cls)
+        res.__dict__.update(
+            problem=problem,
+            currents=currents,
+            status=status,
+            backend=backend,
+            solve_time_s=solve_time_s,
+            iterations=iterations,
+            message=message,
+            extras={},
+        )
+        return res
+
     @property
     def wrench_error(self) -> FloatArray:
         """:math:`\\Gamma i - w`, shape (m,), in N and N·m."""

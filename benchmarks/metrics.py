@@ -23,6 +23,7 @@ from plants.maglev_linear import LinearMaglevActuator
 
 from . import scenarios as sc
 from .performance import closed_form_performance, constrained_peers
+from .timing import time_interleaved
 
 __all__ = ["RAW", "TOL", "performance", "run_backend"]
 
@@ -185,7 +186,8 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
     """The persistent allocator against the raw solver calls.
 
     Same samples (every coil weighted > 0, all finite bounds), interleaved sample by
-    sample, each side with its own warm-started solver object; two passes.
+    sample in rotating order (benchmarks.timing), each side with its own persistent solver
+    object; two passes.
     """
     samples = [s for s in scen.samples if (s.weights > 0).all()]
     out: dict[str, Any] = {}
@@ -199,45 +201,49 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
             cf.solve_arrays(s.effectiveness, s.wrench, s.weights)
             cf_t.append(perf() - t0)
     cf_med = float(np.median(cf_t) * 1e6)
+    k = len(samples)
     for name, make in RAW.items():
         if name not in allocator.available_backends():
             continue
         ours = Allocator(name)
         ours_problem = Allocator(name)
-        raw = make(samples[0])
-        t_ours, t_raw, t_prob, t_nocheck = [], [], [], []
-        worst = 0.0
-        for _ in range(passes):
-            for s in samples:
-                t0 = perf()
-                r = ours.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper)
-                t1 = perf()
-                x = raw(s)
-                t2 = perf()
-                ours_problem.solve(
-                    allocator.AllocationProblem(
-                        s.effectiveness, s.wrench, s.weights, allocator.Limits(s.lower, s.upper)
-                    )
-                )
-                t3 = perf()
-                t_ours.append(t1 - t0)
-                t_raw.append(t2 - t1)
-                t_prob.append(t3 - t2)
-                worst = max(worst, float(np.max(np.abs(r.currents - x))))
         nocheck = Allocator(name)
-        for s in samples:
-            t0 = perf()
-            nocheck.solve_arrays(
+        raw = make(samples[0])
+
+        def run_ours(j: int, al: Allocator = ours) -> allocator.AllocationResult:
+            s = samples[j % k]
+            return al.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper)
+
+        def run_raw(j: int, fn: Callable[[sc.Sample], FloatArray] = raw) -> object:
+            return fn(samples[j % k])
+
+        def run_problem(j: int, al: Allocator = ours_problem) -> object:
+            s = samples[j % k]
+            lim = allocator.Limits(s.lower, s.upper)
+            return al.solve(allocator.AllocationProblem(s.effectiveness, s.wrench, s.weights, lim))
+
+        def run_nocheck(j: int, al: Allocator = nocheck) -> object:
+            s = samples[j % k]
+            return al.solve_arrays(
                 s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False
             )
-            t_nocheck.append(perf() - t0)
-        om, rm = float(np.median(t_ours) * 1e6), float(np.median(t_raw) * 1e6)
+
+        # rotating interleave (benchmarks.timing): no case always follows the same one
+        times = time_interleaved(
+            {"ours": run_ours, "raw": run_raw, "problem": run_problem, "nocheck": run_nocheck},
+            passes * k,
+        )
+        worst = max(float(np.max(np.abs(run_ours(j).currents - raw(samples[j])))) for j in range(k))
+        t_ours = times["ours"].samples
+        om, rm = times["ours"].median_us, times["raw"].median_us
         out[name] = {
             "ours_median_us": om,
             "raw_median_us": rm,
             "ratio": om / rm,
-            "ours_unchecked_median_us": float(np.median(t_nocheck) * 1e6),
-            "ours_with_problem_construction_median_us": float(np.median(t_prob) * 1e6),
+            "ours_p99_us": times["ours"].p99_us,
+            "raw_p99_us": times["raw"].p99_us,
+            "ours_unchecked_median_us": times["nocheck"].median_us,
+            "ours_with_problem_construction_median_us": times["problem"].median_us,
             "max_difference_A": worst,
             "samples": len(t_ours),
         }

@@ -216,7 +216,7 @@ def _report(
     parts.append("\n## Performance: persistent allocator against the raw solver\n")
     parts.append(
         f"Scenario `{perf['scenario']}` (samples with every weight > 0), interleaved sample "
-        "by sample. *ours*: `Allocator.solve_arrays` with its cheap checks; *raw*: the "
+        "by sample in rotating order (`benchmarks/timing.py`). *ours*: `Allocator.solve_arrays` with its cheap checks; *raw*: the "
         "solver's own persistent object, arrays built from Γ, w, d and the bounds (scaling "
         "included), update + warm-started solve. *unchecked*: `solve_arrays(check=False)`; "
         "*with problem*: `AllocationProblem(...)` construction + `Allocator.solve`.\n"
