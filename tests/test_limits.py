@@ -310,3 +310,44 @@ def test_binding_power_limit_gives_the_trust_region_answer(backend: str, frac: f
     mu = brentq(lambda m: r * float(current(m) @ current(m)) - p_max, 1e-12, 1e6, xtol=1e-15)
     np.testing.assert_allclose(res.currents[on], current(mu), atol=1e-5)
     assert float(ACT.loss_W(res.currents)) <= p_max * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
+@pytest.mark.parametrize("frac", [0.73, 0.8, 0.9])  # above the least power of Γi = w (0.72)
+def test_binding_power_limit_with_the_demand_met(backend: str, frac: float) -> None:
+    """The cone binds but Γi = w stays reachable: optimal, and equal to SLSQP's answer of
+    min Σ i²/d s.t. Γi = w, Σ R i² ≤ P (an independent solver)."""
+    pytest.importorskip(backend)
+    from scipy.optimize import minimize
+
+    w = np.array([10.0, 10.0, 0.0])
+    px, n = 0.01, 6
+    free = ACT.commutate(w, px, 2e-3, n_active=n)
+    p_max = frac * float(ACT.loss_W(free.currents))
+    lim = Limits(-10.0, 10.0, resistance=P.resistance, max_power=p_max)
+    res = ACT.commutate(w, px, 2e-3, n_active=n, backend=backend, limits=lim)
+    assert res.status == "optimal", res.message
+    d = ACT.scheme(n).full_weights(px)
+    on = d > 0
+    g = ACT.effectiveness(px, 2e-3)[:, on]
+    r = P.resistance
+    sq = np.sqrt(d[on])  # SLSQP in u = i/√d, where the objective is ‖u‖²
+    gs = g * sq
+    sol = minimize(
+        lambda u: float(u @ u),
+        np.linalg.pinv(gs) @ w,
+        jac=lambda u: 2 * u,
+        constraints=[
+            {"type": "eq", "fun": lambda u: gs @ u - w, "jac": lambda u: gs},
+            {
+                "type": "ineq",
+                "fun": lambda u: p_max - r * float((sq * u) @ (sq * u)),
+                "jac": lambda u: -2 * r * sq**2 * u,
+            },
+        ],
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 1000},
+    )
+    assert sol.success, sol.message
+    np.testing.assert_allclose(res.currents[on], sq * sol.x, atol=1e-5)
+    assert float(ACT.loss_W(res.currents)) == pytest.approx(p_max, rel=1e-9)

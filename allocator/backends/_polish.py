@@ -22,6 +22,7 @@ __all__ = [
     "check_sample_values",
     "into_ball",
     "polish_near",
+    "refine_ball_eq",
     "refine_ball_ls",
     "refine_eq",
     "refine_ls",
@@ -300,3 +301,77 @@ def _ball_excess(mu: float, h: FloatArray, b: FloatArray, cf: FloatArray, rho2: 
     """Squared cone norm of u(μ) minus ρ², for :func:`refine_ball_ls`."""
     x = np.linalg.solve(h + mu * np.diag(cf), b)
     return float(np.sum(cf * x**2)) - rho2
+
+
+def refine_ball_eq(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power, u: FloatArray
+) -> FloatArray | None:
+    """Exact minimiser of :math:`\\lVert u\\rVert^2` on :math:`Gu = b`, box and cone, or None.
+
+    With the bounds active at ``u`` held, the free variables solve
+    :math:`\\min \\lVert u_F\\rVert^2` s.t. :math:`G_F u_F = r`,
+    :math:`\\lVert C_F u_F\\rVert \\le \\rho`. Without the cone this is the minimum-norm
+    solution; when that violates the cone, the KKT conditions give
+    :math:`u_F(\\mu) = M^{-1} G_F^\\top (G_F M^{-1} G_F^\\top)^{-1} r` with
+    :math:`M = I + \\mu C_F^2` and the :math:`\\mu > 0` of
+    :math:`\\lVert C_F u_F(\\mu)\\rVert = \\rho` (Brent's method). Accepted when the free
+    variables stay in their bounds and the multipliers of the active bounds have the
+    right sign. Interior points report "almost solved" on such problems when the cone
+    nearly pinches the feasible set.
+    """
+    from scipy.optimize import brentq
+
+    scale = max(1.0, float(np.max(np.abs(u))))
+    c2 = pw.coef**2
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+        rho2 = pw.root_max**2 - float(np.sum(c2[~free] * uu[~free] ** 2))
+        gf = g[:, free]
+        if rho2 < 0.0 or gf.shape[1] < gf.shape[0]:
+            continue
+        r = b - g[:, ~free] @ uu[~free]
+        cf = c2[free]
+        mu = 0.0
+        if _eq_excess(0.0, gf, r, cf, rho2) > 0.0:
+            hi_mu = 1.0
+            while _eq_excess(hi_mu, gf, r, cf, rho2) > 0.0:
+                hi_mu *= 10.0
+                if hi_mu > 1e30:
+                    break
+            if hi_mu > 1e30:
+                continue  # the cone cuts this face off
+            mu = float(brentq(_eq_excess, 0.0, hi_mu, args=(gf, r, cf, rho2), rtol=1e-15))
+        uf, lam = _eq_point(mu, gf, r, cf)
+        uu[free] = uf
+        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if ((uu < lb - slack) | (uu > ub + slack)).any():
+            continue
+        grad = uu + mu * c2 * uu - g.T @ lam
+        gtol = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+            continue
+        norm = float(np.sqrt(np.sum(c2 * uu**2)))
+        if norm > pw.root_max * (1 + 1e-9):
+            continue
+        if norm > pw.root_max:
+            uu = uu * (pw.root_max / norm)
+        return np.asarray(np.clip(uu, lb, ub), dtype=np.float64)
+    return None
+
+
+def _eq_point(
+    mu: float, gf: FloatArray, r: FloatArray, cf: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:math:`u_F(\\mu)` and :math:`\\lambda` of :func:`refine_ball_eq`."""
+    minv = 1.0 / (1.0 + mu * cf)
+    lam = np.linalg.solve((gf * minv) @ gf.T, r)
+    return np.asarray(minv * (gf.T @ lam), dtype=np.float64), np.asarray(lam, dtype=np.float64)
+
+
+def _eq_excess(mu: float, gf: FloatArray, r: FloatArray, cf: FloatArray, rho2: float) -> float:
+    """Squared cone norm of u(μ) minus ρ², for :func:`refine_ball_eq`."""
+    uf, _ = _eq_point(mu, gf, r, cf)
+    return float(np.sum(cf * uf**2)) - rho2

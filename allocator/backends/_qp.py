@@ -51,6 +51,7 @@ from ._polish import (
     check_sample_values,
     into_ball,
     polish_near,
+    refine_ball_eq,
     refine_ball_ls,
     refine_eq,
     refine_ls,
@@ -288,6 +289,11 @@ class QpBackend:
                 ur = refine_eq(g, w, lb, ub, np.clip(raw.x[:nu], lb, ub))
                 if ur is not None:
                     msg = f"{raw.message}; active-set polish accepted (KKT verified)"
+                    return ur, "optimal", raw.iterations, msg, 1
+            if raw.x is not None and pw is not None:
+                ur = refine_ball_eq(g, w, lb, ub, pw, np.clip(raw.x[:nu], lb, ub))
+                if ur is not None:
+                    msg = f"{raw.message}; cone polish accepted (KKT verified)"
                     return ur, "optimal", raw.iterations, msg, 1
             return _failed(raw, nu, "equality QP")
         # the equality QP is infeasible: exact priority in two stages
