@@ -75,3 +75,20 @@ def test_report_and_plots_written(quick_run):
 def test_bad_active_count_is_a_clear_error(tmp_path, capsys):
     assert main(["commutation", "--quick", "--quiet", "--out", str(tmp_path), "--active", "4"]) == 2
     assert "n_active: 4 does not fit" in capsys.readouterr().err
+
+
+def test_plain_run_writes_index_and_keyed_json(tmp_path, monkeypatch):
+    import benchmarks.cli as cli
+
+    monkeypatch.setattr(cli, "SUBCOMMANDS", {"commutation": "benchmarks.commutation"})
+    js = tmp_path / "all.json"
+    assert (
+        cli.main(["--quick", "--quiet", "--out", str(tmp_path), "--json", str(js), "--active", "5"])
+        == 0
+    )
+    index = (tmp_path / "index.md").read_text()
+    assert "[commutation](commutation/report.md)" in index
+    assert "wall time" in index
+    data = json.loads(js.read_text())
+    assert list(data) == ["commutation"]
+    assert list(data["commutation"]["schemes"]) == ["5"]
