@@ -10,9 +10,11 @@ form in question, so a polish can never make an answer worse than "rejected".
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .._validate import FloatArray
 from ..errors import ProblemError
@@ -30,6 +32,7 @@ __all__ = [
 ]
 
 _INF = float("inf")
+BoolArray = NDArray[np.bool_]
 _sum = np.add.reduce
 _min = np.minimum.reduce
 _max = np.maximum.reduce
@@ -44,6 +47,34 @@ class Power(NamedTuple):
 
     coef: FloatArray
     root_max: float
+
+
+def _faces(
+    u: FloatArray, lb: FloatArray, ub: FloatArray, fill: float | None = None
+) -> Iterator[tuple[BoolArray, BoolArray, BoolArray, FloatArray]]:
+    """Candidate active faces of ``u``: the bounds within 1e-7, 1e-5, 1e-3 of max|u| held.
+
+    Yields ``(at_lo, at_hi, free, uu)``, ``uu`` holding the active bounds and ``u`` (or
+    ``fill``) on the free coils, for the polishes to solve on.
+    """
+    scale = max(1.0, float(np.max(np.abs(u))))
+    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
+        at_lo = u <= lb + tol_a
+        at_hi = (u >= ub - tol_a) & ~at_lo
+        free = ~(at_lo | at_hi)
+        rest = u if fill is None else fill
+        yield at_lo, at_hi, free, np.where(at_lo, lb, np.where(at_hi, ub, rest))
+
+
+def _outside_box(uu: FloatArray, lb: FloatArray, ub: FloatArray) -> bool:
+    """True when ``uu`` leaves its box by more than 1e-9 relative."""
+    slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+    return bool(((uu < lb - slack) | (uu > ub + slack)).any())
+
+
+def _wrong_sign(grad: FloatArray, at_lo: BoolArray, at_hi: BoolArray, gtol: float) -> bool:
+    """True when a gradient points into an active bound (a negative multiplier)."""
+    return bool((grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any())
 
 
 def check_sample_values(
@@ -106,13 +137,8 @@ def refine_wls(
     the loss term, :math:`10^{-6}` of the objective at :math:`\\gamma = 10^6`, is still
     0.1-1e-4 A off; this polish makes them exact.
     """
-    scale = max(1.0, float(np.max(np.abs(u))))
     m = sg.shape[0]
-    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
-        at_lo = u <= lb + tol_a
-        at_hi = (u >= ub - tol_a) & ~at_lo
-        free = ~(at_lo | at_hi)
-        uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+    for at_lo, at_hi, free, uu in _faces(u, lb, ub, fill=0.0):
         gf = sg[:, free]
         rhs = sw - sg @ uu
         try:
@@ -120,12 +146,11 @@ def refine_wls(
         except np.linalg.LinAlgError:
             continue
         uu[free] = gf.T @ lam
-        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if ((uu < lb - slack) | (uu > ub + slack)).any():
+        if _outside_box(uu, lb, ub):
             continue
         grad = uu + gamma * (sg.T @ (sg @ uu - sw))
         gtol = 1e-9 * max(1.0, float(np.max(np.abs(grad))), gamma * float(np.max(np.abs(sw))))
-        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+        if _wrong_sign(grad, at_lo, at_hi, gtol):
             continue
         return np.asarray(uu, dtype=np.float64)
     return None
@@ -143,12 +168,7 @@ def refine_eq(
     solver reports "inaccurate" on a stage-2 problem whose feasible set is nearly a
     single point (many bounds active after stage 1).
     """
-    scale = max(1.0, float(np.max(np.abs(u))))
-    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
-        at_lo = u <= lb + tol_a
-        at_hi = (u >= ub - tol_a) & ~at_lo
-        free = ~(at_lo | at_hi)
-        uu = np.where(at_lo, lb, np.where(at_hi, ub, 0.0))
+    for at_lo, at_hi, free, uu in _faces(u, lb, ub, fill=0.0):
         gf = g[:, free]
         rhs = b - g @ uu
         gram = gf @ gf.T
@@ -159,12 +179,11 @@ def refine_eq(
         uu[free] = gf.T @ lam
         if float(np.max(np.abs(g @ uu - b))) > 1e-9 * max(1.0, float(np.max(np.abs(b)))):
             continue
-        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if ((uu < lb - slack) | (uu > ub + slack)).any():
+        if _outside_box(uu, lb, ub):
             continue
         nu_ = uu - g.T @ lam
         ntol = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if (nu_[at_lo] < -ntol).any() or (nu_[at_hi] > ntol).any():
+        if _wrong_sign(nu_, at_lo, at_hi, ntol):
             continue
         return np.asarray(uu, dtype=np.float64)
     return None
@@ -183,22 +202,16 @@ def refine_ls(
     interior point) otherwise leave the stage-1 wrench, and with it stage 2, up to
     1e-6 A off.
     """
-    scale = max(1.0, float(np.max(np.abs(u))))
-    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
-        at_lo = u <= lb + tol_a
-        at_hi = (u >= ub - tol_a) & ~at_lo
-        free = ~(at_lo | at_hi)
-        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+    for at_lo, at_hi, free, uu in _faces(u, lb, ub):
         gf = sg[:, free]
         if gf.shape[1]:
             step = np.linalg.lstsq(gf, sw - sg @ uu, rcond=None)[0]
             uu[free] += step
-        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if ((uu < lb - slack) | (uu > ub + slack)).any():
+        if _outside_box(uu, lb, ub):
             continue
         grad = sg.T @ (sg @ uu - sw)
         gtol = 1e-9 * max(1.0, float(np.max(np.abs(sg))) * float(np.max(np.abs(sw))))
-        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+        if _wrong_sign(grad, at_lo, at_hi, gtol):
             continue
         if (np.abs(grad[free]) > gtol).any():
             continue
@@ -257,13 +270,8 @@ def refine_ball_ls(
     """
     from scipy.optimize import brentq
 
-    scale = max(1.0, float(np.max(np.abs(u))))
     c2 = pw.coef**2
-    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
-        at_lo = u <= lb + tol_a
-        at_hi = (u >= ub - tol_a) & ~at_lo
-        free = ~(at_lo | at_hi)
-        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+    for at_lo, at_hi, free, uu in _faces(u, lb, ub):
         rho2 = pw.root_max**2 - float(np.sum(c2[~free] * uu[~free] ** 2))
         if not free.any() or rho2 <= 0.0:
             continue
@@ -283,12 +291,11 @@ def refine_ball_ls(
             brentq(_ball_excess, lo_mu, hi_mu, args=(h, b, cf, rho2), xtol=1e-300, rtol=1e-15)
         )
         uu[free] = np.linalg.solve(h + mu * np.diag(cf), b)
-        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if ((uu < lb - slack) | (uu > ub + slack)).any():
+        if _outside_box(uu, lb, ub):
             continue
         grad = sg.T @ (sg @ uu - sw) + mu * c2 * uu
         gtol = 1e-9 * max(1.0, float(np.max(np.abs(sg))) * float(np.max(np.abs(sw))))
-        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+        if _wrong_sign(grad, at_lo, at_hi, gtol):
             continue
         norm = float(np.sqrt(np.sum(c2 * uu**2)))
         if norm > pw.root_max:
@@ -321,13 +328,8 @@ def refine_ball_eq(
     """
     from scipy.optimize import brentq
 
-    scale = max(1.0, float(np.max(np.abs(u))))
     c2 = pw.coef**2
-    for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
-        at_lo = u <= lb + tol_a
-        at_hi = (u >= ub - tol_a) & ~at_lo
-        free = ~(at_lo | at_hi)
-        uu = np.where(at_lo, lb, np.where(at_hi, ub, u))
+    for at_lo, at_hi, free, uu in _faces(u, lb, ub):
         rho2 = pw.root_max**2 - float(np.sum(c2[~free] * uu[~free] ** 2))
         gf = g[:, free]
         if rho2 < 0.0 or gf.shape[1] < gf.shape[0]:
@@ -346,12 +348,11 @@ def refine_ball_eq(
             mu = float(brentq(_eq_excess, 0.0, hi_mu, args=(gf, r, cf, rho2), rtol=1e-15))
         uf, lam = _eq_point(mu, gf, r, cf)
         uu[free] = uf
-        slack = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if ((uu < lb - slack) | (uu > ub + slack)).any():
+        if _outside_box(uu, lb, ub):
             continue
         grad = uu + mu * c2 * uu - g.T @ lam
         gtol = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
-        if (grad[at_lo] < -gtol).any() or (grad[at_hi] > gtol).any():
+        if _wrong_sign(grad, at_lo, at_hi, gtol):
             continue
         norm = float(np.sqrt(np.sum(c2 * uu**2)))
         if norm > pw.root_max * (1 + 1e-9):
