@@ -16,7 +16,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from allocator.errors import AllocatorError
+from allocator.errors import AllocatorError, BackendNotFound
 
 from .report import atomic_write_json, atomic_write_text, md_table
 
@@ -79,8 +79,13 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
     return results, elapsed
 
 
-def _index(args: argparse.Namespace, times: dict[str, float], total: float) -> str:
-    rows = [[f"[{n}]({n}/report.md)", _DESCRIPTIONS.get(n, ""), times[n]] for n in times]
+def _index(
+    args: argparse.Namespace, times: dict[str, float], total: float, skipped: dict[str, str]
+) -> str:
+    rows: list[list[object]] = [
+        [f"[{n}]({n}/report.md)", _DESCRIPTIONS.get(n, ""), times[n]] for n in times
+    ]
+    rows += [[n, f"skipped: {why}", None] for n, why in skipped.items()]
     mode = "--quick" if args.quick else "default size"
     return (
         "# coilbench reports\n\n"
@@ -102,10 +107,15 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         all_results: dict[str, Any] = {}
         times: dict[str, float] = {}
+        skipped: dict[str, str] = {}
         for name in SUBCOMMANDS:
-            all_results[name], times[name] = _run_one(name, args)
+            try:
+                all_results[name], times[name] = _run_one(name, args)
+            except BackendNotFound as exc:  # an optional package is missing: say so, go on
+                print(f"coilbench: skipped {name}: {exc}", file=sys.stderr)
+                skipped[name] = str(exc)
         total = time.perf_counter() - t0
-        atomic_write_text(args.out / "index.md", _index(args, times, total))
+        atomic_write_text(args.out / "index.md", _index(args, times, total, skipped))
         if args.json:
             atomic_write_json(args.json, all_results)
         print(f"index: {args.out / 'index.md'} ({total:.1f} s)")

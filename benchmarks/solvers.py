@@ -16,12 +16,14 @@ bound violation and its deviation from the reference are at most 1e-6 A.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import allocator
+from allocator.errors import BackendNotFound
 from plants.maglev_linear import LinearMaglevActuator
 
 from . import scenarios as sc
@@ -277,6 +279,12 @@ def run(
     """Run every backend on every scenario and write the report.
 
     Writes ``report.md``, ``results.json`` and the PNGs into ``out``."""
+    missing = [p for p in ("cvxpy", "clarabel") if importlib.util.find_spec(p) is None]
+    if missing:
+        raise BackendNotFound(
+            f"coilbench solvers needs {missing} for its reference solutions (cvxpy + "
+            "Clarabel); pip install 'coilbench[solvers]'"
+        )
     size = "quick" if quick else "default"
     k = SAMPLES[size]
     cap = SLOW_CAP[size]

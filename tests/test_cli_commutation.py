@@ -92,3 +92,25 @@ def test_plain_run_writes_index_and_keyed_json(tmp_path, monkeypatch):
     data = json.loads(js.read_text())
     assert list(data) == ["commutation"]
     assert list(data["commutation"]["schemes"]) == ["5"]
+
+
+def test_missing_reference_solver_skips_solvers_clearly(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    import benchmarks.cli as cli
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "cvxpy" else real(name, *a)
+    )
+    assert cli.main(["solvers", "--quick", "--quiet", "--out", str(tmp_path)]) == 2
+    assert "pip install 'coilbench[solvers]'" in capsys.readouterr().err
+    monkeypatch.setattr(
+        cli,
+        "SUBCOMMANDS",
+        {"commutation": "benchmarks.commutation", "solvers": "benchmarks.solvers"},
+    )
+    assert cli.main(["--quick", "--quiet", "--out", str(tmp_path), "--active", "5"]) == 0
+    index = (tmp_path / "index.md").read_text()
+    assert "| solvers | skipped: coilbench solvers needs ['cvxpy']" in index
+    assert "skipped solvers" in capsys.readouterr().err
