@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from allocator import AllocationProblem, Limits, ProblemError, UnsupportedLimit
+from allocator import AllocationProblem, AllocationResult, Limits, ProblemError, UnsupportedLimit
 from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
 from plants.maglev_linear import LinearMaglevActuator
 
@@ -282,6 +282,19 @@ def test_docs_constrained_example_runs(capsys: pytest.CaptureFixture[str]) -> No
     assert out[4].startswith("optimal")
 
 
+POWER_WRENCH = np.array([10.0, 10.0, 0.0])
+
+
+def _power_limited(
+    backend: str, frac: float, w: np.ndarray, px: float, n: int
+) -> tuple[AllocationResult, float]:
+    """Commutate with Σ R i² ≤ frac × the loss of the unlimited closed form."""
+    free = ACT.commutate(w, px, 2e-3, n_active=n)
+    p_max = frac * float(ACT.loss_W(free.currents))
+    lim = Limits(-10.0, 10.0, resistance=P.resistance, max_power=p_max)
+    return ACT.commutate(w, px, 2e-3, n_active=n, backend=backend, limits=lim), p_max
+
+
 @pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
 @pytest.mark.parametrize("frac", [0.3, 0.5, 0.6])  # below the least power of Γi = w: 0.72
 def test_binding_power_limit_gives_the_trust_region_answer(backend: str, frac: float) -> None:
@@ -290,12 +303,8 @@ def test_binding_power_limit_gives_the_trust_region_answer(backend: str, frac: f
     pytest.importorskip(backend)
     from scipy.optimize import brentq
 
-    w = np.array([10.0, 10.0, 0.0])
-    px, n = 0.01, 6
-    free = ACT.commutate(w, px, 2e-3, n_active=n)
-    p_max = frac * float(ACT.loss_W(free.currents))
-    lim = Limits(-10.0, 10.0, resistance=P.resistance, max_power=p_max)
-    res = ACT.commutate(w, px, 2e-3, n_active=n, backend=backend, limits=lim)
+    w, px, n = POWER_WRENCH, 0.01, 6
+    res, p_max = _power_limited(backend, frac, w, px, n)
     assert res.status == "wrench_limited", res.message
     on = ACT.scheme(n).full_weights(px) > 0
     s2 = res.problem.priority_weights**2
@@ -320,12 +329,8 @@ def test_binding_power_limit_with_the_demand_met(backend: str, frac: float) -> N
     pytest.importorskip(backend)
     from scipy.optimize import minimize
 
-    w = np.array([10.0, 10.0, 0.0])
-    px, n = 0.01, 6
-    free = ACT.commutate(w, px, 2e-3, n_active=n)
-    p_max = frac * float(ACT.loss_W(free.currents))
-    lim = Limits(-10.0, 10.0, resistance=P.resistance, max_power=p_max)
-    res = ACT.commutate(w, px, 2e-3, n_active=n, backend=backend, limits=lim)
+    w, px, n = POWER_WRENCH, 0.01, 6
+    res, p_max = _power_limited(backend, frac, w, px, n)
     assert res.status == "optimal", res.message
     d = ACT.scheme(n).full_weights(px)
     on = d > 0
