@@ -29,6 +29,7 @@ def _check_mode(mode: str, gamma: float) -> None:
 _F64 = np.dtype(np.float64)
 _perf = time.perf_counter
 _NDARRAY = np.ndarray
+_sample_result = AllocationResult._sample
 
 
 def _as_f64(value: object) -> FloatArray:
@@ -76,6 +77,11 @@ class Allocator:
         self.backend_name = backend
         self._backend: Backend = make_backend(backend, **settings)
         self._qp: QpBackend | None = self._backend if isinstance(self._backend, QpBackend) else None
+        # the backend's per-sample entry, where it has one (see QpBackend.solve_sample)
+        qp = self._qp
+        has_sample = qp is not None and type(qp).solve_sample is not QpBackend.solve_sample
+        self._sample = qp.solve_sample if qp is not None and has_sample else None
+        self._name = self._backend.name
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
 
@@ -139,6 +145,19 @@ class Allocator:
         gam = _as_f64(effectiveness)
         w = _as_f64(wrench)
         d = _as_f64(weights)
+        sample = self._sample
+        if (
+            sample is not None
+            and lower is not None
+            and upper is not None
+            and priority_weights is None
+            and self.mode == "priority"
+        ):
+            lo = _as_f64(lower)
+            hi = _as_f64(upper)
+            out = sample(gam, w, d, lo, hi, check)
+            if out is not None:
+                return _sample_result((gam, w, d, lo, hi), out[0], self._name, _perf() - t0, out[1])
         shape = gam.shape
         if len(shape) != 2 or w.shape != shape[:1] or d.shape != shape[1:]:
             raise ProblemError(

@@ -226,14 +226,18 @@ class AllocationProblem:
         Used by :meth:`allocator.Allocator.solve_arrays`, the per-sample fast path.
         """
         prob = object.__new__(cls)
-        prob.__dict__.update(
-            effectiveness=effectiveness,
-            wrench=wrench,
-            weights=weights,
-            limits=limits,
-            priority_weights=priority_weights,
-            lower=lower,
-            upper=upper,
+        object.__setattr__(
+            prob,
+            "__dict__",
+            {
+                "effectiveness": effectiveness,
+                "wrench": wrench,
+                "weights": weights,
+                "limits": limits,
+                "priority_weights": priority_weights,
+                "lower": lower,
+                "upper": upper,
+            },
         )
         return prob
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -73,17 +73,61 @@ class AllocationResult:
     ) -> AllocationResult:
         """Construct without the dataclass ``__init__`` (per-sample path)."""
         res = object.__new__(cls)
-        res.__dict__.update(
-            problem=problem,
-            currents=currents,
-            status=status,
-            backend=backend,
-            solve_time_s=solve_time_s,
-            iterations=iterations,
-            message=message,
-            extras={},
-        )
+        res.__dict__ = {
+            "problem": problem,
+            "currents": currents,
+            "status": status,
+            "backend": backend,
+            "solve_time_s": solve_time_s,
+            "iterations": iterations,
+            "message": message,
+            "extras": {},
+        }
         return res
+
+    @classmethod
+    def _sample(
+        cls,
+        arrays: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        currents: FloatArray,
+        backend: str,
+        solve_time_s: float,
+        iterations: int | None,
+    ) -> AllocationResult:
+        """An ``"optimal"`` result whose :attr:`problem` is built on first access.
+
+        ``arrays`` = (Γ, w, d, lower, upper), referenced, not copied (the per-sample
+        path of :meth:`allocator.Allocator.solve_arrays`; the problem object costs as
+        much as a quarter of the solve and most loops never read it).
+        """
+        res = object.__new__(cls)
+        res.__dict__ = {
+            "_arrays": arrays,
+            "currents": currents,
+            "status": "optimal",
+            "backend": backend,
+            "solve_time_s": solve_time_s,
+            "iterations": iterations,
+            "message": "",
+            "extras": {},
+        }
+        return res
+
+    if not TYPE_CHECKING:  # type checkers see the ``problem`` field above
+
+        def __getattr__(self, name: str) -> Any:
+            # only reached when ``name`` is missing: a ``_sample`` result's problem
+            if name == "problem":
+                arrays = self.__dict__.get("_arrays")
+                if arrays is not None:
+                    gam, w, d, lo, hi = arrays
+                    problem = AllocationProblem._trusted(
+                        gam, w, d, lo, hi, np.ones(w.shape[0]), None
+                    )
+                    del self.__dict__["_arrays"]
+                    self.problem = problem
+                    return problem
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     @property
     def wrench_error(self) -> FloatArray:

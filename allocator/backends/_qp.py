@@ -153,6 +153,25 @@ class QpBackend:
     ) -> RawSolve:
         raise NotImplementedError
 
+    def solve_sample(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        check: bool = True,
+    ) -> tuple[FloatArray, int] | None:
+        """Optional per-sample entry of :meth:`allocator.Allocator.solve_arrays`.
+
+        For ``mode="priority"``, :math:`S = I`, no power limit and float64 arrays: the
+        currents and iterations when the equality QP is solved (status ``"optimal"``)
+        with every value check of ``check`` done, else ``None``, and the generic
+        :meth:`solve_core` runs (and validates). Backends without a leaner path than
+        :meth:`solve_core` do not override this.
+        """
+        return None
+
     # ---- public ----------------------------------------------------------------------
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6

@@ -38,12 +38,9 @@ from ._qp import (
 
 __all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
 
-_min = np.minimum.reduce
 _sqrt = np.sqrt
 _divide = np.divide
 _multiply = np.multiply
-_sum = np.add.reduce
-_max = np.maximum.reduce
 _all = np.logical_and.reduce
 _le = np.less_equal
 _INF = float("inf")
@@ -71,7 +68,7 @@ class _Slot:
     gets views of the first ``nb + m`` entries, and the fast path writes :math:`\sqrt d`
     into the check part of ``lo_ext`` against ones in ``hi_ext``, so that one comparison
     ``lo_ext <= hi_ext`` checks the bounds (NaN, crossed), w (NaN) and :math:`d \le 1`.
-    ``gbuf`` holds ``[Γ√d (m·nb) | w (m)]`` for one finiteness sum.
+    ``gbuf`` holds ``[Γ√d (m·nb) | w (m)]`` for one finiteness test (a dot product).
     """
 
     __slots__ = (
@@ -84,16 +81,21 @@ class _Slot:
         "g",
         "gbuf",
         "gbuf_w",
+        "gshape",
         "hi_ext",
         "lo_ext",
+        "lower_in_place",
         "model",
         "nb",
         "sense",
         "sq",
+        "vshape",
+        "wshape",
     )
 
     def __init__(self, model: Any, nb: int, m: int, sense: Any) -> None:
         self.model = model
+        self.lower_in_place = False  # see _reads_lower_in_place
         self.sense = sense
         self.nb = nb
         self.lo_ext = np.full(2 * nb + m, -np.inf)
@@ -109,6 +111,33 @@ class _Slot:
         self.gbuf = np.zeros(m * nb + m)
         self.g = self.gbuf[: m * nb].reshape(m, nb)
         self.gbuf_w = self.gbuf[m * nb :]
+        # the shapes of the sample arrays this slot takes (form E: nb = n)
+        self.gshape, self.wshape, self.vshape = (m, nb), (m,), (nb,)
+
+
+def _reads_lower_in_place(slot: _Slot, a: FloatArray) -> bool:
+    """True when the slot's DAQP model reads ``slot.bl`` in place (form E only).
+
+    DAQP 0.11's ``setup`` keeps the contiguous float64 buffers it is given (no copy),
+    so an ``update`` that passes only ``bupper`` still sees new lower bounds: the
+    per-sample path then skips passing ``blower`` (0.3 µs of about 10). Probed once per
+    workspace, so that a DAQP that copies is detected and gets ``blower`` every time:
+    minimise ½‖u‖² over u ≥ 1 (constraint rows free), then write u ≥ 2 into the
+    buffer and update with ``bupper`` only.
+    """
+    model, nb = slot.model, slot.nb
+    probe = np.zeros_like(slot.sense)  # every row an inequality (the probe's rows are free)
+    saved = slot.lo_ext.copy(), slot.hi_ext.copy()
+    slot.bl[:] = -np.inf
+    slot.bu[:] = np.inf
+    slot.bl[:nb] = 1.0
+    model.update(A=a, bupper=slot.bu, blower=slot.bl, sense=probe)
+    model.solve()
+    slot.bl[:nb] = 2.0
+    model.update(A=a, bupper=slot.bu, sense=probe)
+    x, _fval, flag, _info = model.solve()
+    slot.lo_ext[:], slot.hi_ext[:] = saved
+    return bool(flag == 1 and np.allclose(x, 2.0, rtol=0.0, atol=1e-9))
 
 
 class DaqpBackend(QpBackend):
@@ -135,6 +164,7 @@ class DaqpBackend(QpBackend):
         if unknown:  # DAQP itself ignores unknown keys silently
             raise SolverError(f"daqp: unknown setting(s) {unknown}; known: {sorted(known)}")
         self._slots: dict[tuple[Any, ...], _Slot] = {}
+        self._hot: _Slot | None = None  # the form-E slot used last (solve_sample)
 
     def _slot(self, key: tuple[Any, ...], h: FloatArray, a: FloatArray, nb: int, m: int) -> _Slot:
         slot = self._slots.get(key)
@@ -147,7 +177,68 @@ class DaqpBackend(QpBackend):
             model.setup(h, np.zeros(nx), a, slot.bu, slot.bl, sense)
             model.settings = self.settings
             self._slots[key] = slot
+            if key[0] == "E":
+                slot.lower_in_place = _reads_lower_in_place(slot, a)
+                self._hot = slot
         return slot
+
+    def solve_sample(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        check: bool = True,
+    ) -> tuple[FloatArray, int] | None:
+        r"""Form E with every :math:`d_k > 0` in one DAQP call, or ``None``.
+
+        Runs on the workspace used last. ``None`` means "take the generic driver":
+        the shapes differ from that workspace's, a weight is 0 (or the first is NaN),
+        or the equality QP was not solved (infeasible demand).
+
+        With ``check`` the value checks are fused into the arrays built anyway:
+        ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
+        crossed bounds), :math:`\sqrt d \le 1`, and one dot product over
+        ``[Γ√d | w]`` (non-finite Γ, w or d, and d < 0). ``min(d) > 0`` is tested first
+        on a Python list (a NaN there either fails it or reaches the dot product). When
+        a fused check fails, :func:`~allocator.backends._polish.check_sample_values`
+        names the field (or passes, when the dot product only overflowed on huge finite
+        values). Without ``check`` a non-finite answer is rejected instead.
+        """
+        slot = self._hot
+        if (
+            slot is None
+            or gam.shape != slot.gshape
+            or w.shape != slot.wshape
+            or d.shape != slot.vshape
+            or lo.shape != slot.vshape
+            or hi.shape != slot.vshape
+            or not min(d.tolist()) > 0.0
+        ):
+            return None
+        sq = _sqrt(d, out=slot.sq)
+        _divide(lo, sq, out=slot.bl_head)
+        bu = slot.bu
+        _divide(hi, sq, out=slot.bu_head)
+        slot.bl_tail[:] = w
+        slot.bu_tail[:] = w
+        g = _multiply(gam, sq, out=slot.g)
+        if check:
+            slot.gbuf_w[:] = w
+            gb = slot.gbuf
+            if not (_all(_le(slot.lo_ext, slot.hi_ext)) and gb.dot(gb) < _INF):
+                check_sample_values(gam, w, d, lo, hi)
+        model = slot.model
+        if slot.lower_in_place:
+            model.update(A=g, bupper=bu, sense=slot.sense)
+        else:
+            model.update(A=g, bupper=bu, blower=slot.bl, sense=slot.sense)
+        x, _fval, flag, info = model.solve()
+        # finite inputs (checked) give a finite x; unchecked ones are tested here
+        if flag == 1 and (check or x.dot(x) < _INF):
+            return x * sq, info["iterations"]
+        return None
 
     def solve_core(
         self,
@@ -163,43 +254,18 @@ class DaqpBackend(QpBackend):
         *,
         check: bool = False,
     ) -> tuple[FloatArray, Status, int | None, str, int]:
-        """The common sample inlined (all coils active, demand met).
+        """The common sample inlined (all coils active, demand met): :meth:`solve_sample`.
 
-        With ``check`` the value checks are fused into the arrays built anyway:
-        ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
-        crossed bounds), one sum over ``Γ√d`` and w (non-finite
-        Γ, w or d) and ``max d ≤ 1``; on a failure :func:`~allocator.backends._polish.check_sample_values`
-        names the field. Anything else (a coil with weight 0, WLS, an infeasible demand)
-        goes through the generic driver of :class:`~allocator.backends._qp.QpBackend`.
+        Anything else (a coil with weight 0, WLS, an infeasible demand) goes through
+        the generic driver of :class:`~allocator.backends._qp.QpBackend`.
         """
-        n = d.shape[0]
-        if mode == "priority" and power is None and _min(d) > 0.0:
-            m = w.shape[0]
-            slot = self._slots.get(("E", m, n))
+        if mode == "priority" and power is None:
+            slot = self._slots.get(("E", w.shape[0], d.shape[0]))
             if slot is not None:
-                sq = _sqrt(d, out=slot.sq)
-                bl, bu, g = slot.bl, slot.bu, slot.g
-                _divide(lo, sq, out=slot.bl_head)
-                _divide(hi, sq, out=slot.bu_head)
-                slot.bl_tail[:] = w
-                slot.bu_tail[:] = w
-                _multiply(gam, sq, out=g)
-                checked = check
-                if check:
-                    # lo_ext <= hi_ext fails on NaN in a bound or in w, on crossed
-                    # bounds and on d > 1 (√d against 1); the sum on non-finite Γ or w
-                    slot.gbuf_w[:] = w
-                    if not (
-                        _all(_le(slot.lo_ext, slot.hi_ext)) and abs(float(_sum(slot.gbuf))) < _INF
-                    ):
-                        check_sample_values(gam, w, d, lo, hi)
-                    check = False  # done
-                model = slot.model
-                model.update(A=g, bupper=bu, blower=bl, sense=slot.sense)
-                x, _fval, flag, info = model.solve()
-                # finite inputs (checked) give a finite x; unchecked ones are tested here
-                if flag == 1 and (checked or abs(float(_sum(x))) < _INF):
-                    return x * sq, "optimal", info["iterations"], "", 1
+                self._hot = slot
+                out = self.solve_sample(gam, w, d, lo, hi, check)
+                if out is not None:
+                    return out[0], "optimal", out[1], "", 1
         return super().solve_core(gam, w, d, lo, hi, s, power, mode, gamma, check=check)
 
     def _run(

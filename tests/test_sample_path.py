@@ -1,0 +1,159 @@
+"""The per-sample path of ``Allocator.solve_arrays`` (DAQP's ``solve_sample``).
+
+It runs only once the workspace of the sample's shape exists (from an earlier call),
+so every test warms the allocator up first; then the checks fused into the solve must
+still reject every bad value and shape, naming the field, and the result's lazily built
+problem must behave like an eagerly built one.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import pickle
+
+import numpy as np
+import pytest
+
+from allocator import AllocationResult, Allocator, ProblemError
+from tests.constrained_problems import priority_oracle
+
+pytest.importorskip("daqp")
+
+GAM = np.array([[1.0, 2.0, 0.5, -0.3], [0.0, 1.0, -1.0, 0.7]])
+W = np.array([1.0, 0.5])
+D = np.array([0.3, 1.0, 1.0, 0.6])
+LO, HI = np.full(4, -2.0), np.full(4, 2.0)
+
+
+def _warm() -> Allocator:
+    al = Allocator("daqp")
+    al.solve_arrays(GAM, W, D, LO, HI)
+    # the workspace exists: the next call of this shape takes the per-sample path
+    assert al.backend.solve_sample(GAM, W, D, LO, HI) is not None
+    return al
+
+
+def _with(arr: np.ndarray, index: tuple[int, ...] | int, value: float) -> np.ndarray:
+    out = arr.copy()
+    out[index] = value
+    return out
+
+
+BAD_VALUES = [
+    ("effectiveness NaN", dict(effectiveness=_with(GAM, (1, 2), np.nan)), "effectiveness"),
+    ("effectiveness inf", dict(effectiveness=_with(GAM, (0, 0), -np.inf)), "effectiveness"),
+    ("wrench NaN", dict(wrench=_with(W, 1, np.nan)), "wrench"),
+    ("wrench inf", dict(wrench=_with(W, 0, np.inf)), "wrench"),
+    ("weight NaN first", dict(weights=_with(D, 0, np.nan)), "weights"),
+    ("weight NaN later", dict(weights=_with(D, 2, np.nan)), "weights"),
+    ("weight < 0", dict(weights=_with(D, 1, -0.1)), "weights"),
+    ("weight > 1", dict(weights=_with(D, 3, 1.5)), "weights"),
+    ("weight inf", dict(weights=_with(D, 3, np.inf)), "weights"),
+    ("lower NaN", dict(lower=_with(LO, 2, np.nan)), "coil 2"),
+    ("upper NaN", dict(upper=_with(HI, 3, np.nan)), "coil 3"),
+    ("crossed bounds", dict(upper=_with(HI, 1, -3.0)), "coil 1"),
+    (
+        "weight 0, bounds exclude 0",
+        dict(weights=_with(D, 0, 0.0), lower=_with(LO, 0, 0.1)),
+        "coil 0 has weight 0",
+    ),
+]
+
+
+@pytest.mark.parametrize(("case", "change", "match"), BAD_VALUES, ids=[c[0] for c in BAD_VALUES])
+def test_bad_values_are_rejected_on_the_sample_path(
+    case: str, change: dict[str, np.ndarray], match: str
+) -> None:
+    al = _warm()
+    args = dict(effectiveness=GAM, wrench=W, weights=D, lower=LO, upper=HI) | change
+    with pytest.raises(ProblemError, match=match):
+        al.solve_arrays(**args)
+
+
+BAD_SHAPES = [
+    ("effectiveness", GAM[:1]),  # (1, n) would broadcast into the workspace
+    ("wrench", W[:1]),
+    ("weights", D[:1]),
+    ("lower", LO[:1]),
+    ("upper", HI[:1]),
+    ("upper", np.full((1, 4), 2.0)),
+]
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), BAD_SHAPES, ids=[f"{f}{v.shape}" for f, v in BAD_SHAPES]
+)
+def test_broadcastable_shapes_are_rejected_on_the_sample_path(
+    field: str, value: np.ndarray
+) -> None:
+    al = _warm()
+    args = dict(effectiveness=GAM, wrench=W, weights=D, lower=LO, upper=HI) | {field: value}
+    with pytest.raises(ProblemError, match="shape"):
+        al.solve_arrays(**args)
+
+
+def test_installed_daqp_reads_the_lower_bounds_in_place() -> None:
+    # the probe of daqp_._reads_lower_in_place on this DAQP (0.11 keeps our buffers);
+    # when a DAQP copies them the probe says False and blower is passed every time
+    al = _warm()
+    assert al.backend._hot.lower_in_place
+
+
+@pytest.mark.parametrize("in_place", [True, False])
+def test_sample_path_matches_the_oracle_when_bounds_bind(in_place: bool) -> None:
+    from allocator import AllocationProblem, Limits
+
+    al = _warm()
+    al.backend._hot.lower_in_place = in_place  # both update calls
+    rng = np.random.default_rng(3)
+    binding = lower_binding = 0
+    for _ in range(40):
+        gam = rng.normal(size=(2, 4))
+        w = rng.normal(size=2) * 2.0
+        d = rng.uniform(0.05, 1.0, size=4)
+        lo, hi = -rng.uniform(0.3, 1.0, size=4), rng.uniform(0.3, 1.0, size=4)
+        prob = AllocationProblem(gam, w, d, Limits(lo, hi))
+        want = priority_oracle(prob)
+        res = al.solve_arrays(gam, w, d, lo, hi)
+        assert res.ok
+        np.testing.assert_allclose(res.currents, want, atol=1e-6, rtol=0)
+        binding += bool(np.any(np.isclose(want, lo) | np.isclose(want, hi)))
+        lower_binding += bool(np.any(np.isclose(want, lo)))
+    # the bounds did bind on a fair share of the samples, lower bounds among them
+    assert binding >= 10 and lower_binding >= 5, (binding, lower_binding)
+
+
+def test_lazy_problem_of_a_sample_result() -> None:
+    al = _warm()
+    gam, w, d, lo, hi = GAM.copy(), W.copy(), D.copy(), LO.copy(), HI.copy()
+    res = al.solve_arrays(gam, w, d, lo, hi)
+    assert isinstance(res, AllocationResult) and res.status == "optimal"
+    twin = copy.copy(res)
+    p = res.problem
+    assert res.problem is p  # built once
+    assert p.effectiveness is gam and p.wrench is w and p.weights is d
+    assert p.lower is lo and p.upper is hi and p.limits is None
+    np.testing.assert_array_equal(p.priority_weights, np.ones(2))
+    assert res.relative_wrench_error < 1e-9
+    assert res.loss == pytest.approx(float(np.sum(res.currents**2 / d)))
+    assert res.bound_violation == 0.0
+    # copies, pickles, replace, equality and repr see the same problem
+    assert twin.problem.effectiveness is gam
+    back = pickle.loads(pickle.dumps(al.solve_arrays(gam, w, d, lo, hi)))
+    np.testing.assert_array_equal(back.problem.upper, hi)
+    np.testing.assert_array_equal(back.currents, res.currents)
+    moved = dataclasses.replace(res, status="wrench_limited")
+    assert moved.problem is p
+    assert "problem" not in repr(res) and "optimal" in repr(res)
+    with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
+        _ = res.nonsense  # type: ignore[attr-defined]
+
+
+def test_unchecked_sample_path_rejects_a_non_finite_answer() -> None:
+    al = _warm()
+    res = al.solve_arrays(GAM, W, D, LO, HI, check=False)
+    assert res.status == "optimal"
+    bad = _with(GAM, (0, 1), np.nan)
+    out = al.backend.solve_sample(bad, W, D, LO, HI, False)
+    assert out is None  # a NaN answer never leaves the per-sample path as "optimal"
