@@ -123,6 +123,12 @@ class Allocator:
         QP backends the result's ``problem.limits`` is ``None`` (its ``lower`` and
         ``upper`` hold the bounds). No ohmic-power limit here (use :meth:`solve`).
 
+        With both bounds given, :math:`S = I` and ``mode="priority"``, a backend with a
+        per-sample entry (DAQP, :meth:`~allocator.backends._qp.QpBackend.solve_sample`)
+        solves the common sample (every :math:`d_k > 0`, demand met) with the value
+        checks fused into the arrays it builds anyway, and the result's ``problem`` is
+        built only when first read. Everything else takes the generic driver.
+
         Parameters
         ----------
         effectiveness, wrench, weights
