@@ -22,8 +22,8 @@ from allocator.errors import AllocatorError
 from plants.maglev_linear import LinearMaglevActuator
 
 from . import scenarios as sc
-from .performance import closed_form_performance, constrained_peers
-from .timing import time_interleaved
+from .performance import WARM_BLOCK, closed_form_performance, constrained_peers
+from .timing import time_warm_and_interleaved
 
 __all__ = ["RAW", "TOL", "performance", "run_backend"]
 
@@ -228,24 +228,29 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
                 s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False
             )
 
-        # rotating interleave (benchmarks.timing): no case always follows the same one
-        times = time_interleaved(
+        # warm blocks and one call at a time, in rotating order (benchmarks.timing)
+        times = time_warm_and_interleaved(
             {"ours": run_ours, "raw": run_raw, "problem": run_problem, "nocheck": run_nocheck},
             passes * k,
+            block=WARM_BLOCK,
         )
         worst = max(float(np.max(np.abs(run_ours(j).currents - raw(samples[j])))) for j in range(k))
-        t_ours = times["ours"].samples
-        om, rm = times["ours"].median_us, times["raw"].median_us
+        t_o, t_r = times["ours"], times["raw"]
         out[name] = {
-            "ours_median_us": om,
-            "raw_median_us": rm,
-            "ratio": om / rm,
-            "ours_p99_us": times["ours"].p99_us,
-            "raw_p99_us": times["raw"].p99_us,
-            "ours_unchecked_median_us": times["nocheck"].median_us,
-            "ours_with_problem_construction_median_us": times["problem"].median_us,
+            "ours_median_us": t_o["median_us"],
+            "raw_median_us": t_r["median_us"],
+            "ratio": float(t_o["median_us"]) / float(t_r["median_us"]),
+            "ours_p99_us": t_o["p99_us"],
+            "raw_p99_us": t_r["p99_us"],
+            "ours_interleaved_median_us": t_o["interleaved_median_us"],
+            "raw_interleaved_median_us": t_r["interleaved_median_us"],
+            "ratio_interleaved": float(t_o["interleaved_median_us"])
+            / float(t_r["interleaved_median_us"]),
+            "ours_interleaved_p99_us": t_o["interleaved_p99_us"],
+            "ours_unchecked_median_us": times["nocheck"]["median_us"],
+            "ours_with_problem_construction_median_us": times["problem"]["median_us"],
             "max_difference_A": worst,
-            "samples": len(t_ours),
+            "samples": t_o["samples"],
         }
     out["closed_form_median_us"] = cf_med
     constrained = [

@@ -15,12 +15,14 @@ import numpy as np
 
 from plants.maglev_linear import LinearMaglevActuator
 
-from .timing import throughput, time_interleaved
+from .timing import throughput, time_warm_and_interleaved
 
 __all__ = ["closed_form_performance", "numpy_batched_commutation", "numpy_commutation"]
 
 WRENCH = np.array([10.0, 10.0, 0.0])
 CLEARANCE = 2e-3
+#: consecutive calls per case in the warm timing mode (benchmarks.timing): a few ms
+WARM_BLOCK = 50
 
 
 def numpy_commutation(
@@ -88,7 +90,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
         gd = gams[j] * ds[j]
         return gd.T @ np.linalg.solve(gd @ gams[j].T, WRENCH)
 
-    times = time_interleaved(
+    times = time_warm_and_interleaved(
         {
             "ours_commutator": ours,
             "ours_commutate_validated": ours_validated,
@@ -96,8 +98,9 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
             "numpy_eq16_gamma_given": raw_eq16_only,
         },
         n_samples,
+        block=WARM_BLOCK,
     )
-    # the same calls back to back (warm caches, as in a tight real-time loop)
+    # the same calls back to back over the whole sweep (a tight real-time loop)
     ticks = []
     for _ in range(5):
         t0 = time.perf_counter()
@@ -108,13 +111,16 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     ours_tp = throughput(lambda: act.commutate_trajectory(wb, xb, CLEARANCE, n_active=n), batch)
     raw_tp = throughput(lambda: numpy_batched_commutation(act, n, wb, xb, CLEARANCE), batch)
-    base = times["numpy_with_gamma_build"].median_us
+    ours_t, base = times["ours_commutator"], times["numpy_with_gamma_build"]
     return {
-        "per_sample": {k: v.as_dict() for k, v in times.items()},
-        "commutation_sample_us": times["ours_commutator"].median_us,
-        "commutation_sample_p99_us": times["ours_commutator"].p99_us,
+        "per_sample": times,
+        "commutation_sample_us": ours_t["median_us"],
+        "commutation_sample_p99_us": ours_t["p99_us"],
+        "commutation_sample_interleaved_us": ours_t["interleaved_median_us"],
         "commutation_sample_back_to_back_us": min(ticks) * 1e6,
-        "ratio_to_numpy": times["ours_commutator"].median_us / base,
+        "ratio_to_numpy": float(ours_t["median_us"]) / float(base["median_us"]),
+        "ratio_to_numpy_interleaved": float(ours_t["interleaved_median_us"])
+        / float(base["interleaved_median_us"]),
         "trajectory_samples_per_s": ours_tp,
         "numpy_trajectory_samples_per_s": raw_tp,
         "trajectory_batch": batch,
@@ -162,7 +168,10 @@ def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dic
     (every weight > 0, the equality QP feasible: the one-solve path). Cases: ours
     (``Allocator("daqp").solve_arrays``), qpsolvers → DAQP (one ``solve_qp`` call),
     our ``"qpsolvers:daqp"`` backend, cvxpy with Parameters + Clarabel (raw) and our
-    ``"cvxpy"`` backend; the cvxpy cases run on the first ``cvxpy_cap`` samples only.
+    ``"cvxpy"`` backend; the cvxpy cases run on the first ``cvxpy_cap`` samples only,
+    in a run of their own with a second DAQP case, so that every ratio compares medians
+    of one run. Both timing modes of :func:`~benchmarks.timing.time_warm_and_interleaved`;
+    the ratios use the warm medians (``*_interleaved``: one call at a time).
     """
     import allocator
 
@@ -178,53 +187,92 @@ def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dic
         ours_q = allocator.Allocator("qpsolvers:daqp")
         cases["raw_qpsolvers_daqp"] = lambda j: raw_q(*data[j % k])
         cases["ours_qpsolvers_daqp"] = lambda j: ours_q.solve_arrays(*data[j % k])
-    times = time_interleaved(cases, k)
-    out: dict[str, Any] = {name: t.as_dict() for name, t in times.items()}
+    out: dict[str, Any] = time_warm_and_interleaved(cases, k, block=WARM_BLOCK)
+    ratios = {}
+    best = out["ours_daqp"]["median_us"]
+    for name in ("raw_qpsolvers_daqp", "ours_qpsolvers_daqp"):
+        if name in out:
+            ratios[f"speedup_vs_{name}"] = out[name]["median_us"] / best
     if "cvxpy" in avail:
         m, n = data[0][0].shape
         raw_c = _raw_cvxpy(m, n)
         ours_c = allocator.Allocator("cvxpy")
         kc = min(cvxpy_cap, k)
-        tc = time_interleaved(
+        tc = time_warm_and_interleaved(
             {
                 "ours_daqp_cvxpy_run": lambda j: ours.solve_arrays(*data[j]),
                 "raw_cvxpy_clarabel": lambda j: raw_c(*data[j]),
                 "ours_cvxpy": lambda j: ours_c.solve_arrays(*data[j]),
             },
             kc,
+            block=max(1, kc // 6),
             warmup=5,
         )
-        out.update({name: t.as_dict() for name, t in tc.items()})
-    best = out["ours_daqp"]["median_us"]
-    ratios = {}
-    for name in ("raw_qpsolvers_daqp", "ours_qpsolvers_daqp", "raw_cvxpy_clarabel", "ours_cvxpy"):
-        if name in out:
-            ratios[f"speedup_vs_{name}"] = out[name]["median_us"] / best
+        out.update(tc)
+        # side by side: the DAQP median of the same run
+        best_c = tc["ours_daqp_cvxpy_run"]["median_us"]
+        cold_c = tc["ours_daqp_cvxpy_run"]["interleaved_median_us"]
+        for name in ("raw_cvxpy_clarabel", "ours_cvxpy"):
+            ratios[f"speedup_vs_{name}"] = tc[name]["median_us"] / best_c
+            ratios[f"speedup_vs_{name}_interleaved"] = tc[name]["interleaved_median_us"] / cold_c
     out["ratios"] = ratios
     return out
 
 
-def report_section(perf: dict[str, Any]) -> str:
-    """Markdown tables of the closed-form and peer comparisons (``performance`` object)."""
+def _timing_table(cases: dict[str, Any]) -> str:
     from .report import md_table
 
+    rows = [
+        [
+            name,
+            v["median_us"],
+            v["p99_us"],
+            v["interleaved_median_us"],
+            v["interleaved_p99_us"],
+            v["max_us"],
+            v["samples"],
+        ]
+        for name, v in cases.items()
+        if isinstance(v, dict) and "median_us" in v
+    ]
+    head = [
+        "case",
+        "warm median [µs]",
+        "warm p99 [µs]",
+        "interleaved median [µs]",
+        "interleaved p99 [µs]",
+        "max [µs]",
+        "samples",
+    ]
+    return md_table(head, rows, digits=3)
+
+
+MODES_NOTE = (
+    "*Warm*: blocks of consecutive calls per case, the order of the cases rotating from "
+    "block to block (as a tight loop over one call runs; the first call of each block runs "
+    "cold). *Interleaved*: one call of each case in turn, so each call finds the caches "
+    "its neighbours left (a 1 ms cvxpy call evicts most of a 10 µs call's code and data)."
+)
+
+
+def report_section(perf: dict[str, Any]) -> str:
+    """Markdown tables of the closed-form and peer comparisons (``performance`` object)."""
     parts = []
     cf = perf.get("closed_form_commutation")
     if cf:
-        rows = [
-            [name, v["median_us"], v["p99_us"], v["max_us"], v["samples"]]
-            for name, v in cf["per_sample"].items()
-        ]
         parts.append(
             "### One closed-form commutation sample (5 active coils, Γ build included)\n\n"
-            "Interleaved single calls along the 5-coil sweep. *ours_commutator*: "
+            "Single calls along the 5-coil sweep. *ours_commutator*: "
             "`act.commutator(5).currents(w, px, pz)`; *ours_commutate_validated*: "
             "`act.commutate` (builds and validates an `AllocationProblem`); "
             "*numpy_with_gamma_build*: eq. 16 as a user writes it in numpy (Γ of all ten "
-            "coils, D, a 3×3 solve); *numpy_eq16_gamma_given*: the numpy solve alone.\n\n"
-            + md_table(["case", "median [µs]", "p99 [µs]", "max [µs]", "samples"], rows, digits=3)
-            + f"\n\nOurs / numpy with Γ build: {cf['ratio_to_numpy']:.2f}. The same commutator "
-            f"calls back to back (warm caches): {cf['commutation_sample_back_to_back_us']:.2f} µs "
+            "coils, D, a 3×3 solve); *numpy_eq16_gamma_given*: the numpy solve alone. "
+            + MODES_NOTE
+            + "\n\n"
+            + _timing_table(cf["per_sample"])
+            + f"\n\nOurs / numpy with Γ build: {cf['ratio_to_numpy']:.2f} warm, "
+            f"{cf['ratio_to_numpy_interleaved']:.2f} interleaved. The commutator over the "
+            f"whole sweep back to back: {cf['commutation_sample_back_to_back_us']:.2f} µs "
             "per sample. Batched trajectory "
             f"(`commutate_trajectory`, {cf['trajectory_batch']} samples per call, one thread): "
             f"{cf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s against "
@@ -233,19 +281,18 @@ def report_section(perf: dict[str, Any]) -> str:
         )
     peers = perf.get("peers")
     if peers:
-        rows = [
-            [name, v["median_us"], v["p99_us"], v["max_us"], v["samples"]]
-            for name, v in peers.items()
-            if isinstance(v, dict) and "median_us" in v
-        ]
         ratios = ", ".join(
             f"{k.removeprefix('speedup_vs_')} {v:.1f}×" for k, v in peers["ratios"].items()
         )
         parts.append(
             "### One constrained sample against the peers (the one-solve path)\n\n"
-            "Interleaved single calls on the same samples. The cvxpy cases run on fewer "
-            "samples, interleaved with a second DAQP run (*ours_daqp_cvxpy_run*).\n\n"
-            + md_table(["case", "median [µs]", "p99 [µs]", "max [µs]", "samples"], rows, digits=3)
-            + f"\n\nSpeed-up of ours (DAQP) over: {ratios}.\n"
+            "The same samples for every case. The cvxpy cases run on fewer samples, in a "
+            "run of their own with a second DAQP case (*ours_daqp_cvxpy_run*), so each "
+            "ratio compares medians of one run. "
+            + MODES_NOTE
+            + "\n\n"
+            + _timing_table(peers)
+            + f"\n\nSpeed-up of ours (DAQP) over: {ratios} (warm medians unless marked "
+            "interleaved).\n"
         )
     return "\n".join(parts)

@@ -217,8 +217,10 @@ def _report(
     perf = results["performance"]
     parts.append("\n## Performance: persistent allocator against the raw solver\n")
     parts.append(
-        f"Scenario `{perf['scenario']}` (samples with every weight > 0), interleaved sample "
-        "by sample in rotating order (`benchmarks/timing.py`). *ours*: `Allocator.solve_arrays` with its cheap checks; *raw*: the "
+        f"Scenario `{perf['scenario']}` (samples with every weight > 0). Warm: blocks of "
+        "consecutive calls per case in rotating order; interleaved: one call of each case in "
+        "turn (`benchmarks/timing.py`). *ours*: `Allocator.solve_arrays` with its cheap "
+        "checks; *raw*: the "
         "solver's own persistent object, arrays built from Γ, w, d and the bounds (scaling "
         "included), update + warm-started solve. *unchecked*: `solve_arrays(check=False)`; "
         "*with problem*: `AllocationProblem(...)` construction + `Allocator.solve`.\n"
@@ -230,6 +232,9 @@ def _report(
                 "ours [µs]",
                 "raw [µs]",
                 "ratio",
+                "ours p99 [µs]",
+                "interleaved ours / raw [µs]",
+                "ratio interleaved",
                 "unchecked [µs]",
                 "with problem [µs]",
                 "max |ours − raw| [A]",
@@ -240,6 +245,9 @@ def _report(
                     v["ours_median_us"],
                     v["raw_median_us"],
                     v["ratio"],
+                    v["ours_p99_us"],
+                    f"{v['ours_interleaved_median_us']:.2f} / {v['raw_interleaved_median_us']:.2f}",
+                    v["ratio_interleaved"],
                     v["ours_unchecked_median_us"],
                     v["ours_with_problem_construction_median_us"],
                     v["max_difference_A"],
