@@ -42,15 +42,24 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 
 
 class _Slot:
-    """One Clarabel solver, its constraint-matrix builder and finite-bound masks."""
+    """One Clarabel solver and its constraint matrix's fixed sparsity pattern.
 
-    __slots__ = ("fin_hi", "fin_lo", "nx", "solver")
+    ``dense`` holds the constraint matrix in the cone order (zero, nonnegative, SOC)
+    with its constant blocks filled in once; ``take`` lists, in CSC (column-major)
+    order, the flat positions of its structural nonzeros, so that each update only
+    writes Γ√d (and the cone's diagonal) into ``dense`` and gathers ``data``.
+    """
 
-    def __init__(self, solver: Any, fin_lo: Any, fin_hi: Any, nx: int) -> None:
-        self.solver = solver
-        self.fin_lo = fin_lo
-        self.fin_hi = fin_hi
-        self.nx = nx
+    __slots__ = ("data", "dense", "m", "nu", "soc", "solver", "take")
+
+    def __init__(self, dense: FloatArray, take: Any, soc: Any, m: int, nu: int) -> None:
+        self.dense = dense
+        self.take = take
+        self.soc = soc
+        self.data = np.asarray(dense.ravel()[take])
+        self.m = m
+        self.nu = nu
+        self.solver: Any = None
 
 
 class ClarabelBackend(QpBackend):
@@ -76,26 +85,33 @@ class ClarabelBackend(QpBackend):
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
         self._slots: dict[tuple[Any, ...], _Slot] = {}
 
-    def _matrix(
-        self, g: FloatArray, fin_lo: Any, fin_hi: Any, lifted: bool, pw: Power | None
-    ) -> Any:
-        """Constraint matrix (CSC) in the cone order: zero, nonnegative, SOC."""
+    @staticmethod
+    def _pattern(g: FloatArray, fin_lo: Any, fin_hi: Any, lifted: bool, pw: Power | None) -> _Slot:
+        """The constraint matrix of one structure, dense, with its structural pattern.
+
+        Every entry of Γ√d keeps its slot even when it happens to be exactly 0, so that
+        ``update(A=data)`` stays aligned with the pattern Clarabel was set up with.
+        """
         m, nu = g.shape
         nx = nu + (m if lifted else 0)
         eye = np.eye(nu, nx)
         blocks = [np.hstack((g, -np.eye(m))) if lifted else g, eye[fin_hi], -eye[fin_lo]]
+        n_rows = sum(blk.shape[0] for blk in blocks)
+        soc = None
         if pw is not None:
-            soc = np.zeros((nu + 1, nx))
-            soc[1:, :nu] = -np.diag(pw.coef)
-            blocks.append(soc)
+            soc_block = np.zeros((nu + 1, nx))
+            soc_block[1:, :nu] = -np.diag(pw.coef)
+            blocks.append(soc_block)
+            k = np.arange(nu)
+            soc = (n_rows + 1 + k) * nx + k  # flat positions of the cone's diagonal
         dense = np.vstack(blocks)
-        # fixed sparsity pattern (structural nonzeros), so that an entry of Γ that happens
-        # to be exactly 0 keeps its slot and ``update(A=data)`` stays aligned
-        pattern = np.vstack(
-            [np.ones_like(blk) if j == 0 else (blk != 0) for j, blk in enumerate(blocks)]
-        )
+        pattern = np.zeros(dense.shape, dtype=bool)
+        pattern[:m, :] = True
+        pattern[m:] = dense[m:] != 0  # identity blocks: their nonzeros are structural
+        if soc is not None:
+            pattern.ravel()[soc] = True
         rows, cols = np.nonzero(pattern.T)  # column-major order: (col, row) pairs
-        return self._sp.csc_matrix((dense[cols, rows], (cols, rows)), shape=dense.shape)
+        return _Slot(dense, cols * nx + rows, soc, m, nu)
 
     def _solve(
         self,
@@ -114,14 +130,16 @@ class ClarabelBackend(QpBackend):
         fin_lo = np.isfinite(lb)
         fin_hi = np.isfinite(ub)
         key = (form, m, nu, hr, fin_lo.tobytes(), fin_hi.tobytes(), pw is not None)
-        a = self._matrix(g, fin_lo, fin_hi, lifted, pw)
         rhs = [b, ub[fin_hi], -lb[fin_lo]]
         if pw is not None:
             rhs.append(np.concatenate(([pw.root_max], np.zeros(nu))))
         bvec = np.concatenate(rhs)
         slot = self._slots.get(key)
         if slot is None:
-            nx = nu + (m if lifted else 0)
+            slot = self._pattern(g, fin_lo, fin_hi, lifted, pw)
+            nx = slot.dense.shape[1]
+            rows, cols = np.divmod(slot.take, nx)
+            a = self._sp.csc_matrix((slot.data, (rows, cols)), shape=slot.dense.shape)
             diag = np.full(nx, hu)
             if lifted:
                 diag[nu:] = hr
@@ -139,13 +157,17 @@ class ClarabelBackend(QpBackend):
                     raise SolverError(f"clarabel: unknown setting {k!r}")
                 setattr(st, k, v)
             try:
-                solver = cl.DefaultSolver(p, np.zeros(nx), a, bvec, cones, st)
+                slot.solver = cl.DefaultSolver(p, np.zeros(nx), a, bvec, cones, st)
             except Exception as exc:  # clarabel raises plain exceptions on bad data
                 raise SolverError(f"clarabel: setup failed: {exc}") from exc
-            slot = _Slot(solver, fin_lo, fin_hi, nx)
             self._slots[key] = slot
         else:
-            slot.solver.update(A=a.data, b=bvec)
+            dense = slot.dense
+            dense[:m, :nu] = g
+            if pw is not None:
+                dense.ravel()[slot.soc] = -pw.coef
+            np.take(dense.ravel(), slot.take, out=slot.data)
+            slot.solver.update(A=slot.data, b=bvec)
         sol = slot.solver.solve()
         status = sol.status
         iters = int(sol.iterations)
