@@ -338,3 +338,48 @@ def test_unknown_solver_setting_is_an_error(name: str) -> None:
     prob = AllocationProblem(np.eye(2), [1.0, 1.0], limits=Limits(-2.0, 2.0))
     with pytest.raises(allocator.SolverError, match="foo"):
         Allocator(name, foo=1).solve(prob)
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp", "clarabel"])
+def test_exact_zeros_in_gamma_keep_the_persistent_pattern_aligned(name: str) -> None:
+    # a persistent solver updates its matrix values in place: an entry of Γ that is
+    # exactly 0 on one sample and not on the next must not shift the others
+    if not _available(name):
+        pytest.skip(f"{name} is not installed")
+    from tests.constrained_problems import priority_oracle
+
+    rng = np.random.default_rng(11)
+    al = Allocator(name)
+    for k in range(12):
+        gam = rng.normal(size=(2, 4))
+        if k % 2:
+            gam[rng.integers(2), rng.integers(4)] = 0.0
+        w = rng.normal(size=2)
+        d = rng.uniform(0.3, 1.0, size=4)
+        prob = AllocationProblem(gam, w, d, Limits(-0.6, 0.6))
+        res = al.solve(prob)
+        assert res.ok, res.message
+        np.testing.assert_allclose(res.currents, priority_oracle(prob), atol=TOL, rtol=0)
+
+
+def test_exact_zeros_in_gamma_with_the_power_cone() -> None:
+    if not _available("clarabel"):
+        pytest.skip("clarabel is not installed")
+    rng = np.random.default_rng(12)
+    al = Allocator("clarabel")
+    r = np.array([1.0, 2.0, 3.0, 4.0])
+    for k in range(8):
+        gam = rng.normal(size=(2, 4))
+        if k % 2:
+            gam[0, rng.integers(4)] = 0.0
+        w = rng.normal(size=2)
+        free = np.asarray(np.linalg.pinv(gam) @ w)  # least Σ i²
+        gr = gam / r
+        least = gr.T @ np.linalg.solve(gr @ gam.T, w)  # least Σ R i²
+        p_free, p_least = float(np.sum(r * free**2)), float(np.sum(r * least**2))
+        p_max = 0.5 * (p_free + p_least)  # the cone binds, the demand stays reachable
+        prob = AllocationProblem(gam, w, None, Limits(resistance=r, max_power=p_max))
+        res = al.solve(prob)
+        assert res.ok, res.message
+        # the cone polish makes the answer exact, not just within the solver tolerance
+        np.testing.assert_allclose(res.currents, power_oracle(gam, w, r, p_max), atol=1e-9)

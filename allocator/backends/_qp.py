@@ -302,6 +302,12 @@ class QpBackend:
             u = raw.x
             if self.polish_eq and pw is None:
                 u = polish_near(g, w, lb, ub, u)
+            elif pw is not None:
+                # an interior point on the cone is accurate to about 1e-6 A here; the
+                # exact minimiser on its face, where the KKT check accepts it
+                ur = refine_ball_eq(g, w, lb, ub, pw, np.clip(u[:nu], lb, ub))
+                if ur is not None:
+                    u = ur
             return u, "optimal", raw.iterations, raw.message, 1
         if raw.state in (FAILED, ALMOST):
             if raw.x is not None and pw is None:
