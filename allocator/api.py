@@ -78,9 +78,12 @@ class Allocator:
         self._backend: Backend = make_backend(backend, **settings)
         self._qp: QpBackend | None = self._backend if isinstance(self._backend, QpBackend) else None
         # the backend's per-sample entry, where it has one (see QpBackend.solve_sample)
-        qp = self._qp
-        has_sample = qp is not None and type(qp).solve_sample is not QpBackend.solve_sample
-        self._sample = qp.solve_sample if qp is not None and has_sample else None
+        sample = getattr(self._backend, "solve_sample", None)
+        if self._qp is not None and type(self._qp).solve_sample is QpBackend.solve_sample:
+            sample = None  # the base class's: always "take the generic driver"
+        self._sample = sample
+        # the closed form records its bounds as the problem's limits (checked, not enforced)
+        self._box = self._qp is None
         self._name = self._backend.name
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
@@ -123,11 +126,12 @@ class Allocator:
         QP backends the result's ``problem.limits`` is ``None`` (its ``lower`` and
         ``upper`` hold the bounds). No ohmic-power limit here (use :meth:`solve`).
 
-        With both bounds given, :math:`S = I` and ``mode="priority"``, a backend with a
-        per-sample entry (DAQP, :meth:`~allocator.backends._qp.QpBackend.solve_sample`)
-        solves the common sample (every :math:`d_k > 0`, demand met) with the value
-        checks fused into the arrays it builds anyway, and the result's ``problem`` is
-        built only when first read. Everything else takes the generic driver.
+        With :math:`S = I` and ``mode="priority"``, a backend with a per-sample entry
+        solves the common sample with the value checks fused into the arrays it builds
+        anyway, and the result's ``problem`` is built only when first read: DAQP
+        (:meth:`~allocator.backends._qp.QpBackend.solve_sample`; both bounds given,
+        every :math:`d_k > 0`, demand met) and the closed form (3 wrench components, the
+        bounds, if any, respected). Everything else takes the generic driver.
 
         Parameters
         ----------
@@ -152,18 +156,13 @@ class Allocator:
         w = _as_f64(wrench)
         d = _as_f64(weights)
         sample = self._sample
-        if (
-            sample is not None
-            and lower is not None
-            and upper is not None
-            and priority_weights is None
-            and self.mode == "priority"
-        ):
-            lo = _as_f64(lower)
-            hi = _as_f64(upper)
+        if sample is not None and priority_weights is None and self.mode == "priority":
+            lo = None if lower is None else _as_f64(lower)
+            hi = None if upper is None else _as_f64(upper)
             out = sample(gam, w, d, lo, hi, check)
             if out is not None:
-                return _sample_result((gam, w, d, lo, hi), out[0], self._name, _perf() - t0, out[1])
+                arrays = (gam, w, d, lo, hi, self._box)
+                return _sample_result(arrays, out[0], self._name, _perf() - t0, out[1])
         shape = gam.shape
         if len(shape) != 2 or w.shape != shape[:1] or d.shape != shape[1:]:
             raise ProblemError(

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from ._validate import FloatArray
-from .problem import AllocationProblem
+from .problem import AllocationProblem, Limits
 
 __all__ = ["STATUSES", "AllocationResult", "Status"]
 
@@ -88,7 +88,9 @@ class AllocationResult:
     @classmethod
     def _sample(
         cls,
-        arrays: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        arrays: tuple[
+            FloatArray, FloatArray, FloatArray, FloatArray | None, FloatArray | None, bool
+        ],
         currents: FloatArray,
         backend: str,
         solve_time_s: float,
@@ -96,9 +98,11 @@ class AllocationResult:
     ) -> AllocationResult:
         """An ``"optimal"`` result whose :attr:`problem` is built on first access.
 
-        ``arrays`` = (Γ, w, d, lower, upper), referenced, not copied (the per-sample
-        path of :meth:`allocator.Allocator.solve_arrays`; the problem object costs as
-        much as a quarter of the solve and most loops never read it).
+        ``arrays`` = (Γ, w, d, lower, upper, box), referenced, not copied (the
+        per-sample path of :meth:`allocator.Allocator.solve_arrays`; the problem object
+        costs as much as a quarter of the solve and most loops never read it). A bound
+        ``None`` is unbounded; ``box`` records given bounds as the problem's ``limits``
+        too (the closed form's convention).
         """
         res = object.__new__(cls)
         res.__dict__ = {
@@ -120,9 +124,13 @@ class AllocationResult:
             if name == "problem":
                 arrays = self.__dict__.get("_arrays")
                 if arrays is not None:
-                    gam, w, d, lo, hi = arrays
+                    gam, w, d, lo, hi, box = arrays
+                    n = d.shape[0]
+                    limits = Limits._trusted(lo, hi) if box and not (lo is None is hi) else None
+                    lo = np.full(n, -np.inf) if lo is None else lo
+                    hi = np.full(n, np.inf) if hi is None else hi
                     problem = AllocationProblem._trusted(
-                        gam, w, d, lo, hi, np.ones(w.shape[0]), None
+                        gam, w, d, lo, hi, np.ones(w.shape[0]), limits
                     )
                     del self.__dict__["_arrays"]
                     self.problem = problem

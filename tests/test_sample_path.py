@@ -157,3 +157,56 @@ def test_unchecked_sample_path_rejects_a_non_finite_answer() -> None:
     bad = _with(GAM, (0, 1), np.nan)
     out = al.backend.solve_sample(bad, W, D, LO, HI, False)
     assert out is None  # a NaN answer never leaves the per-sample path as "optimal"
+
+
+# ---- the closed form's per-sample entry (3 wrench components) ---------------------------
+GAM3 = np.array([[1.0, 2.0, 0.5, -0.3], [0.0, 1.0, -1.0, 0.7], [0.4, -0.2, 0.3, 1.1]])
+W3 = np.array([1.0, 0.5, -0.2])
+CF_BAD = [
+    ("effectiveness NaN", dict(effectiveness=_with(GAM3, (1, 2), np.nan)), "effectiveness"),
+    ("effectiveness inf", dict(effectiveness=_with(GAM3, (2, 0), np.inf)), "effectiveness"),
+    ("wrench NaN", dict(wrench=_with(W3, 1, np.nan)), "wrench"),
+    ("wrench inf", dict(wrench=_with(W3, 2, -np.inf)), "wrench"),
+    ("weight NaN later", dict(weights=_with(D, 2, np.nan)), "weights"),
+    ("weight < 0", dict(weights=_with(D, 1, -0.1)), "weights"),
+    ("weight > 1", dict(weights=_with(D, 3, 1.5)), "weights"),
+    ("all weights 0", dict(weights=np.zeros(4)), "all weights are zero"),
+    ("lower NaN", dict(lower=_with(LO, 2, np.nan)), "coil 2"),
+    ("crossed bounds", dict(upper=_with(HI, 1, -3.0)), "coil 1"),
+    ("shape", dict(wrench=W3[:2]), "shape"),
+]
+
+
+@pytest.mark.parametrize(("case", "change", "match"), CF_BAD, ids=[c[0] for c in CF_BAD])
+def test_closed_form_sample_path_rejects_bad_values(
+    case: str, change: dict[str, np.ndarray], match: str
+) -> None:
+    al = Allocator("closed-form")
+    args = dict(effectiveness=GAM3, wrench=W3, weights=D, lower=LO, upper=HI) | change
+    with pytest.raises(ProblemError, match=match):
+        al.solve_arrays(**args)
+
+
+def test_closed_form_sample_path_matches_solve() -> None:
+    from allocator import AllocationProblem, Limits
+
+    al = Allocator("closed-form")
+    assert al.backend.solve_sample(GAM3, W3, D, None, None) is not None  # the fast path
+    for lo, hi in ((None, None), (LO, HI), (None, HI)):
+        res = al.solve_arrays(GAM3, W3, D, lo, hi)
+        lim = None if lo is None is hi else Limits(lo, hi)
+        ref = al.solve(AllocationProblem(GAM3, W3, D, lim))
+        assert res.status == ref.status == "optimal"
+        np.testing.assert_allclose(res.currents, ref.currents, rtol=0, atol=1e-15)
+        assert (res.problem.limits is None) == (lim is None)
+        np.testing.assert_array_equal(res.problem.lower, ref.problem.lower)
+        np.testing.assert_array_equal(res.problem.upper, ref.problem.upper)
+    # bounds eq. 16 breaks: the generic path says so (never clipped)
+    tight = np.full(4, 0.05)
+    res = al.solve_arrays(GAM3, W3, D, -tight, tight)
+    assert res.status == "limits_violated" and res.bound_violation > 0.05
+    # a coil with weight 0 carries nothing on the fast path too
+    d0 = _with(D, 1, 0.0)
+    res = al.solve_arrays(GAM3, W3, d0)
+    assert res.status == "optimal" and res.currents[1] == 0.0
+    np.testing.assert_allclose(GAM3 @ res.currents, W3, atol=1e-12)

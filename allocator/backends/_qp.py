@@ -158,17 +158,17 @@ class QpBackend:
         gam: FloatArray,
         w: FloatArray,
         d: FloatArray,
-        lo: FloatArray,
-        hi: FloatArray,
+        lo: FloatArray | None,
+        hi: FloatArray | None,
         check: bool = True,
-    ) -> tuple[FloatArray, int] | None:
+    ) -> tuple[FloatArray, int | None] | None:
         """Optional per-sample entry of :meth:`allocator.Allocator.solve_arrays`.
 
-        For ``mode="priority"``, :math:`S = I`, no power limit and float64 arrays: the
-        currents and iterations when the equality QP is solved (status ``"optimal"``)
-        with every value check of ``check`` done, else ``None``, and the generic
-        :meth:`solve_core` runs (and validates). Backends without a leaner path than
-        :meth:`solve_core` do not override this.
+        For ``mode="priority"``, :math:`S = I`, no power limit and float64 arrays (a
+        bound ``None`` is unbounded): the currents and iterations when the equality QP
+        is solved (status ``"optimal"``) with every value check of ``check`` done, else
+        ``None``, and the generic :meth:`solve_core` runs (and validates). Backends
+        without a leaner path than :meth:`solve_core` do not override this.
         """
         return None
 

@@ -38,6 +38,8 @@ BOUND_TOL = 1e-9
 _max = np.maximum.reduce
 _abs = np.abs
 _maximum = np.maximum
+_vdot = np.vdot
+_INF = float("inf")
 
 
 def gram_singularity(gram: FloatArray) -> FloatArray:
@@ -172,6 +174,57 @@ class ClosedFormBackend:
 
     def __init__(self) -> None:
         pass
+
+    def solve_sample(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray | None,
+        hi: FloatArray | None,
+        check: bool = True,
+    ) -> tuple[FloatArray, int | None] | None:
+        r"""Eq. 16 for one 3-component sample of ``Allocator.solve_arrays``, or ``None``.
+
+        ``None`` (take :meth:`solve` with its full checks and statuses) unless: the
+        shapes fit with m = 3, :math:`0 \le d \le 1` (on a Python list; a NaN that
+        slips past it reaches the tests below), Γ and w are finite (one ``vdot`` each,
+        with ``check``), the Hadamard ratio of :math:`\Gamma D \Gamma^\top` is above
+        :data:`SINGULARITY_RATIO`, :math:`\lVert\Gamma i - w\rVert_2 \le`
+        :data:`WRENCH_TOL` :math:`\max(1, \lVert w\rVert_2/\sqrt 3)` (stricter than the
+        ∞-norm test of :meth:`solve`), and every given bound holds within
+        :data:`BOUND_TOL` (a NaN or crossed bound fails it). The currents are then
+        those of :meth:`solve` with status ``"optimal"``.
+        """
+        shape = gam.shape
+        if (
+            len(shape) != 2
+            or shape[0] != 3
+            or w.shape != (3,)
+            or d.shape != shape[1:]
+            or (lo is not None and lo.shape != d.shape)
+            or (hi is not None and hi.shape != d.shape)
+        ):
+            return None
+        dl = d.tolist()
+        if not (min(dl) >= 0.0 and max(dl) <= 1.0):
+            return None
+        ww = float(w.dot(w))
+        if check and not ww + float(_vdot(gam, gam)) < _INF:
+            return None
+        gd = gam * d
+        lam, _ratio = _solve3(gd @ gam.T, w)
+        if lam is None:
+            return None
+        i = lam @ gd
+        r = gam @ i - w
+        if not float(r.dot(r)) <= WRENCH_TOL**2 * max(1.0, ww / 3.0):
+            return None
+        if lo is not None and not _max(lo - i) <= BOUND_TOL:
+            return None
+        if hi is not None and not _max(i - hi) <= BOUND_TOL:
+            return None
+        return i, None
 
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6

@@ -187,15 +187,15 @@ class DaqpBackend(QpBackend):
         gam: FloatArray,
         w: FloatArray,
         d: FloatArray,
-        lo: FloatArray,
-        hi: FloatArray,
+        lo: FloatArray | None,
+        hi: FloatArray | None,
         check: bool = True,
-    ) -> tuple[FloatArray, int] | None:
+    ) -> tuple[FloatArray, int | None] | None:
         r"""Form E with every :math:`d_k > 0` in one DAQP call, or ``None``.
 
         Runs on the workspace used last. ``None`` means "take the generic driver":
-        the shapes differ from that workspace's, a weight is 0 (or the first is NaN),
-        or the equality QP was not solved (infeasible demand).
+        a bound is missing, the shapes differ from that workspace's, a weight is 0 (or
+        the first is NaN), or the equality QP was not solved (infeasible demand).
 
         With ``check`` the value checks are fused into the arrays built anyway:
         ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
@@ -209,6 +209,8 @@ class DaqpBackend(QpBackend):
         slot = self._hot
         if (
             slot is None
+            or lo is None
+            or hi is None
             or gam.shape != slot.gshape
             or w.shape != slot.wshape
             or d.shape != slot.vshape
