@@ -126,7 +126,7 @@ class Allocator:
         QP backends the result's ``problem.limits`` is ``None`` (its ``lower`` and
         ``upper`` hold the bounds). No ohmic-power limit here (use :meth:`solve`).
 
-        With :math:`S = I` and ``mode="priority"``, a backend with a per-sample entry
+        With ``mode="priority"``, a backend with a per-sample entry
         solves the common sample with the value checks fused into the arrays it builds
         anyway, and the result's ``problem`` is built only when first read: DAQP
         (:meth:`~allocator.backends._qp.QpBackend.solve_sample`; both bounds given,
@@ -156,13 +156,17 @@ class Allocator:
         w = _as_f64(wrench)
         d = _as_f64(weights)
         sample = self._sample
-        if sample is not None and priority_weights is None and self.mode == "priority":
-            lo = None if lower is None else _as_f64(lower)
-            hi = None if upper is None else _as_f64(upper)
-            out = sample(gam, w, d, lo, hi, check)
-            if out is not None:
-                arrays = (gam, w, d, lo, hi, self._box)
-                return _sample_result(arrays, out[0], self._name, _perf() - t0, out[1])
+        if sample is not None and self.mode == "priority":
+            # S only weighs the wrench error of an unreachable demand: the sample path,
+            # which returns only demands met, checks it and otherwise ignores it
+            sw = None if priority_weights is None else _as_f64(priority_weights)
+            if sw is None or (sw.shape == w.shape and bool((sw > 0.0).all())):
+                lo = None if lower is None else _as_f64(lower)
+                hi = None if upper is None else _as_f64(upper)
+                out = sample(gam, w, d, lo, hi, check)
+                if out is not None:
+                    arrays = (gam, w, d, lo, hi, sw, self._box)
+                    return _sample_result(arrays, out[0], self._name, _perf() - t0, out[1])
         shape = gam.shape
         if len(shape) != 2 or w.shape != shape[:1] or d.shape != shape[1:]:
             raise ProblemError(

@@ -89,7 +89,13 @@ class AllocationResult:
     def _sample(
         cls,
         arrays: tuple[
-            FloatArray, FloatArray, FloatArray, FloatArray | None, FloatArray | None, bool
+            FloatArray,
+            FloatArray,
+            FloatArray,
+            FloatArray | None,
+            FloatArray | None,
+            FloatArray | None,
+            bool,
         ],
         currents: FloatArray,
         backend: str,
@@ -98,11 +104,11 @@ class AllocationResult:
     ) -> AllocationResult:
         """An ``"optimal"`` result whose :attr:`problem` is built on first access.
 
-        ``arrays`` = (Γ, w, d, lower, upper, box), referenced, not copied (the
+        ``arrays`` = (Γ, w, d, lower, upper, s, box), referenced, not copied (the
         per-sample path of :meth:`allocator.Allocator.solve_arrays`; the problem object
         costs as much as a quarter of the solve and most loops never read it). A bound
-        ``None`` is unbounded; ``box`` records given bounds as the problem's ``limits``
-        too (the closed form's convention).
+        ``None`` is unbounded, ``s`` ``None`` is :math:`S = I`; ``box`` records given
+        bounds as the problem's ``limits`` too (the closed form's convention).
         """
         res = object.__new__(cls)
         res.__dict__ = {
@@ -124,13 +130,13 @@ class AllocationResult:
             if name == "problem":
                 arrays = self.__dict__.get("_arrays")
                 if arrays is not None:
-                    gam, w, d, lo, hi, box = arrays
+                    gam, w, d, lo, hi, s, box = arrays
                     n = d.shape[0]
                     limits = Limits._trusted(lo, hi) if box and not (lo is None is hi) else None
                     lo = np.full(n, -np.inf) if lo is None else lo
                     hi = np.full(n, np.inf) if hi is None else hi
                     problem = AllocationProblem._trusted(
-                        gam, w, d, lo, hi, np.ones(w.shape[0]), limits
+                        gam, w, d, lo, hi, np.ones(w.shape[0]) if s is None else s, limits
                     )
                     del self.__dict__["_arrays"]
                     self.problem = problem

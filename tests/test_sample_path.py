@@ -210,3 +210,30 @@ def test_closed_form_sample_path_matches_solve() -> None:
     res = al.solve_arrays(GAM3, W3, d0)
     assert res.status == "optimal" and res.currents[1] == 0.0
     np.testing.assert_allclose(GAM3 @ res.currents, W3, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "s", [np.array([1.0, -1.0]), np.array([1.0, np.nan]), np.ones(3)], ids=["neg", "nan", "shape"]
+)
+@pytest.mark.parametrize("check", [True, False])
+def test_bad_priority_weights_are_rejected_on_the_sample_path(s: np.ndarray, check: bool) -> None:
+    al = _warm()
+    with pytest.raises(ProblemError, match="priority_weights"):
+        al.solve_arrays(GAM, W, D, LO, HI, s, check=check)
+
+
+def test_priority_weights_on_the_sample_path() -> None:
+    from allocator import AllocationProblem, Limits
+
+    al = _warm()
+    s = np.array([1.0, 5.0])
+    met = al.solve_arrays(GAM, W, D, LO, HI, s)
+    assert met.status == "optimal"
+    np.testing.assert_array_equal(met.currents, al.solve_arrays(GAM, W, D, LO, HI).currents)
+    np.testing.assert_array_equal(met.problem.priority_weights, s)
+    # out of reach: the generic two-stage driver weighs the error by S
+    far = 40.0 * W
+    res = al.solve_arrays(GAM, far, D, LO, HI, s)
+    want = priority_oracle(AllocationProblem(GAM, far, D, Limits(LO, HI), priority_weights=s))
+    assert res.status == "wrench_limited"
+    np.testing.assert_allclose(res.currents, want, atol=1e-6, rtol=0)
