@@ -32,6 +32,15 @@ _NDARRAY = np.ndarray
 _sample_result = AllocationResult._sample
 
 
+def _good_priority(s: FloatArray, w: FloatArray, al: Allocator) -> bool:
+    """``s`` fits w and is > 0; a read-only ``s`` is remembered as checked."""
+    if s.shape == w.shape and bool((s > 0.0).all()):
+        if not s.flags.writeable:  # it cannot change: check it once
+            al._s_checked = s
+        return True
+    return False
+
+
 def _as_f64(value: object) -> FloatArray:
     if type(value) is _NDARRAY and value.dtype is _F64:
         return value
@@ -85,6 +94,7 @@ class Allocator:
         # the closed form records its bounds as the problem's limits (checked, not enforced)
         self._box = self._qp is None
         self._name = self._backend.name
+        self._s_checked: FloatArray | None = None  # a read-only S already checked
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
 
@@ -160,7 +170,7 @@ class Allocator:
             # S only weighs the wrench error of an unreachable demand: the sample path,
             # which returns only demands met, checks it and otherwise ignores it
             sw = None if priority_weights is None else _as_f64(priority_weights)
-            if sw is None or (sw.shape == w.shape and bool((sw > 0.0).all())):
+            if sw is None or sw is self._s_checked or _good_priority(sw, w, self):
                 lo = None if lower is None else _as_f64(lower)
                 hi = None if upper is None else _as_f64(upper)
                 out = sample(gam, w, d, lo, hi, check)

@@ -131,9 +131,10 @@ def slew_window(
     ind = _positive(inductance, "inductance", n, finite=True)
     e = np.broadcast_to(as_float_array(emf, "emf"), (n,)).astype(np.float64)
     a = np.exp(-r * float(dt) / ind)
-    lower = a * i_prev + (1.0 - a) * (-v - e) / r
-    upper = a * i_prev + (1.0 - a) * (v - e) / r
-    return np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    g = (1.0 - a) / r
+    base = a * i_prev - g * e
+    gv = g * v
+    return np.asarray(base - gv, dtype=np.float64), np.asarray(base + gv, dtype=np.float64)
 
 
 def _positive(value: object, field: str, n: int, *, finite: bool = False) -> FloatArray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -123,6 +124,41 @@ class AllocationResult:
         }
         return res
 
+    @classmethod
+    def _deferred(
+        cls,
+        factory: Callable[[], AllocationProblem],
+        currents: FloatArray,
+        status: Status,
+        backend: str,
+        solve_time_s: float,
+        iterations: int | None,
+        message: str,
+        extras: dict[str, Any],
+    ) -> AllocationResult:
+        """A result whose :attr:`problem` is ``factory()``, called on first access.
+
+        For callers that solved a reduced problem (e.g. the active coils) and can
+        rebuild the full one (:class:`plants.maglev_realtime.ConstrainedCommutator`).
+        """
+        res = object.__new__(cls)
+        res.__dict__ = {
+            "_factory": factory,
+            "currents": currents,
+            "status": status,
+            "backend": backend,
+            "solve_time_s": solve_time_s,
+            "iterations": iterations,
+            "message": message,
+            "extras": extras,
+        }
+        return res
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickling and copying build a deferred :attr:`problem` first."""
+        _ = self.problem
+        return dict(self.__dict__)
+
     if not TYPE_CHECKING:  # type checkers see the ``problem`` field above
 
         def __getattr__(self, name: str) -> Any:
@@ -140,6 +176,10 @@ class AllocationResult:
                     )
                     del self.__dict__["_arrays"]
                     self.problem = problem
+                    return problem
+                factory = self.__dict__.pop("_factory", None)
+                if factory is not None:
+                    self.problem = problem = factory()
                     return problem
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 

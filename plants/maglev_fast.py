@@ -68,28 +68,15 @@ class MaglevCommutator:
         self._zeros = [0.0] * self.n_coils
 
     # ---- one sample -------------------------------------------------------------------
-    def currents(
-        self,
-        wrench: tuple[float, float, float] | FloatArray,
-        px: float,
-        pz: float,
-        theta: float = 0.0,
-    ) -> FloatArray:
-        """Currents of all N coils for one sample (eq. 16), shape (N,).
+    def _coils(
+        self, px: float, pz: float, theta: float
+    ) -> tuple[int, list[tuple[float, float, float, float]]]:
+        """Validated pose -> first active coil and its n columns ``(gx, gz, gt, d)``.
 
-        Raises :class:`~allocator.ProblemError` on a non-finite input or a bad clearance,
-        :class:`~allocator.OutOfStroke` outside the stroke and
-        :class:`~allocator.SingularProblem` on a singular Γ D Γᵀ.
+        Raises :class:`~allocator.OutOfStroke` outside the stroke and
+        :class:`~allocator.ProblemError` on a non-finite pose or a bad clearance.
         """
-        try:
-            wx_, wz_, wt_ = wrench
-            wx, wz, wt = float(wx_), float(wz_), float(wt_)
-        except (TypeError, ValueError) as exc:
-            raise ProblemError(f"wrench: expected 3 numbers [Fx, Fz, Ty], got {wrench!r}") from exc
-        px, pz, theta = float(px), float(pz), float(theta)
         isf = math.isfinite
-        if not (isf(wx) and isf(wz) and isf(wt)):
-            raise ProblemError(f"wrench: must be finite, got {(wx, wz, wt)}")
         if not (self._lo <= px <= self._hi):
             raise OutOfStroke(
                 f"px: {px * 1e3:.6g} mm is outside the {self.n_active}-coil stroke "
@@ -110,7 +97,6 @@ class MaglevCommutator:
         rz = -f - (pz + ct * self._h)
         comx = px + st * self._h
         n = self.n_active
-        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         cols = []
         centres = self._centres
         for j in range(n):
@@ -122,8 +108,47 @@ class MaglevCommutator:
             tz = kz * e * math.cos(ph)
             gx = ct * tx + st * tz
             gz = ct * tz - st * tx
-            gt = rz * gx - (ck - comx) * gz
             d = 1.0 if 0 < j < n - 1 else (0.5 + 0.5 * cw if j == 0 else 0.5 - 0.5 * cw)
+            cols.append((gx, gz, rz * gx - (ck - comx) * gz, d))
+        return first, cols
+
+    def window(
+        self, px: float, pz: float, theta: float = 0.0
+    ) -> tuple[int, FloatArray, FloatArray]:
+        """The active coils at one pose: ``(first, Γ_α (3, n), d_α (n,))``.
+
+        Coils ``first .. first + n - 1`` are active; every other coil has weight 0.
+        Same model and checks as :meth:`currents`.
+        """
+        first, cols = self._coils(float(px), float(pz), float(theta))
+        rows = np.array(list(zip(*cols, strict=True)))  # (4, n): gx, gz, gt, d
+        return first, rows[:3], rows[3]
+
+    def currents(
+        self,
+        wrench: tuple[float, float, float] | FloatArray,
+        px: float,
+        pz: float,
+        theta: float = 0.0,
+    ) -> FloatArray:
+        """Currents of all N coils for one sample (eq. 16), shape (N,).
+
+        Raises :class:`~allocator.ProblemError` on a non-finite input or a bad clearance,
+        :class:`~allocator.OutOfStroke` outside the stroke and
+        :class:`~allocator.SingularProblem` on a singular Γ D Γᵀ.
+        """
+        try:
+            wx_, wz_, wt_ = wrench
+            wx, wz, wt = float(wx_), float(wz_), float(wt_)
+        except (TypeError, ValueError) as exc:
+            raise ProblemError(f"wrench: expected 3 numbers [Fx, Fz, Ty], got {wrench!r}") from exc
+        isf = math.isfinite
+        if not (isf(wx) and isf(wz) and isf(wt)):
+            raise ProblemError(f"wrench: must be finite, got {(wx, wz, wt)}")
+        px = float(px)
+        first, cols = self._coils(px, float(pz), float(theta))
+        m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+        for gx, gz, gt, d in cols:
             dgx, dgz, dgt = d * gx, d * gz, d * gt
             m00 += dgx * gx
             m01 += dgx * gz
@@ -131,7 +156,6 @@ class MaglevCommutator:
             m11 += dgz * gz
             m12 += dgz * gt
             m22 += dgt * gt
-            cols.append((dgx, dgz, dgt))
         c00 = m11 * m22 - m12 * m12
         c01 = m02 * m12 - m01 * m22
         c02 = m01 * m12 - m02 * m11
@@ -144,7 +168,8 @@ class MaglevCommutator:
         l0 = (c00 * wx + c01 * wz + c02 * wt) / det
         l1 = (c01 * wx + c11 * wz + c12 * wt) / det
         l2 = (c02 * wx + c12 * wz + c22 * wt) / det
-        vals = [g0 * l0 + g1 * l1 + g2 * l2 for g0, g1, g2 in cols]
+        vals = [d * (gx * l0 + gz * l1 + gt * l2) for gx, gz, gt, d in cols]
+        n = self.n_active
         return np.array(self._zeros[:first] + vals + self._zeros[first + n :])
 
     # ---- batched --------------------------------------------------------------------------

@@ -40,6 +40,7 @@ from allocator.errors import ProblemError
 
 from .maglev_fast import MaglevCommutator
 from .maglev_params import MaglevParameters
+from .maglev_realtime import ConstrainedCommutator, annotate, slew_bounds
 
 if TYPE_CHECKING:
     from allocator import Allocator
@@ -268,17 +269,7 @@ class LinearMaglevActuator:
                 )
                 i_prev = as_float_array(previous_currents, "previous_currents", shape=(n,))
                 slo, shi = amplifier.slew_box(i_prev, step, gam.T @ nu)
-                below = shi < lo  # the window lies entirely below the other bounds
-                above = slo > hi
-                lo, hi = np.maximum(lo, slo), np.minimum(hi, shi)
-                lo[below] = hi[below] = shi[below]
-                lo[above] = hi[above] = slo[above]
-                overrides = [int(k) for k in np.flatnonzero(below | above)]
-                stuck = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
-                if stuck.any():
-                    forced = [int(k) for k in np.flatnonzero(stuck)]
-                    d = d.copy()
-                    d[stuck] = 1e-6
+                lo, hi, d, overrides, forced = slew_bounds(lo, hi, slo, shi, d)
         elif previous_currents is not None:
             raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")
         s = (
@@ -295,7 +286,7 @@ class LinearMaglevActuator:
         problem = AllocationProblem(gam, wrench, d, limits=box, priority_weights=s)
         if solver is None:
             solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
-        return _annotate(solver.solve(problem), overrides, forced)
+        return annotate(solver.solve(problem), overrides, forced)
 
     def commutate_path(
         self,
@@ -318,15 +309,13 @@ class LinearMaglevActuator:
     ) -> list[AllocationResult]:
         """Constrained commutation along a trajectory, carrying the slew window.
 
-        One persistent :class:`allocator.Allocator` (solver objects set up once,
-        updated sample to sample) solves the problem :meth:`commutate` would build at
-        each of the k samples; the currents of sample j are the ``previous_currents``
-        of sample j + 1, so the slew window moves with them. Γ, the weights and the
-        peak boxes are computed for the whole trajectory at once and validated in bulk;
-        each sample then costs the slew window and one
-        :meth:`~allocator.Allocator.solve_arrays` call on the coils with weight > 0
-        (with an ohmic-power limit, or the closed form, each sample goes through
-        :meth:`commutate` instead).
+        The poses and demands are validated in bulk; then one
+        :class:`~plants.maglev_realtime.ConstrainedCommutator` (one persistent
+        :class:`allocator.Allocator`, solver objects set up once) steps through the k
+        samples and solves the problem :meth:`commutate` would build at each; the
+        currents of sample j are the ``previous_currents`` of sample j + 1, so the
+        slew window moves with them. Each step works on the active coils only; with an
+        ohmic-power limit, or the closed form, it goes through :meth:`commutate`.
 
         Parameters
         ----------
@@ -349,7 +338,6 @@ class LinearMaglevActuator:
             One per sample; currents cover all N coils. A failed sample keeps the
             previous currents as the next sample's ``previous_currents``.
         """
-        from allocator import Allocator as _Allocator
 
         x = as_float_array(px, "px", shape=(None,))
         k = x.shape[0]
@@ -373,113 +361,30 @@ class LinearMaglevActuator:
         )
         if limits is not None and not isinstance(limits, Limits):
             raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
-        solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
-        if (limits is not None and limits.max_power is not None) or backend == "closed-form":
-            # the ohmic-power cone (or the closed form's limit check) needs full problems
-            out: list[AllocationResult] = []
-            for j in range(k):
-                res = self.commutate(
-                    w[j],
-                    float(x[j]),
-                    float(z[j]),
-                    theta=float(th[j]),
-                    n_active=n_active,
-                    limits=limits,
-                    amplifier=amplifier,
-                    previous_currents=prev if amplifier is not None else None,
-                    velocity=None if vel is None else vel[j],
-                    dt=dt,
-                    priority_weights=priority_weights,
-                    solver=solver,
-                )
-                out.append(res)
-                if np.isfinite(res.currents).all():
-                    prev = res.currents
-            return out
-        # validate everything at once, then one cheap solve per sample
+        # validate everything at once, then one step per sample
         if (z <= 0).any():
             j = int(np.argmax(z <= 0))
             raise ProblemError(f"pz[{j}]: mechanical clearance must be > 0, got {z[j]}")
         if (np.abs(th) > 0.1).any():
             j = int(np.argmax(np.abs(th) > 0.1))
             raise ProblemError(f"theta[{j}]: {th[j]} rad is beyond the small-angle range")
-        sch = self.scheme(n_active)
-        d_all = sch.full_weights_many(x)
-        gam_all = self.effectiveness_many(x, z, th)
-        lo_all, hi_all = (
-            (np.full(n, -np.inf), np.full(n, np.inf)) if limits is None else limits.box(n)
+        if not (np.isfinite(w).all() and (vel is None or np.isfinite(vel).all())):
+            raise ProblemError("wrenches/velocity: NaN or inf in the demand or the velocity")
+        self.scheme(n_active).check_positions(x)
+        com = ConstrainedCommutator(
+            self,
+            n_active,
+            backend,
+            limits=limits,
+            amplifier=amplifier,
+            dt=dt,
+            mode=mode,
+            gamma=gamma,
+            priority_weights=priority_weights,
+            initial_currents=prev,
+            **settings,
         )
-        lo_all = np.broadcast_to(lo_all, (k, n)).copy()
-        hi_all = np.broadcast_to(hi_all, (k, n)).copy()
-        if amplifier is not None:
-            peak = np.broadcast_to(amplifier.peak_current, (n,))
-            cap = np.where(d_all == 0.0, 0.0, d_all * peak)
-            lo_all = np.maximum(lo_all, -cap)
-            hi_all = np.minimum(hi_all, cap)
-            step = 1.0 / self.params.sample_rate if dt is None else float(dt)
-            if not (np.isfinite(step) and step > 0):
-                raise ProblemError(f"dt: must be finite and > 0, got {dt}")
-            r = np.broadcast_to(amplifier.resistance, (n,))
-            a = np.exp(-r * step / np.broadcast_to(amplifier.inductance, (n,)))
-            gain = (1.0 - a) / r
-            volt = np.broadcast_to(amplifier.supply_voltage, (n,))
-            emf = np.zeros((k, n)) if vel is None else np.einsum("kmn,km->kn", gam_all, vel)
-        if not (np.isfinite(gam_all).all() and np.isfinite(w).all()):
-            raise ProblemError("wrenches/poses: NaN or inf in the demand or the model")
-        s = (
-            np.array([1.0, 1.0, 2.0 / self.params.array_length])
-            if priority_weights is None
-            else as_float_array(priority_weights, "priority_weights", shape=(3,))
-        )
-        if (s <= 0).any():
-            raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
-        if (lo_all > hi_all).any():
-            j, c = np.argwhere(lo_all > hi_all)[0]
-            raise ProblemError(f"limits: lower > upper for coil {c} at sample {j}")
-        out = []
-        for j in range(k):
-            d = d_all[j]
-            lo, hi = lo_all[j], hi_all[j]
-            overrides: list[int] = []
-            forced: list[int] = []
-            if amplifier is not None and prev is not None:
-                slo = a * prev + gain * (-volt - emf[j])
-                shi = a * prev + gain * (volt - emf[j])
-                below = shi < lo
-                above = slo > hi
-                lo, hi = np.maximum(lo, slo), np.minimum(hi, shi)
-                lo[below] = hi[below] = shi[below]
-                lo[above] = hi[above] = slo[above]
-                if below.any() or above.any():
-                    overrides = [int(c) for c in np.flatnonzero(below | above)]
-                stuck = (d == 0.0) & ((lo > 0.0) | (hi < 0.0))
-                if stuck.any():
-                    forced = [int(c) for c in np.flatnonzero(stuck)]
-                    d = d.copy()
-                    d[stuck] = 1e-6
-            on = np.flatnonzero(d > 0.0)
-            gam = gam_all[j]
-            sub = solver.solve_arrays(
-                np.ascontiguousarray(gam[:, on]), w[j], d[on], lo[on], hi[on], s, check=False
-            )
-            cur = np.zeros(n)
-            cur[on] = sub.currents
-            box = Limits._trusted(lo, hi)
-            problem = AllocationProblem._trusted(gam, w[j], d, lo, hi, s, box)
-            res = AllocationResult(
-                problem,
-                cur,
-                sub.status,
-                sub.backend,
-                solve_time_s=sub.solve_time_s,
-                iterations=sub.iterations,
-                message=sub.message,
-                extras=dict(sub.extras),
-            )
-            out.append(_annotate(res, overrides, forced))
-            if np.isfinite(cur).all():
-                prev = cur
-        return out
+        return com.path(w, x, z, th, vel)
 
     def commutate_trajectory(
         self,
@@ -498,6 +403,19 @@ class LinearMaglevActuator:
         """
         return self.commutator(n_active).trajectory(wrenches, px, pz, theta)
 
+    def constrained_commutator(
+        self, n_active: int = 5, backend: str = "daqp", **options: Any
+    ) -> ConstrainedCommutator:
+        """A persistent constrained commutator: one sample per ``step`` (real-time loop).
+
+        ``options`` are those of :class:`~plants.maglev_realtime.ConstrainedCommutator`
+        (``limits``, ``amplifier``, ``dt``, ``mode``, ``gamma``, ``priority_weights``,
+        ``initial_currents`` and solver settings). Each ``step(wrench, px, pz, theta,
+        velocity)`` returns what :meth:`commutate` returns for that sample with the
+        previous step's currents, on the active coils only.
+        """
+        return ConstrainedCommutator(self, n_active, backend, **options)
+
     def commutator(self, n_active: int = 5) -> MaglevCommutator:
         """The persistent fast-path commutator of a scheme (built once, cached)."""
         com = self._commutators.get(n_active)
@@ -514,14 +432,3 @@ def _check_pose(px: float, pz: float, theta: float) -> None:
         raise ProblemError(f"pz: mechanical clearance must be > 0, got {pz}")
     if abs(theta) > 0.1:
         raise ProblemError(f"theta: {theta} rad is beyond the small-angle range |θ| <= 0.1 rad")
-
-
-def _annotate(res: AllocationResult, overrides: list[int], forced: list[int]) -> AllocationResult:
-    """Record where the slew window overrode the other bounds, and forced coils."""
-    if overrides:
-        res.extras["slew_overrides"] = overrides
-        note = f"slew window overrides the other bounds of coils {overrides}"
-        res.message = f"{res.message}; {note}" if res.message else note
-    if forced:
-        res.extras["forced_coils"] = forced
-    return res
