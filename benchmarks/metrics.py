@@ -295,5 +295,25 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
             )
         path_us[name] = (perf() - t0) / kp * 1e6
     out["constrained_path_sample_us"] = path_us
+    # the same samples one call at a time (the real-time loop): ConstrainedCommutator.step
+    if "daqp" in allocator.available_backends():
+        com = act.constrained_commutator(sc.N_ACTIVE, "daqp", amplifier=amp)
+        xs = xp.tolist()
+        step_t = []
+        for rep in range(2):  # the first pass sets the solver up
+            com.reset()
+            for j in range(kp):
+                t0 = perf()
+                com.step(wp[j], xs[j], sc.CLEARANCE, 0.0, vp[j])
+                step_t.append(perf() - t0)
+            if rep == 0:
+                step_t.clear()
+        st = np.asarray(step_t) * 1e6
+        out["constrained_step_us"] = {
+            "median_us": float(np.median(st)),
+            "p99_us": float(np.percentile(st, 99)),
+            "max_us": float(np.max(st)),
+            "samples": int(st.size),
+        }
     out["scenario"] = scen.name
     return out

@@ -269,7 +269,9 @@ def _report(
         + ", ".join(
             f"{b} {v:.1f} µs" for b, v in perf.get("constrained_path_sample_us", {}).items()
         )
-        + ".\n"
+        + "."
+        + _step_note(perf.get("constrained_step_us"))
+        + "\n"
     )
     parts.append(report_section(perf))
     meta = results["meta"]
@@ -279,6 +281,17 @@ def _report(
     )
     parts.append("\n" + "\n\n".join(f"![{p}]({p})" for p in plots) + "\n")
     return "\n".join(parts)
+
+
+def _step_note(step: dict[str, float] | None) -> str:
+    if not step:
+        return ""
+    return (
+        " The same samples one call at a time through "
+        "`act.constrained_commutator(5, 'daqp', amplifier=...).step` (the real-time loop: "
+        f"Γ and weights of the active coils, bounds, DAQP): {step['median_us']:.1f} µs "
+        f"median, p99 {step['p99_us']:.1f} µs, max {step['max_us']:.0f} µs."
+    )
 
 
 def run(
