@@ -69,6 +69,13 @@ def _reference(n_active: int, wr, px, vel, start, amp, **kw):  # type: ignore[no
     return out
 
 
+def _one(w: list[float], x: float, amp: Amplifier, prev: np.ndarray) -> object:
+    """``commutate`` of one sample after ``prev`` (5 coils, DAQP): the reference."""
+    return ACT.commutate(
+        w, x, PZ, n_active=5, backend="daqp", amplifier=amp, previous_currents=prev
+    )
+
+
 class _Counting:
     """Counts the steps that took the general path."""
 
@@ -137,29 +144,13 @@ def test_a_coil_that_cannot_reach_zero_is_forced(monkeypatch: pytest.MonkeyPatch
     start[outside] = 3.0  # 2 V cannot bring 3 A to 0 in one sample
     com = ACT.constrained_commutator(5, "daqp", amplifier=amp, initial_currents=start)
     got = com.step([10.0, 24.5, 0.0], x, PZ)
-    ref = ACT.commutate(
-        [10.0, 24.5, 0.0],
-        x,
-        PZ,
-        n_active=5,
-        backend="daqp",
-        amplifier=amp,
-        previous_currents=start,
-    )
+    ref = _one([10.0, 24.5, 0.0], x, amp, start)
     _same(got, ref, 0)
     assert got.extras["forced_coils"] == [outside] and got.currents[outside] > 0.0
     assert count.calls == 1
     # the next step starts from currents outside the window: checked, not assumed
     nxt = com.step([10.0, 24.5, 0.0], x, PZ)
-    ref2 = ACT.commutate(
-        [10.0, 24.5, 0.0],
-        x,
-        PZ,
-        n_active=5,
-        backend="daqp",
-        amplifier=amp,
-        previous_currents=ref.currents,
-    )
+    ref2 = _one([10.0, 24.5, 0.0], x, amp, ref.currents)
     _same(nxt, ref2, 1)
 
 
@@ -175,15 +166,7 @@ def test_slew_overrides_on_the_active_coils(monkeypatch: pytest.MonkeyPatch) -> 
     # the last coil fades (d ≈ 0.002, box ±0.004 A): 1 V cannot take 1.9 A there
     com = ACT.constrained_commutator(5, "daqp", amplifier=amp, initial_currents=start)
     got = com.step([10.0, 24.5, 0.0], x, PZ)
-    ref = ACT.commutate(
-        [10.0, 24.5, 0.0],
-        x,
-        PZ,
-        n_active=5,
-        backend="daqp",
-        amplifier=amp,
-        previous_currents=start,
-    )
+    ref = _one([10.0, 24.5, 0.0], x, amp, start)
     _same(got, ref, 0)
     assert got.extras["slew_overrides"] == [int(on[-1])]
     assert "slew window overrides" in got.message
