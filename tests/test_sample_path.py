@@ -237,3 +237,38 @@ def test_priority_weights_on_the_sample_path() -> None:
     want = priority_oracle(AllocationProblem(GAM, far, D, Limits(LO, HI), priority_weights=s))
     assert res.status == "wrench_limited"
     np.testing.assert_allclose(res.currents, want, atol=1e-6, rtol=0)
+
+
+def test_coils_with_weight_zero_on_the_sample_path() -> None:
+    from allocator import AllocationProblem, Limits
+
+    al = Allocator("daqp")
+    rng = np.random.default_rng(5)
+    dead = 2
+    for j in range(20):
+        gam = rng.normal(size=(2, 5))
+        w = rng.normal(size=2)
+        d = rng.uniform(0.2, 1.0, size=5)
+        d[dead] = 0.0  # a dead coil
+        lo, hi = -rng.uniform(0.4, 1.0, size=5), rng.uniform(0.4, 1.0, size=5)
+        res = al.solve_arrays(gam, w, d, lo, hi)
+        want = priority_oracle(AllocationProblem(gam, w, d, Limits(lo, hi)))
+        np.testing.assert_allclose(res.currents, want, atol=1e-6, rtol=0)
+        assert res.currents[dead] == 0.0
+        if j and res.status == "optimal":
+            # the workspace of the 4 live coils exists: no generic driver needed
+            assert al.backend.solve_sample(gam, w, d, lo, hi) is not None
+    # a weight-0 coil still has its values checked (the full arrays)
+    bad = rng.normal(size=(2, 5))
+    bad[0, dead] = np.nan
+    with pytest.raises(ProblemError, match="effectiveness"):
+        al.solve_arrays(bad, w, d, lo, hi)
+    with pytest.raises(ProblemError, match=f"coil {dead} has weight 0"):
+        al.solve_arrays(gam, w, d, _with(lo, dead, 0.1), hi)
+    for k, value, match in ((4, np.nan, "weights"), (1, 1.5, "weights")):
+        with pytest.raises(ProblemError, match=match):
+            al.solve_arrays(gam, w, _with(d, k, value), lo, hi)
+    with pytest.raises(ProblemError, match="coil 3"):
+        al.solve_arrays(gam, w, d, lo, _with(hi, 3, np.nan))
+    with pytest.raises(ProblemError, match="wrench"):
+        al.solve_arrays(gam, _with(w, 1, np.inf), d, lo, hi)

@@ -43,6 +43,7 @@ _divide = np.divide
 _multiply = np.multiply
 _all = np.logical_and.reduce
 _le = np.less_equal
+_vdot = np.vdot
 _INF = float("inf")
 
 #: Settings that keep every answer within 1e-6 A of the reference.
@@ -140,6 +141,49 @@ def _reads_lower_in_place(slot: _Slot, a: FloatArray) -> bool:
     return bool(flag == 1 and np.allclose(x, 2.0, rtol=0.0, atol=1e-9))
 
 
+def _solve_slot(
+    slot: _Slot,
+    gam: FloatArray,
+    w: FloatArray,
+    d: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    check: bool,
+) -> tuple[FloatArray, int | None] | None:
+    r"""Form E on ``slot`` (arrays of its shapes, every :math:`d_k > 0`), or ``None``.
+
+    With ``check`` the value checks are fused into the arrays built anyway:
+    ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
+    crossed bounds), :math:`\sqrt d \le 1`, and one dot product over ``[Γ√d | w]``
+    (non-finite Γ, w or d). When a fused check fails,
+    :func:`~allocator.backends._polish.check_sample_values` names the field (or passes,
+    when the dot product only overflowed on huge finite values). Without ``check`` a
+    non-finite answer is rejected instead.
+    """
+    sq = _sqrt(d, out=slot.sq)
+    _divide(lo, sq, out=slot.bl_head)
+    bu = slot.bu
+    _divide(hi, sq, out=slot.bu_head)
+    slot.bl_tail[:] = w
+    slot.bu_tail[:] = w
+    g = _multiply(gam, sq, out=slot.g)
+    if check:
+        slot.gbuf_w[:] = w
+        gb = slot.gbuf
+        if not (_all(_le(slot.lo_ext, slot.hi_ext)) and gb.dot(gb) < _INF):
+            check_sample_values(gam, w, d, lo, hi)
+    model = slot.model
+    if slot.lower_in_place:
+        model.update(A=g, bupper=bu, sense=slot.sense)
+    else:
+        model.update(A=g, bupper=bu, blower=slot.bl, sense=slot.sense)
+    x, _fval, flag, info = model.solve()
+    # finite inputs (checked) give a finite x; unchecked ones are tested here
+    if flag == 1 and (check or x.dot(x) < _INF):
+        return x * sq, info["iterations"]
+    return None
+
+
 class DaqpBackend(QpBackend):
     """Registry backend ``"daqp"``.
 
@@ -191,56 +235,80 @@ class DaqpBackend(QpBackend):
         hi: FloatArray | None,
         check: bool = True,
     ) -> tuple[FloatArray, int | None] | None:
-        r"""Form E with every :math:`d_k > 0` in one DAQP call, or ``None``.
+        r"""Form E in one DAQP call, or ``None`` (take the generic driver).
 
-        Runs on the workspace used last. ``None`` means "take the generic driver":
-        a bound is missing, the shapes differ from that workspace's, a weight is 0 (or
-        the first is NaN), or the equality QP was not solved (infeasible demand).
-
-        With ``check`` the value checks are fused into the arrays built anyway:
-        ``lower/√d ≤ upper/√d`` and ``w ≤ w`` (fails on NaN in a bound or in w and on
-        crossed bounds), :math:`\sqrt d \le 1`, and one dot product over
-        ``[Γ√d | w]`` (non-finite Γ, w or d, and d < 0). ``min(d) > 0`` is tested first
-        on a Python list (a NaN there either fails it or reaches the dot product). When
-        a fused check fails, :func:`~allocator.backends._polish.check_sample_values`
-        names the field (or passes, when the dot product only overflowed on huge finite
-        values). Without ``check`` a non-finite answer is rejected instead.
+        The common sample runs on the workspace used last: same shapes, every
+        :math:`d_k > 0` (see :func:`_solve_slot` for its fused checks). Weights 0 (a
+        dead coil, a coil faded out) or another shape go through
+        :meth:`_sample_reduced`. ``None`` when a bound is missing, no workspace of the
+        shape exists yet, or the equality QP was not solved (infeasible demand).
         """
+        if lo is None or hi is None:
+            return None
         slot = self._hot
         if (
-            slot is None
-            or lo is None
-            or hi is None
-            or gam.shape != slot.gshape
-            or w.shape != slot.wshape
-            or d.shape != slot.vshape
-            or lo.shape != slot.vshape
-            or hi.shape != slot.vshape
-            or not min(d.tolist()) > 0.0
+            slot is not None
+            and gam.shape == slot.gshape
+            and w.shape == slot.wshape
+            and d.shape == slot.vshape
+            and lo.shape == slot.vshape
+            and hi.shape == slot.vshape
+            and min(d.tolist()) > 0.0
+        ):
+            return _solve_slot(slot, gam, w, d, lo, hi, check)
+        return self._sample_reduced(gam, w, d, lo, hi, check)
+
+    def _sample_reduced(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        check: bool,
+    ) -> tuple[FloatArray, int | None] | None:
+        """The sample on its coils with :math:`d_k > 0` (the others carry 0).
+
+        With ``check`` every value is checked first on the full arrays, fused (one
+        ``vdot`` for Γ and w, one comparison for the bounds, and a coil with weight 0
+        must admit 0); on a failure
+        :func:`~allocator.backends._polish.check_sample_values` names the field.
+        """
+        shape = gam.shape
+        if (
+            len(shape) != 2
+            or w.shape != shape[:1]
+            or d.shape != shape[1:]
+            or lo.shape != d.shape
+            or hi.shape != d.shape
         ):
             return None
-        sq = _sqrt(d, out=slot.sq)
-        _divide(lo, sq, out=slot.bl_head)
-        bu = slot.bu
-        _divide(hi, sq, out=slot.bu_head)
-        slot.bl_tail[:] = w
-        slot.bu_tail[:] = w
-        g = _multiply(gam, sq, out=slot.g)
+        dl = d.tolist()
+        if not (min(dl, default=-1.0) >= 0.0 and max(dl) <= 1.0):
+            return None  # (the generic driver says which weight is wrong)
+        on = np.flatnonzero(d)
         if check:
-            slot.gbuf_w[:] = w
-            gb = slot.gbuf
-            if not (_all(_le(slot.lo_ext, slot.hi_ext)) and gb.dot(gb) < _INF):
+            off = d == 0.0
+            if not (
+                _vdot(gam, gam) + w.dot(w) < _INF  # finite Γ (every coil) and w
+                and _all(_le(lo, hi))  # no NaN bound, none crossed
+                and _all(_le(lo[off], 0.0))  # coils with weight 0 admit 0
+                and _all(_le(0.0, hi[off]))
+            ):
                 check_sample_values(gam, w, d, lo, hi)
-        model = slot.model
-        if slot.lower_in_place:
-            model.update(A=g, bupper=bu, sense=slot.sense)
-        else:
-            model.update(A=g, bupper=bu, blower=slot.bl, sense=slot.sense)
-        x, _fval, flag, info = model.solve()
-        # finite inputs (checked) give a finite x; unchecked ones are tested here
-        if flag == 1 and (check or x.dot(x) < _INF):
-            return x * sq, info["iterations"]
-        return None
+        m, n = shape
+        slot = self._slots.get(("E", m, on.shape[0]))
+        if slot is None:
+            return None
+        if on.shape[0] == n:
+            self._hot = slot
+            return _solve_slot(slot, gam, w, d, lo, hi, False)
+        out = _solve_slot(slot, gam[:, on], w, d[on], lo[on], hi[on], False)
+        if out is None:
+            return None
+        i = np.zeros(n)
+        i[on] = out[0]
+        return i, out[1]
 
     def solve_core(
         self,
