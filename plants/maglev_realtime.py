@@ -201,14 +201,23 @@ class ConstrainedCommutator:
         self._lam, self._f, self._h = p.lam, p.force_depth, p.com_height
         c = actuator.coil_centres
         self._span = float(np.max(c) - np.min(c))
-        self.previous: FloatArray | None = None
+        self._prev: FloatArray | None = None
         self._zero_outside = False  # previous is 0 outside the window it was solved on
         self._first = -1
         self.reset(initial_currents)
 
+    @property
+    def previous(self) -> FloatArray | None:
+        """The currents of the last successful step (all N coils), or ``None``.
+
+        Read-only: :meth:`reset` sets it (the fast path relies on knowing which coils
+        it left at 0).
+        """
+        return self._prev
+
     def reset(self, currents: object = None) -> None:
         """Set the previous currents (all N coils), or ``None`` for no slew window."""
-        self.previous = (
+        self._prev = (
             None
             if currents is None
             else as_float_array(currents, "initial_currents", shape=(self.n_coils,)).copy()
@@ -314,7 +323,7 @@ class ConstrainedCommutator:
         t0: float,
     ) -> AllocationResult:
         """One step on the active coils ``first..`` (Γ (3, n) and d (n,) of a valid pose)."""
-        prev = self.previous
+        prev = self._prev
         if (
             prev is not None
             and self._amp is not None
@@ -342,7 +351,7 @@ class ConstrainedCommutator:
         if overrides or forced:
             annotate(res, [k + first for k in overrides], [k + first for k in forced])
         if cur.dot(cur) < _INF:  # finite
-            self.previous = cur
+            self._prev = cur.copy()  # the result's array may be changed by its user
             self._zero_outside, self._first = True, first
         return res
 
@@ -414,13 +423,13 @@ class ConstrainedCommutator:
             n_active=self.n_active,
             limits=self._limits,
             amplifier=amp,
-            previous_currents=self.previous if amp is not None else None,
+            previous_currents=self._prev if amp is not None else None,
             velocity=nu,
             dt=self._dt,
             priority_weights=self._s,
             solver=self.solver,
         )
         if np.isfinite(res.currents).all():
-            self.previous = res.currents
+            self._prev = res.currents.copy()
             self._zero_outside = False
         return res

@@ -235,3 +235,13 @@ def test_reset_drops_the_slew_window() -> None:
     com.reset()
     free = com.step([40.0, 24.5, 0.0], 0.0, PZ)
     assert free.status == "optimal"
+
+
+def test_previous_is_owned_by_the_commutator() -> None:
+    amp = _amp()
+    com = ACT.constrained_commutator(5, "daqp", amplifier=amp)
+    res = com.step([10.0, 24.5, 0.0], 0.0, PZ)
+    res.currents[:] = 99.0  # the caller's copy
+    assert com.previous is not None and np.abs(com.previous).max() < 5.0
+    with pytest.raises(AttributeError):
+        com.previous = np.zeros(ACT.n_coils)  # type: ignore[misc]
