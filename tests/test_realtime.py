@@ -7,6 +7,8 @@ import pickle
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from allocator import Limits, OutOfStroke, ProblemError
 from allocator.limits import Amplifier
@@ -35,14 +37,15 @@ def _trajectory(n_active: int, k: int, speed: float) -> tuple[np.ndarray, ...]:
     return px, wr, vel
 
 
-def _same(got: object, ref: object, j: int) -> None:
+def _same(got: object, ref: object, j: int, tol: float = 1e-9) -> None:
     assert got.status == ref.status, j  # type: ignore[attr-defined]
-    np.testing.assert_allclose(got.currents, ref.currents, atol=1e-9, rtol=0)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(got.currents, ref.currents, atol=tol, rtol=0)  # type: ignore[attr-defined]
     gp, rp = got.problem, ref.problem  # type: ignore[attr-defined]
     np.testing.assert_allclose(gp.effectiveness, rp.effectiveness, atol=1e-12, rtol=1e-12)
     np.testing.assert_array_equal(gp.weights, rp.weights)
-    np.testing.assert_allclose(gp.lower, rp.lower, atol=1e-12, rtol=0)
-    np.testing.assert_allclose(gp.upper, rp.upper, atol=1e-12, rtol=0)
+    # the two chains carry their own previous currents (equal to tol): so do the windows
+    np.testing.assert_allclose(gp.lower, rp.lower, atol=tol, rtol=0)
+    np.testing.assert_allclose(gp.upper, rp.upper, atol=tol, rtol=0)
     np.testing.assert_array_equal(gp.priority_weights, rp.priority_weights)
     assert (gp.limits is None) == (rp.limits is None)
     for key in ("slew_overrides", "forced_coils"):
@@ -245,3 +248,35 @@ def test_previous_is_owned_by_the_commutator() -> None:
     assert com.previous is not None and np.abs(com.previous).max() < 5.0
     with pytest.raises(AttributeError):
         com.previous = np.zeros(ACT.n_coils)  # type: ignore[misc]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n_active=st.integers(5, 8),
+    start=st.floats(0.0, 1.0),
+    speed=st.floats(-2.5, 2.5),
+    volt=st.floats(1.0, 40.0),
+    peak=st.floats(0.5, 5.0),
+    fx=st.floats(-40.0, 40.0),
+    seed=st.integers(0, 2**16),
+)
+def test_random_trajectories_equal_commutate(
+    n_active: int, start: float, speed: float, volt: float, peak: float, fx: float, seed: int
+) -> None:
+    """Random schemes, speeds, supplies, peaks and demands: every step as commutate."""
+    rng = np.random.default_rng(seed)
+    amp = _amp(volt=volt, peak=peak)
+    sch = ACT.scheme(n_active)
+    lo, hi = sch.stroke
+    x0 = lo + start * (hi - lo) * 0.8
+    k = 12
+    px = np.clip(x0 + np.arange(k) * speed / P.sample_rate * 20.0, lo, hi)
+    wr = np.column_stack((np.full(k, fx), rng.uniform(0.0, 40.0, k), rng.uniform(-0.3, 0.3, k)))
+    vel = np.tile([speed, rng.uniform(-0.1, 0.1), rng.uniform(-0.5, 0.5)], (k, 1))
+    init = rng.uniform(-peak, peak, ACT.n_coils)  # currents anywhere, also outside
+    refs = _reference(n_active, wr, px, vel, init, amp)
+    com = ACT.constrained_commutator(n_active, "daqp", amplifier=amp, initial_currents=init)
+    for j in range(k):
+        # a wrench-limited step is a two-stage solve, exact to about 1e-8 A (DAQP's
+        # proximal iterations): the two chains may differ by that much
+        _same(com.step(wr[j], px[j], PZ, 0.0, vel[j]), refs[j], j, tol=1e-7)
