@@ -222,7 +222,7 @@ def _report(
         "turn (`benchmarks/timing.py`). *ours*: `Allocator.solve_arrays` with its cheap "
         "checks; *raw*: the "
         "solver's own persistent object, arrays built from Γ, w, d and the bounds (scaling "
-        "included), update + warm-started solve. *unchecked*: `solve_arrays(check=False)`; "
+        "included), update + solve (OSQP warm-started, DAQP with its working set reset). *unchecked*: `solve_arrays(check=False)`; "
         "*with problem*: `AllocationProblem(...)` construction + `Allocator.solve`.\n"
     )
     parts.append(
