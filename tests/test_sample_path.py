@@ -272,3 +272,10 @@ def test_coils_with_weight_zero_on_the_sample_path() -> None:
         al.solve_arrays(gam, w, d, lo, _with(hi, 3, np.nan))
     with pytest.raises(ProblemError, match="wrench"):
         al.solve_arrays(gam, _with(w, 1, np.inf), d, lo, hi)
+
+
+@pytest.mark.parametrize("backend", ["closed-form", "daqp"])
+def test_no_coils_is_an_error(backend: str) -> None:
+    al = Allocator(backend)
+    with pytest.raises(ProblemError, match="no coils"):
+        al.solve_arrays(np.zeros((3, 0)), np.ones(3), np.zeros(0), np.zeros(0), np.zeros(0))

@@ -88,6 +88,8 @@ def check_sample_values(
     coils with d = 0 admit 0. Raises :class:`~allocator.ProblemError` naming the field.
     """
     n = d.shape[0]
+    if n == 0:
+        raise ProblemError("weights: no coils (n = 0)")
     if not abs(float(_sum(gam, None)) + float(_sum(w))) < _INF:
         for name, arr in (("effectiveness", gam), ("wrench", w)):
             if not np.isfinite(arr).all():

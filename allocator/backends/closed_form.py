@@ -207,7 +207,7 @@ class ClosedFormBackend:
         ):
             return None
         dl = d.tolist()
-        if not (min(dl) >= 0.0 and max(dl) <= 1.0):
+        if not (min(dl, default=-1.0) >= 0.0 and max(dl) <= 1.0):
             return None
         ww = float(w.dot(w))
         if check and not ww + float(_vdot(gam, gam)) < _INF:
