@@ -190,11 +190,11 @@ class ConstrainedCommutator:
             a = np.exp(-r * self._dt / np.broadcast_to(amplifier.inductance, (n,)))
             self._peak = np.broadcast_to(amplifier.peak_current, (n,)).astype(np.float64)
             self._peak_finite = bool(np.isfinite(self._peak).all())
+            volt = np.broadcast_to(amplifier.supply_voltage, (n,))
             self._a, self._gain = a, (1.0 - a) / r
-            self._gv = self._gain * np.broadcast_to(amplifier.supply_voltage, (n,))
-            self._volt = np.broadcast_to(amplifier.supply_voltage, (n,)).astype(np.float64)
+            self._gv = self._gain * volt  # the window is base ± g·V
             # 0 stays reachable for a coil with |e| + (a/g)|i_prev| <= V_min
-            self._v_min = float(np.min(self._volt))
+            self._v_min = float(np.min(volt))
             self._hold = float(np.min(self._gain / a))
         # model constants of the back-EMF bound (see the module docstring)
         self._k = max(p.k_x, p.k_z)
