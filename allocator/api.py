@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from functools import partial as _partial
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,7 @@ from .backends import Backend, make_backend
 from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
 from .problem import AllocationProblem, Limits
-from .result import AllocationResult
+from .result import AllocationResult, problem_of
 
 __all__ = ["MODES", "Allocator", "allocate"]
 
@@ -29,7 +30,7 @@ def _check_mode(mode: str, gamma: float) -> None:
 _F64 = np.dtype(np.float64)
 _perf = time.perf_counter
 _NDARRAY = np.ndarray
-_sample_result = AllocationResult._sample
+_deferred = AllocationResult._deferred
 
 
 def _good_priority(s: FloatArray, w: FloatArray, al: Allocator) -> bool:
@@ -175,8 +176,16 @@ class Allocator:
                 hi = None if upper is None else _as_f64(upper)
                 out = sample(gam, w, d, lo, hi, check)
                 if out is not None:
-                    arrays = (gam, w, d, lo, hi, sw, self._box)
-                    return _sample_result(arrays, out[0], self._name, _perf() - t0, out[1])
+                    return _deferred(
+                        _partial(problem_of, gam, w, d, lo, hi, sw, self._box),
+                        out[0],
+                        "optimal",
+                        self._name,
+                        _perf() - t0,
+                        out[1],
+                        "",
+                        {},
+                    )
         shape = gam.shape
         if len(shape) != 2 or w.shape != shape[:1] or d.shape != shape[1:]:
             raise ProblemError(

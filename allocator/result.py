@@ -17,6 +17,29 @@ Status = Literal["optimal", "wrench_limited", "limits_violated", "solver_failed"
 STATUSES: tuple[str, ...] = ("optimal", "wrench_limited", "limits_violated", "solver_failed")
 
 
+def problem_of(
+    gam: FloatArray,
+    w: FloatArray,
+    d: FloatArray,
+    lo: FloatArray | None,
+    hi: FloatArray | None,
+    s: FloatArray | None,
+    box: bool,
+) -> AllocationProblem:
+    """The problem of a per-sample solve, from its arrays (referenced, not copied).
+
+    A bound ``None`` is unbounded, ``s`` ``None`` is :math:`S = I`; ``box`` records
+    given bounds as the problem's ``limits`` too (the closed form's convention).
+    """
+    n = d.shape[0]
+    given = not (lo is None is hi)
+    lower = np.full(n, -np.inf) if lo is None else lo
+    upper = np.full(n, np.inf) if hi is None else hi
+    limits = Limits._trusted(lower, upper) if box and given else None
+    s_arr = np.ones(w.shape[0]) if s is None else s
+    return AllocationProblem._trusted(gam, w, d, lower, upper, s_arr, limits)
+
+
 @dataclass
 class AllocationResult:
     """Currents and diagnostics of one allocation.
@@ -87,44 +110,6 @@ class AllocationResult:
         return res
 
     @classmethod
-    def _sample(
-        cls,
-        arrays: tuple[
-            FloatArray,
-            FloatArray,
-            FloatArray,
-            FloatArray | None,
-            FloatArray | None,
-            FloatArray | None,
-            bool,
-        ],
-        currents: FloatArray,
-        backend: str,
-        solve_time_s: float,
-        iterations: int | None,
-    ) -> AllocationResult:
-        """An ``"optimal"`` result whose :attr:`problem` is built on first access.
-
-        ``arrays`` = (Γ, w, d, lower, upper, s, box), referenced, not copied (the
-        per-sample path of :meth:`allocator.Allocator.solve_arrays`; the problem object
-        costs as much as a quarter of the solve and most loops never read it). A bound
-        ``None`` is unbounded, ``s`` ``None`` is :math:`S = I`; ``box`` records given
-        bounds as the problem's ``limits`` too (the closed form's convention).
-        """
-        res = object.__new__(cls)
-        res.__dict__ = {
-            "_arrays": arrays,
-            "currents": currents,
-            "status": "optimal",
-            "backend": backend,
-            "solve_time_s": solve_time_s,
-            "iterations": iterations,
-            "message": "",
-            "extras": {},
-        }
-        return res
-
-    @classmethod
     def _deferred(
         cls,
         factory: Callable[[], AllocationProblem],
@@ -138,8 +123,10 @@ class AllocationResult:
     ) -> AllocationResult:
         """A result whose :attr:`problem` is ``factory()``, called on first access.
 
-        For callers that solved a reduced problem (e.g. the active coils) and can
-        rebuild the full one (:class:`plants.maglev_realtime.ConstrainedCommutator`).
+        The per-sample paths use it: the problem object costs as much as a quarter of
+        the solve and most loops never read it (:meth:`allocator.Allocator.solve_arrays`
+        with :func:`problem_of`; :class:`plants.maglev_realtime.ConstrainedCommutator`,
+        which solved the active coils only and rebuilds the full problem).
         """
         res = object.__new__(cls)
         res.__dict__ = {
@@ -162,21 +149,8 @@ class AllocationResult:
     if not TYPE_CHECKING:  # type checkers see the ``problem`` field above
 
         def __getattr__(self, name: str) -> Any:
-            # only reached when ``name`` is missing: a ``_sample`` result's problem
+            # only reached when ``name`` is missing: a ``_deferred`` result's problem
             if name == "problem":
-                arrays = self.__dict__.get("_arrays")
-                if arrays is not None:
-                    gam, w, d, lo, hi, s, box = arrays
-                    n = d.shape[0]
-                    limits = Limits._trusted(lo, hi) if box and not (lo is None is hi) else None
-                    lo = np.full(n, -np.inf) if lo is None else lo
-                    hi = np.full(n, np.inf) if hi is None else hi
-                    problem = AllocationProblem._trusted(
-                        gam, w, d, lo, hi, np.ones(w.shape[0]) if s is None else s, limits
-                    )
-                    del self.__dict__["_arrays"]
-                    self.problem = problem
-                    return problem
                 factory = self.__dict__.pop("_factory", None)
                 if factory is not None:
                     self.problem = problem = factory()
