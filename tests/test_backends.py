@@ -383,3 +383,20 @@ def test_exact_zeros_in_gamma_with_the_power_cone() -> None:
         assert res.ok, res.message
         # the cone polish makes the answer exact, not just within the solver tolerance
         np.testing.assert_allclose(res.currents, power_oracle(gam, w, r, p_max), atol=1e-9)
+
+
+def test_highs_prints_no_banner() -> None:
+    # HiGHS writes its banner to fd 1 at the first Highs() of a process: run a fresh one
+    if not _available("qpsolvers:highs"):
+        pytest.skip("highspy is not installed")
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, allocator\n"
+        "al = allocator.Allocator('qpsolvers:highs')\n"
+        "p = allocator.AllocationProblem(np.eye(2), [1.0, 1.0], limits=allocator.Limits(-2.0, 2.0))\n"
+        "print(al.solve(p).status)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "optimal", out.stdout

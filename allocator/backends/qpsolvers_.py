@@ -17,6 +17,8 @@ iterations. Warm start: no. Cones: no.
 
 from __future__ import annotations
 
+import os
+import sys
 import warnings
 from typing import Any
 
@@ -61,6 +63,34 @@ EXACT_SOLVERS = frozenset({"quadprog", "daqp", "qpoases"})
 
 #: Solvers that need a strictly positive-definite Hessian.
 PD_SOLVERS = frozenset({"quadprog"})
+
+
+_HIGHS_QUIET = False
+
+
+def _quiet_highs_banner() -> None:
+    """Create the process's first ``highspy.Highs()`` with stdout pointed at /dev/null.
+
+    HiGHS prints its banner on stdout (file descriptor 1, from C++) when the first
+    ``Highs`` object of a process is built, before any option such as ``output_flag``
+    can be set; later objects stay quiet. Without this the banner lands in the middle
+    of a caller's output (it did in ``coilbench solvers``).
+    """
+    global _HIGHS_QUIET
+    if _HIGHS_QUIET:
+        return
+    import highspy
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    _HIGHS_QUIET = True
 
 
 def _iterations(extras: Any) -> int | None:
@@ -113,6 +143,8 @@ class QpsolversBackend(QpBackend):
         self.refine_wls = solver_name not in EXACT_SOLVERS
         self.polish_eq = solver_name not in EXACT_SOLVERS
         self.settings = settings_with(DEFAULT_SETTINGS.get(solver_name, {}), settings)
+        if solver_name == "highs":
+            _quiet_highs_banner()
 
     def _call(
         self,
