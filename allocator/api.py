@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from functools import partial as _partial
 from typing import Any
 
 import numpy as np
@@ -177,7 +176,8 @@ class Allocator:
                 out = sample(gam, w, d, lo, hi, check)
                 if out is not None:
                     return _deferred(
-                        _partial(problem_of, gam, w, d, lo, hi, sw, self._box),
+                        problem_of,
+                        (gam, w, d, lo, hi, sw, self._box),
                         out[0],
                         "optimal",
                         self._name,

@@ -112,7 +112,8 @@ class AllocationResult:
     @classmethod
     def _deferred(
         cls,
-        factory: Callable[[], AllocationProblem],
+        factory: Callable[..., AllocationProblem],
+        args: tuple[Any, ...],
         currents: FloatArray,
         status: Status,
         backend: str,
@@ -121,7 +122,7 @@ class AllocationResult:
         message: str,
         extras: dict[str, Any],
     ) -> AllocationResult:
-        """A result whose :attr:`problem` is ``factory()``, called on first access.
+        """A result whose :attr:`problem` is ``factory(*args)``, called on first access.
 
         The per-sample paths use it: the problem object costs as much as a quarter of
         the solve and most loops never read it (:meth:`allocator.Allocator.solve_arrays`
@@ -130,7 +131,7 @@ class AllocationResult:
         """
         res = object.__new__(cls)
         res.__dict__ = {
-            "_factory": factory,
+            "_factory": (factory, args),
             "currents": currents,
             "status": status,
             "backend": backend,
@@ -151,9 +152,10 @@ class AllocationResult:
         def __getattr__(self, name: str) -> Any:
             # only reached when ``name`` is missing: a ``_deferred`` result's problem
             if name == "problem":
-                factory = self.__dict__.pop("_factory", None)
-                if factory is not None:
-                    self.problem = problem = factory()
+                deferred = self.__dict__.pop("_factory", None)
+                if deferred is not None:
+                    factory, args = deferred
+                    self.problem = problem = factory(*args)
                     return problem
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 

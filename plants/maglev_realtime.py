@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import time
-from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -339,7 +338,8 @@ class ConstrainedCommutator:
         cur = np.zeros(self.n_coils)
         cur[win] = sub.currents
         res = AllocationResult._deferred(
-            partial(self._problem, w, px, pz, theta, nu, prev),
+            self._problem,
+            (w, px, pz, theta, nu, prev),
             cur,
             sub.status,
             sub.backend,
