@@ -213,7 +213,7 @@ class Allocator:
             s_arg = None
         else:
             s = _as_f64(priority_weights)
-            if s.shape != w.shape or not (s > 0).all():
+            if not _good_priority(s, w, self):
                 raise ProblemError(f"priority_weights: expected {w.shape} entries > 0, got {s}")
             s_arg = s
         qp = self._qp

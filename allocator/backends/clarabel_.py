@@ -50,15 +50,13 @@ class _Slot:
     writes Γ√d (and the cone's diagonal) into ``dense`` and gathers ``data``.
     """
 
-    __slots__ = ("data", "dense", "m", "nu", "soc", "solver", "take")
+    __slots__ = ("data", "dense", "soc", "solver", "take")
 
-    def __init__(self, dense: FloatArray, take: Any, soc: Any, m: int, nu: int) -> None:
+    def __init__(self, dense: FloatArray, take: Any, soc: Any) -> None:
         self.dense = dense
         self.take = take
         self.soc = soc
         self.data = np.asarray(dense.ravel()[take])
-        self.m = m
-        self.nu = nu
         self.solver: Any = None
 
 
@@ -111,7 +109,7 @@ class ClarabelBackend(QpBackend):
         if soc is not None:
             pattern.ravel()[soc] = True
         rows, cols = np.nonzero(pattern.T)  # column-major order: (col, row) pairs
-        return _Slot(dense, cols * nx + rows, soc, m, nu)
+        return _Slot(dense, cols * nx + rows, soc)
 
     def _solve(
         self,
