@@ -24,6 +24,8 @@ def as_float_array(
     ``shape`` entries of ``None`` accept any length on that axis. The returned array is
     a private copy, so later changes to the caller's array do not alter a problem.
     """
+    if np.iscomplexobj(value):
+        raise ProblemError(f"{field}: complex values are not accepted, got {value!r}")
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -20,8 +20,10 @@ MODES = ("priority", "wls")
 
 
 def _check_mode(mode: str, gamma: float) -> None:
-    if mode not in MODES:
+    if not isinstance(mode, str) or mode not in MODES:
         raise ProblemError(f"mode: expected one of {MODES}, got {mode!r}")
+    if isinstance(gamma, bool) or not isinstance(gamma, int | float | np.floating | np.integer):
+        raise ProblemError(f"gamma: expected a finite float > 0, got {gamma!r}")
     if not (gamma > 0 and gamma < float("inf")):
         raise ProblemError(f"gamma: must be finite and > 0, got {gamma!r}")
 
@@ -32,19 +34,22 @@ _NDARRAY = np.ndarray
 _deferred = AllocationResult._deferred
 
 
-def _good_priority(s: FloatArray, w: FloatArray, al: Allocator) -> bool:
-    """``s`` fits w and is > 0; a read-only ``s`` is remembered as checked."""
-    if s.shape == w.shape and bool((s > 0.0).all()):
-        if not s.flags.writeable:  # it cannot change: check it once
-            al._s_checked = s
-        return True
-    return False
+def _good_priority(s: FloatArray, w: FloatArray) -> bool:
+    """``s`` fits w and every entry is > 0 (checked on every call: no cache that a
+    changed array could defeat)."""
+    return s.shape == w.shape and bool((s > 0.0).all())
 
 
-def _as_f64(value: object) -> FloatArray:
+def _as_f64(value: object, field: str) -> FloatArray:
+    """``value`` as a float64 array (no copy when it is one); complex or text refused."""
     if type(value) is _NDARRAY and value.dtype is _F64:
         return value
-    return np.asarray(value, dtype=np.float64)
+    if np.iscomplexobj(value):  # type: ignore[arg-type]
+        raise ProblemError(f"{field}: complex values are not accepted, got {value!r}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"{field}: cannot convert {value!r} to a float array") from exc
 
 
 class Allocator:
@@ -94,7 +99,6 @@ class Allocator:
         # the closed form records its bounds as the problem's limits (checked, not enforced)
         self._box = self._qp is None
         self._name = self._backend.name
-        self._s_checked: FloatArray | None = None  # a read-only S already checked
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
 
@@ -153,8 +157,10 @@ class Allocator:
             :math:`s > 0` (m,), or ``None`` for :math:`S = I`.
         check
             ``False`` skips the value checks (not the shape checks), for callers
-            that validated a whole trajectory's arrays at once. NaN or inf then reach
-            the solver unchecked.
+            that validated a whole trajectory's arrays at once: garbage in, garbage
+            out. The judge still checks the currents that come out (a non-finite
+            answer is ``"solver_failed"``), but a NaN in Γ or w is not reported as
+            such.
 
         Raises
         ------
@@ -162,17 +168,17 @@ class Allocator:
             A check above fails (the message names the field).
         """
         t0 = _perf()
-        gam = _as_f64(effectiveness)
-        w = _as_f64(wrench)
-        d = _as_f64(weights)
+        gam = _as_f64(effectiveness, "effectiveness")
+        w = _as_f64(wrench, "wrench")
+        d = _as_f64(weights, "weights")
         sample = self._sample
         if sample is not None and self.mode == "priority":
             # S only weighs the wrench error of an unreachable demand: the sample path,
             # which returns only demands met, checks it and otherwise ignores it
-            sw = None if priority_weights is None else _as_f64(priority_weights)
-            if sw is None or sw is self._s_checked or _good_priority(sw, w, self):
-                lo = None if lower is None else _as_f64(lower)
-                hi = None if upper is None else _as_f64(upper)
+            sw = None if priority_weights is None else _as_f64(priority_weights, "priority_weights")
+            if sw is None or _good_priority(sw, w):
+                lo = None if lower is None else _as_f64(lower, "lower")
+                hi = None if upper is None else _as_f64(upper, "upper")
                 out = sample(gam, w, d, lo, hi, check)
                 if out is not None:
                     return _deferred(
@@ -198,11 +204,11 @@ class Allocator:
             if inf is None:
                 inf = (np.full(n, -np.inf), np.full(n, np.inf))
                 self._unbounded[n] = inf
-            lo = inf[0] if lower is None else _as_f64(lower)
-            hi = inf[1] if upper is None else _as_f64(upper)
+            lo = inf[0] if lower is None else _as_f64(lower, "lower")
+            hi = inf[1] if upper is None else _as_f64(upper, "upper")
         else:
-            lo = _as_f64(lower)
-            hi = _as_f64(upper)
+            lo = _as_f64(lower, "lower")
+            hi = _as_f64(upper, "upper")
         if lo.shape != d.shape or hi.shape != d.shape:
             raise ProblemError(f"lower/upper: expected shape {d.shape}, got {lo.shape}, {hi.shape}")
         if priority_weights is None:
@@ -212,8 +218,8 @@ class Allocator:
                 self._ones[shape[0]] = s
             s_arg = None
         else:
-            s = _as_f64(priority_weights)
-            if not _good_priority(s, w, self):
+            s = _as_f64(priority_weights, "priority_weights")
+            if not _good_priority(s, w):
                 raise ProblemError(f"priority_weights: expected {w.shape} entries > 0, got {s}")
             s_arg = s
         qp = self._qp

@@ -1,18 +1,28 @@
-"""Report plumbing: atomic file writes, run metadata, Markdown tables, progress."""
+"""Report plumbing: atomic file writes and folders, run metadata, Markdown tables, progress.
+
+Files are written to a temporary sibling and renamed into place; a whole report folder is
+built as a temporary sibling (:func:`staged_dir`) and swapped in by renames. Both get the
+permissions a plain ``open``/``mkdir`` would give under the process umask (0644 and 0755
+under umask 022), not the private 0600/0700 of :mod:`tempfile`.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import importlib.metadata
 import json
 import math
 import os
 import platform
+import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +34,7 @@ __all__ = [
     "md_table",
     "run_meta",
     "save_figure",
+    "staged_dir",
 ]
 
 _DEPENDENCIES = (
@@ -43,12 +54,29 @@ _DEPENDENCIES = (
 )
 
 
+def _umask() -> int:
+    """The process umask (``os.umask`` can only be read by setting it)."""
+    old = os.umask(0)
+    os.umask(old)
+    return old
+
+
+def _publish(path: str | Path, directory: bool = False) -> None:
+    """Give a :mod:`tempfile` file (0600) or folder (0700) the umask's normal mode.
+
+    A file system without Unix modes (a refusing ``chmod``) keeps what it has.
+    """
+    with contextlib.suppress(PermissionError, NotImplementedError):
+        os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
+
+
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        _publish(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -90,11 +118,98 @@ def save_figure(fig: Any, path: Path | str, dpi: int = 110) -> None:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        _publish(tmp)
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
         plt.close(fig)
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C (SIGINT) that arrives inside the block until the block is done.
+
+    Only in the main thread (the only one that may set signal handlers); elsewhere the
+    block runs unprotected.
+    """
+    old = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or old is None:
+        yield  # not ours to change (None: a handler set outside Python)
+        return
+    caught: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught and callable(old):
+        old(signal.SIGINT, None)  # the default handler raises KeyboardInterrupt
+
+
+def _swap_dir(new: Path, final: Path) -> None:
+    """Put folder ``new`` at ``final`` by renames; an old ``final`` is removed afterwards.
+
+    old -> aside, new -> final, aside removed, with Ctrl-C held off so that ``final`` is
+    always either the old folder or the new one (if the second rename fails, the old one
+    is put back).
+    """
+    aside = new.with_name(new.name.replace(".tmp-", ".old-", 1))
+    with _sigint_deferred():
+        try:
+            os.rename(final, aside)
+            had_old = True
+        except FileNotFoundError:
+            had_old = False
+        try:
+            os.rename(new, final)
+        except BaseException:
+            if had_old:
+                os.rename(aside, final)
+            raise
+        if had_old:
+            _remove(aside)
+
+
+def _remove(path: Path) -> None:
+    """Remove a folder tree, or a file or symlink (what an old ``final`` may have been)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+
+
+@contextlib.contextmanager
+def staged_dir(final: Path | str) -> Iterator[Path]:
+    """Build folder ``final`` as a whole: yield a temporary sibling, then swap it in.
+
+    The temporary folder is ``PARENT/.NAME.tmp-XXXX`` (same file system, so the swap is
+    a rename). When the block ends normally it replaces ``final`` (whose old content is
+    dropped); when it raises (including KeyboardInterrupt) the temporary folder is
+    removed and ``final`` is left as it was. Meant for report folders that each run
+    rewrites; a store meant to grow across runs must not be written through it.
+
+    Parameters
+    ----------
+    final : Path or str
+        The folder to replace; its parent is created if missing.
+
+    Yields
+    ------
+    Path
+        The temporary folder to write into.
+    """
+    target = Path(final)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        _publish(tmp, directory=True)
+        yield tmp
+        _swap_dir(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def _git_commit() -> str | None:

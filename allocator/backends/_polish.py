@@ -32,6 +32,10 @@ __all__ = [
 ]
 
 _INF = float("inf")
+#: Relative singular-value cut-off of the least-squares steps: a face whose free columns
+#: are (numerically) dependent gets the minimum-norm step in their significant range,
+#: not a 1e14 step along a round-off direction.
+_RCOND = 1e-10
 BoolArray = NDArray[np.bool_]
 _sum = np.add.reduce
 _min = np.minimum.reduce
@@ -55,15 +59,21 @@ def _faces(
     """Candidate active faces of ``u``: the bounds within 1e-7, 1e-5, 1e-3 of max|u| held.
 
     Yields ``(at_lo, at_hi, free, uu)``, ``uu`` holding the active bounds and ``u`` (or
-    ``fill``) on the free coils, for the polishes to solve on.
+    ``fill``) on the free coils, for the polishes to solve on. A coil pinned by a box
+    narrower than the tolerance is neither ``at_lo`` nor ``at_hi`` (no sign condition on
+    its multiplier) nor free.
     """
     scale = max(1.0, float(np.max(np.abs(u))))
     for tol_a in (1e-7 * scale, 1e-5 * scale, 1e-3 * scale):
-        at_lo = u <= lb + tol_a
-        at_hi = (u >= ub - tol_a) & ~at_lo
-        free = ~(at_lo | at_hi)
+        lo_hit = u <= lb + tol_a
+        hi_hit = (u >= ub - tol_a) & ~lo_hit
+        # a coil pinned by a box narrower than the tolerance (a slew window that leaves
+        # one value) is held at its bound but its multiplier may take either sign
+        pinned = lo_hit & (u >= ub - tol_a)
+        free = ~(lo_hit | hi_hit)
         rest = u if fill is None else fill
-        yield at_lo, at_hi, free, np.where(at_lo, lb, np.where(at_hi, ub, rest))
+        uu = np.where(lo_hit, lb, np.where(hi_hit, ub, rest))
+        yield lo_hit & ~pinned, hi_hit, free, uu
 
 
 def _outside_box(uu: FloatArray, lb: FloatArray, ub: FloatArray) -> bool:
@@ -85,6 +95,7 @@ def check_sample_values(
     Used by :meth:`allocator.Allocator.solve_arrays`.
 
     Γ and w finite, 0 ≤ d ≤ 1 with some d > 0, lower ≤ upper (which also rejects NaN),
+    no lower bound +inf and no upper bound −inf,
     coils with d = 0 admit 0. Raises :class:`~allocator.ProblemError` naming the field.
     """
     n = d.shape[0]
@@ -96,10 +107,12 @@ def check_sample_values(
                 raise ProblemError(f"{name}: contains NaN or inf")
     if not (_min(d) >= 0.0 and _max(d) <= 1.0):
         raise ProblemError(f"weights: every weight must lie in [0, 1], got {d}")
-    if not _all(_le(lo, hi)):
-        k = int(np.argmax(~(lo <= hi)))
+    if not (_all(_le(lo, hi)) and _max(lo) < _INF and _min(hi) > -_INF):
+        bad = ~(lo <= hi) | (lo == _INF) | (hi == -_INF)
+        k = int(np.argmax(bad))
         raise ProblemError(
-            f"lower/upper: coil {k} has bounds [{lo[k]}, {hi[k]}] (NaN or lower > upper)"
+            f"lower/upper: coil {k} has bounds [{lo[k]}, {hi[k]}] (NaN, lower > upper, "
+            "lower = +inf or upper = -inf admit no current)"
         )
     nz = np.count_nonzero(d)
     if nz < n:
@@ -177,7 +190,7 @@ def refine_eq(
         try:
             lam = np.linalg.solve(gram, rhs)
         except np.linalg.LinAlgError:  # fewer free coils than wrench components
-            lam = np.linalg.lstsq(gram, rhs, rcond=None)[0]
+            lam = np.linalg.lstsq(gram, rhs, rcond=_RCOND**2)[0]
         uu[free] = gf.T @ lam
         if float(np.max(np.abs(g @ uu - b))) > 1e-9 * max(1.0, float(np.max(np.abs(b)))):
             continue
@@ -207,7 +220,7 @@ def refine_ls(
     for at_lo, at_hi, free, uu in _faces(u, lb, ub):
         gf = sg[:, free]
         if gf.shape[1]:
-            step = np.linalg.lstsq(gf, sw - sg @ uu, rcond=None)[0]
+            step = np.linalg.lstsq(gf, sw - sg @ uu, rcond=_RCOND)[0]
             uu[free] += step
         if _outside_box(uu, lb, ub):
             continue

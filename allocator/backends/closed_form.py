@@ -21,6 +21,7 @@ from .._validate import FloatArray, as_float_array, check_weights
 from ..errors import ProblemError, SingularProblem
 from ..problem import AllocationProblem
 from ..result import AllocationResult
+from ._judge import CLOSED_FORM_WRENCH_RTOL, judge
 
 __all__ = ["ClosedFormBackend", "batch_currents", "closed_form_currents", "gram_singularity"]
 
@@ -29,15 +30,11 @@ __all__ = ["ClosedFormBackend", "batch_currents", "closed_form_currents", "gram_
 #: orthogonal rows, 0 for singular M, and insensitive to the units of the rows.
 SINGULARITY_RATIO = 1e-12
 
-#: Absolute wrench tolerance of the closed form: ‖Γi − w‖∞ ≤ WRENCH_TOL·max(1, ‖w‖∞).
-WRENCH_TOL = 1e-9
-
-#: Bound tolerance [A] when the closed form checks limits.
-BOUND_TOL = 1e-9
+#: Relative wrench tolerance of the closed form (the judge's, see
+#: :mod:`allocator.backends._judge`).
+WRENCH_TOL = CLOSED_FORM_WRENCH_RTOL
 
 _max = np.maximum.reduce
-_abs = np.abs
-_maximum = np.maximum
 _vdot = np.vdot
 _INF = float("inf")
 
@@ -84,12 +81,33 @@ def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
     return lam, ratio
 
 
+def _equilibrated(gam: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Row factors ``c`` (largest |Γ| per row) and weights over their largest.
+
+    Eq. 16 is invariant under :math:`\\Gamma \\to C^{-1}\\Gamma,\\ w \\to C^{-1} w` and
+    :math:`d \\to d / \\max d`, so the singularity test and the solve run on the
+    equilibrated data: weights of 1e-200 or Γ of 1e200 are not called singular, and no
+    Gram entry overflows. A zero row keeps the factor 1 (it stays singular).
+    """
+    c = np.max(np.abs(gam), axis=-1)
+    c = np.where(c > 0.0, c, 1.0)
+    dmax = np.max(d, axis=-1, keepdims=True)
+    return c, d / np.where(dmax > 0.0, dmax, 1.0)
+
+
 def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
-    """Eq. 16 for one problem, raising :class:`SingularProblem` on a singular Γ D Γᵀ."""
-    gd = gam * d  # Γ D (columns scaled)
-    gram = gd @ gam.T
+    """Eq. 16 for one problem, raising :class:`SingularProblem` on a singular Γ D Γᵀ.
+
+    Singular means a Hadamard ratio of the equilibrated :math:`\\Gamma D \\Gamma^\\top`
+    (see :func:`_equilibrated`) at most :data:`SINGULARITY_RATIO`.
+    """
+    c, dn = _equilibrated(gam, d)
+    ge = gam / c[:, None]
+    we = w / c
+    gd = ge * dn  # Γ D (columns scaled)
+    gram = gd @ ge.T
     if gram.shape == (3, 3):
-        lam3, ratio = _solve3(gram, w)
+        lam3, ratio = _solve3(gram, we)
         if lam3 is not None:
             return np.asarray(lam3 @ gd, dtype=np.float64)
     else:
@@ -100,14 +118,17 @@ def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> Float
             f"<= {SINGULARITY_RATIO:g}); the active coils cannot produce every wrench "
             f"component (weights = {np.array2string(d, precision=3)})"
         )
-    lam = np.linalg.solve(gram, w)
+    lam = np.linalg.solve(gram, we)
     return np.asarray(gd.T @ lam, dtype=np.float64)
 
 
 def batch_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
     """Eq. 16 for k problems at once: Γ (k, m, n), w (k, m), d (k, n) -> i (k, n)."""
-    gd = gam * d[:, None, :]
-    gram = np.einsum("kmn,kpn->kmp", gd, gam)
+    c, dn = _equilibrated(gam, d)
+    ge = gam / c[..., None]
+    we = w / c
+    gd = ge * dn[:, None, :]
+    gram = np.einsum("kmn,kpn->kmp", gd, ge)
     ratio = gram_singularity(gram)
     bad = ~(ratio > SINGULARITY_RATIO)
     if bad.any():
@@ -116,7 +137,7 @@ def batch_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
             f"effectiveness/weights: Γ D Γᵀ of sample {k} is singular "
             f"(det/prod(diag) = {ratio[k]:.3g} <= {SINGULARITY_RATIO:g})"
         )
-    lam = np.linalg.solve(gram, w[..., None])[..., 0]
+    lam = np.linalg.solve(gram, we[..., None])[..., 0]
     return np.asarray(np.einsum("kmn,km->kn", gd, lam), dtype=np.float64)
 
 
@@ -191,9 +212,9 @@ class ClosedFormBackend:
         slips past it reaches the tests below), Γ and w are finite (one ``vdot`` each,
         with ``check``), the Hadamard ratio of :math:`\Gamma D \Gamma^\top` is above
         :data:`SINGULARITY_RATIO`, :math:`\lVert\Gamma i - w\rVert_2 \le`
-        :data:`WRENCH_TOL` :math:`\max(1, \lVert w\rVert_2/\sqrt 3)` (stricter than the
-        ∞-norm test of :meth:`solve`), and every given bound holds within
-        :data:`BOUND_TOL` (a NaN or crossed bound fails it). The currents are then
+        :data:`WRENCH_TOL` :math:`\lVert w\rVert_2/\sqrt 3` (stricter than the
+        ∞-norm test of :meth:`solve`), and every given bound holds exactly
+        (a NaN or crossed bound fails it). The currents are then
         those of :meth:`solve` with status ``"optimal"``.
         """
         shape = gam.shape
@@ -218,36 +239,47 @@ class ClosedFormBackend:
             return None
         i = lam @ gd
         r = gam @ i - w
-        if not float(r.dot(r)) <= WRENCH_TOL**2 * max(1.0, ww / 3.0):
+        if not float(r.dot(r)) <= WRENCH_TOL**2 * ww / 3.0:
             return None
-        if lo is not None and not _max(lo - i) <= BOUND_TOL:
+        if lo is not None and not _max(lo - i) <= 0.0:
             return None
-        if hi is not None and not _max(i - hi) <= BOUND_TOL:
+        if hi is not None and not _max(i - hi) <= 0.0:
             return None
         return i, None
 
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
     ) -> AllocationResult:
-        """Solve ``problem`` by eq. 16 (``mode`` and ``gamma`` do not apply)."""
+        """Solve ``problem`` by eq. 16 (``mode`` and ``gamma`` do not apply).
+
+        The status is the judge's (:func:`~allocator.backends._judge.judge`, wrench
+        tolerance :data:`WRENCH_TOL` relative): ``"limits_violated"`` when eq. 16 breaks
+        a limit, ``"solver_failed"`` when its residual is too large (an ill-conditioned
+        Γ D Γᵀ), else ``"optimal"``.
+        """
         t0 = time.perf_counter()
         i = closed_form_currents(problem.effectiveness, problem.wrench, problem.weights)
         elapsed = time.perf_counter() - t0
         res = AllocationResult(problem, i, "optimal", self.name, solve_time_s=elapsed)
-        w = problem.wrench
-        tol = WRENCH_TOL * max(1.0, float(_max(_abs(w))))
-        err = float(_max(_abs(problem.effectiveness @ i - w)))
-        if not err <= tol:  # NaN counts as a failure
+        lim = problem.limits
+        power = None
+        if lim is not None and lim.max_power is not None and lim.resistance is not None:
+            r = np.broadcast_to(lim.resistance, i.shape)
+            power = (np.asarray(r, dtype=np.float64), float(lim.max_power))
+        v = judge(
+            problem.effectiveness,
+            problem.wrench,
+            problem.weights,
+            problem.lower,
+            problem.upper,
+            i,
+            power,
+            WRENCH_TOL,
+        )
+        if not v.limits_hold:
+            res.status = "limits_violated"
+            res.message = f"eq. 16 breaks the limits: {v.message}; use a constrained backend"
+        elif not v.met:
             res.status = "solver_failed"
-            res.message = f"wrench residual {err:.3g} exceeds {tol:.3g}: Γ D Γᵀ ill-conditioned"
-        elif problem.limits is not None:
-            viol = float(_max(_maximum(problem.lower - i, i - problem.upper)))
-            viol = res.bound_violation if viol > BOUND_TOL else viol
-            pviol = res.power_violation if problem.limits.max_power is not None else 0.0
-            if viol > BOUND_TOL or pviol > 0.0:
-                res.status = "limits_violated"
-                res.message = (
-                    f"eq. 16 breaks the limits by {viol:.6g} A (bounds) and {pviol:.6g} W "
-                    "(power); use a constrained backend to respect them"
-                )
+            res.message = f"eq. 16 misses the demand: {v.message}; Γ D Γᵀ ill-conditioned"
         return res

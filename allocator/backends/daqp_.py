@@ -25,6 +25,7 @@ import numpy as np
 from .._validate import FloatArray
 from ..errors import SolverError
 from ..result import Status
+from ._judge import QP_WRENCH_RTOL
 from ._qp import (
     FAILED,
     INFEASIBLE,
@@ -45,6 +46,7 @@ _all = np.logical_and.reduce
 _le = np.less_equal
 _vdot = np.vdot
 _INF = float("inf")
+_RTOL2 = QP_WRENCH_RTOL**2
 
 #: Settings that keep every answer within 1e-6 A of the reference.
 DEFAULT_SETTINGS: dict[str, Any] = {"primal_tol": 1e-10}
@@ -60,6 +62,10 @@ _EXITFLAGS = {
     -6: "initial working set overdetermined",
     -7: "time limit reached",
 }
+
+
+class _SetupFailed(RuntimeError):
+    """DAQP's ``setup`` returned a negative exit flag (the workspace is discarded)."""
 
 
 class _Slot:
@@ -174,12 +180,24 @@ def _solve_slot(
             check_sample_values(gam, w, d, lo, hi)
     model = slot.model
     if slot.lower_in_place:
-        model.update(A=g, bupper=bu, sense=slot.sense)
+        up = model.update(A=g, bupper=bu, sense=slot.sense)
     else:
-        model.update(A=g, bupper=bu, blower=slot.bl, sense=slot.sense)
+        up = model.update(A=g, bupper=bu, blower=slot.bl, sense=slot.sense)
+    if up < 0:  # DAQP refused the data (e.g. dependent equality rows): generic driver
+        return None
     x, _fval, flag, info = model.solve()
-    # finite inputs (checked) give a finite x; unchecked ones are tested here
-    if flag == 1 and (check or x.dot(x) < _INF):
+    if flag != 1:
+        return None
+    # the judge, fused (see allocator.backends._judge): every bound holds exactly in the
+    # scaled variables (DAQP sets active bounds exactly) and ‖G x − w‖₂ ≤ ε‖w‖₂/√m,
+    # which implies ‖Γi − w‖∞ ≤ ε‖w‖∞; anything else (NaN included) takes the generic,
+    # scaled driver and the full judge
+    r = g.dot(x) - w
+    if (
+        r.dot(r) <= _RTOL2 * w.dot(w) / w.shape[0]
+        and _all(_le(slot.bl_head, x))
+        and _all(_le(x, slot.bu_head))
+    ):
         return x * sq, info["iterations"]
     return None
 
@@ -218,7 +236,10 @@ class DaqpBackend(QpBackend):
             sense[nb:] = 5  # equality rows
             model = self._daqp.Model()
             slot = _Slot(model, nb, m, sense)
-            model.setup(h, np.zeros(nx), a, slot.bu, slot.bl, sense)
+            flag = model.setup(h, np.zeros(nx), a, slot.bu, slot.bl, sense)[0]
+            if flag < 0:
+                # not kept: a failed set-up must not poison later problems of the shape
+                raise _SetupFailed(f"DAQP setup exitflag {flag} ({_EXITFLAGS.get(flag, '?')})")
             model.settings = self.settings
             self._slots[key] = slot
             if key[0] == "E":
@@ -346,7 +367,11 @@ class DaqpBackend(QpBackend):
         slot.bu[:nu] = ub
         slot.bl[slot.nb :] = b
         slot.bu[slot.nb :] = b
-        slot.model.update(A=a, bupper=slot.bu, blower=slot.bl, sense=slot.sense)
+        up = slot.model.update(A=a, bupper=slot.bu, blower=slot.bl, sense=slot.sense)
+        if up < 0:
+            # DAQP refuses the data (dependent equality rows) but would still report
+            # "optimal" for its old model: never solve after a failed update
+            return RawSolve(None, FAILED, 0, f"DAQP update exitflag {up} (degenerate data)")
         x, _fval, flag, info = slot.model.solve()
         iters = int(info["iterations"])
         if flag == 1:
