@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from allocator.errors import ProblemError
 
+from ._checks import as_name, as_scalar, check_instance
 from .dual_coil_stage import DualCoilStage, UnstableLoop
 
 __all__ = [
@@ -84,7 +85,8 @@ class ControllerGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd", "n", "kp_micro", "ki_micro", "error_scale"):
-            value = float(getattr(self, name))
+            value = as_scalar(getattr(self, name), f"ControllerGains.{name}", finite=False)
+            object.__setattr__(self, name, value)
             if not math.isfinite(value):
                 raise ProblemError(f"ControllerGains.{name}: must be finite, got {value}")
             if name in ("kp", "n", "error_scale") and value <= 0.0:
@@ -111,6 +113,7 @@ def plant_polynomials(stage: DualCoilStage) -> tuple[Poly, Poly]:
     """
     from scipy.signal import cont2discrete
 
+    check_instance(stage, DualCoilStage, "stage")
     p = stage.params
     wd = 2.0 * math.pi * p.drive_bandwidth
     den = np.polymul([p.mass, p.damping, p.stiffness], [1.0, wd])
@@ -160,8 +163,8 @@ def closed_loop_poles(
         loop of the allocation split) or ``"micro"`` (the micro PI loop alone:
         :math:`1 + C_\\mu P^{-1} G = 0`).
     """
-    if mode not in _MODES:
-        raise ProblemError(f"mode: expected one of {_MODES}, got {mode!r}")
+    as_name(mode, "mode", _MODES)
+    check_instance(gains, ControllerGains, "gains")
     bg, ag = plant_polynomials(stage)
     c = _controller_polys(stage, gains)
     if mode == "macro":
@@ -192,6 +195,9 @@ def check_stable(stage: DualCoilStage, gains: ControllerGains, mode: LoopMode) -
     Also checks the derivative filter itself (:math:`0 < N T_s < 2`). Returns the
     spectral radius.
     """
+    check_instance(stage, DualCoilStage, "stage")
+    check_instance(gains, ControllerGains, "gains")
+    as_name(mode, "mode", _MODES)
     nts = gains.n * stage.params.ts
     if not 0.0 < nts < 2.0:
         raise UnstableLoop(
@@ -217,6 +223,7 @@ def loop_margins(stage: DualCoilStage, gains: ControllerGains) -> dict[str, Any]
     """
     import control
 
+    check_instance(gains, ControllerGains, "gains")
     bg, ag = plant_polynomials(stage)
     c = _controller_polys(stage, gains)
     ts = stage.params.ts

@@ -15,6 +15,7 @@ from dataclasses import dataclass, fields
 
 from allocator.errors import ProblemError
 
+from ._checks import as_count, as_scalar
 from ._params import Param
 
 __all__ = ["StageParameters", "flexure_stiffness"]
@@ -124,11 +125,14 @@ def flexure_stiffness(
         "length": length,
         "length_1": length_1,
     }
-    for name, value in values.items():
+    for name, raw in values.items():
+        value = as_scalar(raw, f"flexure_stiffness.{name}", finite=False)
         if not (math.isfinite(value) and value > 0.0):
             raise ProblemError(f"flexure_stiffness.{name}: must be finite and > 0, got {value}")
-    if int(count) != count or count < 1:
-        raise ProblemError(f"flexure_stiffness.count: must be an integer >= 1, got {count}")
+        values[name] = value
+    count = as_count(count, "flexure_stiffness.count", 1)
+    young, width, thickness = values["young"], values["width"], values["thickness"]
+    length, length_1 = values["length"], values["length_1"]
     per = 2.0 * young * width * thickness**3 / (5.0 * length**3 + length_1**3)
     return float(count) * per
 
@@ -221,7 +225,12 @@ class StageParameters:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = float(getattr(self, f.name))
+            field = f"StageParameters.{f.name}"
+            if f.name == "dac_bits":
+                object.__setattr__(self, f.name, as_count(self.dac_bits, field, 2, 32))
+                continue
+            value = as_scalar(getattr(self, f.name), field, finite=False)
+            object.__setattr__(self, f.name, value)
             if not math.isfinite(value):
                 raise ProblemError(f"StageParameters.{f.name}: must be finite, got {value}")
             if f.name in self._SIGNED:
@@ -241,10 +250,6 @@ class StageParameters:
                 raise ProblemError(
                     f"StageParameters.{name}: must be < 0.5, got {getattr(self, name)}"
                 )
-        if int(self.dac_bits) != self.dac_bits or not 2 <= self.dac_bits <= 32:
-            raise ProblemError(
-                f"StageParameters.dac_bits: must be an integer in 2..32, got {self.dac_bits}"
-            )
         if self.drive_drop >= min(self.supply_macro, self.supply_micro):
             raise ProblemError(
                 f"StageParameters.drive_drop: {self.drive_drop} V leaves no voltage from the "

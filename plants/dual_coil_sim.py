@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from allocator.errors import ProblemError
 
+from ._checks import as_count, as_flag, as_name, as_real_array, as_scalar, check_instance
 from .dual_coil_control import ControllerGains, check_stable
 from .dual_coil_stage import DualCoilStage
 
@@ -164,13 +165,19 @@ def simulate(
     substeps
         Plant sub-steps per sample (≥ 1).
     """
-    if mode not in MODES:
-        raise ProblemError(f"mode: expected one of {MODES}, got {mode!r}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ProblemError(f"substeps: must be an integer >= 1, got {substeps}")
+    check_instance(stage, DualCoilStage, "stage")
+    mode = as_name(mode, "mode", MODES)  # type: ignore[assignment]
+    substeps = as_count(substeps, "substeps", 1)
+    seed = as_count(seed, "seed", 0)
+    force_compensation = as_flag(force_compensation, "force_compensation")
+    check_gains = as_flag(check_gains, "check_gains")
+    if gains is not None:
+        check_instance(gains, ControllerGains, "gains")
+    if backend is not None:
+        as_name(backend, "backend")
     p = stage.params
     stage.check_sample_rate()
-    ref = np.asarray(reference, dtype=np.float64)
+    ref = as_real_array(reference, "reference")
     stage.check_reference(ref)
     g = ControllerGains() if gains is None else gains
     n = ref.size
@@ -178,15 +185,12 @@ def simulate(
     if mode == "open_loop":
         if force_input is None:
             raise ProblemError("force_input: required in 'open_loop' mode")
-        fin_arr = np.asarray(force_input, dtype=np.float64)
-        if fin_arr.shape != ref.shape or not np.isfinite(fin_arr).all():
+        fin_arr = as_real_array(force_input, "force_input")
+        if fin_arr.shape != ref.shape:
             raise ProblemError(
                 f"force_input: expected finite shape {ref.shape}, got {fin_arr.shape}"
             )
-        if open_loop_coil not in ("macro", "micro"):
-            raise ProblemError(
-                f"open_loop_coil: expected 'macro' or 'micro', got {open_loop_coil!r}"
-            )
+        as_name(open_loop_coil, "open_loop_coil", ("macro", "micro"))
         fin = fin_arr.tolist()
     elif check_gains:
         check_stable(stage, g, "macro" if mode == "macro" else "macro_micro")
@@ -211,7 +215,11 @@ def simulate(
     km_avg, ku_avg = p.k_macro, p.k_micro
     vam, vau = p.supply_macro - p.drive_drop, p.supply_micro - p.drive_drop
     rm, lm, ru, lu = p.r_macro, p.l_macro, p.r_micro, p.l_micro
-    imax_u = p.current_limit("micro") if micro_limit is None else float(micro_limit)
+    imax_u = (
+        p.current_limit("micro")
+        if micro_limit is None
+        else as_scalar(micro_limit, "micro_limit", finite=False)
+    )
     if not (math.isfinite(imax_u) and imax_u > 0.0):
         raise ProblemError(f"micro_limit: must be finite and > 0, got {micro_limit}")
     res = p.encoder_resolution

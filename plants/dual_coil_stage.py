@@ -27,6 +27,7 @@ import numpy as np
 
 from allocator.errors import AllocatorError, OutOfStroke, ProblemError
 
+from ._checks import as_count, as_flag, as_name, as_real_array, as_scalar
 from ._params import Param
 from .dual_coil_params import StageParameters, flexure_stiffness
 
@@ -42,6 +43,7 @@ __all__ = [
 ]
 
 COILS = ("macro", "micro")
+_isfinite = math.isfinite
 
 
 _LAZY = {
@@ -74,12 +76,13 @@ class ReferenceOutOfRange(OutOfStroke):
     """A position reference lies beyond the ±5 mm stroke."""
 
 
-class UnstableLoop(StageError, ValueError):
-    """Gains that put a discrete closed-loop pole at |z| ≥ 1."""
+class UnstableLoop(StageError, ProblemError):
+    """Gains that put a discrete closed-loop pole at |z| ≥ 1 (a :class:`ProblemError`)."""
 
 
-class SampleRateError(StageError, ValueError):
-    """A sampling rate that the current drives or coils cannot follow."""
+class SampleRateError(StageError, ProblemError):
+    """A sampling rate that the current drives or coils cannot follow (a
+    :class:`ProblemError`)."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,7 @@ class DualCoilStage:
             raise ProblemError(
                 f"params: expected StageParameters, got {type(self.params).__name__}"
             )
+        self.seed = as_count(self.seed, "seed", 0)
         rng = np.random.default_rng(self.seed)
         u = self.params.k_uncertainty
         self._mismatch = {}
@@ -134,22 +138,29 @@ class DualCoilStage:
     def k_model(self, coil: str, x: float, current: float) -> float:
         """Model force constant [N/A], the Force-to-Current curve.
 
-        :math:`K(x, \\mathrm{sign}\\, i)`, push for ``current >= 0``.
+        :math:`K(x, \\mathrm{sign}\\, i)`, push for ``current >= 0``. ``x`` and
+        ``current`` are finite floats (a type test each in the simulation loop).
         """
         kbar, a, s = self._shape(coil)
+        if type(x) is not float or not _isfinite(x):
+            x = as_scalar(x, "x")
+        if type(current) is not float or not _isfinite(current):
+            current = as_scalar(current, "current")
         u = x / self.params.stroke
         return kbar / (1.0 - a / 3.0) * (1.0 - a * u * u) * (1.0 + s if current >= 0.0 else 1.0 - s)
 
     def k_true(self, coil: str, x: float, current: float) -> float:
         """True force constant [N/A] (model curve × seeded mismatch)."""
+        k = self.k_model(coil, x, current)  # validates coil, x and current
         mm = self._mismatch[coil]
         rel = mm.offset + mm.ripple * math.sin(
-            2.0 * math.pi * x / self.params.k_ripple_period + mm.phase
+            2.0 * math.pi * float(x) / self.params.k_ripple_period + mm.phase
         )
-        return self.k_model(coil, x, current) * (1.0 + rel)
+        return k * (1.0 + rel)
 
     def mismatch(self, coil: str) -> tuple[float, float, float]:
         """The seeded :math:`(\\delta_0, \\delta_1, \\varphi)` of one coil."""
+        self._shape(coil)  # validates coil
         mm = self._mismatch[coil]
         return mm.offset, mm.ripple, mm.phase
 
@@ -159,7 +170,9 @@ class DualCoilStage:
         ``push`` selects push (``True``) or pull; ``true`` the true plant.
         """
         kbar, a, s = self._shape(coil)
-        xa = np.asarray(x, dtype=np.float64)
+        xa = as_real_array(x, "x")
+        push = as_flag(push, "push")
+        true = as_flag(true, "true")
         k = (
             kbar
             / (1.0 - a / 3.0)
@@ -193,6 +206,8 @@ class DualCoilStage:
 
         Codes :math:`-2^{N-1} \\ldots 2^{N-1}-1` times :math:`V_{min}` (eq. 10).
         """
+        if type(volts) is not float or not _isfinite(volts):
+            volts = as_scalar(volts, "volts")
         p = self.params
         lsb = p.dac_lsb
         top = 2 ** (p.dac_bits - 1)
@@ -205,16 +220,21 @@ class DualCoilStage:
 
     def encoder(self, x: float) -> float:
         """Encoder reading of a true position [m] (nearest count)."""
+        if type(x) is not float or not _isfinite(x):
+            x = as_scalar(x, "x")
         res = self.params.encoder_resolution
         return round(x / res) * res
 
     def check_reference(self, reference: np.ndarray, name: str = "reference") -> None:
-        """Raise :class:`ReferenceOutOfRange` beyond the stroke."""
-        r = np.asarray(reference, dtype=np.float64)
+        """Raise :class:`ReferenceOutOfRange` beyond the stroke.
+
+        :class:`~allocator.ProblemError` for anything but a non-empty 1-D array of
+        finite reals.
+        """
+        name = as_name(name, "name")
+        r = as_real_array(reference, name)
         if r.ndim != 1 or r.size == 0:
             raise ProblemError(f"{name}: expected a non-empty 1-D array, got shape {r.shape}")
-        if not np.isfinite(r).all():
-            raise ProblemError(f"{name}: contains NaN or inf")
         k = int(np.argmax(np.abs(r)))
         if abs(r[k]) > self.params.stroke * (1 + 1e-12):
             raise ReferenceOutOfRange(
@@ -229,7 +249,11 @@ class DualCoilStage:
         coil (eq. 14; 1.787 kHz for the macro coil, the reason of the paper's 1 kHz).
         """
         p = self.params
-        fs = p.sample_rate if sample_rate is None else float(sample_rate)
+        fs = (
+            p.sample_rate
+            if sample_rate is None
+            else as_scalar(sample_rate, "sample_rate", finite=False)
+        )
         limits = {
             "drive_bandwidth": p.drive_bandwidth,
             "macro coil cutoff R/(2πL)": p.coil_cutoff("macro"),

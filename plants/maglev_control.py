@@ -29,6 +29,7 @@ import numpy as np
 from allocator._validate import FloatArray
 from allocator.errors import OutOfStroke, ProblemError
 
+from ._checks import as_count, as_flag, as_real_array, as_scalar, check_instance
 from .maglev_dynamics import CurrentLoops, RigidTranslator
 from .maglev_linear import LinearMaglevActuator
 from .maglev_true import TrueMaglevActuator
@@ -61,13 +62,15 @@ class ControllerSettings:
 
     def __post_init__(self) -> None:
         for name in ("bandwidth_hz", "bandwidth_theta_hz"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
+            v = as_scalar(getattr(self, name), f"ControllerSettings.{name}")
+            if not v > 0:
                 raise ProblemError(f"ControllerSettings.{name}: must be finite and > 0, got {v}")
-        if self.delay_samples not in (0, 1):
-            raise ProblemError(
-                f"ControllerSettings.delay_samples: expected 0 or 1, got {self.delay_samples}"
-            )
+            object.__setattr__(self, name, v)
+        delay = as_count(self.delay_samples, "ControllerSettings.delay_samples", 0, 1)
+        object.__setattr__(self, "delay_samples", delay)
+        flag = as_flag(self.delay_compensation, "ControllerSettings.delay_compensation")
+        object.__setattr__(self, "delay_compensation", flag)
+        object.__setattr__(self, "gravity", as_scalar(self.gravity, "ControllerSettings.gravity"))
 
 
 class Commutator:
@@ -95,12 +98,15 @@ class Commutator:
         n_active: int,
         offset_correction: FloatArray | None = None,
     ) -> None:
+        check_instance(model, LinearMaglevActuator, "model")
         self.model = model
         self.scheme = model.scheme(n_active)
         self._fast = model.commutator(n_active)
         n = model.n_coils
         self.correction: FloatArray = (
-            np.zeros(n) if offset_correction is None else np.asarray(offset_correction, float)
+            np.zeros(n)
+            if offset_correction is None
+            else as_real_array(offset_correction, "offset_correction", shape=(n,))
         )
 
     def currents(self, wrench: FloatArray, px: float, pz: float, theta: float) -> FloatArray:
@@ -192,6 +198,12 @@ def simulate(
     OutOfStroke
         If the setpoint, or the translator during the run, leaves the stroke.
     """
+    check_instance(plant, TrueMaglevActuator, "plant")
+    check_instance(model, LinearMaglevActuator, "model")
+    check_instance(setpoint, Setpoint, "setpoint")
+    if settings is not None:
+        check_instance(settings, ControllerSettings, "settings")
+    settle = as_scalar(settle, "settle")
     cfg = settings if settings is not None else ControllerSettings()
     p = plant.params.base
     dt = 1.0 / p.sample_rate

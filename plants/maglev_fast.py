@@ -24,9 +24,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from allocator._validate import FloatArray, as_float_array, as_sample_vector
+from allocator._validate import FloatArray
 from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import OutOfStroke, ProblemError, SingularProblem
+
+from ._checks import as_count, as_real_array, as_sample_vector, as_scalar, check_instance
 
 if TYPE_CHECKING:
     from .maglev_linear import LinearMaglevActuator
@@ -36,6 +38,34 @@ __all__ = ["MaglevCommutator"]
 # (sin, cos) of φ − 3π/2·j in terms of (s, c) = (sin φ, cos φ): period 4 in j
 _CHUNK = 4096  # samples per block of the batched path (fits the working set in cache)
 _QUAD = (((1, 0), (0, 1)), ((0, 1), (-1, 0)), ((-1, 0), (0, -1)), ((0, -1), (1, 0)))
+_NDARRAY, _F64, _F64S, _SHAPE3 = np.ndarray, np.dtype(np.float64), np.float64, (3,)
+
+
+def _wrench3(wrench: object) -> tuple[float, float, float]:
+    """``[Fx, Fz, Ty]`` as three Python floats (not checked for finiteness).
+
+    A float64 array of shape (3,) or a tuple/list of three floats takes a type test;
+    anything else goes through the full coercion (complex, strings, ``None``, wrong
+    shapes refused with :class:`~allocator.ProblemError` naming ``wrench``).
+    """
+    tp = type(wrench)
+    if tp is _NDARRAY and wrench.dtype is _F64 and wrench.shape == _SHAPE3:  # type: ignore[attr-defined]
+        wx, wz, wt = wrench.tolist()  # type: ignore[attr-defined]
+        return wx, wz, wt
+    if (tp is tuple or tp is list) and len(wrench) == 3:  # type: ignore[arg-type]
+        wx, wz, wt = wrench  # type: ignore[misc]
+        if type(wx) is float and type(wz) is float and type(wt) is float:
+            return wx, wz, wt
+    if wrench is None:
+        raise ProblemError("wrench: a value is required, got None")
+    arr = as_real_array(wrench, "wrench", allow_inf=True)
+    if arr.shape != _SHAPE3:
+        raise ProblemError(
+            f"wrench: expected 3 numbers [Fx, Fz, Ty] (shape (3,)), got shape {arr.shape}: "
+            f"{wrench!r}"
+        )
+    wx, wz, wt = arr.tolist()
+    return wx, wz, wt
 
 
 class MaglevCommutator:
@@ -51,6 +81,9 @@ class MaglevCommutator:
     """
 
     def __init__(self, actuator: LinearMaglevActuator, n_active: int) -> None:
+        from .maglev_linear import LinearMaglevActuator
+
+        check_instance(actuator, LinearMaglevActuator, "actuator")
         sch = actuator.scheme(n_active)
         p = actuator.params
         self.scheme = sch
@@ -73,19 +106,21 @@ class MaglevCommutator:
     ) -> tuple[int, list[tuple[float, float, float, float]]]:
         """Validated pose -> first active coil and its n columns ``(gx, gz, gt, d)``.
 
-        Raises :class:`~allocator.OutOfStroke` outside the stroke and
+        Raises :class:`~allocator.OutOfStroke` outside the stroke (NaN included) and
         :class:`~allocator.ProblemError` on a non-finite pose or a bad clearance.
         """
         isf = math.isfinite
         if not (self._lo <= px <= self._hi):
+            what = "is not finite, so" if not isf(px) else "mm is"
             raise OutOfStroke(
-                f"px: {px * 1e3:.6g} mm is outside the {self.n_active}-coil stroke "
+                f"px: {px * 1e3:.6g} {what} outside the {self.n_active}-coil stroke "
                 f"[{self._lo * 1e3:.6g}, {self._hi * 1e3:.6g}] mm"
             )
         if not (pz > 0.0 and isf(pz)):
             raise ProblemError(f"pz: mechanical clearance must be finite and > 0, got {pz}")
         if not abs(theta) <= 0.1:
-            raise ProblemError(f"theta: {theta} rad is beyond the small-angle range |θ| <= 0.1 rad")
+            what = "must be finite and within" if not isf(theta) else "rad is beyond"
+            raise ProblemError(f"theta: {theta} {what} the small-angle range |θ| <= 0.1 rad")
         pitch, rmin = self._pitch, self._rmin
         a = math.floor((px - rmin) / pitch)
         a = self._amin if a < self._amin else (self._amax if a > self._amax else a)
@@ -120,7 +155,15 @@ class MaglevCommutator:
         Coils ``first .. first + n - 1`` are active; every other coil has weight 0.
         Same model and checks as :meth:`currents`.
         """
-        first, cols = self._coils(float(px), float(pz), float(theta))
+        if type(px) is not float:
+            px = float(px) if type(px) is _F64S else as_scalar(px, "px", finite=False)
+        if type(pz) is not float:
+            pz = float(pz) if type(pz) is _F64S else as_scalar(pz, "pz", finite=False)
+        if type(theta) is not float:
+            theta = (
+                float(theta) if type(theta) is _F64S else as_scalar(theta, "theta", finite=False)
+            )
+        first, cols = self._coils(px, pz, theta)
         rows = np.array(list(zip(*cols, strict=True)))  # (4, n): gx, gz, gt, d
         return first, rows[:3], rows[3]
 
@@ -133,20 +176,33 @@ class MaglevCommutator:
     ) -> FloatArray:
         """Currents of all N coils for one sample (eq. 16), shape (N,).
 
-        Raises :class:`~allocator.ProblemError` on a non-finite input or a bad clearance,
-        :class:`~allocator.OutOfStroke` outside the stroke and
-        :class:`~allocator.SingularProblem` on a singular Γ D Γᵀ.
+        Raises :class:`~allocator.ProblemError` on a non-finite, complex, string or
+        misshapen input (a pose that is not a float, e.g. a 1-element array) or a bad
+        clearance, :class:`~allocator.OutOfStroke` outside the stroke (NaN ``px``
+        included) and :class:`~allocator.SingularProblem` on a singular Γ D Γᵀ.
         """
-        try:
-            wx_, wz_, wt_ = wrench
-            wx, wz, wt = float(wx_), float(wz_), float(wt_)
-        except (TypeError, ValueError) as exc:
-            raise ProblemError(f"wrench: expected 3 numbers [Fx, Fz, Ty], got {wrench!r}") from exc
+        tp = type(wrench)
+        if tp is tuple and len(wrench) == 3:
+            wx, wz, wt = wrench
+            if not (type(wx) is float and type(wz) is float and type(wt) is float):
+                wx, wz, wt = _wrench3(wrench)
+        elif tp is _NDARRAY and wrench.dtype is _F64 and wrench.shape == _SHAPE3:  # type: ignore[union-attr]
+            wx, wz, wt = wrench.tolist()  # type: ignore[union-attr]
+        else:
+            wx, wz, wt = _wrench3(wrench)
         isf = math.isfinite
         if not (isf(wx) and isf(wz) and isf(wt)):
             raise ProblemError(f"wrench: must be finite, got {(wx, wz, wt)}")
-        px = float(px)
-        first, cols = self._coils(px, float(pz), float(theta))
+        # a type test each for floats and numpy float64s; NaN/inf are refused by _coils
+        if type(px) is not float:
+            px = float(px) if type(px) is _F64S else as_scalar(px, "px", finite=False)
+        if type(pz) is not float:
+            pz = float(pz) if type(pz) is _F64S else as_scalar(pz, "pz", finite=False)
+        if type(theta) is not float:
+            theta = (
+                float(theta) if type(theta) is _F64S else as_scalar(theta, "theta", finite=False)
+            )
+        first, cols = self._coils(px, pz, theta)
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         for gx, gz, gt, d in cols:
             dgx, dgz, dgt = d * gx, d * gz, d * gt
@@ -215,11 +271,11 @@ class MaglevCommutator:
         self, wrenches: object, px: object, pz: object, theta: object = None
     ) -> FloatArray:
         """Closed-form currents (k, N) for k samples, vectorised over samples."""
-        x = as_float_array(px, "px", shape=(None,))
+        x = as_real_array(px, "px", shape=(None,))
         k = x.shape[0]
         z = as_sample_vector(pz, "pz", k)
         th = None if theta is None else as_sample_vector(theta, "theta", k)
-        w = as_float_array(wrenches, "wrenches", shape=(k, 3))
+        w = as_real_array(wrenches, "wrenches", shape=(k, 3))
         if not (z > 0).all():
             j = int(np.argmax(~(z > 0)))
             raise ProblemError(f"pz[{j}]: clearance must be > 0, got {z[j]}")
@@ -277,8 +333,9 @@ class MaglevCommutator:
         ``T(r) @ w``. With nominal coil positions the table is the same for every α
         (the coil array repeats with the pitch), so ``r = px − α p`` indexes it.
         """
-        if not (isinstance(samples, int) and samples >= 2):
-            raise ProblemError(f"samples: expected an integer >= 2, got {samples!r}")
+        samples = as_count(samples, "samples", 2)
+        pz = as_scalar(pz, "pz")
+        theta = as_scalar(theta, "theta")
         if not self._nominal:
             raise ProblemError("table: coil offsets break the periodicity; use trajectory()")
         r = self._rmin + self._pitch * np.arange(samples) / samples

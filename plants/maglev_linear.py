@@ -34,13 +34,21 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from allocator import AllocationProblem, AllocationResult, Limits
-from allocator._validate import FloatArray, as_float_array
+from allocator._validate import FloatArray
 from allocator.commutation import CommutationScheme
 from allocator.errors import ProblemError
 
+from ._checks import as_count, as_real_array, as_scalar, check_instance
 from .maglev_fast import MaglevCommutator
 from .maglev_params import MaglevParameters
-from .maglev_realtime import ConstrainedCommutator, annotate, slew_bounds
+from .maglev_realtime import (
+    ConstrainedCommutator,
+    annotate,
+    check_dt,
+    check_options,
+    check_path,
+    slew_bounds,
+)
 
 if TYPE_CHECKING:
     from allocator import Allocator
@@ -72,12 +80,14 @@ class LinearMaglevActuator:
     wrench_names = ("Fx", "Fz", "Ty")
 
     def __init__(self, params: MaglevParameters | None = None, coil_offsets: object = None) -> None:
+        if params is not None:
+            check_instance(params, MaglevParameters, "params")
         self.params = params if params is not None else MaglevParameters()
         n = self.params.n_coils
         offsets = (
             np.zeros(n)
             if coil_offsets is None
-            else as_float_array(coil_offsets, "coil_offsets", shape=(n,))
+            else as_real_array(coil_offsets, "coil_offsets", shape=(n,))
         )
         self.coil_offsets = offsets
         self.coil_centres: FloatArray = (
@@ -94,7 +104,20 @@ class LinearMaglevActuator:
 
     def torque_arm(self, pz: float) -> float:
         """Distance from the coil force plane to the centre of mass at θ = 0 [m]."""
-        return self.params.force_depth + float(pz) + self.params.com_height
+        return self.params.force_depth + as_scalar(pz, "pz") + self.params.com_height
+
+    def _poses(self, px: object, pz: object, theta: object) -> tuple[FloatArray, ...]:
+        """Validated pose arrays of the vectorised model (finite, real, broadcastable)."""
+        x = as_real_array(px, "px")
+        z = as_real_array(pz, "pz")
+        th = as_real_array(theta, "theta")
+        try:
+            np.broadcast_shapes(x.shape, z.shape, th.shape)
+        except ValueError as exc:
+            raise ProblemError(
+                f"px, pz, theta: shapes {x.shape}, {z.shape}, {th.shape} do not broadcast"
+            ) from exc
+        return x, z, th
 
     def _local(self, px: object, pz: object, theta: object) -> tuple[FloatArray, ...]:
         """Translator-frame coordinates of every coil's force point, (k, N) each."""
@@ -121,11 +144,15 @@ class LinearMaglevActuator:
         (reciprocity). Requires :math:`K_x = K_z` (a pure first harmonic).
         """
         p = self.params
-        _, _, _, _, u, gap = self._local(px, pz, theta)
+        _, _, _, _, u, gap = self._local(*self._poses(px, pz, theta))
         return -(p.tau_n / np.pi) * p.k_x * np.exp(-p.lam * gap) * np.cos(np.pi * u / p.tau_n)
 
     def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
         """Γ for k poses at once, shape (k, 3, N) (arrays broadcast together)."""
+        return self._effectiveness_many(*self._poses(px, pz, theta))
+
+    def _effectiveness_many(self, px: object, pz: object, theta: object) -> FloatArray:
+        """:meth:`effectiveness_many` of already validated poses."""
         p = self.params
         x, z, cth, sth, u, gap = self._local(px, pz, theta)
         decay = np.exp(-p.lam * gap)
@@ -143,23 +170,23 @@ class LinearMaglevActuator:
 
     def effectiveness(self, px: float, pz: float, theta: float = 0.0) -> FloatArray:
         """Model Γ(p), shape (3, N): wrench [N, N, N·m] per ampere of each coil (eq. 6)."""
-        _check_pose(px, pz, theta)
-        return self.effectiveness_many(px, pz, theta)[0]
+        px, pz, theta = _check_pose(px, pz, theta)
+        return self._effectiveness_many(px, pz, theta)[0]
 
     def loss_W(self, currents: object) -> FloatArray:
         """Ohmic loss :math:`\\sum_k R_k i_k^2` [W] of currents (..., N)."""
-        i = np.asarray(currents, dtype=np.float64)
+        i = as_real_array(currents, "currents")
+        if i.ndim == 0 or i.shape[-1] != self.n_coils:
+            raise ProblemError(
+                f"currents: expected shape (..., {self.n_coils}) (one per coil), got {i.shape}"
+            )
         return np.asarray(self.params.resistance * np.sum(i**2, axis=-1), dtype=np.float64)
 
     # ---- commutation ---------------------------------------------------------------------
     def scheme(self, n_active: int) -> CommutationScheme:
         """The commutation scheme with ``n_active`` coils (5..N; 5 is the minimum for
         decoupling three DOFs through the switches, paper ref. [5])."""
-        if isinstance(n_active, bool) or not isinstance(n_active, (int, np.integer)):
-            raise ProblemError(f"n_active: expected an integer, got {n_active!r}")
-        n = int(n_active)
-        if not 5 <= n <= self.n_coils:
-            raise ProblemError(f"n_active: {n} does not fit; expected 5..{self.n_coils}")
+        n = as_count(n_active, "n_active", 5, self.n_coils)
         if n not in self._schemes:
             self._schemes[n] = CommutationScheme(n, self.params.coil_pitch, self.n_coils)
         return self._schemes[n]
@@ -248,42 +275,44 @@ class LinearMaglevActuator:
         from allocator import Allocator as _Allocator
 
         sch = self.scheme(n_active)
-        _check_pose(px, pz, theta)
-        d = sch.full_weights(sch.check_position(px))
-        gam = self.effectiveness_many(px, pz, theta)[0]
+        px, pz, theta = _check_pose(px, pz, theta)
+        w = as_real_array(wrench, "wrench", shape=(3,))
         n = self.n_coils
-        if limits is not None and not isinstance(limits, Limits):
-            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
+        check_options(limits, amplifier, solver, backend, mode, gamma)
+        step = None if dt is None else check_dt(dt)
+        nu = np.zeros(3) if velocity is None else as_real_array(velocity, "velocity", shape=(3,))
+        i_prev = (
+            None
+            if previous_currents is None
+            else as_real_array(previous_currents, "previous_currents", shape=(n,))
+        )
+        s = (
+            np.array([1.0, 1.0, 2.0 / self.params.array_length])
+            if priority_weights is None
+            else as_real_array(priority_weights, "priority_weights", shape=(3,))
+        )
+        d = sch.full_weights(sch.check_position(px))
+        gam = self._effectiveness_many(px, pz, theta)[0]
         lo, hi = (np.full(n, -np.inf), np.full(n, np.inf)) if limits is None else limits.box(n)
         overrides: list[int] = []
         forced: list[int] = []
         if amplifier is not None:
             plo, phi = amplifier.peak_box(n, weights=d)
             lo, hi = np.maximum(lo, plo), np.minimum(hi, phi)
-            if previous_currents is not None:
-                step = 1.0 / self.params.sample_rate if dt is None else float(dt)
-                nu = (
-                    np.zeros(3)
-                    if velocity is None
-                    else as_float_array(velocity, "velocity", shape=(3,))
-                )
-                i_prev = as_float_array(previous_currents, "previous_currents", shape=(n,))
+            if i_prev is not None:
+                if step is None:
+                    step = 1.0 / self.params.sample_rate
                 slo, shi = amplifier.slew_box(i_prev, step, gam.T @ nu)
                 lo, hi, d, overrides, forced = slew_bounds(lo, hi, slo, shi, d)
-        elif previous_currents is not None:
+        elif i_prev is not None:
             raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")
-        s = (
-            np.array([1.0, 1.0, 2.0 / self.params.array_length])
-            if priority_weights is None
-            else priority_weights
-        )
         box = None
         if limits is not None and limits.max_power is not None:
             # keep the ohmic-power cone of the ready box
             box = Limits(lo, hi, limits.resistance, limits.max_power)
         elif np.isfinite(lo).any() or np.isfinite(hi).any():
             box = Limits(lo, hi)
-        problem = AllocationProblem(gam, wrench, d, limits=box, priority_weights=s)
+        problem = AllocationProblem(gam, w, d, limits=box, priority_weights=s)
         if solver is None:
             solver = _Allocator(backend, mode=mode, gamma=gamma, **settings)
         return annotate(solver.solve(problem), overrides, forced)
@@ -339,37 +368,15 @@ class LinearMaglevActuator:
             previous currents as the next sample's ``previous_currents``.
         """
 
-        x = as_float_array(px, "px", shape=(None,))
-        k = x.shape[0]
         n = self.n_coils
-        w = as_float_array(wrenches, "wrenches", shape=(k, 3))
-        z = as_float_array(
-            np.broadcast_to(np.asarray(pz, dtype=np.float64), (k,)), "pz", shape=(k,)
-        )
-        th = (
-            np.zeros(k)
-            if theta is None
-            else as_float_array(
-                np.broadcast_to(np.asarray(theta, dtype=np.float64), (k,)), "theta", shape=(k,)
-            )
-        )
-        vel = None if velocity is None else as_float_array(velocity, "velocity", shape=(k, 3))
+        # validate everything at once (the commutator's options when it is built), then
+        # one step per sample
+        w, x, z, th, vel = check_path(wrenches, px, pz, theta, velocity)
         prev = (
             None
             if initial_currents is None
-            else as_float_array(initial_currents, "initial_currents", shape=(n,))
+            else as_real_array(initial_currents, "initial_currents", shape=(n,))
         )
-        if limits is not None and not isinstance(limits, Limits):
-            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
-        # validate everything at once, then one step per sample
-        if (z <= 0).any():
-            j = int(np.argmax(z <= 0))
-            raise ProblemError(f"pz[{j}]: mechanical clearance must be > 0, got {z[j]}")
-        if (np.abs(th) > 0.1).any():
-            j = int(np.argmax(np.abs(th) > 0.1))
-            raise ProblemError(f"theta[{j}]: {th[j]} rad is beyond the small-angle range")
-        if not (np.isfinite(w).all() and (vel is None or np.isfinite(vel).all())):
-            raise ProblemError("wrenches/velocity: NaN or inf in the demand or the velocity")
         self.scheme(n_active).check_positions(x)
         com = ConstrainedCommutator(
             self,
@@ -384,7 +391,7 @@ class LinearMaglevActuator:
             initial_currents=prev,
             **settings,
         )
-        return com.path(w, x, z, th, vel)
+        return com._path(w, x, z, th, vel)
 
     def commutate_trajectory(
         self,
@@ -418,17 +425,18 @@ class LinearMaglevActuator:
 
     def commutator(self, n_active: int = 5) -> MaglevCommutator:
         """The persistent fast-path commutator of a scheme (built once, cached)."""
-        com = self._commutators.get(n_active)
+        n = as_count(n_active, "n_active", 5, self.n_coils)
+        com = self._commutators.get(n)
         if com is None:
-            com = self._commutators[n_active] = MaglevCommutator(self, n_active)
+            com = self._commutators[n] = MaglevCommutator(self, n)
         return com
 
 
-def _check_pose(px: float, pz: float, theta: float) -> None:
-    for name, v in (("px", px), ("pz", pz), ("theta", theta)):
-        if not np.isfinite(v):
-            raise ProblemError(f"{name}: must be finite, got {v}")
-    if not pz > 0:
-        raise ProblemError(f"pz: mechanical clearance must be > 0, got {pz}")
-    if abs(theta) > 0.1:
-        raise ProblemError(f"theta: {theta} rad is beyond the small-angle range |θ| <= 0.1 rad")
+def _check_pose(px: object, pz: object, theta: object) -> tuple[float, float, float]:
+    """The pose as floats: real, finite, ``pz > 0`` and ``|θ| <= 0.1``."""
+    x, z, th = as_scalar(px, "px"), as_scalar(pz, "pz"), as_scalar(theta, "theta")
+    if not z > 0:
+        raise ProblemError(f"pz: mechanical clearance must be > 0, got {z}")
+    if abs(th) > 0.1:
+        raise ProblemError(f"theta: {th} rad is beyond the small-angle range |θ| <= 0.1 rad")
+    return x, z, th

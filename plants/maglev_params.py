@@ -13,6 +13,7 @@ from dataclasses import dataclass, fields
 
 from allocator.errors import ProblemError
 
+from ._checks import as_count, as_scalar
 from ._params import Param
 
 __all__ = ["MaglevParameters"]
@@ -127,11 +128,14 @@ class MaglevParameters:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = float(getattr(self, f.name))
+            field = f"MaglevParameters.{f.name}"
+            if f.name == "n_coils":
+                object.__setattr__(self, f.name, as_count(self.n_coils, field, 2))
+                continue
+            value = as_scalar(getattr(self, f.name), field, finite=False)
             if not (math.isfinite(value) and value > 0.0):
-                raise ProblemError(
-                    f"MaglevParameters.{f.name}: must be finite and > 0, got {value}"
-                )
+                raise ProblemError(f"{field}: must be finite and > 0, got {value}")
+            object.__setattr__(self, f.name, value)
         if self.n_coils % 2:
             raise ProblemError(f"MaglevParameters.n_coils: must be even, got {self.n_coils}")
 

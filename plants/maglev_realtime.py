@@ -34,14 +34,23 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from allocator import AllocationProblem, AllocationResult, Allocator, Limits
-from allocator._validate import FloatArray, as_float_array
+from allocator._validate import FloatArray
 from allocator.errors import ProblemError
 from allocator.limits import Amplifier
+
+from ._checks import (
+    as_count,
+    as_name,
+    as_real_array,
+    as_sample_vector,
+    as_scalar,
+    check_instance,
+)
 
 if TYPE_CHECKING:
     from .maglev_linear import LinearMaglevActuator
 
-__all__ = ["ConstrainedCommutator", "slew_bounds"]
+__all__ = ["ConstrainedCommutator", "check_dt", "check_options", "check_path", "slew_bounds"]
 
 _EMPTY: list[int] = []
 _minimum, _maximum = np.minimum, np.maximum
@@ -51,20 +60,99 @@ _isfinite = math.isfinite
 _perf = time.perf_counter
 _BLOCK = 1024  # samples whose active Γ is computed at once in path()
 _INF = float("inf")
-_NDARRAY, _F64 = np.ndarray, np.dtype(np.float64)
+_NDARRAY, _F64, _F64S = np.ndarray, np.dtype(np.float64), np.float64
 
 
 def _vec3(value: object, field: str) -> FloatArray:
-    """A finite float64 vector of 3 (cheap when it already is one)."""
-    if type(value) is _NDARRAY and value.dtype is _F64 and value.shape == (3,):
-        a, b, c = value.tolist()
+    """A finite float64 vector of 3 (cheap when it already is one, or 3 floats)."""
+    tp = type(value)
+    if tp is _NDARRAY and value.dtype is _F64 and value.shape == (3,):  # type: ignore[attr-defined]
+        a, b, c = value.tolist()  # type: ignore[attr-defined]
         if _isfinite(a) and _isfinite(b) and _isfinite(c):
-            return value
-    return as_float_array(value, field, shape=(3,))
+            return value  # type: ignore[return-value]
+    elif (tp is tuple or tp is list) and len(value) == 3:  # type: ignore[arg-type]
+        a, b, c = value  # type: ignore[misc]
+        if (
+            type(a) is float
+            and type(b) is float
+            and type(c) is float
+            and _isfinite(a)
+            and _isfinite(b)
+            and _isfinite(c)
+        ):
+            return np.array((a, b, c))
+    return as_real_array(value, field, shape=(3,))
+
+
+def _pose(px: object, pz: object, theta: object) -> tuple[float, float, float]:
+    """The pose as floats (a type test each for floats and numpy float64s).
+
+    Finiteness and ranges are checked by the model's window (or ``commutate``).
+    """
+    if type(px) is not float:
+        px = float(px) if type(px) is _F64S else as_scalar(px, "px", finite=False)
+    if type(pz) is not float:
+        pz = float(pz) if type(pz) is _F64S else as_scalar(pz, "pz", finite=False)
+    if type(theta) is not float:
+        theta = float(theta) if type(theta) is _F64S else as_scalar(theta, "theta", finite=False)
+    return px, pz, theta
 
 
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+
+
+def check_dt(dt: object) -> float:
+    """The sample time as a float: real, finite and > 0."""
+    step = as_scalar(dt, "dt")
+    if not step > 0:
+        raise ProblemError(f"dt: must be finite and > 0, got {dt!r}")
+    return step
+
+
+def check_options(
+    limits: object, amplifier: object, solver: object, backend: object, mode: object, gamma: object
+) -> None:
+    """Types of the options shared by :meth:`LinearMaglevActuator.commutate` and the
+    constrained commutator (values are checked where they are used)."""
+    if limits is not None:
+        check_instance(limits, Limits, "limits")
+    if amplifier is not None:
+        check_instance(amplifier, Amplifier, "amplifier")
+    if solver is not None:
+        check_instance(solver, Allocator, "solver")
+        return
+    as_name(backend, "backend")
+    as_name(mode, "mode")
+    if not as_scalar(gamma, "gamma") > 0:
+        raise ProblemError(f"gamma: must be finite and > 0, got {gamma!r}")
+
+
+def check_path(
+    wrenches: object,
+    px: object,
+    pz: object,
+    theta: object,
+    velocity: object,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray | None]:
+    """Validated samples of a path: wrenches (k, 3), px (k,), pz and θ scalars or (k,)
+    broadcast to (k,), velocity (k, 3) or None; clearances > 0 and |θ| <= 0.1 rad.
+
+    The stroke is checked by the caller (it depends on the scheme).
+    """
+    x = as_real_array(px, "px", shape=(None,))
+    k = x.shape[0]
+    w = as_real_array(wrenches, "wrenches", shape=(k, 3))
+    z = as_sample_vector(pz, "pz", k)
+    th = np.zeros(k) if theta is None else as_sample_vector(theta, "theta", k)
+    vel = None if velocity is None else as_real_array(velocity, "velocity", shape=(k, 3))
+    if (z <= 0).any():
+        j = int(np.argmax(z <= 0))
+        raise ProblemError(f"pz[{j}]: mechanical clearance must be > 0, got {z[j]}")
+    if (np.abs(th) > 0.1).any():
+        j = int(np.argmax(np.abs(th) > 0.1))
+        raise ProblemError(f"theta[{j}]: {th[j]} rad is beyond the small-angle range")
+    return w, x, z, th, vel
 
 
 def slew_bounds(
@@ -146,32 +234,31 @@ class ConstrainedCommutator:
         initial_currents: object = None,
         **settings: Any,
     ) -> None:
-        if limits is not None and not isinstance(limits, Limits):
-            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
-        if amplifier is not None and not isinstance(amplifier, Amplifier):
-            raise ProblemError(f"amplifier: expected Amplifier, got {type(amplifier).__name__}")
+        from .maglev_linear import LinearMaglevActuator
+
+        check_instance(actuator, LinearMaglevActuator, "actuator")
+        check_options(limits, amplifier, None, backend, mode, gamma)
         p = actuator.params
         n = actuator.n_coils
+        n_active = as_count(n_active, "n_active", 5, n)
         self.actuator = actuator
         self.n_active = n_active
         self.n_coils = n
         self.backend = backend
-        self.solver = Allocator(backend, mode=mode, gamma=gamma, **settings)
         self._com = actuator.commutator(n_active)
-        self._limits, self._amp = limits, amplifier
-        self._dt = 1.0 / p.sample_rate if dt is None else float(dt)
-        if not (math.isfinite(self._dt) and self._dt > 0):
-            raise ProblemError(f"dt: must be finite and > 0, got {dt}")
+        self._dt = 1.0 / p.sample_rate if dt is None else check_dt(dt)
         s = (
             np.array([1.0, 1.0, 2.0 / p.array_length])
             if priority_weights is None
-            else as_float_array(priority_weights, "priority_weights", shape=(3,))
+            else as_real_array(priority_weights, "priority_weights", shape=(3,))
         )
         if not (s > 0).all():
             raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
         s = s.copy()
         s.setflags(write=False)  # checked once by the allocator (it cannot change)
         self._s = s
+        self.solver = Allocator(backend, mode=mode, gamma=gamma, **settings)
+        self._limits, self._amp = limits, amplifier
         box: tuple[FloatArray, FloatArray] = (
             (np.full(n, -np.inf), np.full(n, np.inf)) if limits is None else limits.box(n)
         )
@@ -219,7 +306,7 @@ class ConstrainedCommutator:
         self._prev = (
             None
             if currents is None
-            else as_float_array(currents, "initial_currents", shape=(self.n_coils,)).copy()
+            else as_real_array(currents, "initial_currents", shape=(self.n_coils,))
         )
         self._zero_outside = False
         self._first = -1
@@ -297,13 +384,15 @@ class ConstrainedCommutator:
         Raises
         ------
         ProblemError, OutOfStroke
-            A non-finite or misshapen wrench or velocity, a pose outside the stroke, a
-            bad clearance or angle.
+            A non-finite, complex or misshapen wrench or velocity, a pose that is not a
+            real float (a string, ``None``, a 1-element array) or lies outside the
+            stroke, a bad clearance or angle.
         """
         t0 = _perf()
         w = _vec3(wrench, "wrench")
         nu = _ZERO3 if velocity is None else _vec3(velocity, "velocity")
-        px, pz, theta = float(px), float(pz), float(theta)
+        if type(px) is not float or type(pz) is not float or type(theta) is not float:
+            px, pz, theta = _pose(px, pz, theta)
         if self._general:
             return self._step_general(w, px, pz, theta, nu)
         first, gam, d = self._com.window(px, pz, theta)  # validates the pose
@@ -357,14 +446,32 @@ class ConstrainedCommutator:
 
     def path(
         self,
+        w: object,
+        x: object,
+        z: object,
+        th: object = None,
+        vel: object = None,
+    ) -> list[AllocationResult]:
+        """:meth:`step` over k samples, with Γ and d of the active coils computed for
+        all of them at once.
+
+        ``w`` (k, 3) wrenches, ``x`` (k,) positions, ``z`` and ``th`` scalars or (k,)
+        (``th=None``: 0), ``vel`` (k, 3) velocity twists or ``None``; validated in bulk
+        first (finite reals, clearance > 0, |θ| <= 0.1 rad, inside the stroke).
+        """
+        ww, xx, zz, tt, vv = check_path(w, x, z, th, vel)
+        self._com.scheme.check_positions(xx)
+        return self._path(ww, xx, zz, tt, vv)
+
+    def _path(
+        self,
         w: FloatArray,
         x: FloatArray,
         z: FloatArray,
         th: FloatArray,
         vel: FloatArray | None,
     ) -> list[AllocationResult]:
-        """:meth:`step` over k validated samples, with Γ and d of the active coils
-        computed for all of them at once (w (k, 3), x, z, θ (k,), ν (k, 3) or None)."""
+        """:meth:`path` of validated samples."""
         k = x.shape[0]
         if self._general:
             nus = np.zeros((k, 3)) if vel is None else vel
@@ -403,7 +510,7 @@ class ConstrainedCommutator:
     ) -> AllocationProblem:
         """The full problem of one fast step (all N coils), as ``commutate`` builds it."""
         act = self.actuator
-        gam = act.effectiveness_many(px, pz, theta)[0]
+        gam = act._effectiveness_many(px, pz, theta)[0]
         d = act.scheme(self.n_active).full_weights(px)
         lo, hi, d, _, _ = self._bounds(slice(None), gam, d, prev, nu)
         finite = bool(np.isfinite(lo).any() or np.isfinite(hi).any())

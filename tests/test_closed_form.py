@@ -1,10 +1,10 @@
-"""The closed form (eq. 16) is the optimum: KKT, an independent solver, batching."""
+"""The closed form (eq. 16) is the optimum: KKT, the null-space method, batching."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.optimize
+import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -26,23 +26,28 @@ def test_matches_kkt_reference(ref):
     assert np.all(res.currents[ref.problem.weights == 0] == 0.0)
 
 
-@pytest.mark.parametrize("ref", REFS[:4], ids=[r.name for r in REFS[:4]])
-def test_matches_scipy_slsqp(ref):
+@pytest.mark.parametrize("ref", REFS, ids=[r.name for r in REFS])
+def test_matches_null_space_solution(ref):
+    """Eq. 16 against the null-space method, a third computation (neither eq. 16 nor the
+    KKT matrix behind ``ref.expected``): i = i_p + Z z with i_p = Γ⁺w, Z an orthonormal
+    basis of null(Γ) (scipy.linalg.null_space) and Zᵀ D⁻¹ Z z = −Zᵀ D⁻¹ i_p, the
+    stationarity of Σ i²/d along every feasible direction; both conditions are checked."""
     p = ref.problem
     on = p.weights > 0
     g = p.effectiveness[:, on]
     dinv = 1.0 / p.weights[on]
-    sol = scipy.optimize.minimize(
-        lambda x: float(x @ (dinv * x)),
-        np.zeros(g.shape[1]),
-        jac=lambda x: 2 * dinv * x,
-        constraints=[{"type": "eq", "fun": lambda x: g @ x - p.wrench, "jac": lambda x: g}],
-        method="SLSQP",
-        options={"ftol": 1e-14, "maxiter": 500},
-    )
-    assert sol.success
+    ip = np.linalg.lstsq(g, p.wrench, rcond=None)[0]
+    z = scipy.linalg.null_space(g)
+    u = ip
+    if z.shape[1]:
+        u = ip + z @ np.linalg.solve(z.T @ (dinv[:, None] * z), -z.T @ (dinv * ip))
+    scale = max(float(np.abs(p.wrench).max()), float((np.abs(g) @ np.abs(u)).max()))
+    assert np.abs(g @ u - p.wrench).max() <= 1e-12 * scale  # Γi = w
+    assert np.abs(z.T @ (dinv * u)).max() <= 1e-12 * np.abs(dinv * u).max()  # stationary
     res = allocate(p)
-    np.testing.assert_allclose(res.currents[on], sol.x, atol=1e-6)
+    assert res.status == "optimal"
+    np.testing.assert_allclose(res.currents[on], u, atol=1e-9, rtol=1e-9)
+    assert np.all(res.currents[~on] == 0.0)
 
 
 def _well_posed(gam, d):

@@ -9,6 +9,14 @@ from scipy.integrate import solve_ivp
 from allocator import AllocationProblem, AllocationResult, Limits, ProblemError, UnsupportedLimit
 from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
 from plants.maglev_linear import LinearMaglevActuator
+from tests.constrained_problems import (
+    box_qp_oracle,
+    certify_box_kkt,
+    certify_power_kkt,
+    constrained_cases,
+    power_kkt_oracle,
+    power_oracle,
+)
 
 
 # ---- Limits / problem validation ------------------------------------------------------
@@ -324,35 +332,78 @@ def test_binding_power_limit_gives_the_trust_region_answer(backend: str, frac: f
 @pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
 @pytest.mark.parametrize("frac", [0.73, 0.8, 0.9])  # above the least power of Γi = w (0.72)
 def test_binding_power_limit_with_the_demand_met(backend: str, frac: float) -> None:
-    """The cone binds but Γi = w stays reachable: optimal, and equal to SLSQP's answer of
-    min Σ i²/d s.t. Γi = w, Σ R i² ≤ P (an independent solver)."""
+    """The cone binds but Γi = w stays reachable: optimal, and equal to the certified KKT
+    point of min Σ i²/d s.t. Γi = w, Σ R i² ≤ P (``power_kkt_oracle``: μ the bracketed
+    root of a monotone scalar function, then every KKT condition checked here)."""
     pytest.importorskip(backend)
-    from scipy.optimize import minimize
-
     w, px, n = POWER_WRENCH, 0.01, 6
-    res, p_max = _power_limited(backend, frac, w, px, n)
-    assert res.status == "optimal", res.message
     d = ACT.scheme(n).full_weights(px)
-    on = d > 0
-    g = ACT.effectiveness(px, 2e-3)[:, on]
-    r = P.resistance
-    sq = np.sqrt(d[on])  # SLSQP in u = i/√d, where the objective is ‖u‖²
-    gs = g * sq
-    sol = minimize(
-        lambda u: float(u @ u),
-        np.linalg.pinv(gs) @ w,
-        jac=lambda u: 2 * u,
-        constraints=[
-            {"type": "eq", "fun": lambda u: gs @ u - w, "jac": lambda u: gs},
-            {
-                "type": "ineq",
-                "fun": lambda u: p_max - r * float((sq * u) @ (sq * u)),
-                "jac": lambda u: -2 * r * sq**2 * u,
-            },
-        ],
-        method="SLSQP",
-        options={"ftol": 1e-14, "maxiter": 1000},
+    gam = ACT.effectiveness(px, 2e-3)
+    res, p_max = _power_limited(backend, frac, w, px, n)
+    want, mu = power_kkt_oracle(gam, w, d, P.resistance, p_max)
+    assert mu > 0.0  # the cone binds
+    certify_power_kkt(
+        gam, w, d, P.resistance, p_max, want, mu, eq_rtol=1e-12, power_rtol=1e-10, stat_rtol=1e-9
     )
-    assert sol.success, sol.message
-    np.testing.assert_allclose(res.currents[on], sq * sol.x, atol=1e-5)
+    assert res.status == "optimal", res.message
+    np.testing.assert_allclose(res.currents, want, atol=1e-5, rtol=0)
     assert float(ACT.loss_W(res.currents)) == pytest.approx(p_max, rel=1e-9)
+
+
+@pytest.mark.parametrize("t", [1e-6, 0.01, 0.5, 0.99, 1.5])  # P between least and free power
+def test_power_kkt_oracle_matches_the_bisection_oracle(t: float) -> None:
+    """With d = 1 the brentq oracle and the bisection ``power_oracle`` agree, both answers
+    pass the KKT certificate, and the certificate rejects a point at the wrong μ."""
+    rng = np.random.default_rng(3)
+    gam = rng.normal(size=(3, 6))
+    w = np.array([1.0, -0.5, 0.8])
+    r = rng.uniform(1.0, 4.0, size=6)
+    ones = np.ones(6)
+    free = gam.T @ np.linalg.solve(gam @ gam.T, w)
+    p_free = float(np.sum(r * free**2))
+    g_r = gam / r
+    p_least = float(w @ np.linalg.solve(g_r @ gam.T, w))
+    p_max = p_least + t * (p_free - p_least)
+    i, mu = power_kkt_oracle(gam, w, ones, r, p_max)
+    assert (mu > 0.0) == (t < 1.0)
+    certify_power_kkt(gam, w, ones, r, p_max, i, mu)
+    np.testing.assert_allclose(i, power_oracle(gam, w, r, p_max), atol=1e-12, rtol=1e-9)
+    if mu > 0.0:
+        wrong, _ = power_kkt_oracle(gam, w, ones, r, float(np.sum(r * i**2)) * 1.01)
+        with pytest.raises(AssertionError):
+            certify_power_kkt(gam, w, ones, r, p_max, wrong, mu)
+    # weighted, with a coil switched off: still certified, off coil exactly 0
+    d = rng.uniform(0.2, 1.0, size=6)
+    d[2] = 0.0
+    on = d > 0
+    g_on = gam[:, on] / r[on]
+    p_least_d = float(w @ np.linalg.solve(g_on @ gam[:, on].T, w))
+    iw, muw = power_kkt_oracle(gam, w, d, r, 1.2 * p_least_d)
+    assert iw[2] == 0.0 and muw > 0.0
+    certify_power_kkt(gam, w, d, r, 1.2 * p_least_d, iw, muw)
+    with pytest.raises(AssertionError, match="infeasible"):
+        power_kkt_oracle(gam, w, d, r, 0.99 * p_least_d)
+
+
+def test_oracles_are_certified() -> None:
+    """Every answer of ``box_qp_oracle`` on ``constrained_cases()`` (at the demand, or at
+    the stage-1 wrench when out of reach) passes the box KKT certificate, and the
+    certificate rejects a feasible non-optimal point and a point with wrong signs."""
+    for case in constrained_cases():
+        p = case.problem
+        gam, d, lo, hi = p.effectiveness, p.weights, p.lower, p.upper
+        b = gam @ case.priority if case.limited else p.wrench
+        i = box_qp_oracle(gam, b, d, lo, hi)
+        assert i is not None, case.name
+        certify_box_kkt(gam, b, d, lo, hi, i, tol=1e-9)
+        np.testing.assert_allclose(i, case.priority, atol=1e-9, err_msg=case.name)
+    gam, b, d = np.ones((1, 3)), np.array([1.0]), np.ones(3)
+    lo, hi = np.full(3, -1.0), np.array([0.2, 1.0, 1.0])
+    lam, nu = certify_box_kkt(gam, b, d, lo, hi, np.array([0.2, 0.4, 0.4]))
+    assert lam == pytest.approx([0.8]) and nu == pytest.approx([-0.4, 0.0, 0.0])
+    with pytest.raises(AssertionError, match="stationarity"):
+        certify_box_kkt(gam, b, d, lo, hi, np.array([0.2, 0.5, 0.3]))  # feasible, not optimal
+    with pytest.raises(AssertionError, match="sign"):
+        certify_box_kkt(gam, b, d, lo, hi, np.array([-1.0, 1.0, 1.0]))  # every coil at a bound
+    with pytest.raises(AssertionError, match="upper bound"):
+        certify_box_kkt(gam, b, d, lo, hi, np.full(3, 1.0 / 3.0))  # the unbounded optimum

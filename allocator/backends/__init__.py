@@ -104,6 +104,10 @@ def _split(name: str) -> tuple[str, str | None]:
 
 def backend_info(name: str) -> BackendInfo:
     """The registry entry of ``name`` (``"qpsolvers:quadprog"`` -> ``"qpsolvers"``)."""
+    if not isinstance(name, str):
+        raise BackendNotFound(
+            f"backend: expected a registry name (str), got {name!r}; registered: {sorted(REGISTRY)}"
+        )
     base, _ = _split(name)
     try:
         return REGISTRY[base]

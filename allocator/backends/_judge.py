@@ -11,7 +11,7 @@ currents :math:`i` it returned, in the problem's own units (internal).
   ohmic cone holds within :math:`\\lVert \\sqrt{R}\\, i\\rVert \\le \\sqrt{P_{max}} +`
   :data:`BOUND_RTOL` :math:`\\cdot s \\sqrt{\\max R}`.
 * **Demand met**: :math:`\\lVert\\Gamma i - w\\rVert_\\infty \\le \\epsilon\\, \\max(\\lVert
-  w\\rVert_\\infty,\\ 10^{-3} \\max_r \\sum_k |\\Gamma_{rk}|\\,|i_k|)`, with
+  w\\rVert_\\infty,\\ 10^{-5} \\max_r \\sum_k |\\Gamma_{rk}|\\,|i_k|)`, with
   :math:`\\epsilon` = :data:`QP_WRENCH_RTOL` for the constrained backends and
   :data:`CLOSED_FORM_WRENCH_RTOL` for eq. 16. The second term is the size of the
   products that make up :math:`\\Gamma i` (the round-off scale): it only matters when
@@ -83,7 +83,7 @@ def wrench_met(gam: FloatArray, w: FloatArray, i: FloatArray, rtol: float) -> tu
     err = float(_max(_abs(gam @ i - w), initial=0.0))
     scale = max(
         float(_max(_abs(w), initial=0.0)),
-        1e-3 * float(_max(_abs(gam) @ _abs(i), initial=0.0)),
+        1e-5 * float(_max(_abs(gam) @ _abs(i), initial=0.0)),
     )
     rel = err / scale if scale > 0.0 else (0.0 if err == 0.0 else _INF)
     return bool(err <= rtol * scale), rel
@@ -160,7 +160,11 @@ def stage1_certified(
     s2 = np.ones(w.shape[0]) if s is None else s * s
     res = g_on @ u - w
     grad = g_on.T @ (s2 * res)
-    gscale = float(_max(_abs(g_on.T) @ (s2 * _abs(res)), initial=0.0))
+    # the size of the gradient's terms, floored by the round-off of Γi − w
+    gscale = max(
+        float(_max(_abs(g_on.T) @ (s2 * _abs(res)), initial=0.0)),
+        1e-9 * float(_max(_abs(g_on.T) @ (s2 * (_abs(w) + _abs(g_on) @ _abs(u))), initial=0.0)),
+    )
     if gscale == 0.0:
         return True  # the wrench error has no gradient: every feasible point is optimal
     sc = current_scale(lo, hi, i)

@@ -287,8 +287,7 @@ class QpBackend:
             return status, msg
         v = judge(gam, w, d, lo, hi, i, power, QP_WRENCH_RTOL)
         if not v.limits_hold:
-            said = f" (the driver reported {status}{': ' + msg if msg else ''})"
-            return "solver_failed", f"rejected by the judge: {v.message}{said}"
+            return "solver_failed", f"rejected by the judge: {v.message} (reported {status})"
         if v.met:
             return "optimal", msg
         if mode == "wls":

@@ -1,0 +1,192 @@
+"""Input coercion shared by the plants (internal).
+
+Every public entry point of :mod:`plants` turns its scalar, count and array arguments
+into floats, ints and float64 arrays through these helpers, so that degenerate input
+(``None``, a string, a complex number, a 1-element array where a scalar is expected, a
+non-integral count, NaN or inf) raises :class:`~allocator.ProblemError` with a message
+that names the field and the value, never a ``TypeError``, an ``AttributeError`` or a
+silently wrong answer.
+
+The per-sample fast paths test ``type(x) is float`` themselves and call these only
+otherwise, so the common case costs a type comparison.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any
+
+import numpy as np
+
+from allocator._validate import FloatArray, as_float_array
+from allocator.errors import ProblemError
+
+__all__ = [
+    "as_count",
+    "as_flag",
+    "as_name",
+    "as_real_array",
+    "as_sample_vector",
+    "as_scalar",
+    "check_instance",
+]
+
+_REAL_TYPES = (float, int, np.floating, np.integer)
+_BOOL_TYPES = (bool, np.bool_)
+_COMPLEX_TYPES = (complex, np.complexfloating)
+_TEXT_TYPES = (str, bytes)
+
+
+def _show(value: object, limit: int = 80) -> str:
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _refuse_scalar(value: object, field: str, want: str) -> ProblemError:
+    """The error for a value that is not a real number at all."""
+    if value is None:
+        return ProblemError(f"{field}: a value is required, got None")
+    if isinstance(value, _BOOL_TYPES):
+        return ProblemError(f"{field}: expected {want}, got the boolean {value!r}")
+    if isinstance(value, _COMPLEX_TYPES):
+        return ProblemError(f"{field}: expected a real number, got the complex {value!r}")
+    if isinstance(value, _TEXT_TYPES):
+        return ProblemError(f"{field}: expected {want}, got the string {value!r}")
+    if isinstance(value, (np.ndarray, list, tuple)):
+        shape = np.shape(value) if not isinstance(value, np.ndarray) else value.shape
+        return ProblemError(
+            f"{field}: expected {want}, got an array of shape {shape} ({_show(value)}); "
+            f"pass a float, e.g. float({field}[0])"
+        )
+    return ProblemError(f"{field}: expected {want}, got {type(value).__name__} {_show(value)}")
+
+
+def as_scalar(value: Any, field: str, *, finite: bool = True) -> float:
+    """``value`` as a Python float, or :class:`ProblemError` naming ``field``.
+
+    Accepts Python and numpy real numbers and 0-d real arrays; refuses ``None``, bools,
+    strings, complex numbers and arrays with one or more axes (a 1-element array too:
+    pass a float). ``finite`` also refuses NaN and inf; ``finite=False`` converts only
+    (for callers that check the range themselves, NaN included).
+    """
+    if type(value) is float:
+        x = value
+    elif isinstance(value, _REAL_TYPES) and not isinstance(value, _BOOL_TYPES):
+        x = float(value)
+    elif (isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf") or (
+        isinstance(value, numbers.Real) and not isinstance(value, _BOOL_TYPES)
+    ):
+        x = float(value)
+    else:
+        raise _refuse_scalar(value, field, "a float")
+    if finite and not math.isfinite(x):
+        raise ProblemError(f"{field}: must be finite, got {x}")
+    return x
+
+
+def as_count(value: Any, field: str, lo: int | None = None, hi: int | None = None) -> int:
+    """``value`` as an int in ``lo..hi`` (either bound optional).
+
+    Any real number equal to an integer is taken as that integer (``5.0`` and
+    ``np.int64(5)`` are 5); ``5.5``, ``"5"``, ``True``, ``None`` and values outside the
+    range raise :class:`ProblemError` naming ``field``.
+    """
+    if type(value) is int:
+        n = value
+    elif isinstance(value, _BOOL_TYPES):
+        raise _refuse_scalar(value, field, "an integer")
+    elif isinstance(value, (int, np.integer)):
+        n = int(value)
+    else:
+        if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+            value = value[()]
+        if isinstance(value, numbers.Real) and not isinstance(value, _BOOL_TYPES):
+            x = float(value)
+            if not (math.isfinite(x) and x == math.floor(x)):
+                raise ProblemError(f"{field}: expected an integer, got {value!r}")
+            n = int(x)
+        else:
+            raise _refuse_scalar(value, field, "an integer")
+    if (lo is not None and n < lo) or (hi is not None and n > hi):
+        lo_txt = "" if lo is None else str(lo)
+        hi_txt = "" if hi is None else str(hi)
+        want = (
+            f"{lo_txt}..{hi_txt}"
+            if lo is not None and hi is not None
+            else (f">= {lo}" if lo is not None else f"<= {hi}")
+        )
+        raise ProblemError(f"{field}: {n} does not fit; expected {want}")
+    return n
+
+
+def as_flag(value: Any, field: str) -> bool:
+    """A bool (Python or numpy); anything else raises :class:`ProblemError`."""
+    if isinstance(value, _BOOL_TYPES):
+        return bool(value)
+    raise ProblemError(f"{field}: expected True or False, got {_show(value)}")
+
+
+def as_name(value: Any, field: str, choices: tuple[str, ...] | None = None) -> str:
+    """A string (optionally one of ``choices``); anything else raises ProblemError."""
+    if not isinstance(value, str):
+        want = f"one of {choices}" if choices else "a name (str)"
+        raise ProblemError(f"{field}: expected {want}, got {type(value).__name__} {_show(value)}")
+    if choices is not None and value not in choices:
+        raise ProblemError(f"{field}: expected one of {choices}, got {value!r}")
+    return value
+
+
+def check_instance(value: Any, cls: type | tuple[type, ...], field: str) -> None:
+    """Raise :class:`ProblemError` unless ``value`` is an instance of ``cls``."""
+    if not isinstance(value, cls):
+        names = " or ".join(c.__name__ for c in cls) if isinstance(cls, tuple) else cls.__name__
+        raise ProblemError(f"{field}: expected {names}, got {type(value).__name__} {_show(value)}")
+
+
+def as_real_array(
+    value: Any,
+    field: str,
+    *,
+    shape: tuple[int | None, ...] | None = None,
+    allow_inf: bool = False,
+) -> FloatArray:
+    """A private float64 copy of ``value`` (see :func:`allocator._validate.as_float_array`).
+
+    Refuses first what numpy would cast silently or misreport: ``None``, complex values
+    (numpy drops the imaginary part), strings (numpy parses ``"0.1"``), booleans and
+    ``None`` entries (numpy makes them NaN); then checks shape and finiteness.
+    """
+    if value is None:
+        raise ProblemError(f"{field}: a value is required, got None")
+    if isinstance(value, np.ndarray):
+        raw = value
+    else:
+        try:
+            raw = np.asarray(value)
+        except (TypeError, ValueError) as exc:  # ragged nesting
+            raise ProblemError(f"{field}: cannot convert {_show(value)} to a float array") from exc
+    kind = raw.dtype.kind
+    if kind == "c" or (kind == "O" and any(isinstance(x, _COMPLEX_TYPES) for x in raw.flat)):
+        raise ProblemError(f"{field}: expected real numbers, got complex values {_show(value)}")
+    if kind in "USa" or (kind == "O" and any(isinstance(x, _TEXT_TYPES) for x in raw.flat)):
+        raise ProblemError(f"{field}: expected numbers, got strings {_show(value)}")
+    if kind == "b" or (kind == "O" and any(isinstance(x, _BOOL_TYPES) for x in raw.flat)):
+        raise ProblemError(f"{field}: expected numbers, got booleans {_show(value)}")
+    if kind == "O" and any(x is None for x in raw.flat):
+        raise ProblemError(
+            f"{field}: a value is required at every entry, got None in {_show(value)}"
+        )
+    if kind not in "iufO":
+        raise ProblemError(f"{field}: expected numbers, got dtype {raw.dtype} {_show(value)}")
+    return as_float_array(raw, field, shape=shape, allow_inf=allow_inf)
+
+
+def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:
+    """A finite scalar (broadcast to k samples) or a finite array of shape (k,)."""
+    arr = as_real_array(value, field)
+    if arr.ndim == 0:
+        return np.full(k, float(arr))
+    if arr.shape != (k,):
+        raise ProblemError(f"{field}: expected a scalar or shape ({k},), got {arr.shape}")
+    return arr
