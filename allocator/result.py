@@ -53,14 +53,17 @@ class AllocationResult:
         Coil currents :math:`i` [A], shape (n,).
     status
         ``"optimal"`` (demand met within tolerance, limits respected),
-        ``"wrench_limited"`` (limits prevent the demand; currents respect them and
-        :attr:`wrench_error` says by how much), ``"limits_violated"`` (the closed form
-        was given limits that eq. 16 breaks) or ``"solver_failed"`` (including
-        "solved inaccurate", iteration and time limits; :attr:`message` says why).
-        The demand counts as met when :math:`\\lVert\\Gamma i - w\\rVert_\\infty \\le
-        10^{-9}\\max(1, \\lVert w\\rVert_\\infty)` (closed form) or :math:`10^{-7}\\max(1,
-        \\lVert w\\rVert_\\infty)` after a fallback or a WLS solve; on a QP backend's
-        common path (equality QP solved) the solver's own tolerance decides.
+        ``"wrench_limited"`` (limits prevent the demand; currents respect them, satisfy
+        the KKT conditions of the least wrench error, and :attr:`wrench_error` says by
+        how much), ``"limits_violated"`` (the closed form was given limits that eq. 16
+        breaks) or ``"solver_failed"`` (including "solved inaccurate", iteration and
+        time limits; :attr:`message` says why). The status is decided by
+        :func:`allocator.backends._judge.judge` on the returned currents: bounds within
+        :math:`10^{-6} s` (s the current scale), the demand met when
+        :math:`\\lVert\\Gamma i - w\\rVert_\\infty \\le \\epsilon \\max(\\lVert w
+        \\rVert_\\infty, 10^{-5}\\max_r \\sum_k |\\Gamma_{rk}||i_k|)` with
+        :math:`\\epsilon = 10^{-7}` (constrained backends) or :math:`10^{-9}` (closed
+        form).
     backend
         Registry name of the backend that produced the result.
     solve_time_s

@@ -93,6 +93,23 @@ def solve_eq(
     return kernel_call(be.name, be._eq, gr, br, lb, ub, pw)
 
 
+def bvls_stage1(sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray) -> FloatArray:
+    """Stage 1 by scipy's bounded-variable least squares (an exact active-set method).
+
+    Coils pinned by a zero-width box are held there (BVLS needs lower < upper).
+    """
+    from scipy.optimize import lsq_linear
+
+    pinned = lb >= ub
+    u = np.where(pinned, lb, 0.0)
+    move = ~pinned
+    if move.any():
+        rhs = sw - sg[:, pinned] @ u[pinned]
+        res = lsq_linear(sg[:, move], rhs, bounds=(lb[move], ub[move]), method="bvls", tol=1e-15)
+        u[move] = np.clip(res.x, lb[move], ub[move])
+    return u
+
+
 def _meets(g: FloatArray, b: FloatArray, x: FloatArray) -> bool:
     return float(np.max(np.abs(g @ x - b))) <= WRENCH_TOL * max(1.0, float(np.max(np.abs(b))))
 
@@ -208,6 +225,12 @@ def _stages(
     if pw is None:
         # only the wrench of stage 1 matters: make it exact on its active face
         ur1 = refine_ls(sg, sw, lb, ub, u1)
+        if ur1 is None:
+            # the solver's point is on no optimal face (DAQP's proximal iterations stop
+            # early on some problems, depending on the workspace's history): an exact
+            # active-set least squares from scratch, so that the answer does not depend
+            # on what the solver solved before
+            ur1 = refine_ls(sg, sw, lb, ub, bvls_stage1(sg, sw, lb, ub))
         if ur1 is not None:
             u1 = ur1
     else:

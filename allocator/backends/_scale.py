@@ -87,6 +87,20 @@ def relax(lb: FloatArray, ub: FloatArray) -> tuple[FloatArray, FloatArray, bool]
 
 
 def _hadamard(gram: FloatArray) -> float:
+    """det(M)/prod(diag(M)) of a symmetric M (written out up to 3 × 3)."""
+    m = gram.shape[0]
+    if m <= 3:
+        q = gram.tolist()
+        if m == 1:
+            return 1.0 if q[0][0] > 0.0 else 0.0
+        if m == 2:
+            prod = q[0][0] * q[1][1]
+            return (prod - q[0][1] * q[0][1]) / prod if prod > 0.0 else 0.0
+        (a, b, c), (_, e, f), (_, _, i) = q
+        prod = a * e * i
+        if not prod > 0.0:
+            return 0.0
+        return (a * (e * i - f * f) - b * (b * i - c * f) + c * (b * f - c * e)) / prod
     diag = np.diagonal(gram)
     prod = float(np.prod(diag))
     if not prod > 0.0:

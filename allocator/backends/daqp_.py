@@ -188,15 +188,17 @@ def _solve_slot(
     x, _fval, flag, info = model.solve()
     if flag != 1:
         return None
-    # the judge, fused (see allocator.backends._judge): every bound holds exactly in the
-    # scaled variables (DAQP sets active bounds exactly) and ‖G x − w‖₂ ≤ ε‖w‖₂/√m,
-    # which implies ‖Γi − w‖∞ ≤ ε‖w‖∞; anything else (NaN included) takes the generic,
-    # scaled driver and the full judge
+    # the judge, fused (see allocator.backends._judge): every bound holds in the scaled
+    # variables within 1e-9·‖x‖ (round-off of an active bound), and ‖G x − w‖₂ ≤
+    # ε‖w‖₂/√m, which implies ‖Γi − w‖∞ ≤ ε‖w‖∞; anything else (NaN included) takes the
+    # generic, scaled driver and the full judge
     r = g.dot(x) - w
+    xx = x.dot(x)
+    t = 1e-9 * _sqrt(xx)
     if (
         r.dot(r) <= _RTOL2 * w.dot(w) / w.shape[0]
-        and _all(_le(slot.bl_head, x))
-        and _all(_le(x, slot.bu_head))
+        and _all(_le(slot.bl_head, x + t))
+        and _all(_le(x - t, slot.bu_head))
     ):
         return x * sq, info["iterations"]
     return None
