@@ -280,3 +280,39 @@ def test_allocator_options_are_checked(kwargs: dict[str, object], error: type) -
 def test_problem_refuses_a_non_limits_object() -> None:
     with pytest.raises(ProblemError, match="limits"):
         AllocationProblem(G, W, limits={"lower": -1})  # type: ignore[arg-type]
+
+
+CONES = [b for b in CONSTRAINED if b in ("clarabel", "cvxpy") or b.startswith("cvxpy:")]
+
+
+@pytest.mark.parametrize("backend", CONES)
+@pytest.mark.parametrize(
+    ("name", "gam", "w", "p_max"),
+    [
+        ("duplicate_rows_generous", [[1.0, 1.0, 0.5], [1.0, 1.0, 0.5]], [1.0, 1.0], 10.0),
+        ("duplicate_rows_binding", [[1.0, 1.0, 0.5], [1.0, 1.0, 0.5]], [1.0, 1.0], 0.5),
+        ("zero_row_inconsistent", [[1.0, 0.5, 0.0], [0.0, 0.0, 0.0]], [1.0, 1.0], 10.0),
+        ("zero_gamma", [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [1.0, 1.0], 10.0),
+    ],
+)
+def test_power_limit_with_rank_deficient_gamma(
+    backend: str, name: str, gam: list[list[float]], w: list[float], p_max: float
+) -> None:
+    """Once a LinAlgError (clarabel, cvxpy): the cone with a rank-deficient Γ."""
+    g, ww = np.array(gam), np.array(w)
+    r = np.ones(3)
+    prob = AllocationProblem(g, ww, limits=Limits(-5.0, 5.0, resistance=r, max_power=p_max))
+    res = Allocator(backend).solve(prob)
+    assert res.status in ("optimal", "wrench_limited"), (backend, res.message)
+    i = res.currents
+    assert float(r @ i**2) <= p_max * (1 + 1e-6)
+    if name == "duplicate_rows_generous":
+        # Γi = w is one equation: the least-norm solution, inside the cone
+        np.testing.assert_allclose(i, np.linalg.pinv(g) @ ww, atol=1e-6)
+        assert res.status == "optimal"
+    if name == "duplicate_rows_binding":
+        # 1 = (1, 1, 0.5)·i needs Σ i² ≥ 1/2.25 = 0.444 < 0.5: reachable, cone inactive
+        np.testing.assert_allclose(i, np.linalg.pinv(g) @ ww, atol=1e-6)
+    if name == "zero_gamma":
+        np.testing.assert_allclose(i, 0.0, atol=1e-9)
+        assert res.status == "wrench_limited"

@@ -78,19 +78,21 @@ def kernel_call(name: str, fn: Callable[..., RawSolve], *args: object) -> RawSol
 
 def solve_eq(
     be: QpBackend, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-) -> RawSolve:
+) -> tuple[RawSolve, FloatArray, FloatArray]:
     """Form E after :func:`~allocator.backends._scale.equality_rows`.
 
-    INFEASIBLE when ``b`` is outside the range of ``G``; with no row left the answer is
+    Returns the kernel's answer and the rows it was solved with (full row rank,
+    equilibrated; the polishes use them too). INFEASIBLE when ``b`` is outside the range
+    of ``G`` (the rows returned are then ``G`` and ``b``); with no row left the answer is
     the point of the box nearest 0.
     """
     rows = equality_rows(g, b)
     if rows is None:
-        return RawSolve(None, INFEASIBLE, 0, "demand outside the range of Γ√d")
+        return RawSolve(None, INFEASIBLE, 0, "demand outside the range of Γ√d"), g, b
     gr, br = rows
     if gr.shape[0] == 0:
-        return RawSolve(np.clip(0.0, lb, ub), SOLVED, 0, "")
-    return kernel_call(be.name, be._eq, gr, br, lb, ub, pw)
+        return RawSolve(np.clip(0.0, lb, ub), SOLVED, 0, ""), gr, br
+    return kernel_call(be.name, be._eq, gr, br, lb, ub, pw), gr, br
 
 
 def bvls_stage1(sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray) -> FloatArray:
@@ -181,23 +183,23 @@ def drive(
     if mode == "wls":
         return drive_wls(be, g, w, s, lb, ub, pw, gamma)
     nu = g.shape[1]
-    raw = solve_eq(be, g, w, lb, ub, pw)
+    raw, ge, we = solve_eq(be, g, w, lb, ub, pw)
     if raw.state == SOLVED and raw.x is not None and _meets(g, w, raw.x):
         u = raw.x
         if be.polish_eq and pw is None:
-            u = polish_near(g, w, lb, ub, u)
+            u = polish_near(ge, we, lb, ub, u)
         elif pw is not None:
             # an interior point on the cone is accurate to about 1e-6 A here; the
             # exact minimiser on its face, where the KKT check accepts it
-            ur = refine_ball_eq(g, w, lb, ub, pw, np.clip(u[:nu], lb, ub))
+            ur = refine_ball_eq(ge, we, lb, ub, pw, np.clip(u[:nu], lb, ub))
             if ur is not None:
                 u = ur
         return u, "optimal", raw.iterations, raw.message, 1
     if raw.state in (FAILED, ALMOST) and raw.x is not None:
         cand = np.clip(raw.x[:nu], lb, ub)
-        ur = refine_eq(g, w, lb, ub, cand) if pw is None else None
+        ur = refine_eq(ge, we, lb, ub, cand) if pw is None else None
         if ur is None and pw is not None:
-            ur = refine_ball_eq(g, w, lb, ub, pw, cand)
+            ur = refine_ball_eq(ge, we, lb, ub, pw, cand)
         if ur is not None:
             msg = f"{raw.message}; active-set polish accepted (KKT verified)"
             return ur, "optimal", raw.iterations, msg, 1
@@ -278,14 +280,14 @@ def _stage2_on_face(
     gf = g[:, free]
     r = z - g[:, fixed] @ u[fixed]
     lbf, ubf = lb[free], ub[free]
-    raw2 = solve_eq(be, gf, r, lbf, ubf, None)
+    raw2, ge, re_ = solve_eq(be, gf, r, lbf, ubf, None)
     if raw2.state == SOLVED and raw2.x is not None and _meets(gf, r, raw2.x):
-        uf = polish_near(gf, r, lbf, ubf, raw2.x) if be.polish_eq else raw2.x
+        uf = polish_near(ge, re_, lbf, ubf, raw2.x) if be.polish_eq else raw2.x
         u[free] = uf
         return u, raw2.iterations, raw2.message
     cands = [raw2.x, u1[free]] if raw2.x is not None else [u1[free]]
     for cand in cands:
-        ur = refine_eq(gf, r, lbf, ubf, np.clip(np.asarray(cand), lbf, ubf))
+        ur = refine_eq(ge, re_, lbf, ubf, np.clip(np.asarray(cand), lbf, ubf))
         if ur is not None:
             u[free] = ur
             return u, raw2.iterations, f"stage 2: {raw2.message}; active-set polish accepted"
@@ -306,12 +308,12 @@ def _stage2_full(
     iters: int | None,
 ) -> Outcome:
     """Stage 2 on every coil (the cone case, or when the face solve failed)."""
-    raw2 = solve_eq(be, g, z, lb, ub, pw)
+    raw2, ge, ze = solve_eq(be, g, z, lb, ub, pw)
     iters = _add(iters, raw2.iterations)
     if raw2.state == SOLVED and raw2.x is not None and _meets(g, z, raw2.x):
         u = raw2.x
         if be.polish_eq and pw is None:
-            u = polish_near(g, z, lb, ub, u)
+            u = polish_near(ge, ze, lb, ub, u)
         return u, _status(g, w, u), iters, raw2.message, 3
     if raw2.state == ALMOST and raw2.x is not None:
         near = into_ball(raw2.x, lb, ub, pw)
@@ -323,7 +325,7 @@ def _stage2_full(
     if pw is None:
         for cand in (raw2.x, u1):
             if cand is not None and np.all(np.isfinite(cand)):
-                ur = refine_eq(g, z, lb, ub, np.clip(np.asarray(cand[: g.shape[1]]), lb, ub))
+                ur = refine_eq(ge, ze, lb, ub, np.clip(np.asarray(cand[: g.shape[1]]), lb, ub))
                 if ur is not None:
                     msg = f"stage 2: {raw2.message}; active-set polish accepted"
                     return ur, _status(g, w, ur), iters, msg, 3

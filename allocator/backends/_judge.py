@@ -160,9 +160,12 @@ def stage1_certified(
     s2 = np.ones(w.shape[0]) if s is None else s * s
     res = g_on @ u - w
     grad = g_on.T @ (s2 * res)
-    # the size of the gradient's terms, floored by the round-off of Γi − w
+    # the gradient's scale: each coil's column size times the largest weighted residual
+    # (not the residual of the rows it reaches: with a zero or unreachable row those can be
+    # round-off alone), floored by the round-off of Γi − w
+    colsum = float(_max(_abs(g_on).T @ s2, initial=0.0))
     gscale = max(
-        float(_max(_abs(g_on.T) @ (s2 * _abs(res)), initial=0.0)),
+        colsum * float(_max(_abs(res), initial=0.0)),
         1e-9 * float(_max(_abs(g_on.T) @ (s2 * (_abs(w) + _abs(g_on) @ _abs(u))), initial=0.0)),
     )
     if gscale == 0.0:

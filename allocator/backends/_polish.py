@@ -383,7 +383,7 @@ def _eq_point(
 ) -> tuple[FloatArray, FloatArray]:
     """:math:`u_F(\\mu)` and :math:`\\lambda` of :func:`refine_ball_eq`."""
     minv = 1.0 / (1.0 + mu * cf)
-    lam = np.linalg.solve((gf * minv) @ gf.T, r)
+    lam = np.linalg.lstsq((gf * minv) @ gf.T, r, rcond=_RCOND**2)[0]
     return np.asarray(minv * (gf.T @ lam), dtype=np.float64), np.asarray(lam, dtype=np.float64)
 
 
