@@ -57,6 +57,7 @@ CLOSED_FORM_WRENCH_RTOL = 1e-9
 KKT_RTOL = 1e-5
 
 _max = np.maximum.reduce
+_min = np.minimum.reduce
 _abs = np.abs
 _INF = float("inf")
 
@@ -81,10 +82,10 @@ def current_scale(lo: FloatArray, hi: FloatArray, i: FloatArray) -> float:
 def wrench_met(gam: FloatArray, w: FloatArray, i: FloatArray, rtol: float) -> tuple[bool, float]:
     """``(met, relative error)`` of the demand test of the module docstring."""
     err = float(_max(_abs(gam @ i - w), initial=0.0))
-    scale = max(
-        float(_max(_abs(w), initial=0.0)),
-        1e-5 * float(_max(_abs(gam) @ _abs(i), initial=0.0)),
-    )
+    wmax = float(_max(_abs(w), initial=0.0))
+    if err <= rtol * wmax:  # the common case: no need for the round-off term
+        return True, (err / wmax if wmax > 0.0 else 0.0)
+    scale = max(wmax, 1e-5 * float(_max(_abs(gam) @ _abs(i), initial=0.0)))
     rel = err / scale if scale > 0.0 else (0.0 if err == 0.0 else _INF)
     return bool(err <= rtol * scale), rel
 
@@ -101,26 +102,31 @@ def judge(
 ) -> Verdict:
     """Check currents ``i`` against the problem (Γ, w, d, bounds, cone).
 
-    ``power`` is ``(R (n,), P_max)`` or ``None``; ``rtol`` the wrench tolerance.
+    ``power`` is ``(R (n,), P_max)`` or ``None``; ``rtol`` the wrench tolerance. The
+    common answer (every bound exactly held, the demand met) costs a handful of array
+    operations; the current scale is computed only when a bound is touched.
     """
     if not bool(np.isfinite(i).all()):
         return Verdict(False, False, "the currents are not finite")
-    s = current_scale(lo, hi, i)
-    tol = BOUND_RTOL * s
-    viol = float(_max(np.maximum(lo - i, i - hi), initial=0.0))
-    forced = d == 0.0
-    dead = float(_max(_abs(i[forced]), initial=0.0)) if forced.any() else 0.0
-    if viol > tol or dead > tol:
-        return Verdict(
-            False,
-            False,
-            f"the currents break the bounds by {max(viol, dead):.3g} A "
-            f"(tolerance {tol:.3g} A = {BOUND_RTOL:g} x current scale {s:.3g} A)",
-        )
+    viol = max(float(_max(lo - i)), float(_max(i - hi))) if i.shape[0] else 0.0
+    dead = 0.0
+    if float(_min(d, initial=1.0)) == 0.0:
+        dead = float(_max(_abs(i[d == 0.0]), initial=0.0))
+    s = -1.0
+    if viol > 0.0 or dead > 0.0 or power is not None:
+        s = current_scale(lo, hi, i)
+        tol = BOUND_RTOL * s
+        if viol > tol or dead > tol:
+            return Verdict(
+                False,
+                False,
+                f"the currents break the bounds by {max(viol, dead):.3g} A "
+                f"(tolerance {tol:.3g} A = {BOUND_RTOL:g} x current scale {s:.3g} A)",
+            )
     if power is not None:
         r, p_max = power
         norm = float(np.sqrt(np.sum(r * i * i)))
-        ctol = tol * float(np.sqrt(_max(r)))
+        ctol = BOUND_RTOL * s * float(np.sqrt(_max(r)))
         if norm > np.sqrt(p_max) + ctol:
             return Verdict(
                 False,
