@@ -14,6 +14,13 @@ the currents are up to 7.7e-5 A off on the ``fast_move`` scenario here, at 1e-10
 and iteration, time or numerical failures count as ``"solver_failed"``; (almost) primal
 infeasible switches the priority driver to its two stages.
 
+Limits (no hangs): ``max_iter = 200`` interior-point iterations (Clarabel's own
+default; solves that succeed on the test suite need at most 15) and ``time_limit = 1.0``
+s per solve (Clarabel's own default is none). A solve that runs out of either ends
+FAILED with a message naming the limit (``"Clarabel status MaxIterations: iteration
+limit reached (max_iter = 200)"``, ``... MaxTime: time limit reached (time_limit = 1.0
+s)"``).
+
 Warm start: no. Cones: the second-order cone (ohmic power).
 """
 
@@ -29,7 +36,8 @@ from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve,
 
 __all__ = ["DEFAULT_SETTINGS", "ClarabelBackend"]
 
-#: Settings that keep every answer within 1e-6 A of the reference.
+#: Settings that keep every answer within 1e-6 A of the reference; every solve stops at
+#: ``max_iter`` iterations or ``time_limit`` seconds (see the module docstring).
 DEFAULT_SETTINGS: dict[str, Any] = {
     "verbose": False,
     "presolve_enable": False,
@@ -38,6 +46,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
     "tol_feas": 1e-10,
     "tol_ktratio": 1e-8,
     "max_iter": 200,
+    "time_limit": 1.0,
 }
 
 
@@ -81,6 +90,10 @@ class ClarabelBackend(QpBackend):
         self._cl = clarabel
         self._sp = sp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
+        known = {k for k in dir(clarabel.DefaultSettings()) if not k.startswith("_")}
+        unknown = sorted(set(self.settings) - known)
+        if unknown:  # checked here, not as a solver_failed on every later sample
+            raise SolverError(f"clarabel: unknown setting(s) {unknown}; known: {sorted(known)}")
         self._slots: dict[tuple[Any, ...], _Slot] = {}
 
     @staticmethod
@@ -176,6 +189,10 @@ class ClarabelBackend(QpBackend):
             # stage 1 only fixes the attainable wrench; stage 2 must be fully solved
             return RawSolve(np.asarray(sol.x, dtype=np.float64), SOLVED, iters, "")
         msg = f"Clarabel status {name}"
+        if status == cl.SolverStatus.MaxIterations:
+            msg += f": iteration limit reached (max_iter = {self.settings.get('max_iter')})"
+        elif status == cl.SolverStatus.MaxTime:
+            msg += f": time limit reached (time_limit = {self.settings.get('time_limit')} s)"
         if status in (cl.SolverStatus.PrimalInfeasible, cl.SolverStatus.AlmostPrimalInfeasible):
             return RawSolve(None, INFEASIBLE, iters, msg)
         if status == cl.SolverStatus.AlmostSolved:

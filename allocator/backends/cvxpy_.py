@@ -10,6 +10,26 @@ limit is a ``cvxpy.SOC`` constraint. cvxpy re-enters the solver on every call (a
 1 ms per solve), so this is the reference, not the fast path. Default solver Clarabel
 at gap and feasibility tolerances 1e-10.
 
+Limits (no hangs): each solver's entry of :data:`DEFAULT_SETTINGS` bounds its solves
+with the solver's own setting, under the name cvxpy passes on to it:
+
+========  ====================================================================
+CLARABEL  ``max_iter = 200``, ``time_limit = 1.0`` s
+OSQP      ``max_iter = 20000``, ``time_limit = 1.0`` s
+SCS       ``max_iters = 200000``, ``time_limit_secs = 1.0`` s
+PIQP      ``max_iter = 250``
+PROXQP    ``max_iter = 1000`` (outer iterations; cvxpy passes no other ProxQP limit)
+HIGHS     ``time_limit = 1.0`` s
+DAQP      ``iter_limit = 1000``
+========  ====================================================================
+
+Any other cvxpy solver runs with its own defaults. Solves that succeed on the test suite need at most 15 Clarabel and 2875 OSQP
+iterations. cvxpy reports a hit limit as status ``"user_limit"`` (SCS: "optimal
+inaccurate" with SCS's own status "solved (inaccurate - reached max_iters)"), which ends
+FAILED, also in stage 1, with a message that names the limits in force
+(``"cvxpy/CLARABEL status 'user_limit': iteration or time limit reached (max_iter =
+200, time_limit = 1.0 s)"``).
+
 Warm start: no (the interior-point solvers have none). Cones: the second-order cone.
 """
 
@@ -26,19 +46,33 @@ from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve,
 
 __all__ = ["DEFAULT_SETTINGS", "CvxpyBackend"]
 
-#: Per-solver settings (cvxpy solver names) that keep answers within 1e-6 A.
+#: Per-solver settings (cvxpy solver names) that keep answers within 1e-6 A, with each
+#: solver's iteration or time limit (see the module docstring).
 DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
     "CLARABEL": {
         "tol_gap_abs": 1e-10,
         "tol_gap_rel": 1e-10,
         "tol_feas": 1e-10,
         "tol_ktratio": 1e-8,
+        "max_iter": 200,
+        "time_limit": 1.0,
     },
-    "OSQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
-    "SCS": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000},
-    "PIQP": {"eps_abs": 1e-10, "eps_rel": 1e-10},
-    "PROXQP": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+    "OSQP": {
+        "eps_abs": 1e-9,
+        "eps_rel": 1e-9,
+        "polishing": True,
+        "max_iter": 20000,
+        "time_limit": 1.0,
+    },
+    "SCS": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000, "time_limit_secs": 1.0},
+    "PIQP": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 250},
+    "PROXQP": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 1000},
+    "HIGHS": {"time_limit": 1.0},
+    "DAQP": {"iter_limit": 1000},
 }
+
+#: The iteration and time limits among the settings, named in a hit limit's message.
+LIMIT_SETTINGS = ("max_iter", "max_iters", "iter_limit", "time_limit", "time_limit_secs")
 
 
 class _Model:
@@ -167,23 +201,43 @@ class CvxpyBackend(QpBackend):
                 warnings.simplefilter("ignore", UserWarning)
                 model.problem.solve(solver=self.solver_name, **self.settings)
         except cp.error.SolverError as exc:
-            return RawSolve(None, FAILED, None, f"cvxpy/{self.solver_name}: {exc}")
+            return RawSolve(
+                None, FAILED, None, f"cvxpy/{self.solver_name}: {exc} ({self._limits(False)})"
+            )
         except Exception as exc:  # a solver's own exception types
             raise SolverError(f"{self.name}: {type(exc).__name__}: {exc}") from exc
         status = model.problem.status
         stats = model.problem.solver_stats
         iters = None if stats is None or stats.num_iters is None else int(stats.num_iters)
+        # a hit limit: "user_limit", or SCS's "solved (inaccurate - reached max_iters)"
+        extra = None if stats is None else stats.extra_stats
+        info = extra.get("info", extra) if isinstance(extra, dict) else None
+        text = str(info.get("status", "")) if isinstance(info, dict) else ""
+        hit = status == cp.USER_LIMIT or (status == cp.OPTIMAL_INACCURATE and "reached" in text)
         ok = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) if form == "L" else (cp.OPTIMAL,)
-        if status in ok and model.x.value is not None:
+        if status in ok and model.x.value is not None and not hit:
             # stage 1 only fixes the attainable wrench; stage 2 must be fully solved
             return RawSolve(np.asarray(model.x.value, dtype=np.float64), SOLVED, iters, "")
         msg = f"cvxpy/{self.solver_name} status {status!r}"
+        if hit or status == cp.OPTIMAL_INACCURATE:
+            msg += f": {self._limits(hit)}"
+        x = None if model.x.value is None else np.asarray(model.x.value, dtype=np.float64)
         if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
             return RawSolve(None, INFEASIBLE, iters, msg)
-        if status == cp.OPTIMAL_INACCURATE and model.x.value is not None:
-            return RawSolve(np.asarray(model.x.value, dtype=np.float64), ALMOST, iters, msg)
-        x = None if model.x.value is None else np.asarray(model.x.value, dtype=np.float64)
+        if status == cp.OPTIMAL_INACCURATE and x is not None and not hit:
+            return RawSolve(x, ALMOST, iters, msg)
         return RawSolve(x, FAILED, iters, msg)
+
+    def _limits(self, hit: bool) -> str:
+        """The limits in force, for the message of a solve that ran (or may have run) out."""
+        named = ", ".join(
+            f"{k} = {self.settings[k]}{' s' if k.startswith('time') else ''}"
+            for k in LIMIT_SETTINGS
+            if k in self.settings
+        )
+        if hit:
+            return f"iteration or time limit reached ({named or 'the solver defaults'})"
+        return f"limits in force: {named or 'the solver defaults'}"
 
     def _eq(
         self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None

@@ -13,6 +13,15 @@ on earlier samples, far from this one) is repeated once on a freshly set-up solv
 "Solved inaccurate", iteration or time limits count as ``"solver_failed"``; "primal
 infeasible" (also inaccurate) switches the priority driver to its two stages.
 
+Limits (no hangs): ``max_iter = 20000`` ADMM iterations (OSQP's own default is 4000;
+solves that succeed on the test suite need up to 12300) and ``time_limit = 1.0`` s per
+solve (OSQP's own default, 1e10 s, is off in effect). A 20000-iteration solve of these
+3 × 5..10 problems takes 10-15 ms, so the time limit only stops a solver slowed by
+something else. A solve that runs out of either ends FAILED with a message naming
+the limit (``"OSQP status 'maximum iterations reached': iteration limit reached
+(max_iter = 20000)"``). One QP costs at most four solves (the tight re-solve after an
+unsuccessful polish, and the fresh solver after an iteration limit).
+
 Warm start: yes. Cones: no (the ohmic-power limit raises
 :class:`~allocator.UnsupportedLimit`).
 """
@@ -31,13 +40,15 @@ __all__ = ["DEFAULT_SETTINGS", "OsqpBackend"]
 
 #: Settings that keep every answer within 1e-6 A of the reference: ADMM to 1e-6, then
 #: solution polishing (an exact solve on the identified active set). When polishing
-#: fails, the same sample is re-solved, warm-started, at :data:`TIGHT_EPS`.
+#: fails, the same sample is re-solved, warm-started, at :data:`TIGHT_EPS`. Every solve
+#: stops at ``max_iter`` iterations or ``time_limit`` seconds (see the module docstring).
 DEFAULT_SETTINGS: dict[str, Any] = {
     "eps_abs": 1e-6,
     "eps_rel": 1e-6,
     "polishing": True,
     "polish_refine_iter": 10,
     "max_iter": 20000,
+    "time_limit": 1.0,
     "verbose": False,
     "warm_starting": True,
 }
@@ -100,6 +111,13 @@ class OsqpBackend(QpBackend):
         self._eps = (float(self.settings["eps_abs"]), float(self.settings["eps_rel"]))
         self._retry = bool(self.settings.get("polishing")) and min(self._eps) > TIGHT_EPS
         self._slots: dict[tuple[Any, ...], _Slot] = {}
+        # settings are checked once, here, by a 1-variable set-up: a misspelt one must be
+        # an error at construction, not a solver_failed on every later sample
+        one = sp.csc_matrix(np.ones((1, 1)))
+        try:
+            osqp.OSQP().setup(one, np.zeros(1), one, -np.ones(1), np.ones(1), **self.settings)
+        except Exception as exc:  # osqp raises its own error types on bad settings
+            raise SolverError(f"osqp: setup failed: {exc}") from exc
 
     def _make(self, key: tuple[Any, ...], m: int, nu: int, hu: float, hr: float | None) -> _Slot:
         sp = self._sp
@@ -158,6 +176,11 @@ class OsqpBackend(QpBackend):
         if val == 1:
             return RawSolve(np.array(res.x, dtype=np.float64), SOLVED, iters, "")
         msg = f"OSQP status {info.status!r}"
+        text = str(info.status)
+        if "iterations" in text:
+            msg += f": iteration limit reached (max_iter = {self.settings.get('max_iter')})"
+        elif "time limit" in text:
+            msg += f": time limit reached (time_limit = {self.settings.get('time_limit')} s)"
         state = INFEASIBLE if val in (3, 4) else FAILED
         x = None if res.x is None else np.array(res.x, dtype=np.float64)
         return RawSolve(x, state, iters, msg)
@@ -176,7 +199,7 @@ class OsqpBackend(QpBackend):
     ) -> RawSolve:
         slot = self._slots.get(key) or self._make(key, m, nu, hu, hr)
         raw = self._run(slot, g, b, lb, ub)
-        if raw.state == FAILED and raw.message.endswith("'maximum iterations reached'"):
+        if raw.state == FAILED and "'maximum iterations reached'" in raw.message:
             fresh = self._make(key, m, nu, hu, hr)  # replaces the slot
             again = self._run(fresh, g, b, lb, ub)
             iters = (raw.iterations or 0) + (again.iterations or 0)

@@ -6,13 +6,69 @@ through ``qpsolvers.solve_problem``, which converts the data and builds the solv
 scratch: no persistent object and no warm start. That costs about 0.5 ms per solve for
 OSQP or Clarabel (their native backends cost 30-50 µs) but makes every solver
 comparable on the same problems. qpsolvers cannot tell infeasibility from failure
-(``found`` is False for both), so a not-found equality QP runs the two priority stages,
-and the status follows from their results.
+(``found`` is False for both): a not-found solve whose solver status shows a hit limit
+(see "Limits" below) is a failure, any other one counts as infeasible, so that a
+not-found equality QP runs the two priority stages, and the status follows from their
+results.
 
 Per-solver default settings keep every answer within 1e-6 A of the reference (e.g.
 proxqp at ``eps_abs = 1e-3`` reports "solved" 0.058 A off on ``peak_limit_short``).
 quadprog needs a positive-definite Hessian, so its stage 1 is solved by proximal-point
 iterations. Warm start: no. Cones: no.
+
+Limits (no hangs)
+-----------------
+Every solver call is bounded by the solver's own time or iteration limit, set in
+:data:`DEFAULT_SETTINGS` under the solver's own setting name (a user's setting of the
+same name overrides it):
+
+========  ==================================  ==============================================
+solver    default limit                       reported as
+========  ==================================  ==============================================
+highs     ``time_limit = 1.0`` [s]            no model status through qpsolvers: a
+                                              not-found solve whose run time reached
+                                              ``time_limit``
+osqp      ``max_iter = 20000``,               status "maximum iterations reached" /
+          ``time_limit = 1.0`` [s]            "run time limit reached" / "solved
+                                              inaccurate"
+clarabel  ``max_iter = 200``,                 ``MaxIterations`` / ``MaxTime``
+          ``time_limit = 1.0`` [s]
+scs       ``max_iters = 200000``,             "solved (inaccurate - reached max_iters /
+          ``time_limit_secs = 1.0`` [s]       time_limit_secs)"
+proxqp    ``max_iter = 1000`` (outer          ``PROXQP_MAX_ITER_REACHED``
+          iterations)
+piqp      ``max_iter = 250``                  ``PIQP_MAX_ITER_REACHED``
+daqp      ``iter_limit = 1000``               not reported by qpsolvers (reads as "no
+                                              solution found")
+quadprog  none                                (Goldfarb-Idnani dual active set: finite
+                                              termination, at most 15 iterations on the
+                                              test suite)
+========  ==================================  ==============================================
+
+On the test suite the solves that succeed need at most 14325 OSQP, 26 PIQP and 39
+ProxQP (outer) iterations and 48 ms (SCS); a solve that cannot converge (NaN data, a
+degenerate stage 1 on which HiGHS's QP solver otherwise never stops) ends within about
+a second. A solve that runs out of its limit gives a FAILED kernel result whose message
+names the limit (e.g. ``"highs: time limit reached (time_limit = 1.0 s)"``), and the
+allocation ends ``"solver_failed"`` unless the active-set polish proves the point it
+returned optimal. ProxQP has no time limit, and its ``max_iter`` counts outer
+(proximal) iterations, each of up to ``max_iter_in = 1500`` inner ones that qpsolvers'
+ProxQP interface cannot set: an outer iteration costs one inner iteration (10-15 µs
+here) when all goes well, up to 1500 on badly scaled data. ``max_iter = 1000`` stops a
+non-converging solve within about 15 ms in the first case and within seconds in the
+worst (2.6 s measured on unscaled Γ×1e-6, u ≥ -2, w×1e12, given to the kernel
+directly); the allocator hands the kernels data normalised by
+:mod:`allocator.backends._scale`, on which ProxQP needs at most 39.
+
+proxqp and infinite bounds: qpsolvers hands a box :math:`\\ell \\le x \\le \\upsilon` to
+ProxQP as :math:`n` inequality rows :math:`\\ell \\le I x \\le \\upsilon`, ±inf included (the
+free slack variables of the lifted forms always have them). ProxQP keeps such rows
+(clamped to ±1.3e154), and with a badly scaled :math:`\\Gamma` (e.g. ×1e-6) its inner
+semi-smooth Newton loop then runs to ``max_iter_in`` on every outer iteration
+(270000 inner iterations per 1000 outer, seconds, where the same problem without them
+is solved in 6) or stops "solved" at a wrong point. For proxqp the bounds are therefore
+passed only where finite, as rows of :math:`G x \\le h` (qpsolvers' own inequality form)
+with no box; a box that is finite everywhere is passed as is.
 """
 
 from __future__ import annotations
@@ -30,7 +86,8 @@ from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, setting
 
 __all__ = ["DEFAULT_SETTINGS", "EXACT_SOLVERS", "QpsolversBackend"]
 
-#: Per-solver settings that keep every answer within 1e-6 A of the reference.
+#: Per-solver settings that keep every answer within 1e-6 A of the reference, with each
+#: solver's time or iteration limit (see "Limits" above).
 DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
     "osqp": {
         "eps_abs": 1e-7,
@@ -38,6 +95,7 @@ DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
         "polishing": True,
         "polish_refine_iter": 10,
         "max_iter": 20000,
+        "time_limit": 1.0,
         "verbose": False,
     },
     "clarabel": {
@@ -45,18 +103,30 @@ DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
         "tol_gap_rel": 1e-10,
         "tol_feas": 1e-10,
         "tol_ktratio": 1e-8,
+        "max_iter": 200,
+        "time_limit": 1.0,
         "verbose": False,
     },
-    "proxqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100_000},
-    "piqp": {"eps_abs": 1e-11, "eps_rel": 1e-11},
-    "scs": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200000, "verbose": False},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 1000},
+    "piqp": {"eps_abs": 1e-11, "eps_rel": 1e-11, "max_iter": 250},
+    "scs": {
+        "eps_abs": 1e-10,
+        "eps_rel": 1e-10,
+        "max_iters": 200000,
+        "time_limit_secs": 1.0,
+        "verbose": False,
+    },
     "highs": {
         "output_flag": False,
         "primal_feasibility_tolerance": 1e-10,
         "dual_feasibility_tolerance": 1e-10,
+        "time_limit": 1.0,
     },
-    "daqp": {"primal_tol": 1e-10},
+    "daqp": {"primal_tol": 1e-10, "iter_limit": 1000},
 }
+
+#: Solvers given only their finite bounds, as rows of ``G x <= h`` (see "Limits" above).
+FINITE_ROW_SOLVERS = frozenset({"proxqp"})
 
 #: Active-set solvers: exact answers, no WLS polish needed.
 EXACT_SOLVERS = frozenset({"quadprog", "daqp", "qpoases"})
@@ -104,6 +174,63 @@ def _iterations(extras: Any) -> int | None:
     for attr in ("iter", "iterations", "iter_ext"):
         if info is not None and hasattr(info, attr):
             return int(getattr(info, attr))
+    return None
+
+
+def _status_name(status: Any) -> str:
+    """``QPSolverOutput.PROXQP_MAX_ITER_REACHED`` -> ``PROXQP_MAX_ITER_REACHED``."""
+    return str(getattr(status, "name", status)).rsplit(".", 1)[-1]
+
+
+def _limit_hit(solver: str, sol: Any, settings: dict[str, Any]) -> str | None:
+    """The limit a not-found solve ran out of, as a message naming it, else None.
+
+    Read from the status qpsolvers passes on in ``sol.extras``; HiGHS passes none, so a
+    HiGHS solve counts as timed out when its run time reached ``time_limit``.
+    """
+    extras = sol.extras if isinstance(sol.extras, dict) else {}
+
+    def limit(name: str, what: str, unit: str = "") -> str:
+        return f"{solver}: {what} reached ({name} = {settings.get(name, 'default')}{unit})"
+
+    if solver == "highs":
+        tl = settings.get("time_limit")
+        run = getattr(sol, "solve_time", None)
+        if tl is not None and run is not None and float(run) >= 0.999 * float(tl):
+            return limit("time_limit", "time limit", " s")
+        return None
+    if solver == "clarabel":
+        name = _status_name(extras.get("status"))
+        if name == "MaxIterations":
+            return limit("max_iter", "iteration limit")
+        if name == "MaxTime":
+            return limit("time_limit", "time limit", " s")
+        return None
+    if solver == "scs":
+        text = str(extras.get("status", ""))
+        if "max_iters" in text:
+            return limit("max_iters", "iteration limit") + f": {text}"
+        if "time_limit" in text:
+            return limit("time_limit_secs", "time limit", " s") + f": {text}"
+        return None
+    info = extras.get("info")
+    if info is None:
+        return None
+    if solver == "osqp":
+        text = str(getattr(info, "status", ""))
+        if "iterations" in text:
+            return limit("max_iter", "iteration limit") + f": {text}"
+        if "time limit" in text:
+            return limit("time_limit", "time limit", " s") + f": {text}"
+        if "inaccurate" in text and "infeasible" not in text:
+            # OSQP ends "solved inaccurate" when a limit stops it short of the tolerance
+            return (
+                f"{solver}: {text} (max_iter = {settings.get('max_iter', 'default')}, "
+                f"time_limit = {settings.get('time_limit', 'default')} s)"
+            )
+        return None
+    if "MAX_ITER" in _status_name(getattr(info, "status", "")):
+        return limit("max_iter", "iteration limit")
     return None
 
 
@@ -156,7 +283,22 @@ class QpsolversBackend(QpBackend):
         ub: FloatArray,
     ) -> RawSolve:
         qps = self._qps
-        prob = qps.Problem(np.diag(hdiag), q, None, None, a, b, lb, ub)
+        if self.solver_name in FINITE_ROW_SOLVERS and not (
+            np.isfinite(lb).all() and np.isfinite(ub).all()
+        ):
+            # only the finite bounds, as rows of G x <= h (see "Limits" above)
+            fin_lo = np.isfinite(lb)
+            fin_hi = np.isfinite(ub)
+            eye = np.eye(lb.shape[0])
+            gmat = np.vstack((eye[fin_hi], -eye[fin_lo]))
+            h = np.concatenate((ub[fin_hi], -lb[fin_lo]))
+            prob = (
+                qps.Problem(np.diag(hdiag), q, gmat, h, a, b)
+                if h.shape[0]
+                else qps.Problem(np.diag(hdiag), q, None, None, a, b)
+            )
+        else:
+            prob = qps.Problem(np.diag(hdiag), q, None, None, a, b, lb, ub)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -166,6 +308,12 @@ class QpsolversBackend(QpBackend):
         iters = _iterations(sol.extras)
         if sol.found and sol.x is not None:
             return RawSolve(np.asarray(sol.x, dtype=np.float64), SOLVED, iters, "")
+        hit = _limit_hit(self.solver_name, sol, self.settings)
+        if hit is not None:
+            x = None if sol.x is None else np.asarray(sol.x, dtype=np.float64)
+            if x is not None and (x.shape != q.shape or not np.isfinite(x).all()):
+                x = None
+            return RawSolve(x, FAILED, iters, hit)
         return RawSolve(None, INFEASIBLE, iters, f"{self.solver_name}: no solution found")
 
     def _eq(
