@@ -176,7 +176,7 @@ def _solve_slot(
     if check:
         slot.gbuf_w[:] = w
         gb = slot.gbuf
-        if not (_all(_le(slot.lo_ext, slot.hi_ext)) and gb.dot(gb) < _INF):
+        if not (_le(slot.lo_ext, slot.hi_ext).all() and gb.dot(gb) < _INF):
             check_sample_values(gam, w, d, lo, hi)
     model = slot.model
     if slot.lower_in_place:
@@ -192,16 +192,19 @@ def _solve_slot(
     # variables within 1e-9·‖x‖ (round-off of an active bound), and ‖G x − w‖₂ ≤
     # ε‖w‖₂/√m, which implies ‖Γi − w‖∞ ≤ ε‖w‖∞; anything else (NaN included) takes the
     # generic, scaled driver and the full judge
-    r = g.dot(x) - w
-    xx = x.dot(x)
-    t = 1e-9 * _sqrt(xx)
-    if (
-        r.dot(r) <= _RTOL2 * w.dot(w) / w.shape[0]
-        and _all(_le(slot.bl_head, x + t))
-        and _all(_le(x - t, slot.bu_head))
-    ):
-        return x * sq, info["iterations"]
-    return None
+    r = g.dot(x)
+    r -= w
+    if not r.dot(r) <= _RTOL2 * w.dot(w) / w.shape[0]:
+        return None
+    # on these short vectors a Python loop costs less than numpy's reductions
+    bl, bu = slot.bl_head, slot.bu_head
+    for a, b, c in zip(bl.tolist(), x.tolist(), bu.tolist(), strict=True):
+        if not a <= b <= c:
+            t = 1e-9 * _sqrt(x.dot(x))  # an active bound met only to round-off
+            if not ((bl <= x + t).all() and (x - t <= bu).all()):
+                return None
+            break
+    return x * sq, info["iterations"]
 
 
 class DaqpBackend(QpBackend):
