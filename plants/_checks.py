@@ -85,6 +85,23 @@ def as_scalar(value: Any, field: str, *, finite: bool = True) -> float:
     return x
 
 
+def as_pose(px: Any, pz: Any, theta: Any) -> tuple[float, float, float]:
+    """The maglev pose as floats, a type test each for floats and numpy float64s.
+
+    Anything else goes through :func:`as_scalar` (1-element arrays, strings, complex
+    refused). Finiteness and ranges are left to the model's window (or ``commutate``).
+    """
+    if type(px) is not float:
+        px = float(px) if type(px) is np.float64 else as_scalar(px, "px", finite=False)
+    if type(pz) is not float:
+        pz = float(pz) if type(pz) is np.float64 else as_scalar(pz, "pz", finite=False)
+    if type(theta) is not float:
+        theta = (
+            float(theta) if type(theta) is np.float64 else as_scalar(theta, "theta", finite=False)
+        )
+    return px, pz, theta
+
+
 def as_count(value: Any, field: str, lo: int | None = None, hi: int | None = None) -> int:
     """``value`` as an int in ``lo..hi`` (either bound optional).
 

@@ -28,7 +28,7 @@ from allocator._validate import FloatArray
 from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import OutOfStroke, ProblemError, SingularProblem
 
-from ._checks import as_count, as_real_array, as_sample_vector, as_scalar, check_instance
+from ._checks import as_count, as_pose, as_real_array, as_sample_vector, as_scalar, check_instance
 
 if TYPE_CHECKING:
     from .maglev_linear import LinearMaglevActuator
@@ -155,14 +155,7 @@ class MaglevCommutator:
         Coils ``first .. first + n - 1`` are active; every other coil has weight 0.
         Same model and checks as :meth:`currents`.
         """
-        if type(px) is not float:
-            px = float(px) if type(px) is _F64S else as_scalar(px, "px", finite=False)
-        if type(pz) is not float:
-            pz = float(pz) if type(pz) is _F64S else as_scalar(pz, "pz", finite=False)
-        if type(theta) is not float:
-            theta = (
-                float(theta) if type(theta) is _F64S else as_scalar(theta, "theta", finite=False)
-            )
+        px, pz, theta = as_pose(px, pz, theta)
         first, cols = self._coils(px, pz, theta)
         rows = np.array(list(zip(*cols, strict=True)))  # (4, n): gx, gz, gt, d
         return first, rows[:3], rows[3]
@@ -193,15 +186,8 @@ class MaglevCommutator:
         isf = math.isfinite
         if not (isf(wx) and isf(wz) and isf(wt)):
             raise ProblemError(f"wrench: must be finite, got {(wx, wz, wt)}")
-        # a type test each for floats and numpy float64s; NaN/inf are refused by _coils
-        if type(px) is not float:
-            px = float(px) if type(px) is _F64S else as_scalar(px, "px", finite=False)
-        if type(pz) is not float:
-            pz = float(pz) if type(pz) is _F64S else as_scalar(pz, "pz", finite=False)
-        if type(theta) is not float:
-            theta = (
-                float(theta) if type(theta) is _F64S else as_scalar(theta, "theta", finite=False)
-            )
+        # NaN/inf are refused by _coils
+        px, pz, theta = as_pose(px, pz, theta)
         first, cols = self._coils(px, pz, theta)
         m00 = m01 = m02 = m11 = m12 = m22 = 0.0
         for gx, gz, gt, d in cols:

@@ -41,6 +41,7 @@ from allocator.limits import Amplifier
 from ._checks import (
     as_count,
     as_name,
+    as_pose,
     as_real_array,
     as_sample_vector,
     as_scalar,
@@ -82,20 +83,6 @@ def _vec3(value: object, field: str) -> FloatArray:
         ):
             return np.array((a, b, c))
     return as_real_array(value, field, shape=(3,))
-
-
-def _pose(px: object, pz: object, theta: object) -> tuple[float, float, float]:
-    """The pose as floats (a type test each for floats and numpy float64s).
-
-    Finiteness and ranges are checked by the model's window (or ``commutate``).
-    """
-    if type(px) is not float:
-        px = float(px) if type(px) is _F64S else as_scalar(px, "px", finite=False)
-    if type(pz) is not float:
-        pz = float(pz) if type(pz) is _F64S else as_scalar(pz, "pz", finite=False)
-    if type(theta) is not float:
-        theta = float(theta) if type(theta) is _F64S else as_scalar(theta, "theta", finite=False)
-    return px, pz, theta
 
 
 _ZERO3 = np.zeros(3)
@@ -392,7 +379,7 @@ class ConstrainedCommutator:
         w = _vec3(wrench, "wrench")
         nu = _ZERO3 if velocity is None else _vec3(velocity, "velocity")
         if type(px) is not float or type(pz) is not float or type(theta) is not float:
-            px, pz, theta = _pose(px, pz, theta)
+            px, pz, theta = as_pose(px, pz, theta)
         if self._general:
             return self._step_general(w, px, pz, theta, nu)
         first, gam, d = self._com.window(px, pz, theta)  # validates the pose
