@@ -26,7 +26,6 @@ from ..result import Status
 from ._polish import (
     Power,
     into_ball,
-    polish_near,
     refine_ball_eq,
     refine_ball_ls,
     refine_eq,
@@ -45,6 +44,13 @@ __all__ = ["ALMOST", "FAILED", "INFEASIBLE", "SOLVED", "WRENCH_TOL", "RawSolve",
 WRENCH_TOL = 1e-7
 
 SOLVED, INFEASIBLE, FAILED, ALMOST = 0, 1, 2, 3
+
+#: A tolerance-based solver's "solved" equality QP whose point no active face certifies
+#: (HiGHS returned a feasible vertex with twice the least loss on a maglev sample).
+_UNCERTIFIED = (
+    "the solver's equality-QP point is feasible but not certified least-loss: no active "
+    "face of it satisfies the KKT conditions"
+)
 
 Outcome = tuple[FloatArray, Status, "int | None", str, int]
 
@@ -187,7 +193,10 @@ def drive(
     if raw.state == SOLVED and raw.x is not None and _meets(g, w, raw.x):
         u = raw.x
         if be.polish_eq and pw is None:
-            u = polish_near(ge, we, lb, ub, u)
+            ur = refine_eq(ge, we, lb, ub, u)
+            if ur is None:
+                return u, "solver_failed", raw.iterations, _UNCERTIFIED, 1
+            u = ur
         elif pw is not None:
             # an interior point on the cone is accurate to about 1e-6 A here; the
             # exact minimiser on its face, where the KKT check accepts it
@@ -282,9 +291,10 @@ def _stage2_on_face(
     lbf, ubf = lb[free], ub[free]
     raw2, ge, re_ = solve_eq(be, gf, r, lbf, ubf, None)
     if raw2.state == SOLVED and raw2.x is not None and _meets(gf, r, raw2.x):
-        uf = polish_near(ge, re_, lbf, ubf, raw2.x) if be.polish_eq else raw2.x
-        u[free] = uf
-        return u, raw2.iterations, raw2.message
+        uf = refine_eq(ge, re_, lbf, ubf, raw2.x) if be.polish_eq else raw2.x
+        if uf is not None:
+            u[free] = uf
+            return u, raw2.iterations, raw2.message
     cands = [raw2.x, u1[free]] if raw2.x is not None else [u1[free]]
     for cand in cands:
         ur = refine_eq(ge, re_, lbf, ubf, np.clip(np.asarray(cand), lbf, ubf))
@@ -313,7 +323,10 @@ def _stage2_full(
     if raw2.state == SOLVED and raw2.x is not None and _meets(g, z, raw2.x):
         u = raw2.x
         if be.polish_eq and pw is None:
-            u = polish_near(ge, ze, lb, ub, u)
+            ur = refine_eq(ge, ze, lb, ub, u)
+            if ur is None:
+                return u, "solver_failed", iters, _UNCERTIFIED, 3
+            u = ur
         return u, _status(g, w, u), iters, raw2.message, 3
     if raw2.state == ALMOST and raw2.x is not None:
         near = into_ball(raw2.x, lb, ub, pw)
