@@ -42,7 +42,16 @@ from .._validate import FloatArray
 from ..errors import UnsupportedLimit
 from ..problem import AllocationProblem
 from ..result import AllocationResult, Status
-from ._driver import ALMOST, FAILED, INFEASIBLE, SOLVED, WRENCH_TOL, RawSolve, drive
+from ._driver import (
+    ALMOST,
+    FAILED,
+    INFEASIBLE,
+    SOLVED,
+    WRENCH_TOL,
+    RawSolve,
+    bvls_stage1,
+    drive,
+)
 from ._judge import QP_WRENCH_RTOL, judge, stage1_certified, wls_certified
 from ._polish import Power, check_sample_values, refine_eq, refine_ls, refine_wls
 from ._scale import relax, scaling
@@ -90,13 +99,12 @@ class QpBackend:
     ) -> bool:
         """True when dropping the power cone lowers stage 1's least wrench error.
 
-        The box-only least squares is solved exactly (scipy's BVLS), so the test does not
-        depend on the solver's tolerance.
+        The box-only least squares is solved exactly (scipy's BVLS, through the driver's
+        :func:`~allocator.backends._driver.bvls_stage1`, which also holds coils pinned by
+        a zero-width box), so the test does not depend on the solver's tolerance.
         """
-        from scipy.optimize import lsq_linear
-
-        free = lsq_linear(sg, sw, bounds=(lb, ub), method="bvls")
-        r_free = float(np.linalg.norm(sg @ free.x - sw))
+        free = bvls_stage1(sg, sw, lb, ub)
+        r_free = float(np.linalg.norm(sg @ free - sw))
         r_ball = float(np.linalg.norm(sg @ u1 - sw))
         return r_ball > r_free + 1e-9 * max(1.0, float(np.linalg.norm(sw)))
 
