@@ -10,6 +10,7 @@ from __future__ import annotations
 from .api import Allocator, allocate
 from .backends import available_backends
 from .backends.closed_form import allocate_batch
+from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
 from .errors import (
     AllocatorError,
     BackendNotFound,
@@ -19,6 +20,8 @@ from .errors import (
     SolverError,
     UnsupportedLimit,
 )
+from .path import PathResult
+from .plan import Plan
 from .problem import AllocationProblem, Limits
 from .result import AllocationResult
 
@@ -30,8 +33,13 @@ __all__ = [
     "Allocator",
     "AllocatorError",
     "BackendNotFound",
+    "CoilSchedule",
+    "CommutationScheme",
+    "EffectivenessModel",
     "Limits",
     "OutOfStroke",
+    "PathResult",
+    "Plan",
     "ProblemError",
     "SingularProblem",
     "SolverError",

@@ -7,14 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import FloatArray
+from .arrays import FloatArray
 from .backends import Backend, make_backend
 from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
 from .problem import AllocationProblem, Limits
 from .result import AllocationResult, problem_of
 
-__all__ = ["MODES", "Allocator", "allocate"]
+__all__ = ["MODES", "Allocator", "allocate", "check_priority"]
 
 MODES = ("priority", "wls")
 
@@ -28,10 +28,24 @@ def _check_mode(mode: str, gamma: float) -> None:
         raise ProblemError(f"gamma: must be finite and > 0, got {gamma!r}")
 
 
+def check_priority(priority_weights: object, m: int) -> FloatArray:
+    """:math:`s` (m,), every entry finite and > 0 (``None``: ones), read-only."""
+    if priority_weights is None:
+        s = np.ones(m)
+    else:
+        from .arrays import as_float_array
+
+        s = as_float_array(priority_weights, "priority_weights", shape=(m,))
+        if not (s > 0).all():
+            raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
+    s.setflags(write=False)
+    return s
+
+
 _F64 = np.dtype(np.float64)
 _perf = time.perf_counter
 _NDARRAY = np.ndarray
-_deferred = AllocationResult._deferred
+_build = AllocationResult.build
 
 
 def _good_priority(s: FloatArray, w: FloatArray) -> bool:
@@ -181,16 +195,14 @@ class Allocator:
                 hi = None if upper is None else _as_f64(upper, "upper")
                 out = sample(gam, w, d, lo, hi, check)
                 if out is not None:
-                    return _deferred(
-                        problem_of,
-                        (gam, w, d, lo, hi, sw, self._box),
+                    box = self._box
+                    return _build(
+                        lambda: problem_of(gam, w, d, lo, hi, sw, box),
                         out[0],
                         "optimal",
                         self._name,
-                        _perf() - t0,
-                        out[1],
-                        "",
-                        {},
+                        solve_time_s=_perf() - t0,
+                        iterations=out[1],
                     )
         shape = gam.shape
         if len(shape) != 2 or w.shape != shape[:1] or d.shape != shape[1:]:
@@ -233,7 +245,9 @@ class Allocator:
             gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma, check=check
         )
         problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, None)
-        res = AllocationResult._fast(problem, i, status, qp.name, _perf() - t0, iters, msg)
+        res = _build(
+            problem, i, status, qp.name, solve_time_s=_perf() - t0, iterations=iters, message=msg
+        )
         if stages != 1:
             res.extras["stages"] = stages
         return res

@@ -1,4 +1,16 @@
-"""Long-stroke switching over a periodic coil array (seed 000, eqs. 7-9 and 13-15).
+"""What the allocator knows of a plant: an effectiveness model and a coil schedule.
+
+Two protocols (structural, :class:`typing.Protocol`) are all that :class:`allocator.Plan`
+needs:
+
+* an **effectiveness model** maps ``k`` poses (k, p) and coil indices (k, a) to
+  :math:`\\Gamma` (k, m, a), the wrench per ampere of those coils at those poses;
+* a **coil schedule** says, per pose, which ``a = n_active`` coils are energised and
+  with which weights :math:`d \\in [0, 1]` (eq. 13's :math:`D`), and which poses it covers.
+
+The rest of this module is the schedule of seed 000, :class:`CommutationScheme`.
+
+Long-stroke switching over a periodic coil array (seed 000, eqs. 7-9 and 13-15).
 
 ``N`` coils (even, the paper: 10) sit at pitch :math:`p` (the paper: :math:`3/2\\,\\tau_n`)
 with centres :math:`c_k = (k - (N-1)/2)\\,p`, so the origin lies between the two middle
@@ -27,13 +39,82 @@ and the inner ones :math:`d = 1`. At a window boundary the coil leaving the set 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ._validate import FloatArray
+from .arrays import BoolArray, FloatArray, IntArray
 from .errors import OutOfStroke, ProblemError
 
-__all__ = ["CommutationScheme"]
+__all__ = ["CoilSchedule", "CommutationScheme", "EffectivenessModel"]
+
+
+@runtime_checkable
+class EffectivenessModel(Protocol):
+    """The wrench per ampere of each coil as a function of the pose.
+
+    Attributes
+    ----------
+    n_coils
+        Number of coils ``n`` of the actuator.
+    n_dof
+        Wrench components ``m`` (3 for the maglev actuator's ``[Fx, Fz, Ty]``).
+    pose_size
+        Pose coordinates ``p`` (3 for ``(px, pz, theta)``).
+
+    Notes
+    -----
+    :meth:`effectiveness` is numpy only and vectorised over the ``k`` poses. It
+    validates its own domain (e.g. a clearance > 0) and raises
+    :class:`~allocator.ProblemError` naming the offending pose; the plan has already
+    checked that the poses are finite and of shape (k, p), and the coil indices in
+    ``0..n-1``. It is the model's one implementation of :math:`\\Gamma`: a model may use
+    its structure to evaluate it fast, but never keeps a second copy beside it.
+    """
+
+    n_coils: int
+    n_dof: int
+    pose_size: int
+
+    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p)."""
+        ...
+
+
+@runtime_checkable
+class CoilSchedule(Protocol):
+    """Which coils are energised at a pose, and how strongly (the weights of eq. 13).
+
+    Attributes
+    ----------
+    n_active
+        Coils ``a`` energised at once.
+    stroke
+        Bounding box of the covered poses: one ``(lo, hi)`` per pose coordinate the
+        schedule uses, in pose order. A schedule over one coordinate may give the pair
+        itself, ``(lo, hi)`` (as :class:`CommutationScheme` does). Informative only:
+        :meth:`contains` decides.
+
+    Notes
+    -----
+    Optionally, ``describe_miss(poses, j)`` returns the message of an uncovered pose
+    ``j`` in the schedule's own terms (the plan's default names the pose and stroke).
+    """
+
+    n_active: int
+
+    @property
+    def stroke(self) -> tuple[float, float] | tuple[tuple[float, float], ...]:
+        """The bounding box of the covered poses."""
+        ...
+
+    def contains(self, poses: FloatArray) -> BoolArray:
+        """True (k,) where a pose (k, p) is covered (False for NaN)."""
+        ...
+
+    def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
+        """The active coils (k, a) int and their weights (k, a) in [0, 1] at covered poses."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -48,11 +129,15 @@ class CommutationScheme:
         Coil pitch :math:`p` [m] (the period of the repeating coordinate).
     n_coils
         Number of coils in the array (even).
+    axis
+        The pose coordinate along the array (``poses[:, axis]`` is :math:`x`) for the
+        :class:`CoilSchedule` methods :meth:`contains` and :meth:`active`.
     """
 
     n_active: int
     pitch: float
     n_coils: int = 10
+    axis: int = 0
 
     def __post_init__(self) -> None:
         if self.n_coils < 2 or self.n_coils % 2:
@@ -64,6 +149,8 @@ class CommutationScheme:
                 f"n_active: {self.n_active} does not fit {self.n_coils} coils "
                 f"(expected 2..{self.n_coils})"
             )
+        if isinstance(self.axis, bool) or not isinstance(self.axis, int) or self.axis < 0:
+            raise ProblemError(f"axis: expected a pose index >= 0, got {self.axis!r}")
 
     # ---- window geometry -------------------------------------------------------------
     @property
@@ -184,3 +271,32 @@ class CommutationScheme:
         cols = first[:, None] + np.arange(self.n_active)
         np.put_along_axis(out, cols, ww, axis=1)
         return out
+
+    # ---- the CoilSchedule protocol ---------------------------------------------------
+    def contains(self, poses: FloatArray) -> BoolArray:
+        """True (k,) where ``poses[:, axis]`` lies on the closed stroke (NaN: False)."""
+        x = poses[:, self.axis]
+        lo, hi = self.stroke
+        return np.asarray((x >= lo) & (x <= hi))
+
+    def describe_miss(self, poses: FloatArray, j: int) -> str:
+        """The message of pose ``j``, outside the stroke (used by :class:`allocator.Plan`)."""
+        x = float(poses[j, self.axis])
+        lo, hi = self.stroke
+        where = "px" if poses.shape[0] == 1 else f"px[{j}]"
+        what = "is not finite, so" if not np.isfinite(x) else "mm is"
+        return (
+            f"{where}: {x * 1e3:.6g} {what} outside the {self.n_active}-coil stroke "
+            f"[{lo * 1e3:.6g}, {hi * 1e3:.6g}] mm"
+        )
+
+    def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
+        """Active coils (k, n_active) and their raised-cosine weights, for covered poses.
+
+        Coils are adjacent, in increasing order; the last window owns ``x_max``.
+        """
+        x = poses[:, self.axis]
+        alpha = self.alpha_of(x)
+        first = (alpha + self._first_offset).astype(np.intp)
+        coils = first[:, None] + np.arange(self.n_active)
+        return coils, self._window_weights(x - alpha * self.pitch)

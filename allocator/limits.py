@@ -28,7 +28,7 @@ Two boxes bound each coil current at the next sample:
       a_k i_k + (1-a_k)\\frac{V_k - e_k}{R_k}.
 
 The box moves with the previous current, so a trajectory carries it sample to sample
-(see :meth:`plants.maglev_linear.LinearMaglevActuator.commutate_path`).
+(see :meth:`allocator.Plan.run`).
 """
 
 from __future__ import annotations
@@ -37,11 +37,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import FloatArray, as_float_array
+from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
 from .problem import Limits
 
-__all__ = ["Amplifier", "back_emf", "peak_limits", "slew_window"]
+__all__ = ["Amplifier", "back_emf", "peak_limits", "slew_bounds", "slew_window"]
+
+_EMPTY: list[int] = []
+_minimum, _maximum = np.minimum, np.maximum
+_any = np.logical_or.reduce
 
 
 def back_emf(effectiveness: object, velocity: object) -> FloatArray:
@@ -137,6 +141,41 @@ def slew_window(
     return np.asarray(base - gv, dtype=np.float64), np.asarray(base + gv, dtype=np.float64)
 
 
+def slew_bounds(
+    lo: FloatArray, hi: FloatArray, slo: FloatArray, shi: FloatArray, d: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, list[int], list[int]]:
+    r"""One sample's box: the other bounds ``[lo, hi]`` met with the slew window.
+
+    .. math::
+
+        \ell' = \min(\max(\ell, s^-), s^+), \qquad u' = \max(\min(u, s^+), s^-)
+
+    is the intersection where it is not empty. Where the window ``[slo, shi]`` misses
+    ``[lo, hi]``, physics wins: the coil is held at the window's edge nearest to them
+    (``overrides``; then :math:`\ell' < \ell` or :math:`u' > u`). A coil with
+    :math:`d_k = 0` whose box then excludes 0 cannot reach 0 within the sample and is
+    held there with a weight floor of 1e-6 (``forced``).
+
+    Returns
+    -------
+    lo, hi, d, overrides, forced
+        The box, the weights (a copy when a coil is forced), and the coil indices (into
+        the given arrays).
+    """
+    new_lo = _minimum(_maximum(lo, slo), shi)
+    new_hi = _maximum(_minimum(hi, shi), slo)
+    overrides = _EMPTY
+    if _any(new_lo < lo) or _any(new_hi > hi):
+        overrides = np.flatnonzero((shi < lo) | (slo > hi)).tolist()
+    forced = _EMPTY
+    stuck = (d == 0.0) & ((new_lo > 0.0) | (new_hi < 0.0))
+    if _any(stuck):
+        forced = np.flatnonzero(stuck).tolist()
+        d = d.copy()
+        d[stuck] = 1e-6
+    return new_lo, new_hi, d, overrides, forced
+
+
 def _positive(value: object, field: str, n: int, *, finite: bool = False) -> FloatArray:
     arr = as_float_array(value, field, allow_inf=not finite)
     if arr.ndim == 0:
@@ -149,7 +188,7 @@ def _positive(value: object, field: str, n: int, *, finite: bool = False) -> Flo
     return arr
 
 
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True, init=False, eq=False)
 class Amplifier:
     """Per-coil amplifier and coil data behind the current limits.
 
@@ -161,6 +200,10 @@ class Amplifier:
         Supply :math:`V` [V]: the amplifier drives :math:`v \\in [-V, V]`.
     resistance, inductance
         Coil :math:`R` [Ω] and :math:`L` [H].
+
+    Notes
+    -----
+    Immutable (read-only arrays), equal and hashable by value.
     """
 
     peak_current: FloatArray
@@ -190,6 +233,20 @@ class Amplifier:
                 raise ProblemError(f"Amplifier.{name}: must be > 0, got {arr}")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    def _key(self) -> tuple[object, ...]:
+        return tuple(
+            (a.shape, a.tobytes())
+            for a in (self.peak_current, self.supply_voltage, self.resistance, self.inductance)
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Amplifier):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     def time_constant(self) -> FloatArray:
         """Coil time constants :math:`L/R` [s]."""

@@ -15,13 +15,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import FloatArray, as_float_array, check_weights
+from .arrays import FloatArray, as_float_array, check_weights
 from .errors import ProblemError
 
 __all__ = ["AllocationProblem", "Limits"]
 
 
-@dataclass(frozen=True, init=False)
+def _value_key(*values: object) -> tuple[object, ...]:
+    """A hashable key of arrays (shape and bytes) and scalars, for equality by value."""
+    return tuple((v.shape, v.tobytes()) if isinstance(v, np.ndarray) else v for v in values)
+
+
+@dataclass(frozen=True, init=False, eq=False)
 class Limits:
     """Per-coil current bounds and an optional ohmic-dissipation limit.
 
@@ -36,6 +41,11 @@ class Limits:
     max_power
         Bound :math:`P_{max}` [W] on :math:`\\sum_k R_k i_k^2` (a second-order cone;
         only cone-capable backends accept it).
+
+    Notes
+    -----
+    Immutable (read-only arrays), equal and hashable by value, so that a box can key a
+    cache of :class:`allocator.Plan` objects.
     """
 
     lower: FloatArray | None
@@ -85,10 +95,24 @@ class Limits:
                 raise ProblemError(f"limits.max_power: must be finite and >= 0, got {max_power}")
             if res is None:
                 raise ProblemError("limits.max_power: needs limits.resistance (ohm per coil)")
+        for arr in (lo, hi, res):
+            if arr is not None:
+                arr.setflags(write=False)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
         object.__setattr__(self, "resistance", res)
         object.__setattr__(self, "max_power", pmax)
+
+    def _key(self) -> tuple[object, ...]:
+        return _value_key(self.lower, self.upper, self.resistance, self.max_power)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Limits):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     @classmethod
     def _trusted(cls, lower: FloatArray, upper: FloatArray) -> Limits:

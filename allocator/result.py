@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from ._validate import FloatArray
+from .arrays import FloatArray
 from .problem import AllocationProblem, Limits
 
 __all__ = ["STATUSES", "AllocationResult", "Status"]
@@ -74,8 +74,12 @@ class AllocationResult:
         Solver message (e.g. the reason of a failure).
     extras
         Backend-specific details: ``"stages"`` (3 when the priority fallback ran),
-        ``"slew_overrides"`` and ``"forced_coils"`` (set by the maglev commutation
-        layer, see :meth:`plants.maglev_linear.LinearMaglevActuator.commutate`).
+        ``"slew_overrides"`` and ``"forced_coils"`` (set by the slew window of
+        :class:`allocator.Plan`, see :func:`allocator.limits.slew_bounds`).
+    commanded
+        With an amplifier correction (:class:`allocator.Plan`'s ``correction``), the
+        amplifier commands :math:`(i - \\text{offset}) / \\text{gain}` [A] of all coils;
+        else ``None``. :attr:`currents` stay the physical coil currents.
     """
 
     problem: AllocationProblem = field(repr=False)
@@ -86,63 +90,46 @@ class AllocationResult:
     iterations: int | None = None
     message: str = ""
     extras: dict[str, Any] = field(default_factory=dict, repr=False)
+    commanded: FloatArray | None = field(default=None, repr=False)
 
     @classmethod
-    def _fast(
+    def build(
         cls,
-        problem: AllocationProblem,
+        problem: AllocationProblem | Callable[[], AllocationProblem],
         currents: FloatArray,
         status: Status,
         backend: str,
-        solve_time_s: float,
-        iterations: int | None,
-        message: str,
+        *,
+        solve_time_s: float = 0.0,
+        iterations: int | None = None,
+        message: str = "",
+        extras: dict[str, Any] | None = None,
+        commanded: FloatArray | None = None,
     ) -> AllocationResult:
-        """Construct without the dataclass ``__init__`` (per-sample path)."""
-        res = object.__new__(cls)
-        res.__dict__ = {
-            "problem": problem,
-            "currents": currents,
-            "status": status,
-            "backend": backend,
-            "solve_time_s": solve_time_s,
-            "iterations": iterations,
-            "message": message,
-            "extras": {},
-        }
-        return res
+        """The constructor of the per-sample paths (no dataclass ``__init__``, no checks).
 
-    @classmethod
-    def _deferred(
-        cls,
-        factory: Callable[..., AllocationProblem],
-        args: tuple[Any, ...],
-        currents: FloatArray,
-        status: Status,
-        backend: str,
-        solve_time_s: float,
-        iterations: int | None,
-        message: str,
-        extras: dict[str, Any],
-    ) -> AllocationResult:
-        """A result whose :attr:`problem` is ``factory(*args)``, called on first access.
-
-        The per-sample paths use it: the problem object costs as much as a quarter of
-        the solve and most loops never read it (:meth:`allocator.Allocator.solve_arrays`
-        with :func:`problem_of`; :class:`plants.maglev_realtime.ConstrainedCommutator`,
-        which solved the active coils only and rebuilds the full problem).
+        ``problem`` is the problem, or a callable without arguments that builds it on
+        first access of :attr:`problem` (the per-sample paths of :class:`allocator.Plan`
+        and :meth:`allocator.Allocator.solve_arrays` use that: the full problem costs
+        about as much as the solve, and most loops never read it). The arrays are
+        referenced, not copied.
         """
         res = object.__new__(cls)
-        res.__dict__ = {
-            "_factory": (factory, args),
+        d: dict[str, Any] = {
             "currents": currents,
             "status": status,
             "backend": backend,
             "solve_time_s": solve_time_s,
             "iterations": iterations,
             "message": message,
-            "extras": extras,
+            "extras": {} if extras is None else extras,
+            "commanded": commanded,
         }
+        if type(problem) is AllocationProblem:
+            d["problem"] = problem
+        else:
+            d["_factory"] = problem
+        res.__dict__ = d
         return res
 
     def __getstate__(self) -> dict[str, Any]:
@@ -153,12 +140,11 @@ class AllocationResult:
     if not TYPE_CHECKING:  # type checkers see the ``problem`` field above
 
         def __getattr__(self, name: str) -> Any:
-            # only reached when ``name`` is missing: a ``_deferred`` result's problem
+            # only reached when ``name`` is missing: a lazily built problem
             if name == "problem":
-                deferred = self.__dict__.pop("_factory", None)
-                if deferred is not None:
-                    factory, args = deferred
-                    self.problem = problem = factory(*args)
+                factory = self.__dict__.pop("_factory", None)
+                if factory is not None:
+                    self.problem = problem = factory()
                     return problem
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from allocator._validate import FloatArray, as_float_array
+from allocator.arrays import FloatArray, as_float_array
 from allocator.errors import ProblemError
 
 __all__ = [
@@ -168,7 +168,7 @@ def as_real_array(
     shape: tuple[int | None, ...] | None = None,
     allow_inf: bool = False,
 ) -> FloatArray:
-    """A private float64 copy of ``value`` (see :func:`allocator._validate.as_float_array`).
+    """A private float64 copy of ``value`` (see :func:`allocator.arrays.as_float_array`).
 
     Refuses first what numpy would cast silently or misreport: ``None``, complex values
     (numpy drops the imaginary part), strings (numpy parses ``"0.1"``), booleans and

@@ -29,7 +29,7 @@ from scipy.linalg import null_space
 from scipy.optimize import brentq, lsq_linear
 
 from allocator import AllocationProblem, Limits
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev.actuator import LinearMaglevActuator
 
 FloatArray = NDArray[np.float64]
 

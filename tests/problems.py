@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from allocator import AllocationProblem
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev.actuator import LinearMaglevActuator
 
 __all__ = ["ReferenceProblem", "kkt_solution", "reference_problems"]
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from allocator import AllocationProblem, Allocator, Limits
-from benchmarks.scenarios import admire7, f18_data
+from benchmarks.solvers.scenarios import admire7, f18_data
 from tests.test_backends import _available
 
 TOL = 1e-6

@@ -250,7 +250,7 @@ def test_closed_form_reports_violated_limits() -> None:
 def test_warm_start_cuts_osqp_iterations() -> None:
     pytest.importorskip("osqp")
     act = __import__(
-        "plants.maglev_linear", fromlist=["LinearMaglevActuator"]
+        "plants.maglev.actuator", fromlist=["LinearMaglevActuator"]
     ).LinearMaglevActuator()
     sch = act.scheme(6)
     x0, _ = sch.stroke

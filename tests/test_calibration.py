@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from allocator.errors import ProblemError
-from plants.maglev_calibration import CalibrationSettings, calibrate
-from plants.maglev_linear import LinearMaglevActuator
-from plants.maglev_true import TrueMaglevActuator
-from plants.maglev_true_params import Tolerances, TrueMaglevParameters
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibration import CalibrationSettings, calibrate
+from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_params import Tolerances, TrueMaglevParameters
 
 MODEL = LinearMaglevActuator()
 STROKE = MODEL.scheme(5).stroke

@@ -7,7 +7,7 @@ import pytest
 
 from allocator import OutOfStroke, ProblemError
 from allocator.commutation import CommutationScheme
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev.actuator import LinearMaglevActuator
 
 ACT = LinearMaglevActuator()
 TAU_N = 0.030 / np.sqrt(2)

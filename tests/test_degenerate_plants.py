@@ -16,19 +16,19 @@ import pytest
 
 from allocator import AllocatorError, OutOfStroke, ProblemError
 from allocator.limits import Amplifier
-from plants import maglev_control
-from plants.dual_coil_control import (
+from plants.dual_coil.control import (
     ControllerGains,
     check_stable,
     closed_loop_poles,
     plant_polynomials,
 )
-from plants.dual_coil_params import StageParameters, flexure_stiffness
-from plants.dual_coil_sim import simulate as stage_simulate
-from plants.dual_coil_stage import DualCoilStage, SampleRateError, UnstableLoop
-from plants.maglev_control import Commutator, ControllerSettings
-from plants.maglev_linear import LinearMaglevActuator
-from plants.maglev_params import MaglevParameters
+from plants.dual_coil.params import StageParameters, flexure_stiffness
+from plants.dual_coil.sim import simulate as stage_simulate
+from plants.dual_coil.stage import DualCoilStage, SampleRateError, UnstableLoop
+from plants.maglev import control as maglev_control
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.control import Commutator, ControllerSettings
+from plants.maglev.params import MaglevParameters
 
 pytestmark = pytest.mark.filterwarnings("error")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from plants._params import markdown_table
-from plants.maglev_params import MaglevParameters
+from plants.maglev.params import MaglevParameters
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

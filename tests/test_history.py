@@ -15,7 +15,7 @@ import pytest
 
 import allocator
 from allocator.limits import Amplifier
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev.actuator import LinearMaglevActuator
 
 ACT = LinearMaglevActuator()
 P = ACT.params

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 from allocator import AllocationProblem, AllocationResult, Limits, ProblemError, UnsupportedLimit
 from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev.actuator import LinearMaglevActuator
 from tests.constrained_problems import (
     box_qp_oracle,
     certify_box_kkt,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from allocator import ProblemError
-from plants.maglev_linear import LinearMaglevActuator
-from plants.maglev_params import MaglevParameters
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.params import MaglevParameters
 
 ACT = LinearMaglevActuator()
 PAR = ACT.params

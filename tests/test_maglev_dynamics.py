@@ -10,12 +10,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from allocator.errors import OutOfStroke, ProblemError
-from plants.maglev_control import Commutator, ControllerSettings, simulate
-from plants.maglev_dynamics import CurrentLoops, RigidTranslator
-from plants.maglev_linear import LinearMaglevActuator
-from plants.maglev_params import MaglevParameters
-from plants.maglev_true import TrueMaglevActuator
-from plants.maglev_true_setpoints import move, top_speed
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.control import Commutator, ControllerSettings, simulate
+from plants.maglev.dynamics import CurrentLoops, RigidTranslator
+from plants.maglev.params import MaglevParameters
+from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_setpoints import move, top_speed
 
 P = MaglevParameters()
 DT = 1.0 / P.sample_rate

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from allocator import OutOfStroke, ProblemError
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev.actuator import LinearMaglevActuator
 
 ACT = LinearMaglevActuator()
 RNG = np.random.default_rng(7)

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 
 from allocator.errors import ProblemError
-from plants.maglev_linear import LinearMaglevActuator
-from plants.maglev_params import MaglevParameters
-from plants.maglev_true import (
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.params import MaglevParameters
+from plants.maglev.true import (
     MU0,
     TrueMaglevActuator,
     _harmonics,
     effective_force_depth,
     field_on_grid,
 )
-from plants.maglev_true_params import Tolerances, TrueMaglevParameters
+from plants.maglev.true_params import Tolerances, TrueMaglevParameters
 
 IDEAL = TrueMaglevParameters().ideal()
 

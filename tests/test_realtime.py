@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from allocator import Limits, OutOfStroke, ProblemError
 from allocator.limits import Amplifier
-from plants import maglev_realtime
-from plants.maglev_linear import LinearMaglevActuator
+from plants.maglev import realtime as maglev_realtime
+from plants.maglev.actuator import LinearMaglevActuator
 
 pytest.importorskip("daqp")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from allocator.errors import AllocatorError, OutOfStroke, ProblemError
-from plants.dual_coil_control import (
+from plants.dual_coil.control import (
     PAPER_GAINS,
     ControllerGains,
     check_stable,
@@ -17,9 +17,9 @@ from plants.dual_coil_control import (
     plant_polynomials,
     spectral_radius,
 )
-from plants.dual_coil_params import StageParameters, flexure_stiffness
-from plants.dual_coil_sim import simulate
-from plants.dual_coil_stage import (
+from plants.dual_coil.params import StageParameters, flexure_stiffness
+from plants.dual_coil.sim import simulate
+from plants.dual_coil.stage import (
     DualCoilStage,
     ReferenceOutOfRange,
     SampleRateError,
@@ -191,7 +191,7 @@ def test_open_loop_static_gain(stage: DualCoilStage) -> None:
 
 def test_allocation_split_respects_micro_limit() -> None:
     # a micro coil far too weak for the residual must be reported, not silently clipped
-    from plants.dual_coil_sim import _make_allocator, _split
+    from plants.dual_coil.sim import _make_allocator, _split
 
     alloc, name = _make_allocator(None)
     iu, limited = _split(alloc, 13.5, 0.5, 0.10, 13.5 * 0.10 + 0.2, 0.1)
@@ -204,7 +204,7 @@ def test_allocation_split_respects_micro_limit() -> None:
 
 
 def test_identification_recovers_plant(stage: DualCoilStage) -> None:
-    from benchmarks.stage_experiments import identify
+    from benchmarks.stage.experiments import identify
 
     for coil in ("macro", "micro"):
         res = identify(stage, quick=True, seed=3, coil=coil)
@@ -213,7 +213,7 @@ def test_identification_recovers_plant(stage: DualCoilStage) -> None:
 
 
 def test_paper_table2_percentages() -> None:
-    from benchmarks.stage_experiments import paper_improvements
+    from benchmarks.stage.experiments import paper_improvements
 
     assert paper_improvements("sine_0.5mm_1Hz")["printed_mismatch"] == []
     # MAXE 0.510 -> 0.298 is 41.6 %, printed 52.1 %
@@ -311,7 +311,7 @@ def test_input_checks_reported(quick_results: dict) -> None:
 def test_inlined_true_force_constant_matches_method(stage: DualCoilStage) -> None:
     import math as _m
 
-    from plants.dual_coil_sim import _true_k_constants
+    from plants.dual_coil.sim import _true_k_constants
 
     for coil in ("macro", "micro"):
         kb, a, sp, sm, d0, d1, ph = _true_k_constants(stage, coil)

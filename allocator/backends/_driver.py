@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 from ..errors import ProblemError, UnsupportedLimit
 from ..result import Status
 from ._polish import (

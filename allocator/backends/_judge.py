@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 
 BoolArray = NDArray[np.bool_]
 
@@ -44,6 +44,7 @@ __all__ = [
     "stage1_certified",
     "wls_certified",
     "wrench_met",
+    "wrench_met_many",
 ]
 
 #: Relative bound (and cone) tolerance: 1e-6 of the current scale, 1e-6 A at ampere scale.
@@ -88,6 +89,16 @@ def wrench_met(gam: FloatArray, w: FloatArray, i: FloatArray, rtol: float) -> tu
     scale = max(wmax, 1e-5 * float(_max(_abs(gam) @ _abs(i), initial=0.0)))
     rel = err / scale if scale > 0.0 else (0.0 if err == 0.0 else _INF)
     return bool(err <= rtol * scale), rel
+
+
+def wrench_met_many(
+    gam: FloatArray, w: FloatArray, i: FloatArray, err: FloatArray, rtol: float
+) -> BoolArray:
+    """:func:`wrench_met` for k samples: Γ (k, m, a), w (k, m), i (k, a), err = Γi − w."""
+    e = _max(_abs(err), axis=1)
+    wmax = _max(_abs(w), axis=1)
+    products = _max(np.einsum("kma,ka->km", _abs(gam), _abs(i)), axis=1)
+    return np.asarray(e <= rtol * np.maximum(wmax, 1e-5 * products))
 
 
 def judge(

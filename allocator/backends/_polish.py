@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 from ..errors import ProblemError
 
 __all__ = [

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 from ..errors import UnsupportedLimit
 from ..problem import AllocationProblem
 from ..result import AllocationResult, Status

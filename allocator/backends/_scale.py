@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 
 __all__ = ["RANK_RATIO", "RELAX_BOUND", "Scaling", "equality_rows", "scaling"]
 

@@ -17,13 +17,19 @@ import time
 
 import numpy as np
 
-from .._validate import FloatArray, as_float_array, check_weights
+from ..arrays import FloatArray, as_float_array, check_weights
 from ..errors import ProblemError, SingularProblem
 from ..problem import AllocationProblem
 from ..result import AllocationResult
 from ._judge import CLOSED_FORM_WRENCH_RTOL, judge
 
-__all__ = ["ClosedFormBackend", "batch_currents", "closed_form_currents", "gram_singularity"]
+__all__ = [
+    "ClosedFormBackend",
+    "batch_currents",
+    "closed_form_currents",
+    "gram_singularity",
+    "min_norm",
+]
 
 #: Smallest accepted det(M) / prod(diag(M)) of the weighted Gram matrix M = Γ D Γᵀ.
 #: This "Hadamard ratio" is the determinant of the correlation matrix of M: 1 for
@@ -81,64 +87,65 @@ def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
     return lam, ratio
 
 
-def _equilibrated(gam: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Row factors ``c`` (largest |Γ| per row) and weights over their largest.
+def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Eq. 16 for k problems and r right-hand sides: the one copy of the m × m solve.
 
-    Eq. 16 is invariant under :math:`\\Gamma \\to C^{-1}\\Gamma,\\ w \\to C^{-1} w` and
+    .. math::
+
+        X_j = D_j \\Gamma_j^\\top (\\Gamma_j D_j \\Gamma_j^\\top)^{-1} R_j, \\qquad j = 1..k
+
+    with Γ (k, m, a), d (k, a) and R (k, m, r); returns X (k, a, r). ``R = w`` gives
+    the currents, ``R = I`` the commutation matrix :math:`T(p)` of
+    :meth:`allocator.Plan.table`.
+
+    Eq. 16 is invariant under :math:`\\Gamma \\to C^{-1}\\Gamma,\\ R \\to C^{-1} R` and
     :math:`d \\to d / \\max d`, so the singularity test and the solve run on the
-    equilibrated data: weights of 1e-200 or Γ of 1e200 are not called singular, and no
-    Gram entry overflows. A zero row keeps the factor 1 (it stays singular).
+    equilibrated data (C the largest :math:`|\\Gamma|` of each row): weights of 1e-200
+    or Γ of 1e200 are not called singular, and no Gram entry overflows. One 3 × 3
+    problem is solved by cofactors (:func:`_solve3`), the rest by LAPACK.
+
+    Raises
+    ------
+    SingularProblem
+        The Hadamard ratio of the equilibrated :math:`\\Gamma D \\Gamma^\\top` of a
+        sample is at most :data:`SINGULARITY_RATIO`.
     """
-    c = np.max(np.abs(gam), axis=-1)
+    c = np.max(np.abs(gam), axis=2)
     c = np.where(c > 0.0, c, 1.0)
-    dmax = np.max(d, axis=-1, keepdims=True)
-    return c, d / np.where(dmax > 0.0, dmax, 1.0)
+    dmax = np.max(d, axis=1, keepdims=True)
+    ge = gam / c[:, :, None]
+    gd = ge * (d / np.where(dmax > 0.0, dmax, 1.0))[:, None, :]
+    gram = gd @ ge.transpose(0, 2, 1)
+    re = rhs / c[:, :, None]
+    k, m = c.shape
+    if k == 1 and m == 3 and rhs.shape[2] == 1:
+        lam3, r3 = _solve3(gram[0], re[0, :, 0])
+        if lam3 is not None:
+            return np.asarray((lam3 @ gd[0])[None, :, None], dtype=np.float64)
+        ratio = np.array([r3])
+    else:
+        ratio = gram_singularity(gram)
+    bad = ~(ratio > SINGULARITY_RATIO)
+    if bad.any():
+        j = int(np.argmax(bad))
+        where = "" if k == 1 else f" of sample {j}"
+        raise SingularProblem(
+            f"effectiveness/weights: Γ D Γᵀ{where} is singular (det/prod(diag) = "
+            f"{ratio[j]:.3g} <= {SINGULARITY_RATIO:g}); the active coils cannot produce "
+            f"every wrench component (weights = {np.array2string(d[j], precision=3)})"
+        )
+    lam = np.linalg.solve(gram, re)
+    return np.asarray(gd.transpose(0, 2, 1) @ lam, dtype=np.float64)
 
 
 def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
-    """Eq. 16 for one problem, raising :class:`SingularProblem` on a singular Γ D Γᵀ.
-
-    Singular means a Hadamard ratio of the equilibrated :math:`\\Gamma D \\Gamma^\\top`
-    (see :func:`_equilibrated`) at most :data:`SINGULARITY_RATIO`.
-    """
-    c, dn = _equilibrated(gam, d)
-    ge = gam / c[:, None]
-    we = w / c
-    gd = ge * dn  # Γ D (columns scaled)
-    gram = gd @ ge.T
-    if gram.shape == (3, 3):
-        lam3, ratio = _solve3(gram, we)
-        if lam3 is not None:
-            return np.asarray(lam3 @ gd, dtype=np.float64)
-    else:
-        ratio = float(gram_singularity(gram))
-    if not ratio > SINGULARITY_RATIO:
-        raise SingularProblem(
-            f"effectiveness/weights: Γ D Γᵀ is singular (det/prod(diag) = {ratio:.3g} "
-            f"<= {SINGULARITY_RATIO:g}); the active coils cannot produce every wrench "
-            f"component (weights = {np.array2string(d, precision=3)})"
-        )
-    lam = np.linalg.solve(gram, we)
-    return np.asarray(gd.T @ lam, dtype=np.float64)
+    """Eq. 16 for one problem (:func:`min_norm` with k = 1)."""
+    return min_norm(gam[None], d[None], w[None, :, None])[0, :, 0]
 
 
 def batch_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
     """Eq. 16 for k problems at once: Γ (k, m, n), w (k, m), d (k, n) -> i (k, n)."""
-    c, dn = _equilibrated(gam, d)
-    ge = gam / c[..., None]
-    we = w / c
-    gd = ge * dn[:, None, :]
-    gram = np.einsum("kmn,kpn->kmp", gd, ge)
-    ratio = gram_singularity(gram)
-    bad = ~(ratio > SINGULARITY_RATIO)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise SingularProblem(
-            f"effectiveness/weights: Γ D Γᵀ of sample {k} is singular "
-            f"(det/prod(diag) = {ratio[k]:.3g} <= {SINGULARITY_RATIO:g})"
-        )
-    lam = np.linalg.solve(gram, we[..., None])[..., 0]
-    return np.asarray(np.einsum("kmn,km->kn", gd, lam), dtype=np.float64)
+    return min_norm(gam, d, w[..., None])[..., 0]
 
 
 def allocate_batch(effectiveness: object, wrench: object, weights: object = None) -> FloatArray:

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 from ..errors import BackendNotFound, SolverError
 from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 from ..errors import SolverError
 from ..result import Status
 from ._judge import QP_WRENCH_RTOL

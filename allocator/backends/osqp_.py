@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import FloatArray
+from ..arrays import FloatArray
 from ..errors import SolverError
 from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 

@@ -1,0 +1,110 @@
+"""Checks of :class:`allocator.Plan`: structure once at construction, values per sample."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .arrays import FloatArray, as_float_array
+from .errors import ProblemError
+
+__all__ = [
+    "check_correction",
+    "check_model",
+    "check_schedule",
+    "pose_error",
+    "samples",
+    "vector",
+]
+
+_NDARRAY, _F64 = np.ndarray, np.dtype(np.float64)
+_INF = float("inf")
+
+
+def _count(value: object, field: str, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ProblemError(f"{field}: expected an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def check_model(model: Any) -> tuple[int, int, int]:
+    """``(n_coils, n_dof, pose_size)`` of an effectiveness model, or a ProblemError."""
+    for name in ("n_coils", "n_dof", "pose_size", "effectiveness"):
+        if not hasattr(model, name):
+            raise ProblemError(
+                f"model: {type(model).__name__} has no {name!r}; an effectiveness model has "
+                "n_coils, n_dof, pose_size and effectiveness(poses, coils)"
+            )
+    if not callable(model.effectiveness):
+        raise ProblemError("model.effectiveness: must be callable (poses, coils) -> Γ")
+    return (
+        _count(model.n_coils, "model.n_coils", 1),
+        _count(model.n_dof, "model.n_dof", 1),
+        _count(model.pose_size, "model.pose_size", 1),
+    )
+
+
+def check_schedule(schedule: Any, n_coils: int) -> int:
+    """``n_active`` of a coil schedule over ``n_coils`` coils, or a ProblemError."""
+    for name in ("n_active", "stroke", "contains", "active"):
+        if not hasattr(schedule, name):
+            raise ProblemError(
+                f"schedule: {type(schedule).__name__} has no {name!r}; a coil schedule has "
+                "n_active, stroke, contains(poses) and active(poses)"
+            )
+    a = _count(schedule.n_active, "schedule.n_active", 1)
+    if a > n_coils:
+        raise ProblemError(f"schedule.n_active: {a} exceeds the model's {n_coils} coils")
+    return a
+
+
+def check_correction(correction: object, n: int) -> tuple[FloatArray, FloatArray] | None:
+    """``(gain, offset)``, each (n,) finite, gain > 0; or ``None``."""
+    if correction is None:
+        return None
+    if not isinstance(correction, tuple | list) or len(correction) != 2:
+        raise ProblemError(
+            f"correction: expected (gain, offset), one entry per coil each, got {correction!r}"
+        )
+    gain = as_float_array(correction[0], "correction.gain")
+    offset = as_float_array(correction[1], "correction.offset")
+    gain = np.broadcast_to(gain, (n,)).copy() if gain.ndim == 0 else gain
+    offset = np.broadcast_to(offset, (n,)).copy() if offset.ndim == 0 else offset
+    for name, arr in (("gain", gain), ("offset", offset)):
+        if arr.shape != (n,):
+            raise ProblemError(f"correction.{name}: expected {n} entries, got shape {arr.shape}")
+    if not (gain > 0).all():
+        k = int(np.argmax(~(gain > 0)))
+        raise ProblemError(f"correction.gain: must be > 0, got {gain[k]} for coil {k}")
+    gain.setflags(write=False)
+    offset.setflags(write=False)
+    return gain, offset
+
+
+def vector(value: object, field: str, size: int) -> FloatArray:
+    """A finite float64 vector of ``size`` entries, a private copy.
+
+    A fitting float64 array takes one type test and one finiteness sum; anything else
+    goes through :func:`~allocator.arrays.as_float_array` (complex, text, NaN, shape).
+    """
+    if type(value) is _NDARRAY:
+        arr: FloatArray = value
+        if arr.dtype is _F64 and arr.shape == (size,) and arr.dot(arr) < _INF:
+            return arr.copy()  # a result's lazy problem refers to it
+    return as_float_array(value, field, shape=(size,))
+
+
+def samples(value: object, field: str, k: int | None, size: int) -> FloatArray:
+    """A finite float64 array (k, size) (``k`` ``None``: any k >= 1)."""
+    arr = as_float_array(value, field, shape=(k, size))
+    if arr.shape[0] == 0:
+        raise ProblemError(f"{field}: needs at least one sample, got shape {arr.shape}")
+    return arr
+
+
+def pose_error(poses: FloatArray, j: int, stroke: object) -> str:
+    """The message of an uncovered pose ``j``."""
+    where = "pose" if poses.shape[0] == 1 else f"poses[{j}]"
+    what = "is not finite, so" if not np.isfinite(poses[j]).all() else "is"
+    return f"{where}: {poses[j].tolist()} {what} outside the schedule's stroke {stroke}"

@@ -1,0 +1,91 @@
+"""Array checks shared by the allocator and the plants that build problems for it.
+
+Every check raises :class:`~allocator.ProblemError` naming the offending field and
+value: complex or text input, NaN, an infinite value where none is allowed, a wrong
+shape, weights outside [0, 1]. Plants and user code use these instead of private
+helpers, so that one message format covers the whole library.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ProblemError
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+BoolArray = NDArray[np.bool_]
+
+__all__ = [
+    "BoolArray",
+    "FloatArray",
+    "IntArray",
+    "as_float_array",
+    "as_sample_vector",
+    "check_weights",
+]
+
+
+def as_float_array(
+    value: Any,
+    field: str,
+    *,
+    shape: tuple[int | None, ...] | None = None,
+    allow_inf: bool = False,
+) -> FloatArray:
+    """Convert ``value`` to a float64 array and check its shape and finiteness.
+
+    ``shape`` entries of ``None`` accept any length on that axis. The returned array is
+    a private copy, so later changes to the caller's array do not alter a problem.
+    """
+    if np.iscomplexobj(value):
+        raise ProblemError(f"{field}: complex values are not accepted, got {value!r}")
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"{field}: cannot convert {value!r} to a float array") from exc
+    if shape is not None:
+        if arr.ndim != len(shape) or any(
+            want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
+        ):
+            parts = ["any" if s is None else str(s) for s in shape]
+            want_txt = "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+            raise ProblemError(f"{field}: expected shape {want_txt}, got {arr.shape}")
+    if np.isnan(arr).any():
+        idx = tuple(int(i) for i in np.argwhere(np.isnan(arr))[0])
+        raise ProblemError(f"{field}: NaN at index {idx}")
+    if not allow_inf and np.isinf(arr).any():
+        idx = tuple(int(i) for i in np.argwhere(np.isinf(arr))[0])
+        raise ProblemError(f"{field}: infinite value {arr[idx]} at index {idx}")
+    return arr
+
+
+def check_weights(d: FloatArray, field: str = "weights") -> None:
+    """Weights must lie in [0, 1] and not all be zero (last axis = coils)."""
+    bad = (d < 0.0) | (d > 1.0)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ProblemError(
+            f"{field}: every weight must lie in [0, 1]; got {d[idx]!r} at index {idx}"
+        )
+    if d.ndim == 1:
+        if not (d > 0.0).any():
+            raise ProblemError(f"{field}: all weights are zero, so every current is forced to 0")
+    else:
+        dead = ~(d > 0.0).any(axis=-1)
+        if dead.any():
+            k = int(np.argmax(dead))
+            raise ProblemError(f"{field}: all weights of sample {k} are zero")
+
+
+def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:
+    """A finite scalar (broadcast to k samples) or a finite array of shape (k,)."""
+    arr = as_float_array(value, field)
+    if arr.ndim == 0:
+        return np.full(k, float(arr))
+    if arr.shape != (k,):
+        raise ProblemError(f"{field}: expected a scalar or shape ({k},), got {arr.shape}")
+    return arr

@@ -1,0 +1,492 @@
+"""The commutation engine: one :class:`Plan` per actuator model, coil schedule and backend.
+
+At each sample the schedule names the active coils :math:`A(p)` and their weights
+:math:`d_A(p)`, the model gives their :math:`\\Gamma_A(p)`, and the plan solves
+
+.. math::
+
+    \\min_{i_A} \\; i_A^\\top D_A^{-1} i_A \\quad\\text{s.t.}\\quad
+    \\Gamma_A(p)\\, i_A = w, \\quad i_{lo,A} \\le i_A \\le i_{hi,A}
+
+(every other coil carries 0). The box is the intersection of a ready
+:class:`~allocator.Limits` box, the amplifier's peak current scaled by the fading
+weight, :math:`|i_k| \\le d_k i_{peak,k}` (so the attainable wrench set shrinks
+continuously at a switch), and, from the previous currents, the R-L voltage-slew window
+of :func:`allocator.limits.slew_window` with back-EMF :math:`e = \\Gamma^\\top \\nu`.
+Where that window forbids a coil outside the active set to reach 0 within the sample,
+the coil joins the problem pinned at the window's edge nearest to 0
+(:func:`allocator.limits.slew_bounds`; ``extras["forced_coils"]``).
+
+Everything structural is validated once, at construction; a sample checks only its own
+values. :meth:`Plan.run` evaluates the schedule and the model for all samples at once
+and, without limits, solves eq. 16 vectorised; with limits it runs exactly the steps of
+:meth:`Plan.step`, in order, carrying the slew window and the solver's warm start.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ._plan_checks import (
+    check_correction,
+    check_model,
+    check_schedule,
+    pose_error,
+    samples,
+    vector,
+)
+from .api import Allocator, check_priority
+from .arrays import FloatArray, IntArray
+from .backends._judge import CLOSED_FORM_WRENCH_RTOL, judge, wrench_met_many
+from .backends._qp import QpBackend
+from .backends.closed_form import min_norm
+from .errors import OutOfStroke, ProblemError, UnsupportedLimit
+from .limits import Amplifier, slew_bounds
+from .path import PathResult
+from .problem import AllocationProblem, Limits
+from .result import AllocationResult, Status
+
+__all__ = ["Plan"]
+
+_perf = time.perf_counter
+_build = AllocationResult.build
+_EMPTY: list[int] = []
+
+
+class Plan:
+    """Commutation of one model with one coil schedule and one backend.
+
+    Parameters
+    ----------
+    model
+        An :class:`~allocator.commutation.EffectivenessModel` (``n_coils``, ``n_dof``,
+        ``pose_size``, ``effectiveness(poses, coils)``).
+    schedule
+        A :class:`~allocator.commutation.CoilSchedule` (``n_active``, ``stroke``,
+        ``contains(poses)``, ``active(poses)``) over the model's coils.
+    backend
+        Registry name (:func:`allocator.available_backends`); the default
+        ``"closed-form"`` is eq. 16, which checks limits but never enforces them.
+    limits
+        A ready :class:`~allocator.Limits` box for all ``n_coils`` (its ohmic-power
+        cone, if any, needs a cone backend). It must admit 0 for every coil, since a
+        coil outside the active set carries 0.
+    amplifier
+        An :class:`~allocator.limits.Amplifier` of all coils: the peak box, and with
+        ``dt`` the voltage-slew window.
+    dt
+        Sample time [s] of the slew window; ``None`` = no slew window.
+    mode, gamma
+        Handling of a demand the limits cannot meet (see :class:`allocator.Allocator`).
+    priority_weights
+        :math:`s > 0` (m,) of the wrench error :math:`\\lVert S(\\Gamma i - w)\\rVert`;
+        ``None`` = ones.
+    correction
+        ``(gain (n_coils,), offset (n_coils,))`` of the amplifiers: results also carry
+        the commands :math:`(i - \\text{offset}) / \\text{gain}` as ``commanded``, while
+        ``currents``, the wrench error and every limit stay physical.
+    settings
+        Solver settings (a mapping) for the backend; an unknown key is a
+        :class:`TypeError`.
+
+    Raises
+    ------
+    ProblemError
+        A model, schedule or option that does not fit (the message names it).
+    UnsupportedLimit
+        An ohmic-power cone on a backend that cannot take it.
+    BackendNotFound
+        An unknown backend, or its package is missing.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        schedule: Any,
+        backend: str = "closed-form",
+        *,
+        limits: Limits | None = None,
+        amplifier: Amplifier | None = None,
+        dt: float | None = None,
+        mode: str = "priority",
+        gamma: float = 1e6,
+        priority_weights: object = None,
+        correction: object = None,
+        settings: Mapping[str, Any] | None = None,
+    ) -> None:
+        n, m, p = check_model(model)
+        self.model, self.schedule = model, schedule
+        self.n_active = check_schedule(schedule, n)
+        self.n_coils, self.n_dof, self.pose_size = n, m, p
+        if settings is not None and not isinstance(settings, Mapping):
+            raise ProblemError(f"settings: expected a mapping, got {type(settings).__name__}")
+        self.allocator = Allocator(backend, mode=mode, gamma=gamma, **dict(settings or {}))
+        self.backend = self.allocator.backend_name
+        qp = self.allocator.backend
+        self._qp: QpBackend | None = qp if isinstance(qp, QpBackend) else None
+        self._sample = self.allocator._sample if self._qp is not None else None
+        self.mode, self.gamma = self.allocator.mode, self.allocator.gamma
+        self._s = check_priority(priority_weights, m)
+        self._s_arg = None if priority_weights is None else self._s
+        self.limits, self.amplifier = limits, amplifier
+        self._lo, self._hi, self._power = self._check_limits(limits, n)
+        self._inf = (np.full(n, -np.inf), np.full(n, np.inf))
+        self._peak: FloatArray | None = None
+        self.dt: float | None = None
+        if amplifier is not None:
+            self._check_amplifier(amplifier, n, dt)
+        elif dt is not None:
+            raise ProblemError("dt: the slew window needs amplifier=Amplifier(...)")
+        self._bounded = limits is not None or amplifier is not None
+        self.correction = check_correction(correction, n)
+        self._all = np.arange(n)
+        self._prev: FloatArray | None = None
+
+    # ---- construction checks -------------------------------------------------------------
+    def _check_limits(
+        self, limits: Limits | None, n: int
+    ) -> tuple[FloatArray | None, FloatArray | None, tuple[FloatArray, float] | None]:
+        if limits is None:
+            return None, None, None
+        if not isinstance(limits, Limits):
+            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
+        lo, hi = limits.box(n)
+        bad = (lo > 0.0) | (hi < 0.0)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ProblemError(
+                f"limits: coil {k} has bounds [{lo[k]}, {hi[k]}] that exclude 0, but a coil "
+                "outside the active set carries 0"
+            )
+        power = None
+        if limits.max_power is not None:
+            if self._qp is None or not self._qp.cones:
+                raise UnsupportedLimit(
+                    f"limits.max_power: backend {self.backend!r} cannot take the ohmic-power "
+                    "cone Σ R_k i_k² ≤ P_max; use 'clarabel' or 'cvxpy'"
+                )
+            r = np.broadcast_to(np.asarray(limits.resistance, dtype=np.float64), (n,))
+            power = (np.array(r), float(limits.max_power))
+        return lo, hi, power
+
+    def _check_amplifier(self, amp: Amplifier, n: int, dt: float | None) -> None:
+        if not isinstance(amp, Amplifier):
+            raise ProblemError(f"amplifier: expected allocator.limits.Amplifier, got {amp!r}")
+        vals = {}
+        for name in ("peak_current", "supply_voltage", "resistance", "inductance"):
+            arr = getattr(amp, name)
+            if arr.ndim == 1 and arr.shape != (n,):
+                raise ProblemError(
+                    f"amplifier.{name}: expected a scalar or {n} entries, got shape {arr.shape}"
+                )
+            vals[name] = np.broadcast_to(arr, (n,)).astype(np.float64)
+        self._peak = vals["peak_current"]
+        if dt is None:
+            return
+        if isinstance(dt, bool) or not isinstance(dt, int | float | np.floating | np.integer):
+            raise ProblemError(f"dt: expected a sample time in s, got {dt!r}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ProblemError(f"dt: must be finite and > 0, got {dt}")
+        self.dt = float(dt)
+        r = vals["resistance"]
+        a = np.exp(-r * self.dt / vals["inductance"])
+        self._a, self._g = a, (1.0 - a) / r
+        self._gv = self._g * vals["supply_voltage"]
+
+    # ---- state ---------------------------------------------------------------------------
+    @property
+    def previous(self) -> FloatArray | None:
+        """The currents of the last finite step (all coils), or ``None``: a copy."""
+        return None if self._prev is None else self._prev.copy()
+
+    def reset(self, currents: object = None) -> None:
+        """Forget the previous currents (``None``: no slew window at the next step), or set
+        them (all ``n_coils``, finite)."""
+        self._prev = None if currents is None else vector(currents, "currents", self.n_coils)
+
+    @property
+    def stroke(self) -> Any:
+        """The schedule's stroke (see :class:`~allocator.commutation.CoilSchedule`)."""
+        return self.schedule.stroke
+
+    # ---- geometry ------------------------------------------------------------------------
+    def _locate(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
+        """Checked poses (k, p) -> active coils (k, a) and weights (k, a)."""
+        inside = self.schedule.contains(poses)
+        if not bool(np.all(inside)):
+            j = int(np.argmax(~np.asarray(inside, dtype=bool)))
+            describe = getattr(self.schedule, "describe_miss", None)
+            if describe is not None:
+                raise OutOfStroke(describe(poses, j))
+            raise OutOfStroke(pose_error(poses, j, self.schedule.stroke))
+        return self.schedule.active(poses)
+
+    def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        return np.asarray(self.model.effectiveness(poses, coils), dtype=np.float64)
+
+    def _box(
+        self, coils: IntArray | slice, d: FloatArray
+    ) -> tuple[FloatArray | None, FloatArray | None]:
+        """The limits box met with the weighted peak box, of ``coils`` (the one copy)."""
+        lo = None if self._lo is None else self._lo[coils]
+        hi = None if self._hi is None else self._hi[coils]
+        if self._peak is None:
+            return lo, hi
+        with np.errstate(invalid="ignore"):  # inf·0 at d = 0 is 0, as peak_limits has it
+            cap = np.where(d == 0.0, 0.0, d * self._peak[coils])
+        if lo is None or hi is None:
+            return -cap, cap
+        return np.maximum(lo, -cap), np.minimum(hi, cap)
+
+    # ---- one sample ----------------------------------------------------------------------
+    def step(self, wrench: object, pose: object, velocity: object = None) -> AllocationResult:
+        """Currents of all coils for one sample; keeps them for the next slew window.
+
+        Parameters
+        ----------
+        wrench
+            Demanded wrench (m,).
+        pose
+            Pose (p,); it must lie in the schedule (:class:`~allocator.OutOfStroke`).
+        velocity
+            Twist (m,) matching the wrench, for the back-EMF :math:`\\Gamma^\\top \\nu`;
+            ``None`` = 0.
+
+        Returns
+        -------
+        AllocationResult
+            Over all ``n_coils`` (coils outside the active set exactly 0, except where
+            the slew window forbids it: ``extras["forced_coils"]``); its ``problem``
+            (the full problem) is built when first read. A result whose currents are
+            not finite does not become the previous currents.
+        """
+        t0 = _perf()
+        w = vector(wrench, "wrench", self.n_dof)
+        pose_k = vector(pose, "pose", self.pose_size).reshape(1, -1)
+        nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
+        coils, d = self._locate(pose_k)
+        return self._sample_step(w, pose_k, nu, coils[0], d[0], None, t0)[0]
+
+    def _sample_step(
+        self,
+        w: FloatArray,
+        pose_k: FloatArray,
+        nu: FloatArray | None,
+        coils: IntArray,
+        d: FloatArray,
+        gam: FloatArray | None,
+        t0: float,
+    ) -> tuple[AllocationResult, FloatArray, IntArray]:
+        """One step of a checked sample (``gam``: Γ of ``coils``, or ``None``).
+
+        Returns the result and the Γ and coils of the problem solved."""
+        n = self.n_coils
+        prev = self._prev
+        slew = self.dt is not None and prev is not None
+        moving = nu is not None and bool(nu.any())
+        g_all = None
+        if slew and moving:  # the back-EMF of every coil decides whether it can stay at 0
+            g_all = self._gamma(pose_k, self._all[None, :])[0]
+            gam = g_all[:, coils]
+        elif gam is None:
+            gam = self._gamma(pose_k, coils[None, :])[0]
+        overrides = forced = _EMPTY
+        if slew:
+            assert prev is not None
+            d_full = np.zeros(n)
+            d_full[coils] = d
+            lo_f, hi_f = self._box(slice(None), d_full)
+            assert lo_f is not None and hi_f is not None
+            emf = 0.0 if g_all is None or nu is None else nu @ g_all
+            base = self._a * prev - self._g * emf
+            lo_f, hi_f, d_full, overrides, forced = slew_bounds(
+                lo_f, hi_f, base - self._gv, base + self._gv, d_full
+            )
+            if forced:
+                coils = np.union1d(coils, forced)
+                gam = (
+                    g_all[:, coils] if g_all is not None else self._gamma(pose_k, coils[None, :])[0]
+                )
+            d = d_full[coils]
+            lo: FloatArray | None = lo_f[coils]
+            hi: FloatArray | None = hi_f[coils]
+            box: tuple[FloatArray, FloatArray, FloatArray] | None = (lo_f, hi_f, d_full)
+        else:
+            lo, hi = self._box(coils, d)
+            box = None
+        i_a, status, iters, msg, extras = self._solve(gam, w, d, lo, hi, coils)
+        cur = np.zeros(n)
+        cur[coils] = i_a
+        if overrides:
+            extras["slew_overrides"] = overrides
+            note = f"slew window overrides the other bounds of coils {overrides}"
+            msg = f"{msg}; {note}" if msg else note
+        if forced:
+            extras["forced_coils"] = forced
+        if np.isfinite(cur).all():
+            self._prev = cur.copy()  # the result's array may be changed by its user
+        res = _build(
+            lambda: self._problem(w, pose_k, coils, d, box),
+            cur,
+            status,
+            self.backend,
+            solve_time_s=_perf() - t0,
+            iterations=iters,
+            message=msg,
+            extras=extras,
+            commanded=self._commanded(cur),
+        )
+        return res, gam, coils
+
+    def _solve(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray | None,
+        hi: FloatArray | None,
+        coils: IntArray,
+    ) -> tuple[FloatArray, Status, int | None, str, dict[str, Any]]:
+        """The backend's kernel on the active coils' problem (statuses by the judge)."""
+        qp = self._qp
+        power = None if self._power is None else (self._power[0][coils], self._power[1])
+        if qp is None:  # eq. 16; limits checked, not enforced
+            i = min_norm(gam[None], d[None], w[None, :, None])[0, :, 0]
+            a = d.shape[0]
+            lo_c = self._inf[0][:a] if lo is None else lo
+            hi_c = self._inf[1][:a] if hi is None else hi
+            v = judge(gam, w, d, lo_c, hi_c, i, power, CLOSED_FORM_WRENCH_RTOL)
+            if not v.limits_hold:
+                msg = f"eq. 16 breaks the limits: {v.message}; use a constrained backend"
+                return i, "limits_violated", None, msg, {}
+            if not v.met:
+                msg = f"eq. 16 misses the demand: {v.message}; Γ D Γᵀ ill-conditioned"
+                return i, "solver_failed", None, msg, {}
+            return i, "optimal", None, "", {}
+        a = d.shape[0]
+        lo = self._inf[0][:a] if lo is None else lo
+        hi = self._inf[1][:a] if hi is None else hi
+        sample = self._sample
+        if sample is not None and power is None and self.mode == "priority":
+            out = sample(gam, w, d, lo, hi, False)
+            if out is not None:
+                return out[0], "optimal", out[1], "", {}
+        i, status, iters, msg, stages = qp.solve_core(
+            gam, w, d, lo, hi, self._s_arg, power, self.mode, self.gamma
+        )
+        return i, status, iters, msg, ({"stages": stages} if stages != 1 else {})
+
+    def _commanded(self, cur: FloatArray) -> FloatArray | None:
+        corr = self.correction
+        return None if corr is None else (cur - corr[1]) / corr[0]
+
+    def _problem(
+        self,
+        w: FloatArray,
+        pose_k: FloatArray,
+        coils: IntArray,
+        d: FloatArray,
+        box: tuple[FloatArray, FloatArray, FloatArray] | None,
+    ) -> AllocationProblem:
+        """The full problem (all coils) of one step, as solved."""
+        n = self.n_coils
+        gam = self._gamma(pose_k, self._all[None, :])[0]
+        if box is None:
+            d_full = np.zeros(n)
+            d_full[coils] = d
+            lo, hi = self._box(slice(None), d_full)
+        else:
+            lo, hi, d_full = box
+        lim = self.limits
+        if lim is not None and lim.max_power is not None:
+            limits: Limits | None = Limits(lo, hi, lim.resistance, lim.max_power)
+        elif lo is not None and hi is not None and (np.isfinite(lo).any() or np.isfinite(hi).any()):
+            limits = Limits(lo, hi)
+        else:
+            limits = None
+        return AllocationProblem(gam, w, d_full, limits=limits, priority_weights=self._s)
+
+    # ---- many samples ----------------------------------------------------------------------
+    def run(self, wrenches: object, poses: object, velocities: object = None) -> PathResult:
+        """:meth:`step` over k samples in order, from the current previous currents.
+
+        The poses are checked and located, and the model evaluated, for all samples at
+        once. Without limits the closed form is solved vectorised (no loop in Python);
+        with limits each sample is exactly :meth:`step` (slew window and warm start
+        carried), and the plan's previous currents are those of the last finite sample.
+
+        Parameters
+        ----------
+        wrenches
+            (k, m) demanded wrenches.
+        poses
+            (k, p) poses, each in the schedule.
+        velocities
+            (k, m) twists for the back-EMF, or ``None`` (0).
+        """
+        t0 = _perf()
+        w = samples(wrenches, "wrenches", None, self.n_dof)
+        k = w.shape[0]
+        poses_k = samples(poses, "poses", k, self.pose_size)
+        nus = None if velocities is None else samples(velocities, "velocities", k, self.n_dof)
+        coils, d = self._locate(poses_k)
+        gam = self._gamma(poses_k, coils)
+        if not self._bounded and self._qp is None:
+            return self._run_closed_form(w, gam, coils, d, t0)
+        n = self.n_coils
+        cur = np.zeros((k, n))
+        err = np.zeros((k, self.n_dof))
+        status = np.empty(k, dtype=object)
+        iters = np.full(k, -1, dtype=np.int64)
+        messages: list[str] = []
+        for j in range(k):
+            nu = None if nus is None else nus[j]
+            res, g_used, c_used = self._sample_step(
+                w[j], poses_k[j : j + 1], nu, coils[j], d[j], gam[j], _perf()
+            )
+            cur[j] = res.currents
+            err[j] = g_used @ res.currents[c_used] - w[j]
+            status[j] = res.status
+            iters[j] = -1 if res.iterations is None else res.iterations
+            messages.append(res.message)
+        return PathResult.from_arrays(
+            cur, status.astype(str), err, iters, self._commanded(cur), messages, _perf() - t0
+        )
+
+    def _run_closed_form(
+        self, w: FloatArray, gam: FloatArray, coils: IntArray, d: FloatArray, t0: float
+    ) -> PathResult:
+        k = w.shape[0]
+        i_a = min_norm(gam, d, w[:, :, None])[:, :, 0]
+        cur = np.zeros((k, self.n_coils))
+        np.put_along_axis(cur, coils, i_a, axis=1)
+        err = np.einsum("kma,ka->km", gam, i_a) - w
+        met = wrench_met_many(gam, w, i_a, err, CLOSED_FORM_WRENCH_RTOL)
+        status = np.where(met, "optimal", "solver_failed")
+        msgs = ["" if ok else "eq. 16 misses the demand: Γ D Γᵀ ill-conditioned" for ok in met]
+        iters = np.full(k, -1, dtype=np.int64)
+        return PathResult.from_arrays(
+            cur, status, err, iters, self._commanded(cur), msgs, _perf() - t0
+        )
+
+    # ---- tables -----------------------------------------------------------------------------
+    def table(self, poses: object) -> FloatArray:
+        """The closed form's commutation matrix :math:`T(p)` (k, n_coils, m): :math:`i = T(p)\\,w`.
+
+        .. math:: T_A(p) = D_A \\Gamma_A^\\top (\\Gamma_A D_A \\Gamma_A^\\top)^{-1}
+
+        on the active coils, 0 on the others (no limits, no correction: the commands
+        of a corrected plan are :math:`(T w - \\text{offset}) / \\text{gain}`).
+        """
+        poses_k = samples(poses, "poses", None, self.pose_size)
+        k, m = poses_k.shape[0], self.n_dof
+        coils, d = self._locate(poses_k)
+        gam = self._gamma(poses_k, coils)
+        t_a = min_norm(gam, d, np.broadcast_to(np.eye(m), (k, m, m)))
+        out = np.zeros((k, self.n_coils, m))
+        np.put_along_axis(out, coils[:, :, None], t_a, axis=1)
+        return out

@@ -1,0 +1,299 @@
+"""``coilbench commutation``: the paper's commutation experiment (seed 000 §V) and more.
+
+Constant wrench Fx = 10 N, Fz = 10 N, Ty = 0, mechanical clearance 2 mm, θ = 0, the
+translator swept over each scheme's whole stroke at 0.02 m/s; the commutation model's
+currents, losses, slew and conditioning per number of active coils (5 to 10). On the true
+plant (:mod:`benchmarks.commutation.true`): the open-loop wrench ripple before and after
+calibration, and closed-loop tracking on the slow sweep and the fast move.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plants.maglev.actuator import LinearMaglevActuator
+
+from ..report import Progress, atomic_write_json, atomic_write_text, md_table, run_meta, save_figure
+from .plots import delay_plot, tracking_plot, wrench_plot
+from .report import true_plant_report
+from .true import SEEDS, TrueBench
+
+__all__ = ["DEFAULT_ACTIVE", "SWEEP_SPEED", "WRENCH", "run", "summary", "sweep"]
+
+NAME = "commutation"
+WRENCH = np.array([10.0, 10.0, 0.0])  # [N, N, N·m], seed 000 §V
+SWEEP_SPEED = 0.02  # [m/s], seed 000 §V
+CLEARANCE = 2e-3  # [m], seed 000 §V
+DEFAULT_ACTIVE = (5, 6, 7, 8, 9, 10)
+
+
+def sweep(act: LinearMaglevActuator, n_active: int, step: float) -> dict[str, Any]:
+    """Sweep one scheme over its stroke with position ``step`` [m]; all per-sample data."""
+    sch = act.scheme(n_active)
+    lo, hi = sch.stroke
+    k = int(np.ceil((hi - lo) / step)) + 1
+    x = np.linspace(lo, hi, k)
+    w = np.broadcast_to(WRENCH, (k, 3))
+    currents = act.commutate_trajectory(w, x, CLEARANCE, n_active=n_active)
+    gam = act.effectiveness_many(x, CLEARANCE, 0.0)
+    d = sch.full_weights_many(x)
+    achieved = np.einsum("kmn,kn->km", gam, currents)
+    gram = np.einsum("kmn,kn,kpn->kmp", gam, d, gam)
+    return {
+        "x": x,
+        "currents": currents,
+        "loss_W": act.loss_W(currents),
+        "achieved": achieved,
+        "cond": np.linalg.cond(gram),
+        "alpha": sch.alpha_of(x),
+    }
+
+
+def scheme_metrics(
+    act: LinearMaglevActuator, n_active: int, data: dict[str, Any]
+) -> dict[str, Any]:
+    """The per-scheme figures of ``commutation/results.json``."""
+    sch = act.scheme(n_active)
+    x, i = data["x"], data["currents"]
+    dt = np.diff(x) / SWEEP_SPEED
+    di = np.abs(np.diff(i, axis=0))
+    slew = di / dt[:, None]
+    err = np.max(np.abs(data["achieved"] - WRENCH), axis=1) / np.max(np.abs(WRENCH))
+    switches = np.flatnonzero(np.diff(data["alpha"]) != 0)
+    jump_at_switch = float(np.max(di[switches])) if switches.size else 0.0
+    lo, hi = sch.stroke
+    return {
+        "stroke_mm": (hi - lo) * 1e3,
+        "stroke_tau_n": (hi - lo) / act.params.tau_n,
+        "stroke_limits_mm": [lo * 1e3, hi * 1e3],
+        "switch_periods": sch.switch_periods,
+        "alphas": list(sch.alphas),
+        "mean_loss_W": float(np.mean(data["loss_W"])),
+        "peak_loss_W": float(np.max(data["loss_W"])),
+        "peak_current_A": float(np.max(np.abs(i))),
+        "max_slew_A_per_s": float(np.max(slew)),
+        "max_wrench_error": float(np.max(err)),
+        "cond_gram_min": float(np.min(data["cond"])),
+        "cond_gram_max": float(np.max(data["cond"])),
+        "cond_gram_median": float(np.median(data["cond"])),
+        "max_step_change_A": float(np.max(di)),
+        "max_step_change_at_switch_A": jump_at_switch,
+        "samples": int(x.size),
+        "step_um": float((x[1] - x[0]) * 1e6),
+    }
+
+
+def _plots(act: LinearMaglevActuator, sweeps: dict[int, dict[str, Any]], out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    for n, data in sweeps.items():
+        sch = act.scheme(n)
+        fig, ax = plt.subplots(figsize=(9, 4.2))
+        x_mm = data["x"] * 1e3
+        for k in range(act.n_coils):
+            ik = data["currents"][:, k]
+            if np.any(ik != 0):
+                ax.plot(x_mm, ik, lw=1.2, label=f"coil {k + 1}")
+        for a in sch.alphas:
+            start = sch.alpha_start(a) * 1e3
+            ax.axvline(start, color="0.6", lw=0.6, ls="--")
+            ax.text(
+                start + 0.5 * sch.pitch * 1e3,
+                0.96,
+                f"α={a}",
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="top",
+                fontsize=8,
+                color="0.3",
+            )
+        ax.set_xlabel("translator position $p_x$ [mm]")
+        ax.set_ylabel("coil current [A]")
+        ax.set_title(f"{n} active coils: Fx = 10 N, Fz = 10 N, Ty = 0, clearance 2 mm, θ = 0")
+        ax.legend(ncol=1, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        ax.grid(alpha=0.3)
+        name = f"currents_{n}.png"
+        save_figure(fig, out / name)
+        names.append(name)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for n, data in sweeps.items():
+        ax.plot(data["x"] * 1e3, data["loss_W"], label=f"{n} active coils")
+    ax.set_xlabel("translator position $p_x$ [mm]")
+    ax.set_ylabel("ohmic loss Σ R i² [W]")
+    ax.set_title("Ohmic loss along the stroke (constant wrench)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    save_figure(fig, out / "loss.png")
+    names.append("loss.png")
+    return names
+
+
+def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMaglevActuator) -> str:
+    rows = [
+        [
+            n,
+            s["stroke_mm"],
+            s["stroke_tau_n"],
+            s["switch_periods"],
+            s["mean_loss_W"],
+            s["peak_loss_W"],
+            s["peak_current_A"],
+            s["max_slew_A_per_s"],
+            s["max_wrench_error"],
+            s["cond_gram_min"],
+            s["cond_gram_max"],
+        ]
+        for n, s in schemes.items()
+    ]
+    table = md_table(
+        [
+            "active",
+            "stroke [mm]",
+            "stroke [τn]",
+            "switch periods",
+            "mean loss [W]",
+            "peak loss [W]",
+            "peak current [A]",
+            "peak \\|di/dt\\| [A/s]",
+            "max rel. wrench error",
+            "cond(ΓDΓᵀ) min",
+            "cond(ΓDΓᵀ) max",
+        ],
+        rows,
+    )
+    cont = md_table(
+        [
+            "active",
+            "samples",
+            "step [µm]",
+            "largest step change [A]",
+            "largest change at an α switch [A]",
+        ],
+        [
+            [
+                n,
+                s["samples"],
+                s["step_um"],
+                s["max_step_change_A"],
+                s["max_step_change_at_switch_A"],
+            ]
+            for n, s in schemes.items()
+        ],
+    )
+    p = act.params
+    figs = "\n\n".join(f"![{name}]({name})" for name in plots)
+    return f"""# Commutation along the stroke (seed 000, section V)
+
+Constant wrench Fx = 10 N, Fz = 10 N, Ty = 0 N·m; mechanical clearance 2 mm; θ = 0; the
+translator swept over each scheme's whole stroke at {SWEEP_SPEED} m/s. Currents from the
+closed form of eq. 16 with the raised-cosine outer-coil weights of eqs. 13-15. Model:
+τ = {p.tau * 1e3:g} mm (τn = {p.tau_n * 1e3:.3f} mm), {p.n_coils} coils at 3/2·τn,
+R = {p.resistance:g} Ω per coil (estimate; see docs/parameters.md).
+
+{table}
+
+Continuity: the largest change of any current between neighbouring sweep points, and the
+largest at an α switch (it shrinks in proportion to the step; no jump at switches).
+
+{cont}
+
+The conditioning of Γ D Γᵀ along the stroke is the paper's "position-dependent
+sensitivity": the model error that reaches the wrench scales with it.
+
+{figs}
+"""
+
+
+def run(
+    out: Path, *, quick: bool = False, active: list[int] | None = None, verbose: bool = True
+) -> dict[str, Any]:
+    """Run the experiment, write ``report.md``, ``results.json`` and PNGs into ``out``."""
+    act = LinearMaglevActuator()
+    schemes_n = list(active) if active else list(DEFAULT_ACTIVE)
+    for n in schemes_n:
+        act.scheme(n)  # validate before any work
+    # 4 kHz sample rate at 0.02 m/s is a 5 µm step; --quick uses 0.25 mm
+    step = 0.25e-3 if quick else SWEEP_SPEED / act.params.sample_rate
+    prog = Progress(NAME, 2 * len(schemes_n) + 1, enabled=verbose)
+    bench = TrueBench(act, WRENCH, CLEARANCE, quick)
+    prog.step("true plant tables and calibration")
+    sweeps: dict[int, dict[str, Any]] = {}
+    schemes: dict[str, dict[str, Any]] = {}
+    ripples: dict[int, dict[str, Any]] = {}
+    runs: dict[int, dict[str, Any]] = {}
+    for n in schemes_n:
+        sweeps[n] = sweep(act, n, step)
+        schemes[str(n)] = scheme_metrics(act, n, sweeps[n])
+        ripples[n] = bench.ripple(n, sweeps[n]["x"])
+        schemes[str(n)]["ripple"] = ripples[n]["metrics"]
+        prog.step(f"{n} active coils, {sweeps[n]['x'].size} samples, ripple")
+        schemes[str(n)]["tracking"], runs[n] = bench.tracking(n)
+        fast = schemes[str(n)]["tracking"]["fast"]
+        schemes[str(n)]["headroom"] = {
+            "fast_max_slew_A_per_s": fast["max_slew_A_per_s"],
+            "fast_peak_voltage_V": fast["peak_voltage_V"],
+            "fast_voltage_headroom_used": fast["voltage_headroom_used"],
+            "supply_voltage_V": act.params.supply_voltage,
+            "peak_current_A": fast["peak_current_A"],
+            "peak_current_limit_A": act.params.peak_current,
+        }
+        prog.step(f"{n} active coils, closed loop")
+    out.mkdir(parents=True, exist_ok=True)
+    plots = _plots(act, sweeps, out)
+    true_plots = [
+        wrench_plot(
+            n, sweeps[n]["x"], sweeps[n]["achieved"], r["true_raw"], r["true_calibrated"], out
+        )
+        for n, r in ripples.items()
+    ]
+    true_plots.append(tracking_plot(runs, out))
+    first = schemes_n[0]
+    true_plots.append(delay_plot(first, runs[first], out))
+    results = {
+        "schemes": schemes,
+        "wrench": WRENCH.tolist(),
+        "clearance_m": CLEARANCE,
+        "sweep_speed_m_per_s": SWEEP_SPEED,
+        "calibration": bench.calibration_summary(),
+        "plots": plots + true_plots,
+        "meta": run_meta(dict(SEEDS)),
+    }
+    atomic_write_json(out / "results.json", results)
+    text = _report(schemes, plots, act) + "\n" + true_plant_report(schemes, bench, true_plots)
+    atomic_write_text(out / "report.md", text)
+    return results
+
+
+def summary(results: dict[str, Any]) -> str:
+    """A plain-text table for the terminal."""
+    head = (
+        f"{'active':>6} {'stroke mm':>10} {'periods':>7} {'mean W':>8} {'peak W':>8} "
+        f"{'peak A':>7} {'max err':>9} {'Fx rip N':>9} {'cal N':>7} {'fast x um':>9} "
+        f"{'θ urad':>7} {'v m/s':>6}"
+    )
+    lines = [head]
+    for n, s in results["schemes"].items():
+        rip = s.get("ripple", {})
+        fast = s.get("tracking", {}).get("fast", {})
+        lines.append(
+            f"{n:>6} {s['stroke_mm']:10.2f} {s['switch_periods']:7d} {s['mean_loss_W']:8.3f} "
+            f"{s['peak_loss_W']:8.3f} {s['peak_current_A']:7.3f} {s['max_wrench_error']:9.2e} "
+            f"{rip.get('fx_rms_N', float('nan')):9.3f} "
+            f"{rip.get('calibrated', {}).get('fx_rms_N', float('nan')):7.3f} "
+            f"{fast.get('x_peak_um', float('nan')):9.2f} "
+            f"{fast.get('theta_peak_urad', float('nan')):7.1f} "
+            f"{fast.get('top_speed_m_per_s', float('nan')):6.3f}"
+        )
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of this subcommand (besides the common ones)."""

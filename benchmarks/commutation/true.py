@@ -1,0 +1,210 @@
+"""The true-plant part of ``coilbench commutation``.
+
+* Open-loop ripple (the analogue of Figs. 13-18): the commutation model's currents for the
+  constant wrench of §V along each scheme's stroke, through the seeded amplifiers, into the
+  true actuator; RMS and peak of true minus demanded wrench (mean included), before and
+  after the calibration of :mod:`plants.maglev.calibration`.
+* Ripple sources: the same sweep on an ideal plant (finite array only), with harmonics, and
+  with the tolerances, so that each cause can be seen.
+* Closed-loop tracking on the true plant with the calibrated commutation: the paper's slow
+  sweep (0.02 m/s over the stroke) and the fast move of ref. [10] (14 m/s², 1.4 m/s or the
+  top speed that fits 80 % of the stroke), with and without delay compensation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from allocator.arrays import FloatArray
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibration import CalibrationResult, calibrate
+from plants.maglev.control import ClosedLoopResult, ControllerSettings, simulate
+from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_params import Tolerances
+from plants.maglev.true_setpoints import Setpoint, move
+
+__all__ = [
+    "FAST_ACCEL",
+    "FAST_FRACTION",
+    "FAST_SPEED",
+    "JERK_TIME",
+    "PLANAR_REFERENCE",
+    "SEEDS",
+    "TrueBench",
+    "ripple_metrics",
+]
+
+SEEDS = {"tolerances": 1, "load_cell_noise": 2}
+FAST_ACCEL = 14.0  # [m/s²], ref. [10] of seed 000
+FAST_SPEED = 1.4  # [m/s], ref. [10] of seed 000
+FAST_FRACTION = 0.8  # the move spans 80 % of the scheme's stroke
+JERK_TIME = 5e-3  # [s] jerk ramps of the setpoints (estimate: 2800 m/s³)
+SLOW_SPEED = 0.02  # [m/s], seed 000 §V
+SLOW_ACCEL, SLOW_JERK_TIME = 0.5, 20e-3  # gentle start and stop of the slow sweep
+STROKE_MARGIN = 1e-3  # [m] slow sweep stays this far inside the stroke
+PLANAR_REFERENCE = {"x_um": 30.0, "theta_urad": 100.0}  # ref. [10] at 1.4 m/s, 14 m/s²
+RIPPLE_KEYS = ("fx", "fz", "ty")
+RIPPLE_UNITS = ("N", "N", "Nm")
+
+
+def ripple_metrics(error: FloatArray) -> dict[str, float]:
+    """RMS and peak of a wrench error (k, 3), mean included.
+
+    The ``ripple`` keys of design.md.
+    """
+    out: dict[str, float] = {}
+    for j, (key, unit) in enumerate(zip(RIPPLE_KEYS, RIPPLE_UNITS, strict=True)):
+        out[f"{key}_rms_{unit}"] = float(np.sqrt(np.mean(error[:, j] ** 2)))
+    for j, (key, unit) in enumerate(zip(RIPPLE_KEYS, RIPPLE_UNITS, strict=True)):
+        out[f"{key}_peak_{unit}"] = float(np.max(np.abs(error[:, j])))
+    return out
+
+
+class TrueBench:
+    """The seeded true actuator, its calibration and experiments.
+
+    Parameters
+    ----------
+    model
+        The nominal commutation model.
+    wrench, clearance
+        The constant wrench and clearance of the open-loop sweep (§V).
+    quick
+        Shorter slow sweep (for tests).
+    """
+
+    def __init__(
+        self, model: LinearMaglevActuator, wrench: FloatArray, clearance: float, quick: bool
+    ) -> None:
+        self.model = model
+        self.wrench = np.asarray(wrench, dtype=np.float64)
+        self.clearance = float(clearance)
+        self.quick = quick
+        self.plant = TrueMaglevActuator(seed=SEEDS["tolerances"])
+        self.ideal = TrueMaglevActuator(
+            self.plant.params.ideal(), Tolerances.none(self.model.n_coils)
+        )
+        self.harmonic = TrueMaglevActuator(self.plant.params, Tolerances.none(self.model.n_coils))
+        self.positions_only = TrueMaglevActuator(
+            self.plant.params,
+            replace(
+                Tolerances.none(self.model.n_coils),
+                coil_offsets=self.plant.tolerances.coil_offsets,
+            ),
+        )
+        self.calibration: CalibrationResult = calibrate(
+            self.plant, model.scheme(5).stroke, seed=SEEDS["load_cell_noise"]
+        )
+        self.calibrated = self.calibration.model(model.params)
+        self.dt = 1.0 / model.params.sample_rate
+
+    # ---- open loop -----------------------------------------------------------------------
+    def _true_wrench(
+        self,
+        plant: TrueMaglevActuator,
+        model: LinearMaglevActuator,
+        x: FloatArray,
+        n: int,
+        correction: FloatArray | None,
+    ) -> FloatArray:
+        w = np.broadcast_to(self.wrench, (x.size, 3))
+        i = model.commutate_trajectory(w, x, self.clearance, n_active=n)
+        if correction is not None:
+            i = i - correction
+        return plant.wrench_many(i, x, self.clearance)
+
+    def ripple(self, n: int, x: FloatArray) -> dict[str, Any]:
+        """Ripple metrics and the true wrench, before/after calibration."""
+        raw = self._true_wrench(self.plant, self.model, x, n, None)
+        cal = self._true_wrench(
+            self.plant, self.calibrated, x, n, self.calibration.offset_correction
+        )
+        metrics: dict[str, Any] = ripple_metrics(raw - self.wrench)
+        metrics["calibrated"] = ripple_metrics(cal - self.wrench)
+        sources = {
+            "finite_array_only": self._true_wrench(self.ideal, self.model, x, n, None),
+            "with_harmonics": self._true_wrench(self.harmonic, self.model, x, n, None),
+            "coil_offsets_only": self._true_wrench(self.positions_only, self.model, x, n, None),
+            "coil_offsets_calibrated": self._true_wrench(
+                self.positions_only, self.calibrated, x, n, None
+            ),
+        }
+        metrics["sources"] = {
+            k: {"fx_rms_N": v["fx_rms_N"], "fz_rms_N": v["fz_rms_N"], "ty_rms_Nm": v["ty_rms_Nm"]}
+            for k, v in ((k, ripple_metrics(w - self.wrench)) for k, w in sources.items())
+        }
+        return {"metrics": metrics, "true_raw": raw, "true_calibrated": cal}
+
+    def calibration_summary(self) -> dict[str, Any]:
+        """Injected and estimated corrections, per coil (µm, mA)."""
+        tol, cal = self.plant.tolerances, self.calibration
+        return {
+            "coil_offset_true_um": (tol.coil_offsets * 1e6).tolist(),
+            "coil_offset_estimated_um": (cal.coil_offsets * 1e6).tolist(),
+            "amp_offset_over_gain_true_mA": (tol.amp_offsets / tol.amp_gains * 1e3).tolist(),
+            "amp_offset_over_gain_estimated_mA": (cal.offset_correction * 1e3).tolist(),
+            "amp_gain_true": tol.amp_gains.tolist(),
+            "crossing_order_m": list(cal.orders),
+            "crossing_px_mm": (cal.crossings * 1e3).tolist(),
+        }
+
+    # ---- closed loop ---------------------------------------------------------------------
+    def setpoints(self, n: int) -> tuple[Setpoint, Setpoint]:
+        """Slow sweep and fast move of scheme ``n``."""
+        lo, hi = self.model.scheme(n).stroke
+        length = hi - lo - 2 * STROKE_MARGIN
+        if self.quick:
+            length = min(length, 3e-3)
+        slow = move(
+            lo + STROKE_MARGIN,
+            length,
+            v_max=SLOW_SPEED,
+            accel=SLOW_ACCEL,
+            jerk_time=SLOW_JERK_TIME,
+            dt=self.dt,
+            dwell_after=0.02,
+            pz=self.clearance,
+        )
+        dist = FAST_FRACTION * (hi - lo)
+        fast = move(
+            0.5 * (lo + hi) - dist / 2,
+            dist,
+            v_max=FAST_SPEED,
+            accel=FAST_ACCEL,
+            jerk_time=JERK_TIME,
+            dt=self.dt,
+            pz=self.clearance,
+        )
+        return slow, fast
+
+    def track(
+        self, n: int, setpoint: Setpoint, delay_compensation: bool = True
+    ) -> ClosedLoopResult:
+        """One closed-loop run with the calibrated commutation."""
+        return simulate(
+            self.plant,
+            self.calibrated,
+            setpoint,
+            n,
+            settings=ControllerSettings(delay_compensation=delay_compensation),
+            offset_correction=self.calibration.offset_correction,
+        )
+
+    def tracking(self, n: int) -> tuple[dict[str, Any], dict[str, ClosedLoopResult]]:
+        """``tracking`` metrics of scheme ``n`` and the runs for plots."""
+        slow, fast = self.setpoints(n)
+        runs = {
+            "slow": self.track(n, slow),
+            "fast": self.track(n, fast),
+            "fast_uncompensated": self.track(n, fast, delay_compensation=False),
+        }
+        metrics: dict[str, Any] = {}
+        for name, run in runs.items():
+            m = run.metrics()
+            if name == "slow":
+                m.pop("top_speed_m_per_s")
+            metrics[name] = m
+        return metrics, runs

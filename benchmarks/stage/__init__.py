@@ -1,0 +1,13 @@
+"""``coilbench stage``: the experiments of seed 001 on the simulated dual-coil stage.
+
+:mod:`~benchmarks.stage.run` holds the subcommand (:func:`run` and :func:`summary`,
+re-exported here for :mod:`benchmarks.cli`); :mod:`~benchmarks.stage.experiments` the
+references, runs and identification, :mod:`~benchmarks.stage.plots` and
+:mod:`~benchmarks.stage.report` the plots and the report.
+"""
+
+from __future__ import annotations
+
+from .run import run, summary
+
+__all__ = ["run", "summary"]

@@ -1,0 +1,354 @@
+"""The true maglev actuator of seed 000: finite array, real coils.
+
+The commutation model (:mod:`plants.maglev.actuator`) is the first harmonic of an infinite
+array. This plant is what the load cell of section V would measure: a finite array, 3rd and
+5th spatial harmonics, coils with a rectangular cross-section, and seeded manufacturing
+tolerances (coil-centre offsets, amplifier offsets and gain errors).
+
+Field model (2-D in x-z, translator frame, magnet underside at z = 0). The coil's long
+sides have length :math:`\\ell = 4\\tau_n`, so every y-dependent wave of the 45°-rotated
+2-D array integrates to zero over them (``shared/plant-parameters.md`` §2.2(3)); what
+remains is an x-wave of pitch :math:`\\tau_n`, modelled as a Halbach-type magnetisation of
+thickness :math:`h_m`, strong side down, truncated by the array window
+:math:`|x| \\le L/2`:
+
+.. math::
+
+    M_z = \\Pi_L(x)\\sum_n a_n\\cos(n k_0 x), \\quad M_x = \\Pi_L(x)\\sum_n a_n\\sin(n k_0 x),
+    \\qquad k_0 = \\pi/\\tau_n,\\; n \\in \\{1, 3, 5\\}.
+
+Its magnetic charges (sheets :math:`\\pm M_z` and the volume charge :math:`-\\partial_x M_x`,
+which includes the end faces) give below the array, with
+:math:`\\hat f(k) = \\int f e^{-ikx}dx`,
+
+.. math::
+
+    \\hat B_z(k, z) = \\tfrac{\\mu_0}{2}(1 - e^{-|k|h_m})\\,e^{|k|z}\\,C(k), \\quad
+    \\hat B_x = i\\,\\mathrm{sgn}(k)\\,\\hat B_z, \\quad
+    C(k) = \\sum_n a_n L\\,\\mathrm{sinc}\\big((|k| - nk_0)L/2\\big).
+
+For an infinite array this is :math:`B_z = \\sum_n \\mu_0 a_n (1 - e^{-nk_0h_m}) e^{nk_0 z}
+\\cos nk_0x`; :math:`a_n` is set so that the underside amplitudes are :math:`B_1 h_n` and
+the first harmonic reproduces the model's :math:`B_z`:
+:math:`B_1 = B_z / (2 f_b f_h)`, :math:`f_b = \\mathrm{sinc}(k_0 c_w/2)`,
+:math:`f_h = (1 - e^{-k_0 h_c})/(k_0 h_c)`.
+
+Coil: two bundles of width :math:`c_w` and height :math:`h_c`, centres :math:`\\tau_n`
+apart, :math:`N` turns; the Lorentz force on the translator (minus that on the coil),
+
+.. math::
+
+    F_x = -\\ell N i \\langle s, B_z\\rangle, \\quad F_z = \\ell N i \\langle s, B_x\\rangle,
+
+is a convolution of the field with the coil's current distribution :math:`s` and is
+evaluated for all coil positions at once by one inverse FFT per gap; the moment about the
+coil's force point uses the first moments of :math:`s`. The three per-ampere functions of
+(u, gap) are tabulated (u step 0.05 mm, gap step 0.1 mm) and interpolated linearly in u and
+in gap after removing :math:`e^{-k_0 g}`. A rotation θ moves each coil's force point as in
+the commutation model; the tilt of the coil within the field is neglected (second order).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from allocator.arrays import FloatArray, as_float_array
+from allocator.errors import ProblemError
+
+from .true_params import Tolerances, TrueMaglevParameters
+
+__all__ = [
+    "MU0",
+    "CoilTable",
+    "TrueMaglevActuator",
+    "coil_table",
+    "effective_force_depth",
+    "field_on_grid",
+    "underside_amplitude",
+]
+
+MU0 = 4e-7 * math.pi
+
+
+def _harmonics(tp: TrueMaglevParameters) -> list[tuple[int, float]]:
+    """Orders n and magnetisation amplitudes a_n [A/m] of the series."""
+    p = tp.base
+    k0 = math.pi / p.tau_n
+    f_b = math.sin(k0 * tp.bundle_width / 2) / (k0 * tp.bundle_width / 2)
+    f_h = (1.0 - math.exp(-k0 * tp.coil_height)) / (k0 * tp.coil_height)
+    b1 = p.b_z / (2.0 * f_b * f_h)
+    out = []
+    for n, rel in ((1, 1.0), (3, tp.harmonic_3), (5, tp.harmonic_5)):
+        if rel:
+            out.append((n, b1 * rel / (MU0 * (1.0 - math.exp(-n * k0 * tp.magnet_height)))))
+    return out
+
+
+def underside_amplitude(tp: TrueMaglevParameters) -> float:
+    """First-harmonic underside :math:`B_z` of the infinite array [T]."""
+    k0 = math.pi / tp.base.tau_n
+    n, a1 = _harmonics(tp)[0]
+    return float(MU0 * a1 * (1.0 - math.exp(-n * k0 * tp.magnet_height)))
+
+
+def effective_force_depth(tp: TrueMaglevParameters) -> float:
+    """Depth of the first-harmonic force below the coil top [m].
+
+    The point at which the force acts for the torque.
+
+    The centroid of the :math:`e^{k_0 z}` force density over the coil height plus the couple
+    of the vertical force density across each bundle (its x-moment, :math:`-R'(k_0)/R(k_0)`
+    with :math:`R(k) = \\mathrm{sinc}(k c_w/2)`):
+
+    .. math::
+
+        f_{eff} = \\frac{1}{k_0} - \\frac{h_c e^{-k_0 h_c}}{1 - e^{-k_0 h_c}}
+                  - \\frac{\\cos(k_0 c_w/2) - R(k_0)}{k_0 R(k_0)} .
+
+    With the estimated 10.6 mm bundle the couple adds 1.45 mm to the 3.81 mm centroid; the
+    commutation model's ``force_depth`` (5.26 mm) is this value.
+    """
+    k0 = math.pi / tp.base.tau_n
+    hc, cw = tp.coil_height, tp.bundle_width
+    centroid = 1.0 / k0 - hc * math.exp(-k0 * hc) / (1.0 - math.exp(-k0 * hc))
+    r = math.sin(k0 * cw / 2) / (k0 * cw / 2)
+    return centroid - (math.cos(k0 * cw / 2) - r) / (k0 * r)
+
+
+def _spectrum(tp: TrueMaglevParameters) -> tuple[FloatArray, FloatArray, int]:
+    """FFT wavenumbers k >= 0 and the source μ0/2 (1 − e^{−kh}) C(k)."""
+    n_fft = round(tp.grid_span / tp.grid_step)
+    k = np.asarray(2.0 * np.pi * np.fft.rfftfreq(n_fft, d=tp.grid_step), dtype=np.float64)
+    length = tp.base.array_length
+    k0 = math.pi / tp.base.tau_n
+    c = np.zeros_like(k)
+    for n, a in _harmonics(tp):
+        c += a * length * np.sinc((k - n * k0) * length / (2.0 * np.pi))
+    src = np.asarray(0.5 * MU0 * (1.0 - np.exp(-k * tp.magnet_height)) * c, dtype=np.float64)
+    return k, src, n_fft
+
+
+def field_on_grid(tp: TrueMaglevParameters, z: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Field (x, Bx, Bz) at height ``z`` < 0 on the FFT grid.
+
+    Units m, T, T.
+    """
+    if not z < 0:
+        raise ProblemError(f"z: the field is evaluated below the array (z < 0), got {z}")
+    k, src, n_fft = _spectrum(tp)
+    bz_hat = src * np.exp(k * z)
+    bz = np.fft.fftshift(np.fft.irfft(bz_hat, n=n_fft)) / tp.grid_step
+    bx = np.fft.fftshift(np.fft.irfft(1j * bz_hat, n=n_fft)) / tp.grid_step
+    x = (np.arange(n_fft, dtype=np.float64) - n_fft // 2) * tp.grid_step
+    return x, bx, bz
+
+
+class CoilTable:
+    """Tabulated per-ampere force and moment of one coil.
+
+    A function of (u, gap).
+
+    ``u`` is the coil's force-point abscissa in the translator frame (coil centre minus
+    array centre) and ``gap`` the clearance of the coil top below the magnet underside.
+    Values are the translator-frame :math:`F_x, F_z` [N/A] and the moment about the force
+    point [N·m/A], stored multiplied by :math:`e^{k_0 g}`.
+    """
+
+    def __init__(self, tp: TrueMaglevParameters) -> None:
+        p = tp.base
+        self.k0 = math.pi / p.tau_n
+        self.du = tp.grid_step
+        self.gaps = np.arange(tp.gap_min, tp.gap_max + 0.5 * tp.gap_step, tp.gap_step)
+        self.dg = tp.gap_step
+        k, src, n_fft = _spectrum(tp)
+        hc, cw, b = tp.coil_height, tp.bundle_width, p.tau_n
+        scale = tp.active_length * p.turns
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.sinc(k * cw / (2.0 * np.pi))
+            dr = np.where(k > 0, (np.cos(k * cw / 2.0) - r) / k, 0.0)
+            height = np.where(k > 0, (1.0 - np.exp(-k * hc)) / (k * hc), 1.0)
+            moment = np.where(
+                k > 0,
+                (-1.0 / k**2 + np.exp(-k * hc) * (hc / k + 1.0 / k**2)) / hc,
+                -hc / 2.0,
+            )
+        s_hat = 2j * np.sin(k * b / 2.0) * r  # FT of the coil current distribution s
+        s1_hat = -b * r * np.cos(k * b / 2.0) - 2.0 * dr * np.sin(k * b / 2.0)  # of x·s(x)
+        n_half = round(tp.table_half_width / self.du)
+        mid = n_fft // 2
+        keep = slice(mid - n_half, mid + n_half + 1)
+        self.u0 = -n_half * self.du
+        self.n_u = 2 * n_half + 1
+        tables = np.empty((3, self.gaps.size, self.n_u))
+        f = p.force_depth
+        for j, g in enumerate(self.gaps):
+            decay = np.exp(-k * g)
+            base = src * decay * np.conj(s_hat)
+            fx = -scale * base * height
+            fz = scale * 1j * base * height
+            mt = -scale * (
+                src * decay * moment * np.conj(s_hat) + 1j * src * decay * height * s1_hat
+            )
+            rows = [np.fft.fftshift(np.fft.irfft(q, n=n_fft))[keep] / self.du for q in (fx, fz, mt)]
+            rows[2] = rows[2] + f * rows[0]  # moment about the force point, f below the top
+            tables[:, j, :] = np.asarray(rows) * math.exp(self.k0 * g)
+        self.flat = tables.reshape(3, -1)
+
+    def lookup(self, u: FloatArray, gap: FloatArray) -> FloatArray:
+        """Bilinear lookup of Fx, Fz [N/A] and moment [N·m/A].
+
+        Returns shape (3, *u.shape).
+        """
+        lo, hi = self.gaps[0], self.gaps[-1]
+        if not (gap.min() >= lo - 1e-12 and gap.max() <= hi + 1e-12):
+            v = float(gap.min() if gap.min() < lo else gap.max())
+            raise ProblemError(
+                f"gap: {v * 1e3:.4g} mm is outside the true plant's table "
+                f"[{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm (pz, θ out of range?)"
+            )
+        fu = (u - self.u0) / self.du
+        inside = (fu >= 0) & (fu <= self.n_u - 1)
+        iu = np.minimum(np.maximum(fu, 0.0), self.n_u - 2.0).astype(np.intp)
+        tu = np.minimum(np.maximum(fu - iu, 0.0), 1.0)
+        fg = (gap - lo) / self.dg
+        ig = np.minimum(np.maximum(fg, 0.0), self.gaps.size - 2.0).astype(np.intp)
+        tg = fg - ig
+        idx = ig * self.n_u + iu
+        t = self.flat
+        a = t[:, idx]
+        b = t[:, idx + 1]
+        c = t[:, idx + self.n_u]
+        d = t[:, idx + self.n_u + 1]
+        v0 = a + (b - a) * tu
+        v1 = c + (d - c) * tu
+        out = (v0 + (v1 - v0) * tg) * (np.exp(-self.k0 * gap) * inside)
+        return np.asarray(out, dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=8)
+def coil_table(tp: TrueMaglevParameters) -> CoilTable:
+    """The cached coil table of a parameter set (0.15 s to build)."""
+    return CoilTable(tp)
+
+
+class TrueMaglevActuator:
+    """The "measured" actuator: finite array, harmonics, tolerances.
+
+    Parameters
+    ----------
+    params
+        True-plant parameters (:class:`~plants.maglev.true_params.TrueMaglevParameters`).
+    tolerances
+        Coil offsets and amplifier errors; ``None`` draws them with ``seed``.
+    seed
+        Seed for :meth:`Tolerances.draw` when ``tolerances`` is None (default 0).
+
+    Notes
+    -----
+    Same pose and wrench conventions as :class:`~plants.maglev.actuator.LinearMaglevActuator`.
+    :meth:`effectiveness_many` is the true Γ per ampere of *actual* coil current;
+    :meth:`amplifier` maps commanded to actual currents, :math:`i = g\\,i_{cmd} + o`.
+    """
+
+    name = "maglev_true"
+
+    def __init__(
+        self,
+        params: TrueMaglevParameters | None = None,
+        tolerances: Tolerances | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.params = params if params is not None else TrueMaglevParameters()
+        n = self.params.base.n_coils
+        self.tolerances = (
+            tolerances if tolerances is not None else Tolerances.draw(self.params, seed)
+        )
+        if self.tolerances.coil_offsets.shape != (n,):
+            raise ProblemError(
+                f"tolerances: expected {n} coils, got {self.tolerances.coil_offsets.shape}"
+            )
+        self.nominal_centres: FloatArray = (
+            np.arange(n, dtype=np.float64) - (n - 1) / 2
+        ) * self.params.base.coil_pitch
+        self.coil_centres: FloatArray = self.nominal_centres + self.tolerances.coil_offsets
+        self.table = coil_table(self.params)
+
+    @property
+    def n_coils(self) -> int:
+        """Number of coils."""
+        return int(self.params.base.n_coils)
+
+    def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
+        """True Γ for k poses, shape (k, 3, N).
+
+        Per ampere of actual coil current.
+        """
+        x, z, th = np.broadcast_arrays(
+            np.asarray(px, dtype=np.float64).reshape(-1),
+            np.asarray(pz, dtype=np.float64).reshape(-1),
+            np.asarray(theta, dtype=np.float64).reshape(-1),
+        )
+        p = self.params.base
+        f = p.force_depth
+        cth, sth = np.cos(th)[:, None], np.sin(th)[:, None]
+        dx = self.coil_centres[None, :] - x[:, None]
+        depth = z[:, None] + f
+        u = cth * dx + sth * depth
+        gap = cth * depth - sth * dx - f
+        ftx, ftz, mom = self.table.lookup(u, gap)
+        fx = cth * ftx + sth * ftz
+        fz = -sth * ftx + cth * ftz
+        arm = p.com_height
+        rx = self.coil_centres[None, :] - (x[:, None] + sth * arm)
+        rz = -f - (z[:, None] + cth * arm)
+        ty = mom + rz * fx - rx * fz
+        return np.stack([fx, fz, ty], axis=1)
+
+    def effectiveness_one(self, px: float, pz: float, theta: float) -> FloatArray:
+        """True Γ (3, N) at one pose.
+
+        The same as :meth:`effectiveness_many`, with less overhead.
+        """
+        p = self.params.base
+        f, arm = p.force_depth, p.com_height
+        cth, sth = math.cos(theta), math.sin(theta)
+        c = self.coil_centres
+        dx = c - px
+        depth = pz + f
+        u = cth * dx + sth * depth
+        gap = cth * depth - sth * dx - f
+        ftx, ftz, mom = self.table.lookup(u, gap)
+        fx = cth * ftx + sth * ftz
+        fz = cth * ftz - sth * ftx
+        ty = mom + (-f - (pz + cth * arm)) * fx - (c - (px + sth * arm)) * fz
+        return np.stack([fx, fz, ty])
+
+    def amplifier(self, commanded: object) -> FloatArray:
+        """Actual coil currents for commands (..., N) [A].
+
+        :math:`i_k = g_k i_{k,cmd} + o_k`.
+        """
+        i = np.asarray(commanded, dtype=np.float64)
+        tol = self.tolerances
+        return np.asarray(tol.amp_gains * i + tol.amp_offsets, dtype=np.float64)
+
+    def wrench_many(
+        self, commanded: object, px: object, pz: object, theta: object = 0.0
+    ) -> FloatArray:
+        """True wrench (k, 3) for commanded currents (k, N).
+
+        Through the static amplifier model.
+        """
+        i = as_float_array(commanded, "commanded", shape=(None, self.n_coils))
+        gam = self.effectiveness_many(px, pz, theta)
+        return np.asarray(np.einsum("kmn,kn->km", gam, self.amplifier(i)), dtype=np.float64)
+
+    def back_emf(self, gamma: FloatArray, twist: FloatArray) -> FloatArray:
+        """Back-EMF per coil [V] (reciprocity).
+
+        :math:`e = \\Gamma^T [v_x, v_z, \\omega_y]`.
+        """
+        return np.asarray(np.einsum("...mn,...m->...n", gamma, twist), dtype=np.float64)
