@@ -88,10 +88,16 @@ def vector(value: object, field: str, size: int) -> FloatArray:
     A fitting float64 array takes one type test and one finiteness sum; anything else
     goes through :func:`~allocator.arrays.as_float_array` (complex, text, NaN, shape).
     """
-    if type(value) is _NDARRAY:
-        arr: FloatArray = value
+    tp = type(value)
+    if tp is _NDARRAY:
+        arr: FloatArray = value  # type: ignore[assignment]
         if arr.dtype is _F64 and arr.shape == (size,) and arr.dot(arr) < _INF:
             return arr.copy()  # a result's lazy problem refers to it
+    elif (tp is tuple or tp is list) and len(value) == size:  # type: ignore[arg-type]
+        if all(type(v) is float for v in value):  # type: ignore[attr-defined]
+            arr = np.array(value)
+            if arr.dot(arr) < _INF:
+                return arr
     return as_float_array(value, field, shape=(size,))
 
 

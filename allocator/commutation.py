@@ -38,8 +38,10 @@ and the inner ones :math:`d = 1`. At a window boundary the coil leaving the set 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from functools import cached_property
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -253,12 +255,16 @@ class CommutationScheme:
         alpha = np.floor((np.asarray(px) - self.r_min) / self.pitch)
         return np.clip(alpha, a[0], a[-1])
 
+    def _edges(self, r: Any, cos: Any) -> tuple[Any, Any]:
+        """Eqs. 14-15, elementwise (floats or arrays): the weights of the first and last
+        active coil at repeating coordinates ``r`` (the one copy of the fading law)."""
+        c = cos(math.pi * (r - self.r_min) / self.pitch)
+        return 0.5 + 0.5 * c, 0.5 - 0.5 * c
+
     def _window_weights(self, r: FloatArray) -> FloatArray:
         """Active-coil weights (k, n) for repeating coordinates ``r`` (k,)."""
-        c = np.cos(np.pi * (r - self.r_min) / self.pitch)
         w = np.ones((r.shape[0], self.n_active))
-        w[:, 0] = 0.5 + 0.5 * c
-        w[:, -1] = 0.5 - 0.5 * c
+        w[:, 0], w[:, -1] = self._edges(r, np.cos)
         return w
 
     def full_weights_many(self, px: FloatArray) -> FloatArray:
@@ -290,6 +296,35 @@ class CommutationScheme:
             f"[{lo * 1e3:.6g}, {hi * 1e3:.6g}] mm"
         )
 
+    @cached_property
+    def _scalar(self) -> tuple[float, float, float, float, int, int, int]:
+        """Constants of :meth:`active_at`: stroke, r_min, pitch, first alpha, last, offset."""
+        lo, hi = self.stroke
+        a = self.alphas
+        return lo, hi, self.r_min, self.pitch, a[0], a[-1], self._first_offset
+
+    def contains_at(self, pose: tuple[float, ...]) -> bool:
+        """:meth:`contains` of one pose given as floats (False for NaN)."""
+        lo, hi = self._scalar[:2]
+        return bool(lo <= pose[self.axis] <= hi)
+
+    def active_at(self, pose: tuple[float, ...]) -> tuple[tuple[int, ...], list[float]]:
+        """:meth:`active` of one covered pose given as floats, on Python floats.
+
+        The same law (:meth:`_edges`, the clamped alpha); :class:`allocator.Plan` uses it
+        for one sample, where numpy's per-call overhead would dominate.
+        """
+        _, _, rmin, pitch, amin, amax, off = self._scalar
+        x = pose[self.axis]
+        a = math.floor((x - rmin) / pitch)
+        a = amin if a < amin else (amax if a > amax else a)
+        left, right = self._edges(x - a * pitch, math.cos)
+        n = self.n_active
+        first = a + off
+        d = [1.0] * n
+        d[0], d[-1] = left, right
+        return tuple(range(first, first + n)), d
+
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """Active coils (k, n_active) and their raised-cosine weights, for covered poses.
 
@@ -298,5 +333,8 @@ class CommutationScheme:
         x = poses[:, self.axis]
         alpha = self.alpha_of(x)
         first = (alpha + self._first_offset).astype(np.intp)
-        coils = first[:, None] + np.arange(self.n_active)
-        return coils, self._window_weights(x - alpha * self.pitch)
+        # built as (a, k) and returned as (k, a) views: contiguous vectors over the poses
+        coils = np.arange(self.n_active)[:, None] + first
+        w = np.ones((self.n_active, x.shape[0]))
+        w[0], w[-1] = self._edges(x - alpha * self.pitch, np.cos)
+        return coils.T, w.T

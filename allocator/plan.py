@@ -43,7 +43,7 @@ from .api import Allocator, check_priority
 from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL, judge, wrench_met_many
 from .backends._qp import QpBackend
-from .backends.closed_form import min_norm
+from .backends.closed_form import currents_and_error, min_norm, solve_one
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit
 from .limits import Amplifier, slew_bounds
 from .path import PathResult
@@ -55,6 +55,8 @@ __all__ = ["Plan"]
 _perf = time.perf_counter
 _build = AllocationResult.build
 _EMPTY: list[int] = []
+#: Samples per block of the vectorised closed form (its working set stays in cache).
+_BLOCK = 4096
 
 
 class Plan:
@@ -145,6 +147,17 @@ class Plan:
         self.correction = check_correction(correction, n)
         self._all = np.arange(n)
         self._prev: FloatArray | None = None
+        # one-pose forms of the model and schedule (the same formulas on floats)
+        self._scalar = all(
+            callable(getattr(obj, name, None))
+            for obj, name in (
+                (model, "effectiveness_at"),
+                (schedule, "contains_at"),
+                (schedule, "active_at"),
+            )
+        )
+        # an unbounded closed-form 3-DOF sample: solve_one on floats
+        self._free3 = self._scalar and not self._bounded and self._qp is None and m == 3
 
     # ---- construction checks -------------------------------------------------------------
     def _check_limits(
@@ -228,6 +241,13 @@ class Plan:
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         return np.asarray(self.model.effectiveness(poses, coils), dtype=np.float64)
 
+    def _gamma1(self, pv: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (m, a) of one pose (p,) (the model's one-pose form where it has one)."""
+        if self._scalar:
+            cols = self.model.effectiveness_at(tuple(pv.tolist()), tuple(coils.tolist()))
+            return np.array(cols).T.reshape(self.n_dof, -1)
+        return self._gamma(pv.reshape(1, -1), coils[None, :])[0]
+
     def _box(
         self, coils: IntArray | slice, d: FloatArray
     ) -> tuple[FloatArray | None, FloatArray | None]:
@@ -263,18 +283,52 @@ class Plan:
             the slew window forbids it: ``extras["forced_coils"]``); its ``problem``
             (the full problem) is built when first read. A result whose currents are
             not finite does not become the previous currents.
+
+        Notes
+        -----
+        Where the model and the schedule offer their one-pose forms
+        (``effectiveness_at``, ``contains_at``, ``active_at``: the same formulas on
+        Python floats), the sample is evaluated with them, and an unbounded closed-form
+        3-DOF sample is solved by :func:`~allocator.backends.closed_form.solve_one`;
+        everything else goes through the vectorised code with k = 1.
         """
         t0 = _perf()
         w = vector(wrench, "wrench", self.n_dof)
-        pose_k = vector(pose, "pose", self.pose_size).reshape(1, -1)
+        pv = vector(pose, "pose", self.pose_size)
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
-        coils, d = self._locate(pose_k)
-        return self._sample_step(w, pose_k, nu, coils[0], d[0], None, t0)[0]
+        if not self._scalar:
+            coils, d = self._locate(pv.reshape(1, -1))
+            return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
+        pt = tuple(pv.tolist())
+        sched = self.schedule
+        if not sched.contains_at(pt):
+            self._locate(pv.reshape(1, -1))  # raises OutOfStroke with the schedule's message
+        c_t, d_l = sched.active_at(pt)
+        cols = self.model.effectiveness_at(pt, c_t)
+        if self._free3:
+            wl = w.tolist()
+            i = solve_one(cols, d_l, wl)
+            if i is not None:
+                cur_l = [0.0] * self.n_coils
+                for k, v in zip(c_t, i, strict=True):
+                    cur_l[k] = v
+                cur = np.array(cur_l)
+                self._prev = cur.copy()
+                return _build(
+                    lambda: self._problem(w, pv, np.array(c_t), np.array(d_l), None),
+                    cur,
+                    "optimal",
+                    self.backend,
+                    solve_time_s=_perf() - t0,
+                    commanded=self._commanded(cur),
+                )
+        gam = np.array(cols).T
+        return self._sample_step(w, pv, nu, np.array(c_t), np.array(d_l), gam, t0)[0]
 
     def _sample_step(
         self,
         w: FloatArray,
-        pose_k: FloatArray,
+        pv: FloatArray,
         nu: FloatArray | None,
         coils: IntArray,
         d: FloatArray,
@@ -290,10 +344,10 @@ class Plan:
         moving = nu is not None and bool(nu.any())
         g_all = None
         if slew and moving:  # the back-EMF of every coil decides whether it can stay at 0
-            g_all = self._gamma(pose_k, self._all[None, :])[0]
+            g_all = self._gamma1(pv, self._all)
             gam = g_all[:, coils]
         elif gam is None:
-            gam = self._gamma(pose_k, coils[None, :])[0]
+            gam = self._gamma1(pv, coils)
         overrides = forced = _EMPTY
         if slew:
             assert prev is not None
@@ -308,9 +362,7 @@ class Plan:
             )
             if forced:
                 coils = np.union1d(coils, forced)
-                gam = (
-                    g_all[:, coils] if g_all is not None else self._gamma(pose_k, coils[None, :])[0]
-                )
+                gam = g_all[:, coils] if g_all is not None else self._gamma1(pv, coils)
             d = d_full[coils]
             lo: FloatArray | None = lo_f[coils]
             hi: FloatArray | None = hi_f[coils]
@@ -330,7 +382,7 @@ class Plan:
         if np.isfinite(cur).all():
             self._prev = cur.copy()  # the result's array may be changed by its user
         res = _build(
-            lambda: self._problem(w, pose_k, coils, d, box),
+            lambda: self._problem(w, pv, coils, d, box),
             cur,
             status,
             self.backend,
@@ -387,14 +439,14 @@ class Plan:
     def _problem(
         self,
         w: FloatArray,
-        pose_k: FloatArray,
+        pv: FloatArray,
         coils: IntArray,
         d: FloatArray,
         box: tuple[FloatArray, FloatArray, FloatArray] | None,
     ) -> AllocationProblem:
         """The full problem (all coils) of one step, as solved."""
         n = self.n_coils
-        gam = self._gamma(pose_k, self._all[None, :])[0]
+        gam = self._gamma1(pv, self._all)
         if box is None:
             d_full = np.zeros(n)
             d_full[coils] = d
@@ -434,9 +486,9 @@ class Plan:
         poses_k = samples(poses, "poses", k, self.pose_size)
         nus = None if velocities is None else samples(velocities, "velocities", k, self.n_dof)
         coils, d = self._locate(poses_k)
-        gam = self._gamma(poses_k, coils)
         if not self._bounded and self._qp is None:
-            return self._run_closed_form(w, gam, coils, d, t0)
+            return self._run_closed_form(w, poses_k, coils, d, t0)
+        gam = self._gamma(poses_k, coils)
         n = self.n_coils
         cur = np.zeros((k, n))
         err = np.zeros((k, self.n_dof))
@@ -446,7 +498,7 @@ class Plan:
         for j in range(k):
             nu = None if nus is None else nus[j]
             res, g_used, c_used = self._sample_step(
-                w[j], poses_k[j : j + 1], nu, coils[j], d[j], gam[j], _perf()
+                w[j], poses_k[j], nu, coils[j], d[j], gam[j], _perf()
             )
             cur[j] = res.currents
             err[j] = g_used @ res.currents[c_used] - w[j]
@@ -458,16 +510,28 @@ class Plan:
         )
 
     def _run_closed_form(
-        self, w: FloatArray, gam: FloatArray, coils: IntArray, d: FloatArray, t0: float
+        self, w: FloatArray, poses: FloatArray, coils: IntArray, d: FloatArray, t0: float
     ) -> PathResult:
-        k = w.shape[0]
-        i_a = min_norm(gam, d, w[:, :, None])[:, :, 0]
-        cur = np.zeros((k, self.n_coils))
-        np.put_along_axis(cur, coils, i_a, axis=1)
-        err = np.einsum("kma,ka->km", gam, i_a) - w
-        met = wrench_met_many(gam, w, i_a, err, CLOSED_FORM_WRENCH_RTOL)
-        status = np.where(met, "optimal", "solver_failed")
-        msgs = ["" if ok else "eq. 16 misses the demand: Γ D Γᵀ ill-conditioned" for ok in met]
+        """Eq. 16 for every sample, vectorised, in blocks that stay in cache."""
+        k, n = w.shape[0], self.n_coils
+        cur = np.zeros((k, n))
+        err = np.empty((k, self.n_dof))
+        met = np.empty(k, dtype=bool)
+        for start in range(0, k, _BLOCK):
+            sl = slice(start, start + _BLOCK)
+            gam = self._gamma(poses[sl], coils[sl])
+            i_a, e = currents_and_error(gam, d[sl], w[sl])
+            flat = cur[sl].reshape(-1)  # a view: rows of cur are contiguous
+            flat[coils[sl] + n * np.arange(i_a.shape[0])[:, None]] = i_a
+            err[sl] = e
+            met[sl] = wrench_met_many(gam, w[sl], i_a, e, CLOSED_FORM_WRENCH_RTOL)
+        if met.all():
+            status = np.full(k, "optimal")
+            msgs: list[str] = [""] * k
+        else:
+            status = np.where(met, "optimal", "solver_failed")
+            bad = "eq. 16 misses the demand: Γ D Γᵀ ill-conditioned"
+            msgs = ["" if ok else bad for ok in met.tolist()]
         iters = np.full(k, -1, dtype=np.int64)
         return PathResult.from_arrays(
             cur, status, err, iters, self._commanded(cur), msgs, _perf() - t0

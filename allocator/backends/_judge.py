@@ -95,10 +95,14 @@ def wrench_met_many(
     gam: FloatArray, w: FloatArray, i: FloatArray, err: FloatArray, rtol: float
 ) -> BoolArray:
     """:func:`wrench_met` for k samples: Γ (k, m, a), w (k, m), i (k, a), err = Γi − w."""
-    e = _max(_abs(err), axis=1)
-    wmax = _max(_abs(w), axis=1)
-    products = _max(np.einsum("kma,ka->km", _abs(gam), _abs(i)), axis=1)
-    return np.asarray(e <= rtol * np.maximum(wmax, 1e-5 * products))
+    e = _max(_abs(err.T), axis=0)  # reductions over the long axis are the fast ones
+    wmax = _max(_abs(w.T), axis=0)
+    met = e <= rtol * wmax  # the common case: no need for the round-off term
+    if not met.all():
+        rest = ~met
+        products = _max(np.einsum("kma,ka->km", _abs(gam[rest]), _abs(i[rest])), axis=1)
+        met[rest] = e[rest] <= rtol * np.maximum(wmax[rest], 1e-5 * products)
+    return np.asarray(met)
 
 
 def judge(

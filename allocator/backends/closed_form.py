@@ -27,8 +27,10 @@ __all__ = [
     "ClosedFormBackend",
     "batch_currents",
     "closed_form_currents",
+    "currents_and_error",
     "gram_singularity",
     "min_norm",
+    "solve_one",
 ]
 
 #: Smallest accepted det(M) / prod(diag(M)) of the weighted Gram matrix M = Γ D Γᵀ.
@@ -58,13 +60,22 @@ def gram_singularity(gram: FloatArray) -> FloatArray:
     return np.asarray(ratio, dtype=np.float64)
 
 
-def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
+def _cofactor3(
+    m00: float,
+    m01: float,
+    m02: float,
+    m11: float,
+    m12: float,
+    m22: float,
+    w0: float,
+    w1: float,
+    w2: float,
+) -> tuple[tuple[float, float, float] | None, float]:
     """3 × 3 symmetric solve by cofactors (far cheaper than LAPACK at this size).
 
-    Returns ``(λ, ratio)`` with the Hadamard ratio of ``gram``; ``λ`` is None when the
-    ratio is not above :data:`SINGULARITY_RATIO`.
+    Returns ``(λ, ratio)`` with the Hadamard ratio det(M)/prod(diag(M)); ``λ`` is None
+    when the ratio is not above :data:`SINGULARITY_RATIO` (NaN included).
     """
-    (m00, m01, m02), (_, m11, m12), (_, _, m22) = gram.tolist()
     c00 = m11 * m22 - m12 * m12
     c01 = m02 * m12 - m01 * m22
     c02 = m01 * m12 - m02 * m11
@@ -76,15 +87,59 @@ def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
     c11 = m00 * m22 - m02 * m02
     c12 = m01 * m02 - m00 * m12
     c22 = m00 * m11 - m01 * m01
-    w0, w1, w2 = w.tolist()
-    lam = np.array(
-        [
-            (c00 * w0 + c01 * w1 + c02 * w2) / det,
-            (c01 * w0 + c11 * w1 + c12 * w2) / det,
-            (c02 * w0 + c12 * w1 + c22 * w2) / det,
-        ]
-    )
-    return lam, ratio
+    return (
+        (c00 * w0 + c01 * w1 + c02 * w2) / det,
+        (c01 * w0 + c11 * w1 + c12 * w2) / det,
+        (c02 * w0 + c12 * w1 + c22 * w2) / det,
+    ), ratio
+
+
+def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
+    """:func:`_cofactor3` of a (3, 3) Gram array and w (3,)."""
+    (m00, m01, m02), (_, m11, m12), (_, _, m22) = gram.tolist()
+    lam, ratio = _cofactor3(m00, m01, m02, m11, m12, m22, *w.tolist())
+    return (None if lam is None else np.array(lam)), ratio
+
+
+def solve_one(
+    cols: list[tuple[float, float, float]], d: list[float], w: list[float]
+) -> list[float] | None:
+    """Eq. 16 of one 3-component sample on Python floats: :func:`min_norm` made fast.
+
+    ``cols`` are the a columns of Γ, ``d`` their weights, ``w`` the wrench. Returns the
+    a currents, or ``None`` when the (unequilibrated) Hadamard ratio test fails or a
+    value overflows: then :func:`min_norm` decides, on the equilibrated data (the
+    ratio is invariant under row and weight scaling, so both tests agree wherever no
+    value overflows). Per-sample paths use it where numpy's per-call overhead would
+    dominate the arithmetic.
+    """
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    for (gx, gz, gt), dk in zip(cols, d, strict=True):
+        dgx, dgz, dgt = dk * gx, dk * gz, dk * gt
+        m00 += dgx * gx
+        m01 += dgx * gz
+        m02 += dgx * gt
+        m11 += dgz * gz
+        m12 += dgz * gt
+        m22 += dgt * gt
+    lam, _ratio = _cofactor3(m00, m01, m02, m11, m12, m22, w[0], w[1], w[2])
+    if lam is None:
+        return None
+    l0, l1, l2 = lam
+    i = []
+    rx = rz = rt = 0.0
+    for (gx, gz, gt), dk in zip(cols, d, strict=True):
+        ik = dk * (gx * l0 + gz * l1 + gt * l2)
+        i.append(ik)
+        rx += gx * ik
+        rz += gz * ik
+        rt += gt * ik
+    w0, w1, w2 = w
+    err = max(abs(rx - w0), abs(rz - w1), abs(rt - w2))
+    # the judge's common case (NaN fails it): ‖Γi − w‖∞ <= ε ‖w‖∞
+    if not err <= WRENCH_TOL * max(abs(w0), abs(w1), abs(w2)):
+        return None
+    return i
 
 
 def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
@@ -101,8 +156,9 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
     Eq. 16 is invariant under :math:`\\Gamma \\to C^{-1}\\Gamma,\\ R \\to C^{-1} R` and
     :math:`d \\to d / \\max d`, so the singularity test and the solve run on the
     equilibrated data (C the largest :math:`|\\Gamma|` of each row): weights of 1e-200
-    or Γ of 1e200 are not called singular, and no Gram entry overflows. One 3 × 3
-    problem is solved by cofactors (:func:`_solve3`), the rest by LAPACK.
+    or Γ of 1e200 are not called singular, and no Gram entry overflows. For m = 3 the
+    Gram matrices are inverted by cofactors (:func:`_cofactor3`, vectorised over k in
+    :func:`_inverse3`), otherwise by LAPACK.
 
     Raises
     ------
@@ -110,20 +166,36 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
         The Hadamard ratio of the equilibrated :math:`\\Gamma D \\Gamma^\\top` of a
         sample is at most :data:`SINGULARITY_RATIO`.
     """
+    k, m, _ = gam.shape
+    if m == 3 and (k > 1 or rhs.shape[2] > 1):
+        # the Hadamard ratio is invariant under row and weight scaling: try the data as
+        # given, and equilibrate only where a value overflows or the test fails
+        with np.errstate(over="ignore", invalid="ignore"):
+            gt = np.ascontiguousarray(gam.transpose(1, 2, 0))  # (3, a, k)
+            x, ratio = _batch3(gt, gt * d.T, np.ascontiguousarray(rhs.transpose(1, 2, 0)))
+        if bool((ratio > SINGULARITY_RATIO).all()) and bool(np.isfinite(x).all()):
+            return np.asarray(x.transpose(2, 0, 1))
     c = np.max(np.abs(gam), axis=2)
     c = np.where(c > 0.0, c, 1.0)
     dmax = np.max(d, axis=1, keepdims=True)
     ge = gam / c[:, :, None]
     gd = ge * (d / np.where(dmax > 0.0, dmax, 1.0))[:, None, :]
-    gram = gd @ ge.transpose(0, 2, 1)
     re = rhs / c[:, :, None]
-    k, m = c.shape
-    if k == 1 and m == 3 and rhs.shape[2] == 1:
-        lam3, r3 = _solve3(gram[0], re[0, :, 0])
-        if lam3 is not None:
-            return np.asarray((lam3 @ gd[0])[None, :, None], dtype=np.float64)
-        ratio = np.array([r3])
+    if m == 3:  # cofactors, vectorised over k (LAPACK's per-matrix calls cost far more)
+        if k == 1 and rhs.shape[2] == 1:
+            gram1 = gd[0] @ ge[0].T
+            lam3, r3 = _solve3(gram1, re[0, :, 0])
+            if lam3 is not None:
+                return np.asarray((lam3 @ gd[0])[None, :, None], dtype=np.float64)
+            ratio = np.array([r3])
+        else:
+            gt = np.ascontiguousarray(ge.transpose(1, 2, 0))
+            dgt = np.ascontiguousarray(gd.transpose(1, 2, 0))
+            x, ratio = _batch3(gt, dgt, np.ascontiguousarray(re.transpose(1, 2, 0)))
+            if bool((ratio > SINGULARITY_RATIO).all()):
+                return np.ascontiguousarray(x.transpose(2, 0, 1))
     else:
+        gram = gd @ ge.transpose(0, 2, 1)
         ratio = gram_singularity(gram)
     bad = ~(ratio > SINGULARITY_RATIO)
     if bad.any():
@@ -134,8 +206,62 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
             f"{ratio[j]:.3g} <= {SINGULARITY_RATIO:g}); the active coils cannot produce "
             f"every wrench component (weights = {np.array2string(d[j], precision=3)})"
         )
-    lam = np.linalg.solve(gram, re)
-    return np.asarray(gd.transpose(0, 2, 1) @ lam, dtype=np.float64)
+    lam_g = np.linalg.solve(gram, re)
+    return np.asarray(gd.transpose(0, 2, 1) @ lam_g, dtype=np.float64)
+
+
+def _batch3(gt: FloatArray, dgt: FloatArray, rt: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`_cofactor3` vectorised over k, in the layout (·, ·, k).
+
+    ``gt`` (3, a, k) is Γ, ``dgt`` (3, a, k) is Γ D and ``rt`` (3, r, k) the
+    right-hand sides; returns X (a, r, k) and the Hadamard ratios (k,). Every operation
+    is a contiguous vector over the samples (numpy's loops over a short last axis cost
+    far more than the arithmetic).
+    """
+    m00, m01, m02, m11, m12, m22 = (
+        np.einsum("ak,ak->k", dgt[i], gt[j])
+        for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+    )
+    c00 = m11 * m22 - m12 * m12
+    c01 = m02 * m12 - m01 * m22
+    c02 = m01 * m12 - m02 * m11
+    c11 = m00 * m22 - m02 * m02
+    c12 = m01 * m02 - m00 * m12
+    c22 = m00 * m11 - m01 * m01
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    prod = m00 * m11 * m22
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(prod > 0.0, det / np.where(prod > 0.0, prod, 1.0), 0.0)
+        inv_det = 1.0 / det
+    w0, w1, w2 = rt[0], rt[1], rt[2]  # (r, k) each
+    l0 = (c00 * w0 + c01 * w1 + c02 * w2) * inv_det
+    l1 = (c01 * w0 + c11 * w1 + c12 * w2) * inv_det
+    l2 = (c02 * w0 + c12 * w1 + c22 * w2) * inv_det
+    x = dgt[0][:, None, :] * l0
+    x += dgt[1][:, None, :] * l1
+    x += dgt[2][:, None, :] * l2
+    return x, ratio
+
+
+def currents_and_error(
+    gam: FloatArray, d: FloatArray, w: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Eq. 16 for k samples and its wrench error: i (k, a) and Γi − w (k, m).
+
+    :func:`min_norm` with one right-hand side; for m = 3 the error is formed in the
+    same (·, k) layout as the solve.
+    """
+    m = gam.shape[1]
+    if m == 3:
+        gt = np.ascontiguousarray(gam.transpose(1, 2, 0))
+        with np.errstate(over="ignore", invalid="ignore"):
+            x, ratio = _batch3(gt, gt * d.T, np.ascontiguousarray(w.T)[:, None, :])
+        it = x[:, 0, :]  # (a, k)
+        if bool((ratio > SINGULARITY_RATIO).all()) and bool(np.isfinite(it).all()):
+            err = np.einsum("mak,ak->mk", gt, it) - w.T
+            return it.T, err.T
+    i = min_norm(gam, d, w[:, :, None])[:, :, 0]
+    return i, np.einsum("kma,ka->km", gam, i) - w
 
 
 def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:

@@ -24,6 +24,7 @@ from plants.maglev.actuator import LinearMaglevActuator
 from ..timing import time_warm_and_interleaved
 from . import scenarios as sc
 from .performance import WARM_BLOCK, closed_form_performance, constrained_peers
+from .targets import GOALS, engine_targets
 
 __all__ = ["RAW", "TOL", "performance", "run_backend"]
 
@@ -265,6 +266,11 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
     out["commutation_sample_p99_us"] = cf_perf["commutation_sample_p99_us"]
     out["trajectory_samples_per_s"] = cf_perf["trajectory_samples_per_s"]
     out["closed_form_commutation"] = cf_perf
+    targets = engine_targets(quick)
+    out["engine_targets"] = targets
+    for key in (*GOALS, "construction_us"):
+        if key in targets:
+            out[key] = targets[key]
     out["peers"] = constrained_peers(samples, 200 if quick else 1000, 30 if quick else 150)
     act = LinearMaglevActuator()
     x0, x1 = act.scheme(sc.N_ACTIVE).stroke

@@ -71,14 +71,14 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
     act = LinearMaglevActuator()
     n = 5
     sch = act.scheme(n)
-    com = act.commutator(n)
+    com = act.plan(n)
     x = np.linspace(*sch.stroke, n_samples)
-    w_tuple = (float(WRENCH[0]), float(WRENCH[1]), float(WRENCH[2]))
+    poses = np.stack([x, np.full(n_samples, CLEARANCE), np.zeros(n_samples)], axis=1)
     gams = act.effectiveness_many(x, CLEARANCE)
     ds = sch.full_weights_many(x)
 
     def ours(j: int) -> object:
-        return com.currents(w_tuple, x[j], CLEARANCE)
+        return com.step(WRENCH, poses[j])
 
     def ours_validated(j: int) -> object:
         return act.commutate(WRENCH, x[j], CLEARANCE, n_active=n)
@@ -92,7 +92,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
 
     times = time_warm_and_interleaved(
         {
-            "ours_commutator": ours,
+            "ours_plan_step": ours,
             "ours_commutate_validated": ours_validated,
             "numpy_with_gamma_build": raw_numpy,
             "numpy_eq16_gamma_given": raw_eq16_only,
@@ -105,13 +105,13 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
     for _ in range(5):
         t0 = time.perf_counter()
         for j in range(n_samples):
-            com.currents(w_tuple, x[j], CLEARANCE)
+            com.step(WRENCH, poses[j])
         ticks.append((time.perf_counter() - t0) / n_samples)
     xb = np.linspace(*sch.stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     ours_tp = throughput(lambda: act.commutate_trajectory(wb, xb, CLEARANCE, n_active=n), batch)
     raw_tp = throughput(lambda: numpy_batched_commutation(act, n, wb, xb, CLEARANCE), batch)
-    ours_t, base = times["ours_commutator"], times["numpy_with_gamma_build"]
+    ours_t, base = times["ours_plan_step"], times["numpy_with_gamma_build"]
     return {
         "per_sample": times,
         "commutation_sample_us": ours_t["median_us"],
@@ -262,16 +262,16 @@ def report_section(perf: dict[str, Any]) -> str:
     if cf:
         parts.append(
             "### One closed-form commutation sample (5 active coils, Γ build included)\n\n"
-            "Single calls along the 5-coil sweep. *ours_commutator*: "
-            "`act.commutator(5).currents(w, px, pz)`; *ours_commutate_validated*: "
-            "`act.commutate` (builds and validates an `AllocationProblem`); "
+            "Single calls along the 5-coil sweep. *ours_plan_step*: "
+            "`act.plan(5).step(w, (px, pz, 0))`; *ours_commutate_validated*: "
+            "`act.commutate` (a cached plan's step); "
             "*numpy_with_gamma_build*: eq. 16 as a user writes it in numpy (Γ of all ten "
             "coils, D, a 3×3 solve); *numpy_eq16_gamma_given*: the numpy solve alone. "
             + MODES_NOTE
             + "\n\n"
             + _timing_table(cf["per_sample"])
             + f"\n\nOurs / numpy with Γ build: {cf['ratio_to_numpy']:.2f} warm, "
-            f"{cf['ratio_to_numpy_interleaved']:.2f} interleaved. The commutator over the "
+            f"{cf['ratio_to_numpy_interleaved']:.2f} interleaved. The plan's step over the "
             f"whole sweep back to back: {cf['commutation_sample_back_to_back_us']:.2f} µs "
             "per sample. Batched trajectory "
             f"(`commutate_trajectory`, {cf['trajectory_batch']} samples per call, one thread): "

@@ -30,6 +30,7 @@ from ..report import Progress, atomic_write_json, atomic_write_text, md_table, r
 from . import scenarios as sc
 from .metrics import TOL, performance, run_backend
 from .performance import report_section
+from .targets import targets_section
 
 __all__ = ["NAME", "SLOW", "TOL", "backends", "run", "run_backend", "summary"]
 
@@ -261,11 +262,11 @@ def _report(
     parts.append(
         f"\nClosed form (`Allocator('closed-form').solve_arrays`): {perf['closed_form_median_us']:.2f} µs "
         f"median; best constrained / closed form = {perf.get('best_constrained_vs_closed_form', float('nan')):.2f}. "
-        f"One commutation sample (Γ build + closed form, `MaglevCommutator.currents`): "
+        f"One commutation sample (Γ build + closed form, `act.plan(5).step`): "
         f"{perf['commutation_sample_us']:.2f} µs; batched trajectory: "
         f"{perf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s. Constrained commutation "
-        "along a trajectory (`commutate_path`, d-scaled 10 A peak and 12 V slew window, one "
-        "persistent solver), wall time per sample: "
+        "along a trajectory (`act.plan(5, backend, amplifier=...).run`, d-scaled 10 A peak "
+        "and 12 V slew window, one persistent solver), wall time per sample: "
         + ", ".join(
             f"{b} {v:.1f} µs" for b, v in perf.get("constrained_path_sample_us", {}).items()
         )
@@ -273,6 +274,7 @@ def _report(
         + _step_note(perf.get("constrained_step_us"))
         + "\n"
     )
+    parts.append(targets_section(perf))
     parts.append(report_section(perf))
     meta = results["meta"]
     deps = ", ".join(f"{k} {v}" for k, v in meta["dependencies"].items() if v)
@@ -288,7 +290,7 @@ def _step_note(step: dict[str, float] | None) -> str:
         return ""
     return (
         " The same samples one call at a time through "
-        "`act.constrained_commutator(5, 'daqp', amplifier=...).step` (the real-time loop: "
+        "`act.plan(5, 'daqp', amplifier=...).step` (the real-time loop: "
         f"Γ and weights of the active coils, bounds, DAQP): {step['median_us']:.1f} µs "
         f"median, p99 {step['p99_us']:.1f} µs, max {step['max_us']:.0f} µs."
     )

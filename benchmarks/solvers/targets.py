@@ -32,7 +32,7 @@ from plants.maglev.actuator import LinearMaglevActuator
 from ..timing import throughput, time_warm_and_interleaved
 from .scenarios import CLEARANCE, WRENCH
 
-__all__ = ["RawDaqp", "engine_targets", "numpy_batch", "numpy_sample"]
+__all__ = ["GOALS", "RawDaqp", "engine_targets", "numpy_batch", "numpy_sample", "targets_section"]
 
 #: The goals of the engine issue (ours / baseline; ``plan_run_ratio``: baseline / ours).
 GOALS = {
@@ -129,7 +129,7 @@ def _bound_limited(act: LinearMaglevActuator, k: int) -> list[tuple[np.ndarray, 
     """
     sch = act.scheme(6)
     x = np.linspace(*sch.stroke, k + 2)[1:-1]
-    out = []
+    out: list[tuple[np.ndarray, ...]] = []
     for px in x:
         _, coils = sch.locate(float(px))
         idx = np.asarray(coils)
@@ -241,3 +241,56 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
         if key in out
     }
     return out
+
+
+_WHAT = {
+    "commutate_ratio": ("`act.commutate(w, px, pz, n_active=5)`", "the numpy sample"),
+    "plan_step_ratio": ("`act.plan(5).step(w, pose)`", "the numpy sample"),
+    "plan_step_daqp_ratio": (
+        "`Plan(..., 'daqp', amplifier=...).step(w, pose)` (peak box)",
+        "the numpy sample + one raw `daqp.solve`",
+    ),
+    "typed_solve_ratio": (
+        "`Allocator('daqp').solve(AllocationProblem(G, w, d, limits=Limits(lo, hi)))`",
+        "one raw `daqp.solve` (bound-limited 3 × 6)",
+    ),
+    "plan_run_ratio": (
+        "`act.plan(5).run(W, P)` samples/s (100 000 per call)",
+        "batched numpy samples/s",
+    ),
+}
+
+
+def targets_section(perf: dict[str, Any]) -> str:
+    """The Markdown table of the engine's targets (measured against their baselines)."""
+    from ..report import md_table
+
+    tg = perf.get("engine_targets")
+    if not tg:
+        return ""
+    rows = []
+    for key, goal in GOALS.items():
+        if key not in tg:
+            continue
+        ours, base = _WHAT[key]
+        sign = ">=" if key == "plan_run_ratio" else "<="
+        verdict = "met" if tg["met"][key] else f"missed by {tg[key] / goal:.2f}x"
+        if key == "plan_run_ratio":
+            verdict = "met" if tg["met"][key] else f"missed by {goal / tg[key]:.2f}x"
+        rows.append([key, ours, base, tg[key], f"{sign} {goal:g}", verdict])
+    times = tg["timings"]
+    timing_rows = [[name, v["median_us"], v["interleaved_median_us"]] for name, v in times.items()]
+    cons = tg.get("construction_us", {})
+    return (
+        "### The engine's targets\n\n"
+        "Each ratio is ours / its baseline, measured side by side in one run (warm medians; "
+        "`plan_run_ratio` is baseline time / ours, i.e. our samples per second over numpy's). "
+        "The baselines are written out in `benchmarks/solvers/targets.py` as a user would "
+        "write them.\n\n"
+        + md_table(["key", "ours", "baseline", "ratio", "goal", ""], rows, digits=3)
+        + "\n\nConstruction: `AllocationProblem` "
+        f"{cons.get('problem', float('nan')):.2f} µs, `Limits` {cons.get('limits', float('nan')):.2f} µs, "
+        f"against the raw DAQP call {cons.get('raw', float('nan')):.2f} µs (goal: each <= the raw call).\n\n"
+        + md_table(["case", "warm median [µs]", "interleaved median [µs]"], timing_rows, digits=3)
+        + "\n"
+    )

@@ -29,7 +29,7 @@ from .params import MaglevParameters
 __all__ = ["PLAN_CACHE_SIZE", "LinearMaglevActuator"]
 
 #: Plans kept by :meth:`LinearMaglevActuator.commutate` and
-#: :meth:`~LinearMaglevActuator.commutate_trajectory` (least recently used dropped first).
+#: :meth:`~LinearMaglevActuator.commutate_trajectory` (the oldest is dropped first).
 PLAN_CACHE_SIZE = 32
 _F = float
 
@@ -211,8 +211,6 @@ class LinearMaglevActuator:
             plans[key] = plan
             if len(plans) > PLAN_CACHE_SIZE:
                 plans.popitem(last=False)
-        else:
-            plans.move_to_end(key)
         return plan
 
     def commutate(
@@ -240,7 +238,7 @@ class LinearMaglevActuator:
         argument): ``plan.reset(previous_currents)`` then ``plan.step(wrench, (px, pz,
         theta), velocity)``. The cache keeps :data:`PLAN_CACHE_SIZE` plans, keyed by
         ``(n_active, backend, limits, amplifier, dt, mode, gamma, priority_weights,
-        settings)`` by value (:class:`allocator.Limits` and
+        settings)`` by value, the oldest dropped first (:class:`allocator.Limits` and
         :class:`allocator.limits.Amplifier` are immutable and hashable by value);
         options that cannot be hashed build a plan for the call alone.
 
@@ -276,25 +274,35 @@ class LinearMaglevActuator:
         """
         if previous_currents is not None and amplifier is None:
             raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")
-        key = _key(
-            n_active, backend, limits, amplifier, dt, mode, gamma, priority_weights, settings
-        )
-        plan = self._cached_plan(
-            key,
-            n_active=n_active,
-            backend=backend,
-            limits=limits,
-            amplifier=amplifier,
-            dt=dt,
-            mode=mode,
-            gamma=gamma,
-            priority_weights=priority_weights,
-            settings=settings,
-        )
-        if type(px) is _F and type(pz) is _F and type(theta) is _F:
-            pose = np.array((px, pz, theta))
+        if priority_weights is None and settings is None:
+            key: tuple[Any, ...] | None = (n_active, backend, limits, amplifier, dt, mode, gamma)
         else:
-            pose = np.array(as_pose(px, pz, theta))
+            key = _key(
+                n_active, backend, limits, amplifier, dt, mode, gamma, priority_weights, settings
+            )
+        plan = None
+        if key is not None:
+            try:
+                plan = self._plans.get(key)
+            except TypeError:  # an option that cannot be hashed: a plan for this call alone
+                key = None
+        if plan is None:
+            plan = self._cached_plan(
+                key,
+                n_active=n_active,
+                backend=backend,
+                limits=limits,
+                amplifier=amplifier,
+                dt=dt,
+                mode=mode,
+                gamma=gamma,
+                priority_weights=priority_weights,
+                settings=settings,
+            )
+        if type(px) is _F and type(pz) is _F and type(theta) is _F:
+            pose: tuple[float, float, float] = (px, pz, theta)
+        else:
+            pose = as_pose(px, pz, theta)
         plan.reset(previous_currents)
         return plan.step(wrench, pose, velocity)
 

@@ -36,6 +36,9 @@ then evaluates two trigonometric functions per pose. That is the same formula wi
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 
 from allocator.arrays import FloatArray, IntArray
@@ -52,6 +55,21 @@ MAX_THETA = 0.1
 _QUAD = np.array(
     [((1, 0), (0, 1)), ((0, 1), (-1, 0)), ((-1, 0), (0, -1)), ((0, -1), (1, 0))], dtype=np.float64
 )
+
+
+def _in_domain(z: Any, th: Any) -> Any:
+    """The pose domain, elementwise (floats or arrays): ``pz > 0`` and |θ| <= MAX_THETA."""
+    return (z > 0.0) & (abs(th) <= MAX_THETA)
+
+
+def _domain_error(z: float, th: float, j: int | None) -> None:
+    """Raise the :class:`~allocator.ProblemError` of a pose outside the domain."""
+    idx = "" if j is None else f"[{j}]"
+    if not z > 0.0:
+        raise ProblemError(f"pz{idx}: mechanical clearance must be finite and > 0, got {z}")
+    raise ProblemError(
+        f"theta{idx}: {th} rad is beyond the small-angle range |θ| <= {MAX_THETA} rad"
+    )
 
 
 class MaglevModel:
@@ -87,6 +105,25 @@ class MaglevModel:
         self.coil_centres: FloatArray = nominal + self.coil_offsets
         for arr in (self.coil_offsets, self.coil_centres):
             arr.setflags(write=False)
+        self._centre_list = [float(c) for c in self.coil_centres]
+        # the constants of _columns, read once (the parameters derive them on access)
+        self._consts = (
+            float(params.force_depth),
+            float(params.com_height),
+            float(params.lam),
+            math.pi / params.tau_n,
+            float(params.k_x),
+            float(params.k_z),
+        )
+        # per coil k: Fx and Fz per ampere in terms of (sin φ, cos φ), φ = φ_0 at coil 0,
+        # with the force constants folded in (the rows of _QUAD for k mod 4)
+        q = _QUAD[np.arange(n) % 4]
+        self._quad = (
+            params.k_x * q[:, 0, 0],
+            params.k_x * q[:, 0, 1],
+            params.k_z * q[:, 1, 0],
+            params.k_z * q[:, 1, 1],
+        )
         # the two-trig structure: nominal centres at a pitch of exactly 3/2 τn
         self._periodic = bool(
             not self.coil_offsets.any() and params.coil_pitch == 1.5 * params.tau_n
@@ -99,51 +136,83 @@ class MaglevModel:
     # ---- the pose domain (the one copy of the maglev pose checks) -----------------------
     @staticmethod
     def check_poses(poses: FloatArray) -> None:
-        """Raise :class:`~allocator.ProblemError` unless every ``pz > 0`` and
-        :math:`|\\theta| \\le` :data:`MAX_THETA` (poses (k, 3), finite)."""
+        """Raise :class:`~allocator.ProblemError` unless every pose (k, 3) is in the domain
+        (:func:`_in_domain`: ``pz > 0`` and :math:`|\\theta| \\le` :data:`MAX_THETA`)."""
         z, th = poses[:, 1], poses[:, 2]
-        bad_z = ~(z > 0.0)
-        if bad_z.any():
-            j = int(np.argmax(bad_z))
-            where = "pz" if poses.shape[0] == 1 else f"pz[{j}]"
-            raise ProblemError(f"{where}: mechanical clearance must be > 0, got {z[j]}")
-        bad_t = ~(np.abs(th) <= MAX_THETA)
-        if bad_t.any():
-            j = int(np.argmax(bad_t))
-            where = "theta" if poses.shape[0] == 1 else f"theta[{j}]"
-            raise ProblemError(
-                f"{where}: {th[j]} rad is beyond the small-angle range |θ| <= {MAX_THETA} rad"
-            )
+        ok = _in_domain(z, th)
+        if not ok.all():
+            j = int(np.argmax(~ok))
+            _domain_error(float(z[j]), float(th[j]), None if poses.shape[0] == 1 else j)
 
     # ---- Γ ------------------------------------------------------------------------------
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        """Γ (k, 3, a) of coils (k, a) at poses (k, 3) (see the module docstring)."""
+        """Γ (k, 3, a) of coils (k, a) at poses (k, 3) (see the module docstring).
+
+        Evaluated in the layout (3, a, k), where every operation is a contiguous vector
+        over the poses, and returned as a (k, 3, a) view of it.
+        """
         self.check_poses(poses)
         p = self.params
-        x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
-        c = self.coil_centres[coils]  # (k, a)
-        f, h = p.force_depth, p.com_height
+        x, z, th = np.ascontiguousarray(poses.T)  # (k,) each, contiguous
+        ct_ = np.ascontiguousarray(coils.T)  # (a, k)
+        c = self.coil_centres[ct_]
+        out = np.empty((3, ct_.shape[0], ct_.shape[1]))
         if self._periodic and not th.any():
+            # θ = 0, nominal centres: φ_k = φ_0 − 3πk/2, two trig functions per pose
             amp = np.exp(-p.lam * z)
             phi = (np.pi / p.tau_n) * (x - self.coil_centres[0])
-            s, co = amp * np.sin(phi), amp * np.cos(phi)
-            q = _QUAD[coils % 4]  # (k, a, 2, 2)
-            gx = p.k_x * (q[..., 0, 0] * s + q[..., 0, 1] * co)
-            gz = p.k_z * (q[..., 1, 0] * s + q[..., 1, 1] * co)
-            gt = (x - c) * gz - (f + z + h) * gx
-            return np.stack((gx, gz, gt), axis=1)
-        ct, st = np.cos(th), np.sin(th)
+            s_, c_ = amp * np.sin(phi), amp * np.cos(phi)  # (k,)
+            qxs, qxc, qzs, qzc = self._quad  # per coil: (sin, cos) of φ_k in (sin φ, cos φ)
+            gx = np.multiply(qxs[ct_], s_, out=out[0])
+            gx += qxc[ct_] * c_
+            gz = np.multiply(qzs[ct_], s_, out=out[1])
+            gz += qzc[ct_] * c_
+            np.multiply(x - c, gz, out=out[2])
+            out[2] -= (p.force_depth + z + p.com_height) * gx
+        else:
+            out[0], out[1], out[2] = self._columns(
+                x, z, np.cos(th), np.sin(th), c, np.sin, np.cos, np.exp
+            )
+        return out.transpose(2, 0, 1)
+
+    def effectiveness_at(
+        self, pose: tuple[float, ...], coils: tuple[int, ...]
+    ) -> list[tuple[float, float, float]]:
+        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` column per coil.
+
+        The same formula as :meth:`effectiveness` (:meth:`_columns`, evaluated on floats
+        with :mod:`math`); :class:`allocator.Plan` uses it for one sample, where numpy's
+        per-call overhead would dominate. ``pose`` is finite.
+        """
+        x, z, th = pose
+        if not _in_domain(z, th):
+            _domain_error(z, th, None)
+        ct, st = math.cos(th), math.sin(th)
+        centres = self._centre_list
+        cols = self._columns
+        sin, cos, exp = math.sin, math.cos, math.exp
+        return [cols(x, z, ct, st, centres[k], sin, cos, exp) for k in coils]
+
+    def _columns(
+        self, x: Any, z: Any, ct: Any, st: Any, c: Any, sin: Any, cos: Any, exp: Any
+    ) -> tuple[Any, Any, Any]:
+        """``(Fx, Fz, Ty)`` per ampere of coils at centres ``c``: the model's one formula.
+
+        Elementwise only, so that it runs on numpy arrays (poses (k, 1) against coils
+        (k, a)) and on Python floats (one coil) alike; ``ct, st`` are cos θ and sin θ.
+        """
+        f, h, lam, k_phase, kx, kz = self._consts
         dx = c - x
         depth = z + f
-        decay = np.exp(-p.lam * (ct * depth - st * dx - f))
-        phase = (np.pi / p.tau_n) * (ct * dx + st * depth)
-        ftx = -p.k_x * decay * np.sin(phase)
-        ftz = p.k_z * decay * np.cos(phase)
+        decay = exp(-lam * (ct * depth - st * dx - f))
+        phase = k_phase * (ct * dx + st * depth)
+        ftx = -kx * decay * sin(phase)
+        ftz = kz * decay * cos(phase)
         gx = ct * ftx + st * ftz
         gz = ct * ftz - st * ftx
         # lever from the centre of mass to the force point (c_k, -force_depth)
         gt = (-f - (z + ct * h)) * gx - (c - (x + st * h)) * gz
-        return np.stack((gx, gz, gt), axis=1)
+        return gx, gz, gt
 
     def flux_linkage(self, poses: FloatArray) -> FloatArray:
         r"""Flux linkage per coil [Wb] at poses (k, 3), shape (k, n_coils).
