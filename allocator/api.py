@@ -11,7 +11,7 @@ from .arrays import FloatArray
 from .backends import Backend, make_backend
 from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
-from .problem import AllocationProblem, Limits
+from .problem import AllocationProblem
 from .result import AllocationResult, problem_of
 
 __all__ = ["MODES", "Allocator", "allocate", "check_priority"]
@@ -110,8 +110,6 @@ class Allocator:
         if self._qp is not None and type(self._qp).solve_sample is QpBackend.solve_sample:
             sample = None  # the base class's: always "take the generic driver"
         self._sample = sample
-        # the closed form records its bounds as the problem's limits (checked, not enforced)
-        self._box = self._qp is None
         self._name = self._backend.name
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
@@ -123,8 +121,27 @@ class Allocator:
 
     def solve(self, problem: AllocationProblem) -> AllocationResult:
         """Solve one validated problem, reusing earlier set-ups."""
-        if not isinstance(problem, AllocationProblem):
+        if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
+        sample = self._sample
+        if sample is not None and self.mode == "priority":
+            lim = problem.limits
+            if lim is None or lim.max_power is None:
+                # the validated problem's values need no second look (check=False);
+                # the sample path answers only a demand met within every bound
+                t0 = _perf()
+                lo = problem.lower if lim is not None else None
+                hi = problem.upper if lim is not None else None
+                out = sample(problem.effectiveness, problem.wrench, problem.weights, lo, hi, False)
+                if out is not None:
+                    return _build(
+                        problem,
+                        out[0],
+                        "optimal",
+                        self._name,
+                        solve_time_s=_perf() - t0,
+                        iterations=out[1],
+                    )
         return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
 
     def solve_arrays(
@@ -195,9 +212,8 @@ class Allocator:
                 hi = None if upper is None else _as_f64(upper, "upper")
                 out = sample(gam, w, d, lo, hi, check)
                 if out is not None:
-                    box = self._box
                     return _build(
-                        lambda: problem_of(gam, w, d, lo, hi, sw, box),
+                        lambda: problem_of(gam, w, d, lo, hi, sw),
                         out[0],
                         "optimal",
                         self._name,
@@ -238,15 +254,24 @@ class Allocator:
         if qp is None:
             if check:
                 check_sample_values(gam, w, d, lo, hi)
-            limits = None if lower is None and upper is None else Limits._trusted(lo, hi)
-            problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, limits)
-            return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
+            given = not (lower is None and upper is None)
+            return self._backend.solve(
+                problem_of(gam, w, d, lo if given else None, hi if given else None, s_arg),
+                mode=self.mode,
+                gamma=self.gamma,
+            )
         i, status, iters, msg, stages = qp.solve_core(
             gam, w, d, lo, hi, s_arg, None, self.mode, self.gamma, check=check
         )
-        problem = AllocationProblem._trusted(gam, w, d, lo, hi, s, None)
+        given = not (lower is None and upper is None)
         res = _build(
-            problem, i, status, qp.name, solve_time_s=_perf() - t0, iterations=iters, message=msg
+            lambda: problem_of(gam, w, d, lo if given else None, hi if given else None, s_arg),
+            i,
+            status,
+            qp.name,
+            solve_time_s=_perf() - t0,
+            iterations=iters,
+            message=msg,
         )
         if stages != 1:
             res.extras["stages"] = stages

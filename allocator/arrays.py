@@ -16,6 +16,12 @@ from numpy.typing import NDArray
 from .errors import ProblemError
 
 FloatArray = NDArray[np.float64]
+_NDARRAY, _F64 = np.ndarray, np.dtype(np.float64)
+_min_reduce, _max_reduce = np.minimum.reduce, np.maximum.reduce
+_add_reduce = np.add.reduce
+_INF, _NINF = float("inf"), float("-inf")
+#: Vectors up to this length are checked on Python floats.
+_SHORT = 64
 IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
@@ -41,19 +47,33 @@ def as_float_array(
     ``shape`` entries of ``None`` accept any length on that axis. The returned array is
     a private copy, so later changes to the caller's array do not alter a problem.
     """
-    if np.iscomplexobj(value):
-        raise ProblemError(f"{field}: complex values are not accepted, got {value!r}")
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ProblemError(f"{field}: cannot convert {value!r} to a float array") from exc
+    if type(value) is _NDARRAY and value.dtype is _F64:
+        arr = value.copy()
+    else:
+        if np.iscomplexobj(value):
+            raise ProblemError(f"{field}: complex values are not accepted, got {value!r}")
+        try:
+            arr = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ProblemError(f"{field}: cannot convert {value!r} to a float array") from exc
     if shape is not None:
-        if arr.ndim != len(shape) or any(
-            want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
-        ):
+        got_shape = arr.shape
+        fits = len(got_shape) == len(shape)
+        if fits:
+            for got, want in zip(got_shape, shape, strict=True):
+                if want is not None and got != want:
+                    fits = False
+                    break
+        if not fits:
             parts = ["any" if s is None else str(s) for s in shape]
             want_txt = "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
             raise ProblemError(f"{field}: expected shape {want_txt}, got {arr.shape}")
+    # the common case in one test: a sum is NaN or ±inf when an entry is (on Python
+    # floats for small arrays, where a numpy reduction costs more than the additions);
+    # an overflowing sum of finite entries only sends the array to the exact checks
+    total = sum(arr.ravel().tolist()) if arr.size <= _SHORT else float(_add_reduce(arr, None))
+    if (total == total) if allow_inf else (total - total == 0.0):
+        return arr
     if np.isnan(arr).any():
         idx = tuple(int(i) for i in np.argwhere(np.isnan(arr))[0])
         raise ProblemError(f"{field}: NaN at index {idx}")
@@ -65,6 +85,10 @@ def as_float_array(
 
 def check_weights(d: FloatArray, field: str = "weights") -> None:
     """Weights must lie in [0, 1] and not all be zero (last axis = coils)."""
+    if d.ndim == 1 and 0 < d.shape[0] <= _SHORT:
+        vals = d.tolist()
+        if min(vals) >= 0.0 and 0.0 < max(vals) <= 1.0:  # the common case
+            return
     bad = (d < 0.0) | (d > 1.0)
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])

@@ -20,6 +20,10 @@ from .errors import ProblemError
 
 __all__ = ["AllocationProblem", "Limits"]
 
+_min_reduce, _max_reduce = np.minimum.reduce, np.maximum.reduce
+_all = np.logical_and.reduce
+_INF, _NINF = float("inf"), float("-inf")
+
 
 def _value_key(*values: object) -> tuple[object, ...]:
     """A hashable key of arrays (shape and bytes) and scalars, for equality by value."""
@@ -67,22 +71,18 @@ class Limits:
                 raise ProblemError(
                     f"limits.{name}: expected a scalar or 1-D array, got {arr.shape}"
                 )
-        if lo is not None and (lo == np.inf).any():
-            raise ProblemError("limits.lower: +inf admits no current")
-        if hi is not None and (hi == -np.inf).any():
-            raise ProblemError("limits.upper: -inf admits no current")
-        if lo is not None and hi is not None:
-            try:
-                bad = np.broadcast_to(lo > hi, np.broadcast_shapes(lo.shape, hi.shape))
-            except ValueError as exc:
-                raise ProblemError(
-                    f"limits: lower shape {lo.shape} and upper shape {hi.shape} differ"
-                ) from exc
-            if bad.any():
-                k = int(np.argmax(bad.ravel()))
-                lk = float(np.broadcast_to(lo, bad.shape).ravel()[k])
-                hk = float(np.broadcast_to(hi, bad.shape).ravel()[k])
-                raise ProblemError(f"limits: lower {lk} > upper {hk} for coil {k}")
+        if not (
+            lo is not None
+            and hi is not None
+            and lo.ndim == 1
+            and lo.shape == hi.shape
+            and lo.shape[0] <= 64
+            and all(
+                a <= b and a < _INF and b > _NINF
+                for a, b in zip(lo.tolist(), hi.tolist(), strict=True)
+            )
+        ):  # not the common box (checked on Python floats): the detailed checks
+            _check_box(lo, hi)
         res = None
         if resistance is not None:
             res = as_float_array(resistance, "limits.resistance")
@@ -114,16 +114,6 @@ class Limits:
     def __hash__(self) -> int:
         return hash(self._key())
 
-    @classmethod
-    def _trusted(cls, lower: FloatArray, upper: FloatArray) -> Limits:
-        """A box from arrays already checked by the caller (no validation, no copy)."""
-        lim = object.__new__(cls)
-        object.__setattr__(lim, "lower", lower)
-        object.__setattr__(lim, "upper", upper)
-        object.__setattr__(lim, "resistance", None)
-        object.__setattr__(lim, "max_power", None)
-        return lim
-
     @property
     def has_power_limit(self) -> bool:
         """True when the ohmic-dissipation cone is present."""
@@ -141,6 +131,43 @@ class Limits:
         lo1, hi1 = self.box(n)
         lo2, hi2 = other.box(n)
         return Limits(np.maximum(lo1, lo2), np.minimum(hi1, hi2), self.resistance, self.max_power)
+
+
+_ONES: dict[int, FloatArray] = {}
+
+
+def _ones(m: int) -> FloatArray:
+    """A read-only vector of m ones (shared: it cannot be changed)."""
+    s = _ONES.get(m)
+    if s is None:
+        s = _ONES[m] = np.ones(m)
+        s.setflags(write=False)
+    return s
+
+
+def _check_box(lo: FloatArray | None, hi: FloatArray | None) -> None:
+    """The bound checks of :class:`Limits`, naming the first offending coil."""
+    if lo is not None and not _max_reduce(lo, initial=-np.inf) < np.inf:
+        raise ProblemError("limits.lower: +inf admits no current")
+    if hi is not None and not _min_reduce(hi, initial=np.inf) > -np.inf:
+        raise ProblemError("limits.upper: -inf admits no current")
+    if lo is not None and hi is not None:
+        if lo.shape == hi.shape:
+            crossed = not _all(lo <= hi)
+        else:
+            try:
+                shape = np.broadcast_shapes(lo.shape, hi.shape)
+            except ValueError as exc:
+                raise ProblemError(
+                    f"limits: lower shape {lo.shape} and upper shape {hi.shape} differ"
+                ) from exc
+            crossed = not _all(np.broadcast_to(lo <= hi, shape))
+        if crossed:
+            bad = np.broadcast_to(lo > hi, np.broadcast_shapes(lo.shape, hi.shape))
+            k = int(np.argmax(bad.ravel()))
+            lk = float(np.broadcast_to(lo, bad.shape).ravel()[k])
+            hk = float(np.broadcast_to(hi, bad.shape).ravel()[k])
+            raise ProblemError(f"limits: lower {lk} > upper {hk} for coil {k}")
 
 
 def _sized(arr: FloatArray, n: int, name: str) -> FloatArray:
@@ -212,19 +239,21 @@ class AllocationProblem:
             d = as_float_array(weights, "weights", shape=(n,))
             check_weights(d)
         if priority_weights is None:
-            s = np.ones(m)
+            s = _ones(m)
         else:
             s = as_float_array(priority_weights, "priority_weights", shape=(m,))
-            if (s <= 0).any():
+            if not min(s.tolist()) > 0.0:
                 raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
+            s.setflags(write=False)
         if limits is not None and not isinstance(limits, Limits):
             raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
         if limits is None:
             lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
         else:
             lo, hi = limits.box(n)
-            _check_feasible(limits, lo, hi, d, n)
-        for arr in (gam, w, d, s, lo, hi):
+            if limits.max_power is not None or not min(d.tolist()) > 0.0:
+                _check_feasible(limits, lo, hi, d, n)
+        for arr in (gam, w, d, lo, hi):
             arr.setflags(write=False)
         object.__setattr__(self, "effectiveness", gam)
         object.__setattr__(self, "wrench", w)
@@ -233,37 +262,6 @@ class AllocationProblem:
         object.__setattr__(self, "priority_weights", s)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
-
-    @classmethod
-    def _trusted(
-        cls,
-        effectiveness: FloatArray,
-        wrench: FloatArray,
-        weights: FloatArray,
-        lower: FloatArray,
-        upper: FloatArray,
-        priority_weights: FloatArray,
-        limits: Limits | None,
-    ) -> AllocationProblem:
-        """A problem from arrays the caller has already checked (no copy).
-
-        Used by :meth:`allocator.Allocator.solve_arrays`, the per-sample fast path.
-        """
-        prob = object.__new__(cls)
-        object.__setattr__(
-            prob,
-            "__dict__",
-            {
-                "effectiveness": effectiveness,
-                "wrench": wrench,
-                "weights": weights,
-                "limits": limits,
-                "priority_weights": priority_weights,
-                "lower": lower,
-                "upper": upper,
-            },
-        )
-        return prob
 
     @property
     def shape(self) -> tuple[int, int]:

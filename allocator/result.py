@@ -24,20 +24,16 @@ def problem_of(
     lo: FloatArray | None,
     hi: FloatArray | None,
     s: FloatArray | None,
-    box: bool,
 ) -> AllocationProblem:
-    """The problem of a per-sample solve, from its arrays (referenced, not copied).
+    """The validated problem of a per-sample solve, from its arrays.
 
-    A bound ``None`` is unbounded, ``s`` ``None`` is :math:`S = I`; ``box`` records
-    given bounds as the problem's ``limits`` too (the closed form's convention).
+    A bound ``None`` is unbounded, ``s`` ``None`` is :math:`S = I`. The per-sample paths
+    call it lazily (when a result's :attr:`AllocationResult.problem` is first read),
+    so the arrays must not change before then.
     """
-    n = d.shape[0]
-    given = not (lo is None is hi)
-    lower = np.full(n, -np.inf) if lo is None else lo
-    upper = np.full(n, np.inf) if hi is None else hi
-    limits = Limits._trusted(lower, upper) if box and given else None
-    s_arr = np.ones(w.shape[0]) if s is None else s
-    return AllocationProblem._trusted(gam, w, d, lower, upper, s_arr, limits)
+    given = not (lo is None and hi is None)
+    limits = Limits(lo, hi) if given else None
+    return AllocationProblem(gam, w, d, limits=limits, priority_weights=s)
 
 
 @dataclass
