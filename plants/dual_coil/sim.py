@@ -415,7 +415,10 @@ def _split(
         \\quad i_M = i_q,\\; |i_\\mu| \\le I_{\\mu,max}
 
     Returns the micro current and whether the limit prevented the demand (never a
-    silent clip: the caller counts it).
+    silent clip: the caller counts it). A typed one-problem call, not an
+    :class:`allocator.Plan`: ``i_M = i_q`` is a bound the macro loop sets anew each
+    sample, and the force constants depend on the current, not on a pose alone
+    (docs/stage.md, "Why the split is not an allocator.Plan").
     """
     if alloc is None:
         iu = (w - km * iq) / ku
