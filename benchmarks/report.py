@@ -31,6 +31,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "jsonable",
+    "md_figures",
     "md_table",
     "run_meta",
     "save_figure",
@@ -275,6 +276,11 @@ def md_table(headers: Sequence[str], rows: Iterable[Sequence[Any]], digits: int 
     for row in rows:
         lines.append("| " + " | ".join(_fmt(v, digits) for v in row) + " |")
     return "\n".join(lines)
+
+
+def md_figures(names: Iterable[str]) -> str:
+    """Markdown image links, one paragraph per PNG name."""
+    return "\n\n".join(f"![{name}]({name})" for name in names)
 
 
 class Progress:

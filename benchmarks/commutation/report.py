@@ -9,7 +9,8 @@ import numpy as np
 from plants._params import markdown_table
 from plants.maglev.true import effective_force_depth
 
-from ..report import md_table
+from ..constants import SWEEP_SPEED
+from ..report import md_figures, md_table
 from .true import (
     FAST_ACCEL,
     FAST_FRACTION,
@@ -24,6 +25,7 @@ __all__ = ["true_plant_report"]
 
 
 def _ripple_table(schemes: dict[str, dict[str, Any]], demand: float) -> str:
+    """Open-loop ripple per scheme: RMS and peak, nominal and calibrated commutation."""
     rows = []
     for n, s in schemes.items():
         r, c = s["ripple"], s["ripple"]["calibrated"]
@@ -65,6 +67,7 @@ def _ripple_table(schemes: dict[str, dict[str, Any]], demand: float) -> str:
 
 
 def _sources_table(schemes: dict[str, dict[str, Any]]) -> str:
+    """Ripple RMS per cause: finite array, harmonics, coil offsets (raw and calibrated)."""
     names = (
         ("finite_array_only", "finite array only"),
         ("with_harmonics", "+ 3rd/5th harmonics"),
@@ -82,13 +85,14 @@ def _sources_table(schemes: dict[str, dict[str, Any]]) -> str:
 
 
 def _tracking_table(schemes: dict[str, dict[str, Any]], kind: str) -> str:
+    """Closed-loop errors, currents, slew and voltage per scheme for one move ``kind``."""
     rows = []
     for n, s in schemes.items():
         t = s["tracking"][kind]
         rows.append(
             [
                 n,
-                t.get("top_speed_m_per_s", 0.02),
+                t.get("top_speed_m_per_s", SWEEP_SPEED),
                 t["x_rms_um"],
                 t["x_peak_um"],
                 t["z_rms_um"],
@@ -123,6 +127,7 @@ def _tracking_table(schemes: dict[str, dict[str, Any]], kind: str) -> str:
 
 
 def _calibration_table(bench: TrueBench) -> str:
+    """Per coil: crossing, true and estimated offsets, amplifier offset over gain."""
     c = bench.calibration_summary()
     rows = []
     for k in range(len(c["coil_offset_true_um"])):
@@ -155,16 +160,9 @@ def _calibration_table(bench: TrueBench) -> str:
     )
 
 
-def true_plant_report(
-    schemes: dict[str, dict[str, Any]], bench: TrueBench, plots: list[str]
-) -> str:
-    """Markdown: true plant, calibration, ripple, tracking, figures."""
+def _plant_section(bench: TrueBench) -> str:
+    """The true plant: magnet array, coil bundles, harmonics, seeded tolerances, parameters."""
     tp = bench.plant.params
-    demand = float(np.max(np.abs(bench.wrench)))
-    figs = "\n\n".join(f"![{name}]({name})" for name in plots)
-    ref = PLANAR_REFERENCE
-    first = next(iter(schemes))
-    on, off = schemes[first]["tracking"]["fast"], schemes[first]["tracking"]["fast_uncompensated"]
     mode = "`--quick` (the slow sweep covers only 3 mm)" if bench.quick else "default size"
     return f"""## The true plant (docs/true_plant.md)
 
@@ -178,9 +176,12 @@ array ends (a test); its torque acts {effective_force_depth(tp) * 1e3:.3g} mm be
 (height centroid plus the couple inside each bundle), the model's `force_depth` =
 {tp.base.force_depth * 1e3:g} mm. Run: {mode}.
 
-{markdown_table(tp.table())}
+{markdown_table(tp.table())}"""
 
-### Calibration (section V)
+
+def _calibration_section(bench: TrueBench) -> str:
+    """The calibration of section V: procedure and the per-coil estimates."""
+    return f"""### Calibration (section V)
 
 Per coil, alone: constant command 2 A and zero command, a ±2 mm sweep around the crossing
 px = c_k + m·τn nearest the translator centre inside the 5-coil stroke, a line fit of
@@ -188,9 +189,13 @@ Fx(I) − Fx(0) near the crossing (slope sign checked), and the offset over gain
 zero-command wrench (load-cell noise 0.02 N). The end coils (m = ±3) sit 64 mm off centre,
 inside the array's edge zone, so their estimate is biased by the end field.
 
-{_calibration_table(bench)}
+{_calibration_table(bench)}"""
 
-### Open-loop ripple on the true plant (analogue of Figs. 13-18)
+
+def _ripple_section(schemes: dict[str, dict[str, Any]], bench: TrueBench) -> str:
+    """Open-loop ripple on the true plant, nominal and calibrated, and its sources."""
+    demand = float(np.max(np.abs(bench.wrench)))
+    return f"""### Open-loop ripple on the true plant (analogue of Figs. 13-18)
 
 True minus demanded wrench over the constant-wrench sweep (RMS and peak, mean included),
 with the nominal commutation and with the calibrated one (coil positions and amplifier
@@ -201,9 +206,13 @@ offsets corrected). Demand: Fx = Fz = {demand:g} N.
 Where it comes from (RMS, nominal commutation unless noted; the coil-offset columns have
 harmonics but no amplifier errors):
 
-{_sources_table(schemes)}
+{_sources_table(schemes)}"""
 
-### Closed-loop tracking on the true plant
+
+def _tracking_section(schemes: dict[str, dict[str, Any]], bench: TrueBench) -> str:
+    """Closed-loop tracking: the loop, the slow sweep, the fast move with and without compensation."""
+    ref = PLANAR_REFERENCE
+    return f"""### Closed-loop tracking on the true plant
 
 PID + acceleration and gravity feed-forward per DOF (crossover 100 Hz), {1e-3 * bench.model.params.sample_rate:g} kHz,
 one sample of computation delay, calibrated commutation with delay compensation, R-L coils
@@ -221,11 +230,28 @@ Fast move ({FAST_ACCEL:g} m/s², up to {FAST_SPEED:g} m/s or the top speed that 
 
 Fast move without delay compensation of the commutation:
 
-{_tracking_table(schemes, "fast_uncompensated")}
+{_tracking_table(schemes, "fast_uncompensated")}"""
 
-Delay compensation, {first} active coils at {on["top_speed_m_per_s"]:.3g} m/s: peak z error
+
+def _delay_compensation_note(schemes: dict[str, dict[str, Any]]) -> str:
+    """Peak errors of the first scheme's fast move without → with delay compensation."""
+    first = next(iter(schemes))
+    on, off = schemes[first]["tracking"]["fast"], schemes[first]["tracking"]["fast_uncompensated"]
+    return f"""Delay compensation, {first} active coils at {on["top_speed_m_per_s"]:.3g} m/s: peak z error
 {off["z_peak_um"]:.3g} → {on["z_peak_um"]:.3g} µm, peak θ error {off["theta_peak_urad"]:.3g} →
-{on["theta_peak_urad"]:.3g} µrad, peak x error {off["x_peak_um"]:.3g} → {on["x_peak_um"]:.3g} µm.
+{on["theta_peak_urad"]:.3g} µrad, peak x error {off["x_peak_um"]:.3g} → {on["x_peak_um"]:.3g} µm."""
 
-{figs}
-"""
+
+def true_plant_report(
+    schemes: dict[str, dict[str, Any]], bench: TrueBench, plots: list[str]
+) -> str:
+    """Markdown: true plant, calibration, ripple, tracking, figures."""
+    sections = [
+        _plant_section(bench),
+        _calibration_section(bench),
+        _ripple_section(schemes, bench),
+        _tracking_section(schemes, bench),
+        _delay_compensation_note(schemes),
+        md_figures(plots),
+    ]
+    return "\n\n".join(sections) + "\n"

@@ -17,17 +17,23 @@ import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
 
-from ..report import Progress, atomic_write_json, atomic_write_text, md_table, run_meta, save_figure
+from ..constants import CLEARANCE, SWEEP_SPEED, WRENCH
+from ..report import (
+    Progress,
+    atomic_write_json,
+    atomic_write_text,
+    md_figures,
+    md_table,
+    run_meta,
+    save_figure,
+)
 from .plots import delay_plot, tracking_plot, wrench_plot
 from .report import true_plant_report
 from .true import SEEDS, TrueBench
 
-__all__ = ["DEFAULT_ACTIVE", "SWEEP_SPEED", "WRENCH", "run", "summary", "sweep"]
+__all__ = ["CLEARANCE", "DEFAULT_ACTIVE", "SWEEP_SPEED", "WRENCH", "run", "summary", "sweep"]
 
 NAME = "commutation"
-WRENCH = np.array([10.0, 10.0, 0.0])  # [N, N, N·m], seed 000 §V
-SWEEP_SPEED = 0.02  # [m/s], seed 000 §V
-CLEARANCE = 2e-3  # [m], seed 000 §V
 DEFAULT_ACTIVE = (5, 6, 7, 8, 9, 10)
 
 
@@ -87,42 +93,50 @@ def scheme_metrics(
     }
 
 
-def _plots(act: LinearMaglevActuator, sweeps: dict[int, dict[str, Any]], out: Path) -> list[str]:
+def _currents_plot(act: LinearMaglevActuator, n: int, data: dict[str, Any], out: Path) -> str:
+    """currents_<n>.png: every coil's current along one scheme's stroke, α windows marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = []
-    for n, data in sweeps.items():
-        sch = act.scheme(n)
-        fig, ax = plt.subplots(figsize=(9, 4.2))
-        x_mm = data["x"] * 1e3
-        for k in range(act.n_coils):
-            ik = data["currents"][:, k]
-            if np.any(ik != 0):
-                ax.plot(x_mm, ik, lw=1.2, label=f"coil {k + 1}")
-        for a in sch.alphas:
-            start = sch.alpha_start(a) * 1e3
-            ax.axvline(start, color="0.6", lw=0.6, ls="--")
-            ax.text(
-                start + 0.5 * sch.pitch * 1e3,
-                0.96,
-                f"α={a}",
-                transform=ax.get_xaxis_transform(),
-                ha="center",
-                va="top",
-                fontsize=8,
-                color="0.3",
-            )
-        ax.set_xlabel("translator position $p_x$ [mm]")
-        ax.set_ylabel("coil current [A]")
-        ax.set_title(f"{n} active coils: Fx = 10 N, Fz = 10 N, Ty = 0, clearance 2 mm, θ = 0")
-        ax.legend(ncol=1, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-        ax.grid(alpha=0.3)
-        name = f"currents_{n}.png"
-        save_figure(fig, out / name)
-        names.append(name)
+    sch = act.scheme(n)
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    x_mm = data["x"] * 1e3
+    for k in range(act.n_coils):
+        ik = data["currents"][:, k]
+        if np.any(ik != 0):
+            ax.plot(x_mm, ik, lw=1.2, label=f"coil {k + 1}")
+    for a in sch.alphas:
+        start = sch.alpha_start(a) * 1e3
+        ax.axvline(start, color="0.6", lw=0.6, ls="--")
+        ax.text(
+            start + 0.5 * sch.pitch * 1e3,
+            0.96,
+            f"α={a}",
+            transform=ax.get_xaxis_transform(),
+            ha="center",
+            va="top",
+            fontsize=8,
+            color="0.3",
+        )
+    ax.set_xlabel("translator position $p_x$ [mm]")
+    ax.set_ylabel("coil current [A]")
+    ax.set_title(f"{n} active coils: Fx = 10 N, Fz = 10 N, Ty = 0, clearance 2 mm, θ = 0")
+    ax.legend(ncol=1, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(alpha=0.3)
+    name = f"currents_{n}.png"
+    save_figure(fig, out / name)
+    return name
+
+
+def _loss_plot(sweeps: dict[int, dict[str, Any]], out: Path) -> str:
+    """loss.png: the ohmic loss along the stroke, one line per scheme."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(8, 4))
     for n, data in sweeps.items():
         ax.plot(data["x"] * 1e3, data["loss_W"], label=f"{n} active coils")
@@ -132,28 +146,43 @@ def _plots(act: LinearMaglevActuator, sweeps: dict[int, dict[str, Any]], out: Pa
     ax.grid(alpha=0.3)
     ax.legend()
     save_figure(fig, out / "loss.png")
-    names.append("loss.png")
+    return "loss.png"
+
+
+def _plots(act: LinearMaglevActuator, sweeps: dict[int, dict[str, Any]], out: Path) -> list[str]:
+    """The model's PNGs: the currents of each scheme, then the loss; their names."""
+    names = [_currents_plot(act, n, data, out) for n, data in sweeps.items()]
+    names.append(_loss_plot(sweeps, out))
     return names
 
 
-def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMaglevActuator) -> str:
-    rows = [
-        [
-            n,
-            s["stroke_mm"],
-            s["stroke_tau_n"],
-            s["switch_periods"],
-            s["mean_loss_W"],
-            s["peak_loss_W"],
-            s["peak_current_A"],
-            s["max_slew_A_per_s"],
-            s["max_wrench_error"],
-            s["cond_gram_min"],
-            s["cond_gram_max"],
-        ]
-        for n, s in schemes.items()
-    ]
-    table = md_table(
+def _model_intro(act: LinearMaglevActuator) -> str:
+    """Title and the experiment: wrench, clearance, sweep speed, model parameters."""
+    p = act.params
+    return f"""# Commutation along the stroke (seed 000, section V)
+
+Constant wrench Fx = 10 N, Fz = 10 N, Ty = 0 N·m; mechanical clearance 2 mm; θ = 0; the
+translator swept over each scheme's whole stroke at {SWEEP_SPEED} m/s. Currents from the
+closed form of eq. 16 with the raised-cosine outer-coil weights of eqs. 13-15. Model:
+τ = {p.tau * 1e3:g} mm (τn = {p.tau_n * 1e3:.3f} mm), {p.n_coils} coils at 3/2·τn,
+R = {p.resistance:g} Ω per coil (estimate; see docs/parameters.md)."""
+
+
+def _scheme_table(schemes: dict[str, dict[str, Any]]) -> str:
+    """Per scheme: stroke, switch periods, loss, current, slew, wrench error, conditioning."""
+    keys = (
+        "stroke_mm",
+        "stroke_tau_n",
+        "switch_periods",
+        "mean_loss_W",
+        "peak_loss_W",
+        "peak_current_A",
+        "max_slew_A_per_s",
+        "max_wrench_error",
+        "cond_gram_min",
+        "cond_gram_max",
+    )
+    return md_table(
         [
             "active",
             "stroke [mm]",
@@ -167,9 +196,14 @@ def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMag
             "cond(ΓDΓᵀ) min",
             "cond(ΓDΓᵀ) max",
         ],
-        rows,
+        [[n, *(s[k] for k in keys)] for n, s in schemes.items()],
     )
-    cont = md_table(
+
+
+def _continuity_section(schemes: dict[str, dict[str, Any]]) -> str:
+    """The largest current step between sweep points, overall and at an α switch."""
+    keys = ("samples", "step_um", "max_step_change_A", "max_step_change_at_switch_A")
+    table = md_table(
         [
             "active",
             "samples",
@@ -177,39 +211,29 @@ def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMag
             "largest step change [A]",
             "largest change at an α switch [A]",
         ],
-        [
-            [
-                n,
-                s["samples"],
-                s["step_um"],
-                s["max_step_change_A"],
-                s["max_step_change_at_switch_A"],
-            ]
-            for n, s in schemes.items()
-        ],
+        [[n, *(s[k] for k in keys)] for n, s in schemes.items()],
     )
-    p = act.params
-    figs = "\n\n".join(f"![{name}]({name})" for name in plots)
-    return f"""# Commutation along the stroke (seed 000, section V)
+    return (
+        "Continuity: the largest change of any current between neighbouring sweep points, and the\n"
+        "largest at an α switch (it shrinks in proportion to the step; no jump at switches).\n\n"
+        + table
+    )
 
-Constant wrench Fx = 10 N, Fz = 10 N, Ty = 0 N·m; mechanical clearance 2 mm; θ = 0; the
-translator swept over each scheme's whole stroke at {SWEEP_SPEED} m/s. Currents from the
-closed form of eq. 16 with the raised-cosine outer-coil weights of eqs. 13-15. Model:
-τ = {p.tau * 1e3:g} mm (τn = {p.tau_n * 1e3:.3f} mm), {p.n_coils} coils at 3/2·τn,
-R = {p.resistance:g} Ω per coil (estimate; see docs/parameters.md).
 
-{table}
+_CONDITIONING_NOTE = """The conditioning of Γ D Γᵀ along the stroke is the paper's "position-dependent
+sensitivity": the model error that reaches the wrench scales with it."""
 
-Continuity: the largest change of any current between neighbouring sweep points, and the
-largest at an α switch (it shrinks in proportion to the step; no jump at switches).
 
-{cont}
-
-The conditioning of Γ D Γᵀ along the stroke is the paper's "position-dependent
-sensitivity": the model error that reaches the wrench scales with it.
-
-{figs}
-"""
+def _report(schemes: dict[str, dict[str, Any]], plots: list[str], act: LinearMaglevActuator) -> str:
+    """The model part of ``report.md``: experiment, per-scheme table, continuity, figures."""
+    sections = [
+        _model_intro(act),
+        _scheme_table(schemes),
+        _continuity_section(schemes),
+        _CONDITIONING_NOTE,
+        md_figures(plots),
+    ]
+    return "\n\n".join(sections) + "\n"
 
 
 def run(

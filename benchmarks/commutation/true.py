@@ -26,6 +26,9 @@ from plants.maglev.true import TrueMaglevActuator
 from plants.maglev.true_params import Tolerances
 from plants.maglev.true_setpoints import Setpoint, move
 
+from ..constants import FAST_ACCEL, FAST_FRACTION, FAST_SPEED, N_ACTIVE
+from ..constants import SWEEP_SPEED as SLOW_SPEED
+
 __all__ = [
     "FAST_ACCEL",
     "FAST_FRACTION",
@@ -38,11 +41,7 @@ __all__ = [
 ]
 
 SEEDS = {"tolerances": 1, "load_cell_noise": 2}
-FAST_ACCEL = 14.0  # [m/s²], ref. [10] of seed 000
-FAST_SPEED = 1.4  # [m/s], ref. [10] of seed 000
-FAST_FRACTION = 0.8  # the move spans 80 % of the scheme's stroke
 JERK_TIME = 5e-3  # [s] jerk ramps of the setpoints (estimate: 2800 m/s³)
-SLOW_SPEED = 0.02  # [m/s], seed 000 §V
 SLOW_ACCEL, SLOW_JERK_TIME = 0.5, 20e-3  # gentle start and stop of the slow sweep
 STROKE_MARGIN = 1e-3  # [m] slow sweep stays this far inside the stroke
 PLANAR_REFERENCE = {"x_um": 30.0, "theta_urad": 100.0}  # ref. [10] at 1.4 m/s, 14 m/s²
@@ -96,7 +95,7 @@ class TrueBench:
             ),
         )
         self.calibration: CalibrationResult = calibrate(
-            self.plant, model.scheme(5).stroke, seed=SEEDS["load_cell_noise"]
+            self.plant, model.scheme(N_ACTIVE).stroke, seed=SEEDS["load_cell_noise"]
         )
         self.calibrated = self.calibration.model(model.params)
         self.dt = 1.0 / model.params.sample_rate

@@ -19,11 +19,13 @@ import allocator
 from allocator import Allocator
 from allocator.arrays import FloatArray
 from allocator.errors import AllocatorError
+from allocator.limits import Amplifier
 from plants.maglev.actuator import LinearMaglevActuator
 
+from ..constants import GRAVITY, TRAJECTORY_BATCH, WARM_BLOCK
 from ..timing import time_warm_and_interleaved
 from . import scenarios as sc
-from .performance import WARM_BLOCK, closed_form_performance, constrained_peers
+from .performance import closed_form_performance, constrained_peers
 from .targets import GOALS, engine_targets
 
 __all__ = ["RAW", "TOL", "performance", "run_backend"]
@@ -32,6 +34,7 @@ TOL = 1e-6  # [A]
 
 
 def _met(s: sc.Sample) -> bool:
+    """Whether the sample's reference meets its wrench (relative 1e-7)."""
     if s.reference is None:
         return False
     err = float(np.max(np.abs(s.effectiveness @ s.reference - s.wrench)))
@@ -100,6 +103,7 @@ def run_backend(name: str, scen: sc.Scenario, cap: int | None) -> dict[str, Any]
 
 # ---- raw solver calls (performance comparison) --------------------------------------------
 def _raw_daqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    """DAQP as a user drives it: one persistent model, A and bounds updated per sample."""
     import daqp
 
     from allocator.backends.daqp_ import DEFAULT_SETTINGS
@@ -126,6 +130,7 @@ def _raw_daqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
 
 
 def _raw_osqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    """OSQP as a user drives it: one persistent solver, A and bounds updated per sample."""
     import osqp
     import scipy.sparse as sp
 
@@ -151,6 +156,7 @@ def _raw_osqp(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
 
 
 def _raw_clarabel(s0: sc.Sample) -> Callable[[sc.Sample], FloatArray]:
+    """Clarabel as a user drives it: one persistent solver, A and b updated per sample."""
     import clarabel
     import scipy.sparse as sp
 
@@ -183,16 +189,8 @@ RAW: dict[str, Callable[[sc.Sample], Callable[[sc.Sample], FloatArray]]] = {
 }
 
 
-def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
-    """The persistent allocator against the raw solver calls.
-
-    Same samples (every coil weighted > 0, all finite bounds), interleaved sample by
-    sample in rotating order (benchmarks.timing), each side with its own persistent solver
-    object; two passes.
-    """
-    samples = [s for s in scen.samples if (s.weights > 0).all()]
-    out: dict[str, Any] = {}
-    passes = 1 if quick else 2
+def _closed_form_median_us(samples: list[sc.Sample], passes: int) -> float:
+    """Median time of ``Allocator("closed-form").solve_arrays`` over the samples [µs]."""
     perf = time.perf_counter
     cf = Allocator("closed-form")
     cf_t = []
@@ -201,118 +199,184 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
             t0 = perf()
             cf.solve_arrays(s.effectiveness, s.wrench, s.weights)
             cf_t.append(perf() - t0)
-    cf_med = float(np.median(cf_t) * 1e6)
+    return float(np.median(cf_t) * 1e6)
+
+
+def _raw_comparison(
+    name: str,
+    make: Callable[[sc.Sample], Callable[[sc.Sample], FloatArray]],
+    samples: list[sc.Sample],
+    passes: int,
+) -> dict[str, Any]:
+    """One backend: ours (checked, unchecked, with the problem built) against its raw solver."""
     k = len(samples)
-    for name, make in RAW.items():
-        if name not in allocator.available_backends():
-            continue
-        ours = Allocator(name)
-        ours_problem = Allocator(name)
-        nocheck = Allocator(name)
-        raw = make(samples[0])
+    ours = Allocator(name)
+    ours_problem = Allocator(name)
+    nocheck = Allocator(name)
+    raw = make(samples[0])
 
-        def run_ours(j: int, al: Allocator = ours) -> allocator.AllocationResult:
-            s = samples[j % k]
-            return al.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper)
+    def run_ours(j: int) -> allocator.AllocationResult:
+        """``solve_arrays`` with its cheap checks."""
+        s = samples[j % k]
+        return ours.solve_arrays(s.effectiveness, s.wrench, s.weights, s.lower, s.upper)
 
-        def run_raw(j: int, fn: Callable[[sc.Sample], FloatArray] = raw) -> object:
-            return fn(samples[j % k])
+    def run_raw(j: int) -> object:
+        """The solver's own persistent object."""
+        return raw(samples[j % k])
 
-        def run_problem(j: int, al: Allocator = ours_problem) -> object:
-            s = samples[j % k]
-            lim = allocator.Limits(s.lower, s.upper)
-            return al.solve(allocator.AllocationProblem(s.effectiveness, s.wrench, s.weights, lim))
-
-        def run_nocheck(j: int, al: Allocator = nocheck) -> object:
-            s = samples[j % k]
-            return al.solve_arrays(
-                s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False
-            )
-
-        # warm blocks and one call at a time, in rotating order (benchmarks.timing)
-        times = time_warm_and_interleaved(
-            {"ours": run_ours, "raw": run_raw, "problem": run_problem, "nocheck": run_nocheck},
-            passes * k,
-            block=WARM_BLOCK,
+    def run_problem(j: int) -> object:
+        """``AllocationProblem`` construction + ``Allocator.solve``."""
+        s = samples[j % k]
+        lim = allocator.Limits(s.lower, s.upper)
+        return ours_problem.solve(
+            allocator.AllocationProblem(s.effectiveness, s.wrench, s.weights, lim)
         )
-        worst = max(float(np.max(np.abs(run_ours(j).currents - raw(samples[j])))) for j in range(k))
-        t_o, t_r = times["ours"], times["raw"]
-        out[name] = {
-            "ours_median_us": t_o["median_us"],
-            "raw_median_us": t_r["median_us"],
-            "ratio": float(t_o["median_us"]) / float(t_r["median_us"]),
-            "ours_p99_us": t_o["p99_us"],
-            "raw_p99_us": t_r["p99_us"],
-            "ours_interleaved_median_us": t_o["interleaved_median_us"],
-            "raw_interleaved_median_us": t_r["interleaved_median_us"],
-            "ratio_interleaved": float(t_o["interleaved_median_us"])
-            / float(t_r["interleaved_median_us"]),
-            "ours_interleaved_p99_us": t_o["interleaved_p99_us"],
-            "ours_unchecked_median_us": times["nocheck"]["median_us"],
-            "ours_with_problem_construction_median_us": times["problem"]["median_us"],
-            "max_difference_A": worst,
-            "samples": t_o["samples"],
-        }
-    out["closed_form_median_us"] = cf_med
-    constrained = [
-        v["ours_median_us"] for k, v in out.items() if isinstance(v, dict) and "ours_median_us" in v
-    ]
-    if constrained:
-        out["best_constrained_vs_closed_form"] = min(constrained) / cf_med
-    # closed-form commutation: our fast path against plain numpy (interleaved), and the
-    # batched trajectory throughput at 10^5 samples per call (best of 5)
-    cf_perf = closed_form_performance(n_samples=500 if quick else 3000, batch=100_000)
-    out["commutation_sample_us"] = cf_perf["commutation_sample_us"]
-    out["commutation_sample_p99_us"] = cf_perf["commutation_sample_p99_us"]
-    out["trajectory_samples_per_s"] = cf_perf["trajectory_samples_per_s"]
-    out["closed_form_commutation"] = cf_perf
+
+    def run_nocheck(j: int) -> object:
+        """``solve_arrays(check=False)``."""
+        s = samples[j % k]
+        return nocheck.solve_arrays(
+            s.effectiveness, s.wrench, s.weights, s.lower, s.upper, check=False
+        )
+
+    # warm blocks and one call at a time, in rotating order (benchmarks.timing)
+    times = time_warm_and_interleaved(
+        {"ours": run_ours, "raw": run_raw, "problem": run_problem, "nocheck": run_nocheck},
+        passes * k,
+        block=WARM_BLOCK,
+    )
+    worst = max(float(np.max(np.abs(run_ours(j).currents - raw(samples[j])))) for j in range(k))
+    return _comparison_figures(times, worst)
+
+
+def _comparison_figures(times: dict[str, Any], worst: float) -> dict[str, Any]:
+    """The figures of one raw comparison from its timings and largest current difference [A]."""
+    t_o, t_r = times["ours"], times["raw"]
+    return {
+        "ours_median_us": t_o["median_us"],
+        "raw_median_us": t_r["median_us"],
+        "ratio": float(t_o["median_us"]) / float(t_r["median_us"]),
+        "ours_p99_us": t_o["p99_us"],
+        "raw_p99_us": t_r["p99_us"],
+        "ours_interleaved_median_us": t_o["interleaved_median_us"],
+        "raw_interleaved_median_us": t_r["interleaved_median_us"],
+        "ratio_interleaved": float(t_o["interleaved_median_us"])
+        / float(t_r["interleaved_median_us"]),
+        "ours_interleaved_p99_us": t_o["interleaved_p99_us"],
+        "ours_unchecked_median_us": times["nocheck"]["median_us"],
+        "ours_with_problem_construction_median_us": times["problem"]["median_us"],
+        "max_difference_A": worst,
+        "samples": t_o["samples"],
+    }
+
+
+def _commutation_figures(quick: bool) -> dict[str, Any]:
+    """Closed-form commutation: one sample against plain numpy, and the batched throughput."""
+    # our fast path against plain numpy (interleaved), and the batched trajectory
+    # throughput at 10^5 samples per call (best of 5)
+    cf_perf = closed_form_performance(n_samples=500 if quick else 3000, batch=TRAJECTORY_BATCH)
+    return {
+        "commutation_sample_us": cf_perf["commutation_sample_us"],
+        "commutation_sample_p99_us": cf_perf["commutation_sample_p99_us"],
+        "trajectory_samples_per_s": cf_perf["trajectory_samples_per_s"],
+        "closed_form_commutation": cf_perf,
+    }
+
+
+def _engine_target_figures(quick: bool) -> dict[str, Any]:
+    """The engine's targets, and their goal ratios and construction times at the top level."""
     targets = engine_targets(quick)
-    out["engine_targets"] = targets
+    out: dict[str, Any] = {"engine_targets": targets}
     for key in (*GOALS, "construction_us"):
         if key in targets:
             out[key] = targets[key]
-    out["peers"] = constrained_peers(samples, 200 if quick else 1000, 30 if quick else 150)
-    act = LinearMaglevActuator()
-    x0, x1 = act.scheme(sc.N_ACTIVE).stroke
-    # constrained commutation along a trajectory (Plan.run: Γ, weights, peak and slew
-    # boxes, one persistent solver), 12 V slew window, wall time per sample
-    from allocator.limits import Amplifier
+    return out
 
-    p = act.params
-    amp = Amplifier(p.peak_current, sc.FAST_SUPPLY, p.resistance, p.inductance)
-    kp = 100 if quick else 800
-    xp = np.linspace(x0 + 0.1 * (x1 - x0), x1 - 0.1 * (x1 - x0), kp)
-    wp = np.tile([20.0, p.mass * 9.81, 0.0], (kp, 1))
-    vp = np.tile([1.0, 0.0, 0.0], (kp, 1))
-    poses = np.stack([xp, np.full(kp, sc.CLEARANCE), np.zeros(kp)], axis=1)
+
+class _Trajectory:
+    """The constrained-commutation trajectory: 12 V slew window, hover plus 20 N, 1 m/s."""
+
+    def __init__(self, quick: bool) -> None:
+        self.act = act = LinearMaglevActuator()
+        x0, x1 = act.scheme(sc.N_ACTIVE).stroke
+        p = act.params
+        self.amp = Amplifier(p.peak_current, sc.FAST_SUPPLY, p.resistance, p.inductance)
+        self.k = kp = 100 if quick else 800
+        xp = np.linspace(x0 + 0.1 * (x1 - x0), x1 - 0.1 * (x1 - x0), kp)
+        self.wrenches = np.tile([20.0, p.mass * GRAVITY, 0.0], (kp, 1))
+        self.twists = np.tile([1.0, 0.0, 0.0], (kp, 1))
+        self.poses = np.stack([xp, np.full(kp, sc.CLEARANCE), np.zeros(kp)], axis=1)
+
+
+def _constrained_path_us(tr: _Trajectory) -> dict[str, float]:
+    """Wall time per sample of ``Plan.run`` along the trajectory (DAQP, OSQP) [µs]."""
+    # Plan.run: Γ, weights, peak and slew boxes, one persistent solver
+    perf = time.perf_counter
+    kp, wp, poses, vp = tr.k, tr.wrenches, tr.poses, tr.twists
     path_us: dict[str, float] = {}
     for name in ("daqp", "osqp"):
         if name not in allocator.available_backends():
             continue
         for j in (5, kp):  # the first call imports the solver and sets it up
             t0 = perf()
-            plan = act.plan(sc.N_ACTIVE, name, amplifier=amp)
+            plan = tr.act.plan(sc.N_ACTIVE, name, amplifier=tr.amp)
             plan.run(wp[:j], poses[:j], vp[:j])
         path_us[name] = (perf() - t0) / kp * 1e6
-    out["constrained_path_sample_us"] = path_us
-    # the same samples one call at a time (the real-time loop): Plan.step
-    if "daqp" in allocator.available_backends():
-        com = act.plan(sc.N_ACTIVE, "daqp", amplifier=amp)
-        step_t = []
-        for rep in range(2):  # the first pass sets the solver up
-            com.reset()
-            for j in range(kp):
-                t0 = perf()
-                com.step(wp[j], poses[j], vp[j])
-                step_t.append(perf() - t0)
-            if rep == 0:
-                step_t.clear()
-        st = np.asarray(step_t) * 1e6
-        out["constrained_step_us"] = {
-            "median_us": float(np.median(st)),
-            "p99_us": float(np.percentile(st, 99)),
-            "max_us": float(np.max(st)),
-            "samples": int(st.size),
-        }
+    return path_us
+
+
+def _constrained_step_us(tr: _Trajectory) -> dict[str, Any] | None:
+    """The same samples one ``Plan.step`` at a time (the real-time loop), DAQP; None without it."""
+    if "daqp" not in allocator.available_backends():
+        return None
+    perf = time.perf_counter
+    com = tr.act.plan(sc.N_ACTIVE, "daqp", amplifier=tr.amp)
+    step_t = []
+    for rep in range(2):  # the first pass sets the solver up
+        com.reset()
+        for j in range(tr.k):
+            t0 = perf()
+            com.step(tr.wrenches[j], tr.poses[j], tr.twists[j])
+            step_t.append(perf() - t0)
+        if rep == 0:
+            step_t.clear()
+    st = np.asarray(step_t) * 1e6
+    return {
+        "median_us": float(np.median(st)),
+        "p99_us": float(np.percentile(st, 99)),
+        "max_us": float(np.max(st)),
+        "samples": int(st.size),
+    }
+
+
+def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
+    """The persistent allocator against the raw solver calls.
+
+    Same samples (every coil weighted > 0, all finite bounds), interleaved sample by
+    sample in rotating order (benchmarks.timing), each side with its own persistent solver
+    object; two passes. Then the closed-form commutation, the engine's targets, the
+    peers, and constrained commutation along a trajectory.
+    """
+    samples = [s for s in scen.samples if (s.weights > 0).all()]
+    passes = 1 if quick else 2
+    cf_med = _closed_form_median_us(samples, passes)
+    out: dict[str, Any] = {}
+    for name, make in RAW.items():
+        if name in allocator.available_backends():
+            out[name] = _raw_comparison(name, make, samples, passes)
+    out["closed_form_median_us"] = cf_med
+    constrained = [
+        v["ours_median_us"] for k, v in out.items() if isinstance(v, dict) and "ours_median_us" in v
+    ]
+    if constrained:
+        out["best_constrained_vs_closed_form"] = min(constrained) / cf_med
+    out.update(_commutation_figures(quick))
+    out.update(_engine_target_figures(quick))
+    out["peers"] = constrained_peers(samples, 200 if quick else 1000, 30 if quick else 150)
+    trajectory = _Trajectory(quick)
+    out["constrained_path_sample_us"] = _constrained_path_us(trajectory)
+    step = _constrained_step_us(trajectory)
+    if step is not None:
+        out["constrained_step_us"] = step
     out["scenario"] = scen.name
     return out

@@ -15,14 +15,10 @@ import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
 
+from ..constants import CLEARANCE, N_ACTIVE, TRAJECTORY_BATCH, WARM_BLOCK, WRENCH
 from ..timing import throughput, time_warm_and_interleaved
 
 __all__ = ["closed_form_performance", "numpy_batched_commutation", "numpy_commutation"]
-
-WRENCH = np.array([10.0, 10.0, 0.0])
-CLEARANCE = 2e-3
-#: consecutive calls per case in the warm timing mode (benchmarks.timing): a few ms
-WARM_BLOCK = 50
 
 
 def numpy_commutation(
@@ -66,10 +62,22 @@ def numpy_batched_commutation(
     return np.asarray(np.einsum("kmn,km->kn", gd, lam), dtype=np.float64)
 
 
-def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict[str, Any]:
+def _back_to_back_us(com: Any, poses: np.ndarray) -> float:
+    """The plan's step over the whole sweep back to back (a tight real-time loop), best of 5 [µs]."""
+    n_samples = poses.shape[0]
+    ticks = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for j in range(n_samples):
+            com.step(WRENCH, poses[j])
+        ticks.append((time.perf_counter() - t0) / n_samples)
+    return min(ticks) * 1e6
+
+
+def closed_form_performance(n_samples: int = 3000, batch: int = TRAJECTORY_BATCH) -> dict[str, Any]:
     """Per-sample and trajectory figures of the closed-form commutation (5 active coils)."""
     act = LinearMaglevActuator()
-    n = 5
+    n = N_ACTIVE
     sch = act.scheme(n)
     com = act.plan(n)
     x = np.linspace(*sch.stroke, n_samples)
@@ -78,15 +86,19 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
     ds = sch.full_weights_many(x)
 
     def ours(j: int) -> object:
+        """The plan's step."""
         return com.step(WRENCH, poses[j])
 
     def ours_validated(j: int) -> object:
+        """``act.commutate`` (a cached plan's step, inputs validated)."""
         return act.commutate(WRENCH, x[j], CLEARANCE, n_active=n)
 
     def raw_numpy(j: int) -> object:
+        """Eq. 16 in numpy, Γ built."""
         return numpy_commutation(act, n, WRENCH, float(x[j]), CLEARANCE)
 
     def raw_eq16_only(j: int) -> object:
+        """The numpy solve alone, Γ given."""
         gd = gams[j] * ds[j]
         return gd.T @ np.linalg.solve(gd @ gams[j].T, WRENCH)
 
@@ -100,13 +112,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
         n_samples,
         block=WARM_BLOCK,
     )
-    # the same calls back to back over the whole sweep (a tight real-time loop)
-    ticks = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for j in range(n_samples):
-            com.step(WRENCH, poses[j])
-        ticks.append((time.perf_counter() - t0) / n_samples)
+    back_to_back_us = _back_to_back_us(com, poses)
     xb = np.linspace(*sch.stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     ours_tp = throughput(lambda: act.commutate_trajectory(wb, xb, CLEARANCE, n_active=n), batch)
@@ -117,7 +123,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = 100_000) -> dict
         "commutation_sample_us": ours_t["median_us"],
         "commutation_sample_p99_us": ours_t["p99_us"],
         "commutation_sample_interleaved_us": ours_t["interleaved_median_us"],
-        "commutation_sample_back_to_back_us": min(ticks) * 1e6,
+        "commutation_sample_back_to_back_us": back_to_back_us,
         "ratio_to_numpy": float(ours_t["median_us"]) / float(base["median_us"]),
         "ratio_to_numpy_interleaved": float(ours_t["interleaved_median_us"])
         / float(base["interleaved_median_us"]),
@@ -220,6 +226,7 @@ def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dic
 
 
 def _timing_table(cases: dict[str, Any]) -> str:
+    """Warm and interleaved median and p99, max and samples per timed case."""
     from ..report import md_table
 
     rows = [

@@ -17,21 +17,26 @@ data shipped in ``benchmarks/data`` and their published references.
 from __future__ import annotations
 
 import itertools
-import json
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from allocator import AllocationProblem, Allocator, Limits
 from allocator.arrays import FloatArray
 from allocator.limits import Amplifier
 from plants.maglev.actuator import LinearMaglevActuator
 
+from ..constants import CLEARANCE, FAST_ACCEL, FAST_FRACTION, GRAVITY, WRENCH
+from ..constants import FAST_SPEED as FAST_TOP_SPEED
+from .aircraft import DATA, admire7, f18, f18_data
+from .samples import Sample, Scenario
+
 __all__ = [
     "CLEARANCE",
     "DATA",
+    "FAST_ACCEL",
+    "FAST_SUPPLY",
+    "FAST_TOP_SPEED",
+    "N_ACTIVE",
+    "WRENCH",
     "Sample",
     "Scenario",
     "admire7",
@@ -45,55 +50,14 @@ __all__ = [
     "sweep",
 ]
 
-DATA = Path(__file__).resolve().parents[1] / "data"
-CLEARANCE = 2e-3  # [m], seed 000 §V
-WRENCH = np.array([10.0, 10.0, 0.0])  # [N, N, N·m], the paper's sweep
+#: Active coils of the maglev scenarios (the 5-coil scheme is :data:`benchmarks.constants.N_ACTIVE`)
 N_ACTIVE = 6
 #: d-scaled peak currents [A]: binds but is feasible everywhere / cannot be met everywhere
 PEAK_OK = 1.25
 PEAK_SHORT = 0.9
 #: fast_move: 12 V supply (back-EMF ≈ 8 V at top speed plus R·i leave little headroom)
 FAST_SUPPLY = 12.0
-FAST_ACCEL = 14.0  # [m/s²], seed 000's planar-actuator figures
-FAST_TOP_SPEED = 1.4  # [m/s], or the top speed that fits 80 % of the stroke
 FAILED_COIL = 4  # coil 5 of the paper
-
-
-@dataclass
-class Sample:
-    """One allocation with its reference currents.
-
-    Γ (m, n), w, d, bounds, priority weights, reference currents and status."""
-
-    effectiveness: FloatArray
-    wrench: FloatArray
-    weights: FloatArray
-    lower: FloatArray
-    upper: FloatArray
-    priority_weights: FloatArray
-    reference: FloatArray | None = None
-    reference_status: str | None = None
-    #: indices (0..9) of the actuator coils these columns belong to (maglev only)
-    coils: Any = None
-
-
-@dataclass
-class Scenario:
-    """A named, ordered list of samples and its comparison mode."""
-
-    name: str
-    description: str
-    samples: list[Sample]
-    mode: str = "priority"
-    gamma: float = 1e6
-    info: dict[str, Any] = field(default_factory=dict)
-
-    def problem(self, j: int) -> AllocationProblem:
-        """Sample ``j`` as a validated ``AllocationProblem``."""
-        s = self.samples[j]
-        bounded = bool(np.isfinite(s.lower).any() or np.isfinite(s.upper).any())
-        lim = Limits(s.lower, s.upper) if bounded else None
-        return AllocationProblem(s.effectiveness, s.wrench, s.weights, lim, s.priority_weights)
 
 
 # ---- reference ---------------------------------------------------------------------------
@@ -272,7 +236,7 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
     p = act.params
     sch = act.scheme(N_ACTIVE)
     x0, x1 = sch.stroke
-    length = 0.8 * (x1 - x0)
+    length = FAST_FRACTION * (x1 - x0)
     vmax = min(FAST_TOP_SPEED, float(np.sqrt(FAST_ACCEL * length)))
     ta = vmax / FAST_ACCEL
     tc = (length - vmax**2 / FAST_ACCEL) / vmax
@@ -291,10 +255,10 @@ def fast_move(act: LinearMaglevActuator, k_max: int | None = None) -> Scenario:
         ),
     )
     px = x0 + 0.1 * (x1 - x0) + pos
-    wr = np.stack([p.mass * acc, np.full_like(t, p.mass * 9.81), np.zeros_like(t)], axis=1)
+    wr = np.stack([p.mass * acc, np.full_like(t, p.mass * GRAVITY), np.zeros_like(t)], axis=1)
     twist = np.stack([vel, np.zeros_like(t), np.zeros_like(t)], axis=1)
     amp = Amplifier(p.peak_current, FAST_SUPPLY, p.resistance, p.inductance)
-    hover = act.commutate([0.0, p.mass * 9.81, 0.0], float(px[0]), CLEARANCE, n_active=N_ACTIVE)
+    hover = act.commutate([0.0, p.mass * GRAVITY, 0.0], float(px[0]), CLEARANCE, n_active=N_ACTIVE)
     plan = act.plan(N_ACTIVE, "daqp", amplifier=amp)
     plan.reset(hover.currents)
     poses = np.stack([px, np.full_like(px, CLEARANCE), np.zeros_like(px)], axis=1)
@@ -352,70 +316,3 @@ def maglev_scenarios(k: int, quick: bool) -> list[Scenario]:
         fast_move(act, k_max=k if quick else None),
         coil_failure(act, k),
     ]
-
-
-# ---- aircraft ----------------------------------------------------------------------------
-def f18_data() -> dict[str, Any]:
-    """QCAT's F-18 data and the rate-limited references (SLS and WLS)."""
-    raw = json.loads((DATA / "qcat_f18.json").read_text())
-    out: dict[str, Any] = {
-        k: np.asarray(raw[k], dtype=np.float64) for k in ("B", "plim", "rlim", "v", "tn")
-    }
-    out["T"] = float(raw["T1"])
-    for kind in ("sls", "wls"):
-        tab = np.loadtxt(DATA / f"f18_ref_ratelimited_{kind}.csv", delimiter=",", skiprows=1)
-        out[kind] = tab[:, 1:9]
-    return out
-
-
-def f18(mode: str) -> Scenario:
-    """F-18 (3 × 8) rate-limited sequence, replayed.
-
-    The boxes are built around the reference trajectory.
-
-    Box at step t: [max(pmin, u_prev + rmin·T), min(pmax, u_prev + rmax·T)], T = 0.25 s,
-    with u_prev the reference at t − 1 (at t = 0 the position-limited WLS solution of
-    v(:, 1), as QCAT's ``alloc_sim``). S = I, d = 1.
-    """
-    data = f18_data()
-    b, plim, rlim, v, t_step = data["B"], data["plim"], data["rlim"], data["v"], data["T"]
-    ref = data["sls" if mode == "priority" else "wls"]
-    u0 = (
-        Allocator("daqp", mode="wls", gamma=1e6)
-        .solve(AllocationProblem(b, v[:, 0], limits=Limits(plim[:, 0], plim[:, 1])))
-        .currents
-    )
-    samples = []
-    prev = u0
-    for t in range(v.shape[1]):
-        lo = np.maximum(plim[:, 0], prev + rlim[:, 0] * t_step)
-        hi = np.minimum(plim[:, 1], prev + rlim[:, 1] * t_step)
-        samples.append(
-            Sample(b, v[:, t].copy(), np.ones(8), lo, hi, np.ones(3), ref[t].copy(), None)
-        )
-        prev = ref[t]
-    name = "f18_sls" if mode == "priority" else "f18_wls"
-    desc = f"F-18 3x8 rate-limited sequence (QCAT qp_sim semantics), {mode}, vs the _{'sls' if mode == 'priority' else 'wls'} reference"
-    return Scenario(name, desc, samples, mode=mode, gamma=1e6)
-
-
-def admire7() -> Scenario:
-    """ADMIRE 3 × 7 (DBB book), 12 demands with exact SLS solutions."""
-    raw = json.loads((DATA / "dbb_admire7_cases.json").read_text())
-    b = np.asarray(raw["B"], dtype=np.float64)
-    lo = np.asarray(raw["umin"], dtype=np.float64)
-    hi = np.asarray(raw["umax"], dtype=np.float64)
-    samples = [
-        Sample(
-            b,
-            np.asarray(c["v"], dtype=np.float64),
-            np.ones(7),
-            lo,
-            hi,
-            np.ones(3),
-            np.asarray(c["u_sls"], dtype=np.float64),
-            None,
-        )
-        for c in raw["cases"]
-    ]
-    return Scenario("admire7", "ADMIRE 3x7, 12 demands, exact SLS references", samples)

@@ -2,8 +2,9 @@
 
 :mod:`~benchmarks.stage.run` holds the subcommand (:func:`run` and :func:`summary`,
 re-exported here for :mod:`benchmarks.cli`); :mod:`~benchmarks.stage.experiments` the
-references, runs and identification, :mod:`~benchmarks.stage.plots` and
-:mod:`~benchmarks.stage.report` the plots and the report.
+references, runs and identification, :mod:`~benchmarks.stage.plots` the plots,
+:mod:`~benchmarks.stage.report` the report's sections and
+:mod:`~benchmarks.stage.report_tables` its tables.
 """
 
 from __future__ import annotations
