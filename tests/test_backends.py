@@ -9,6 +9,8 @@ enumeration / BVLS of ``tests/constrained_problems.py`` (limits bind).
 from __future__ import annotations
 
 import importlib.util
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -325,19 +327,59 @@ def test_unknown_mode_and_keywords() -> None:
 
 
 def test_registry_capabilities() -> None:
-    assert REGISTRY["clarabel"].cones and REGISTRY["cvxpy"].cones
-    assert not REGISTRY["daqp"].cones and not REGISTRY["osqp"].cones
-    assert REGISTRY["osqp"].warm_start and not REGISTRY["daqp"].warm_start
-    assert not REGISTRY["closed-form"].bounds
+    caps = {name: info.capabilities() for name, info in REGISTRY.items()}
+    assert caps["clarabel"].cones and caps["cvxpy"].cones
+    assert not caps["daqp"].cones and not caps["osqp"].cones
+    assert caps["osqp"].warm_start and not caps["daqp"].warm_start
+    assert not caps["closed-form"].bounds and not caps["closed-form"].cones
+    assert all(caps[n].updatable for n in ("daqp", "osqp", "clarabel"))
+    assert not caps["qpsolvers"].updatable and not caps["cvxpy"].updatable
+    assert not caps["qpsolvers"].detects_infeasibility and caps["daqp"].detects_infeasibility
+    assert not caps["daqp"].refine_wls and caps["osqp"].refine_wls
+    assert caps["clarabel"].polish_eq and caps["cvxpy"].polish_eq and not caps["osqp"].polish_eq
+    # a qpsolvers solver's differences from its class: exact active-set solvers
+    exact = REGISTRY["qpsolvers"].capabilities("quadprog")
+    assert not exact.refine_wls and not exact.polish_eq
+    assert REGISTRY["qpsolvers"].capabilities("osqp") == caps["qpsolvers"]
+
+
+def test_capabilities_are_the_backend_class_attributes() -> None:
+    # declared once, on the class: the registry entry reads them, and a constructed
+    # backend has the same values
+    from dataclasses import fields
+
+    from allocator.backends import Capabilities
+
+    for name in allocator.available_backends():
+        base, _, sub = name.partition(":")
+        info = REGISTRY[base]
+        caps = info.capabilities(sub or None)
+        be = Allocator(name).backend
+        for f in fields(Capabilities):
+            assert getattr(be, f.name) == getattr(caps, f.name), (name, f.name)
+
+
+def test_reading_capabilities_imports_no_solver() -> None:
+    code = (
+        "import sys\n"
+        "from allocator.backends import REGISTRY\n"
+        "caps = [info.capabilities() for info in REGISTRY.values()]\n"
+        "caps.append(REGISTRY['qpsolvers'].capabilities('quadprog'))\n"
+        "heavy = [m for m in ('daqp', 'osqp', 'clarabel', 'qpsolvers', 'cvxpy', 'scs', 'piqp', "
+        "'highspy', 'proxsuite', 'quadprog') if m in sys.modules]\n"
+        "print(','.join(heavy))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
 
 
 @pytest.mark.parametrize("name", ["daqp", "osqp", "clarabel"])
 def test_unknown_solver_setting_is_an_error(name: str) -> None:
+    # at construction, before any solve (tests/test_settings.py covers every backend)
     if not _available(name):
         pytest.skip(f"{name} is not installed")
-    prob = AllocationProblem(np.eye(2), [1.0, 1.0], limits=Limits(-2.0, 2.0))
-    with pytest.raises(allocator.SolverError, match="foo"):
-        Allocator(name, foo=1).solve(prob)
+    with pytest.raises(TypeError, match=rf"backend '{name}': unknown setting\(s\) \['foo'\]"):
+        Allocator(name, foo=1)
 
 
 @pytest.mark.parametrize("name", ["daqp", "osqp", "clarabel"])

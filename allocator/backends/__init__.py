@@ -2,14 +2,17 @@
 
 Each entry records the module and class that implement it, the solver packages it
 needs (detected with :func:`importlib.util.find_spec`, so ``import allocator`` never
-imports a solver), the pip extra that installs them, and its capabilities.
+imports a solver) and the pip extra that installs them. A backend's capabilities are
+class attributes of its class, declared there once; :meth:`BackendInfo.capabilities`
+reads them (importing the backend's module, never its solver: every backend imports
+its solver package in its constructor).
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
 from ..errors import BackendNotFound
@@ -20,6 +23,7 @@ __all__ = [
     "REGISTRY",
     "Backend",
     "BackendInfo",
+    "Capabilities",
     "available_backends",
     "backend_info",
     "make_backend",
@@ -39,6 +43,42 @@ class Backend(Protocol):
 
 
 @dataclass(frozen=True)
+class Capabilities:
+    r"""What a backend can do: the class attributes of the same names on its class.
+
+    Parameters
+    ----------
+    bounds
+        Current bounds are enforced (``False``: the closed form, which checks them and
+        reports ``"limits_violated"``).
+    cones
+        The ohmic-power second-order cone :math:`\sum_k R_k i_k^2 \le P_{max}` is taken
+        (otherwise :class:`~allocator.UnsupportedLimit`, or, for the closed form, only
+        checked).
+    warm_start
+        A solve along a trajectory starts from the previous solution.
+    updatable
+        A persistent solver object per problem structure, whose values are updated in
+        place on later samples.
+    refine_wls
+        WLS answers get the active-set polish (tolerance-based solvers).
+    detects_infeasibility
+        "Infeasible" means proven infeasible, not "no solution found".
+    polish_eq
+        Equality-QP answers with a coil near a bound get the active-set polish
+        (interior-point-like solvers).
+    """
+
+    bounds: bool
+    cones: bool
+    warm_start: bool
+    updatable: bool
+    refine_wls: bool
+    detects_infeasibility: bool
+    polish_eq: bool
+
+
+@dataclass(frozen=True)
 class BackendInfo:
     """A registry entry.
 
@@ -52,9 +92,6 @@ class BackendInfo:
         Import names of the solver packages it needs.
     extra
         The ``coilbench`` extra that installs them.
-    bounds, cones, warm_start, updatable
-        Capabilities: current bounds, the ohmic-power cone, warm start along a
-        trajectory, values updated in a persistent solver object.
     """
 
     name: str
@@ -62,37 +99,56 @@ class BackendInfo:
     cls: str
     packages: tuple[str, ...] = ()
     extra: str | None = None
-    bounds: bool = True
-    cones: bool = False
-    warm_start: bool = False
-    updatable: bool = False
 
     def installed(self) -> bool:
         """True when every package it needs can be imported."""
         return all(importlib.util.find_spec(p) is not None for p in self.packages)
 
+    def backend_class(self) -> type:
+        """The backend's class (imports its module, not its solver package).
+
+        Raises
+        ------
+        BackendNotFound
+            The module fails to import.
+        """
+        return _import_class(self, self.name)
+
+    def capabilities(self, solver: str | None = None) -> Capabilities:
+        """The capabilities its class declares (no solver package is imported).
+
+        ``solver`` (the part after ``":"``, qpsolvers only) applies that solver's
+        differences (``QpsolversBackend.solver_capabilities``: the exact active-set
+        solvers need no polish).
+        """
+        cls = self.backend_class()
+        caps = {f.name: bool(getattr(cls, f.name)) for f in fields(Capabilities)}
+        per_solver = getattr(cls, "solver_capabilities", None)
+        if solver is not None and per_solver is not None:
+            caps.update(per_solver(solver))
+        return Capabilities(**caps)
+
+
+def _import_class(info: BackendInfo, name: str) -> type:
+    try:
+        module = importlib.import_module(info.module, __name__)
+    except ModuleNotFoundError as exc:
+        raise BackendNotFound(
+            f"backend {name!r} failed to import ({exc}); pip install 'coilbench[{info.extra}]'"
+        ) from exc
+    cls: type = getattr(module, info.cls)
+    return cls
+
 
 REGISTRY: dict[str, BackendInfo] = {
     info.name: info
     for info in (
-        BackendInfo("closed-form", ".closed_form", "ClosedFormBackend", bounds=False),
-        BackendInfo(
-            "daqp", ".daqp_", "DaqpBackend", ("daqp",), "daqp", warm_start=False, updatable=True
-        ),
-        BackendInfo(
-            "osqp", ".osqp_", "OsqpBackend", ("osqp",), "osqp", warm_start=True, updatable=True
-        ),
-        BackendInfo(
-            "clarabel",
-            ".clarabel_",
-            "ClarabelBackend",
-            ("clarabel",),
-            "clarabel",
-            cones=True,
-            updatable=True,
-        ),
+        BackendInfo("closed-form", ".closed_form", "ClosedFormBackend"),
+        BackendInfo("daqp", ".daqp_", "DaqpBackend", ("daqp",), "daqp"),
+        BackendInfo("osqp", ".osqp_", "OsqpBackend", ("osqp",), "osqp"),
+        BackendInfo("clarabel", ".clarabel_", "ClarabelBackend", ("clarabel",), "clarabel"),
         BackendInfo("qpsolvers", ".qpsolvers_", "QpsolversBackend", ("qpsolvers",), "qpsolvers"),
-        BackendInfo("cvxpy", ".cvxpy_", "CvxpyBackend", ("cvxpy",), "cvxpy", cones=True),
+        BackendInfo("cvxpy", ".cvxpy_", "CvxpyBackend", ("cvxpy",), "cvxpy"),
     )
 }
 
@@ -126,6 +182,9 @@ def make_backend(name: str, **settings: Any) -> Backend:
     BackendNotFound
         Unknown name, or its solver package is not installed (the message gives the
         install command).
+    TypeError
+        A setting the backend does not accept (every backend checks its settings at
+        construction: ``backend '<name>': unknown setting(s) [...]; accepted: [...]``).
     """
     info = backend_info(name)
     missing = [p for p in info.packages if importlib.util.find_spec(p) is None]
@@ -134,13 +193,7 @@ def make_backend(name: str, **settings: Any) -> Backend:
             f"backend {name!r} needs {missing}, which is not installed; "
             f"pip install 'coilbench[{info.extra}]'"
         )
-    try:
-        module = importlib.import_module(info.module, __name__)
-    except ModuleNotFoundError as exc:
-        raise BackendNotFound(
-            f"backend {name!r} failed to import ({exc}); pip install 'coilbench[{info.extra}]'"
-        ) from exc
-    cls = getattr(module, info.cls)
+    cls = _import_class(info, name)
     _, sub = _split(name)
     if sub is not None:
         backend: Backend = cls(sub, **settings)

@@ -8,8 +8,9 @@ the same gradient :math:`g = G^\\top S^2 (G u_1 - w)`, and a coil with :math:`g_
 sits at the bound that :math:`g_k` points into in every minimiser. Stage 2 fixes those
 coils and solves E on the rest with :math:`b = z - G_A u_A`: deterministic, and far better
 conditioned than E on all coils, whose feasible set is then nearly a point.
-``mode="wls"``: solve W. Every kernel call goes through :func:`kernel_call`, so a solver
-that raises gives a failed state instead of an exception, and every E through
+``mode="wls"``: solve W. Every call of the backend's kernel
+(:meth:`~allocator.backends._qp.QpBackend._kernel`) goes through :func:`kernel_call`, so a
+solver that raises gives a failed state instead of an exception, and every E through
 :func:`~allocator.backends._scale.equality_rows` (zero and dependent rows).
 """
 
@@ -98,7 +99,7 @@ def solve_eq(
     gr, br = rows
     if gr.shape[0] == 0:
         return RawSolve(np.clip(0.0, lb, ub), SOLVED, 0, ""), gr, br
-    return kernel_call(be.name, be._eq, gr, br, lb, ub, pw), gr, br
+    return kernel_call(be.name, be._kernel, "E", gr, br, lb, ub, None, pw), gr, br
 
 
 def bvls_stage1(sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray) -> FloatArray:
@@ -154,7 +155,7 @@ def drive_wls(
     """Form W, polished onto its exact active set where the backend needs it."""
     nu = g.shape[1]
     sg, sw = (g, w) if s is None else (g * s[:, None], s * w)
-    raw = kernel_call(be.name, be._wls, sg, sw, lb, ub, gamma, pw)
+    raw = kernel_call(be.name, be._kernel, "W", sg, sw, lb, ub, gamma, pw)
     if raw.state in (FAILED, ALMOST) and raw.x is not None and pw is None:
         # a solver limit: the answer is still accepted if the polish proves it optimal
         ur = refine_wls(sg, sw, lb, ub, gamma, np.clip(raw.x[:nu], lb, ub))
@@ -228,7 +229,7 @@ def _stages(
 ) -> Outcome:
     nu = g.shape[1]
     sg, sw = (g, w) if s is None else (g * s[:, None], s * w)
-    raw1 = kernel_call(be.name, be._ls, sg, sw, lb, ub, pw)
+    raw1 = kernel_call(be.name, be._kernel, "L", sg, sw, lb, ub, None, pw)
     if raw1.state != SOLVED or raw1.x is None:
         return _failed(raw1, nu, "stage 1 (least wrench error)")
     iters = _add(raw.iterations, raw1.iterations)

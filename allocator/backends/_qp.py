@@ -13,8 +13,8 @@ Hessian however close a weight is to 0 at a switch:
     \\sum_k R_k i_k^2 = \\lVert \\mathrm{diag}(\\sqrt{R_A d_A})\\, u \\rVert^2 .
 
 then normalised (:mod:`allocator.backends._scale`) so that no solver tolerance is
-absolute in the problem's units. The three forms every backend solves (all Hessians
-diagonal):
+absolute in the problem's units. The three forms every backend solves, all through
+its one method :meth:`QpBackend._kernel` (all Hessians diagonal):
 
 * **E** (equality QP, also stage 2): :math:`\\min \\tfrac12 u^\\top u` s.t.
   :math:`G u = b`, :math:`\\ell \\le u \\le \\upsilon`.
@@ -34,7 +34,8 @@ Whatever a driver or solver reports, the status comes from
 from __future__ import annotations
 
 import time
-from typing import Any
+from abc import ABC, abstractmethod
+from typing import Any, final
 
 import numpy as np
 
@@ -72,16 +73,27 @@ __all__ = [
 ]
 
 
-class QpBackend:
+class QpBackend(ABC):
     """Base of the QP backends: scaling, priority driver, result.
 
-    Subclasses implement the kernels :meth:`_eq`, :meth:`_ls` and :meth:`_wls` on
-    scaled data and set :attr:`name`, :attr:`cones`.
+    Subclasses implement the one kernel :meth:`_kernel` (forms E, L and W on scaled
+    data, see the module docstring), set :attr:`name` and declare their capabilities
+    as class attributes (read by :meth:`allocator.backends.BackendInfo.capabilities`
+    without constructing the backend or importing its solver). :meth:`_eq`,
+    :meth:`_ls` and :meth:`_wls` are the kernel's three forms, not to be overridden.
     """
 
     name: str = "qp"
+    # ---- capabilities (class attributes, declared by every backend) -------------------
+    #: True when the current bounds are enforced (the closed form only checks them).
+    bounds: bool = True
     #: True when the backend takes the ohmic-power second-order cone.
     cones: bool = False
+    #: True when a solve along a trajectory starts from the previous solution.
+    warm_start: bool = False
+    #: True when a persistent solver object is set up once per structure and only its
+    #: values are updated on later samples.
+    updatable: bool = False
     #: True for tolerance-based solvers, whose WLS answers get the active-set polish
     #: of :func:`refine_wls` (exact active-set solvers need none).
     refine_wls: bool = True
@@ -108,17 +120,82 @@ class QpBackend:
         r_ball = float(np.linalg.norm(sg @ u1 - sw))
         return r_ball > r_free + 1e-9 * max(1.0, float(np.linalg.norm(sw)))
 
-    # ---- kernels (scaled data; override) -------------------------------------------------
+    # ---- the kernel (scaled data) ----------------------------------------------------
+    @abstractmethod
+    def _kernel(
+        self,
+        form: str,
+        g: FloatArray,
+        b: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float | None,
+        pw: Power | None,
+    ) -> RawSolve:
+        r"""Solve one QP of form ``form`` on scaled data: the backend's only solver call.
+
+        With :math:`G` = ``g`` (m, n), :math:`b` = ``b`` (m,), bounds
+        :math:`\ell` = ``lb``, :math:`\upsilon` = ``ub`` (n,; ±inf allowed) on the
+        currents :math:`u` only, and, when ``pw`` is given, the ohmic-power cone
+        :math:`\lVert c \circ u \rVert_2 \le \rho` (``pw.coef`` :math:`c`,
+        ``pw.root_max`` :math:`\rho`):
+
+        * ``"E"`` (equality QP, also stage 2), variables :math:`u`:
+
+          .. math:: \min_u \tfrac12 \lVert u \rVert^2 \quad \text{s.t.} \quad
+                    G u = b,\ \ell \le u \le \upsilon
+
+        * ``"L"`` (stage 1, lifted least squares), variables :math:`(u, r)`, :math:`r`
+          free:
+
+          .. math:: \min_{u, r} \tfrac12 \lVert r \rVert^2 \quad \text{s.t.} \quad
+                    G u - r = b,\ \ell \le u \le \upsilon
+
+        * ``"W"`` (lifted WLS), variables :math:`(u, s)`, :math:`s` free:
+
+          .. math:: \min_{u, s} \tfrac12 (\lVert u \rVert^2 + \gamma \lVert s \rVert^2)
+                    \quad \text{s.t.} \quad G u - s = b,\ \ell \le u \le \upsilon
+
+        For L and W the driver passes :math:`SG` and :math:`Sw` as ``g`` and ``b``.
+
+        Parameters
+        ----------
+        form
+            ``"E"``, ``"L"`` or ``"W"``.
+        g, b
+            Constraint matrix (m, n) and right-hand side (m,), scaled.
+        lb, ub
+            Bounds (n,) on :math:`u`.
+        gamma
+            :math:`\gamma > 0` of form W; ``None`` for E and L.
+        pw
+            The ohmic-power cone, or ``None`` (only backends with ``cones`` get one).
+
+        Returns
+        -------
+        RawSolve
+            ``x`` is :math:`u` (n,) for E and :math:`(u, r)` or :math:`(u, s)` (n + m,)
+            for L and W, with the state and the solver's iterations and message. A
+            backend may raise instead (the driver's
+            :func:`~allocator.backends._driver.kernel_call` turns a solver exception into
+            a FAILED state).
+        """
+
+    @final
     def _eq(
         self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
     ) -> RawSolve:
-        raise NotImplementedError
+        """Form E: :meth:`_kernel` ``("E", ...)``."""
+        return self._kernel("E", g, b, lb, ub, None, pw)
 
+    @final
     def _ls(
         self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
     ) -> RawSolve:
-        raise NotImplementedError
+        """Form L: :meth:`_kernel` ``("L", ...)``."""
+        return self._kernel("L", sg, sw, lb, ub, None, pw)
 
+    @final
     def _wls(
         self,
         sg: FloatArray,
@@ -128,7 +205,8 @@ class QpBackend:
         gamma: float,
         pw: Power | None,
     ) -> RawSolve:
-        raise NotImplementedError
+        """Form W: :meth:`_kernel` ``("W", ...)``."""
+        return self._kernel("W", sg, sw, lb, ub, gamma, pw)
 
     def solve_sample(
         self,

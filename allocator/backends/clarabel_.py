@@ -22,6 +22,12 @@ limit reached (max_iter = 200)"``, ``... MaxTime: time limit reached (time_limit
 s)"``).
 
 Warm start: no. Cones: the second-order cone (ohmic power).
+
+Settings: the attributes of ``clarabel.DefaultSettings``; any other name is a
+:class:`TypeError` at construction (:func:`~allocator.backends._settings.check_settings`).
+A wrong value of a known setting (``max_iter=-1``, ``tol_feas="x"``) is not checked at
+construction: Clarabel refuses it when the first solver of a structure is set up, and
+that allocation ends ``"solver_failed"`` with Clarabel's error in its message.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..errors import SolverError
 from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._settings import check_settings
 
 __all__ = ["DEFAULT_SETTINGS", "ClarabelBackend"]
 
@@ -77,23 +84,31 @@ class ClarabelBackend(QpBackend):
     **settings
         Clarabel settings (attributes of ``clarabel.DefaultSettings``), applied over
         :data:`DEFAULT_SETTINGS`. ``presolve_enable`` must stay off for updates.
+
+    Raises
+    ------
+    TypeError
+        A setting Clarabel does not have (see the module docstring).
     """
 
     name = "clarabel"
+    bounds = True
     cones = True
+    warm_start = False
+    updatable = True
+    refine_wls = True
+    detects_infeasibility = True
     polish_eq = True
 
     def __init__(self, **settings: Any) -> None:
         import clarabel
         import scipy.sparse as sp
 
+        # checked here, not as a solver_failed on every later sample
+        check_settings(self.name, settings)
         self._cl = clarabel
         self._sp = sp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
-        known = {k for k in dir(clarabel.DefaultSettings()) if not k.startswith("_")}
-        unknown = sorted(set(self.settings) - known)
-        if unknown:  # checked here, not as a solver_failed on every later sample
-            raise SolverError(f"clarabel: unknown setting(s) {unknown}; known: {sorted(known)}")
         self._slots: dict[tuple[Any, ...], _Slot] = {}
 
     @staticmethod
@@ -124,19 +139,28 @@ class ClarabelBackend(QpBackend):
         rows, cols = np.nonzero(pattern.T)  # column-major order: (col, row) pairs
         return _Slot(dense, cols * nx + rows, soc)
 
-    def _solve(
+    def _kernel(
         self,
         form: str,
         g: FloatArray,
         b: FloatArray,
         lb: FloatArray,
         ub: FloatArray,
+        gamma: float | None,
         pw: Power | None,
-        hu: float,
-        hr: float | None,
     ) -> RawSolve:
+        """One Clarabel solver per structure, its values (A, b) updated in place.
+
+        Form E: :math:`P = I`; the lifted forms: :math:`P = \\mathrm{diag}(h_u I, h_r I)`
+        with :math:`(h_u, h_r) = (0, 1)` (L) or :math:`(1, \\gamma)` (W). Cones: the
+        zero cone (equality rows), the nonnegative cone (finite bounds) and, with ``pw``,
+        the second-order cone :math:`(\\rho, c \\circ u)`. Stage 1 (L) accepts "almost
+        solved": it only fixes the attainable wrench.
+        """
         cl = self._cl
         m, nu = g.shape
+        hu: float = 0.0 if form == "L" else 1.0
+        hr: float | None = None if form == "E" else (1.0 if form == "L" else gamma)
         lifted = hr is not None
         fin_lo = np.isfinite(lb)
         fin_hi = np.isfinite(ub)
@@ -198,24 +222,3 @@ class ClarabelBackend(QpBackend):
         if status == cl.SolverStatus.AlmostSolved:
             return RawSolve(np.asarray(sol.x, dtype=np.float64), ALMOST, iters, msg)
         return RawSolve(np.asarray(sol.x, dtype=np.float64), FAILED, iters, msg)
-
-    def _eq(
-        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        return self._solve("E", g, b, lb, ub, pw, 1.0, None)
-
-    def _ls(
-        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        return self._solve("L", sg, sw, lb, ub, pw, 0.0, 1.0)
-
-    def _wls(
-        self,
-        sg: FloatArray,
-        sw: FloatArray,
-        lb: FloatArray,
-        ub: FloatArray,
-        gamma: float,
-        pw: Power | None,
-    ) -> RawSolve:
-        return self._solve("W", sg, sw, lb, ub, pw, 1.0, gamma)

@@ -322,12 +322,35 @@ def allocate_batch(effectiveness: object, wrench: object, weights: object = None
 
 
 class ClosedFormBackend:
-    """Registry backend ``"closed-form"``: eq. 16, limits checked but not enforced."""
+    """Registry backend ``"closed-form"``: eq. 16, limits checked but not enforced.
+
+    Parameters
+    ----------
+    **settings
+        None are accepted (eq. 16 has no settings).
+
+    Raises
+    ------
+    TypeError
+        Any setting, in the wording of every backend
+        (:func:`~allocator.backends._settings.check_settings`).
+    """
 
     name = "closed-form"
+    # capabilities (see allocator.backends.Capabilities)
+    bounds = False  # limits are checked (status "limits_violated"), never enforced
+    cones = False  # the power limit too: checked, not enforced
+    warm_start = False
+    updatable = False
+    refine_wls = False
+    detects_infeasibility = False
+    polish_eq = False
 
-    def __init__(self) -> None:
-        pass
+    def __init__(self, **settings: object) -> None:
+        if settings:
+            from ._settings import check_settings
+
+            check_settings(self.name, settings)
 
     def solve_sample(
         self,

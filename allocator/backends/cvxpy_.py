@@ -31,6 +31,13 @@ FAILED, also in stage 1, with a message that names the limits in force
 200, time_limit = 1.0 s)"``).
 
 Warm start: no (the interior-point solvers have none). Cones: the second-order cone.
+
+Settings: the keywords of ``cvxpy.Problem.solve`` (``verbose``, ``warm_start``, ...) and
+the names cvxpy's interface to the solver takes, read from the solver package where it
+lists them (:mod:`allocator.backends._settings` has the table); any other name is a
+:class:`TypeError` at construction. A wrong value of a known setting is not checked at
+construction: cvxpy or the solver refuses it in the first solve, and that allocation
+ends ``"solver_failed"`` with the error in its message.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..errors import BackendNotFound, SolverError
 from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._settings import check_settings
 
 __all__ = ["DEFAULT_SETTINGS", "CvxpyBackend"]
 
@@ -111,9 +119,19 @@ class CvxpyBackend(QpBackend):
     **settings
         Solver settings passed to ``Problem.solve``, applied over the solver's entry of
         :data:`DEFAULT_SETTINGS`.
+
+    Raises
+    ------
+    TypeError
+        A setting neither cvxpy nor its interface to the solver takes.
     """
 
+    bounds = True
     cones = True
+    warm_start = False
+    updatable = False
+    refine_wls = True
+    detects_infeasibility = True
     polish_eq = True
 
     def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
@@ -128,6 +146,7 @@ class CvxpyBackend(QpBackend):
         self._cp = cp
         self.solver_name = solver
         self.name = "cvxpy" if solver_name is None else f"cvxpy:{solver_name}"
+        check_settings(self.name, settings)
         self.settings = settings_with(DEFAULT_SETTINGS.get(solver, {}), settings)
         self._models: dict[tuple[Any, ...], _Model] = {}
 
@@ -171,18 +190,27 @@ class CvxpyBackend(QpBackend):
         self._models[key] = model
         return model
 
-    def _solve(
+    def _kernel(
         self,
         form: str,
         g: FloatArray,
         b: FloatArray,
         lb: FloatArray,
         ub: FloatArray,
+        gamma: float | None,
         pw: Power | None,
-        gamma: float = 0.0,
     ) -> RawSolve:
+        """One parametrised ``cvxpy.Problem`` per structure; each call sets its values.
+
+        The model of form E or L is keyed with :math:`\\gamma = 0` (it has none); W's
+        objective carries ``gamma``. With ``pw`` the power limit is a ``cvxpy.SOC``
+        constraint. Stage 1 (L) accepts "optimal inaccurate": it only fixes the
+        attainable wrench.
+        """
         cp = self._cp
         m, nu = g.shape
+        if form != "W" or gamma is None:
+            gamma = 0.0
         fin_lo = np.isfinite(lb)
         fin_hi = np.isfinite(ub)
         model = self._model(form, m, nu, fin_lo, fin_hi, pw, gamma)
@@ -238,24 +266,3 @@ class CvxpyBackend(QpBackend):
         if hit:
             return f"iteration or time limit reached ({named or 'the solver defaults'})"
         return f"limits in force: {named or 'the solver defaults'}"
-
-    def _eq(
-        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        return self._solve("E", g, b, lb, ub, pw)
-
-    def _ls(
-        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        return self._solve("L", sg, sw, lb, ub, pw)
-
-    def _wls(
-        self,
-        sg: FloatArray,
-        sw: FloatArray,
-        lb: FloatArray,
-        ub: FloatArray,
-        gamma: float,
-        pw: Power | None,
-    ) -> RawSolve:
-        return self._solve("W", sg, sw, lb, ub, pw, gamma)

@@ -14,6 +14,12 @@ automatic, its default) handle it exactly.
 
 Warm start: no (see above). Cones: no (the ohmic-power limit raises
 :class:`~allocator.UnsupportedLimit`). Default settings: ``primal_tol=1e-10``.
+
+Settings: the keys of ``daqp.Model().settings``; any other name is a :class:`TypeError`
+at construction (:func:`~allocator.backends._settings.check_settings`; DAQP itself
+would ignore it). A wrong value of a known setting is not checked at construction: the
+first solve that sets up a workspace fails (DAQP raises, e.g. a ``TypeError`` for a
+string), and the allocation ends ``"solver_failed"`` with DAQP's error in its message.
 """
 
 from __future__ import annotations
@@ -23,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from ..arrays import FloatArray
-from ..errors import SolverError
 from ..result import Status
 from ._judge import QP_WRENCH_RTOL
 from ._qp import (
@@ -36,6 +41,7 @@ from ._qp import (
     check_sample_values,
     settings_with,
 )
+from ._settings import check_settings
 
 __all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
 
@@ -215,21 +221,28 @@ class DaqpBackend(QpBackend):
     **settings
         DAQP settings (``primal_tol``, ``iter_limit``, ...), applied over
         :data:`DEFAULT_SETTINGS` and passed through unchanged.
+
+    Raises
+    ------
+    TypeError
+        A setting DAQP does not have (see the module docstring).
     """
 
     name = "daqp"
+    bounds = True
     cones = False
+    warm_start = False
+    updatable = True
     refine_wls = False
+    detects_infeasibility = True
+    polish_eq = False
 
     def __init__(self, **settings: Any) -> None:
         import daqp
 
+        check_settings(self.name, settings)  # DAQP itself ignores unknown keys silently
         self._daqp = daqp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
-        known = set(daqp.Model().settings)
-        unknown = sorted(set(self.settings) - known)
-        if unknown:  # DAQP itself ignores unknown keys silently
-            raise SolverError(f"daqp: unknown setting(s) {unknown}; known: {sorted(known)}")
         self._slots: dict[tuple[Any, ...], _Slot] = {}
         self._hot: _Slot | None = None  # the form-E slot used last (solve_sample)
 
@@ -385,47 +398,34 @@ class DaqpBackend(QpBackend):
         state = INFEASIBLE if flag == -1 else FAILED
         return RawSolve(np.asarray(x, dtype=np.float64), state, iters, msg)
 
-    def _eq(
-        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        m, nu = g.shape
-        key = ("E", m, nu)
-        slot = self._slots.get(key)
-        if slot is None:
-            slot = self._slot(key, np.eye(nu), g, nu, m)
-        return self._run(slot, g, b, lb, ub)
-
-    def _lifted(
+    def _kernel(
         self,
         form: str,
-        sg: FloatArray,
-        sw: FloatArray,
+        g: FloatArray,
+        b: FloatArray,
         lb: FloatArray,
         ub: FloatArray,
-        hu: float,
-        hr: float,
+        gamma: float | None,
+        pw: Power | None,
     ) -> RawSolve:
-        m, nu = sg.shape
+        """One DAQP workspace per (form, rows, coils[, γ]), updated in place.
+
+        Form E: Hessian :math:`I`; the lifted forms: :math:`\\mathrm{diag}(h_u I, h_r I)`
+        over :math:`(u, r)` with :math:`(h_u, h_r) = (0, 1)` (L) or :math:`(1, \\gamma)` (W),
+        and :math:`A = [G, -I]`. ``pw`` is never given (no cones).
+        """
+        m, nu = g.shape
+        if form == "E":
+            key: tuple[Any, ...] = ("E", m, nu)
+            slot = self._slots.get(key)
+            if slot is None:
+                slot = self._slot(key, np.eye(nu), g, nu, m)
+            return self._run(slot, g, b, lb, ub)
+        hu, hr = (0.0, 1.0) if form == "L" else (1.0, gamma)
         key = (form, m, nu, hr)
-        a = np.hstack((sg, -np.eye(m)))
+        a = np.hstack((g, -np.eye(m)))
         slot = self._slots.get(key)
         if slot is None:
             h = np.diag(np.concatenate((np.full(nu, hu), np.full(m, hr))))
             slot = self._slot(key, h, a, nu + m, m)
-        return self._run(slot, a, sw, lb, ub)
-
-    def _ls(
-        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        return self._lifted("L", sg, sw, lb, ub, 0.0, 1.0)
-
-    def _wls(
-        self,
-        sg: FloatArray,
-        sw: FloatArray,
-        lb: FloatArray,
-        ub: FloatArray,
-        gamma: float,
-        pw: Power | None,
-    ) -> RawSolve:
-        return self._lifted("W", sg, sw, lb, ub, 1.0, gamma)
+        return self._run(slot, a, b, lb, ub)

@@ -24,6 +24,12 @@ unsuccessful polish, and the fresh solver after an iteration limit).
 
 Warm start: yes. Cones: no (the ohmic-power limit raises
 :class:`~allocator.UnsupportedLimit`).
+
+Settings: the names ``OSQP.setup`` takes (the fields of OSQP's ``OSQPSettings`` and the
+few ``update_settings`` handles itself); any other name is a :class:`TypeError` at
+construction (:func:`~allocator.backends._settings.check_settings`). A wrong value of a
+known setting (``eps_abs=-1``, ``max_iter="x"``) is a :class:`~allocator.SolverError` at
+construction too: the settings are tried once there, on a 1-variable set-up.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..errors import SolverError
 from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._settings import check_settings
 
 __all__ = ["DEFAULT_SETTINGS", "OsqpBackend"]
 
@@ -96,23 +103,37 @@ class OsqpBackend(QpBackend):
     **settings
         OSQP settings, applied over :data:`DEFAULT_SETTINGS` and passed through
         unchanged (e.g. ``warm_starting=False`` to measure cold starts).
+
+    Raises
+    ------
+    TypeError
+        A setting OSQP does not have.
+    SolverError
+        OSQP refuses a value (see the module docstring).
     """
 
     name = "osqp"
+    bounds = True
     cones = False
+    warm_start = True
+    updatable = True
+    refine_wls = True
+    detects_infeasibility = True
+    polish_eq = False
 
     def __init__(self, **settings: Any) -> None:
         import osqp
         import scipy.sparse as sp
 
+        check_settings(self.name, settings)
         self._osqp = osqp
         self._sp = sp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
         self._eps = (float(self.settings["eps_abs"]), float(self.settings["eps_rel"]))
         self._retry = bool(self.settings.get("polishing")) and min(self._eps) > TIGHT_EPS
         self._slots: dict[tuple[Any, ...], _Slot] = {}
-        # settings are checked once, here, by a 1-variable set-up: a misspelt one must be
-        # an error at construction, not a solver_failed on every later sample
+        # values are checked once, here, by a 1-variable set-up: a wrong one must be an
+        # error at construction, not a solver_failed on every later sample
         one = sp.csc_matrix(np.ones((1, 1)))
         try:
             osqp.OSQP().setup(one, np.zeros(1), one, -np.ones(1), np.ones(1), **self.settings)
@@ -206,29 +227,26 @@ class OsqpBackend(QpBackend):
             return RawSolve(again.x, again.state, iters, again.message)
         return raw
 
-    def _eq(
-        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        m, nu = g.shape
-        key = ("E", m, nu)
-        return self._solve_fresh_on_limit(key, m, nu, 1.0, None, g, b, lb, ub)
-
-    def _ls(
-        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        m, nu = sg.shape
-        key = ("L", m, nu)
-        return self._solve_fresh_on_limit(key, m, nu, 0.0, 1.0, sg, sw, lb, ub)
-
-    def _wls(
+    def _kernel(
         self,
-        sg: FloatArray,
-        sw: FloatArray,
+        form: str,
+        g: FloatArray,
+        b: FloatArray,
         lb: FloatArray,
         ub: FloatArray,
-        gamma: float,
+        gamma: float | None,
         pw: Power | None,
     ) -> RawSolve:
-        m, nu = sg.shape
+        """One OSQP solver per (form, rows, coils[, γ]), its values updated in place.
+
+        Form E: :math:`P = I`, :math:`A = [G; I]`; the lifted forms:
+        :math:`P = \\mathrm{diag}(h_u I, h_r I)` with :math:`(h_u, h_r) = (0, 1)` (L) or
+        :math:`(1, \\gamma)` (W), :math:`A = [[G, -I]; [I, 0]]`. ``pw`` is never given.
+        """
+        m, nu = g.shape
+        if form == "E":
+            return self._solve_fresh_on_limit(("E", m, nu), m, nu, 1.0, None, g, b, lb, ub)
+        if form == "L":
+            return self._solve_fresh_on_limit(("L", m, nu), m, nu, 0.0, 1.0, g, b, lb, ub)
         key = ("W", m, nu, gamma)
-        return self._solve_fresh_on_limit(key, m, nu, 1.0, gamma, sg, sw, lb, ub)
+        return self._solve_fresh_on_limit(key, m, nu, 1.0, gamma, g, b, lb, ub)

@@ -69,12 +69,24 @@ semi-smooth Newton loop then runs to ``max_iter_in`` on every outer iteration
 is solved in 6) or stops "solved" at a wrong point. For proxqp the bounds are therefore
 passed only where finite, as rows of :math:`G x \\le h` (qpsolvers' own inequality form)
 with no box; a box that is finite everywhere is passed as is.
+
+Settings
+--------
+Each solver accepts ``initvals`` and ``verbose`` (consumed by qpsolvers) and the names
+its qpsolvers wrapper consumes or passes on to the solver, read from the solver package
+(:mod:`allocator.backends._settings` has the table: e.g. every HiGHS option for highs,
+the keyword parameters of ``proxsuite.proxqp.dense.solve`` for proxqp, nothing more for
+quadprog). Any other name is a :class:`TypeError` at construction; for a solver that
+lists no settings, a 1-variable QP is solved at construction with them, and an error
+naming one becomes that TypeError. A wrong value of a known setting is not checked at
+construction: the solver refuses it in the first solve (qpsolvers passes its error on,
+and the allocation ends ``"solver_failed"`` with it in the message), except HiGHS,
+which ignores an option value it refuses (``setOptionValue`` returns an error status
+that qpsolvers does not read).
 """
 
 from __future__ import annotations
 
-import os
-import sys
 import warnings
 from typing import Any
 
@@ -83,6 +95,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..errors import BackendNotFound, SolverError
 from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
+from ._settings import check_settings, quiet_highs_banner
 
 __all__ = ["DEFAULT_SETTINGS", "EXACT_SOLVERS", "QpsolversBackend"]
 
@@ -133,34 +146,6 @@ EXACT_SOLVERS = frozenset({"quadprog", "daqp", "qpoases"})
 
 #: Solvers that need a strictly positive-definite Hessian.
 PD_SOLVERS = frozenset({"quadprog"})
-
-
-_HIGHS_QUIET = False
-
-
-def _quiet_highs_banner() -> None:
-    """Create the process's first ``highspy.Highs()`` with stdout pointed at /dev/null.
-
-    HiGHS prints its banner on stdout (file descriptor 1, from C++) when the first
-    ``Highs`` object of a process is built, before any option such as ``output_flag``
-    can be set; later objects stay quiet. Without this the banner lands in the middle
-    of a caller's output (it did in ``coilbench solvers``).
-    """
-    global _HIGHS_QUIET
-    if _HIGHS_QUIET:
-        return
-    import highspy
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-    _HIGHS_QUIET = True
 
 
 def _iterations(extras: Any) -> int | None:
@@ -245,10 +230,33 @@ class QpsolversBackend(QpBackend):
     **settings
         Solver settings, applied over the solver's entry of :data:`DEFAULT_SETTINGS`
         and passed through unchanged.
+
+    Raises
+    ------
+    TypeError
+        A setting the solver (or qpsolvers) does not take (see "Settings" above).
+
+    Notes
+    -----
+    The capabilities below are the class's; an exact active-set solver
+    (:data:`EXACT_SOLVERS`) sets ``refine_wls`` and ``polish_eq`` off on its instance
+    (:meth:`solver_capabilities`).
     """
 
+    bounds = True
     cones = False
+    warm_start = False
+    updatable = False
+    refine_wls = True
     detects_infeasibility = False
+    polish_eq = True
+
+    @staticmethod
+    def solver_capabilities(solver_name: str) -> dict[str, bool]:
+        """The capabilities that ``solver_name`` sets differently from the class's."""
+        if solver_name in EXACT_SOLVERS:
+            return {"refine_wls": False, "polish_eq": False}
+        return {}
 
     def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
         import qpsolvers
@@ -267,11 +275,12 @@ class QpsolversBackend(QpBackend):
         self._qps = qpsolvers
         self.solver_name = solver_name
         self.name = f"qpsolvers:{solver_name}"
-        self.refine_wls = solver_name not in EXACT_SOLVERS
-        self.polish_eq = solver_name not in EXACT_SOLVERS
-        self.settings = settings_with(DEFAULT_SETTINGS.get(solver_name, {}), settings)
+        for cap, value in self.solver_capabilities(solver_name).items():
+            setattr(self, cap, value)
         if solver_name == "highs":
-            _quiet_highs_banner()
+            quiet_highs_banner()
+        check_settings(self.name, settings)
+        self.settings = settings_with(DEFAULT_SETTINGS.get(solver_name, {}), settings)
 
     def _call(
         self,
@@ -316,12 +325,6 @@ class QpsolversBackend(QpBackend):
             return RawSolve(x, FAILED, iters, hit)
         return RawSolve(None, INFEASIBLE, iters, f"{self.solver_name}: no solution found")
 
-    def _eq(
-        self, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
-    ) -> RawSolve:
-        nu = g.shape[1]
-        return self._call(np.ones(nu), np.zeros(nu), g, b, lb, ub)
-
     def _lifted(
         self,
         sg: FloatArray,
@@ -341,13 +344,40 @@ class QpsolversBackend(QpBackend):
             q[:nu] = -hu * center
         return self._call(hdiag, q, a, sw, np.concatenate((lb, -big)), np.concatenate((ub, big)))
 
-    def _ls(
-        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, pw: Power | None
+    def _kernel(
+        self,
+        form: str,
+        g: FloatArray,
+        b: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float | None,
+        pw: Power | None,
     ) -> RawSolve:
+        """One ``qpsolvers.solve_problem`` call (quadprog's stage 1: several), from scratch.
+
+        Form E: :math:`P = I`; the lifted forms: :math:`P = \\mathrm{diag}(h_u I, h_r I)`
+        over :math:`(u, r)` with :math:`(h_u, h_r) = (0, 1)` (L) or :math:`(1, \\gamma)`
+        (W) and the slack free. A solver of :data:`PD_SOLVERS` solves L by proximal-point
+        iterations instead (its Hessian must be positive definite). ``pw`` is never given.
+        """
+        if form == "E":
+            nu = g.shape[1]
+            return self._call(np.ones(nu), np.zeros(nu), g, b, lb, ub)
+        if form == "W":
+            assert gamma is not None
+            return self._lifted(g, b, lb, ub, 1.0, gamma)
         if self.solver_name not in PD_SOLVERS:
-            return self._lifted(sg, sw, lb, ub, 0.0, 1.0)
-        # proximal point: min |r|² + eps |u - u_k|², converging to an exact stage 1;
-        # only the wrench G u of a minimiser matters (stage 2 fixes the rest)
+            return self._lifted(g, b, lb, ub, 0.0, 1.0)
+        return self._proximal_stage1(g, b, lb, ub)
+
+    def _proximal_stage1(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray
+    ) -> RawSolve:
+        """Form L as min ‖r‖² + ε‖u − u_k‖², iterated: converges to an exact stage 1.
+
+        Only the wrench :math:`G u` of a minimiser matters (stage 2 fixes the rest).
+        """
         eps = 1e-9 * max(1.0, float(np.max(np.abs(sg))) ** 2)
         nu = sg.shape[1]
         u = np.clip(np.zeros(nu), lb, ub)
@@ -367,14 +397,3 @@ class QpsolversBackend(QpBackend):
         return RawSolve(
             None, FAILED, total, f"{self.solver_name}: proximal stage 1 did not converge"
         )
-
-    def _wls(
-        self,
-        sg: FloatArray,
-        sw: FloatArray,
-        lb: FloatArray,
-        ub: FloatArray,
-        gamma: float,
-        pw: Power | None,
-    ) -> RawSolve:
-        return self._lifted(sg, sw, lb, ub, 1.0, gamma)

@@ -1,0 +1,509 @@
+"""The solver settings each backend accepts, read from the solver packages (internal).
+
+Every backend checks the keywords it is constructed with by :func:`check_settings`, so
+that a misspelt setting is a :class:`TypeError` at construction, for every backend, with
+one wording::
+
+    TypeError: backend 'daqp': unknown setting(s) ['bogus']; accepted: [...]
+
+instead of a silently ignored keyword or a ``"solver_failed"`` on every later sample
+(the error is :class:`UnknownSetting`, a :class:`TypeError` and an
+:class:`~allocator.AllocatorError`).
+Only the *names* are checked here; a wrong value of a known setting is the solver's
+business (each backend's docstring says what it then raises or reports). The names come
+from the installed packages wherever they expose them, and are read once per process
+(importing the solver, which constructing the backend does anyway):
+
+===================  ==================================================================
+backend              accepted names
+===================  ==================================================================
+closed-form          none (eq. 16 has no settings)
+daqp                 the keys of ``daqp.Model().settings``
+osqp                 the fields of OSQP's ``OSQPSettings`` (what ``OSQP.update_settings``
+                     loops over), plus the names ``update_settings`` handles itself:
+                     ``rho``, ``solver_type``, ``cg_preconditioner`` and the deprecated
+                     ``polish``, ``warm_start``
+clarabel             the public data attributes of ``clarabel.DefaultSettings()``
+qpsolvers:<solver>   ``initvals``, ``verbose`` (consumed by ``qpsolvers.solve_problem``)
+                     plus, per solver, what its wrapper in ``qpsolvers/solvers/``
+                     consumes or passes on:
+
+                     - clarabel: as the native backend (``setattr`` on
+                       ``DefaultSettings``)
+                     - daqp: the keyword parameters of ``daqp.solve`` after its data
+                       (``primal_start`` excluded: qpsolvers fills it from
+                       ``initvals``)
+                     - highs: every HiGHS option (``Highs.getOptionType`` answers for a
+                       name; listed: ``HighsOptions`` attributes and
+                       ``Highs.writeOptions``)
+                     - osqp: as the native backend, plus ``raise_error`` (popped for
+                       ``solve``)
+                     - piqp: the attributes of ``piqp.DenseSolver().settings``, plus
+                       ``backend``
+                     - proxqp: the keyword parameters of ``proxsuite.proxqp.dense.solve``
+                       (``sparse.solve`` with ``backend="sparse"``), which the wrapper
+                       calls with the settings, plus ``backend``; not the attributes of
+                       ``proxqp.Settings()``, some of which (``max_iter_in``) ``solve``
+                       does not take
+                     - quadprog: nothing more (``solve_qp`` takes only ``factorized``,
+                       which changes the meaning of the Hessian argument)
+                     - scs: the documented SCS settings that the installed extension
+                       does not reject as an invalid keyword, plus ``linear_solver``
+                       (read by ``scs.SCS``)
+                     - any other solver: not introspectable; a 1-variable QP is solved
+                       at construction with the settings, and an error naming one of
+                       them becomes the TypeError
+cvxpy[:<SOLVER>]     the keywords of ``cvxpy.Problem.solve`` (the parameters of
+                     ``Problem._solve`` but ``solver``, plus ``solver_verbose``), plus
+                     what cvxpy's interface to the solver (default CLARABEL) consumes:
+
+                     - CLARABEL: as the native backend, plus ``use_quad_obj``,
+                       ``accept_unknown``
+                     - OSQP: as the native backend
+                     - SCS: as qpsolvers:scs, plus ``eps``, ``use_indirect``,
+                       ``use_quad_obj``
+                     - PIQP: as qpsolvers:piqp
+                     - PROXQP: ``backend``, ``eps_abs``, ``eps_rel``, ``max_iter``,
+                       ``rho``, ``mu_eq``, ``mu_in`` (all cvxpy's interface reads)
+                     - HIGHS: every HiGHS option, plus ``highs_options``,
+                       ``write_model_file``
+                     - DAQP: ``DAQP.ALLOWED_SOLVER_OPTS`` of cvxpy's interface
+                     - SCIPY: ``scipy_options``
+                     - any other solver: a 1-variable problem is solved at
+                       construction, as for qpsolvers
+===================  ==================================================================
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import inspect
+import os
+import re
+import sys
+import tempfile
+import textwrap
+import warnings
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
+
+from ..errors import AllocatorError
+
+__all__ = [
+    "UnknownSetting",
+    "accepted_settings",
+    "check_settings",
+    "quiet_highs_banner",
+    "unknown_settings",
+]
+
+
+class UnknownSetting(AllocatorError, TypeError):
+    """A setting the backend does not accept.
+
+    A :class:`TypeError`, like Python's own for an unknown keyword, and an
+    :class:`~allocator.AllocatorError`, like every error the package raises on purpose.
+    """
+
+
+#: Keywords ``qpsolvers.solve_problem`` consumes for every solver.
+QPSOLVERS_OWN = frozenset({"initvals", "verbose"})
+
+#: Names ``OSQP.update_settings`` (osqp 1.x, ``osqp/interface.py``) handles before its
+#: loop over the fields of ``OSQPSettings``.
+_OSQP_HANDLED = frozenset({"rho", "solver_type", "cg_preconditioner", "polish", "warm_start"})
+
+#: SCS's documented settings (https://www.cvxgrp.org/scs/api/settings.html, SCS 3.x);
+#: only those the installed extension takes are accepted (see :func:`_scs`).
+_SCS_DOCUMENTED = (
+    "verbose",
+    "normalize",
+    "scale",
+    "adaptive_scale",
+    "adaptive_diag_scale",
+    "rho_x",
+    "max_iters",
+    "eps_abs",
+    "eps_rel",
+    "eps_infeas",
+    "alpha",
+    "time_limit_secs",
+    "acceleration_lookback",
+    "acceleration_interval",
+    "acceleration_type_1",
+    "acceleration_regularization",
+    "acceleration_relaxation",
+    "write_data_filename",
+    "log_csv_filename",
+)
+
+#: What cvxpy's PROXQP interface (``qp_solvers/proxqp_qpif.py``) reads of the settings.
+_CVXPY_PROXQP = frozenset({"backend", "eps_abs", "eps_rel", "max_iter", "rho", "mu_eq", "mu_in"})
+
+Probe = Callable[[dict[str, Any]], "BaseException | None"]
+
+
+class _Spec(NamedTuple):
+    """What one backend accepts.
+
+    ``names`` are listed in the error message; ``known`` answers for a name outside
+    them (HiGHS has advanced options no list shows); ``probe`` runs the settings on a
+    1-variable problem when the solver lists none, and returns what it raised.
+    """
+
+    names: frozenset[str]
+    known: Callable[[str], bool] | None = None
+    probe: Probe | None = None
+
+
+# ---- message --------------------------------------------------------------------------
+
+
+def unknown_settings(backend: str, unknown: list[str], accepted: frozenset[str]) -> str:
+    """The uniform message: backend, the unknown names, close matches, the accepted ones."""
+    msg = f"backend {backend!r}: unknown setting(s) {sorted(unknown)}"
+    hints = []
+    for k in sorted(unknown):
+        close = difflib.get_close_matches(k, sorted(accepted), n=1)
+        if close:
+            hints.append(f"{close[0]!r} for {k!r}")
+    if hints:
+        msg += f" (did you mean {', '.join(hints)}?)"
+    if not accepted:
+        return msg + "; accepted: none"
+    listed = repr(sorted(accepted))
+    if len(listed) <= 80:
+        return f"{msg}; accepted: {listed}"
+    lines = textwrap.wrap(listed, width=92, break_on_hyphens=False)
+    return f"{msg}; accepted ({len(accepted)}):\n" + "\n".join("    " + ln for ln in lines)
+
+
+# ---- the names, per solver (each imports its package) ---------------------------------
+
+
+def _public(obj: Any) -> frozenset[str]:
+    """Public data attributes of ``obj`` (methods such as ``default`` left out)."""
+    return frozenset(
+        k for k in dir(obj) if not k.startswith("_") and not callable(getattr(obj, k, None))
+    )
+
+
+@functools.cache
+def _daqp_model() -> frozenset[str]:
+    import daqp
+
+    return frozenset(daqp.Model().settings)
+
+
+@functools.cache
+def _daqp_solve() -> frozenset[str]:
+    import daqp
+
+    params = list(inspect.signature(daqp.solve).parameters)
+    data = {"H", "f", "A", "bupper", "blower", "sense", "primal_start"}
+    return frozenset(p for p in params if p not in data)
+
+
+@functools.cache
+def _osqp() -> frozenset[str]:
+    import osqp
+
+    ext = osqp.OSQP().ext  # the default algebra's extension module
+    # the fields (properties) of OSQPSettings: what update_settings loops over
+    fields = {
+        k for k, v in vars(ext.OSQPSettings).items() if not k.startswith("_") and not callable(v)
+    }
+    return frozenset(fields) | _OSQP_HANDLED
+
+
+@functools.cache
+def _clarabel() -> frozenset[str]:
+    import clarabel
+
+    return _public(clarabel.DefaultSettings())
+
+
+@functools.cache
+def _piqp() -> frozenset[str]:
+    import piqp
+
+    return _public(piqp.DenseSolver().settings) | _public(piqp.SparseSolver().settings)
+
+
+def _nb_keywords(fn: Any) -> frozenset[str]:
+    """Parameter names of a nanobind (or pybind11) function, from its signatures."""
+    sigs = getattr(fn, "__nb_signature__", None)
+    if sigs:
+        texts = [s[0] for s in sigs]
+    else:
+        texts = [ln for ln in (fn.__doc__ or "").splitlines() if ln.lstrip().startswith("solve(")]
+    names: set[str] = set()
+    for text in texts:
+        names.update(re.findall(r"[(,]\s*(\w+)\s*:", text.split(") ->")[0]))
+    return frozenset(names)
+
+
+@functools.cache
+def _proxqp(sparse: bool) -> frozenset[str]:
+    from proxsuite import proxqp
+
+    fn = proxqp.sparse.solve if sparse else proxqp.dense.solve
+    data = {"H", "g", "A", "b", "C", "l", "u", "l_box", "u_box"}
+    return _nb_keywords(fn) - data
+
+
+@functools.cache
+def _scs() -> frozenset[str]:
+    """The documented SCS settings the installed extension takes, and ``linear_solver``.
+
+    Each name is passed, with a value of no valid type, to ``scs.SCS`` on a 1-variable
+    cone program: the extension parses its keywords before anything else and rejects an
+    unknown one with "'<name>' is an invalid keyword argument", a known one with a
+    type error. ``linear_solver`` is read by ``scs.SCS`` itself (SCS 3.3).
+    """
+    import numpy as np
+    import scipy.sparse as sp
+    import scs  # type: ignore[import-untyped]
+
+    one = sp.csc_matrix(np.ones((1, 1)))
+    data = {"P": one, "A": one, "b": np.ones(1), "c": np.zeros(1)}
+    taken = set()
+    for name in _SCS_DOCUMENTED:
+        try:
+            scs.SCS(data, {"l": 1}, **{name: object()})
+        except Exception as exc:
+            if "invalid keyword" in str(exc):
+                continue
+        taken.add(name)
+    if hasattr(scs, "LinearSolver"):
+        taken.add("linear_solver")
+    return frozenset(taken)
+
+
+_HIGHS_QUIET = False
+
+
+def quiet_highs_banner() -> None:
+    """Create the process's first ``highspy.Highs()`` with stdout pointed at /dev/null.
+
+    HiGHS prints its banner on stdout (file descriptor 1, from C++) when the first
+    ``Highs`` object of a process is built, before any option such as ``output_flag``
+    can be set; later objects stay quiet. Without this the banner lands in the middle
+    of a caller's output (it did in ``coilbench solvers``).
+    """
+    global _HIGHS_QUIET
+    if _HIGHS_QUIET:
+        return
+    import highspy
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    _HIGHS_QUIET = True
+
+
+@functools.cache
+def _highs_solver() -> Any:
+    """A quiet ``highspy.Highs`` whose ``getOptionType`` answers for option names."""
+    import highspy
+
+    quiet_highs_banner()
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    return h
+
+
+def _highs_known(name: str) -> bool:
+    import highspy
+
+    return bool(_highs_solver().getOptionType(name)[0] == highspy.HighsStatus.kOk)
+
+
+@functools.cache
+def _highs() -> frozenset[str]:
+    """The HiGHS options listed by ``HighsOptions`` and by ``Highs.writeOptions``."""
+    h = _highs_solver()
+    names = set(_public(h.getOptions()))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "options.txt")
+        h.writeOptions(path)
+        with open(path) as fh:
+            for line in fh:
+                key, eq, _ = line.partition("=")
+                if eq and not line.startswith("#"):
+                    names.add(key.strip())
+    return frozenset(n for n in names if _highs_known(n))
+
+
+# ---- probes, for solvers that list nothing -------------------------------------------
+
+
+def _qpsolvers_probe(solver: str) -> Probe:
+    def probe(settings: dict[str, Any]) -> BaseException | None:
+        import numpy as np
+        import qpsolvers
+
+        one = np.ones((1, 1))
+        prob = qpsolvers.Problem(
+            one, np.zeros(1), None, None, one, np.full(1, 0.5), -np.ones(1), np.ones(1)
+        )
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                qpsolvers.solve_problem(prob, solver=solver, **settings)
+        except Exception as exc:
+            return exc
+        return None
+
+    return probe
+
+
+def _cvxpy_probe(solver: str) -> Probe:
+    def probe(settings: dict[str, Any]) -> BaseException | None:
+        import cvxpy as cp
+
+        x = cp.Variable(1)
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(x)), [x >= 0.5, x <= 1.0])
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                prob.solve(solver=solver, **settings)
+        except Exception as exc:
+            return exc
+        return None
+
+    return probe
+
+
+# ---- per backend ----------------------------------------------------------------------
+
+
+def _qpsolvers_spec(solver: str, settings: Mapping[str, Any]) -> _Spec:
+    own = QPSOLVERS_OWN
+    if solver == "clarabel":
+        return _Spec(own | _clarabel())
+    if solver == "daqp":
+        return _Spec(own | _daqp_solve())
+    if solver == "highs":
+        return _Spec(own | _highs(), known=_highs_known)
+    if solver == "osqp":
+        return _Spec(own | _osqp() | {"raise_error"})
+    if solver == "piqp":
+        return _Spec(own | _piqp() | {"backend"})
+    if solver == "proxqp":
+        return _Spec(own | _proxqp(settings.get("backend") == "sparse") | {"backend"})
+    if solver == "quadprog":
+        return _Spec(own)
+    if solver == "scs":
+        return _Spec(own | _scs())
+    return _Spec(own, probe=_qpsolvers_probe(solver))
+
+
+@functools.cache
+def _cvxpy_own() -> frozenset[str]:
+    import cvxpy as cp
+
+    params = set(inspect.signature(cp.Problem._solve).parameters)
+    params -= {"self", "solver", "kwargs"}
+    return frozenset(params | {"solver_verbose"})  # popped from the keywords by _solve
+
+
+def _cvxpy_spec(solver: str) -> _Spec:
+    own = _cvxpy_own()
+    if solver == "CLARABEL":
+        from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
+
+        extra = {"use_quad_obj", str(getattr(CLARABEL, "ACCEPT_UNKNOWN", "accept_unknown"))}
+        return _Spec(own | _clarabel() | extra)
+    if solver == "OSQP":
+        return _Spec(own | _osqp())
+    if solver == "SCS":
+        return _Spec(own | _scs() | {"eps", "use_indirect", "use_quad_obj"})
+    if solver == "PIQP":
+        return _Spec(own | _piqp() | {"backend"})
+    if solver == "PROXQP":
+        return _Spec(own | _CVXPY_PROXQP)
+    if solver == "HIGHS":
+        return _Spec(own | _highs() | {"highs_options", "write_model_file"}, known=_highs_known)
+    if solver == "DAQP":
+        from cvxpy.reductions.solvers.qp_solvers.daqp_qpif import DAQP
+
+        return _Spec(own | frozenset(DAQP.ALLOWED_SOLVER_OPTS))
+    if solver == "SCIPY":
+        return _Spec(own | {"scipy_options"})
+    return _Spec(own, probe=_cvxpy_probe(solver))
+
+
+def _spec(backend: str, settings: Mapping[str, Any]) -> _Spec:
+    base, _, sub = backend.partition(":")
+    if base == "closed-form":
+        return _Spec(frozenset())
+    if base == "daqp":
+        return _Spec(_daqp_model())
+    if base == "osqp":
+        return _Spec(_osqp())
+    if base == "clarabel":
+        return _Spec(_clarabel())
+    if base == "qpsolvers":
+        return _qpsolvers_spec(sub, settings)
+    if base == "cvxpy":
+        return _cvxpy_spec((sub or "CLARABEL").upper())
+    raise ValueError(
+        f"no settings table for backend {backend!r}: pass its accepted names to "
+        "check_settings(name, settings, accepted)"
+    )
+
+
+def accepted_settings(backend: str) -> frozenset[str]:
+    """The setting names backend ``backend`` accepts (a registry name with its solver).
+
+    For a solver that lists none (see the module docstring), the names qpsolvers or
+    cvxpy consume themselves. Imports the solver package.
+    """
+    return _spec(backend, {}).names
+
+
+def check_settings(
+    backend: str, settings: Mapping[str, Any], accepted: frozenset[str] | None = None
+) -> None:
+    """Raise :class:`TypeError` when ``settings`` has a name ``backend`` does not accept.
+
+    ``accepted`` gives the names of a backend this module has no table for (a new
+    backend's class declares them); ``None`` looks ``backend`` up in the table.
+
+    Raises
+    ------
+    UnknownSetting
+        A :class:`TypeError`: ``backend '<name>': unknown setting(s) [...]; accepted:
+        [...]``.
+    """
+    if not settings:
+        return
+    spec = _Spec(accepted) if accepted is not None else _spec(backend, settings)
+    unknown = [
+        k
+        for k in settings
+        if k not in spec.names and not (spec.known is not None and spec.known(k))
+    ]
+    if not unknown:
+        return
+    if spec.probe is None:
+        raise UnknownSetting(unknown_settings(backend, unknown, spec.names))
+    # no list of names: the solver itself decides, on a 1-variable problem
+    exc = spec.probe(dict(settings))
+    if exc is None:
+        return
+    text = str(exc)
+    named = [k for k in unknown if re.search(rf"\b{re.escape(k)}\b", text)]
+    if named:
+        raise UnknownSetting(
+            f"{unknown_settings(backend, named, spec.names)}\n(the solver lists no settings; "
+            f"it rejected these on a 1-variable problem: {type(exc).__name__}: {text})"
+        ) from exc
