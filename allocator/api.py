@@ -124,7 +124,9 @@ class Allocator:
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
         sample = self._sample
-        if sample is not None and self.mode == "priority":
+        if sample is not None and self._qp is not None and self.mode == "priority":
+            # (the closed form's own solve is as cheap, and one path keeps eq. 16's
+            # round-off the same for every problem)
             lim = problem.limits
             if lim is None or lim.max_power is None:
                 # the validated problem's values need no second look (check=False);

@@ -17,7 +17,7 @@ solver that raises gives a failed state instead of an exception, and every E thr
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -35,8 +35,30 @@ from ._polish import (
 )
 from ._scale import equality_rows
 
-if TYPE_CHECKING:
-    from ._qp import QpBackend
+
+class QpBackend(Protocol):
+    """What the driver needs of a backend (:class:`~allocator.backends._qp.QpBackend`
+    meets it; declared here so that the driver does not import the class that imports it)."""
+
+    name: str
+    refine_wls: bool
+    polish_eq: bool
+
+    def _kernel(
+        self,
+        form: str,
+        g: FloatArray,
+        b: FloatArray,
+        lb: FloatArray,
+        ub: FloatArray,
+        gamma: float | None,
+        pw: Power | None,
+    ) -> RawSolve: ...
+
+    def _ball_binds(
+        self, sg: FloatArray, sw: FloatArray, lb: FloatArray, ub: FloatArray, u1: FloatArray
+    ) -> bool: ...
+
 
 __all__ = ["ALMOST", "FAILED", "INFEASIBLE", "SOLVED", "WRENCH_TOL", "RawSolve", "drive"]
 

@@ -264,7 +264,7 @@ def _scs() -> frozenset[str]:
     """
     import numpy as np
     import scipy.sparse as sp
-    import scs  # type: ignore[import-untyped]
+    import scs
 
     one = sp.csc_matrix(np.ones((1, 1)))
     data = {"P": one, "A": one, "b": np.ones(1), "c": np.zeros(1)}
