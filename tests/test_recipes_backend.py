@@ -72,7 +72,7 @@ def test_a_plan_over_the_maglev_model_equals_daqp() -> None:
 
 
 def test_an_unknown_setting_is_a_type_error() -> None:
-    with pytest.raises(TypeError, match="recipe-slsqp.*ftoll"):
+    with pytest.raises(TypeError, match=r"recipe-slsqp.*ftoll"):
         allocator.Allocator("recipe-slsqp", ftoll=1e-9)
     p = AllocationProblem(np.ones((1, 2)), [1.0])
     assert allocate(p, backend="recipe-slsqp", maxiter=50).status == "optimal"
