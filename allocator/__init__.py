@@ -18,6 +18,7 @@ from .errors import (
     ProblemError,
     SingularProblem,
     SolverError,
+    UnknownSetting,
     UnsupportedLimit,
 )
 from .path import PathResult
@@ -43,6 +44,7 @@ __all__ = [
     "ProblemError",
     "SingularProblem",
     "SolverError",
+    "UnknownSetting",
     "UnsupportedLimit",
     "__version__",
     "allocate",

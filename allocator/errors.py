@@ -14,6 +14,7 @@ __all__ = [
     "ProblemError",
     "SingularProblem",
     "SolverError",
+    "UnknownSetting",
     "UnsupportedLimit",
 ]
 
@@ -51,3 +52,12 @@ class BackendNotFound(AllocatorError, ImportError):
 
 class SolverError(AllocatorError, RuntimeError):
     """A solver raised instead of returning a status (wrapped with ``from``)."""
+
+
+class UnknownSetting(AllocatorError, TypeError):
+    """A setting the backend does not accept (raised at construction, naming the backend
+    and the accepted names).
+
+    A :class:`TypeError`, like Python's own for an unknown keyword, and an
+    :class:`AllocatorError`, like every error the package raises on purpose.
+    """

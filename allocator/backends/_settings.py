@@ -88,7 +88,7 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
-from ..errors import AllocatorError
+from ..errors import UnknownSetting
 
 __all__ = [
     "UnknownSetting",
@@ -97,14 +97,6 @@ __all__ = [
     "quiet_highs_banner",
     "unknown_settings",
 ]
-
-
-class UnknownSetting(AllocatorError, TypeError):
-    """A setting the backend does not accept.
-
-    A :class:`TypeError`, like Python's own for an unknown keyword, and an
-    :class:`~allocator.AllocatorError`, like every error the package raises on purpose.
-    """
 
 
 #: Keywords ``qpsolvers.solve_problem`` consumes for every solver.
