@@ -153,6 +153,9 @@ def performance_table(perf: dict[str, Any]) -> str:
     )
 
 
+_N = sc.N_ACTIVE  # the constrained path runs the scenarios' scheme
+
+
 def closed_form_note(perf: dict[str, Any]) -> str:
     """Closed form, one commutation sample, the batched trajectory and the constrained path."""
     return (
@@ -161,7 +164,7 @@ def closed_form_note(perf: dict[str, Any]) -> str:
         f"One commutation sample (Γ build + closed form, `act.plan(5).step`): "
         f"{perf['commutation_sample_us']:.2f} µs; batched trajectory: "
         f"{perf['trajectory_samples_per_s'] / 1e6:.2f} M samples/s. Constrained commutation "
-        "along a trajectory (`act.plan(5, backend, amplifier=...).run`, d-scaled 10 A peak "
+        f"along a trajectory (`act.plan({_N}, backend, amplifier=...).run`, d-scaled 10 A peak "
         "and 12 V slew window, one persistent solver), wall time per sample: "
         + ", ".join(
             f"{b} {v:.1f} µs" for b, v in perf.get("constrained_path_sample_us", {}).items()
@@ -178,7 +181,7 @@ def _step_note(step: dict[str, float] | None) -> str:
         return ""
     return (
         " The same samples one call at a time through "
-        "`act.plan(5, 'daqp', amplifier=...).step` (the real-time loop: "
+        f"`act.plan({_N}, 'daqp', amplifier=...).step` (the real-time loop: "
         f"Γ and weights of the active coils, bounds, DAQP): {step['median_us']:.1f} µs "
         f"median, p99 {step['p99_us']:.1f} µs, max {step['max_us']:.0f} µs."
     )

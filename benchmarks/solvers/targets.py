@@ -29,8 +29,8 @@ from allocator import AllocationProblem, Limits
 from allocator.limits import Amplifier
 from plants.maglev.actuator import LinearMaglevActuator
 
+from ..constants import CLEARANCE, N_ACTIVE, TRAJECTORY_BATCH, WARM_BLOCK, WRENCH
 from ..timing import throughput, time_warm_and_interleaved
-from .scenarios import CLEARANCE, WRENCH
 
 __all__ = ["GOALS", "RawDaqp", "engine_targets", "numpy_batch", "numpy_sample", "targets_section"]
 
@@ -42,7 +42,6 @@ GOALS = {
     "typed_solve_ratio": 2.0,
     "plan_run_ratio": 2.5,
 }
-N_ACTIVE = 5
 
 
 class _Geometry:
@@ -213,7 +212,7 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
             limits_construction=limits_only,
             problem_construction=problem_only,
         )
-    times = time_warm_and_interleaved(cases, k, block=50)
+    times = time_warm_and_interleaved(cases, k, block=WARM_BLOCK)
     med = {name: float(v["median_us"]) for name, v in times.items()}
     out["timings"] = times
     out["commutate_ratio"] = med["commutate"] / med["numpy_sample"]
@@ -226,7 +225,7 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
             "limits": med["limits_construction"],
             "raw": med["raw_daqp"],
         }
-    batch = 20_000 if quick else 100_000
+    batch = 20_000 if quick else TRAJECTORY_BATCH
     xb = np.linspace(*act.scheme(N_ACTIVE).stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     pb = np.stack([xb, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
