@@ -4,6 +4,9 @@ Every refusal is a typed :class:`allocator.ProblemError` (or a subclass such as
 :class:`allocator.OutOfStroke`) whose message names the offending field, never a
 ``TypeError``, ``AttributeError``, ``ValueError``, ``LinAlgError`` or a numpy warning
 (complex values are cast to real with a ``ComplexWarning``: warnings are errors here).
+The maglev actuator's faces (``act.commutate``, ``act.commutate_trajectory``,
+``act.plan``) and the plans they build (``plan.step``, ``plan.run``, ``plan.table``,
+``plan.reset``) are covered; a misspelt keyword argument is Python's ``TypeError``.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from allocator import AllocatorError, OutOfStroke, ProblemError
+from allocator import AllocatorError, OutOfStroke, Plan, ProblemError
 from allocator.limits import Amplifier
 from plants.dual_coil.control import (
     ControllerGains,
@@ -27,8 +30,10 @@ from plants.dual_coil.sim import simulate as stage_simulate
 from plants.dual_coil.stage import DualCoilStage, SampleRateError, UnstableLoop
 from plants.maglev import control as maglev_control
 from plants.maglev.actuator import LinearMaglevActuator
-from plants.maglev.control import Commutator, ControllerSettings
+from plants.maglev.control import ControllerSettings
 from plants.maglev.params import MaglevParameters
+from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_setpoints import move
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -41,6 +46,7 @@ W = (10.0, 24.5, 0.0)
 K = 4
 PXS = np.linspace(0.0, 0.02, K)
 WS = np.tile(W, (K, 1))
+POSES = np.stack([PXS, np.full(K, PZ), np.zeros(K)], axis=1)
 AMP = Amplifier(10.0, 50.0, P.resistance, P.inductance)
 STAGE = DualCoilStage()
 
@@ -63,8 +69,8 @@ def _refused(call: Callable[[], Any], field: str, cls: type[Exception] = Problem
     return msg
 
 
-def _constrained(**kw: Any) -> Any:
-    return ACT.constrained_commutator(5, "daqp", amplifier=AMP, **kw)
+def _constrained(**kw: Any) -> Plan:
+    return ACT.plan(5, "daqp", amplifier=AMP, **kw)
 
 
 # ---- scalar pose arguments ------------------------------------------------------------
@@ -81,17 +87,13 @@ def _scalar_calls() -> dict[str, Callable[[str, Any], Any]]:
         "commutate": lambda f, v: (lambda p: ACT.commutate(W, p["px"], p["pz"], theta=p["theta"]))(
             pose(f, v)
         ),
-        "commutator.currents": lambda f, v: ACT.commutator(5).currents(W, **pose(f, v)),
-        "commutator.currents(ndarray)": lambda f, v: ACT.commutator(5).currents(
-            np.array(W), **pose(f, v)
-        ),
-        "commutator.window": lambda f, v: ACT.commutator(5).window(**pose(f, v)),
     }
     if HAS_DAQP:
-        calls["constrained.step"] = lambda f, v: _constrained().step(W, **pose(f, v))
-        calls["constrained.step(general)"] = lambda f, v: ACT.constrained_commutator(
-            5, "closed-form"
-        ).step(W, **pose(f, v))
+        calls["commutate(daqp)"] = lambda f, v: (
+            lambda p: ACT.commutate(
+                W, p["px"], p["pz"], theta=p["theta"], backend="daqp", amplifier=AMP
+            )
+        )(pose(f, v))
     return calls
 
 
@@ -111,11 +113,22 @@ BAD_SCALARS = {
 }
 
 
+#: Where the plan's pose check (``pose: NaN at index (j,)``) names a field of the pose.
+POSE_INDEX = {"px": 0, "pz": 1, "theta": 2}
+NON_FINITE = ("nan", "inf", "-inf", "np.nan")
+
+
 @pytest.mark.parametrize("entry", sorted(SCALAR_CALLS))
 @pytest.mark.parametrize("field", ["px", "pz", "theta"])
 @pytest.mark.parametrize("family", sorted(BAD_SCALARS))
 def test_bad_pose_scalar(entry: str, field: str, family: str) -> None:
-    msg = _refused(lambda: SCALAR_CALLS[entry](field, BAD_SCALARS[family]), field)
+    call = lambda: SCALAR_CALLS[entry](field, BAD_SCALARS[family])  # noqa: E731
+    if entry.startswith("commutate") and family in NON_FINITE:
+        # commutate hands the pose to plan.step, whose check names the pose and the index
+        _refused(call, f"pose: {'NaN' if 'nan' in family else 'infinite'}")
+        _refused(call, f"at index ({POSE_INDEX[field]},)")
+        return
+    msg = _refused(call, field)
     if "array" in family or "list" in family:
         assert "float" in msg, msg  # "pass a float"
 
@@ -137,20 +150,64 @@ def test_good_pose_types_are_accepted(entry: str) -> None:
         assert type(got) is type(ref)
 
 
+# ---- one pose as a vector: plan.step --------------------------------------------------
+def _pose_calls() -> dict[str, Callable[[Any], Any]]:
+    calls: dict[str, Callable[[Any], Any]] = {"plan.step": lambda v: ACT.plan(5).step(W, v)}
+    if HAS_DAQP:
+        calls["plan.step(daqp)"] = lambda v: _constrained().step(W, v)
+    return calls
+
+
+POSE_CALLS = _pose_calls()
+BAD_POSE_DOMAIN = {
+    "pz = 0": ("pz", ProblemError, (PX, 0.0, 0.0)),
+    "pz < 0": ("pz", ProblemError, (PX, -1e-3, 0.0)),
+    "theta too large": ("theta", ProblemError, (PX, PZ, 0.2)),
+    "theta too small": ("theta", ProblemError, (PX, PZ, -0.2)),
+    "px beyond the stroke": ("px", OutOfStroke, (0.2, PZ, 0.0)),
+    "px before the stroke": ("px", OutOfStroke, (-0.2, PZ, 0.0)),
+}
+
+
+@pytest.mark.parametrize("entry", sorted(POSE_CALLS))
+@pytest.mark.parametrize("case", sorted(BAD_POSE_DOMAIN))
+def test_pose_outside_the_domain(entry: str, case: str) -> None:
+    field, cls, pose = BAD_POSE_DOMAIN[case]
+    _refused(lambda: POSE_CALLS[entry](pose), field, cls)
+    _refused(lambda: POSE_CALLS[entry](np.array(pose)), field, cls)
+
+
+@pytest.mark.parametrize("entry", sorted(POSE_CALLS))
+def test_good_pose_vectors_are_accepted(entry: str) -> None:
+    """Tuples, lists, ints and other real dtypes: the same answer as float64 arrays."""
+    ref = POSE_CALLS[entry](np.array([0.0, PZ, 0.0]))
+    for value in ((0, PZ, 0), [0.0, PZ, 0.0], np.array([0.0, PZ, 0.0], dtype=np.float32)):
+        got = POSE_CALLS[entry](value)
+        assert got.status == ref.status
+        np.testing.assert_allclose(got.currents, ref.currents, rtol=1e-6, atol=1e-9)
+
+
+def test_table_refuses_bad_poses() -> None:
+    plan = ACT.plan(5)
+    # (text that reads as a number is converted, as AllocationProblem does)
+    for bad in (None, 2e-3 + 0j, float("nan"), "pz"):
+        _refused(lambda bad=bad: plan.table([[PX, bad, 0.0]]), "poses")
+        _refused(lambda bad=bad: plan.table([[PX, PZ, bad]]), "poses")
+    _refused(lambda: plan.table([[PX, -1e-3, 0.0]]), "pz")
+    _refused(lambda: plan.table([[PX, PZ, 0.2], [PX, PZ, 0.0]]), "theta[0]")
+    _refused(lambda: plan.table([[0.2, PZ, 0.0]]), "px", OutOfStroke)
+    _refused(lambda: plan.table(np.zeros(3)), "poses")  # one pose needs shape (1, 3)
+    _refused(lambda: plan.table(np.zeros((0, 3))), "poses")
+    np.testing.assert_array_equal(plan.table(POSES), plan.table(POSES.tolist()))
+    np.testing.assert_array_equal(plan.table([[0, PZ, 0]]), plan.table([[0.0, PZ, 0.0]]))
+
+
 def test_scalar_helpers_of_other_entry_points() -> None:
     for bad in ("2e-3", None, np.array([2e-3]), 2e-3 + 0j, float("nan")):
         _refused(lambda bad=bad: ACT.torque_arm(bad), "pz")
-        _refused(lambda bad=bad: ACT.commutator(5).table(bad), "pz")
-        _refused(lambda bad=bad: ACT.commutator(5).table(PZ, theta=bad), "theta")
-    _refused(lambda: ACT.commutator(5).table(PZ, samples="8"), "samples")
-    _refused(lambda: ACT.commutator(5).table(PZ, samples=8.5), "samples")
-    _refused(lambda: ACT.commutator(5).table(PZ, samples=True), "samples")
-    _, t8 = ACT.commutator(5).table(PZ, samples=8)
-    _, t8f = ACT.commutator(5).table(PZ, samples=8.0)
-    np.testing.assert_array_equal(t8, t8f)
 
 
-# ---- options of commutate / constrained commutators -------------------------------------
+# ---- options of commutate and of plans ------------------------------------------------
 BAD_OPTION = {
     "amplifier={}": ("amplifier", {}),
     "amplifier=str": ("amplifier", "amp"),
@@ -172,42 +229,93 @@ BAD_OPTION = {
     "priority_weights=complex": ("priority_weights", [1.0, 1.0, 1j]),
     "priority_weights=shape": ("priority_weights", [1.0, 1.0]),
     "priority_weights=str": ("priority_weights", ["1", "1", "1"]),
+    "settings=list": ("settings", [("primal_tol", 1e-10)]),
+    "settings=str": ("settings", "primal_tol=1e-10"),
 }
+
+
+def _refused_option(call: Callable[[], Any], field: str) -> None:
+    """A bad option is refused naming it: a ProblemError, or for a backend that is not
+    a registry name, :class:`allocator.BackendNotFound` (an AllocatorError)."""
+    if field == "backend":
+        with pytest.raises(AllocatorError, match="backend"):
+            call()
+        return
+    _refused(call, field)
 
 
 @pytest.mark.parametrize("case", sorted(BAD_OPTION))
 def test_bad_option_commutate(case: str) -> None:
     field, value = BAD_OPTION[case]
     kw: dict[str, Any] = {"amplifier": AMP, "previous_currents": np.zeros(N)}
+    ACT.commutate(W, PX, PZ, **kw)  # a valid call first: its plan is cached
     kw[field] = value
-    _refused(lambda: ACT.commutate(W, PX, PZ, **kw), field)
+    _refused_option(lambda: ACT.commutate(W, PX, PZ, **kw), field)
 
 
 @needs_daqp
 @pytest.mark.parametrize("case", sorted(BAD_OPTION))
-def test_bad_option_constrained_commutator(case: str) -> None:
+def test_bad_option_actuator_plan(case: str) -> None:
     field, value = BAD_OPTION[case]
     kw: dict[str, Any] = {"backend": "daqp", "amplifier": AMP}
     kw[field] = value
-    _refused(lambda: ACT.constrained_commutator(5, **kw), field)
+    _refused_option(lambda: ACT.plan(5, **kw), field)
 
 
 @needs_daqp
 @pytest.mark.parametrize("case", sorted(BAD_OPTION))
-def test_bad_option_commutate_path(case: str) -> None:
+def test_bad_option_plan(case: str) -> None:
     field, value = BAD_OPTION[case]
-    kw: dict[str, Any] = {"amplifier": AMP}
+    if case == "priority_weights=str":
+        pytest.skip("the allocator converts text that reads as numbers (AllocationProblem too)")
+    kw: dict[str, Any] = {"backend": "daqp", "amplifier": AMP, "dt": 1.0 / P.sample_rate}
     kw[field] = value
-    _refused(lambda: ACT.commutate_path(WS, PXS, PZ, **kw), field)
+    _refused_option(lambda: Plan(ACT.model, ACT.scheme(5), **kw), field)
 
 
-def test_bad_solver_and_unknown_backend() -> None:
-    _refused(lambda: ACT.commutate(W, PX, PZ, solver="daqp"), "solver")
+def test_misspelt_and_removed_keywords_and_unknown_backend() -> None:
+    with pytest.raises(TypeError, match="n_activ"):
+        ACT.commutate(W, PX, PZ, n_activ=6)  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="solver"):
+        ACT.commutate(W, PX, PZ, solver="daqp")  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="max_iter"):
+        ACT.commutate(W, PX, PZ, backend="osqp", max_iter=5)  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="initial_currents"):
+        ACT.plan(5, "daqp", amplifier=AMP, initial_currents=np.zeros(N))  # type: ignore[call-arg]
     with pytest.raises(AllocatorError, match="nope"):  # BackendNotFound names it
         ACT.commutate(W, PX, PZ, backend="nope")
+    with pytest.raises(AllocatorError, match="nope"):
+        ACT.plan(5, "nope")
 
 
-# ---- vectors: wrench, velocity, currents ----------------------------------------------------
+@pytest.mark.parametrize("backend", ["closed-form", "daqp", "osqp", "clarabel"])
+def test_unknown_settings_key(backend: str) -> None:
+    """Settings go to the backend's constructor: an unknown key is a TypeError naming it
+    (allocator.Plan's contract), through every face that builds a plan."""
+    if backend != "closed-form":
+        pytest.importorskip(backend)
+    with pytest.raises(TypeError, match="nope"):
+        ACT.commutate(W, PX, PZ, backend=backend, settings={"nope": 1})
+    with pytest.raises(TypeError, match="nope"):
+        ACT.plan(5, backend, settings={"nope": 1})
+    with pytest.raises(TypeError, match="nope"):
+        Plan(ACT.model, ACT.scheme(5), backend, settings={"nope": 1})
+
+
+def test_settings_reach_the_solver() -> None:
+    pytest.importorskip("osqp")
+    amp = Amplifier(1.0, 50.0, P.resistance, P.inductance)
+    far = (80.0, 80.0, 0.0)  # out of reach of 1 A: a wrench-limited, iterative solve
+    capped = ACT.commutate(far, PX, PZ, backend="osqp", amplifier=amp, settings={"max_iter": 5})
+    assert capped.status == "solver_failed" and "max_iter = 5" in capped.message
+    # the plan cache keys the settings: the same call without them is a different plan
+    free = ACT.commutate(far, PX, PZ, backend="osqp", amplifier=amp)
+    assert free.status == "wrench_limited"
+    plan = ACT.plan(5, "osqp", amplifier=amp, settings={"max_iter": 5})
+    assert plan.step(far, (PX, PZ, 0.0)).status == "solver_failed"
+
+
+# ---- vectors: wrench, velocity, pose, currents ----------------------------------------------
 BAD_VECTORS = {
     "nan": [np.nan, 0.0, 0.0],
     "inf": np.array([0.0, np.inf, 0.0]),
@@ -231,17 +339,17 @@ BAD_VECTORS = {
 def _vector_calls() -> dict[str, Callable[[Any], Any]]:
     calls: dict[str, Callable[[Any], Any]] = {
         "wrench:commutate": lambda v: ACT.commutate(v, PX, PZ),
-        "wrench:commutator.currents": lambda v: ACT.commutator(5).currents(v, PX, PZ),
+        "wrench:plan.step": lambda v: ACT.plan(5).step(v, (PX, PZ, 0.0)),
         "velocity:commutate": lambda v: ACT.commutate(
             W, PX, PZ, amplifier=AMP, previous_currents=np.zeros(N), velocity=v
         ),
+        "velocity:plan.step": lambda v: ACT.plan(5).step(W, (PX, PZ, 0.0), v),
+        "pose:plan.step": lambda v: ACT.plan(5).step(W, v),
     }
     if HAS_DAQP:
-        calls["wrench:constrained.step"] = lambda v: _constrained().step(v, PX, PZ)
-        calls["velocity:constrained.step"] = lambda v: _constrained().step(W, PX, PZ, velocity=v)
-        calls["wrench:constrained.step(general)"] = lambda v: ACT.constrained_commutator(
-            5, "closed-form"
-        ).step(v, PX, PZ)
+        calls["wrench:plan.step(daqp)"] = lambda v: _constrained().step(v, (PX, PZ, 0.0))
+        calls["velocity:plan.step(daqp)"] = lambda v: _constrained().step(W, (PX, PZ, 0.0), v)
+        calls["pose:plan.step(daqp)"] = lambda v: _constrained().step(W, v)
     return calls
 
 
@@ -254,6 +362,8 @@ def test_bad_vector(entry: str, family: str) -> None:
     field = entry.split(":")[0]
     if field == "velocity" and family == "None":
         pytest.skip("velocity=None means zero")
+    if "plan." in entry and family in ("strings", "booleans"):
+        pytest.skip("the allocator converts numeric text and booleans (AllocationProblem too)")
     _refused(lambda: VECTOR_CALLS[entry](BAD_VECTORS[family]), field)
 
 
@@ -273,15 +383,10 @@ def _currents_calls() -> dict[str, Callable[[Any], Any]]:
         "previous_currents:commutate": lambda v: ACT.commutate(
             W, PX, PZ, amplifier=AMP, previous_currents=v
         ),
+        "currents:plan.reset": lambda v: ACT.plan(5).reset(v),
     }
     if HAS_DAQP:
-        calls["initial_currents:constrained_commutator"] = lambda v: _constrained(
-            initial_currents=v
-        )
-        calls["initial_currents:reset"] = lambda v: _constrained().reset(v)
-        calls["initial_currents:commutate_path"] = lambda v: ACT.commutate_path(
-            WS, PXS, PZ, amplifier=AMP, initial_currents=v
-        )
+        calls["currents:plan.reset(daqp)"] = lambda v: _constrained().reset(v)
     return calls
 
 
@@ -291,7 +396,10 @@ CURRENTS_CALLS = _currents_calls()
 @pytest.mark.parametrize("entry", sorted(CURRENTS_CALLS))
 @pytest.mark.parametrize("family", sorted(BAD_CURRENTS))
 def test_bad_currents(entry: str, family: str) -> None:
-    _refused(lambda: CURRENTS_CALLS[entry](BAD_CURRENTS[family]), entry.split(":")[0])
+    if "plan." in entry and family == "strings":
+        pytest.skip("the allocator converts numeric text (AllocationProblem too)")
+    # commutate hands previous_currents to plan.reset, whose check names "currents"
+    _refused(lambda: CURRENTS_CALLS[entry](BAD_CURRENTS[family]), "currents")
 
 
 @pytest.mark.parametrize(
@@ -309,23 +417,9 @@ def test_loss_accepts_batches() -> None:
 
 
 # ---- trajectories and paths ---------------------------------------------------------------
-def _path_calls() -> dict[str, Callable[..., Any]]:
-    calls: dict[str, Callable[..., Any]] = {
-        "commutate_trajectory": lambda w, x, z, th: ACT.commutate_trajectory(w, x, z, theta=th),
-        "commutator.trajectory": lambda w, x, z, th: ACT.commutator(5).trajectory(w, x, z, th),
-    }
-    if HAS_DAQP:
-        calls["commutate_path"] = lambda w, x, z, th: ACT.commutate_path(
-            w, x, z, theta=th, amplifier=AMP
-        )
-        calls["constrained.path"] = lambda w, x, z, th: _constrained().path(w, x, z, th)
-        calls["constrained.path(general)"] = lambda w, x, z, th: ACT.constrained_commutator(
-            5, "closed-form"
-        ).path(w, x, z, th)
-    return calls
-
-
-PATH_CALLS = _path_calls()
+PATH_CALLS: dict[str, Callable[..., Any]] = {
+    "commutate_trajectory": lambda w, x, z, th: ACT.commutate_trajectory(w, x, z, theta=th),
+}
 BAD_PATH = {
     "px nan": ("px", {"x": np.array([0.0, np.nan, 0.0, 0.0])}),
     "px inf": ("px", {"x": np.array([0.0, np.inf, 0.0, 0.0])}),
@@ -368,15 +462,62 @@ def test_bad_path(entry: str, case: str) -> None:
     _refused(lambda: PATH_CALLS[entry](args["w"], args["x"], args["z"], args["th"]), field, cls)
 
 
-@needs_daqp
-@pytest.mark.parametrize(
-    "value",
-    [np.zeros((K, 2)), np.zeros(3), np.zeros((K, 3), dtype=complex), np.full((K, 3), np.nan)],
-    ids=["(k, 2)", "(3,)", "complex", "nan"],
-)
-def test_bad_path_velocity(value: Any) -> None:
-    _refused(lambda: ACT.commutate_path(WS, PXS, PZ, amplifier=AMP, velocity=value), "velocity")
-    _refused(lambda: _constrained().path(WS, PXS, PZ, None, value), "velocity")
+def _run_calls() -> dict[str, Callable[..., Any]]:
+    calls: dict[str, Callable[..., Any]] = {
+        "plan.run": lambda w, p, v: ACT.plan(5).run(w, p, v),
+    }
+    if HAS_DAQP:
+        calls["plan.run(daqp)"] = lambda w, p, v: _constrained().run(w, p, v)
+    return calls
+
+
+RUN_CALLS = _run_calls()
+
+
+def _with(arr: np.ndarray, index: tuple[int, int], value: Any) -> np.ndarray:
+    out = arr.astype(type(value)) if isinstance(value, complex) else arr.copy()
+    out[index] = value
+    return out
+
+
+BAD_RUN = {
+    "poses nan": ("poses", {"p": _with(POSES, (1, 0), np.nan)}),
+    "poses inf": ("poses", {"p": _with(POSES, (2, 2), np.inf)}),
+    "poses complex": ("poses", {"p": POSES.astype(complex)}),
+    "poses strings": ("poses", {"p": POSES.astype(str)}),
+    "poses None": ("poses", {"p": None}),
+    "poses (k,)": ("poses", {"p": PXS}),
+    "poses (k, 2)": ("poses", {"p": POSES[:, :2]}),
+    "poses (k+1, 3)": ("poses", {"p": np.vstack([POSES, POSES[:1]])}),
+    "poses (3,)": ("poses", {"p": POSES[0]}),
+    "px out of stroke": ("px[1]", {"p": _with(POSES, (1, 0), 0.3)}),
+    "pz <= 0": ("pz[1]", {"p": _with(POSES, (1, 1), 0.0)}),
+    "theta too large": ("theta[2]", {"p": _with(POSES, (2, 2), 0.2)}),
+    "wrenches nan": ("wrenches", {"w": np.where(np.eye(K, 3) > 0, np.nan, WS)}),
+    "wrenches complex": ("wrenches", {"w": WS.astype(complex)}),
+    "wrenches strings": ("wrenches", {"w": WS.astype(str)}),
+    "wrenches None": ("wrenches", {"w": None}),
+    "wrenches (k,)": ("wrenches", {"w": WS[:, 0]}),
+    "wrenches (k, 2)": ("wrenches", {"w": WS[:, :2]}),
+    "wrenches (0, 3)": ("wrenches", {"w": np.zeros((0, 3))}),
+    "wrenches (3,)": ("wrenches", {"w": np.array(W)}),
+    "velocities (k, 2)": ("velocities", {"v": np.zeros((K, 2))}),
+    "velocities (3,)": ("velocities", {"v": np.zeros(3)}),
+    "velocities complex": ("velocities", {"v": np.zeros((K, 3), dtype=complex)}),
+    "velocities nan": ("velocities", {"v": np.full((K, 3), np.nan)}),
+}
+
+
+@pytest.mark.parametrize("entry", sorted(RUN_CALLS))
+@pytest.mark.parametrize("case", sorted(BAD_RUN))
+def test_bad_run(entry: str, case: str) -> None:
+    field, change = BAD_RUN[case]
+    if case in ("poses strings", "wrenches strings"):
+        pytest.skip("the allocator converts numeric text (AllocationProblem too)")
+    args: dict[str, Any] = {"w": WS, "p": POSES, "v": None}
+    args.update(change)
+    cls = OutOfStroke if case == "px out of stroke" else ProblemError
+    _refused(lambda: RUN_CALLS[entry](args["w"], args["p"], args["v"]), field, cls)
 
 
 @pytest.mark.parametrize(
@@ -390,6 +531,7 @@ def test_bad_effectiveness_many(value: Any, field: str) -> None:
     args[field] = value
     _refused(lambda: ACT.effectiveness_many(**args), field)
     _refused(lambda: ACT.flux_linkage_many(**args), field)
+    _refused(lambda: ACT.poses(**args), field)
 
 
 def test_effectiveness_many_shapes_must_broadcast() -> None:
@@ -399,16 +541,13 @@ def test_effectiveness_many_shapes_must_broadcast() -> None:
 # ---- n_active ------------------------------------------------------------------------------
 N_ACTIVE_CALLS: dict[str, Callable[[Any], Any]] = {
     "scheme": lambda n: ACT.scheme(n),
-    "commutator": lambda n: ACT.commutator(n),
+    "plan": lambda n: ACT.plan(n),
     "commutate": lambda n: ACT.commutate(W, PX, PZ, n_active=n),
     "commutate_trajectory": lambda n: ACT.commutate_trajectory(WS, PXS, PZ, n_active=n),
-    "Commutator(control)": lambda n: Commutator(ACT, n),
 }
 if HAS_DAQP:
-    N_ACTIVE_CALLS["constrained_commutator"] = lambda n: ACT.constrained_commutator(n, "daqp")
-    N_ACTIVE_CALLS["commutate_path"] = lambda n: ACT.commutate_path(
-        WS, PXS, PZ, n_active=n, amplifier=AMP
-    )
+    N_ACTIVE_CALLS["plan(daqp)"] = lambda n: ACT.plan(n, "daqp", amplifier=AMP)
+    N_ACTIVE_CALLS["plan(daqp).run"] = lambda n: ACT.plan(n, "daqp", amplifier=AMP).run(WS, POSES)
 BAD_N_ACTIVE = {
     "5.5": 5.5,
     "'5'": "5",
@@ -428,20 +567,17 @@ BAD_N_ACTIVE = {
 @pytest.mark.parametrize("entry", sorted(N_ACTIVE_CALLS))
 @pytest.mark.parametrize("family", sorted(BAD_N_ACTIVE))
 def test_bad_n_active(entry: str, family: str) -> None:
+    N_ACTIVE_CALLS[entry](5)  # a valid call first (commutate caches its plan)
     _refused(lambda: N_ACTIVE_CALLS[entry](BAD_N_ACTIVE[family]), "n_active")
 
 
 def _same(a: Any, b: Any) -> None:
-    if isinstance(a, list):
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            _same(x, y)
-    elif hasattr(a, "currents") and not callable(a.currents):  # AllocationResult
-        assert a.status == b.status
+    if hasattr(a, "currents") and not callable(a.currents):  # AllocationResult, PathResult
+        np.testing.assert_array_equal(a.status, b.status)
         np.testing.assert_array_equal(a.currents, b.currents)
     elif isinstance(a, np.ndarray):
         np.testing.assert_array_equal(a, b)
-    elif hasattr(a, "n_active"):
+    elif hasattr(a, "n_active"):  # a scheme or a plan
         assert a.n_active == b.n_active == 5 and type(a.n_active) is int
 
 
@@ -453,15 +589,21 @@ def test_n_active_integral_float_is_five(entry: str, value: Any) -> None:
     ref = N_ACTIVE_CALLS[entry](5)
     got = N_ACTIVE_CALLS[entry](value)
     _same(got, ref)
-    if entry in ("scheme", "commutator"):
+    if entry == "scheme":
         assert got is ref  # cached under the int
+    if entry.startswith("plan") and not entry.endswith("run"):
+        assert got.schedule is ref.schedule  # the actuator's cached scheme
 
 
 def test_n_active_float_before_int_builds_the_int_cache() -> None:
     act = LinearMaglevActuator()
-    com = act.commutator(6.0)
-    assert com.n_active == 6 and act.commutator(6) is com
+    plan = act.plan(6.0)
+    assert plan.n_active == 6 and plan.schedule is act.scheme(6)
     assert act.scheme(6.0) is act.scheme(6)
+    np.testing.assert_array_equal(
+        act.commutate(W, PX, PZ, n_active=6.0).currents,
+        act.commutate(W, PX, PZ, n_active=6).currents,
+    )
 
 
 # ---- constructors --------------------------------------------------------------------------
@@ -469,9 +611,34 @@ def test_bad_actuator_construction() -> None:
     _refused(lambda: LinearMaglevActuator(params={}), "params")  # type: ignore[arg-type]
     _refused(lambda: LinearMaglevActuator(coil_offsets=np.zeros(N, dtype=complex)), "coil_offsets")
     _refused(lambda: LinearMaglevActuator(coil_offsets=["0"] * N), "coil_offsets")
-    _refused(lambda: Commutator({}, 5), "model")  # type: ignore[arg-type]
-    _refused(lambda: Commutator(ACT, 5, np.zeros(3)), "offset_correction")
-    _refused(lambda: Commutator(ACT, 5, np.zeros(N, dtype=complex)), "offset_correction")
+
+
+def test_bad_plan_correction() -> None:
+    ones = np.ones(N)
+    _refused(lambda: ACT.plan(5, correction=(ones, np.zeros(3))), "correction.offset")
+    _refused(
+        lambda: ACT.plan(5, correction=(ones, np.zeros(N, dtype=complex))), "correction.offset"
+    )
+    _refused(lambda: ACT.plan(5, correction=(np.zeros(N), np.zeros(N))), "correction.gain")
+    _refused(lambda: ACT.plan(5, correction=(ones, np.full(N, np.nan))), "correction.offset")
+    _refused(lambda: ACT.plan(5, correction=np.zeros(N)), "correction")
+
+
+def test_bad_closed_loop_model_and_offsets() -> None:
+    """The closed loop's model and its amplifier-offset correction (the plan's offset)."""
+    plant = TrueMaglevActuator(seed=1)
+    sp = move(0.0, 1e-3, v_max=0.1, accel=1.0, jerk_time=0.0, dt=1.0 / P.sample_rate)
+    _refused(lambda: maglev_control.simulate(plant, {}, sp, 5), "model")  # type: ignore[arg-type]
+    _refused(
+        lambda: maglev_control.simulate(plant, ACT, sp, 5, offset_correction=np.zeros(3)),
+        "offset_correction",
+    )
+    _refused(
+        lambda: maglev_control.simulate(
+            plant, ACT, sp, 5, offset_correction=np.zeros(N, dtype=complex)
+        ),
+        "offset_correction",
+    )
 
 
 @pytest.mark.parametrize(

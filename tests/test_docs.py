@@ -2,20 +2,64 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+
+import pytest
 
 from plants._params import markdown_table
 from plants.maglev.params import MaglevParameters
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
+README = DOCS.parent / "README.md"
+#: Entry points the commutation engine (allocator.Plan) replaced, with no shims.
+REMOVED = (
+    ".commutator(",
+    "constrained_commutator",
+    "commutate_path",
+    "MaglevCommutator",
+    "ConstrainedCommutator",
+    "initial_currents",
+    "solver=",
+    "allocator._validate",
+    "maglev_fast",
+    "maglev_realtime",
+)
 
 
-def test_parameter_table_in_sync():
+def _python_blocks(path: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+
+
+def test_parameter_table_in_sync() -> None:
     text = (DOCS / "parameters.md").read_text()
     for row in markdown_table(MaglevParameters().table()).splitlines()[2:]:
         assert row in text, f"docs/parameters.md is stale: missing {row!r}"
 
 
-def test_docs_exist():
+def test_docs_exist() -> None:
     for name in ("theory.md", "usage.md", "developing.md", "parameters.md"):
         assert (DOCS / name).stat().st_size > 1000, name
+
+
+@pytest.mark.parametrize("name", ["README.md", "usage.md", "constrained.md", "true_plant.md"])
+def test_examples_use_the_plan_api(name: str) -> None:
+    path = README if name == "README.md" else DOCS / name
+    blocks = _python_blocks(path)
+    assert blocks, f"{name} has no python example"
+    for code in blocks:
+        for old in REMOVED:
+            assert old not in code, f"{name}: an example still uses {old!r}"
+
+
+def test_true_plant_example_runs() -> None:
+    """The calibration example of docs/true_plant.md runs, and its commands are the
+    corrected currents."""
+    import numpy as np
+
+    (code,) = _python_blocks(DOCS / "true_plant.md")
+    env: dict[str, object] = {}
+    exec(compile(code, "docs/true_plant.md", "exec"), env)
+    path, cal = env["path"], env["cal"]
+    np.testing.assert_array_equal(env["commands"], path.currents - cal.offset_correction)  # type: ignore[attr-defined]
+    assert path.all_ok  # type: ignore[attr-defined]

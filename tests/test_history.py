@@ -1,7 +1,9 @@
-"""Answers independent of history: the persistent step equals the one-shot call.
+"""Answers independent of history: the persistent plan step equals the one-shot call.
 
-A persistent constrained commutator carries its solver objects (DAQP workspaces, OSQP's
-warm start) from sample to sample; ``commutate`` builds a fresh solver for one sample.
+A constrained :class:`allocator.Plan` carries its solver objects (DAQP workspaces,
+OSQP's warm start) from sample to sample; the one-shot reference
+(``tests/maglev_reference.py``) builds the sample's full problem without the engine and
+a fresh :class:`allocator.Allocator` for it.
 Given the same previous currents both must give the same answer, to 1e-6 A, on every
 sample: here 20 random sequences of 300 samples under a 12 V supply with 30 N wrench
 steps, so that the slew window makes many samples wrench-limited (exact priority, two
@@ -16,6 +18,7 @@ import pytest
 import allocator
 from allocator.limits import Amplifier
 from plants.maglev.actuator import LinearMaglevActuator
+from tests.maglev_reference import reference_commutate
 
 ACT = LinearMaglevActuator()
 P = ACT.params
@@ -47,11 +50,12 @@ def test_persistent_step_equals_one_shot(backend: str) -> None:
     worst = 0.0
     for seed in range(20):
         n_active, px, wr, vel = _sequence(seed)
-        com = ACT.constrained_commutator(n_active, backend, amplifier=AMP)
+        plan = ACT.plan(n_active, backend, amplifier=AMP)
         prev = None
         for j in range(K):
-            got = com.step(wr[j], px[j], PZ, 0.0, vel[j])
-            ref = ACT.commutate(
+            got = plan.step(wr[j], np.array([px[j], PZ, 0.0]), vel[j])
+            ref = reference_commutate(
+                ACT,
                 wr[j],
                 float(px[j]),
                 PZ,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import allocator
 from allocator import AllocationProblem, AllocationResult, Limits, ProblemError, UnsupportedLimit
 from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
 from plants.maglev.actuator import LinearMaglevActuator
@@ -17,6 +18,7 @@ from tests.constrained_problems import (
     power_kkt_oracle,
     power_oracle,
 )
+from tests.maglev_reference import reference_commutate
 
 
 # ---- Limits / problem validation ------------------------------------------------------
@@ -183,24 +185,93 @@ def test_commutate_needs_amplifier_for_previous_currents() -> None:
         ACT.commutate([1.0, 1.0, 0.0], 0.0, 2e-3, previous_currents=np.zeros(10))
 
 
-def test_commutate_path_carries_the_window() -> None:
+def _poses(px: np.ndarray, pz: float = 2e-3) -> np.ndarray:
+    return np.stack([px, np.full(px.size, pz), np.zeros(px.size)], axis=1)
+
+
+def test_plan_run_carries_the_window() -> None:
     pytest.importorskip("daqp")
     amp = _amp(volt=12.0)
     k = 60
     px = np.linspace(-0.02, 0.01, k)
     wr = np.tile([30.0, 24.5, 0.0], (k, 1))
     wr[:10, 0] = 0.0  # a force step at sample 10
-    res = ACT.commutate_path(wr, px, 2e-3, n_active=6, backend="daqp", amplifier=amp)
-    cur = np.array([r.currents for r in res])
+    plan = ACT.plan(6, "daqp", amplifier=amp)
+    assert plan.dt == 1.0 / P.sample_rate  # the actuator's default sample time
+    res = plan.run(wr, _poses(px))
+    cur = res.currents
+    assert cur.shape == (k, 10) and res.status.shape == (k,) and res.wrench_error.shape == (k, 3)
     dt = 1.0 / P.sample_rate
     for j in range(1, k):
-        e = res[j].problem.effectiveness.T @ np.zeros(3)
-        lo, hi = amp.slew_box(cur[j - 1], dt, e)
+        lo, hi = amp.slew_box(cur[j - 1], dt, np.zeros(10))  # no velocity: no back-EMF
         assert np.all(cur[j] >= lo - 1e-7) and np.all(cur[j] <= hi + 1e-7), j
-    statuses = {r.status for r in res}
-    assert statuses <= {"optimal", "wrench_limited"}
+    statuses = set(res.status.tolist())
+    assert statuses <= {"optimal", "wrench_limited"} and res.all_ok
     assert "wrench_limited" in statuses  # the step needs more than 12 V in one sample
-    assert res[-1].status == "optimal"  # and is met a few samples later
+    assert res.status[-1] == "optimal"  # and is met a few samples later
+    np.testing.assert_array_equal(plan.previous, cur[-1])  # the next run continues from it
+    gam = ACT.effectiveness_many(px, 2e-3)
+    np.testing.assert_allclose(
+        res.wrench_error, np.einsum("kmn,kn->km", gam, cur) - wr, atol=1e-9, rtol=0
+    )
+
+
+def test_plan_run_equals_the_reference_loop() -> None:
+    """plan.run solves exactly the problems of plan.step, and those are the problems
+    the engine-free reference builds (``tests/maglev_reference.py``)."""
+    pytest.importorskip("daqp")
+    amp = _amp(volt=12.0)
+    k = 80
+    sch = ACT.scheme(6)
+    x0 = sch.alpha_start(sch.alphas[1]) - 0.3 * sch.pitch  # crosses a switch
+    px = np.linspace(x0, x0 + 0.8 * sch.pitch, k)
+    wr = np.tile([25.0, 24.5, 0.1], (k, 1))
+    wr[40:, 0] = -25.0  # a force step
+    vel = np.tile([1.0, 0.0, 0.0], (k, 1))
+    start = ACT.commutate([0.0, 24.5, 0.0], px[0], 2e-3, n_active=6).currents
+    plan = ACT.plan(6, "daqp", amplifier=amp)
+    plan.reset(start)
+    path = plan.run(wr, _poses(px), vel)
+    stepper = ACT.plan(6, "daqp", amplifier=amp)
+    stepper.reset(start)
+    prev = start
+    for j in range(k):
+        ref = reference_commutate(
+            ACT,
+            wr[j],
+            float(px[j]),
+            2e-3,
+            n_active=6,
+            backend="daqp",
+            amplifier=amp,
+            previous_currents=prev,
+            velocity=vel[j],
+        )
+        one = stepper.step(wr[j], _poses(px[j : j + 1])[0], vel[j])
+        assert path.status[j] == one.status == ref.status, j
+        np.testing.assert_allclose(path.currents[j], ref.currents, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(one.currents, path.currents[j], atol=1e-12, rtol=0)
+        np.testing.assert_allclose(path.wrench_error[j], ref.wrench_error, atol=1e-8, rtol=0)
+        np.testing.assert_allclose(one.problem.lower, ref.problem.lower, atol=1e-12)
+        np.testing.assert_allclose(one.problem.upper, ref.problem.upper, atol=1e-12)
+        assert one.extras.get("slew_overrides") == ref.extras.get("slew_overrides")
+        assert ("slew window" in path.messages[j]) == ("slew window" in ref.message)
+        assert path.currents[j].shape == (10,)
+        prev = ref.currents
+    assert any(s == "wrench_limited" for s in path.status)
+
+
+def test_plan_run_validates_in_bulk() -> None:
+    plan = ACT.plan(5, "daqp") if "daqp" in allocator.available_backends() else ACT.plan(5)
+    with pytest.raises(ProblemError, match=r"pz\[1\]"):
+        plan.run(np.zeros((2, 3)), [[0.0, 2e-3, 0.0], [0.001, -1e-3, 0.0]])
+    with pytest.raises(ProblemError, match="wrenches"):
+        plan.run(np.full((2, 3), np.nan), _poses(np.array([0.0, 0.001])))
+    with pytest.raises(ProblemError, match="velocities"):
+        plan.run(np.zeros((2, 3)), _poses(np.array([0.0, 0.001])), np.zeros((3, 3)))
+    with pytest.raises(ProblemError, match="poses"):
+        plan.run(np.zeros((2, 3)), _poses(np.array([0.0, 0.001, 0.002])))
+    assert plan.previous is None  # no sample ran
 
 
 def test_commutate_keeps_the_power_limit() -> None:
@@ -221,57 +292,6 @@ def test_commutate_keeps_the_power_limit() -> None:
     assert float(ACT.loss_W(res.currents)) <= 0.5 * p_free * (1 + 1e-6)
     with pytest.raises(UnsupportedLimit):
         ACT.commutate([10.0, 10.0, 0.0], 0.01, 2e-3, n_active=6, backend="daqp", limits=lim)
-
-
-def test_commutate_path_equals_commutate_loop() -> None:
-    """The bulk-validated path solves exactly the problems commutate() builds."""
-    pytest.importorskip("daqp")
-    amp = _amp(volt=12.0)
-    k = 80
-    sch = ACT.scheme(6)
-    x0 = sch.alpha_start(sch.alphas[1]) - 0.3 * sch.pitch  # crosses a switch
-    px = np.linspace(x0, x0 + 0.8 * sch.pitch, k)
-    wr = np.tile([25.0, 24.5, 0.1], (k, 1))
-    wr[40:, 0] = -25.0  # a force step
-    vel = np.tile([1.0, 0.0, 0.0], (k, 1))
-    start = ACT.commutate([0.0, 24.5, 0.0], px[0], 2e-3, n_active=6).currents
-    path = ACT.commutate_path(
-        wr,
-        px,
-        2e-3,
-        n_active=6,
-        backend="daqp",
-        amplifier=amp,
-        velocity=vel,
-        initial_currents=start,
-    )
-    prev = start
-    for j in range(k):
-        ref = ACT.commutate(
-            wr[j],
-            float(px[j]),
-            2e-3,
-            n_active=6,
-            backend="daqp",
-            amplifier=amp,
-            previous_currents=prev,
-            velocity=vel[j],
-        )
-        assert path[j].status == ref.status, j
-        np.testing.assert_allclose(path[j].currents, ref.currents, atol=1e-9, rtol=0)
-        np.testing.assert_allclose(path[j].problem.lower, ref.problem.lower, atol=1e-12)
-        np.testing.assert_allclose(path[j].problem.upper, ref.problem.upper, atol=1e-12)
-        assert path[j].extras.get("slew_overrides") == ref.extras.get("slew_overrides")
-        assert path[j].currents.shape == (10,)
-        prev = ref.currents
-    assert any(r.status == "wrench_limited" for r in path)
-
-
-def test_commutate_path_validates_in_bulk() -> None:
-    with pytest.raises(ProblemError, match=r"pz\[1\]"):
-        ACT.commutate_path(np.zeros((2, 3)), [0.0, 0.001], [2e-3, -1e-3], backend="daqp")
-    with pytest.raises(ProblemError, match="wrenches"):
-        ACT.commutate_path(np.full((2, 3), np.nan), [0.0, 0.001], 2e-3, backend="daqp")
 
 
 def test_docs_constrained_example_runs(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 from allocator.errors import OutOfStroke, ProblemError
 from plants.maglev.actuator import LinearMaglevActuator
-from plants.maglev.control import Commutator, ControllerSettings, simulate
+from plants.maglev.control import ControllerSettings, simulate
 from plants.maglev.dynamics import CurrentLoops, RigidTranslator
 from plants.maglev.params import MaglevParameters
 from plants.maglev.true import TrueMaglevActuator
@@ -85,17 +85,33 @@ def test_rigid_body_free_fall_and_constant_force_are_exact():
     assert pose[1] == pytest.approx(2e-3 - 0.5 * 9.81 * t * t, rel=1e-12)
 
 
-def test_commutator_equals_the_vectorised_closed_form():
+def test_corrected_plan_equals_the_vectorised_closed_form():
+    """The closed loop's plan (``correction=(1, offset)``) commands eq. 16 minus the offsets."""
     model = LinearMaglevActuator(coil_offsets=np.linspace(-1e-4, 1e-4, 10))
     rng = np.random.default_rng(3)
+    oc = rng.normal(0.0, 0.02, 10)
     for n in range(5, 11):
-        com = Commutator(model, n)
-        lo, hi = com.scheme.stroke
+        plan = model.plan(n, correction=(np.ones(10), oc))
+        lo, hi = model.scheme(n).stroke
         x = np.linspace(lo, hi, 37)
         w = rng.normal(size=(37, 3)) * 10
         ref = model.commutate_trajectory(w, x, 2.1e-3, theta=1e-3, n_active=n)
-        mine = np.array([com.currents(w[k], x[k], 2.1e-3, 1e-3) for k in range(37)])
-        np.testing.assert_allclose(mine, ref, atol=1e-12)
+        steps = [plan.step(w[k], (x[k], 2.1e-3, 1e-3)) for k in range(37)]
+        mine = np.array([r.commanded for r in steps])
+        np.testing.assert_allclose(mine, ref - oc, atol=1e-12)
+        # the currents, the wrench error and the limits stay physical
+        np.testing.assert_allclose(np.array([r.currents for r in steps]), ref, atol=1e-12)
+        assert max(float(np.abs(r.wrench_error).max()) for r in steps) < 1e-9
+        poses = np.stack([x, np.full(37, 2.1e-3), np.full(37, 1e-3)], axis=1)
+        path = plan.run(w, poses)
+        assert path.commanded is not None
+        np.testing.assert_allclose(path.commanded, ref - oc, atol=1e-12)
+        np.testing.assert_allclose(path.currents, ref, atol=1e-12)
+    # a gain other than 1: (i - offset) / gain
+    gain = rng.uniform(0.9, 1.1, 10)
+    plan = model.plan(5, correction=(gain, oc))
+    res = plan.step(w[0], (0.0, 2e-3, 0.0))
+    np.testing.assert_allclose(res.commanded, (res.currents - oc) / gain, rtol=1e-15)
 
 
 def test_setpoint_is_consistent_and_reaches_the_distance():

@@ -131,15 +131,19 @@ def test_lazy_problem_of_a_sample_result() -> None:
     assert isinstance(res, AllocationResult) and res.status == "optimal"
     twin = copy.copy(res)
     p = res.problem
-    assert res.problem is p  # built once
-    assert p.effectiveness is gam and p.wrench is w and p.weights is d
-    assert p.lower is lo and p.upper is hi and p.limits is None
+    assert res.problem is p  # built once, validated (allocator.result.problem_of)
+    for got, want in ((p.effectiveness, gam), (p.wrench, w), (p.weights, d)):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(p.lower, lo)
+    np.testing.assert_array_equal(p.upper, hi)
+    assert p.limits is not None  # the bounds solved are the problem's limits
+    np.testing.assert_array_equal(p.limits.box(4)[0], lo)
     np.testing.assert_array_equal(p.priority_weights, np.ones(2))
     assert res.relative_wrench_error < 1e-9
     assert res.loss == pytest.approx(float(np.sum(res.currents**2 / d)))
     assert res.bound_violation == 0.0
     # copies, pickles, replace, equality and repr see the same problem
-    assert twin.problem.effectiveness is gam
+    np.testing.assert_array_equal(twin.problem.effectiveness, gam)
     back = pickle.loads(pickle.dumps(al.solve_arrays(gam, w, d, lo, hi)))
     np.testing.assert_array_equal(back.problem.upper, hi)
     np.testing.assert_array_equal(back.currents, res.currents)
