@@ -20,6 +20,9 @@ _NDARRAY, _F64 = np.ndarray, np.dtype(np.float64)
 _min_reduce, _max_reduce = np.minimum.reduce, np.maximum.reduce
 _add_reduce = np.add.reduce
 _INF, _NINF = float("inf"), float("-inf")
+_BOOL_TYPES = (bool, np.bool_)
+_COMPLEX_TYPES = (complex, np.complexfloating)
+_TEXT_TYPES = (str, bytes)
 #: Vectors up to this length are checked on Python floats.
 _SHORT = 64
 IntArray = NDArray[np.intp]
@@ -50,12 +53,7 @@ def as_float_array(
     if type(value) is _NDARRAY and value.dtype is _F64:
         arr = value.copy()
     else:
-        if np.iscomplexobj(value):
-            raise ProblemError(f"{field}: complex values are not accepted, got {value!r}")
-        try:
-            arr = np.array(value, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ProblemError(f"{field}: cannot convert {value!r} to a float array") from exc
+        arr = _convert(value, field)
     if shape is not None:
         got_shape = arr.shape
         fits = len(got_shape) == len(shape)
@@ -81,6 +79,41 @@ def as_float_array(
         idx = tuple(int(i) for i in np.argwhere(np.isinf(arr))[0])
         raise ProblemError(f"{field}: infinite value {arr[idx]} at index {idx}")
     return arr
+
+
+def _show(value: object, limit: int = 80) -> str:
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _convert(value: Any, field: str) -> FloatArray:
+    """``value`` as a new float64 array, refusing first what numpy would cast silently
+    or misreport: ``None``, complex values (numpy drops the imaginary part), text (numpy
+    parses ``"0.1"``), booleans and ``None`` entries (numpy makes them NaN)."""
+    if value is None:
+        raise ProblemError(f"{field}: a value is required, got None")
+    try:
+        raw = value if isinstance(value, np.ndarray) else np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nesting
+        raise ProblemError(f"{field}: cannot convert {_show(value)} to a float array") from exc
+    kind = raw.dtype.kind
+    obj = kind == "O"
+    if kind == "c" or (obj and any(isinstance(x, _COMPLEX_TYPES) for x in raw.flat)):
+        raise ProblemError(f"{field}: complex values are not accepted, got {_show(value)}")
+    if kind in "USa" or (obj and any(isinstance(x, _TEXT_TYPES) for x in raw.flat)):
+        raise ProblemError(f"{field}: expected numbers, got strings {_show(value)}")
+    if kind == "b" or (obj and any(isinstance(x, _BOOL_TYPES) for x in raw.flat)):
+        raise ProblemError(f"{field}: expected numbers, got booleans {_show(value)}")
+    if obj and any(x is None for x in raw.flat):
+        raise ProblemError(
+            f"{field}: a value is required at every entry, got None in {_show(value)}"
+        )
+    if kind not in "iufO":
+        raise ProblemError(f"{field}: expected numbers, got dtype {raw.dtype} {_show(value)}")
+    try:
+        return np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"{field}: cannot convert {_show(value)} to a float array") from exc
 
 
 def check_weights(d: FloatArray, field: str = "weights") -> None:

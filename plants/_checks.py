@@ -168,35 +168,12 @@ def as_real_array(
     shape: tuple[int | None, ...] | None = None,
     allow_inf: bool = False,
 ) -> FloatArray:
-    """A private float64 copy of ``value`` (see :func:`allocator.arrays.as_float_array`).
+    """A private float64 copy of ``value``: :func:`allocator.arrays.as_float_array`.
 
-    Refuses first what numpy would cast silently or misreport: ``None``, complex values
-    (numpy drops the imaginary part), strings (numpy parses ``"0.1"``), booleans and
-    ``None`` entries (numpy makes them NaN); then checks shape and finiteness.
+    It refuses what numpy would cast silently or misreport (``None``, complex values,
+    strings, booleans, ``None`` entries), then checks shape and finiteness.
     """
-    if value is None:
-        raise ProblemError(f"{field}: a value is required, got None")
-    if isinstance(value, np.ndarray):
-        raw = value
-    else:
-        try:
-            raw = np.asarray(value)
-        except (TypeError, ValueError) as exc:  # ragged nesting
-            raise ProblemError(f"{field}: cannot convert {_show(value)} to a float array") from exc
-    kind = raw.dtype.kind
-    if kind == "c" or (kind == "O" and any(isinstance(x, _COMPLEX_TYPES) for x in raw.flat)):
-        raise ProblemError(f"{field}: expected real numbers, got complex values {_show(value)}")
-    if kind in "USa" or (kind == "O" and any(isinstance(x, _TEXT_TYPES) for x in raw.flat)):
-        raise ProblemError(f"{field}: expected numbers, got strings {_show(value)}")
-    if kind == "b" or (kind == "O" and any(isinstance(x, _BOOL_TYPES) for x in raw.flat)):
-        raise ProblemError(f"{field}: expected numbers, got booleans {_show(value)}")
-    if kind == "O" and any(x is None for x in raw.flat):
-        raise ProblemError(
-            f"{field}: a value is required at every entry, got None in {_show(value)}"
-        )
-    if kind not in "iufO":
-        raise ProblemError(f"{field}: expected numbers, got dtype {raw.dtype} {_show(value)}")
-    return as_float_array(raw, field, shape=shape, allow_inf=allow_inf)
+    return as_float_array(value, field, shape=shape, allow_inf=allow_inf)
 
 
 def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:

@@ -177,7 +177,7 @@ def test_problem_refuses_bad_values(field: str, bad: complex) -> None:
         (-1.0, 1.0 + 2j, "complex"),
         (2.0, 1.0, "lower 2.0 > upper 1.0"),
         ([[1.0]], 2.0, "1-D"),
-        ("a", 1.0, "convert"),
+        ("a", 1.0, "expected numbers, got strings"),
     ],
 )
 def test_limits_refuse_bad_bounds(lo: object, hi: object, match: str) -> None:

@@ -113,8 +113,6 @@ BAD_SCALARS = {
 }
 
 
-#: Where the plan's pose check (``pose: NaN at index (j,)``) names a field of the pose.
-POSE_INDEX = {"px": 0, "pz": 1, "theta": 2}
 NON_FINITE = ("nan", "inf", "-inf", "np.nan")
 
 
@@ -123,10 +121,8 @@ NON_FINITE = ("nan", "inf", "-inf", "np.nan")
 @pytest.mark.parametrize("family", sorted(BAD_SCALARS))
 def test_bad_pose_scalar(entry: str, field: str, family: str) -> None:
     call = lambda: SCALAR_CALLS[entry](field, BAD_SCALARS[family])  # noqa: E731
-    if entry.startswith("commutate") and family in NON_FINITE:
-        # commutate hands the pose to plan.step, whose check names the pose and the index
-        _refused(call, f"pose: {'NaN' if 'nan' in family else 'infinite'}")
-        _refused(call, f"at index ({POSE_INDEX[field]},)")
+    if family in NON_FINITE:
+        _refused(call, f"{field}: must be finite")
         return
     msg = _refused(call, field)
     if "array" in family or "list" in family:
@@ -266,8 +262,6 @@ def test_bad_option_actuator_plan(case: str) -> None:
 @pytest.mark.parametrize("case", sorted(BAD_OPTION))
 def test_bad_option_plan(case: str) -> None:
     field, value = BAD_OPTION[case]
-    if case == "priority_weights=str":
-        pytest.skip("the allocator converts text that reads as numbers (AllocationProblem too)")
     kw: dict[str, Any] = {"backend": "daqp", "amplifier": AMP, "dt": 1.0 / P.sample_rate}
     kw[field] = value
     _refused_option(lambda: Plan(ACT.model, ACT.scheme(5), **kw), field)
@@ -362,8 +356,6 @@ def test_bad_vector(entry: str, family: str) -> None:
     field = entry.split(":")[0]
     if field == "velocity" and family == "None":
         pytest.skip("velocity=None means zero")
-    if "plan." in entry and family in ("strings", "booleans"):
-        pytest.skip("the allocator converts numeric text and booleans (AllocationProblem too)")
     _refused(lambda: VECTOR_CALLS[entry](BAD_VECTORS[family]), field)
 
 
@@ -396,8 +388,6 @@ CURRENTS_CALLS = _currents_calls()
 @pytest.mark.parametrize("entry", sorted(CURRENTS_CALLS))
 @pytest.mark.parametrize("family", sorted(BAD_CURRENTS))
 def test_bad_currents(entry: str, family: str) -> None:
-    if "plan." in entry and family == "strings":
-        pytest.skip("the allocator converts numeric text (AllocationProblem too)")
     # commutate hands previous_currents to plan.reset, whose check names "currents"
     _refused(lambda: CURRENTS_CALLS[entry](BAD_CURRENTS[family]), "currents")
 
@@ -512,8 +502,6 @@ BAD_RUN = {
 @pytest.mark.parametrize("case", sorted(BAD_RUN))
 def test_bad_run(entry: str, case: str) -> None:
     field, change = BAD_RUN[case]
-    if case in ("poses strings", "wrenches strings"):
-        pytest.skip("the allocator converts numeric text (AllocationProblem too)")
     args: dict[str, Any] = {"w": WS, "p": POSES, "v": None}
     args.update(change)
     cls = OutOfStroke if case == "px out of stroke" else ProblemError

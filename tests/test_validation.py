@@ -64,7 +64,7 @@ G = np.array([[1.0, 0.0, 1.0], [0.0, 1.0, 1.0]])
             {"effectiveness": np.zeros((0, 3)), "wrench": []},
             "effectiveness: needs at least one row",
         ),
-        ({"effectiveness": G, "wrench": "abc"}, "wrench: cannot convert"),
+        ({"effectiveness": G, "wrench": "abc"}, "wrench: expected numbers, got strings"),
     ],
 )
 def test_problem_errors_name_the_field(kwargs, match):

@@ -11,6 +11,7 @@ kept in a small cache.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Mapping
 from typing import Any
@@ -32,6 +33,7 @@ __all__ = ["PLAN_CACHE_SIZE", "LinearMaglevActuator"]
 #: :meth:`~LinearMaglevActuator.commutate_trajectory` (the oldest is dropped first).
 PLAN_CACHE_SIZE = 32
 _F = float
+_isfinite = math.isfinite
 
 
 class LinearMaglevActuator:
@@ -113,7 +115,7 @@ class LinearMaglevActuator:
 
     def effectiveness(self, px: float, pz: float, theta: float = 0.0) -> FloatArray:
         """Model Γ(p), shape (3, N): wrench [N, N, N·m] per ampere of each coil (eq. 6)."""
-        pose = np.array([as_pose(px, pz, theta)])
+        pose = np.array([_finite(*as_pose(px, pz, theta))])
         return self.model.effectiveness(pose, self._all[None, :])[0]
 
     def loss_W(self, currents: object) -> FloatArray:
@@ -275,7 +277,19 @@ class LinearMaglevActuator:
         if previous_currents is not None and amplifier is None:
             raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")
         if priority_weights is None and settings is None:
-            key: tuple[Any, ...] | None = (n_active, backend, limits, amplifier, dt, mode, gamma)
+            # the types too: 5 + 0j == 5 and 1e6 + 0j == 1e6 must not find a checked plan
+            key: tuple[Any, ...] | None = (
+                n_active,
+                type(n_active),
+                backend,
+                limits,
+                amplifier,
+                dt,
+                type(dt),
+                mode,
+                gamma,
+                type(gamma),
+            )
         else:
             key = _key(
                 n_active, backend, limits, amplifier, dt, mode, gamma, priority_weights, settings
@@ -303,6 +317,8 @@ class LinearMaglevActuator:
             pose: tuple[float, float, float] = (px, pz, theta)
         else:
             pose = as_pose(px, pz, theta)
+        if not (_isfinite(pose[0]) and _isfinite(pose[1]) and _isfinite(pose[2])):
+            _finite(*pose)
         plan.reset(previous_currents)
         return plan.step(wrench, pose, velocity)
 
@@ -326,8 +342,17 @@ class LinearMaglevActuator:
         z = as_sample_vector(pz, "pz", k)
         th = np.zeros(k) if theta is None else as_sample_vector(theta, "theta", k)
         w = as_real_array(wrenches, "wrenches", shape=(k, 3))
-        plan = self._cached_plan(("trajectory", n_active), n_active=n_active)
+        n = as_count(n_active, "n_active", 5, self.n_coils)
+        plan = self._cached_plan(("trajectory", n), n_active=n)
         return plan.run(w, np.stack((x, z, th), axis=1)).currents
+
+
+def _finite(px: float, pz: float, theta: float) -> tuple[float, float, float]:
+    """The pose, or a :class:`~allocator.ProblemError` naming its non-finite coordinate."""
+    for name, v in (("px", px), ("pz", pz), ("theta", theta)):
+        if not _isfinite(v):
+            raise ProblemError(f"{name}: must be finite, got {v}")
+    return px, pz, theta
 
 
 def _key(*options: Any) -> tuple[Any, ...] | None:
@@ -337,10 +362,11 @@ def _key(*options: Any) -> tuple[Any, ...] | None:
         if isinstance(v, np.ndarray):
             v = (v.shape, v.dtype.str, v.tobytes())
         elif isinstance(v, Mapping):
-            v = ("settings", tuple(sorted(v.items(), key=lambda kv: str(kv[0]))))
-        elif isinstance(v, list):
-            v = ("list", tuple(v))
-        out.append(v)
+            items = sorted(v.items(), key=lambda kv: str(kv[0]))
+            v = ("settings", tuple((k, type(x), x) for k, x in items))
+        elif isinstance(v, list | tuple):
+            v = ("sequence", tuple((type(x), x) for x in v))
+        out.append((type(v), v))
     key = tuple(out)
     try:
         hash(key)
