@@ -41,7 +41,15 @@ from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
 from .problem import Limits
 
-__all__ = ["Amplifier", "back_emf", "peak_limits", "slew_bounds", "slew_window"]
+__all__ = [
+    "Amplifier",
+    "back_emf",
+    "peak_limits",
+    "rl_step",
+    "slew_bounds",
+    "slew_window",
+    "window_of",
+]
 
 _EMPTY: list[int] = []
 _minimum, _maximum = np.minimum, np.maximum
@@ -134,10 +142,25 @@ def slew_window(
     r = _positive(resistance, "resistance", n, finite=True)
     ind = _positive(inductance, "inductance", n, finite=True)
     e = np.broadcast_to(as_float_array(emf, "emf"), (n,)).astype(np.float64)
-    a = np.exp(-r * float(dt) / ind)
-    g = (1.0 - a) / r
-    base = a * i_prev - g * e
-    gv = g * v
+    a, g = rl_step(r, ind, float(dt))
+    return window_of(a, g, g * v, i_prev, e)
+
+
+def rl_step(
+    resistance: FloatArray, inductance: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """:math:`a = e^{-R\\Delta t/L}` and :math:`g = (1 - a)/R` of the exact R-L step."""
+    a = np.exp(-resistance * dt / inductance)
+    return a, (1.0 - a) / resistance
+
+
+def window_of(
+    a: FloatArray, g: FloatArray, gv: FloatArray, previous: FloatArray, emf: FloatArray | float
+) -> tuple[FloatArray, FloatArray]:
+    """The slew window :math:`a\\,i_{prev} - g\\,e \\pm g V` from the step constants
+    (:func:`rl_step`, ``gv`` = :math:`gV`): the one copy of its arithmetic, which
+    :func:`slew_window` and :class:`allocator.Plan` share."""
+    base = a * previous - g * emf
     return np.asarray(base - gv, dtype=np.float64), np.asarray(base + gv, dtype=np.float64)
 
 

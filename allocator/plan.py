@@ -45,7 +45,7 @@ from .backends._judge import CLOSED_FORM_WRENCH_RTOL, judge, wrench_met_many
 from .backends._qp import QpBackend
 from .backends.closed_form import currents_and_error, min_norm, solve_one
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit
-from .limits import Amplifier, slew_bounds
+from .limits import Amplifier, rl_step, slew_bounds, window_of
 from .path import PathResult
 from .problem import AllocationProblem, Limits
 from .result import AllocationResult, Status
@@ -205,9 +205,7 @@ class Plan:
         if not (np.isfinite(dt) and dt > 0):
             raise ProblemError(f"dt: must be finite and > 0, got {dt}")
         self.dt = float(dt)
-        r = vals["resistance"]
-        a = np.exp(-r * self.dt / vals["inductance"])
-        self._a, self._g = a, (1.0 - a) / r
+        self._a, self._g = rl_step(vals["resistance"], vals["inductance"], self.dt)
         self._gv = self._g * vals["supply_voltage"]
 
     # ---- state ---------------------------------------------------------------------------
@@ -356,10 +354,8 @@ class Plan:
             lo_f, hi_f = self._box(slice(None), d_full)
             assert lo_f is not None and hi_f is not None
             emf = 0.0 if g_all is None or nu is None else nu @ g_all
-            base = self._a * prev - self._g * emf
-            lo_f, hi_f, d_full, overrides, forced = slew_bounds(
-                lo_f, hi_f, base - self._gv, base + self._gv, d_full
-            )
+            slo, shi = window_of(self._a, self._g, self._gv, prev, emf)
+            lo_f, hi_f, d_full, overrides, forced = slew_bounds(lo_f, hi_f, slo, shi, d_full)
             if forced:
                 coils = np.union1d(coils, forced)
                 gam = g_all[:, coils] if g_all is not None else self._gamma1(pv, coils)

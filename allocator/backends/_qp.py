@@ -291,6 +291,44 @@ class QpBackend(ABC):
         """
         if check:
             check_sample_values(gam, w, d, lo, hi)
+        # coils pinned by a zero-width box carry a known current: moved to the right-hand
+        # side, so that they neither enter the solver nor set its scale (a coil held at
+        # its slew-window edge with a weight floor of 1e-6 is 1000x the others in the
+        # scaled variables, and tolerance-based stage-2 answers drifted by 0.06 A)
+        w_free, d_free, fixed = w, d, None
+        if power is None:
+            pinned = (lo == hi) & (d > 0.0)
+            if pinned.any():
+                fixed = np.where(pinned, lo, 0.0)
+                w_free = w - gam @ fixed
+                d_free = np.where(pinned, 0.0, d)
+                if not d_free.any():  # every coil pinned: nothing left to solve
+                    status, msg = self._verdict(
+                        gam, w, d, lo, hi, s, power, mode, gamma, fixed, "optimal", ""
+                    )
+                    return fixed, status, 0, msg, 1
+        i, status, iters, msg, stages = self._solve_free(
+            gam, w_free, d_free, lo, hi, s, power, mode, gamma
+        )
+        if fixed is not None:
+            i = i + fixed
+        status, msg = self._verdict(gam, w, d, lo, hi, s, power, mode, gamma, i, status, msg)
+        return i, status, iters, msg, stages
+
+    def _solve_free(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray,
+        hi: FloatArray,
+        s: FloatArray | None,
+        power: tuple[FloatArray, float] | None,
+        mode: str,
+        gamma: float,
+    ) -> tuple[FloatArray, Status, int | None, str, int]:
+        """:meth:`solve_core` on the coils with :math:`d_k > 0` (the others carry 0),
+        before the judge."""
         n = d.shape[0]
         if np.count_nonzero(d) == n:
             on = None
@@ -314,7 +352,6 @@ class QpBackend(ABC):
         else:
             i = np.zeros(n)
             i[on] = u * sq
-        status, msg = self._verdict(gam, w, d, lo, hi, s, power, mode, gamma, i, status, msg)
         return i, status, iters, msg, stages
 
     def _solve_scaled(
