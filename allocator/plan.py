@@ -25,6 +25,7 @@ and, without limits, solves eq. 16 vectorised; with limits it runs exactly the s
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -53,6 +54,7 @@ from .result import AllocationResult, Status
 __all__ = ["Plan"]
 
 _perf = time.perf_counter
+_isfinite = math.isfinite
 _build = AllocationResult.build
 _EMPTY: list[int] = []
 #: Samples per block of the vectorised closed form (its working set stays in cache).
@@ -292,12 +294,15 @@ class Plan:
         """
         t0 = _perf()
         w = vector(wrench, "wrench", self.n_dof)
-        pv = vector(pose, "pose", self.pose_size)
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
         if not self._scalar:
+            pv = vector(pose, "pose", self.pose_size)
             coils, d = self._locate(pv.reshape(1, -1))
             return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
-        pt = tuple(pv.tolist())
+        pt = _float_pose(pose, self.pose_size)
+        if pt is None:  # not a tuple of finite floats: the full check
+            pt = tuple(vector(pose, "pose", self.pose_size).tolist())
+        pv = np.array(pt)
         sched = self.schedule
         if not sched.contains_at(pt):
             self._locate(pv.reshape(1, -1))  # raises OutOfStroke with the schedule's message
@@ -550,3 +555,13 @@ class Plan:
         out = np.zeros((k, self.n_coils, m))
         np.put_along_axis(out, coils[:, :, None], t_a, axis=1)
         return out
+
+
+def _float_pose(pose: object, p: int) -> tuple[float, ...] | None:
+    """``pose`` itself when it is a tuple of ``p`` finite Python floats, else ``None``."""
+    if type(pose) is tuple and len(pose) == p:
+        for v in pose:
+            if type(v) is not float or not _isfinite(v):
+                return None
+        return pose
+    return None

@@ -151,7 +151,7 @@ def test_bad_parameters(kwargs, match):
 def test_bad_pose_and_inputs():
     with pytest.raises(ProblemError, match="pz"):
         ACT.commutate(WRENCH, 0.0, -1e-3)
-    with pytest.raises(ProblemError, match=r"pose: NaN at index \(0,\)"):  # px, via plan.step
+    with pytest.raises(ProblemError, match="px: must be finite"):
         ACT.commutate(WRENCH, float("nan"), 2e-3)
     with pytest.raises(ProblemError, match=r"wrench: expected shape \(3,\)"):
         ACT.commutate([1.0, 2.0], 0.0, 2e-3)
