@@ -293,40 +293,46 @@ class Plan:
         everything else goes through the vectorised code with k = 1.
         """
         t0 = _perf()
-        w = vector(wrench, "wrench", self.n_dof)
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
         if not self._scalar:
+            w = vector(wrench, "wrench", self.n_dof)
             pv = vector(pose, "pose", self.pose_size)
             coils, d = self._locate(pv.reshape(1, -1))
             return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
+        # one-pose forms: Python floats until the currents (see the Notes)
+        wl = _float_list(wrench, self.n_dof)
+        if wl is None:  # not float64 (m,) or m floats, all finite: the full check
+            wl = vector(wrench, "wrench", self.n_dof).tolist()
         pt = _float_pose(pose, self.pose_size)
-        if pt is None:  # not a tuple of finite floats: the full check
+        if pt is None:
             pt = tuple(vector(pose, "pose", self.pose_size).tolist())
-        pv = np.array(pt)
         sched = self.schedule
         if not sched.contains_at(pt):
-            self._locate(pv.reshape(1, -1))  # raises OutOfStroke with the schedule's message
+            self._locate(np.array([pt]))  # raises OutOfStroke with the schedule's message
         c_t, d_l = sched.active_at(pt)
         cols = self.model.effectiveness_at(pt, c_t)
         if self._free3:
-            wl = w.tolist()
             i = solve_one(cols, d_l, wl)
             if i is not None:
                 cur_l = [0.0] * self.n_coils
                 for k, v in zip(c_t, i, strict=True):
                     cur_l[k] = v
                 cur = np.array(cur_l)
-                self._prev = cur.copy()
+                self._prev = np.array(cur_l)  # its own array: the result's may be changed
                 return _build(
-                    lambda: self._problem(w, pv, np.array(c_t), np.array(d_l), None),
+                    lambda: self._problem(
+                        np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None
+                    ),
                     cur,
                     "optimal",
                     self.backend,
                     solve_time_s=_perf() - t0,
-                    commanded=self._commanded(cur),
+                    commanded=None if self.correction is None else self._commanded(cur),
                 )
         gam = np.array(cols).T
-        return self._sample_step(w, pv, nu, np.array(c_t), np.array(d_l), gam, t0)[0]
+        return self._sample_step(
+            np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l), gam, t0
+        )[0]
 
     def _sample_step(
         self,
@@ -557,11 +563,34 @@ class Plan:
         return out
 
 
+def _float_list(value: object, m: int) -> list[float] | None:
+    """``value`` as a list of ``m`` finite floats when it is a float64 array (m,) or a
+    tuple/list of Python floats, else ``None`` (then the full check runs)."""
+    tp = type(value)
+    if tp is np.ndarray:
+        arr: Any = value
+        if arr.dtype != np.float64 or arr.shape != (m,):
+            return None
+        vals: list[float] = arr.tolist()
+    elif (tp is tuple or tp is list) and len(value) == m:  # type: ignore[arg-type]
+        vals = list(value)  # type: ignore[call-overload]
+        for v in vals:
+            if type(v) is not float:
+                return None
+    else:
+        return None
+    for v in vals:
+        if not _isfinite(v):
+            return None
+    return vals
+
+
 def _float_pose(pose: object, p: int) -> tuple[float, ...] | None:
-    """``pose`` itself when it is a tuple of ``p`` finite Python floats, else ``None``."""
+    """``pose`` as a tuple of ``p`` finite floats (see :func:`_float_list`), or ``None``."""
     if type(pose) is tuple and len(pose) == p:
         for v in pose:
             if type(v) is not float or not _isfinite(v):
                 return None
         return pose
-    return None
+    vals = _float_list(pose, p)
+    return None if vals is None else tuple(vals)

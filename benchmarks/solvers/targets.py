@@ -26,6 +26,7 @@ import numpy as np
 
 import allocator
 from allocator import AllocationProblem, Limits
+from allocator.backends.closed_form import solve_one
 from allocator.limits import Amplifier
 from plants.maglev.actuator import LinearMaglevActuator
 
@@ -161,10 +162,19 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
     poses = np.stack([x, np.full(k, CLEARANCE), np.zeros(k)], axis=1)
     w = WRENCH.copy()
     plan = act.plan(N_ACTIVE)
+    # where plan.step's time goes: its three parts alone, on the same samples
+    sched, model = act.scheme(N_ACTIVE), act.model
+    pts = [tuple(p) for p in poses.tolist()]
+    acts = [sched.active_at(pt) for pt in pts]
+    cols = [model.effectiveness_at(pt, c) for pt, (c, _) in zip(pts, acts, strict=True)]
+    wl = w.tolist()
     cases: dict[str, Any] = {
         "numpy_sample": lambda j: numpy_sample(g, w, xs[j], CLEARANCE),
         "commutate": lambda j: act.commutate(w, xs[j], CLEARANCE, n_active=N_ACTIVE),
         "plan_step": lambda j: plan.step(w, poses[j]),
+        "part_schedule_active_at": lambda j: sched.active_at(pts[j]),
+        "part_model_effectiveness_at": lambda j: model.effectiveness_at(pts[j], acts[j][0]),
+        "part_solve_one": lambda j: solve_one(cols[j], acts[j][1], wl),
     }
     out: dict[str, Any] = {"goals": dict(GOALS)}
     have_daqp = "daqp" in allocator.available_backends()
@@ -280,6 +290,25 @@ def targets_section(perf: dict[str, Any]) -> str:
     times = tg["timings"]
     timing_rows = [[name, v["median_us"], v["interleaved_median_us"]] for name, v in times.items()]
     cons = tg.get("construction_us", {})
+    med = {name: float(v["median_us"]) for name, v in times.items()}
+    parts = sum(med.get(k, 0.0) for k in med if k.startswith("part_"))
+    where = (
+        f"Where `plan.step`'s {med['plan_step']:.2f} µs go: the schedule's `active_at` "
+        f"{med.get('part_schedule_active_at', float('nan')):.2f} µs, the model's "
+        f"`effectiveness_at` {med.get('part_model_effectiveness_at', float('nan')):.2f} µs, "
+        f"`solve_one` {med.get('part_solve_one', float('nan')):.2f} µs (the three: "
+        f"{parts:.2f} µs); the rest ({med['plan_step'] - parts:.2f} µs) is the checks of the "
+        "wrench and pose, the result object and the currents array."
+    )
+    if "typed_solve" in med:
+        rest = med["typed_solve"] - med["problem_construction"] - med["limits_construction"]
+        where += (
+            f" The typed DAQP call's {med['typed_solve']:.2f} µs: `AllocationProblem` "
+            f"{med['problem_construction']:.2f} + `Limits` {med['limits_construction']:.2f} + "
+            f"the solve and its result {rest:.2f} µs (DAQP's update and solve plus our scaling "
+            f"and fused judge, on ~10 small numpy calls), against {med['raw_daqp']:.2f} µs for "
+            "the raw call."
+        )
     return (
         "### The engine's targets\n\n"
         "Each ratio is ours / its baseline, measured side by side in one run (warm medians; "
@@ -290,6 +319,8 @@ def targets_section(perf: dict[str, Any]) -> str:
         + "\n\nConstruction: `AllocationProblem` "
         f"{cons.get('problem', float('nan')):.2f} µs, `Limits` {cons.get('limits', float('nan')):.2f} µs, "
         f"against the raw DAQP call {cons.get('raw', float('nan')):.2f} µs (goal: each <= the raw call).\n\n"
+        + where
+        + "\n\n"
         + md_table(["case", "warm median [µs]", "interleaved median [µs]"], timing_rows, digits=3)
         + "\n"
     )
