@@ -327,10 +327,16 @@ def test_ctrl_c_inside_the_swap_waits_until_it_is_done(tmp_path, monkeypatch):
         rename(src, dst)
         os.kill(os.getpid(), signal.SIGINT)  # lands right after "old -> aside"
 
-    with pytest.raises(KeyboardInterrupt):
-        with staged_dir(tmp_path / "r") as tmp:
-            (tmp / "report.md").write_text("new\n")
-            monkeypatch.setattr(os, "rename", rename_then_interrupt)
+    # a shell's background job inherits SIGINT ignored; the test is about the deferral,
+    # so it runs with Python's default handler whatever the process inherited
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with staged_dir(tmp_path / "r") as tmp:
+                (tmp / "report.md").write_text("new\n")
+                monkeypatch.setattr(os, "rename", rename_then_interrupt)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     monkeypatch.setattr(os, "rename", rename)
     assert content(tmp_path / "r") == {"report.md": "new\n"}
     assert leftovers(tmp_path) == []
