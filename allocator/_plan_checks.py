@@ -10,7 +10,9 @@ from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
 
 __all__ = [
+    "check_active",
     "check_correction",
+    "check_gamma",
     "check_model",
     "check_schedule",
     "pose_error",
@@ -114,3 +116,38 @@ def pose_error(poses: FloatArray, j: int, stroke: object) -> str:
     where = "pose" if poses.shape[0] == 1 else f"poses[{j}]"
     what = "is not finite, so" if not np.isfinite(poses[j]).all() else "is"
     return f"{where}: {poses[j].tolist()} {what} outside the schedule's stroke {stroke}"
+
+
+def check_active(coils: Any, d: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
+    """The schedule's answer, checked: coils (k, a) integers in 0..n-1, weights (k, a)
+    finite in [0, 1]; a ProblemError naming ``schedule.active`` otherwise."""
+    c = np.asarray(coils)
+    w = np.asarray(d)
+    if c.shape != (k, a) or w.shape != (k, a):
+        raise ProblemError(
+            f"schedule.active: returned coils {c.shape} and weights {w.shape}, expected "
+            f"({k}, {a}) each"
+        )
+    if c.dtype.kind not in "iu" or (k and not (c.min() >= 0 and c.max() < n)):
+        raise ProblemError(
+            f"schedule.active: coil indices must be integers in 0..{n - 1}, got {c.dtype} "
+            f"from {c.min()} to {c.max()}"
+        )
+    if w.dtype.kind != "f" or not (w.min() >= 0.0 and w.max() <= 1.0):
+        raise ProblemError(
+            f"schedule.active: weights must be floats in [0, 1], got {w.min()}..{w.max()}"
+        )
+    return c, w
+
+
+def check_gamma(gam: Any, shape: tuple[int, int, int]) -> FloatArray:
+    """The model's Γ, checked: float64 of ``shape`` (k, m, a) and finite."""
+    g = np.asarray(gam, dtype=np.float64)
+    if g.shape != shape:
+        raise ProblemError(
+            f"model.effectiveness: returned shape {g.shape}, expected (k, m, a) = {shape}"
+        )
+    if not np.isfinite(g).all():
+        j = int(np.argmax(~np.isfinite(g).reshape(shape[0], -1).all(axis=1)))
+        raise ProblemError(f"model.effectiveness: non-finite Γ at pose {j}")
+    return g

@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from ._plan_checks import (
+    check_active,
     check_correction,
+    check_gamma,
     check_model,
     check_schedule,
     pose_error,
@@ -236,16 +238,18 @@ class Plan:
             if describe is not None:
                 raise OutOfStroke(describe(poses, j))
             raise OutOfStroke(pose_error(poses, j, self.schedule.stroke))
-        return self.schedule.active(poses)
+        coils, d = self.schedule.active(poses)
+        return check_active(coils, d, poses.shape[0], self.n_active, self.n_coils)
 
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        return np.asarray(self.model.effectiveness(poses, coils), dtype=np.float64)
+        gam = self.model.effectiveness(poses, coils)
+        return check_gamma(gam, (poses.shape[0], self.n_dof, coils.shape[1]))
 
     def _gamma1(self, pv: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (m, a) of one pose (p,) (the model's one-pose form where it has one)."""
         if self._scalar:
             cols = self.model.effectiveness_at(tuple(pv.tolist()), tuple(coils.tolist()))
-            return np.array(cols).T.reshape(self.n_dof, -1)
+            return check_gamma(np.array(cols).T[None], (1, self.n_dof, coils.shape[0]))[0]
         return self._gamma(pv.reshape(1, -1), coils[None, :])[0]
 
     def _box(
@@ -310,6 +314,8 @@ class Plan:
         if not sched.contains_at(pt):
             self._locate(np.array([pt]))  # raises OutOfStroke with the schedule's message
         c_t, d_l = sched.active_at(pt)
+        if len(c_t) != self.n_active or not (0.0 <= min(d_l) and max(d_l) <= 1.0):
+            check_active(np.array([c_t]), np.array([d_l]), 1, self.n_active, self.n_coils)
         cols = self.model.effectiveness_at(pt, c_t)
         if self._free3:
             i = solve_one(cols, d_l, wl)

@@ -171,3 +171,55 @@ def test_a_pose_outside_the_schedule_is_refused() -> None:
         plan.run(np.ones((2, 6)), np.array([[1.0, 1.0], [1.0, 2.5]]))
     with pytest.raises(allocator.ProblemError, match="poses"):
         plan.run(np.ones((2, 6)), np.array([[1.0, 1.0], [1.0, np.nan]]))
+
+
+class _Broken:
+    """Wraps the toy model or schedule and breaks one answer."""
+
+    def __init__(self, inner: object, how: str) -> None:
+        self.inner, self.how = inner, how
+        for name in ("n_coils", "n_dof", "pose_size", "n_active", "stroke"):
+            if hasattr(inner, name):
+                setattr(self, name, getattr(inner, name))
+
+    def effectiveness(self, poses: np.ndarray, coils: np.ndarray) -> np.ndarray:
+        g = self.inner.effectiveness(poses, coils)  # type: ignore[attr-defined]
+        if self.how == "shape":
+            return g.transpose(0, 2, 1)
+        g = g.copy()
+        g[0, 0, 0] = np.nan
+        return g
+
+    def contains(self, poses: np.ndarray) -> np.ndarray:
+        return self.inner.contains(poses)  # type: ignore[attr-defined]
+
+    def active(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        coils, d = self.inner.active(poses)  # type: ignore[attr-defined]
+        coils, d = coils.copy(), d.copy()
+        if self.how == "index":
+            coils[:, -1] = 12
+        elif self.how == "weight":
+            d[:, 0] = 1.5
+        else:
+            coils = coils[:, :-1]
+        return coils, d
+
+
+@pytest.mark.parametrize("how", ["shape", "nan"])
+def test_a_model_that_answers_nonsense_is_named(how: str) -> None:
+    plan = Plan(_Broken(ToyModel(), how), GridWindow())
+    w, poses, _ = _path(4)
+    with pytest.raises(allocator.ProblemError, match=r"model\.effectiveness"):
+        plan.step(w[0], poses[0])
+    with pytest.raises(allocator.ProblemError, match=r"model\.effectiveness"):
+        plan.run(w, poses)
+
+
+@pytest.mark.parametrize("how", ["index", "weight", "count"])
+def test_a_schedule_that_answers_nonsense_is_named(how: str) -> None:
+    plan = Plan(ToyModel(), _Broken(GridWindow(), how))
+    w, poses, _ = _path(4)
+    with pytest.raises(allocator.ProblemError, match=r"schedule\.active"):
+        plan.step(w[0], poses[0])
+    with pytest.raises(allocator.ProblemError, match=r"schedule\.active"):
+        plan.table(poses)
