@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,8 @@ __all__ = [
     "check_gamma",
     "check_model",
     "check_schedule",
+    "float_list",
+    "float_pose",
     "pose_error",
     "samples",
     "vector",
@@ -22,6 +25,7 @@ __all__ = [
 
 _NDARRAY, _F64 = np.ndarray, np.dtype(np.float64)
 _INF = float("inf")
+_isfinite = math.isfinite
 
 
 def _count(value: object, field: str, low: int) -> int:
@@ -151,3 +155,36 @@ def check_gamma(gam: Any, shape: tuple[int, int, int]) -> FloatArray:
         j = int(np.argmax(~np.isfinite(g).reshape(shape[0], -1).all(axis=1)))
         raise ProblemError(f"model.effectiveness: non-finite Γ at pose {j}")
     return g
+
+
+def float_list(value: object, m: int) -> list[float] | None:
+    """``value`` as a list of ``m`` finite floats when it is a float64 array (m,) or a
+    tuple/list of Python floats, else ``None`` (then the full check runs)."""
+    tp = type(value)
+    if tp is np.ndarray:
+        arr: Any = value
+        if arr.dtype != np.float64 or arr.shape != (m,):
+            return None
+        vals: list[float] = arr.tolist()
+    elif (tp is tuple or tp is list) and len(value) == m:  # type: ignore[arg-type]
+        vals = list(value)  # type: ignore[call-overload]
+        for v in vals:
+            if type(v) is not float:
+                return None
+    else:
+        return None
+    for v in vals:
+        if not _isfinite(v):
+            return None
+    return vals
+
+
+def float_pose(pose: object, p: int) -> tuple[float, ...] | None:
+    """``pose`` as a tuple of ``p`` finite floats (see :func:`float_list`), or ``None``."""
+    if type(pose) is tuple and len(pose) == p:
+        for v in pose:
+            if type(v) is not float or not _isfinite(v):
+                return None
+        return pose
+    vals = float_list(pose, p)
+    return None if vals is None else tuple(vals)

@@ -25,7 +25,6 @@ and, without limits, solves eq. 16 vectorised; with limits it runs exactly the s
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -38,15 +37,17 @@ from ._plan_checks import (
     check_gamma,
     check_model,
     check_schedule,
+    float_list,
+    float_pose,
     pose_error,
     samples,
     vector,
 )
 from .api import Allocator, check_priority
 from .arrays import FloatArray, IntArray
-from .backends._judge import CLOSED_FORM_WRENCH_RTOL, judge, wrench_met_many
+from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
 from .backends._qp import QpBackend
-from .backends.closed_form import currents_and_error, min_norm, solve_one
+from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit
 from .limits import Amplifier, rl_step, slew_bounds, window_of
 from .path import PathResult
@@ -56,7 +57,6 @@ from .result import AllocationResult, Status
 __all__ = ["Plan"]
 
 _perf = time.perf_counter
-_isfinite = math.isfinite
 _build = AllocationResult.build
 _EMPTY: list[int] = []
 #: Samples per block of the vectorised closed form (its working set stays in cache).
@@ -304,10 +304,10 @@ class Plan:
             coils, d = self._locate(pv.reshape(1, -1))
             return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
         # one-pose forms: Python floats until the currents (see the Notes)
-        wl = _float_list(wrench, self.n_dof)
+        wl = float_list(wrench, self.n_dof)
         if wl is None:  # not float64 (m,) or m floats, all finite: the full check
             wl = vector(wrench, "wrench", self.n_dof).tolist()
-        pt = _float_pose(pose, self.pose_size)
+        pt = float_pose(pose, self.pose_size)
         if pt is None:
             pt = tuple(vector(pose, "pose", self.pose_size).tolist())
         sched = self.schedule
@@ -424,14 +424,8 @@ class Plan:
             a = d.shape[0]
             lo_c = self._inf[0][:a] if lo is None else lo
             hi_c = self._inf[1][:a] if hi is None else hi
-            v = judge(gam, w, d, lo_c, hi_c, i, power, CLOSED_FORM_WRENCH_RTOL)
-            if not v.limits_hold:
-                msg = f"eq. 16 breaks the limits: {v.message}; use a constrained backend"
-                return i, "limits_violated", None, msg, {}
-            if not v.met:
-                msg = f"eq. 16 misses the demand: {v.message}; Γ D Γᵀ ill-conditioned"
-                return i, "solver_failed", None, msg, {}
-            return i, "optimal", None, "", {}
+            status, msg = verdict(gam, w, d, lo_c, hi_c, i, power)
+            return i, status, None, msg, {}
         a = d.shape[0]
         lo = self._inf[0][:a] if lo is None else lo
         hi = self._inf[1][:a] if hi is None else hi
@@ -567,36 +561,3 @@ class Plan:
         out = np.zeros((k, self.n_coils, m))
         np.put_along_axis(out, coils[:, :, None], t_a, axis=1)
         return out
-
-
-def _float_list(value: object, m: int) -> list[float] | None:
-    """``value`` as a list of ``m`` finite floats when it is a float64 array (m,) or a
-    tuple/list of Python floats, else ``None`` (then the full check runs)."""
-    tp = type(value)
-    if tp is np.ndarray:
-        arr: Any = value
-        if arr.dtype != np.float64 or arr.shape != (m,):
-            return None
-        vals: list[float] = arr.tolist()
-    elif (tp is tuple or tp is list) and len(value) == m:  # type: ignore[arg-type]
-        vals = list(value)  # type: ignore[call-overload]
-        for v in vals:
-            if type(v) is not float:
-                return None
-    else:
-        return None
-    for v in vals:
-        if not _isfinite(v):
-            return None
-    return vals
-
-
-def _float_pose(pose: object, p: int) -> tuple[float, ...] | None:
-    """``pose`` as a tuple of ``p`` finite floats (see :func:`_float_list`), or ``None``."""
-    if type(pose) is tuple and len(pose) == p:
-        for v in pose:
-            if type(v) is not float or not _isfinite(v):
-                return None
-        return pose
-    vals = _float_list(pose, p)
-    return None if vals is None else tuple(vals)

@@ -20,7 +20,7 @@ import numpy as np
 from ..arrays import FloatArray, as_float_array, check_weights
 from ..errors import ProblemError, SingularProblem
 from ..problem import AllocationProblem
-from ..result import AllocationResult
+from ..result import AllocationResult, Status
 from ._judge import CLOSED_FORM_WRENCH_RTOL, judge
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "gram_singularity",
     "min_norm",
     "solve_one",
+    "verdict",
 ]
 
 #: Smallest accepted det(M) / prod(diag(M)) of the weighted Gram matrix M = Γ D Γᵀ.
@@ -168,13 +169,9 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
     """
     k, m, _ = gam.shape
     if m == 3 and (k > 1 or rhs.shape[2] > 1):
-        # the Hadamard ratio is invariant under row and weight scaling: try the data as
-        # given, and equilibrate only where a value overflows or the test fails
-        with np.errstate(over="ignore", invalid="ignore"):
-            gt = np.ascontiguousarray(gam.transpose(1, 2, 0))  # (3, a, k)
-            x, ratio = _batch3(gt, gt * d.T, np.ascontiguousarray(rhs.transpose(1, 2, 0)))
-        if bool((ratio > SINGULARITY_RATIO).all()) and bool(np.isfinite(x).all()):
-            return np.asarray(x.transpose(2, 0, 1))
+        got = _as_given3(gam, d, rhs)
+        if got is not None:
+            return np.asarray(got[0].transpose(2, 0, 1))
     c = np.max(np.abs(gam), axis=2)
     c = np.where(c > 0.0, c, 1.0)
     dmax = np.max(d, axis=1, keepdims=True)
@@ -243,6 +240,23 @@ def _batch3(gt: FloatArray, dgt: FloatArray, rt: FloatArray) -> tuple[FloatArray
     return x, ratio
 
 
+def _as_given3(
+    gam: FloatArray, d: FloatArray, rhs: FloatArray
+) -> tuple[FloatArray, FloatArray] | None:
+    """:func:`_batch3` on the data as given: X (a, r, k) and Γ in (3, a, k), or ``None``.
+
+    The Hadamard ratio is invariant under row and weight scaling, so the equilibration
+    of :func:`min_norm` is needed only where a value overflows or the test fails: then
+    ``None``, and the caller takes the equilibrated path (which decides and reports).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        gt = np.ascontiguousarray(gam.transpose(1, 2, 0))
+        x, ratio = _batch3(gt, gt * d.T, np.ascontiguousarray(rhs.transpose(1, 2, 0)))
+    if bool((ratio > SINGULARITY_RATIO).all()) and bool(np.isfinite(x).all()):
+        return x, gt
+    return None
+
+
 def currents_and_error(
     gam: FloatArray, d: FloatArray, w: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -251,13 +265,11 @@ def currents_and_error(
     :func:`min_norm` with one right-hand side; for m = 3 the error is formed in the
     same (·, k) layout as the solve.
     """
-    m = gam.shape[1]
-    if m == 3:
-        gt = np.ascontiguousarray(gam.transpose(1, 2, 0))
-        with np.errstate(over="ignore", invalid="ignore"):
-            x, ratio = _batch3(gt, gt * d.T, np.ascontiguousarray(w.T)[:, None, :])
-        it = x[:, 0, :]  # (a, k)
-        if bool((ratio > SINGULARITY_RATIO).all()) and bool(np.isfinite(it).all()):
+    if gam.shape[1] == 3:
+        got = _as_given3(gam, d, w[:, :, None])
+        if got is not None:
+            x, gt = got
+            it = x[:, 0, :]  # (a, k)
             err = np.einsum("mak,ak->mk", gt, it) - w.T
             return it.T, err.T
     i = min_norm(gam, d, w[:, :, None])[:, :, 0]
@@ -319,6 +331,30 @@ def allocate_batch(effectiveness: object, wrench: object, weights: object = None
         else:
             raise ProblemError(f"weights: expected shape ({k}, {n}) or ({n},), got {d.shape}")
     return batch_currents(gam, w, d)
+
+
+def verdict(
+    gam: FloatArray,
+    w: FloatArray,
+    d: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    i: FloatArray,
+    power: tuple[FloatArray, float] | None,
+) -> tuple[Status, str]:
+    """Status and message of eq. 16's currents ``i`` (the judge, wrench tolerance
+    :data:`WRENCH_TOL`): ``"limits_violated"`` when they break a limit (checked, never
+    enforced), ``"solver_failed"`` when they miss the demand (Γ D Γᵀ ill-conditioned),
+    else ``"optimal"``."""
+    v = judge(gam, w, d, lo, hi, i, power, WRENCH_TOL)
+    if not v.limits_hold:
+        return (
+            "limits_violated",
+            f"eq. 16 breaks the limits: {v.message}; use a constrained backend",
+        )
+    if not v.met:
+        return "solver_failed", f"eq. 16 misses the demand: {v.message}; Γ D Γᵀ ill-conditioned"
+    return "optimal", ""
 
 
 class ClosedFormBackend:
@@ -422,7 +458,7 @@ class ClosedFormBackend:
         if lim is not None and lim.max_power is not None and lim.resistance is not None:
             r = np.broadcast_to(lim.resistance, i.shape)
             power = (np.asarray(r, dtype=np.float64), float(lim.max_power))
-        v = judge(
+        res.status, res.message = verdict(
             problem.effectiveness,
             problem.wrench,
             problem.weights,
@@ -430,12 +466,5 @@ class ClosedFormBackend:
             problem.upper,
             i,
             power,
-            WRENCH_TOL,
         )
-        if not v.limits_hold:
-            res.status = "limits_violated"
-            res.message = f"eq. 16 breaks the limits: {v.message}; use a constrained backend"
-        elif not v.met:
-            res.status = "solver_failed"
-            res.message = f"eq. 16 misses the demand: {v.message}; Γ D Γᵀ ill-conditioned"
         return res
