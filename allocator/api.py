@@ -14,7 +14,7 @@ from .errors import ProblemError
 from .problem import AllocationProblem
 from .result import AllocationResult, problem_of
 
-__all__ = ["MODES", "Allocator", "allocate", "check_priority"]
+__all__ = ["MODES", "Allocator", "allocate"]
 
 MODES = ("priority", "wls")
 
@@ -26,20 +26,6 @@ def _check_mode(mode: str, gamma: float) -> None:
         raise ProblemError(f"gamma: expected a finite float > 0, got {gamma!r}")
     if not (gamma > 0 and gamma < float("inf")):
         raise ProblemError(f"gamma: must be finite and > 0, got {gamma!r}")
-
-
-def check_priority(priority_weights: object, m: int) -> FloatArray:
-    """:math:`s` (m,), every entry finite and > 0 (``None``: ones), read-only."""
-    if priority_weights is None:
-        s = np.ones(m)
-    else:
-        from .arrays import as_float_array
-
-        s = as_float_array(priority_weights, "priority_weights", shape=(m,))
-        if not (s > 0).all():
-            raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
-    s.setflags(write=False)
-    return s
 
 
 _F64 = np.dtype(np.float64)

@@ -43,7 +43,7 @@ from ._plan_checks import (
     samples,
     vector,
 )
-from .api import Allocator, check_priority
+from .api import Allocator
 from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
 from .backends._qp import QpBackend
@@ -51,7 +51,7 @@ from .backends.closed_form import currents_and_error, min_norm, solve_one, verdi
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit
 from .limits import Amplifier, rl_step, slew_bounds, window_of
 from .path import PathResult
-from .problem import AllocationProblem, Limits
+from .problem import AllocationProblem, Limits, check_priority
 from .result import AllocationResult, Status
 
 __all__ = ["Plan"]

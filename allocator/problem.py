@@ -18,7 +18,7 @@ import numpy as np
 from .arrays import FloatArray, as_float_array, check_weights
 from .errors import ProblemError
 
-__all__ = ["AllocationProblem", "Limits"]
+__all__ = ["AllocationProblem", "Limits", "check_priority"]
 
 _min_reduce, _max_reduce = np.minimum.reduce, np.maximum.reduce
 _all = np.logical_and.reduce
@@ -145,6 +145,17 @@ def _ones(m: int) -> FloatArray:
     return s
 
 
+def check_priority(priority_weights: object, m: int) -> FloatArray:
+    """:math:`s` (m,), every entry finite and > 0, read-only (``None``: shared ones)."""
+    if priority_weights is None:
+        return _ones(m)
+    s = as_float_array(priority_weights, "priority_weights", shape=(m,))
+    if not min(s.tolist()) > 0.0:
+        raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
+    s.setflags(write=False)
+    return s
+
+
 def _check_box(lo: FloatArray | None, hi: FloatArray | None) -> None:
     """The bound checks of :class:`Limits`, naming the first offending coil."""
     if lo is not None and not _max_reduce(lo, initial=-np.inf) < np.inf:
@@ -238,13 +249,7 @@ class AllocationProblem:
         else:
             d = as_float_array(weights, "weights", shape=(n,))
             check_weights(d)
-        if priority_weights is None:
-            s = _ones(m)
-        else:
-            s = as_float_array(priority_weights, "priority_weights", shape=(m,))
-            if not min(s.tolist()) > 0.0:
-                raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
-            s.setflags(write=False)
+        s = check_priority(priority_weights, m)
         if limits is not None and not isinstance(limits, Limits):
             raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
         if limits is None:
