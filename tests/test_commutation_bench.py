@@ -33,7 +33,47 @@ def test_default_schemes_and_design_keys(results):
         assert s["tracking"]["fast"]["top_speed_m_per_s"] > 0
     assert res["schemes"]["5"]["tracking"]["fast"]["top_speed_m_per_s"] == 1.4
     assert res["schemes"]["10"]["tracking"]["fast"]["top_speed_m_per_s"] < 0.7
-    assert res["meta"]["seeds"] == {"tolerances": 1, "load_cell_noise": 2}
+    assert res["meta"]["seeds"] == {"tolerances": 1, "load_cell_noise": 2, "fit_load_cell": 3}
+
+
+MODELS = ("nominal", "section_v", "fitted", "oracle")
+
+
+def test_every_model_has_ripple_and_tracking_keys(results):
+    """design keys of the measured-Γ issue: ripple_models and tracking_models per scheme."""
+    res, _ = results
+    for s in res["schemes"].values():
+        assert set(s["ripple_models"]) == set(MODELS)
+        assert set(s["tracking_models"]) == set(MODELS)
+        for name in MODELS:
+            assert set(s["ripple_models"][name]) == set(RIPPLE)
+            for kind in ("slow", "fast"):
+                for key in TRACK:
+                    assert isinstance(s["tracking_models"][name][kind][key], float)
+        # section V is the existing calibrated row, computed through its own plan
+        for key in RIPPLE:
+            assert s["ripple_models"]["section_v"][key] == pytest.approx(
+                s["ripple"]["calibrated"][key], rel=1e-9, abs=1e-12
+            )
+        assert s["tracking_models"]["section_v"] == {
+            k: v for k, v in s["tracking"].items() if k in ("slow", "fast")
+        }
+
+
+def test_fitted_model_beats_section_v_and_oracle_bounds_it(results):
+    """Physics: the fitted commutation is far below section V's ripple; the oracle lower."""
+    res, _ = results
+    for n, s in res["schemes"].items():
+        rm = s["ripple_models"]
+        fitted = max(rm["fitted"]["fx_rms_N"], rm["fitted"]["fz_rms_N"])
+        sec = max(rm["section_v"]["fx_rms_N"], rm["section_v"]["fz_rms_N"])
+        oracle = max(rm["oracle"]["fx_rms_N"], rm["oracle"]["fz_rms_N"])
+        assert fitted * 4 <= sec, n
+        assert oracle < fitted, n
+    mm = res["measured_models"]
+    assert mm["fit"]["readings"] <= mm["fit"]["budget"] == 30_000
+    assert all("met" in t and "limit" in t for t in mm["targets"])
+    assert "ripple_models.png" in res["plots"] and "fit_readings.png" in res["plots"]
 
 
 def test_ripple_small_for_5_to_7_and_growing_at_the_edge(results):

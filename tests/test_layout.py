@@ -116,5 +116,16 @@ def test_no_two_modules_import_each_other_directly_or_through_others() -> None:
 def test_the_model_does_not_know_its_commutators() -> None:
     graph = _graph()
     assert not {d for d in graph["plants.maglev.model"] if d.startswith("plants.maglev.")} - {
-        "plants.maglev.params"
+        "plants.maglev.params",
+        "plants.maglev.geometry",
     }
+
+
+def test_every_maglev_model_shares_one_geometry() -> None:
+    """Γ's rigid-body geometry has one copy: every model and the true plant import it."""
+    graph = _graph()
+    for mod in ("model", "harmonic", "tabulated", "true"):
+        assert "plants.maglev.geometry" in graph[f"plants.maglev.{mod}"], mod
+    assert {
+        d for d in graph["plants.maglev.geometry"] if d.startswith(("plants", "allocator"))
+    } == set()

@@ -27,8 +27,18 @@ from ..report import (
     run_meta,
     save_figure,
 )
-from .plots import delay_plot, tracking_plot, wrench_plot
+from .fitted import (
+    GENERALISATION_DRAWS,
+    READING_STEPS,
+    fit_summary,
+    generalisation,
+    readings_study,
+    targets,
+)
+from .models import MODEL_LABELS, MODELS
+from .plots import delay_plot, readings_plot, ripple_models_plot, tracking_plot, wrench_plot
 from .report import true_plant_report
+from .report_models import models_report
 from .true import SEEDS, TrueBench
 
 __all__ = ["CLEARANCE", "DEFAULT_ACTIVE", "SWEEP_SPEED", "WRENCH", "run", "summary", "sweep"]
@@ -246,9 +256,9 @@ def run(
         act.scheme(n)  # validate before any work
     # 4 kHz sample rate at 0.02 m/s is a 5 µm step; --quick uses 0.25 mm
     step = 0.25e-3 if quick else SWEEP_SPEED / act.params.sample_rate
-    prog = Progress(NAME, 2 * len(schemes_n) + 1, enabled=verbose)
+    prog = Progress(NAME, 2 * len(schemes_n) + 3, enabled=verbose)
     bench = TrueBench(act, WRENCH, CLEARANCE, quick)
-    prog.step("true plant tables and calibration")
+    prog.step(f"true plant tables, calibration, {bench.models.fit.readings}-reading fit")
     sweeps: dict[int, dict[str, Any]] = {}
     schemes: dict[str, dict[str, Any]] = {}
     ripples: dict[int, dict[str, Any]] = {}
@@ -257,9 +267,11 @@ def run(
         sweeps[n] = sweep(act, n, step)
         schemes[str(n)] = scheme_metrics(act, n, sweeps[n])
         ripples[n] = bench.ripple(n, sweeps[n]["x"])
+        schemes[str(n)]["ripple_models"] = ripples[n]["metrics"].pop("models")
         schemes[str(n)]["ripple"] = ripples[n]["metrics"]
         prog.step(f"{n} active coils, {sweeps[n]['x'].size} samples, ripple")
         schemes[str(n)]["tracking"], runs[n] = bench.tracking(n)
+        schemes[str(n)]["tracking_models"], _ = bench.tracking_models(n, runs[n])
         fast = schemes[str(n)]["tracking"]["fast"]
         schemes[str(n)]["headroom"] = {
             "fast_max_slew_A_per_s": fast["max_slew_A_per_s"],
@@ -270,6 +282,8 @@ def run(
             "peak_current_limit_A": act.params.peak_current,
         }
         prog.step(f"{n} active coils, closed loop")
+    measured = _measured_models(act, bench, schemes, schemes_n, quick)
+    prog.step("readings study and other tolerance draws")
     out.mkdir(parents=True, exist_ok=True)
     plots = _plots(act, sweeps, out)
     true_plots = [
@@ -281,19 +295,76 @@ def run(
     true_plots.append(tracking_plot(runs, out))
     first = schemes_n[0]
     true_plots.append(delay_plot(first, runs[first], out))
+    curves = {
+        n: (sweeps[n]["x"], {name: r["models"][name] - WRENCH for name in MODELS})
+        for n, r in ripples.items()
+    }
+    model_plots = [
+        ripple_models_plot(curves, MODEL_LABELS, out),
+        readings_plot(
+            measured["readings_study"],
+            measured["fit"]["budget"],
+            measured["fit"]["readings"],
+            out,
+        ),
+    ]
     results = {
         "schemes": schemes,
         "wrench": WRENCH.tolist(),
         "clearance_m": CLEARANCE,
         "sweep_speed_m_per_s": SWEEP_SPEED,
         "calibration": bench.calibration_summary(),
-        "plots": plots + true_plots,
+        "measured_models": measured,
+        "plots": plots + true_plots + model_plots,
         "meta": run_meta(dict(SEEDS)),
     }
     atomic_write_json(out / "results.json", results)
-    text = _report(schemes, plots, act) + "\n" + true_plant_report(schemes, bench, true_plots)
+    text = (
+        _report(schemes, plots, act)
+        + "\n"
+        + true_plant_report(schemes, bench, true_plots)
+        + "\n"
+        + models_report(schemes, measured, model_plots)
+    )
     atomic_write_text(out / "report.md", text)
     return results
+
+
+def _measured_models(
+    act: LinearMaglevActuator,
+    bench: TrueBench,
+    schemes: dict[str, dict[str, Any]],
+    schemes_n: list[int],
+    quick: bool,
+) -> dict[str, Any]:
+    """The fit, the readings study, the other draws, the targets (``measured_models``)."""
+    fit = fit_summary(bench.models, CLEARANCE)
+    study = readings_study(
+        act,
+        bench.plant,
+        bench.models,
+        clearance=CLEARANCE,
+        wrench=WRENCH,
+        fit_seed=SEEDS["fit_load_cell"],
+        steps=(2e-3, 0.75e-3) if quick else READING_STEPS,
+    )
+    general = generalisation(
+        act,
+        draws=GENERALISATION_DRAWS[:1] if quick else GENERALISATION_DRAWS,
+        schemes=schemes_n,
+        clearance=CLEARANCE,
+        wrench=WRENCH,
+        calibration_seed=SEEDS["load_cell_noise"],
+        fit_seed=SEEDS["fit_load_cell"],
+    )
+    return {
+        "models": dict(MODEL_LABELS),
+        "fit": fit,
+        "readings_study": study,
+        "generalisation": general,
+        "targets": targets(schemes, fit, general),
+        "force_scale_sensitivity": bench.force_scale_sensitivity(schemes_n[0]),
+    }
 
 
 def summary(results: dict[str, Any]) -> str:

@@ -28,6 +28,7 @@ from plants.maglev.true_setpoints import Setpoint, move
 
 from ..constants import FAST_ACCEL, FAST_FRACTION, FAST_SPEED, N_ACTIVE
 from ..constants import SWEEP_SPEED as SLOW_SPEED
+from .models import MODELS, Commutations
 
 __all__ = [
     "FAST_ACCEL",
@@ -40,7 +41,7 @@ __all__ = [
     "ripple_metrics",
 ]
 
-SEEDS = {"tolerances": 1, "load_cell_noise": 2}
+SEEDS = {"tolerances": 1, "load_cell_noise": 2, "fit_load_cell": 3}
 JERK_TIME = 5e-3  # [s] jerk ramps of the setpoints (estimate: 2800 m/s³)
 SLOW_ACCEL, SLOW_JERK_TIME = 0.5, 20e-3  # gentle start and stop of the slow sweep
 STROKE_MARGIN = 1e-3  # [m] slow sweep stays this far inside the stroke
@@ -98,6 +99,14 @@ class TrueBench:
             self.plant, model.scheme(N_ACTIVE).stroke, seed=SEEDS["load_cell_noise"]
         )
         self.calibrated = self.calibration.model(model.params)
+        #: The four commutation models of this draw (nominal, section V, fitted, oracle).
+        self.models = Commutations.build(
+            model,
+            self.plant,
+            calibration_seed=SEEDS["load_cell_noise"],
+            fit_seed=SEEDS["fit_load_cell"],
+            calibration=self.calibration,
+        )
         self.dt = 1.0 / model.params.sample_rate
 
     # ---- open loop -----------------------------------------------------------------------
@@ -135,7 +144,12 @@ class TrueBench:
             k: {"fx_rms_N": v["fx_rms_N"], "fz_rms_N": v["fz_rms_N"], "ty_rms_Nm": v["ty_rms_Nm"]}
             for k, v in ((k, ripple_metrics(w - self.wrench)) for k, w in sources.items())
         }
-        return {"metrics": metrics, "true_raw": raw, "true_calibrated": cal}
+        models = {
+            name: self.models.true_wrench(name, n, x, self.clearance, self.wrench)
+            for name in MODELS
+        }
+        metrics["models"] = {name: ripple_metrics(w - self.wrench) for name, w in models.items()}
+        return {"metrics": metrics, "true_raw": raw, "true_calibrated": cal, "models": models}
 
     def calibration_summary(self) -> dict[str, Any]:
         """Injected and estimated corrections, per coil (µm, mA)."""
@@ -180,17 +194,21 @@ class TrueBench:
         return slow, fast
 
     def track(
-        self, n: int, setpoint: Setpoint, delay_compensation: bool = True
+        self, n: int, setpoint: Setpoint, delay_compensation: bool = True, model: str = "section_v"
     ) -> ClosedLoopResult:
-        """One closed-loop run with the calibrated commutation."""
-        return simulate(
-            self.plant,
-            self.calibrated,
-            setpoint,
-            n,
-            settings=ControllerSettings(delay_compensation=delay_compensation),
-            offset_correction=self.calibration.offset_correction,
-        )
+        """One closed-loop run with commutation ``model`` (default: section V's)."""
+        settings = ControllerSettings(delay_compensation=delay_compensation)
+        if model == "section_v":
+            return simulate(
+                self.plant,
+                self.calibrated,
+                setpoint,
+                n,
+                settings=settings,
+                offset_correction=self.calibration.offset_correction,
+            )
+        plan = self.models.plan(model, n)
+        return simulate(self.plant, self.model, setpoint, n, settings=settings, plan=plan)
 
     def tracking(self, n: int) -> tuple[dict[str, Any], dict[str, ClosedLoopResult]]:
         """``tracking`` metrics of scheme ``n`` and the runs for plots."""
@@ -207,3 +225,55 @@ class TrueBench:
                 m.pop("top_speed_m_per_s")
             metrics[name] = m
         return metrics, runs
+
+    def force_scale_sensitivity(self, n: int) -> dict[str, Any] | None:
+        """The oracle's fast-move x peak at its true force and scaled by the mean gain.
+
+        Section V leaves the amplifier gains uncorrected, so its force is short by the mean
+        gain; this shows what that alone does to the fast move (schemes of 5-7 coils).
+        """
+        if n > 7:
+            return None
+        _, fast = self.setpoints(n)
+        tol = self.plant.tolerances
+        scale = float(tol.amp_gains.mean())
+        peaks = {}
+        for key, s in (("1", 1.0), ("scaled", scale)):
+            plan = self.model.plan(
+                n, model=self.models.oracle_model, correction=(tol.amp_gains / s, tol.amp_offsets)
+            )
+            run = simulate(self.plant, self.model, fast, n, plan=plan)
+            peaks[key] = run.metrics()["x_peak_um"]
+        return {
+            "n": n,
+            "mean_gain": scale,
+            "x_peak_um": peaks,
+            "section_v_x_peak_um": self.track(n, fast).metrics()["x_peak_um"],
+        }
+
+    def tracking_models(
+        self, n: int, runs: dict[str, ClosedLoopResult]
+    ) -> tuple[dict[str, Any], dict[str, dict[str, ClosedLoopResult]]]:
+        """``tracking_models`` of scheme ``n``: slow and fast moves with every model.
+
+        Section V's runs are those of :meth:`tracking` (``runs``).
+        """
+        slow, fast = self.setpoints(n)
+        out: dict[str, Any] = {}
+        all_runs: dict[str, dict[str, ClosedLoopResult]] = {}
+        for name in MODELS:
+            if name == "section_v":
+                pair = {"slow": runs["slow"], "fast": runs["fast"]}
+            else:
+                pair = {
+                    "slow": self.track(n, slow, model=name),
+                    "fast": self.track(n, fast, model=name),
+                }
+            all_runs[name] = pair
+            out[name] = {}
+            for kind, run in pair.items():
+                m = run.metrics()
+                if kind == "slow":
+                    m.pop("top_speed_m_per_s")
+                out[name][kind] = m
+        return out, all_runs

@@ -25,6 +25,7 @@ from plants.maglev.actuator import LinearMaglevActuator
 from ..constants import GRAVITY, TRAJECTORY_BATCH, WARM_BLOCK
 from ..timing import time_warm_and_interleaved
 from . import scenarios as sc
+from .model_targets import MODEL_GOALS, model_targets
 from .performance import closed_form_performance, constrained_peers
 from .targets import GOALS, engine_targets
 
@@ -290,6 +291,10 @@ def _engine_target_figures(quick: bool) -> dict[str, Any]:
     for key in (*GOALS, "construction_us"):
         if key in targets:
             out[key] = targets[key]
+    models = model_targets(quick)
+    out["model_targets"] = models
+    for key in MODEL_GOALS:
+        out[key] = models[key]
     return out
 
 

@@ -27,6 +27,7 @@ from ..report import Progress, atomic_write_json, atomic_write_text, run_meta
 from . import report_sections as rs
 from . import scenarios as sc
 from .metrics import TOL, performance, run_backend
+from .model_targets import model_targets_section
 from .performance import report_section
 from .plots import currents_plot, latency_plot
 from .targets import targets_section
@@ -83,6 +84,7 @@ def _report(
         rs.performance_table(perf),
         rs.closed_form_note(perf),
         targets_section(perf),
+        model_targets_section(perf),
         report_section(perf),
         rs.machine_note(results["meta"]),
         rs.figures(plots),

@@ -130,6 +130,7 @@ def simulate(
     *,
     settings: ControllerSettings | None = None,
     offset_correction: FloatArray | None = None,
+    plan: Plan | None = None,
     settle: float = 0.1,
 ) -> ClosedLoopResult:
     """Run the closed loop along ``setpoint`` and return every sample.
@@ -149,6 +150,12 @@ def simulate(
         Controller settings (bandwidths, delay, delay compensation, gravity).
     offset_correction
         Estimated amplifier offsets over gains [A] (calibration), or None.
+    plan
+        A ready closed-form commutation of ``model``'s ``n_active`` scheme with its own
+        effectiveness model and ``correction`` (e.g. a fitted or tabulated Γ); the
+        default is ``model.plan(n_active, correction=(1, offset_correction))``. Its
+        ``commanded`` currents (or its currents, without a correction) go to the
+        amplifiers.
     settle
         Time [s] the translator first levitates at the start of the setpoint, not recorded
         (the integrators absorb the static model error before the move starts).
@@ -178,9 +185,22 @@ def simulate(
         if offset_correction is None
         else as_real_array(offset_correction, "offset_correction", shape=(nc_model,))
     )
-    # section V's amplifier-offset correction: commands i - offset/gain (gain 1)
-    plan = model.plan(n_active, correction=(np.ones(nc_model), oc))
     scheme = model.scheme(n_active)
+    if plan is None:
+        # section V's amplifier-offset correction: commands i - offset/gain (gain 1)
+        plan = model.plan(n_active, correction=(np.ones(nc_model), oc))
+    else:
+        check_instance(plan, Plan, "plan")
+        if offset_correction is not None:
+            raise ProblemError(
+                "offset_correction: give the correction to the plan (Plan(correction=...)), "
+                "not both"
+            )
+        if plan.schedule.n_active != scheme.n_active or plan.schedule.stroke != scheme.stroke:
+            raise ProblemError(
+                f"plan: its schedule ({plan.schedule.n_active} coils, stroke "
+                f"{plan.schedule.stroke}) is not the model's {n_active}-coil scheme"
+            )
     setpoint.check_stroke(scheme)
     loops = CurrentLoops(p, dt)
     body = RigidTranslator(p, cfg.gravity)
@@ -254,5 +274,4 @@ def simulate(
 def _commanded(plan: Plan, wrench: FloatArray, pose: FloatArray) -> FloatArray:
     """The amplifier commands of one closed-form step (eq. 16, then the correction)."""
     res = plan.step(wrench, pose)
-    assert res.commanded is not None
-    return res.commanded
+    return res.currents if res.commanded is None else res.commanded

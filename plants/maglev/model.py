@@ -44,6 +44,7 @@ import numpy as np
 from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
 
+from .geometry import coil_frame, stage_wrench
 from .params import MaglevParameters
 
 __all__ = ["MAX_THETA", "MaglevModel"]
@@ -202,17 +203,12 @@ class MaglevModel:
         (k, a)) and on Python floats (one coil) alike; ``ct, st`` are cos θ and sin θ.
         """
         f, h, lam, k_phase, kx, kz = self._consts
-        dx = c - x
-        depth = z + f
-        decay = exp(-lam * (ct * depth - st * dx - f))
-        phase = k_phase * (ct * dx + st * depth)
-        ftx = -kx * decay * sin(phase)
-        ftz = kz * decay * cos(phase)
-        gx = ct * ftx + st * ftz
-        gz = ct * ftz - st * ftx
-        # lever from the centre of mass to the force point (c_k, -force_depth)
-        gt = (-f - (z + ct * h)) * gx - (c - (x + st * h)) * gz
-        return gx, gz, gt
+        u, gap = coil_frame(x, z, ct, st, c, f)
+        decay = exp(-lam * gap)
+        phase = k_phase * u
+        return stage_wrench(
+            -kx * decay * sin(phase), kz * decay * cos(phase), 0.0, x, z, ct, st, c, f, h
+        )
 
     def flux_linkage(self, poses: FloatArray) -> FloatArray:
         r"""Flux linkage per coil [Wb] at poses (k, 3), shape (k, n_coils).

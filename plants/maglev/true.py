@@ -50,6 +50,7 @@ the commutation model; the tilt of the coil within the field is neglected (secon
 
 from __future__ import annotations
 
+import array
 import functools
 import math
 
@@ -58,6 +59,7 @@ import numpy as np
 from allocator.arrays import FloatArray, as_float_array
 from allocator.errors import ProblemError
 
+from .geometry import coil_frame, stage_wrench
 from .true_params import Tolerances, TrueMaglevParameters
 
 __all__ = [
@@ -196,6 +198,17 @@ class CoilTable:
             rows[2] = rows[2] + f * rows[0]  # moment about the force point, f below the top
             tables[:, j, :] = np.asarray(rows) * math.exp(self.k0 * g)
         self.flat = tables.reshape(3, -1)
+        self._columns: tuple[array.array[float], ...] | None = None  # for lookup_one
+        self._one = (
+            float(self.gaps[0]),
+            float(self.gaps[-1]),
+            float(self.u0),
+            float(self.du),
+            float(self.dg),
+            float(self.k0),
+            int(self.n_u),
+            int(self.gaps.size),
+        )
 
     def lookup(self, u: FloatArray, gap: FloatArray) -> FloatArray:
         """Bilinear lookup of Fx, Fz [N/A] and moment [N·m/A].
@@ -226,6 +239,36 @@ class CoilTable:
         v1 = c + (d - c) * tu
         out = (v0 + (v1 - v0) * tg) * (np.exp(-self.k0 * gap) * inside)
         return np.asarray(out, dtype=np.float64)
+
+    def lookup_one(self, u: float, gap: float) -> tuple[float, float, float]:
+        """:meth:`lookup` of one coil on Python floats (the same bilinear formula)."""
+        cols = self._columns
+        if cols is None:
+            cols = self._columns = tuple(array.array("d", row) for row in self.flat)
+        lo, hi, u0, du, dg, k0, n_u, n_g = self._one
+        if not lo - 1e-12 <= gap <= hi + 1e-12:
+            self.lookup(np.array([u]), np.array([gap]))  # raises the array path's error
+        fu = (u - u0) / du
+        if not 0.0 <= fu <= n_u - 1:
+            return 0.0, 0.0, 0.0
+        iu = int(fu) if fu < n_u - 2 else n_u - 2
+        tu = fu - iu
+        fg = (gap - lo) / dg
+        ig = int(fg) if 0.0 <= fg < n_g - 2 else (0 if fg < 0.0 else n_g - 2)
+        tg = fg - ig
+        i0 = ig * n_u + iu
+        i1 = i0 + n_u
+        e = math.exp(-k0 * gap)
+        x, z, m = cols
+        a, b, c, d = x[i0], x[i0 + 1], x[i1], x[i1 + 1]
+        v0, v1 = a + (b - a) * tu, c + (d - c) * tu
+        fx = (v0 + (v1 - v0) * tg) * e
+        a, b, c, d = z[i0], z[i0 + 1], z[i1], z[i1 + 1]
+        v0, v1 = a + (b - a) * tu, c + (d - c) * tu
+        fz = (v0 + (v1 - v0) * tg) * e
+        a, b, c, d = m[i0], m[i0 + 1], m[i1], m[i1 + 1]
+        v0, v1 = a + (b - a) * tu, c + (d - c) * tu
+        return fx, fz, (v0 + (v1 - v0) * tg) * e
 
 
 @functools.lru_cache(maxsize=8)
@@ -275,6 +318,8 @@ class TrueMaglevActuator:
         ) * self.params.base.coil_pitch
         self.coil_centres: FloatArray = self.nominal_centres + self.tolerances.coil_offsets
         self.table = coil_table(self.params)
+        self._centre_list = [float(c) for c in self.coil_centres]
+        self._geometry = (float(self.params.base.force_depth), float(self.params.base.com_height))
 
     @property
     def n_coils(self) -> int:
@@ -294,37 +339,25 @@ class TrueMaglevActuator:
         p = self.params.base
         f = p.force_depth
         cth, sth = np.cos(th)[:, None], np.sin(th)[:, None]
-        dx = self.coil_centres[None, :] - x[:, None]
-        depth = z[:, None] + f
-        u = cth * dx + sth * depth
-        gap = cth * depth - sth * dx - f
+        x1, z1, c = x[:, None], z[:, None], self.coil_centres[None, :]
+        u, gap = coil_frame(x1, z1, cth, sth, c, f)
         ftx, ftz, mom = self.table.lookup(u, gap)
-        fx = cth * ftx + sth * ftz
-        fz = -sth * ftx + cth * ftz
-        arm = p.com_height
-        rx = self.coil_centres[None, :] - (x[:, None] + sth * arm)
-        rz = -f - (z[:, None] + cth * arm)
-        ty = mom + rz * fx - rx * fz
-        return np.stack([fx, fz, ty], axis=1)
+        return np.stack(stage_wrench(ftx, ftz, mom, x1, z1, cth, sth, c, f, p.com_height), axis=1)
 
     def effectiveness_one(self, px: float, pz: float, theta: float) -> FloatArray:
         """True Γ (3, N) at one pose.
 
         The same as :meth:`effectiveness_many`, with less overhead.
         """
-        p = self.params.base
-        f, arm = p.force_depth, p.com_height
+        f, h = self._geometry
         cth, sth = math.cos(theta), math.sin(theta)
-        c = self.coil_centres
-        dx = c - px
-        depth = pz + f
-        u = cth * dx + sth * depth
-        gap = cth * depth - sth * dx - f
-        ftx, ftz, mom = self.table.lookup(u, gap)
-        fx = cth * ftx + sth * ftz
-        fz = cth * ftz - sth * ftx
-        ty = mom + (-f - (pz + cth * arm)) * fx - (c - (px + sth * arm)) * fz
-        return np.stack([fx, fz, ty])
+        lookup = self.table.lookup_one
+        cols = []
+        for c in self._centre_list:
+            u, gap = coil_frame(px, pz, cth, sth, c, f)
+            ftx, ftz, mom = lookup(u, gap)
+            cols.append(stage_wrench(ftx, ftz, mom, px, pz, cth, sth, c, f, h))
+        return np.array(cols).T
 
     def amplifier(self, commanded: object) -> FloatArray:
         """Actual coil currents for commands (..., N) [A].

@@ -1,0 +1,166 @@
+"""The commutation models compared on the true plant: nominal, section V, fitted, oracle.
+
+* ``nominal``: the first-harmonic model of seed 000 (eqs. 3-6), nominal coil centres, no
+  amplifier correction.
+* ``section_v``: the same model at the coil centres of the section V calibration, with
+  its amplifier-offset correction :math:`(1, \\hat o/\\hat g)`
+  (:mod:`plants.maglev.calibration`).
+* ``fitted``: the shared-profile model identified from single-coil load-cell sweeps
+  (:mod:`plants.maglev.measurement`, :mod:`plants.maglev.fit`), with its amplifier scale
+  and offset correction. It sees the readings only.
+* ``oracle``: the upper bound, not a calibration: the true field tabulated at the true
+  coil centres (:meth:`~plants.maglev.tabulated.TabulatedModel.from_field`), with the
+  true amplifier gains and offsets corrected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from allocator import Plan
+from allocator.arrays import FloatArray
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibration import CalibrationResult, calibrate
+from plants.maglev.fit import FitResult, FitSettings, fit_profile
+from plants.maglev.measurement import Measurements, SweepProtocol, measure
+from plants.maglev.model import MaglevModel
+from plants.maglev.tabulated import TabulatedModel
+from plants.maglev.true import TrueMaglevActuator
+
+from ..constants import N_ACTIVE
+
+__all__ = [
+    "MODELS",
+    "MODEL_LABELS",
+    "ORACLE_GAPS",
+    "ORACLE_U",
+    "Commutations",
+    "held_out_error",
+]
+
+MODELS = ("nominal", "section_v", "fitted", "oracle")
+MODEL_LABELS = {
+    "nominal": "nominal (eqs. 3-6)",
+    "section_v": "section V calibration",
+    "fitted": "fitted (load-cell sweeps)",
+    "oracle": "oracle (true field, true errors; upper bound)",
+}
+#: The oracle's map [m]: u over ±0.3 m in 0.25 mm (the true plant's table is zero beyond),
+#: clearances 1.0-3.0 mm in 0.1 mm (the true plant's own gap step).
+ORACLE_U = np.linspace(-0.3, 0.3, 2401)
+ORACLE_GAPS = np.linspace(1.0e-3, 3.0e-3, 21)
+
+
+@dataclass
+class Commutations:
+    """The four commutation models of one plant draw, and their plans.
+
+    Parameters
+    ----------
+    act
+        The nominal commutation model (its schemes serve every model).
+    plant
+        The true actuator of this draw.
+    calibration
+        Section V's estimates.
+    measurements, fit
+        The single-coil sweeps and the model fitted to them.
+    oracle_model
+        The true field as a map (upper bound).
+    """
+
+    act: LinearMaglevActuator
+    plant: TrueMaglevActuator
+    calibration: CalibrationResult
+    measurements: Measurements
+    fit: FitResult
+    oracle_model: TabulatedModel
+
+    @classmethod
+    def build(
+        cls,
+        act: LinearMaglevActuator,
+        plant: TrueMaglevActuator,
+        *,
+        calibration_seed: int,
+        fit_seed: int,
+        protocol: SweepProtocol | None = None,
+        settings: FitSettings | None = None,
+        calibration: CalibrationResult | None = None,
+    ) -> Commutations:
+        """Calibrate (section V), measure and fit one draw; tabulate its oracle."""
+        stroke = act.scheme(N_ACTIVE).stroke
+        cal = (
+            calibration
+            if calibration is not None
+            else calibrate(plant, stroke, seed=calibration_seed)
+        )
+        m = measure(plant, stroke, protocol, seed=fit_seed)
+        fit = fit_profile(m, act.params, settings)
+        oracle = TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)
+        return cls(act, plant, cal, m, fit, oracle)
+
+    def plan(self, name: str, n: int) -> Plan:
+        """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
+        act, n_coils = self.act, self.act.n_coils
+        if name == "nominal":
+            return act.plan(n)
+        if name == "section_v":
+            model = MaglevModel(act.params, self.calibration.coil_offsets)
+            return act.plan(
+                n, model=model, correction=(np.ones(n_coils), self.calibration.offset_correction)
+            )
+        if name == "fitted":
+            return act.plan(n, model=self.fit.model, correction=self.fit.correction)
+        if name == "oracle":
+            tol = self.plant.tolerances
+            return act.plan(n, model=self.oracle_model, correction=(tol.amp_gains, tol.amp_offsets))
+        raise KeyError(f"model: expected one of {MODELS}, got {name!r}")
+
+    def true_wrench(
+        self, name: str, n: int, x: FloatArray, clearance: float, wrench: FloatArray
+    ) -> FloatArray:
+        """The true wrench (k, 3) of model ``name``'s commands for ``wrench`` along ``x``."""
+        poses = np.stack([x, np.full_like(x, clearance), np.zeros_like(x)], axis=1)
+        res = self.plan(name, n).run(np.broadcast_to(wrench, (x.size, 3)), poses)
+        cmd = res.currents if res.commanded is None else res.commanded
+        return self.plant.wrench_many(cmd, x, clearance)
+
+
+def held_out_error(
+    com: Commutations, clearance: float, step: float, current: float = 2.0
+) -> dict[str, Any]:
+    """The fitted model's per-coil force prediction error at held-out poses.
+
+    At ``clearance`` (not in the fit) and at positions halfway between the sweep's
+    (:meth:`SweepProtocol.positions` with ``step``), at the command ``current``: the
+    largest :math:`|F_{pred} - F_{true}|` over Fx and Fz, as a fraction of the coil's
+    peak force (its largest :math:`|F_x|` or :math:`|F_z|` at ``current`` over the
+    stroke at ``clearance``).
+    """
+    stroke = com.act.scheme(N_ACTIVE).stroke
+    grid = SweepProtocol(step=step).positions(stroke)
+    x = 0.5 * (grid[1:] + grid[:-1])
+    n = com.plant.n_coils
+    tol, fit = com.plant.tolerances, com.fit
+    gam_true = com.plant.effectiveness_many(x, clearance, 0.0)[:, :2]  # (s, 2, n)
+    poses = np.stack([x, np.full_like(x, clearance), np.zeros_like(x)], axis=1)
+    errors, peaks = [], []
+    for k in range(n):
+        true = gam_true[:, :, k] * (tol.amp_gains[k] * current + tol.amp_offsets[k])
+        gam = fit.model.effectiveness(poses, np.full((x.size, 1), k))[:, :2, 0]
+        pred = gam * (fit.gains[k] * current + fit.offsets[k])
+        peak = float(np.abs(true).max())
+        peaks.append(peak)
+        errors.append(float(np.abs(pred - true).max()) / peak)
+    return {
+        "clearance_mm": clearance * 1e3,
+        "positions": int(x.size),
+        "current_A": current,
+        "error_fraction_of_peak": errors,
+        "peak_force_N": peaks,
+        "max_error_fraction": max(errors),
+    }

@@ -1,0 +1,169 @@
+"""A harmonic effectiveness model of the maglev actuator: odd spatial harmonics per coil.
+
+The first-harmonic model of seed 000 (eqs. 3-5, :class:`~plants.maglev.model.MaglevModel`)
+plus optional odd harmonics :math:`n = 3, 5, \\dots`, each with its own amplitude and phase
+per coil and per force component, and a position offset per coil. With the coil-local
+coordinate :math:`u_k` and clearance :math:`g_k` of the force point
+(:func:`~plants.maglev.geometry.coil_frame`) and :math:`\\lambda = \\pi/\\tau_n`, the force
+on the translator per ampere in the translator frame is
+
+.. math::
+
+    F^t_{x,k} = -\\sum_n A^x_{kn}\\, e^{-n\\lambda g_k} \\sin(n\\lambda u_k + \\varphi^x_{kn}),
+    \\qquad
+    F^t_{z,k} = \\sum_n A^z_{kn}\\, e^{-n\\lambda g_k} \\cos(n\\lambda u_k + \\varphi^z_{kn}),
+
+a point force at the force point (no couple), turned into the wrench about the centre of
+mass by :func:`~plants.maglev.geometry.stage_wrench`. Harmonic :math:`n` of a field below
+its source decays as :math:`e^{-n\\lambda g}`: that is physics, not a fitted parameter.
+:meth:`HarmonicModel.nominal` (order 1, :math:`A^x = K_x`, :math:`A^z = K_z`, zero phases)
+is exactly :class:`~plants.maglev.model.MaglevModel`; a test keeps them equal.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from allocator.arrays import FloatArray, IntArray
+from allocator.errors import ProblemError
+
+from .geometry import coil_frame, stage_wrench
+from .model import MaglevModel, _domain_error, _in_domain
+from .params import MaglevParameters
+
+__all__ = ["HarmonicModel"]
+
+
+def _per_coil(value: object, name: str, shape: tuple[int, ...]) -> FloatArray:
+    """A finite float array of ``shape`` (a read-only copy), or a ProblemError naming it."""
+    a = np.array(value, dtype=np.float64) if not isinstance(value, str) else None
+    if a is None or a.shape != shape or not np.isfinite(a).all():
+        raise ProblemError(f"{name}: expected finite values of shape {shape}, got {value!r}")
+    a.setflags(write=False)
+    return a
+
+
+class HarmonicModel:
+    """Γ from odd spatial harmonics per coil: an :class:`allocator.EffectivenessModel`.
+
+    Parameters
+    ----------
+    params
+        Device parameters (pitch, force depth, centre-of-mass height, coil pitch).
+    orders
+        Harmonic orders :math:`n`, odd and positive, without repeats (e.g. ``(1, 3, 5)``).
+    amplitudes
+        :math:`(A^x, A^z)` per coil and order [N/A at zero clearance], shape
+        (n_coils, len(orders), 2).
+    phases
+        :math:`(\\varphi^x, \\varphi^z)` [rad], the same shape.
+    coil_offsets
+        Coil-centre offsets [m] from the nominal centres, shape (n_coils,); ``None`` = 0.
+
+    Notes
+    -----
+    Pose ``(px, pz, theta)`` and wrench ``[Fx, Fz, Ty]`` per ampere as in
+    :class:`~plants.maglev.model.MaglevModel`, with the same pose domain.
+    """
+
+    n_dof = 3
+    pose_size = 3
+
+    def __init__(
+        self,
+        params: MaglevParameters,
+        orders: tuple[int, ...],
+        amplitudes: object,
+        phases: object,
+        coil_offsets: object = None,
+    ) -> None:
+        if not isinstance(params, MaglevParameters):
+            raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
+        self.params = params
+        self.n_coils = n = int(params.n_coils)
+        ords = tuple(orders) if isinstance(orders, tuple | list) else None
+        if (
+            not ords
+            or any(type(o) is not int or o < 1 or o % 2 == 0 for o in ords)
+            or len(set(ords)) != len(ords)
+        ):
+            raise ProblemError(
+                f"orders: expected distinct odd positive integers, e.g. (1, 3, 5), got {orders!r}"
+            )
+        self.orders: tuple[int, ...] = ords
+        shape = (n, len(ords), 2)
+        self.amplitudes = _per_coil(amplitudes, "amplitudes", shape)
+        self.phases = _per_coil(phases, "phases", shape)
+        offsets = np.zeros(n) if coil_offsets is None else coil_offsets
+        self.coil_offsets = _per_coil(offsets, "coil_offsets", (n,))
+        nominal = (np.arange(n) - (n - 1) / 2) * params.coil_pitch
+        self.coil_centres: FloatArray = nominal + self.coil_offsets
+        self.coil_centres.setflags(write=False)
+        lam = math.pi / params.tau_n
+        self._lam = lam
+        self._consts = (float(params.force_depth), float(params.com_height))
+        # per coil: [(n·λ, A^x, φ^x, A^z, φ^z) per order] as floats for the one-pose path
+        self._terms = [
+            [
+                (o * lam, *(float(v) for v in (a[j, 0], ph[j, 0], a[j, 1], ph[j, 1])))
+                for j, o in enumerate(ords)
+            ]
+            for a, ph in zip(self.amplitudes, self.phases, strict=True)
+        ]
+        self._centre_list = [float(c) for c in self.coil_centres]
+
+    @classmethod
+    def nominal(cls, params: MaglevParameters | None = None) -> HarmonicModel:
+        """The first harmonic of seed 000 (eqs. 3-5): :class:`MaglevModel` as a harmonic model."""
+        p = params if params is not None else MaglevParameters()
+        amp = np.zeros((p.n_coils, 1, 2))
+        amp[:, 0, 0], amp[:, 0, 1] = p.k_x, p.k_z
+        return cls(p, (1,), amp, np.zeros_like(amp))
+
+    def __repr__(self) -> str:
+        return f"HarmonicModel({self.n_coils} coils, orders {self.orders})"
+
+    check_poses = staticmethod(MaglevModel.check_poses)
+
+    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
+        self.check_poses(poses)
+        x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
+        ct, st = np.cos(th), np.sin(th)
+        c = self.coil_centres[coils]
+        f, h = self._consts
+        u, gap = coil_frame(x, z, ct, st, c, f)
+        ftx = np.zeros(c.shape)
+        ftz = np.zeros(c.shape)
+        for j, o in enumerate(self.orders):
+            decay = np.exp(-o * self._lam * gap)
+            arg = o * self._lam * u
+            a, ph = self.amplitudes[coils, j], self.phases[coils, j]
+            ftx -= a[..., 0] * decay * np.sin(arg + ph[..., 0])
+            ftz += a[..., 1] * decay * np.cos(arg + ph[..., 1])
+        return np.stack(stage_wrench(ftx, ftz, 0.0, x, z, ct, st, c, f, h), axis=1)
+
+    def effectiveness_at(
+        self, pose: tuple[float, ...], coils: tuple[int, ...]
+    ) -> list[tuple[float, float, float]]:
+        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
+        x, z, th = pose
+        if not _in_domain(z, th):
+            _domain_error(z, th, None)
+        ct, st = math.cos(th), math.sin(th)
+        f, h = self._consts
+        sin, cos, exp = math.sin, math.cos, math.exp
+        out: list[Any] = []
+        for k in coils:
+            c = self._centre_list[k]
+            u, gap = coil_frame(x, z, ct, st, c, f)
+            ftx = ftz = 0.0
+            for nl, ax, px_, az, pz_ in self._terms[k]:
+                decay = exp(-nl * gap)
+                ftx -= ax * decay * sin(nl * u + px_)
+                ftz += az * decay * cos(nl * u + pz_)
+            out.append(stage_wrench(ftx, ftz, 0.0, x, z, ct, st, c, f, h))
+        return out

@@ -1,0 +1,232 @@
+"""What a lab measures on the maglev actuator: a load cell, the amplifiers, single-coil sweeps.
+
+The measurement protocol of the fitted commutation model. An H-drive moves the translator
+to positions ``px`` at a clearance ``pz`` (θ = 0); with only amplifier ``k`` enabled
+(the others off, so their coils carry no current), it is commanded each current of
+``currents`` and the load cell reads the wrench ``[Fx, Fz, Ty]`` on the translator about
+its centre of mass. Per reading, with the amplifier :math:`i_k = g_k c + o_k`,
+
+.. math::
+
+    w = \\Gamma_k(p_x, p_z)\\,(g_k c + o_k) + \\varepsilon, \\qquad
+    \\varepsilon \\sim \\mathcal N(0, \\mathrm{diag}(\\sigma_F^2, \\sigma_F^2, \\sigma_T^2)).
+
+The defaults: commands −2, 0 and +2 A; clearances 1.5 and 2.5 mm (2 mm stays held out
+for validation); positions at most 0.75 mm apart across the given stroke, both ends
+included (the 5th harmonic's period is 2τn/5 ≈ 8.5 mm); σ_F = 0.02 N and σ_T = 0.2 mN·m
+(the load cell of seed 000's section V, estimate). The number of readings is
+``n_coils × len(currents) × len(clearances) × positions`` and is refused above
+``max_readings`` (30 000).
+
+The readings are all that :func:`plants.maglev.fit.fit_profile` sees: never the plant's
+field, coil offsets or amplifier errors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from allocator.arrays import FloatArray, IntArray
+from allocator.errors import ProblemError
+
+from .true import TrueMaglevActuator
+
+__all__ = ["LoadCell", "Measurements", "SweepProtocol", "measure"]
+
+
+@dataclass(frozen=True)
+class LoadCell:
+    """A seeded load cell reading ``[Fx, Fz, Ty]`` with Gaussian noise.
+
+    Parameters
+    ----------
+    force_noise
+        1σ noise of Fx and Fz per reading [N] (estimate: 0.02 N, the section V cell).
+    torque_noise
+        1σ noise of Ty per reading [N·m] (estimate: 0.2 mN·m).
+    """
+
+    force_noise: float = 0.02
+    torque_noise: float = 2e-4
+
+    def __post_init__(self) -> None:
+        for name in ("force_noise", "torque_noise"):
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not (math.isfinite(v) and v >= 0)
+            ):
+                raise ProblemError(f"LoadCell.{name}: must be finite and >= 0, got {v!r}")
+
+    @property
+    def sigma(self) -> FloatArray:
+        """The 1σ noise of ``[Fx, Fz, Ty]`` [N, N, N·m]."""
+        return np.array([self.force_noise, self.force_noise, self.torque_noise])
+
+    def read(self, wrench: FloatArray, rng: np.random.Generator) -> FloatArray:
+        """Readings of true wrenches (k, m), m <= 3 (the first m components), with noise.
+
+        The noise of component j is ``rng.normal(0, sigma[j])``, drawn for the whole
+        (k, m) block at once.
+        """
+        w = np.asarray(wrench, dtype=np.float64)
+        if w.ndim != 2 or not 1 <= w.shape[1] <= 3:
+            raise ProblemError(f"wrench: expected shape (k, 1..3), got {w.shape}")
+        return np.asarray(w + rng.normal(0.0, 1.0, w.shape) * self.sigma[: w.shape[1]])
+
+
+@dataclass(frozen=True)
+class SweepProtocol:
+    """The single-coil sweeps: commands, clearances, position spacing, data budget.
+
+    Parameters
+    ----------
+    currents
+        Commands of the enabled amplifier [A] (at least two distinct values).
+    clearances
+        Clearances of the sweeps [m], uniform and increasing, at least two (the fitted
+        map interpolates between them).
+    step
+        Largest position spacing [m].
+    max_readings
+        The data budget: the protocol is refused above it.
+    """
+
+    currents: tuple[float, ...] = (-2.0, 0.0, 2.0)
+    clearances: tuple[float, ...] = (1.5e-3, 2.5e-3)
+    step: float = 0.75e-3
+    max_readings: int = 30_000
+
+    def __post_init__(self) -> None:
+        for name in ("currents", "clearances"):
+            v = getattr(self, name)
+            arr = np.array(v, dtype=np.float64) if isinstance(v, tuple | list) else np.array([])
+            if arr.ndim != 1 or arr.size < 2 or not np.isfinite(arr).all():
+                raise ProblemError(f"SweepProtocol.{name}: expected >= 2 finite values, got {v!r}")
+            object.__setattr__(self, name, tuple(float(x) for x in arr))
+        if len(set(self.currents)) < 2:
+            raise ProblemError(
+                f"SweepProtocol.currents: need two distinct commands, got {self.currents}"
+            )
+        g = np.array(self.clearances)
+        if not (g[0] > 0 and (np.diff(g) > 0).all()):
+            raise ProblemError(
+                f"SweepProtocol.clearances: must be > 0 and increasing, got {self.clearances}"
+            )
+        if np.ptp(np.diff(g)) > 1e-9 * g[-1]:
+            raise ProblemError(
+                f"SweepProtocol.clearances: must be uniformly spaced, got {self.clearances}"
+            )
+        if not (math.isfinite(self.step) and self.step > 0):
+            raise ProblemError(f"SweepProtocol.step: must be finite and > 0, got {self.step}")
+        if isinstance(self.max_readings, bool) or not isinstance(self.max_readings, int):
+            raise ProblemError(
+                f"SweepProtocol.max_readings: expected an integer, got {self.max_readings!r}"
+            )
+
+    def positions(self, stroke: tuple[float, float]) -> FloatArray:
+        """Sweep positions [m]: both ends of ``stroke``, at most :attr:`step` apart."""
+        lo, hi = (float(v) for v in stroke)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ProblemError(f"stroke: expected finite (lo, hi) with lo < hi, got {stroke!r}")
+        return np.linspace(lo, hi, math.ceil((hi - lo) / self.step - 1e-9) + 1)
+
+    def readings(self, n_coils: int, stroke: tuple[float, float]) -> int:
+        """Load-cell readings the protocol takes."""
+        n_pos = self.positions(stroke).size
+        return n_coils * len(self.currents) * len(self.clearances) * n_pos
+
+
+@dataclass(frozen=True)
+class Measurements:
+    """Load-cell readings of single-coil sweeps, one row per reading.
+
+    Parameters
+    ----------
+    coil
+        Index of the enabled coil, (r,).
+    command
+        Its command [A], (r,).
+    px, pz
+        Position and clearance of the reading [m], (r,) each (θ = 0).
+    wrench
+        The reading ``[Fx, Fz, Ty]`` [N, N, N·m], (r, 3).
+    sigma
+        The load cell's 1σ noise of ``[Fx, Fz, Ty]``.
+    """
+
+    coil: IntArray
+    command: FloatArray
+    px: FloatArray
+    pz: FloatArray
+    wrench: FloatArray
+    sigma: FloatArray
+
+    @property
+    def readings(self) -> int:
+        """Number of load-cell readings."""
+        return int(self.coil.size)
+
+    def select(self, keep: object) -> Measurements:
+        """The readings where ``keep`` (a boolean mask or index array) holds."""
+        k = np.asarray(keep)
+        return Measurements(
+            self.coil[k], self.command[k], self.px[k], self.pz[k], self.wrench[k], self.sigma
+        )
+
+
+def measure(
+    plant: TrueMaglevActuator,
+    stroke: tuple[float, float],
+    protocol: SweepProtocol | None = None,
+    load_cell: LoadCell | None = None,
+    seed: int = 0,
+) -> Measurements:
+    """Run the single-coil sweeps of ``protocol`` on the plant.
+
+    Parameters
+    ----------
+    plant
+        The true actuator (its field, offsets and amplifier errors stay inside it).
+    stroke
+        ``(lo, hi)`` [m] the H-drive sweeps (e.g. the 5-coil stroke).
+    protocol, load_cell
+        The sweeps and the load cell (defaults: :class:`SweepProtocol`,
+        :class:`LoadCell`).
+    seed
+        Seed of the load-cell noise.
+
+    Raises
+    ------
+    ProblemError
+        If the protocol exceeds its data budget.
+    """
+    if not isinstance(plant, TrueMaglevActuator):
+        raise ProblemError(f"plant: expected TrueMaglevActuator, got {type(plant).__name__}")
+    proto = protocol if protocol is not None else SweepProtocol()
+    cell = load_cell if load_cell is not None else LoadCell()
+    n = plant.n_coils
+    total = proto.readings(n, stroke)
+    if total > proto.max_readings:
+        raise ProblemError(
+            f"SweepProtocol: {total} load-cell readings exceed the budget max_readings = "
+            f"{proto.max_readings} (coarser step or fewer currents/clearances)"
+        )
+    x = proto.positions(stroke)
+    rng = np.random.default_rng(seed)
+    blocks = []
+    for g in proto.clearances:
+        gam = plant.effectiveness_many(x, g, 0.0)  # (s, 3, n) per ampere of coil current
+        for k in range(n):
+            for c in proto.currents:
+                cmd = np.zeros((x.size, n))
+                cmd[:, k] = c
+                actual = plant.amplifier(cmd)[:, k]  # only amplifier k is enabled
+                w = cell.read(gam[:, :, k] * actual[:, None], rng)
+                blocks.append((np.full(x.size, k), np.full(x.size, c), x, np.full(x.size, g), w))
+    coil, command, px, pz, wrench = (np.concatenate(parts) for parts in zip(*blocks, strict=True))
+    return Measurements(coil.astype(np.intp), command, px, pz, wrench, cell.sigma)

@@ -1,0 +1,490 @@
+"""A tabulated effectiveness model of the maglev actuator: wrench-per-ampere maps.
+
+Lookup-table wrench models (Rovers 2012; Trakarnchaiyo & Khamesee 2023) replace the ideal
+Γ by what was measured or computed. A map gives, per coil (or one map shared by all
+coils), the translator-frame force :math:`(F^t_x, F^t_z)` [N/A] and the moment :math:`M`
+about the coil's force point [N·m/A] on a grid over
+
+* the coil-local coordinate :math:`u = c_k - p_x` of the force point (uniform step; the
+  project's convention, :func:`~plants.maglev.geometry.coil_frame` at θ = 0), and
+* the clearance :math:`g` (uniform step, at least two values).
+
+:func:`~plants.maglev.geometry.stage_wrench` turns them into Γ about the centre of mass,
+and θ enters through the geometry, as in every maglev model.
+
+Interpolation. In :math:`u`, a not-a-knot cubic spline per clearance node (C², from
+:class:`scipy.interpolate.CubicSpline`). In :math:`g`, the values times
+:math:`e^{\\lambda g}` (which removes the first harmonic's decay) are interpolated by a
+cubic Hermite with the finite-difference slopes of the nodes (Catmull-Rom inside,
+one-sided at the ends): C¹, and exactly linear for a two-node map. The currents of eq. 16
+are then continuous in the pose with continuous first derivatives.
+
+Outside the grid. A clearance outside the map raises a :class:`~allocator.ProblemError`
+naming ``pz``. A coordinate outside the :math:`u` range is zero force when the map says so
+(``outside="zero"``: a map that extends past where the field vanishes), and otherwise a
+:class:`~allocator.ProblemError` naming the coil (``outside="error"``: a measured map
+knows nothing beyond its sweep).
+
+File formats (:meth:`TabulatedModel.save`, :meth:`TabulatedModel.load`): ``.npz`` with the
+arrays ``u`` [m], ``gaps`` [m], ``values`` (maps, 3, gaps, u) in [N/A, N/A, N·m/A],
+``coil_offsets`` [m] and ``outside``; CSV with ``#`` header lines that name the units and
+one row ``map, gap_m, u_m, fx_N_per_A, fz_N_per_A, moment_Nm_per_A`` per grid point,
+written ``%.17g`` (round-trip exact). ``map`` is the coil index, or ``-1`` for a map shared
+by all coils.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from allocator.arrays import FloatArray, IntArray
+from allocator.errors import ProblemError
+
+from .geometry import coil_frame, stage_wrench
+from .model import MaglevModel, _domain_error, _in_domain
+from .params import MaglevParameters
+from .true import TrueMaglevActuator
+
+__all__ = ["CSV_COLUMNS", "TabulatedModel"]
+
+#: The columns of the CSV format.
+CSV_COLUMNS = ("map", "gap_m", "u_m", "fx_N_per_A", "fz_N_per_A", "moment_Nm_per_A")
+_OUTSIDE = ("zero", "error")
+_SLACK = 1e-12  # [m] grid ends: round-off of a coordinate at the last node
+
+
+def _uniform(a: object, name: str, minimum: int) -> tuple[FloatArray, float]:
+    """A finite, increasing, uniform grid of at least ``minimum`` nodes and its step."""
+    g = np.array(a, dtype=np.float64) if not isinstance(a, str) else np.array([])
+    if g.ndim != 1 or g.size < minimum or not np.isfinite(g).all():
+        raise ProblemError(f"{name}: expected >= {minimum} finite grid values, got {a!r}")
+    step = np.diff(g)
+    h = float((g[-1] - g[0]) / (g.size - 1))
+    if not (step > 0).all() or np.abs(step - h).max() > 1e-9 * max(h, abs(g).max()):
+        raise ProblemError(f"{name}: the grid must be increasing with a uniform step, got {g}")
+    g.setflags(write=False)
+    return g, h
+
+
+class TabulatedModel:
+    """Γ from tabulated per-coil (or shared) maps: an :class:`allocator.EffectivenessModel`.
+
+    Parameters
+    ----------
+    params
+        Device parameters (pitch, force depth, centre-of-mass height).
+    u
+        Coil-local coordinates of the grid [m], uniform and increasing (>= 4 nodes).
+    gaps
+        Clearances of the grid [m], uniform and increasing (>= 2 nodes), > 0.
+    values
+        :math:`(F^t_x, F^t_z, M)` per ampere [N/A, N/A, N·m/A], shape
+        (maps, 3, len(gaps), len(u)) with ``maps`` = 1 (shared) or ``n_coils``.
+    coil_offsets
+        Coil-centre offsets [m] from the nominal centres (where each coil's map sits),
+        shape (n_coils,); ``None`` = 0.
+    outside
+        ``"zero"`` or ``"error"``: what a coordinate outside the ``u`` grid gives.
+
+    Notes
+    -----
+    Pose ``(px, pz, theta)``, wrench ``[Fx, Fz, Ty]`` per ampere and the pose domain as in
+    :class:`~plants.maglev.model.MaglevModel`.
+    """
+
+    n_dof = 3
+    pose_size = 3
+
+    def __init__(
+        self,
+        params: MaglevParameters,
+        u: object,
+        gaps: object,
+        values: object,
+        coil_offsets: object = None,
+        outside: str = "error",
+    ) -> None:
+        if not isinstance(params, MaglevParameters):
+            raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
+        if outside not in _OUTSIDE:
+            raise ProblemError(f"outside: expected one of {_OUTSIDE}, got {outside!r}")
+        self.params = params
+        self.n_coils = n = int(params.n_coils)
+        self.outside = outside
+        self.u, self._du = _uniform(u, "u", 4)
+        self.gaps, self._dg = _uniform(gaps, "gaps", 2)
+        if not self.gaps[0] > 0:
+            raise ProblemError(f"gaps: clearances must be > 0 m, got {self.gaps[0]}")
+        v = np.array(values, dtype=np.float64) if not isinstance(values, str) else None
+        want = f"(1 or {n}, 3, {self.gaps.size}, {self.u.size})"
+        if (
+            v is None
+            or v.ndim != 4
+            or v.shape[0] not in (1, n)
+            or v.shape[1:] != (3, self.gaps.size, self.u.size)
+        ):
+            got = None if v is None else v.shape
+            raise ProblemError(f"values: expected shape {want}, got {got}")
+        if not np.isfinite(v).all():
+            idx = tuple(int(i) for i in np.argwhere(~np.isfinite(v))[0])
+            raise ProblemError(f"values{list(idx)}: must be finite, got {v[idx]}")
+        v.setflags(write=False)
+        self.values = v
+        offsets = np.zeros(n) if coil_offsets is None else coil_offsets
+        off = np.array(offsets, dtype=np.float64) if not isinstance(offsets, str) else None
+        if off is None or off.shape != (n,) or not np.isfinite(off).all():
+            raise ProblemError(f"coil_offsets: expected {n} finite values [m], got {offsets!r}")
+        off.setflags(write=False)
+        self.coil_offsets = off
+        nominal = (np.arange(n) - (n - 1) / 2) * params.coil_pitch
+        self.coil_centres: FloatArray = nominal + off
+        self.coil_centres.setflags(write=False)
+        self._map = np.zeros(n, dtype=np.intp) if v.shape[0] == 1 else np.arange(n)
+        self._lam = float(params.lam)
+        self._consts = (float(params.force_depth), float(params.com_height))
+        # cubic-spline coefficients in u of values · e^{λ g}, per (map, gap node):
+        # (maps, gaps, intervals, 3, 4), powers t³, t², t, 1 of t = u − u_i [m]
+        scaled = v * np.exp(self._lam * self.gaps)[None, None, :, None]
+        spline = CubicSpline(self.u, np.moveaxis(scaled, 3, 0), axis=0)
+        self._coef = np.ascontiguousarray(np.transpose(spline.c, (2, 4, 1, 3, 0)))
+        self._coef_t = np.ascontiguousarray(self._coef.reshape(-1, 12).T)
+        self._rows: list[Any] | None = None
+        # the grid as Python numbers for the one-pose path
+        self._scalars = (
+            float(self.gaps[0]),
+            self._dg,
+            int(self.gaps.size),
+            float(self.u[0]),
+            self._du,
+            int(self.u.size),
+            self._lam,
+        )
+        self._map_list = [int(i) for i in self._map]
+        self._centre_list = [
+            float(c) for c in self.coil_centres
+        ]  # the same coefficients as Python floats (lazily)
+
+    @property
+    def shared(self) -> bool:
+        """True when one map serves every coil."""
+        return bool(self.values.shape[0] == 1)
+
+    def __repr__(self) -> str:
+        kind = "shared map" if self.shared else "per-coil maps"
+        return (
+            f"TabulatedModel({self.n_coils} coils, {kind}, u {self.u[0] * 1e3:.4g}.."
+            f"{self.u[-1] * 1e3:.4g} mm, gaps {self.gaps[0] * 1e3:.4g}.."
+            f"{self.gaps[-1] * 1e3:.4g} mm)"
+        )
+
+    check_poses = staticmethod(MaglevModel.check_poses)
+
+    # ---- interpolation -------------------------------------------------------------------
+    def _gap_error(self, gap: float) -> ProblemError:
+        lo, hi = self.gaps[0], self.gaps[-1]
+        return ProblemError(
+            f"pz: the coil clearance {gap * 1e3:.6g} mm is outside the map's "
+            f"[{lo * 1e3:.6g}, {hi * 1e3:.6g}] mm"
+        )
+
+    def _u_error(self, coil: int, u: float) -> ProblemError:
+        return ProblemError(
+            f"px: coil {coil}'s coordinate u = c_k - px = {u * 1e3:.6g} mm is outside the "
+            f"map's [{self.u[0] * 1e3:.6g}, {self.u[-1] * 1e3:.6g}] mm (outside='error')"
+        )
+
+    def lookup(self, u: FloatArray, gap: FloatArray, coils: IntArray) -> FloatArray:
+        """Interpolated :math:`(F^t_x, F^t_z, M)` per ampere, shape (3, *u.shape).
+
+        ``u``, ``gap`` [m] and ``coils`` broadcast to one shape.
+        """
+        u, gap, coils = np.broadcast_arrays(u, gap, coils)
+        g0, dg, ng = float(self.gaps[0]), self._dg, self.gaps.size
+        fg = (gap - g0) / dg
+        if not (fg.min() >= -_SLACK / dg and fg.max() <= ng - 1 + _SLACK / dg):
+            raise self._gap_error(float(gap.flat[np.argmax((fg < 0) | (fg > ng - 1))]))
+        u0, du, nu = float(self.u[0]), self._du, self.u.size
+        fu = (u - u0) / du
+        inside = (fu >= -_SLACK / du) & (fu <= nu - 1 + _SLACK / du)
+        if self.outside == "error" and not inside.all():
+            j = np.unravel_index(int(np.argmax(~inside)), inside.shape)
+            raise self._u_error(int(coils[j]), float(u[j]))
+        shape = u.shape
+        fu, fg = fu.reshape(-1), fg.reshape(-1)
+        iu = np.floor(fu).astype(np.intp)
+        if not inside.all() or (iu > nu - 2).any():  # the last node, or beyond the grid
+            np.clip(fu, 0.0, nu - 1.0, out=fu)
+            iu = np.minimum(np.floor(fu), nu - 2).astype(np.intp)
+        t = fu - iu
+        t *= du
+        if ng == 2:  # one interval: linear in g
+            np.clip(fg, 0.0, 1.0, out=fg)
+            nodes: tuple[tuple[Any, Any], ...] = ((0, 1.0 - fg), (1, fg))
+        else:
+            # cubic Hermite in g with finite-difference slopes, as weights on 4 nodes
+            np.clip(fg, 0.0, ng - 1.0, out=fg)
+            jg = np.minimum(np.floor(fg), ng - 2).astype(np.intp)
+            s = fg - jg
+            s2, s3 = s * s, s * s * s
+            h00, h01 = 2 * s3 - 3 * s2 + 1, -2 * s3 + 3 * s2
+            h10, h11 = s3 - 2 * s2 + s, s3 - s2
+            jm, jp = np.maximum(jg - 1, 0), np.minimum(jg + 2, ng - 1)
+            a, b = h10 / (jg + 1 - jm), h11 / (jp - jg)
+            nodes = ((jm, -a), (jg, h00 - b), (jg + 1, h01 + a), (jp, b))
+        # one row of 12 coefficients per (map, gap node, interval): gathered per column
+        base = iu if self.shared else self._map[coils.reshape(-1)] * (ng * (nu - 1)) + iu
+        rows = self._coef_t
+        take = np.take
+        out = np.zeros((3, t.size))
+        for node, weight in nodes:
+            idx = base + node * (nu - 1)
+            for r in range(3):
+                c0, c1, c2, c3 = (take(rows[4 * r + q], idx) for q in range(4))
+                c0 *= t
+                c0 += c1
+                c0 *= t
+                c0 += c2
+                c0 *= t
+                c0 += c3
+                c0 *= weight
+                out[r] += c0
+        out = out.reshape(3, *shape)
+        out *= np.exp(-self._lam * gap)
+        if self.outside == "zero":
+            out *= inside
+        return out
+
+    def _lookup_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
+        """:meth:`lookup` of one coil on Python floats (the same interpolation).
+
+        Within the grid's round-off slack at its ends the end interval's polynomial is
+        evaluated a hair outside it, as the array path clips to the same value.
+        """
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = self._coef.reshape(*self._coef.shape[:3], 12).tolist()
+        g0, dg, ng, u0, du, nu, lam = self._scalars
+        fg = (gap - g0) / dg
+        if not (-_SLACK / dg <= fg <= ng - 1 + _SLACK / dg):
+            raise self._gap_error(gap)
+        fu = (u - u0) / du
+        if not (-_SLACK / du <= fu <= nu - 1 + _SLACK / du):
+            if self.outside == "error":
+                raise self._u_error(k, u)
+            return 0.0, 0.0, 0.0
+        iu = int(fu)  # truncation: 0 for the slack below the first node
+        if iu > nu - 2:
+            iu = nu - 2
+        t = (fu - iu) * du
+        m = rows[self._map_list[k]]
+        e = math.exp(-lam * gap)
+        if ng == 2:  # linear in g between the two nodes
+            a, b = m[0][iu], m[1][iu]
+            x0 = ((a[0] * t + a[1]) * t + a[2]) * t + a[3]
+            x1 = ((b[0] * t + b[1]) * t + b[2]) * t + b[3]
+            z0 = ((a[4] * t + a[5]) * t + a[6]) * t + a[7]
+            z1 = ((b[4] * t + b[5]) * t + b[6]) * t + b[7]
+            m0 = ((a[8] * t + a[9]) * t + a[10]) * t + a[11]
+            m1 = ((b[8] * t + b[9]) * t + b[10]) * t + b[11]
+            return (x0 + fg * (x1 - x0)) * e, (z0 + fg * (z1 - z0)) * e, (m0 + fg * (m1 - m0)) * e
+        jg = min(max(math.floor(fg), 0), ng - 2)
+        s = min(max(fg, 0.0), ng - 1.0) - jg
+        s2, s3 = s * s, s * s * s
+        jm, jp = max(jg - 1, 0), min(jg + 2, ng - 1)
+        wa, wb = (s3 - 2 * s2 + s) / (jg + 1 - jm), (s3 - s2) / (jp - jg)
+        nodes = (
+            (jm, -wa),
+            (jg, 2 * s3 - 3 * s2 + 1 - wb),
+            (jg + 1, 3 * s2 - 2 * s3 + wa),
+            (jp, wb),
+        )
+        fx = fz = mo = 0.0
+        for node, w in nodes:
+            c = m[node][iu]
+            fx += w * (((c[0] * t + c[1]) * t + c[2]) * t + c[3])
+            fz += w * (((c[4] * t + c[5]) * t + c[6]) * t + c[7])
+            mo += w * (((c[8] * t + c[9]) * t + c[10]) * t + c[11])
+        return fx * e, fz * e, mo * e
+
+    # ---- Γ ------------------------------------------------------------------------------
+    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
+        self.check_poses(poses)
+        x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
+        ct, st = np.cos(th), np.sin(th)
+        c = self.coil_centres[coils]
+        f, h = self._consts
+        u, gap = coil_frame(x, z, ct, st, c, f)
+        ftx, ftz, mom = self.lookup(u, gap, coils)
+        return np.stack(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h), axis=1)
+
+    def effectiveness_at(
+        self, pose: tuple[float, ...], coils: tuple[int, ...]
+    ) -> list[tuple[float, float, float]]:
+        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
+        x, z, th = pose
+        if not _in_domain(z, th):
+            _domain_error(z, th, None)
+        ct, st = math.cos(th), math.sin(th)
+        f, h = self._consts
+        centres = self._centre_list
+        out: list[Any] = []
+        for k in coils:
+            c = centres[k]
+            u, gap = coil_frame(x, z, ct, st, c, f)
+            ftx, ftz, mom = self._lookup_one(k, u, gap)
+            out.append(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h))
+        return out
+
+    # ---- construction from other sources -------------------------------------------------
+    @classmethod
+    def from_model(
+        cls,
+        model: Any,
+        u: object,
+        gaps: object,
+        *,
+        coil: int | None = None,
+        outside: str = "zero",
+    ) -> TabulatedModel:
+        """Tabulate another maglev model's per-coil profile at θ = 0.
+
+        ``model`` is any maglev effectiveness model (``params``, ``coil_centres``); the
+        map of ``coil`` (default: one map per coil) is read from its Γ at the poses that
+        put the coil's force point at each ``(u, gap)``; the coil offsets are the model's
+        (a shared map sits at every coil's centre).
+        """
+        params = model.params
+        uu, _ = _uniform(u, "u", 4)
+        gg, _ = _uniform(gaps, "gaps", 2)
+        n = int(params.n_coils)
+        ks = range(n) if coil is None else (int(coil),)
+        f, h = float(params.force_depth), float(params.com_height)
+        values = np.empty((len(ks), 3, gg.size, uu.size))
+        for m, k in enumerate(ks):
+            for j, g in enumerate(gg):
+                x = float(model.coil_centres[k]) - uu
+                poses = np.stack([x, np.full_like(x, g), np.zeros_like(x)], axis=1)
+                gam = model.effectiveness(poses, np.full((x.size, 1), k))[:, :, 0]
+                fx, fz = gam[:, 0], gam[:, 1]
+                # θ = 0: Ty = M + (−f − (g + h)) Fx − u Fz
+                values[m, :, j] = (fx, fz, gam[:, 2] + (f + g + h) * fx + uu * fz)
+        return cls(params, uu, gg, values, model.coil_offsets, outside)
+
+    @classmethod
+    def from_field(cls, plant: TrueMaglevActuator, u: object, gaps: object) -> TabulatedModel:
+        """The true plant's field as a shared map, at the plant's true coil centres.
+
+        What a perfect measurement would give (the "oracle" of ``coilbench commutation``):
+        :math:`(F^t_x, F^t_z, M)` per ampere of coil current from the plant's coil table
+        at each ``(u, gap)``, zero beyond its ``u`` range. The plant's amplifier errors are
+        not in the map; correct them with ``correction=(g, o)``.
+        """
+        if not isinstance(plant, TrueMaglevActuator):
+            raise ProblemError(f"plant: expected TrueMaglevActuator, got {type(plant).__name__}")
+        uu, _ = _uniform(u, "u", 4)
+        gg, _ = _uniform(gaps, "gaps", 2)
+        grid_u, grid_g = np.meshgrid(uu, gg)  # (gaps, u)
+        values = plant.table.lookup(grid_u, grid_g)[None]  # (1, 3, gaps, u)
+        return cls(plant.params.base, uu, gg, values, plant.tolerances.coil_offsets, "zero")
+
+    # ---- files ---------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the map as ``.npz`` or ``.csv`` (by the suffix), atomically."""
+        p = Path(path)
+        if p.suffix not in (".npz", ".csv"):
+            raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
+        tmp = p.with_name(p.name + ".tmp" + p.suffix)
+        if p.suffix == ".npz":
+            np.savez(
+                tmp,
+                u=self.u,
+                gaps=self.gaps,
+                values=self.values,
+                coil_offsets=self.coil_offsets,
+                outside=np.array(self.outside),
+            )
+        else:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(_csv_text(self))
+        os.replace(tmp, p)
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], params: MaglevParameters) -> TabulatedModel:
+        """Read a map written by :meth:`save` (``.npz`` or ``.csv``)."""
+        p = Path(path)
+        if p.suffix == ".npz":
+            with np.load(p, allow_pickle=False) as d:
+                missing = {"u", "gaps", "values", "coil_offsets", "outside"} - set(d.files)
+                if missing:
+                    raise ProblemError(f"{p.name}: missing arrays {sorted(missing)}")
+                return cls(
+                    params, d["u"], d["gaps"], d["values"], d["coil_offsets"], str(d["outside"])
+                )
+        if p.suffix == ".csv":
+            return _read_csv(p, params)
+        raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
+
+
+def _csv_text(model: TabulatedModel) -> str:
+    """The CSV form of a map (see the module docstring)."""
+    lines = [
+        "# coilbench tabulated maglev effectiveness map, version 1",
+        "# u_m: coil-local coordinate u = c_k - px of the coil's force point [m]",
+        "# gap_m: clearance of the force point below the magnets, minus force_depth [m]",
+        "# fx_N_per_A, fz_N_per_A: force on the translator per ampere, translator frame [N/A]",
+        "# moment_Nm_per_A: moment about the coil's force point per ampere [N*m/A]",
+        "# map: coil index (0-based), or -1 for one map shared by all coils",
+        f"# outside: {model.outside}",
+        "# coil_offsets_m: " + " ".join(f"{v:.17g}" for v in model.coil_offsets),
+        ",".join(CSV_COLUMNS),
+    ]
+    maps = [-1] if model.shared else list(range(model.n_coils))
+    for m, vm in zip(maps, model.values, strict=True):
+        for j, g in enumerate(model.gaps):
+            for i, u in enumerate(model.u):
+                fx, fz, mo = vm[:, j, i]
+                lines.append(f"{m},{g:.17g},{u:.17g},{fx:.17g},{fz:.17g},{mo:.17g}")
+    return "\n".join(lines) + "\n"
+
+
+def _read_csv(path: Path, params: MaglevParameters) -> TabulatedModel:
+    """Parse the CSV form (see the module docstring)."""
+    outside, offsets = "error", None
+    with open(path, encoding="utf-8") as fh:
+        header = []
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            header.append(line[1:].strip())
+        if line.strip() != ",".join(CSV_COLUMNS):
+            raise ProblemError(
+                f"{path.name}: expected the column header {','.join(CSV_COLUMNS)!r}, got "
+                f"{line.strip()!r}"
+            )
+        rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+    for h in header:
+        if h.startswith("outside:"):
+            outside = h.split(":", 1)[1].strip()
+        elif h.startswith("coil_offsets_m:"):
+            offsets = [float(v) for v in h.split(":", 1)[1].split()]
+    if rows.shape[1] != len(CSV_COLUMNS):
+        raise ProblemError(f"{path.name}: expected {len(CSV_COLUMNS)} columns, got {rows.shape[1]}")
+    maps = np.unique(rows[:, 0])
+    gaps, u = np.unique(rows[:, 1]), np.unique(rows[:, 2])
+    want = maps.size * gaps.size * u.size
+    if rows.shape[0] != want:
+        raise ProblemError(
+            f"{path.name}: {rows.shape[0]} rows do not fill a grid of {maps.size} map(s) × "
+            f"{gaps.size} gaps × {u.size} coordinates"
+        )
+    order = np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))
+    values = rows[order, 3:].reshape(maps.size, gaps.size, u.size, 3).transpose(0, 3, 1, 2)
+    return TabulatedModel(params, u, gaps, values, offsets, outside)
