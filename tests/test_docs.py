@@ -63,3 +63,13 @@ def test_true_plant_example_runs() -> None:
     path, cal = env["path"], env["cal"]
     np.testing.assert_array_equal(env["commands"], path.currents - cal.offset_correction)  # type: ignore[attr-defined]
     assert path.all_ok  # type: ignore[attr-defined]
+
+
+def test_measured_models_example_runs(tmp_path, monkeypatch) -> None:
+    """The measured-Γ example of docs/usage.md runs as written (its map file in tmp_path)."""
+    (code,) = [b for b in _python_blocks(DOCS / "usage.md") if "fit_profile" in b]
+    monkeypatch.chdir(tmp_path)
+    scope: dict[str, object] = {}
+    exec(compile(code, "usage.md", "exec"), scope)
+    assert (tmp_path / "fitted_map.npz").exists()
+    assert scope["fit"].readings <= 30_000  # type: ignore[attr-defined]

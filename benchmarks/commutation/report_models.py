@@ -218,7 +218,7 @@ Held-out force error, worst coil: {held}.
 {table}"""
 
 
-def _targets_section(targets: list[dict[str, Any]], sensitivity: dict[str, Any] | None) -> str:
+def _targets_section(targets: list[dict[str, Any]], sensitivity: dict[str, Any]) -> str:
     rows = []
     for t in targets:
         if t["met"]:
@@ -230,19 +230,43 @@ def _targets_section(targets: list[dict[str, Any]], sensitivity: dict[str, Any] 
             verdict = f"**missed** by {by:.3g} ({pct:.3g} %{', too low' if lower else ''})"
         rows.append([t["target"], t["value"], t["limit"], verdict])
     text = "### Targets\n\n" + md_table(["figure", "value", "limit", "verdict"], rows)
-    if sensitivity is not None:
-        s = sensitivity
+    if sensitivity:
+        rows = [
+            [
+                n,
+                s["x_peak_um"]["1"],
+                s["mean_gain"],
+                s["x_peak_um"]["scaled"],
+                s["section_v_x_peak_um"],
+            ]
+            for n, s in sensitivity.items()
+        ]
+        table = md_table(
+            [
+                "active",
+                "oracle x peak [µm]",
+                "force scale (mean gain)",
+                "oracle at that scale [µm]",
+                "section V [µm]",
+            ],
+            rows,
+        )
         text += f"""
 
 Why the fast-move x peak of 5-7 coils does not fall below section V's: with the fitted (and
 the oracle) commutation the true force is the demanded one, and the x peak of the fast move
 is then the loop's own (the acceleration feed-forward leads the current loop and the
-computation delay by one fixed time), not the commutation's. Section V leaves the amplifier
-gains alone, and with draw 1's gains its force is {100 * (1 - s["mean_gain"]):.2g} % short, which
-happens to lower this peak. The oracle's {s["n"]}-coil fast move with its force scaled the same
-way: x peak {s["x_peak_um"]["1"]:.4g} µm at scale 1, {s["x_peak_um"]["scaled"]:.4g} µm at
-scale {s["mean_gain"]:.5f} (section V: {s["section_v_x_peak_um"]:.4g} µm). A better x peak needs a
-better feed-forward (a model of the current loop's lag), not a better Γ; this issue leaves the
+computation delay by one fixed time; the PI current loops reject the back-EMF only with a
+lag), not the commutation's. Section V leaves the amplifier gains alone, so its force is
+short by about the mean gain, and a force slightly short lowers this peak. The oracle's fast
+move with its force scaled by the mean gain shows how much of the difference that alone
+explains:
+
+{table}
+
+Section V's peak falls at the same instant as the oracle's, with the same sign: its force
+error there (short by the gains, plus its 0.2-0.3 N RMS ripple) happens to oppose the loop's
+own error. A better x peak needs a better feed-forward, not a better Γ; this issue leaves the
 controller as it is."""
     return text
 
@@ -259,7 +283,7 @@ def models_report(
         _fit_section(measured["fit"]),
         _study_section(measured["readings_study"]),
         _generalisation_section(measured["generalisation"]),
-        _targets_section(measured["targets"], measured.get("force_scale_sensitivity")),
+        _targets_section(measured["targets"], measured.get("force_scale_sensitivity", {})),
         md_figures(plots),
     ]
     return "\n\n".join(sections) + "\n"

@@ -363,7 +363,9 @@ def _measured_models(
         "readings_study": study,
         "generalisation": general,
         "targets": targets(schemes, fit, general),
-        "force_scale_sensitivity": bench.force_scale_sensitivity(schemes_n[0]),
+        "force_scale_sensitivity": {
+            str(n): bench.force_scale_sensitivity(n) for n in schemes_n if n <= 7
+        },
     }
 
 

@@ -226,14 +226,12 @@ class TrueBench:
             metrics[name] = m
         return metrics, runs
 
-    def force_scale_sensitivity(self, n: int) -> dict[str, Any] | None:
+    def force_scale_sensitivity(self, n: int) -> dict[str, Any]:
         """The oracle's fast-move x peak at its true force and scaled by the mean gain.
 
         Section V leaves the amplifier gains uncorrected, so its force is short by the mean
         gain; this shows what that alone does to the fast move (schemes of 5-7 coils).
         """
-        if n > 7:
-            return None
         _, fast = self.setpoints(n)
         tol = self.plant.tolerances
         scale = float(tol.amp_gains.mean())

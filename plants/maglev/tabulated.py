@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -218,7 +219,7 @@ class TabulatedModel:
         shape = u.shape
         fu, fg = fu.reshape(-1), fg.reshape(-1)
         iu = np.floor(fu).astype(np.intp)
-        if not inside.all() or (iu > nu - 2).any():  # the last node, or beyond the grid
+        if not inside.all() or (iu > nu - 2).any() or (iu < 0).any():  # the grid's ends
             np.clip(fu, 0.0, nu - 1.0, out=fu)
             iu = np.minimum(np.floor(fu), nu - 2).astype(np.intp)
         t = fu - iu
@@ -316,6 +317,9 @@ class TabulatedModel:
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
         self.check_poses(poses)
+        if not np.isfinite(poses[:, 0]).all():  # a NaN px would surface as a NaN clearance
+            j = int(np.argmax(~np.isfinite(poses[:, 0])))
+            raise ProblemError(f"px[{j}]: must be finite, got {poses[j, 0]}")
         x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
         ct, st = np.cos(th), np.sin(th)
         c = self.coil_centres[coils]
@@ -469,7 +473,16 @@ def _read_csv(path: Path, params: MaglevParameters) -> TabulatedModel:
                 f"{path.name}: expected the column header {','.join(CSV_COLUMNS)!r}, got "
                 f"{line.strip()!r}"
             )
-        rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "no data": refused below
+                rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+        except ValueError as exc:
+            raise ProblemError(
+                f"{path.name}: a data row is not {len(CSV_COLUMNS)} numbers ({exc})"
+            ) from exc
+    if rows.size == 0:
+        raise ProblemError(f"{path.name}: no data rows")
     for h in header:
         if h.startswith("outside:"):
             outside = h.split(":", 1)[1].strip()
@@ -486,5 +499,10 @@ def _read_csv(path: Path, params: MaglevParameters) -> TabulatedModel:
             f"{gaps.size} gaps × {u.size} coordinates"
         )
     order = np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))
+    grid = np.stack([a.ravel() for a in np.meshgrid(maps, gaps, u, indexing="ij")], axis=1)
+    if not np.array_equal(rows[order, :3], grid):
+        raise ProblemError(
+            f"{path.name}: the rows do not cover each (map, gap_m, u_m) grid point exactly once"
+        )
     values = rows[order, 3:].reshape(maps.size, gaps.size, u.size, 3).transpose(0, 3, 1, 2)
     return TabulatedModel(params, u, gaps, values, offsets, outside)
