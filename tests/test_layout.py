@@ -122,10 +122,13 @@ def test_the_model_does_not_know_its_commutators() -> None:
 
 
 def test_every_maglev_model_shares_one_geometry() -> None:
-    """Γ's rigid-body geometry has one copy: every model and the true plant import it."""
+    """Γ's rigid-body geometry has one copy: every model and the true plant use it."""
     graph = _graph()
-    for mod in ("model", "harmonic", "tabulated", "true"):
+    for mod in ("model", "profile", "true"):
         assert "plants.maglev.geometry" in graph[f"plants.maglev.{mod}"], mod
+    for mod in ("harmonic", "tabulated"):  # profile models: the geometry through ProfileModel
+        assert "plants.maglev.profile" in graph[f"plants.maglev.{mod}"], mod
+        assert "plants.maglev.geometry" not in graph[f"plants.maglev.{mod}"], mod
     assert {
         d for d in graph["plants.maglev.geometry"] if d.startswith(("plants", "allocator"))
     } == set()

@@ -21,7 +21,26 @@ from .true import (
     TrueBench,
 )
 
-__all__ = ["true_plant_report"]
+__all__ = ["RIPPLE_CELLS", "RIPPLE_HEADS", "ripple_cells", "true_plant_report"]
+
+#: The six ``ripple`` keys in table order (RMS, then peak; Fx, Fz, Ty).
+RIPPLE_CELLS = ("fx_rms_N", "fz_rms_N", "ty_rms_Nm", "fx_peak_N", "fz_peak_N", "ty_peak_Nm")
+
+
+#: Their column heads.
+RIPPLE_HEADS = (
+    "Fx RMS [N]",
+    "Fz RMS [N]",
+    "Ty RMS [N·m]",
+    "Fx peak [N]",
+    "Fz peak [N]",
+    "Ty peak [N·m]",
+)
+
+
+def ripple_cells(r: dict[str, Any]) -> list[float]:
+    """The six ``ripple`` figures of ``r`` in table order."""
+    return [r[key] for key in RIPPLE_CELLS]
 
 
 def _ripple_table(schemes: dict[str, dict[str, Any]], demand: float) -> str:
@@ -32,12 +51,7 @@ def _ripple_table(schemes: dict[str, dict[str, Any]], demand: float) -> str:
         rows.append(
             [
                 n,
-                r["fx_rms_N"],
-                r["fz_rms_N"],
-                r["ty_rms_Nm"],
-                r["fx_peak_N"],
-                r["fz_peak_N"],
-                r["ty_peak_Nm"],
+                *ripple_cells(r),
                 c["fx_rms_N"],
                 c["fz_rms_N"],
                 c["ty_rms_Nm"],
@@ -49,12 +63,7 @@ def _ripple_table(schemes: dict[str, dict[str, Any]], demand: float) -> str:
     return md_table(
         [
             "active",
-            "Fx RMS [N]",
-            "Fz RMS [N]",
-            "Ty RMS [N·m]",
-            "Fx peak [N]",
-            "Fz peak [N]",
-            "Ty peak [N·m]",
+            *RIPPLE_HEADS,
             "cal. Fx RMS [N]",
             "cal. Fz RMS [N]",
             "cal. Ty RMS [N·m]",

@@ -7,6 +7,7 @@ from typing import Any
 from ..report import md_figures, md_table
 from .fitted import rms_force
 from .models import MODELS
+from .report import RIPPLE_HEADS, ripple_cells
 
 __all__ = ["models_report"]
 
@@ -41,31 +42,9 @@ def _ripple_table(schemes: dict[str, dict[str, Any]]) -> str:
         sec = rms_force(rm["section_v"])
         for name in MODELS:
             r = rm[name]
-            rows.append(
-                [
-                    n,
-                    name,
-                    r["fx_rms_N"],
-                    r["fz_rms_N"],
-                    r["ty_rms_Nm"],
-                    r["fx_peak_N"],
-                    r["fz_peak_N"],
-                    r["ty_peak_Nm"],
-                    sec / max(rms_force(r), 1e-300),
-                ]
-            )
+            rows.append([n, name, *ripple_cells(r), sec / max(rms_force(r), 1e-300)])
     return md_table(
-        [
-            "active",
-            "model",
-            "Fx RMS [N]",
-            "Fz RMS [N]",
-            "Ty RMS [N·m]",
-            "Fx peak [N]",
-            "Fz peak [N]",
-            "Ty peak [N·m]",
-            "section V / this (RMS)",
-        ],
+        ["active", "model", *RIPPLE_HEADS, "section V / this (RMS)"],
         rows,
     )
 

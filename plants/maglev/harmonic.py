@@ -30,9 +30,8 @@ import numpy as np
 from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
 
-from .geometry import coil_frame, stage_wrench
-from .model import MaglevModel, _domain_error, _in_domain
 from .params import MaglevParameters
+from .profile import ProfileModel
 
 __all__ = ["HarmonicModel"]
 
@@ -46,7 +45,7 @@ def _per_coil(value: object, name: str, shape: tuple[int, ...]) -> FloatArray:
     return a
 
 
-class HarmonicModel:
+class HarmonicModel(ProfileModel):
     """Γ from odd spatial harmonics per coil: an :class:`allocator.EffectivenessModel`.
 
     Parameters
@@ -69,9 +68,6 @@ class HarmonicModel:
     :class:`~plants.maglev.model.MaglevModel`, with the same pose domain.
     """
 
-    n_dof = 3
-    pose_size = 3
-
     def __init__(
         self,
         params: MaglevParameters,
@@ -80,10 +76,8 @@ class HarmonicModel:
         phases: object,
         coil_offsets: object = None,
     ) -> None:
-        if not isinstance(params, MaglevParameters):
-            raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
-        self.params = params
-        self.n_coils = n = int(params.n_coils)
+        self._init_geometry(params, coil_offsets)
+        n = self.n_coils
         ords = tuple(orders) if isinstance(orders, tuple | list) else None
         if (
             not ords
@@ -97,14 +91,8 @@ class HarmonicModel:
         shape = (n, len(ords), 2)
         self.amplitudes = _per_coil(amplitudes, "amplitudes", shape)
         self.phases = _per_coil(phases, "phases", shape)
-        offsets = np.zeros(n) if coil_offsets is None else coil_offsets
-        self.coil_offsets = _per_coil(offsets, "coil_offsets", (n,))
-        nominal = (np.arange(n) - (n - 1) / 2) * params.coil_pitch
-        self.coil_centres: FloatArray = nominal + self.coil_offsets
-        self.coil_centres.setflags(write=False)
         lam = math.pi / params.tau_n
         self._lam = lam
-        self._consts = (float(params.force_depth), float(params.com_height))
         # per coil: [(n·λ, A^x, φ^x, A^z, φ^z) per order] as floats for the one-pose path
         self._terms = [
             [
@@ -113,7 +101,6 @@ class HarmonicModel:
             ]
             for a, ph in zip(self.amplitudes, self.phases, strict=True)
         ]
-        self._centre_list = [float(c) for c in self.coil_centres]
 
     @classmethod
     def nominal(cls, params: MaglevParameters | None = None) -> HarmonicModel:
@@ -126,44 +113,24 @@ class HarmonicModel:
     def __repr__(self) -> str:
         return f"HarmonicModel({self.n_coils} coils, orders {self.orders})"
 
-    check_poses = staticmethod(MaglevModel.check_poses)
-
-    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
-        self.check_poses(poses)
-        x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
-        ct, st = np.cos(th), np.sin(th)
-        c = self.coil_centres[coils]
-        f, h = self._consts
-        u, gap = coil_frame(x, z, ct, st, c, f)
-        ftx = np.zeros(c.shape)
-        ftz = np.zeros(c.shape)
+    def _profile(self, u: FloatArray, gap: FloatArray, coils: IntArray) -> tuple[Any, Any, Any]:
+        """The harmonic series, elementwise over coils (k, a); a point force (no couple)."""
+        ftx = np.zeros(u.shape)
+        ftz = np.zeros(u.shape)
         for j, o in enumerate(self.orders):
             decay = np.exp(-o * self._lam * gap)
             arg = o * self._lam * u
             a, ph = self.amplitudes[coils, j], self.phases[coils, j]
             ftx -= a[..., 0] * decay * np.sin(arg + ph[..., 0])
             ftz += a[..., 1] * decay * np.cos(arg + ph[..., 1])
-        return np.stack(stage_wrench(ftx, ftz, 0.0, x, z, ct, st, c, f, h), axis=1)
+        return ftx, ftz, 0.0
 
-    def effectiveness_at(
-        self, pose: tuple[float, ...], coils: tuple[int, ...]
-    ) -> list[tuple[float, float, float]]:
-        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
-        x, z, th = pose
-        if not _in_domain(z, th):
-            _domain_error(z, th, None)
-        ct, st = math.cos(th), math.sin(th)
-        f, h = self._consts
+    def _profile_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
+        """The harmonic series of coil ``k`` on Python floats."""
         sin, cos, exp = math.sin, math.cos, math.exp
-        out: list[Any] = []
-        for k in coils:
-            c = self._centre_list[k]
-            u, gap = coil_frame(x, z, ct, st, c, f)
-            ftx = ftz = 0.0
-            for nl, ax, px_, az, pz_ in self._terms[k]:
-                decay = exp(-nl * gap)
-                ftx -= ax * decay * sin(nl * u + px_)
-                ftz += az * decay * cos(nl * u + pz_)
-            out.append(stage_wrench(ftx, ftz, 0.0, x, z, ct, st, c, f, h))
-        return out
+        ftx = ftz = 0.0
+        for nl, ax, px_, az, pz_ in self._terms[k]:
+            decay = exp(-nl * gap)
+            ftx -= ax * decay * sin(nl * u + px_)
+            ftz += az * decay * cos(nl * u + pz_)
+        return ftx, ftz, 0.0

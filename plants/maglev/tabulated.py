@@ -47,9 +47,8 @@ from scipy.interpolate import CubicSpline
 from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
 
-from .geometry import coil_frame, stage_wrench
-from .model import MaglevModel, _domain_error, _in_domain
 from .params import MaglevParameters
+from .profile import ProfileModel
 from .true import TrueMaglevActuator
 
 __all__ = ["CSV_COLUMNS", "TabulatedModel"]
@@ -73,7 +72,7 @@ def _uniform(a: object, name: str, minimum: int) -> tuple[FloatArray, float]:
     return g, h
 
 
-class TabulatedModel:
+class TabulatedModel(ProfileModel):
     """Γ from tabulated per-coil (or shared) maps: an :class:`allocator.EffectivenessModel`.
 
     Parameters
@@ -99,9 +98,6 @@ class TabulatedModel:
     :class:`~plants.maglev.model.MaglevModel`.
     """
 
-    n_dof = 3
-    pose_size = 3
-
     def __init__(
         self,
         params: MaglevParameters,
@@ -111,12 +107,10 @@ class TabulatedModel:
         coil_offsets: object = None,
         outside: str = "error",
     ) -> None:
-        if not isinstance(params, MaglevParameters):
-            raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
+        self._init_geometry(params, coil_offsets)
+        n = self.n_coils
         if outside not in _OUTSIDE:
             raise ProblemError(f"outside: expected one of {_OUTSIDE}, got {outside!r}")
-        self.params = params
-        self.n_coils = n = int(params.n_coils)
         self.outside = outside
         self.u, self._du = _uniform(u, "u", 4)
         self.gaps, self._dg = _uniform(gaps, "gaps", 2)
@@ -137,25 +131,15 @@ class TabulatedModel:
             raise ProblemError(f"values{list(idx)}: must be finite, got {v[idx]}")
         v.setflags(write=False)
         self.values = v
-        offsets = np.zeros(n) if coil_offsets is None else coil_offsets
-        off = np.array(offsets, dtype=np.float64) if not isinstance(offsets, str) else None
-        if off is None or off.shape != (n,) or not np.isfinite(off).all():
-            raise ProblemError(f"coil_offsets: expected {n} finite values [m], got {offsets!r}")
-        off.setflags(write=False)
-        self.coil_offsets = off
-        nominal = (np.arange(n) - (n - 1) / 2) * params.coil_pitch
-        self.coil_centres: FloatArray = nominal + off
-        self.coil_centres.setflags(write=False)
         self._map = np.zeros(n, dtype=np.intp) if v.shape[0] == 1 else np.arange(n)
         self._lam = float(params.lam)
-        self._consts = (float(params.force_depth), float(params.com_height))
         # cubic-spline coefficients in u of values · e^{λ g}, per (map, gap node):
         # (maps, gaps, intervals, 3, 4), powers t³, t², t, 1 of t = u − u_i [m]
         scaled = v * np.exp(self._lam * self.gaps)[None, None, :, None]
         spline = CubicSpline(self.u, np.moveaxis(scaled, 3, 0), axis=0)
         self._coef = np.ascontiguousarray(np.transpose(spline.c, (2, 4, 1, 3, 0)))
         self._coef_t = np.ascontiguousarray(self._coef.reshape(-1, 12).T)
-        self._rows: list[Any] | None = None
+        self._rows: list[Any] | None = None  # the same coefficients as Python floats (lazily)
         # the grid as Python numbers for the one-pose path
         self._scalars = (
             float(self.gaps[0]),
@@ -167,9 +151,6 @@ class TabulatedModel:
             self._lam,
         )
         self._map_list = [int(i) for i in self._map]
-        self._centre_list = [
-            float(c) for c in self.coil_centres
-        ]  # the same coefficients as Python floats (lazily)
 
     @property
     def shared(self) -> bool:
@@ -183,8 +164,6 @@ class TabulatedModel:
             f"{self.u[-1] * 1e3:.4g} mm, gaps {self.gaps[0] * 1e3:.4g}.."
             f"{self.gaps[-1] * 1e3:.4g} mm)"
         )
-
-    check_poses = staticmethod(MaglevModel.check_poses)
 
     # ---- interpolation -------------------------------------------------------------------
     def _gap_error(self, gap: float) -> ProblemError:
@@ -313,38 +292,14 @@ class TabulatedModel:
             mo += w * (((c[8] * t + c[9]) * t + c[10]) * t + c[11])
         return fx * e, fz * e, mo * e
 
-    # ---- Γ ------------------------------------------------------------------------------
-    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
-        self.check_poses(poses)
-        if not np.isfinite(poses[:, 0]).all():  # a NaN px would surface as a NaN clearance
-            j = int(np.argmax(~np.isfinite(poses[:, 0])))
-            raise ProblemError(f"px[{j}]: must be finite, got {poses[j, 0]}")
-        x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
-        ct, st = np.cos(th), np.sin(th)
-        c = self.coil_centres[coils]
-        f, h = self._consts
-        u, gap = coil_frame(x, z, ct, st, c, f)
+    def _profile(self, u: FloatArray, gap: FloatArray, coils: IntArray) -> tuple[Any, Any, Any]:
+        """The interpolated map (:meth:`lookup`)."""
         ftx, ftz, mom = self.lookup(u, gap, coils)
-        return np.stack(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h), axis=1)
+        return ftx, ftz, mom
 
-    def effectiveness_at(
-        self, pose: tuple[float, ...], coils: tuple[int, ...]
-    ) -> list[tuple[float, float, float]]:
-        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
-        x, z, th = pose
-        if not _in_domain(z, th):
-            _domain_error(z, th, None)
-        ct, st = math.cos(th), math.sin(th)
-        f, h = self._consts
-        centres = self._centre_list
-        out: list[Any] = []
-        for k in coils:
-            c = centres[k]
-            u, gap = coil_frame(x, z, ct, st, c, f)
-            ftx, ftz, mom = self._lookup_one(k, u, gap)
-            out.append(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h))
-        return out
+    def _profile_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
+        """The interpolated map on floats (:meth:`_lookup_one`)."""
+        return self._lookup_one(k, u, gap)
 
     # ---- construction from other sources -------------------------------------------------
     @classmethod

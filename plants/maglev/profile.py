@@ -1,0 +1,109 @@
+"""The common face of the maglev models that are a per-coil force profile on one geometry.
+
+A :class:`ProfileModel` supplies only the profile: the translator-frame force
+:math:`(F^t_x, F^t_z)` per ampere and its moment :math:`M` about the coil's force point, as
+functions of the coil-local coordinate :math:`u` and clearance :math:`g` of
+:func:`~plants.maglev.geometry.coil_frame`, vectorised (:meth:`ProfileModel._profile`) and
+on floats (:meth:`ProfileModel._profile_one`). Everything else, the pose checks, the
+geometry and Γ about the centre of mass (:func:`~plants.maglev.geometry.stage_wrench`), is
+here once, for :class:`~plants.maglev.harmonic.HarmonicModel` and
+:class:`~plants.maglev.tabulated.TabulatedModel`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from allocator.arrays import FloatArray, IntArray
+from allocator.errors import ProblemError
+
+from .geometry import coil_frame, stage_wrench
+from .model import MaglevModel, _domain_error, _in_domain
+from .params import MaglevParameters
+
+__all__ = ["ProfileModel"]
+
+
+class ProfileModel:
+    """Γ from a per-coil profile on the maglev geometry (an :class:`allocator.EffectivenessModel`).
+
+    Subclasses call :meth:`_init_geometry` and implement :meth:`_profile` and
+    :meth:`_profile_one`. Pose ``(px, pz, theta)``, wrench ``[Fx, Fz, Ty]`` per ampere and
+    the pose domain as in :class:`~plants.maglev.model.MaglevModel`.
+    """
+
+    n_dof = 3
+    pose_size = 3
+    params: MaglevParameters
+    n_coils: int
+    coil_offsets: FloatArray
+    coil_centres: FloatArray
+
+    def _init_geometry(self, params: object, coil_offsets: object) -> None:
+        """Set ``params``, ``n_coils``, the coil offsets and centres (checked)."""
+        if not isinstance(params, MaglevParameters):
+            raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
+        self.params = params
+        self.n_coils = n = int(params.n_coils)
+        offsets = np.zeros(n) if coil_offsets is None else coil_offsets
+        off = np.array(offsets, dtype=np.float64) if not isinstance(offsets, str) else None
+        if off is None or off.shape != (n,) or not np.isfinite(off).all():
+            raise ProblemError(f"coil_offsets: expected {n} finite values [m], got {offsets!r}")
+        off.setflags(write=False)
+        self.coil_offsets = off
+        nominal = (np.arange(n) - (n - 1) / 2) * params.coil_pitch
+        self.coil_centres = nominal + off
+        self.coil_centres.setflags(write=False)
+        self._centre_list = [float(c) for c in self.coil_centres]
+        self._consts = (float(params.force_depth), float(params.com_height))
+
+    def _profile(self, u: FloatArray, gap: FloatArray, coils: IntArray) -> tuple[Any, Any, Any]:
+        """``(F^t_x, F^t_z, M)`` per ampere of ``coils`` at ``(u, gap)``, elementwise."""
+        raise NotImplementedError
+
+    def _profile_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
+        """:meth:`_profile` of coil ``k`` on Python floats (the same formula)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def check_poses(poses: FloatArray) -> None:
+        """The maglev pose domain (:meth:`MaglevModel.check_poses`), and a finite ``px``."""
+        MaglevModel.check_poses(poses)
+        if not np.isfinite(poses[:, 0]).all():  # a NaN px would surface as a NaN clearance
+            j = int(np.argmax(~np.isfinite(poses[:, 0])))
+            raise ProblemError(f"px[{j}]: must be finite, got {poses[j, 0]}")
+
+    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
+        self.check_poses(poses)
+        x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
+        ct, st = np.cos(th), np.sin(th)
+        c = self.coil_centres[coils]
+        f, h = self._consts
+        u, gap = coil_frame(x, z, ct, st, c, f)
+        ftx, ftz, mom = self._profile(u, gap, coils)
+        return np.stack(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h), axis=1)
+
+    def effectiveness_at(
+        self, pose: tuple[float, ...], coils: tuple[int, ...]
+    ) -> list[tuple[float, float, float]]:
+        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
+        x, z, th = pose
+        if not _in_domain(z, th):
+            _domain_error(z, th, None)
+        if not math.isfinite(x):
+            raise ProblemError(f"px: must be finite, got {x}")
+        ct, st = math.cos(th), math.sin(th)
+        f, h = self._consts
+        centres = self._centre_list
+        profile = self._profile_one
+        out: list[Any] = []
+        for k in coils:
+            c = centres[k]
+            u, gap = coil_frame(x, z, ct, st, c, f)
+            ftx, ftz, mom = profile(k, u, gap)
+            out.append(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h))
+        return out
