@@ -233,20 +233,19 @@ def _targets_section(targets: list[dict[str, Any]], sensitivity: dict[str, Any])
         text += f"""
 
 Why the fast-move x peak of 5-7 coils does not fall below section V's: with the fitted (and
-the oracle) commutation the true force is the demanded one, and the x peak of the fast move
-is then the loop's own (the acceleration feed-forward leads the current loop and the
-computation delay by one fixed time; the PI current loops reject the back-EMF only with a
-lag), not the commutation's. Section V leaves the amplifier gains alone, so its force is
-short by about the mean gain, and a force slightly short lowers this peak. The oracle's fast
-move with its force scaled by the mean gain shows how much of the difference that alone
-explains:
+the oracle) commutation the true force is the demanded one, so the x peak of the fast move,
+during the deceleration, is the position loop's own, not the commutation's: exact
+commutation (the oracle) has it too. Section V leaves the amplifier gains alone, so its
+force is short by about the mean gain, and a force slightly short lowers this peak. The
+oracle's fast move with its force scaled by the mean gain shows how much of the difference
+that alone explains:
 
 {table}
 
 Section V's peak falls at the same instant as the oracle's, with the same sign: its force
 error there (short by the gains, plus its 0.2-0.3 N RMS ripple) happens to oppose the loop's
-own error. A better x peak needs a better feed-forward, not a better Γ; this issue leaves the
-controller as it is."""
+own error. A lower x peak is the position controller's business, not Γ's; this issue leaves
+the controller as it is."""
     return text
 
 
