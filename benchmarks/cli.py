@@ -36,12 +36,14 @@ SUBCOMMANDS: dict[str, str] = {
     "commutation": "benchmarks.commutation",
     "solvers": "benchmarks.solvers",
     "stage": "benchmarks.stage",
+    "export": "benchmarks.export",
 }
 
 _DESCRIPTIONS = {
     "commutation": "5-10 (or --active) coils on the maglev actuator: loss, stroke, slew, ripple, tracking",
     "solvers": "every available backend on the same scenarios",
     "stage": "the dual-coil stage experiments of seed 001",
+    "export": "commutation tables for controllers (.mat for Simulink, CSV, .npz, a C header)",
 }
 
 _INT = re.compile(r"[+-]?\d+")
@@ -106,7 +108,17 @@ def _parser() -> argparse.ArgumentParser:
     _add_options(parser, defaults=True)
     sub = parser.add_subparsers(dest="command")
     for name in SUBCOMMANDS:
-        _add_options(sub.add_parser(name, help=_DESCRIPTIONS.get(name, name)), defaults=False)
+        sp = sub.add_parser(name, help=_DESCRIPTIONS.get(name, name))
+        _add_options(sp, defaults=False)
+        if name == "export":
+            sp.add_argument(
+                "--clearance-grid",
+                type=float,
+                nargs=3,
+                default=None,
+                metavar=("START", "STOP", "STEP"),
+                help="also grid the clearance [mm] (a 2-D table over px and pz)",
+            )
     return parser
 
 
@@ -192,7 +204,12 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
     final: Path = args.out / name
     t0 = time.perf_counter()
     with staged_dir(final) as tmp:
-        results = mod.run(tmp, quick=args.quick, active=args.active, verbose=not args.quiet)
+        extra = (
+            {"clearance_grid": getattr(args, "clearance_grid", None)} if name == "export" else {}
+        )
+        results = mod.run(
+            tmp, quick=args.quick, active=args.active, verbose=not args.quiet, **extra
+        )
     elapsed = time.perf_counter() - t0
     print(f"== {name} ({elapsed:.1f} s) -> {final / 'report.md'}")
     print(mod.summary(results))

@@ -1,0 +1,11 @@
+"""``coilbench export``: commutation tables in the formats controller tools read.
+
+:mod:`~benchmarks.export.run` holds the subcommand (:func:`run` and :func:`summary`,
+re-exported here for :mod:`benchmarks.cli`).
+"""
+
+from __future__ import annotations
+
+from .run import run, summary
+
+__all__ = ["run", "summary"]

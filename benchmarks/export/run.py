@@ -1,0 +1,181 @@
+"""``coilbench export``: the closed form's commutation matrix T(p) as lookup tables.
+
+For each scheme that ``--active`` selects (default 5, 6 and 7 coils), ``plan.table`` of the
+maglev actuator's closed-form plan on a breakpoint grid over px (step ``GRID_STEP``, both
+stroke ends included) at the 2 mm clearance, θ = 0, or over px and the clearance with
+``--clearance-grid START STOP STEP`` [mm]. Written as ``table_<n>.mat`` (Simulink's n-D
+Lookup Table layout), ``.csv``, ``.npz`` and ``.h`` (a C header with the lookup routine),
+see :mod:`allocator.tables`. The report states the interpolation error against the exact
+plan as a function of the grid step: the largest current error along the stroke at
+w = [10, 10, 0] N and 2 mm, as a fraction of that sweep's peak current, for linear and
+cubic interpolation.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from allocator.errors import ProblemError
+from allocator.tables import CommutationTable, commutation_table
+from plants.maglev.actuator import LinearMaglevActuator
+
+from ..constants import CLEARANCE
+from ..report import Progress, atomic_write_json, atomic_write_text, md_figures, md_table, run_meta
+from .study import error_plot, interpolation_error
+
+__all__ = ["DEFAULT_ACTIVE", "GRID_STEP", "STUDY_STEPS", "run", "summary", "table_for"]
+
+NAME = "export"
+DEFAULT_ACTIVE = (5, 6, 7)
+#: Breakpoint step along px [m]: linear interpolation stays within 1e-4 of the peak current.
+GRID_STEP = 0.1e-3
+#: Grid steps of the interpolation-error study [m].
+STUDY_STEPS = (0.05e-3, 0.1e-3, 0.2e-3, 0.5e-3, 1e-3, 2e-3)
+FORMATS = (".mat", ".csv", ".npz", ".h")
+WRENCH_NAMES, WRENCH_UNITS = ("Fx", "Fz", "Ty"), ("N", "N", "N*m")
+
+
+def _grid(lo: float, hi: float, step: float) -> np.ndarray:
+    """Breakpoints from lo to hi, both included, at most ``step`` apart."""
+    return np.linspace(lo, hi, math.ceil((hi - lo) / step - 1e-9) + 1)
+
+
+def table_for(
+    act: LinearMaglevActuator, n: int, step: float, clearances: np.ndarray | None = None
+) -> CommutationTable:
+    """The closed-form table of the ``n``-coil scheme over px (and the clearance)."""
+    plan = act.plan(n)
+    bp_x = _grid(*act.scheme(n).stroke, step)
+    axes: list[tuple[str, int, object]] = [("px", 0, bp_x)]
+    units = ["m"]
+    if clearances is not None:
+        axes.append(("pz", 1, clearances))
+        units.append("m")
+    return commutation_table(
+        plan,
+        (0.0, CLEARANCE, 0.0),
+        axes,
+        wrench_names=WRENCH_NAMES,
+        wrench_units=WRENCH_UNITS,
+        axis_units=units,
+    )
+
+
+def _clearances(spec: Sequence[float] | None) -> np.ndarray | None:
+    """``--clearance-grid START STOP STEP`` [mm] as breakpoints [m], or None."""
+    if spec is None:
+        return None
+    start, stop, step = (float(v) for v in spec)
+    if not (0 < start < stop and step > 0 and all(map(math.isfinite, (start, stop, step)))):
+        raise ProblemError(
+            f"--clearance-grid: expected 0 < START < STOP and STEP > 0 [mm], got {spec}"
+        )
+    return _grid(start * 1e-3, stop * 1e-3, step * 1e-3)
+
+
+def run(
+    out: Path,
+    *,
+    quick: bool = False,
+    active: list[int] | None = None,
+    verbose: bool = True,
+    clearance_grid: Sequence[float] | None = None,
+) -> dict[str, Any]:
+    """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``."""
+    act = LinearMaglevActuator()
+    schemes = list(active) if active else list(DEFAULT_ACTIVE)
+    for n in schemes:
+        act.scheme(n)  # validate before any work
+    gaps = _clearances(clearance_grid)
+    steps = STUDY_STEPS[1::2] if quick else STUDY_STEPS
+    prog = Progress(NAME, 2 * len(schemes), enabled=verbose)
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {"schemes": {}, "grid_step_mm": GRID_STEP * 1e3}
+    for n in schemes:
+        tab = table_for(act, n, GRID_STEP, gaps)
+        files = {}
+        for suffix in FORMATS:
+            path = tab.save(out / f"table_{n}{suffix}")
+            files[suffix[1:]] = {"file": path.name, "bytes": os.path.getsize(path)}
+        prog.step(f"{n} active coils: {tab.table.shape[:-2]} grid, {len(FORMATS)} formats")
+        study = interpolation_error(act, n, steps, partial(table_for, act, n))
+        results["schemes"][str(n)] = {
+            "grid": list(tab.table.shape[:-2]),
+            "axes": list(tab.axes),
+            "files": files,
+            "interpolation_error": study,
+            "default_linear_error": next(
+                r["linear"] for r in study if abs(r["step_mm"] - GRID_STEP * 1e3) < 1e-12
+            ),
+        }
+        prog.step(f"{n} active coils: interpolation error at {len(steps)} grid steps")
+    plot = error_plot(results["schemes"], GRID_STEP, out)
+    results["plots"] = [plot]
+    results["clearance_grid_mm"] = None if gaps is None else (gaps * 1e3).tolist()
+    results["generated_c"] = "not yet: tables only (the generated closed form is still to come)"
+    results["meta"] = run_meta({})
+    atomic_write_json(out / "results.json", results)
+    atomic_write_text(out / "report.md", _report(results, [plot]))
+    return results
+
+
+def _report(results: dict[str, Any], plots: list[str]) -> str:
+    rows = []
+    for n, s in results["schemes"].items():
+        for r in s["interpolation_error"]:
+            rows.append([n, r["step_mm"], r["breakpoints"], r["linear"], r["cubic"]])
+    files = [
+        [
+            n,
+            " × ".join(map(str, s["grid"])),
+            *(f"{s['files'][f[1:]]['bytes'] / 1024:.0f} kB" for f in FORMATS),
+        ]
+        for n, s in results["schemes"].items()
+    ]
+    grid = results["clearance_grid_mm"]
+    axes = "px" if grid is None else f"px and the clearance ({grid[0]:g}-{grid[-1]:g} mm)"
+    worst = max(s["default_linear_error"] for s in results["schemes"].values())
+    return f"""# Commutation tables for controllers (coilbench export)
+
+The closed form's commutation matrix T(p) (i = T(p) w, eq. 16 with the raised-cosine
+weights; `allocator.Plan.table`) of the maglev actuator's nominal model, sampled over
+{axes} at θ = 0 (clearance {CLEARANCE * 1e3:g} mm unless gridded), every
+{GRID_STEP * 1e3:g} mm along the stroke with both ends included. Each scheme's table is
+written as `table_<n>.mat` (scipy.io: breakpoints `bp_px`[, `bp_pz`] and one table
+`T_c<coil>_<component>` per coil and wrench component, as Simulink's n-D Lookup Table block
+takes them, plus the stacked `table`), `.csv` (units in the header, `%.17g`), `.npz` and
+`.h` (`static const double` arrays and `cb_table_currents`, a linear lookup that returns 1
+instead of clipping outside the grid); docs/export.md says how to use them.
+
+{md_table(["active", "grid", *FORMATS], files)}
+
+## Interpolation error against the exact plan
+
+Largest current error along the stroke (20 001 poses) at w = [10, 10, 0] N and 2 mm, as a
+fraction of that sweep's peak current. At the default {GRID_STEP * 1e3:g} mm grid, linear
+interpolation stays within {worst:.2g} (goal 1e-4).
+
+{md_table(["active", "step [mm]", "breakpoints", "linear", "cubic"], rows, digits=3)}
+
+Not exported yet: the generated C of the exact closed form (pose → active set → weights →
+Γ → 3 × 3 solve → currents), the compiled batch kernel, and constrained commutation.
+
+{md_figures(plots)}
+"""
+
+
+def summary(results: dict[str, Any]) -> str:
+    """A plain-text table for the terminal."""
+    lines = [f"{'active':>6} {'grid':>12} {'linear err':>11} {'files':>30}"]
+    for n, s in results["schemes"].items():
+        grid = "x".join(map(str, s["grid"]))
+        names = " ".join(v["file"] for v in s["files"].values())
+        lines.append(f"{n:>6} {grid:>12} {s['default_linear_error']:11.2e} {names[:30]:>30}")
+    return "\n".join(lines)
