@@ -1,0 +1,285 @@
+"""Generated C99 for the maglev actuator's exact closed-form commutation.
+
+One function per scheme, straight-line code from the same parameters as the numpy path:
+
+    pose → α and the active coils (eqs. 7-9) → the raised-cosine weights (eqs. 13-15)
+         → Γ of the active coils (eqs. 3-6, :meth:`MaglevModel._columns` on the geometry
+           of :mod:`plants.maglev.geometry`) → Gram ΓDΓᵀ and its 3 × 3 cofactor solve
+         → currents of all coils (eq. 16) → the peak check → the amplifier correction.
+
+The C beside the numpy formula is a template (:data:`_GAMMA_C` is
+``MaglevModel._columns``, :data:`_WEIGHTS_C` is ``CommutationScheme._edges``, the solve
+is ``closed_form._cofactor3`` with its singularity test); tests compile it and compare it
+with :meth:`allocator.Plan.run` on 10⁵ random poses.
+
+Parameters are **baked in as constants** (``static const`` arrays and literal
+``#define``s): the pitch, the force constants, the coil centres (nominal or calibrated)
+and the correction. A commutation is exported for one calibration, the compiler folds the
+constants, and on a microcontroller the tables sit in flash; a new calibration is a new
+export (the header carries a hash of its parameters). Return codes: ``CB_OK`` 0,
+``CB_OUTSIDE`` 1 (px outside the stroke), ``CB_PEAK`` 2 (a current above the peak),
+``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (pz <= 0, |θ| beyond the
+model's range, or a non-finite input). On any code but 0 the output is left untouched;
+nothing is clipped. No dynamic allocation, no recursion, no global mutable state, fixed
+loop bounds; ``double`` and ``float`` variants.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from allocator import CommutationScheme
+from allocator.arrays import FloatArray
+from allocator.backends.closed_form import SINGULARITY_RATIO
+from allocator.errors import ProblemError
+
+from .model import MAX_THETA, MaglevModel
+
+__all__ = ["RETURN_CODES", "CSource", "generate"]
+
+#: Return codes of the generated functions.
+RETURN_CODES = {0: "CB_OK", 1: "CB_OUTSIDE", 2: "CB_PEAK", 3: "CB_SINGULAR", 4: "CB_DOMAIN"}
+
+_MATH = {
+    "double": {"sin": "sin", "cos": "cos", "exp": "exp", "floor": "floor", "fabs": "fabs"},
+    "float": {"sin": "sinf", "cos": "cosf", "exp": "expf", "floor": "floorf", "fabs": "fabsf"},
+}
+
+
+@dataclass(frozen=True)
+class CSource:
+    """A generated header and source: ``header``, ``source``, the function names."""
+
+    header: str
+    source: str
+    functions: dict[int, str]
+    batch_functions: dict[int, str]
+    real: str
+    digest: str
+
+
+def _lit(v: float, real: str) -> str:
+    s = f"{float(v):.17g}"
+    if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
+        s += ".0"
+    return s + ("f" if real == "float" else "")
+
+
+def _array(name: str, values: FloatArray, real: str) -> str:
+    body = ", ".join(_lit(v, real) for v in values)
+    return f"static const {real} {name}[{values.size}] = {{{body}}};"
+
+
+def _function(
+    model: MaglevModel,
+    scheme: CommutationScheme,
+    prefix: str,
+    real: str,
+    peak: float,
+    correction: tuple[FloatArray, FloatArray] | None,
+) -> str:
+    """The C of one scheme (see the module docstring)."""
+    m = _MATH[real]
+    lit = lambda v: _lit(v, real)  # noqa: E731
+    n, a = model.n_coils, scheme.n_active
+    lo, hi = scheme.stroke
+    alphas = scheme.alphas
+    off = scheme.first_coil(0)
+    corr = ""
+    if correction is not None:
+        corr = (
+            _array(f"{prefix}_gain", np.asarray(correction[0], dtype=np.float64), real)
+            + "\n"
+            + _array(f"{prefix}_offset", np.asarray(correction[1], dtype=np.float64), real)
+            + "\n"
+        )
+        out_expr = f"(cur[k] - {prefix}_offset[k]) / {prefix}_gain[k]"
+    else:
+        out_expr = "cur[k]"
+    gamma = _gamma_c(model, prefix, real, a)
+    quad = _quad_array(model, prefix, real) if model._periodic else ""
+    return f"""
+/* ---- {a} active coils: stroke [{lo!r}, {hi!r}] m ---- */
+{quad}
+{_array(f"{prefix}_centre", np.asarray(model.coil_centres), real)}
+{corr}
+int {prefix}_commutate(const {real} pose[3], const {real} w[3], {real} cmd[{n}])
+{{
+    const {real} x = pose[0], z = pose[1], th = pose[2];
+    {real} gx[{a}], gz[{a}], gt[{a}], d[{a}], cur[{n}];
+    {real} m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
+    {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw;
+    int alpha, first, j, k;
+    if (!(z > 0) || !({m["fabs"]}(th) <= {lit(MAX_THETA)})) return CB_DOMAIN;
+    if (!({m["fabs"]}(w[0]) <= {lit(3e38 if real == "float" else 1e308)})
+        || !({m["fabs"]}(w[1]) <= {lit(3e38 if real == "float" else 1e308)})
+        || !({m["fabs"]}(w[2]) <= {lit(3e38 if real == "float" else 1e308)}))
+        return CB_DOMAIN;
+    if (!(x >= {lit(lo)} && x <= {lit(hi)})) return CB_OUTSIDE;
+    /* the window alpha, clamped: the last window owns the stroke's end (eqs. 7-9) */
+    alpha = (int){m["floor"]}((x - {lit(scheme.r_min)}) / {lit(scheme.pitch)});
+    if (alpha < {alphas[0]}) alpha = {alphas[0]};
+    if (alpha > {alphas[-1]}) alpha = {alphas[-1]};
+    first = alpha + {off};
+    /* raised-cosine weights of the outer coils (eqs. 13-15) */
+    r = x - ({real})alpha * {lit(scheme.pitch)};
+    cw = {m["cos"]}({lit(math.pi / scheme.pitch)} * (r - {lit(scheme.r_min)}));
+    for (j = 0; j < {a}; ++j) d[j] = 1;
+    d[0] = {lit(0.5)} + {lit(0.5)} * cw;
+    d[{a - 1}] = {lit(0.5)} - {lit(0.5)} * cw;
+    /* Γ of the active coils (eqs. 3-6 on the rigid-body geometry) */
+{gamma}
+    /* Gram matrix Γ D Γᵀ and its cofactor solve (eq. 16) */
+    for (j = 0; j < {a}; ++j) {{
+        const {real} dgx = d[j] * gx[j], dgz = d[j] * gz[j], dgt = d[j] * gt[j];
+        m00 += dgx * gx[j]; m01 += dgx * gz[j]; m02 += dgx * gt[j];
+        m11 += dgz * gz[j]; m12 += dgz * gt[j]; m22 += dgt * gt[j];
+    }}
+    c00 = m11 * m22 - m12 * m12;
+    c01 = m02 * m12 - m01 * m22;
+    c02 = m01 * m12 - m02 * m11;
+    det = m00 * c00 + m01 * c01 + m02 * c02;
+    prod = m00 * m11 * m22;
+    if (!(prod > 0) || !(det / prod > {lit(SINGULARITY_RATIO)})) return CB_SINGULAR;
+    c11 = m00 * m22 - m02 * m02;
+    c12 = m01 * m02 - m00 * m12;
+    c22 = m00 * m11 - m01 * m01;
+    l0 = (c00 * w[0] + c01 * w[1] + c02 * w[2]) / det;
+    l1 = (c01 * w[0] + c11 * w[1] + c12 * w[2]) / det;
+    l2 = (c02 * w[0] + c12 * w[1] + c22 * w[2]) / det;
+    for (k = 0; k < {n}; ++k) cur[k] = 0;
+    for (j = 0; j < {a}; ++j) {{
+        cur[first + j] = d[j] * (gx[j] * l0 + gz[j] * l1 + gt[j] * l2);
+        if (!({m["fabs"]}(cur[first + j]) <= {lit(peak)})) return CB_PEAK;
+    }}
+    for (k = 0; k < {n}; ++k) cmd[k] = {out_expr};
+    return CB_OK;
+}}
+
+int {prefix}_commutate_batch(long count, const {real} *poses, const {real} *w, {real} *cmd,
+                             int *status)
+{{
+    long s;
+    int failed = 0;
+    for (s = 0; s < count; ++s) {{
+        status[s] = {prefix}_commutate(poses + 3 * s, w + 3 * s, cmd + {n} * s);
+        failed += status[s] != CB_OK;
+    }}
+    return failed;
+}}
+"""
+
+
+def _quad_array(model: MaglevModel, prefix: str, real: str) -> str:
+    """Per coil, Fx and Fz per ampere in terms of (sin φ, cos φ) (MaglevModel._quad)."""
+    q = np.stack(model._quad, axis=1)  # (n, 4): Fx from sin, Fx from cos, Fz from sin, cos
+    return _array(f"{prefix}_quad", q.reshape(-1), real)
+
+
+def _gamma_c(model: MaglevModel, prefix: str, real: str, a: int) -> str:
+    """Γ of the active coils in C: the general formula, and at θ = 0 with nominal centres
+    the two-trig form of :meth:`MaglevModel.effectiveness` (the same expressions)."""
+    p = model.params
+    m = _MATH[real]
+    f, h, lam = float(p.force_depth), float(p.com_height), float(p.lam)
+    kph, kx, kz = math.pi / p.tau_n, float(p.k_x), float(p.k_z)
+    lit = lambda v: _lit(v, real)  # noqa: E731
+    general = f"""        {real} ct = {m["cos"]}(th), st = {m["sin"]}(th);
+        for (j = 0; j < {a}; ++j) {{
+            const {real} c = {prefix}_centre[first + j];
+            const {real} dx = c - x, depth = z + {lit(f)};
+            const {real} u = ct * dx + st * depth, gap = ct * depth - st * dx - {lit(f)};
+            const {real} decay = {m["exp"]}({lit(-lam)} * gap), phase = {lit(kph)} * u;
+            const {real} ftx = {lit(-kx)} * decay * {m["sin"]}(phase);
+            const {real} ftz = {lit(kz)} * decay * {m["cos"]}(phase);
+            gx[j] = ct * ftx + st * ftz;
+            gz[j] = ct * ftz - st * ftx;
+            gt[j] = ({lit(-f)} - (z + ct * {lit(h)})) * gx[j] - (c - (x + st * {lit(h)})) * gz[j];
+        }}"""
+    if not model._periodic:
+        return f"    {{\n{general}\n    }}"
+    c0 = float(model.coil_centres[0])
+    return f"""    if (th == 0) {{  /* nominal centres 270° apart: two trigonometric functions */
+        const {real} amp = {m["exp"]}({lit(-lam)} * z), phi = {lit(kph)} * (x - {lit(c0)});
+        const {real} s_ = amp * {m["sin"]}(phi), c_ = amp * {m["cos"]}(phi);
+        for (j = 0; j < {a}; ++j) {{
+            const {real} *q = {prefix}_quad + 4 * (first + j);
+            const {real} c = {prefix}_centre[first + j];
+            gx[j] = q[0] * s_ + q[1] * c_;
+            gz[j] = q[2] * s_ + q[3] * c_;
+            gt[j] = (x - c) * gz[j] - ({lit(f)} + z + {lit(h)}) * gx[j];
+        }}
+    }} else {{
+{general}
+    }}"""
+
+
+def generate(
+    model: MaglevModel,
+    schemes: list[CommutationScheme],
+    *,
+    peak: float,
+    correction: tuple[FloatArray, FloatArray] | None = None,
+    real: str = "double",
+) -> CSource:
+    """The header and source of ``schemes`` on ``model`` (one function pair per scheme).
+
+    ``peak`` [A] bounds every current (``CB_PEAK`` above it); ``correction`` is
+    ``(gain, offset)`` per coil, commands = (i − offset) / gain.
+    """
+    if not isinstance(model, MaglevModel):
+        raise ProblemError(f"model: expected MaglevModel, got {type(model).__name__}")
+    if real not in _MATH:
+        raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
+    if not (math.isfinite(peak) and peak > 0):
+        raise ProblemError(f"peak: must be finite and > 0 [A], got {peak}")
+    if correction is not None:
+        gain, offset = (np.asarray(v, dtype=np.float64) for v in correction)
+        if gain.shape != (model.n_coils,) or offset.shape != (model.n_coils,):
+            raise ProblemError(f"correction: expected ({model.n_coils},) gain and offset")
+        if not (np.isfinite(gain).all() and np.isfinite(offset).all() and (gain > 0).all()):
+            raise ProblemError("correction: gains must be finite and > 0, offsets finite")
+        correction = (gain, offset)
+    sfx = "_f" if real == "float" else ""
+    funcs, batch, parts = {}, {}, []
+    for sch in schemes:
+        if not isinstance(sch, CommutationScheme) or sch.n_coils != model.n_coils:
+            raise ProblemError(f"schemes: expected CommutationScheme of {model.n_coils} coils")
+        prefix = f"cb{sch.n_active}{sfx}"
+        funcs[sch.n_active] = f"{prefix}_commutate"
+        batch[sch.n_active] = f"{prefix}_commutate_batch"
+        parts.append(_function(model, sch, prefix, real, peak, correction))
+    body = "".join(parts)
+    digest = hashlib.sha256(body.encode()).hexdigest()[:16]
+    guard = f"CB_COMMUTATION{sfx.upper()}_H"
+    decls = "\n".join(
+        f"int {funcs[k]}(const {real} pose[3], const {real} w[3], {real} cmd[{model.n_coils}]);\n"
+        f"int {batch[k]}(long count, const {real} *poses, const {real} *w, {real} *cmd, "
+        "int *status);"
+        for k in funcs
+    )
+    header = f"""/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}.
+   Exact closed-form commutation of the maglev actuator (seed 000, eq. 16), {real}.
+   pose = (px [m], pz [m], theta [rad]), w = (Fx [N], Fz [N], Ty [N m]),
+   cmd = the {model.n_coils} amplifier commands [A]. Returns CB_OK (0), CB_OUTSIDE (1),
+   CB_PEAK (2), CB_SINGULAR (3) or CB_DOMAIN (4); cmd is untouched unless CB_OK. */
+#ifndef {guard}
+#define {guard}
+#define CB_OK 0
+#define CB_OUTSIDE 1
+#define CB_PEAK 2
+#define CB_SINGULAR 3
+#define CB_DOMAIN 4
+#define CB_N_COILS {model.n_coils}
+{decls}
+#endif
+"""
+    source = (
+        f"/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}. */\n"
+        f'#include <math.h>\n#include "commutation{sfx}.h"\n' + body
+    )
+    return CSource(header, source, funcs, batch, real, digest)

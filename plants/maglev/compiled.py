@@ -1,0 +1,149 @@
+"""The generated commutation C, compiled by the system compiler and loaded through ctypes.
+
+:func:`build` writes the source of :func:`plants.maglev.codegen.generate` into a user cache
+folder keyed by the hash of the source, the flags and the compiler, compiles it there on
+first use (never at install) with ``-std=c99 -O2 -Wall -Wextra -Werror -pedantic``, and
+loads it. :class:`CompiledCommutation` calls it: :meth:`~CompiledCommutation.run` for a
+batch (one C call), :meth:`~CompiledCommutation.step_into` for one sample through
+preallocated buffers with no result object. Without a C compiler,
+:class:`~allocator.errors.BackendNotFound` says how to install one.
+
+The cache folder is ``$COILBENCH_CACHE``, else ``$XDG_CACHE_HOME/coilbench``, else
+``~/.cache/coilbench``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from allocator.arrays import FloatArray
+from allocator.errors import BackendNotFound, OutOfStroke, ProblemError
+
+from .codegen import RETURN_CODES, CSource
+
+__all__ = ["FLAGS", "CompiledCommutation", "build", "cache_dir", "compiler", "raise_for"]
+
+#: Compiler flags: the strict set the generated code must pass, warnings as errors.
+FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
+
+
+def compiler() -> str | None:
+    """The system C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``), or None."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def cache_dir() -> Path:
+    """The user cache folder of compiled kernels."""
+    env = os.environ.get("COILBENCH_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "coilbench"
+
+
+def build(src: CSource) -> Path:
+    """Compile ``src`` into the cache (once per hash) and return the shared library."""
+    cc = compiler()
+    if cc is None:
+        raise BackendNotFound(
+            "no C compiler found (cc, gcc or clang): install one, e.g. `apt install gcc`, "
+            "or set CC; the generated source can still be written and compiled elsewhere"
+        )
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+    sfx = "_f" if src.real == "float" else ""
+    key = hashlib.sha256(
+        "\0".join((src.header, src.source, " ".join(FLAGS), cc, version)).encode()
+    ).hexdigest()[:24]
+    folder = cache_dir()
+    lib = folder / f"commutation_{key}.so"
+    if lib.exists():
+        return lib
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        t = Path(tmp)
+        (t / f"commutation{sfx}.h").write_text(src.header, encoding="utf-8")
+        (t / f"commutation{sfx}.c").write_text(src.source, encoding="utf-8")
+        out = t / "lib.so"
+        done = subprocess.run(
+            [cc, *FLAGS, "-o", str(out), str(t / f"commutation{sfx}.c"), "-lm"],
+            capture_output=True,
+            text=True,
+        )
+        if done.returncode != 0:
+            raise ProblemError(f"generated C: {cc} failed:\n{done.stderr[-4000:]}")
+        os.replace(out, lib)  # atomic: a concurrent build finds a whole library or none
+    return lib
+
+
+def raise_for(code: int, n_active: int) -> None:
+    """Map a nonzero return code to the library's typed error."""
+    name = RETURN_CODES.get(code, f"code {code}")
+    if code == 1:
+        raise OutOfStroke(f"px: outside the {n_active}-coil stroke ({name})")
+    if code:
+        raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
+
+
+class CompiledCommutation:
+    """One scheme's generated closed form, compiled and loaded.
+
+    Parameters
+    ----------
+    src
+        The generated code (:func:`plants.maglev.codegen.generate`).
+    n_active
+        The scheme to call.
+    """
+
+    def __init__(self, src: CSource, n_active: int) -> None:
+        if n_active not in src.functions:
+            raise ProblemError(f"n_active: the source has {sorted(src.functions)}, not {n_active}")
+        self.path = build(src)
+        self._lib = ctypes.CDLL(str(self.path))
+        self.dtype = np.float64 if src.real == "double" else np.float32
+        self.n_active = n_active
+        ptr = ctypes.c_void_p
+        self._one: Any = getattr(self._lib, src.functions[n_active])
+        self._one.argtypes = (ptr, ptr, ptr)
+        self._one.restype = ctypes.c_int
+        self._batch: Any = getattr(self._lib, src.batch_functions[n_active])
+        self._batch.argtypes = (ctypes.c_long, ptr, ptr, ptr, ptr)
+        self._batch.restype = ctypes.c_int
+        self.n_coils = 10
+
+    def run(self, wrenches: FloatArray, poses: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Commands (k, n_coils) and return codes (k,) of k samples, in one C call.
+
+        Rows whose code is not 0 are NaN.
+        """
+        w = np.ascontiguousarray(wrenches, dtype=self.dtype)
+        p = np.ascontiguousarray(poses, dtype=self.dtype)
+        k = p.shape[0]
+        if p.shape != (k, 3) or w.shape != (k, 3):
+            raise ProblemError(f"poses, wrenches: expected (k, 3) each, got {p.shape}, {w.shape}")
+        cmd = np.full((k, self.n_coils), np.nan, dtype=self.dtype)
+        status = np.zeros(k, dtype=np.intc)
+        self._batch(k, p.ctypes.data, w.ctypes.data, cmd.ctypes.data, status.ctypes.data)
+        return cmd, status
+
+    def step_into(self, inputs: np.ndarray, out: np.ndarray) -> int:
+        """One sample: ``inputs`` = [px, pz, θ, Fx, Fz, Ty] (6,), commands into ``out``.
+
+        Both are preallocated contiguous arrays of this kernel's dtype; returns the C
+        return code (``out`` is untouched unless 0). No checks, no result object: the
+        low-level call of a real-time loop.
+        """
+        addr = inputs.ctypes.data
+        return int(self._one(addr, addr + 3 * inputs.itemsize, out.ctypes.data))
