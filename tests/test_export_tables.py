@@ -174,7 +174,22 @@ def test_coilbench_export_quick(tmp_path) -> None:
         assert s["default_linear_error"] <= 1e-4
         for f in s["files"].values():
             assert (d / f["file"]).stat().st_size == f["bytes"] > 0
-    assert (d / "interpolation_error.png").exists() and "not yet" in res["generated_c"]
+    assert (d / "interpolation_error.png").exists()
+    g = res["generated_c"]
+    for name in (
+        "commutation.h",
+        "commutation.c",
+        "commutation_f.h",
+        "commutation_f.c",
+        "example.c",
+    ):
+        assert (d / name).stat().st_size > 0
+    if g["compiled"]:  # where a compiler exists: checked against Plan.run, example run
+        assert max(e["double"] for e in g["equivalence"].values()) <= 1e-12
+        assert max(e["float"] for e in g["equivalence"].values()) <= 1e-5
+        assert "code 1" in g["example_output"]
+    else:
+        assert "compiler" in g["why_not"]
     assert (
         main(
             [

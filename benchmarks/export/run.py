@@ -28,6 +28,7 @@ from plants.maglev.actuator import LinearMaglevActuator
 
 from ..constants import CLEARANCE
 from ..report import Progress, atomic_write_json, atomic_write_text, md_figures, md_table, run_meta
+from .generated import generated_part
 from .study import error_plot, interpolation_error
 
 __all__ = ["DEFAULT_ACTIVE", "GRID_STEP", "STUDY_STEPS", "run", "summary", "table_for"]
@@ -95,7 +96,7 @@ def run(
         act.scheme(n)  # validate before any work
     gaps = _clearances(clearance_grid)
     steps = STUDY_STEPS[1::2] if quick else STUDY_STEPS
-    prog = Progress(NAME, 2 * len(schemes), enabled=verbose)
+    prog = Progress(NAME, 2 * len(schemes) + 1, enabled=verbose)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"schemes": {}, "grid_step_mm": GRID_STEP * 1e3}
     for n in schemes:
@@ -119,7 +120,11 @@ def run(
     plot = error_plot(results["schemes"], GRID_STEP, out)
     results["plots"] = [plot]
     results["clearance_grid_mm"] = None if gaps is None else (gaps * 1e3).tolist()
-    results["generated_c"] = "not yet: tables only (the generated closed form is still to come)"
+    results["generated_c"] = generated_part(act, schemes, out, quick)
+    prog.step(
+        "generated C: written"
+        + (", compiled and checked" if results["generated_c"]["compiled"] else "")
+    )
     results["meta"] = run_meta({})
     atomic_write_json(out / "results.json", results)
     atomic_write_text(out / "report.md", _report(results, [plot]))
@@ -164,11 +169,64 @@ interpolation stays within {worst:.2g} (goal 1e-4).
 
 {md_table(["active", "step [mm]", "breakpoints", "linear", "cubic"], rows, digits=3)}
 
-Not exported yet: the generated C of the exact closed form (pose → active set → weights →
-Γ → 3 × 3 solve → currents), the compiled batch kernel, and constrained commutation.
+{_generated_section(results["generated_c"])}
 
 {md_figures(plots)}
 """
+
+
+def _generated_section(g: dict[str, Any]) -> str:
+    head = f"""## Generated C of the exact closed form
+
+`commutation.h` / `commutation.c` (double) and `commutation_f.h` / `commutation_f.c`
+(float), parameters {g["digest"]}, one `cb<n>_commutate(pose, w, cmd)` and
+`cb<n>_commutate_batch` per scheme: pose → α → weights → Γ → 3 × 3 cofactor solve →
+currents → peak check (10 A) → correction, with the constants {g["constants"]}. Return codes
+0 `CB_OK`, 1 `CB_OUTSIDE`, 2 `CB_PEAK`, 3 `CB_SINGULAR`, 4 `CB_DOMAIN`; the output is
+untouched unless 0. `example.c` shows the call (docs/export.md)."""
+    if not g["compiled"]:
+        return head + f"\n\n**Not compiled here**: {g['why_not']}"
+    rows = [[n, e["double"], e["float"]] for n, e in g["equivalence"].items()]
+    t = next(iter(g["timing"].items()))
+    n, r = t
+    timing = md_table(
+        ["call", "samples/s or µs", "vs numpy plan"],
+        [
+            ["numpy `plan.run`", f"{r['numpy']:.3g} /s", 1.0],
+            ["compiled batch, 1 thread", f"{r['1']:.3g} /s", r["1"] / r["numpy"]],
+            ["compiled batch, 2 threads", f"{r['2']:.3g} /s", r["2"] / r["numpy"]],
+            ["`plan.step`", f"{r['plan_step_us']:.3g} µs", 1.0],
+            [
+                "compiled one sample (`step_into`)",
+                f"{r['step_us']:.3g} µs",
+                r["step_us"] / r["plan_step_us"],
+            ],
+        ],
+        digits=3,
+    )
+    example = g.get("example_output") or ""
+    return (
+        head
+        + f"""
+
+Compiled with `{g["compiler"]} {g["flags"]}` (warnings are errors): it compiled. Largest
+command error against `Plan.run` over {g["equivalence_samples"]} random samples per scheme
+(every α switch, both stroke ends, θ = 0 and θ ≠ 0, random wrenches), as a fraction of the
+peak current (goals: double 1e-12, float 1e-5):
+
+{md_table(["active", "double", "float"], rows, digits=3)}
+
+Speed, {n} coils, side by side in this run ({g["timing_batch"]} samples per batch call; the
+one-sample call through ctypes with preallocated buffers):
+
+{timing}
+
+`example.c`, compiled and run:
+
+```
+{example.strip()}
+```"""
+    )
 
 
 def summary(results: dict[str, Any]) -> str:

@@ -1,0 +1,181 @@
+"""The generated C part of ``coilbench export``: sources, a usage example, checks, timing.
+
+Writes ``commutation.h``/``.c`` (double) and ``commutation_f.h``/``.c`` (float) for the
+selected schemes of the nominal model, and ``example.c``. Where a C compiler exists it
+compiles them (the strict flags of :data:`plants.maglev.compiled.FLAGS`), checks the
+commands against :meth:`allocator.Plan.run` on random samples with every α switch and both
+stroke ends, builds and runs the example, and times the compiled batch (1 and 2 threads)
+and the one-sample call against the numpy plan, side by side.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from allocator.errors import BackendNotFound
+from plants.maglev import compiled
+from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.codegen import CSource, generate
+
+from ..constants import CLEARANCE, WRENCH
+from ..report import atomic_write_text
+
+__all__ = ["EXAMPLE", "equivalence", "throughput", "write_sources"]
+
+EXAMPLE = """/* A usage example of the generated commutation (coilbench export). Build:
+   cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic example.c commutation.c -lm -o example */
+#include <stdio.h>
+#include "commutation.h"
+
+int main(void)
+{
+    const double w[3] = {10.0, 10.0, 0.0};   /* Fx [N], Fz [N], Ty [N m] */
+    double cmd[CB_N_COILS];
+    double pose[3] = {0.0, 0.002, 0.0};      /* px [m], pz [m], theta [rad] */
+    int s, k, rc;
+    for (s = 0; s < 3; ++s) {
+        pose[0] = -0.02 + 0.02 * s;
+        rc = cb5_commutate(pose, w, cmd);
+        if (rc != CB_OK) { printf("px = %g m: code %d\\n", pose[0], rc); continue; }
+        printf("px = %+.3f m:", pose[0]);
+        for (k = 0; k < CB_N_COILS; ++k) printf(" %+.4f", cmd[k]);
+        printf("\\n");
+    }
+    pose[0] = 1.0;                           /* outside the stroke: CB_OUTSIDE, cmd untouched */
+    printf("px = 1 m: code %d\\n", cb5_commutate(pose, w, cmd));
+    return 0;
+}
+"""
+
+
+def write_sources(act: LinearMaglevActuator, schemes: list[int], out: Path) -> dict[str, CSource]:
+    """Generate and write the double and float sources and the example into ``out``."""
+    peak = float(act.params.peak_current)
+    srcs = {}
+    for real, sfx in (("double", ""), ("float", "_f")):
+        src = generate(act.model, [act.scheme(n) for n in schemes], peak=peak, real=real)
+        atomic_write_text(out / f"commutation{sfx}.h", src.header)
+        atomic_write_text(out / f"commutation{sfx}.c", src.source)
+        srcs[real] = src
+    if 5 in schemes:
+        atomic_write_text(out / "example.c", EXAMPLE)
+    return srcs
+
+
+def run_example(out: Path) -> str | None:
+    """Compile and run ``example.c`` in ``out``; its output, or None without a compiler."""
+    cc = compiled.compiler()
+    if cc is None or not (out / "example.c").exists():
+        return None
+    exe = out / "example"
+    flags = [f for f in compiled.FLAGS if f not in ("-shared", "-fPIC")]
+    cmd = [cc, *flags, str(out / "example.c"), str(out / "commutation.c"), "-lm", "-o", str(exe)]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=out)
+    if done.returncode != 0:
+        return f"example.c did not compile:\n{done.stderr[-2000:]}"
+    res = subprocess.run([str(exe)], capture_output=True, text=True, timeout=30)
+    exe.unlink()
+    return res.stdout
+
+
+def equivalence(
+    act: LinearMaglevActuator, srcs: dict[str, CSource], n: int, k: int, seed: int = 0
+) -> dict[str, float]:
+    """Largest |compiled − Plan.run| commands / peak current, double and float."""
+    rng = np.random.default_rng(seed)
+    sch = act.scheme(n)
+    lo, hi = sch.stroke
+    x = rng.uniform(lo, hi, k)
+    sw = np.array([sch.alpha_start(a) for a in sch.alphas[1:]])
+    x[: sw.size] = sw
+    x[sw.size : sw.size + 2] = lo, hi
+    theta = np.where(np.arange(k) % 2 == 0, 0.0, rng.uniform(-2e-3, 2e-3, k))
+    poses = np.stack([x, rng.uniform(1.5e-3, 2.5e-3, k), theta], axis=1)
+    w = rng.uniform([-20.0, -20.0, -0.3], [20.0, 20.0, 0.3], (k, 3))
+    ref = act.plan(n).run(w, poses).currents
+    peak = float(np.abs(ref).max())
+    out = {}
+    for real, src in srcs.items():
+        cmd, status = compiled.CompiledCommutation(src, n).run(w, poses)
+        out[real] = float(np.abs(cmd - ref).max()) / peak if (status == 0).all() else float("inf")
+    return out
+
+
+def _best(fn: Any, items: int, repeat: int = 5) -> float:
+    fn()
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return items / best
+
+
+def throughput(act: LinearMaglevActuator, src: CSource, n: int, batch: int) -> dict[str, float]:
+    """Samples/s of the compiled batch on 1 and 2 threads and of numpy ``plan.run``.
+
+    Also the one-sample call (``step_into``) and ``plan.step`` [µs], side by side.
+    """
+    kern = compiled.CompiledCommutation(src, n)
+    x = np.linspace(*act.scheme(n).stroke, batch)
+    poses = np.stack([x, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
+    w = np.ascontiguousarray(np.broadcast_to(WRENCH, (batch, 3)))
+    plan = act.plan(n)
+    half = batch // 2
+    parts = (slice(0, half), slice(half, batch))
+    with ThreadPoolExecutor(2) as pool:  # ctypes releases the GIL during the C call
+
+        def two() -> None:
+            list(pool.map(lambda s: kern.run(w[s], poses[s]), parts))
+
+        rates = {
+            "numpy": _best(lambda: plan.run(w, poses), batch),
+            "1": _best(lambda: kern.run(w, poses), batch),
+            "2": _best(two, batch),
+        }
+    buf = np.concatenate([poses[batch // 3], WRENCH])
+    out = np.zeros(act.n_coils)
+    reps = 2000
+    t_c = _best(lambda: [kern.step_into(buf, out) for _ in range(reps)], reps)
+    pose, wl = poses[batch // 3].copy(), WRENCH.copy()
+    t_p = _best(lambda: [plan.step(wl, pose) for _ in range(reps)], reps)
+    rates["step_us"] = 1e6 / t_c
+    rates["plan_step_us"] = 1e6 / t_p
+    return rates
+
+
+def generated_part(
+    act: LinearMaglevActuator, schemes: list[int], out: Path, quick: bool
+) -> dict[str, Any]:
+    """Write, compile, check and time the generated C (``results["generated_c"]``)."""
+    srcs = write_sources(act, schemes, out)
+    info: dict[str, Any] = {
+        "files": [*sorted(p.name for p in out.glob("commutation*")), "example.c"],
+        "digest": srcs["double"].digest,
+        "constants": "baked in (static const arrays and literals; a new calibration is a new export)",
+    }
+    try:
+        compiled.build(srcs["double"])
+        compiled.build(srcs["float"])
+    except BackendNotFound as exc:
+        info["compiled"] = False
+        info["why_not"] = str(exc)
+        return info
+    info["compiled"] = True
+    info["compiler"] = compiled.compiler()
+    info["flags"] = " ".join(compiled.FLAGS)
+    k = 20_000 if quick else 100_000
+    info["equivalence"] = {str(n): equivalence(act, srcs, n, k) for n in schemes}
+    info["equivalence_samples"] = k
+    info["example_output"] = run_example(out)
+    first = schemes[0]
+    batch = 20_000 if quick else 100_000
+    info["timing"] = {str(first): throughput(act, srcs["double"], first, batch)}
+    info["timing_batch"] = batch
+    return info
