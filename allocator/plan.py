@@ -48,7 +48,7 @@ from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
 from .backends._qp import QpBackend
 from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
-from .errors import OutOfStroke, ProblemError, UnsupportedLimit
+from .errors import AllocatorError, OutOfStroke, ProblemError, UnsupportedLimit
 from .limits import Amplifier, rl_step, slew_bounds, window_of
 from .path import PathResult
 from .problem import AllocationProblem, Limits, check_priority
@@ -61,6 +61,10 @@ _build = AllocationResult.build
 _EMPTY: list[int] = []
 #: Samples per block of the vectorised closed form (its working set stays in cache).
 _BLOCK = 4096
+#: Samples from which an unbounded closed-form :meth:`Plan.run` takes the model's compiled
+#: kernel when it offers one (below, the numpy path costs less than the call).
+_COMPILED_MIN = 1024
+_UNSET: Any = object()
 
 
 class Plan:
@@ -148,6 +152,7 @@ class Plan:
         elif dt is not None:
             raise ProblemError("dt: the slew window needs amplifier=Amplifier(...)")
         self._bounded = limits is not None or amplifier is not None
+        self._kernel: Any = _UNSET  # the model's compiled closed form, resolved on first use
         self.correction = check_correction(correction, n)
         self._all = np.arange(n)
         self._prev: FloatArray | None = None
@@ -492,9 +497,14 @@ class Plan:
         k = w.shape[0]
         poses_k = samples(poses, "poses", k, self.pose_size)
         nus = None if velocities is None else samples(velocities, "velocities", k, self.n_dof)
-        coils, d = self._locate(poses_k)
         if not self._bounded and self._qp is None:
+            if k >= _COMPILED_MIN:
+                done = self._run_compiled(w, poses_k, t0)
+                if done is not None:
+                    return done
+            coils, d = self._locate(poses_k)
             return self._run_closed_form(w, poses_k, coils, d, t0)
+        coils, d = self._locate(poses_k)
         gam = self._gamma(poses_k, coils)
         n = self.n_coils
         cur = np.zeros((k, n))
@@ -514,6 +524,51 @@ class Plan:
             messages.append(res.message)
         return PathResult.from_arrays(
             cur, status.astype(str), err, iters, self._commanded(cur), messages, _perf() - t0
+        )
+
+    def _compiled_kernel(self) -> Any:
+        """The model's compiled closed form on this schedule, resolved once (or None).
+
+        A model may offer ``closed_form_kernel(schedule)``: a callable ``(w (k, m),
+        poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))`` that
+        evaluates the same eq. 16, code 0 where it did.
+        """
+        if self._kernel is _UNSET:
+            factory = getattr(self.model, "closed_form_kernel", None)
+            try:
+                self._kernel = factory(self.schedule) if callable(factory) else None
+            except AllocatorError:
+                self._kernel = None
+        return self._kernel
+
+    def _run_compiled(self, w: FloatArray, poses: FloatArray, t0: float) -> PathResult | None:
+        """:meth:`run` through the compiled kernel, or None to take the numpy path.
+
+        Any sample the kernel did not solve (a pose outside the stroke or the model's
+        domain, a singular Γ D Γᵀ) or whose wrench error misses the judge's common test
+        sends the whole call to the numpy path, which words the error or the status.
+        """
+        kern = self._compiled_kernel()
+        if kern is None:
+            return None
+        cur, err, codes = kern(w, poses)
+        if codes.any():
+            return None
+        a = np.abs(err.T)  # rows of the long axis: elementwise maxima, not a short reduce
+        b = np.abs(w.T)
+        e = np.maximum(np.maximum(a[0], a[1]), a[2]) if a.shape[0] == 3 else a.max(axis=0)
+        wmax = np.maximum(np.maximum(b[0], b[1]), b[2]) if b.shape[0] == 3 else b.max(axis=0)
+        if not (e <= CLOSED_FORM_WRENCH_RTOL * wmax).all():
+            return None
+        k = w.shape[0]
+        return PathResult.from_arrays(
+            cur,
+            np.full(k, "optimal"),
+            err,
+            np.full(k, -1, dtype=np.int64),
+            self._commanded(cur),
+            [""] * k,
+            _perf() - t0,
         )
 
     def _run_closed_form(

@@ -111,3 +111,49 @@ def test_generator_refuses_bad_parameters() -> None:
         generate(act.model, [act.scheme(5)], peak=1.0, real="half")
     with pytest.raises(ProblemError, match="correction"):
         generate(act.model, [act.scheme(5)], peak=1.0, correction=(np.zeros(10), np.zeros(10)))
+
+
+def _numpy_plan(act: LinearMaglevActuator, n: int, monkeypatch, **options):
+    """A plan whose run takes the numpy path (the compiled kernel switched off)."""
+    monkeypatch.setenv("COILBENCH_NO_COMPILE", "1")
+    plan = act.plan(n, **options)
+    assert plan._compiled_kernel() is None
+    monkeypatch.delenv("COILBENCH_NO_COMPILE")
+    return plan
+
+
+@pytest.mark.parametrize("calibrated", [False, True])
+def test_plan_run_takes_the_compiled_kernel_and_agrees_with_numpy(calibrated, monkeypatch) -> None:
+    act = LinearMaglevActuator(coil_offsets=OFFSETS) if calibrated else LinearMaglevActuator()
+    opts = {"correction": CORRECTION} if calibrated else {}
+    for n in (5, 8):
+        w, poses = _samples(act, n, 50_000)
+        fast = act.plan(n, **opts)
+        got = fast.run(w, poses)
+        assert fast._compiled_kernel() is not None  # the compiled path was available
+        ref = _numpy_plan(act, n, monkeypatch, **opts).run(w, poses)
+        peak = np.abs(ref.currents).max()
+        assert np.abs(got.currents - ref.currents).max() <= 1e-12 * peak
+        assert np.abs(got.wrench_error - ref.wrench_error).max() <= 1e-12 * np.abs(w).max()
+        assert (got.status == ref.status).all() and (got.iterations == -1).all()
+        if calibrated:
+            assert np.abs(got.commanded - ref.commanded).max() <= 1e-12 * peak
+
+
+def test_plan_run_falls_back_to_numpy_for_what_the_kernel_refuses(monkeypatch) -> None:
+    act = LinearMaglevActuator()
+    w, poses = _samples(act, 5, 4000)
+    plan = act.plan(5)
+    bad = poses.copy()
+    bad[1234, 0] = 1.0  # outside the stroke: the numpy path words the error
+    with pytest.raises(OutOfStroke, match=r"px\[1234\]"):
+        plan.run(w, bad)
+    bad = poses.copy()
+    bad[7, 1] = -1e-3  # outside the model's domain
+    with pytest.raises(ProblemError, match=r"pz\[7\]"):
+        plan.run(w, bad)
+    huge = w.copy()
+    huge[3] = [1e200, 0.0, 0.0]  # the kernel's wrench test fails: numpy decides the status
+    ref = _numpy_plan(act, 5, monkeypatch).run(huge, poses)
+    got = plan.run(huge, poses)
+    assert (got.status == ref.status).all()

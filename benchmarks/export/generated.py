@@ -10,6 +10,7 @@ and the one-sample call against the numpy plan, side by side.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -18,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from allocator import Plan
 from allocator.errors import BackendNotFound
 from plants.maglev import compiled
 from plants.maglev.actuator import LinearMaglevActuator
@@ -26,7 +28,7 @@ from plants.maglev.codegen import CSource, generate
 from ..constants import CLEARANCE, WRENCH
 from ..report import atomic_write_text
 
-__all__ = ["EXAMPLE", "equivalence", "throughput", "write_sources"]
+__all__ = ["EXAMPLE", "equivalence", "numpy_plan", "throughput", "write_sources"]
 
 EXAMPLE = """/* A usage example of the generated commutation (coilbench export). Build:
    cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic example.c commutation.c -lm -o example */
@@ -107,6 +109,27 @@ def equivalence(
     return out
 
 
+def numpy_plan(act: LinearMaglevActuator, n: int, **options: Any) -> Plan:
+    """A closed-form plan of scheme ``n`` whose ``run`` takes the numpy path.
+
+    ``COILBENCH_NO_COMPILE`` is set while the plan resolves its kernel (on its first run
+    of 1024 samples or more), so this plan keeps the numpy path for good.
+    """
+    plan = act.plan(n, **options)
+    x = np.linspace(*act.scheme(n).stroke, 1024)
+    poses = np.stack([x, np.full_like(x, CLEARANCE), np.zeros_like(x)], axis=1)
+    old = os.environ.get("COILBENCH_NO_COMPILE")
+    os.environ["COILBENCH_NO_COMPILE"] = "1"
+    try:
+        plan.run(np.broadcast_to(WRENCH, (x.size, 3)), poses)
+    finally:
+        if old is None:
+            del os.environ["COILBENCH_NO_COMPILE"]
+        else:
+            os.environ["COILBENCH_NO_COMPILE"] = old
+    return plan
+
+
 def _best(fn: Any, items: int, repeat: int = 5) -> float:
     fn()
     best = float("inf")
@@ -118,7 +141,8 @@ def _best(fn: Any, items: int, repeat: int = 5) -> float:
 
 
 def throughput(act: LinearMaglevActuator, src: CSource, n: int, batch: int) -> dict[str, float]:
-    """Samples/s of the compiled batch on 1 and 2 threads and of numpy ``plan.run``.
+    """Samples/s of the compiled batch on 1 and 2 threads, of numpy ``plan.run`` and of
+    ``plan.run`` with the compiled kernel (what a user's plan takes).
 
     Also the one-sample call (``step_into``) and ``plan.step`` [µs], side by side.
     """
@@ -126,7 +150,8 @@ def throughput(act: LinearMaglevActuator, src: CSource, n: int, batch: int) -> d
     x = np.linspace(*act.scheme(n).stroke, batch)
     poses = np.stack([x, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
     w = np.ascontiguousarray(np.broadcast_to(WRENCH, (batch, 3)))
-    plan = act.plan(n)
+    plan = numpy_plan(act, n)
+    fast = act.plan(n)
     half = batch // 2
     parts = (slice(0, half), slice(half, batch))
     with ThreadPoolExecutor(2) as pool:  # ctypes releases the GIL during the C call
@@ -136,6 +161,7 @@ def throughput(act: LinearMaglevActuator, src: CSource, n: int, batch: int) -> d
 
         rates = {
             "numpy": _best(lambda: plan.run(w, poses), batch),
+            "plan_run": _best(lambda: fast.run(w, poses), batch),
             "1": _best(lambda: kern.run(w, poses), batch),
             "2": _best(two, batch),
         }

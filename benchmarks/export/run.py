@@ -195,6 +195,11 @@ untouched unless 0. `example.c` shows the call (docs/export.md)."""
             ["numpy `plan.run`", f"{r['numpy']:.3g} /s", 1.0],
             ["compiled batch, 1 thread", f"{r['1']:.3g} /s", r["1"] / r["numpy"]],
             ["compiled batch, 2 threads", f"{r['2']:.3g} /s", r["2"] / r["numpy"]],
+            [
+                "`plan.run` (takes the compiled kernel)",
+                f"{r['plan_run']:.3g} /s",
+                r["plan_run"] / r["numpy"],
+            ],
             ["`plan.step`", f"{r['plan_step_us']:.3g} µs", 1.0],
             [
                 "compiled one sample (`step_into`)",

@@ -25,6 +25,7 @@ from plants.maglev.actuator import LinearMaglevActuator
 from ..constants import GRAVITY, TRAJECTORY_BATCH, WARM_BLOCK
 from ..timing import time_warm_and_interleaved
 from . import scenarios as sc
+from .compiled_targets import compiled_targets
 from .model_targets import MODEL_GOALS, model_targets
 from .performance import closed_form_performance, constrained_peers
 from .targets import GOALS, engine_targets
@@ -295,6 +296,16 @@ def _engine_target_figures(quick: bool) -> dict[str, Any]:
     out["model_targets"] = models
     for key in MODEL_GOALS:
         out[key] = models[key]
+    comp = compiled_targets(quick)
+    out["compiled_targets"] = comp
+    for key in (
+        "compiled_ratio",
+        "compiled_samples_per_s",
+        "compiled_step_ratio",
+        "compiled_step_us",
+    ):
+        if key in comp:
+            out[key] = comp[key]
     return out
 
 

@@ -8,7 +8,9 @@ side by side in one run, closed-form plans of the 5-coil scheme on the analytic 
 * ``model_step_ratio``: ``plan.step`` fitted / analytic, warm medians on the poses of
   ``plan_step_ratio`` (goal <= 2);
 * ``model_run_ratio``: ``plan.run`` samples per second fitted / analytic, 10⁵ samples
-  per call, best of 5 (goal >= 0.3).
+  per call, best of 5 (goal >= 0.3). The analytic plan is timed on its numpy path, as the
+  goal was set; since the export issue an analytic plan's ``run`` takes the compiled
+  kernel, and that rate is reported beside it (``analytic_compiled``).
 
 Both go into the ``performance`` object of ``solvers/results.json``; tests never assert
 them.
@@ -29,6 +31,7 @@ from plants.maglev.measurement import measure
 from plants.maglev.true import TrueMaglevActuator
 
 from ..constants import CLEARANCE, N_ACTIVE, TRAJECTORY_BATCH, WARM_BLOCK, WRENCH
+from ..export.generated import numpy_plan
 from ..timing import throughput, time_warm_and_interleaved
 
 __all__ = ["MODEL_GOALS", "model_targets", "model_targets_section"]
@@ -45,8 +48,9 @@ def model_targets(quick: bool = False) -> dict[str, Any]:
     plant = TrueMaglevActuator(seed=FIT_DRAW)
     fit = fit_profile(measure(plant, act.scheme(N_ACTIVE).stroke, seed=FIT_NOISE_SEED), act.params)
     plans = {
-        "analytic": act.plan(N_ACTIVE),
+        "analytic": numpy_plan(act, N_ACTIVE),  # the numpy path, as the goal was set
         "fitted": act.plan(N_ACTIVE, model=fit.model, correction=fit.correction),
+        "analytic_compiled": act.plan(N_ACTIVE),  # what the analytic plan takes now
     }
     k = 300 if quick else 2000
     x = np.linspace(*act.scheme(N_ACTIVE).stroke, k)
@@ -56,7 +60,7 @@ def model_targets(quick: bool = False) -> dict[str, Any]:
     def stepper(plan: Plan) -> Callable[[int], object]:
         return lambda j: plan.step(w, poses[j])
 
-    cases = {f"plan_step_{name}": stepper(plan) for name, plan in plans.items()}
+    cases = {f"plan_step_{name}": stepper(plans[name]) for name in ("analytic", "fitted")}
     times = time_warm_and_interleaved(cases, k, block=WARM_BLOCK)
     med = {name: float(v["median_us"]) for name, v in times.items()}
     batch = 20_000 if quick else TRAJECTORY_BATCH
@@ -121,5 +125,9 @@ def model_targets_section(perf: dict[str, Any]) -> str:
         "closed form, 5 coils, the same poses as `plan_step_ratio`, side by side in one run "
         "(`plan.step`: warm medians; `plan.run`: samples/s, 10⁵ per call, best of 5).\n\n"
         + md_table(["key", "fitted", "analytic", "ratio", "goal", ""], rows, digits=3)
-        + "\n"
+        + f"\n\nThe analytic `plan.run` above is its numpy path, as the goal was set. An analytic "
+        f"plan's `run` now takes the compiled closed form (docs/export.md): "
+        f"{rates['analytic_compiled']:.4g} samples/s in this run, "
+        f"{rates['analytic_compiled'] / rates['fitted']:.2g}× the fitted model's, which has no "
+        "generated C yet.\n"
     )

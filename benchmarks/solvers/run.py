@@ -26,6 +26,7 @@ from allocator.errors import BackendNotFound
 from ..report import Progress, atomic_write_json, atomic_write_text, run_meta
 from . import report_sections as rs
 from . import scenarios as sc
+from .compiled_targets import compiled_targets_section
 from .metrics import TOL, performance, run_backend
 from .model_targets import model_targets_section
 from .performance import report_section
@@ -85,6 +86,7 @@ def _report(
         rs.closed_form_note(perf),
         targets_section(perf),
         model_targets_section(perf),
+        compiled_targets_section(perf),
         report_section(perf),
         rs.machine_note(results["meta"]),
         rs.figures(plots),

@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -36,8 +37,6 @@ from allocator import CommutationScheme
 from allocator.arrays import FloatArray
 from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import ProblemError
-
-from .model import MAX_THETA, MaglevModel
 
 __all__ = ["RETURN_CODES", "CSource", "generate"]
 
@@ -75,7 +74,7 @@ def _array(name: str, values: FloatArray, real: str) -> str:
 
 
 def _function(
-    model: MaglevModel,
+    model: Any,
     scheme: CommutationScheme,
     prefix: str,
     real: str,
@@ -107,14 +106,15 @@ def _function(
 {quad}
 {_array(f"{prefix}_centre", np.asarray(model.coil_centres), real)}
 {corr}
-int {prefix}_commutate(const {real} pose[3], const {real} w[3], {real} cmd[{n}])
+/* eq. 16 of one sample: the currents of all coils and the wrench error Γi − w */
+static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}], {real} err[3])
 {{
     const {real} x = pose[0], z = pose[1], th = pose[2];
-    {real} gx[{a}], gz[{a}], gt[{a}], d[{a}], cur[{n}];
+    {real} gx[{a}], gz[{a}], gt[{a}], d[{a}], i[{a}];
     {real} m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
     {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw;
     int alpha, first, j, k;
-    if (!(z > 0) || !({m["fabs"]}(th) <= {lit(MAX_THETA)})) return CB_DOMAIN;
+    if (!(z > 0) || !({m["fabs"]}(th) <= {lit(model.max_theta)})) return CB_DOMAIN;
     if (!({m["fabs"]}(w[0]) <= {lit(3e38 if real == "float" else 1e308)})
         || !({m["fabs"]}(w[1]) <= {lit(3e38 if real == "float" else 1e308)})
         || !({m["fabs"]}(w[2]) <= {lit(3e38 if real == "float" else 1e308)}))
@@ -151,11 +151,27 @@ int {prefix}_commutate(const {real} pose[3], const {real} w[3], {real} cmd[{n}])
     l0 = (c00 * w[0] + c01 * w[1] + c02 * w[2]) / det;
     l1 = (c01 * w[0] + c11 * w[1] + c12 * w[2]) / det;
     l2 = (c02 * w[0] + c12 * w[1] + c22 * w[2]) / det;
-    for (k = 0; k < {n}; ++k) cur[k] = 0;
+    for (j = 0; j < {a}; ++j) i[j] = d[j] * (gx[j] * l0 + gz[j] * l1 + gt[j] * l2);
+    err[0] = -w[0];
+    err[1] = -w[1];
+    err[2] = -w[2];
     for (j = 0; j < {a}; ++j) {{
-        cur[first + j] = d[j] * (gx[j] * l0 + gz[j] * l1 + gt[j] * l2);
-        if (!({m["fabs"]}(cur[first + j]) <= {lit(peak)})) return CB_PEAK;
+        err[0] += gx[j] * i[j];
+        err[1] += gz[j] * i[j];
+        err[2] += gt[j] * i[j];
     }}
+    for (k = 0; k < {n}; ++k) cur[k] = 0;
+    for (j = 0; j < {a}; ++j) cur[first + j] = i[j];
+    return CB_OK;
+}}
+
+int {prefix}_commutate(const {real} pose[3], const {real} w[3], {real} cmd[{n}])
+{{
+    {real} cur[{n}], err[3];
+    int k, rc = {prefix}_core(pose, w, cur, err);
+    if (rc != CB_OK) return rc;
+    for (k = 0; k < {n}; ++k)
+        if (!({m["fabs"]}(cur[k]) <= {lit(peak)})) return CB_PEAK;
     for (k = 0; k < {n}; ++k) cmd[k] = {out_expr};
     return CB_OK;
 }}
@@ -171,16 +187,30 @@ int {prefix}_commutate_batch(long count, const {real} *poses, const {real} *w, {
     }}
     return failed;
 }}
+
+/* the engine's batch (allocator.Plan.run): currents before any correction, no peak check,
+   the wrench error, a code per sample */
+int {prefix}_run(long count, const {real} *poses, const {real} *w, {real} *cur, {real} *err,
+                 int *status)
+{{
+    long s;
+    int failed = 0;
+    for (s = 0; s < count; ++s) {{
+        status[s] = {prefix}_core(poses + 3 * s, w + 3 * s, cur + {n} * s, err + 3 * s);
+        failed += status[s] != CB_OK;
+    }}
+    return failed;
+}}
 """
 
 
-def _quad_array(model: MaglevModel, prefix: str, real: str) -> str:
+def _quad_array(model: Any, prefix: str, real: str) -> str:
     """Per coil, Fx and Fz per ampere in terms of (sin φ, cos φ) (MaglevModel._quad)."""
     q = np.stack(model._quad, axis=1)  # (n, 4): Fx from sin, Fx from cos, Fz from sin, cos
     return _array(f"{prefix}_quad", q.reshape(-1), real)
 
 
-def _gamma_c(model: MaglevModel, prefix: str, real: str, a: int) -> str:
+def _gamma_c(model: Any, prefix: str, real: str, a: int) -> str:
     """Γ of the active coils in C: the general formula, and at θ = 0 with nominal centres
     the two-trig form of :meth:`MaglevModel.effectiveness` (the same expressions)."""
     p = model.params
@@ -219,7 +249,7 @@ def _gamma_c(model: MaglevModel, prefix: str, real: str, a: int) -> str:
 
 
 def generate(
-    model: MaglevModel,
+    model: Any,
     schemes: list[CommutationScheme],
     *,
     peak: float,
@@ -231,8 +261,8 @@ def generate(
     ``peak`` [A] bounds every current (``CB_PEAK`` above it); ``correction`` is
     ``(gain, offset)`` per coil, commands = (i − offset) / gain.
     """
-    if not isinstance(model, MaglevModel):
-        raise ProblemError(f"model: expected MaglevModel, got {type(model).__name__}")
+    if not all(hasattr(model, a) for a in ("params", "coil_centres", "_quad", "max_theta")):
+        raise ProblemError(f"model: expected a MaglevModel, got {type(model).__name__}")
     if real not in _MATH:
         raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
     if not (math.isfinite(peak) and peak > 0):
@@ -259,7 +289,9 @@ def generate(
     decls = "\n".join(
         f"int {funcs[k]}(const {real} pose[3], const {real} w[3], {real} cmd[{model.n_coils}]);\n"
         f"int {batch[k]}(long count, const {real} *poses, const {real} *w, {real} *cmd, "
-        "int *status);"
+        "int *status);\n"
+        f"int {funcs[k].replace('_commutate', '_run')}(long count, const {real} *poses, "
+        f"const {real} *w, {real} *cur, {real} *err, int *status);"
         for k in funcs
     )
     header = f"""/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}.

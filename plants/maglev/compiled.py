@@ -30,7 +30,15 @@ from allocator.errors import BackendNotFound, OutOfStroke, ProblemError
 
 from .codegen import RETURN_CODES, CSource
 
-__all__ = ["FLAGS", "CompiledCommutation", "build", "cache_dir", "compiler", "raise_for"]
+__all__ = [
+    "FLAGS",
+    "CompiledCommutation",
+    "build",
+    "cache_dir",
+    "closed_form_kernel",
+    "compiler",
+    "raise_for",
+]
 
 #: Compiler flags: the strict set the generated code must pass, warnings as errors.
 FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
@@ -147,3 +155,61 @@ class CompiledCommutation:
         """
         addr = inputs.ctypes.data
         return int(self._one(addr, addr + 3 * inputs.itemsize, out.ctypes.data))
+
+
+class _EngineKernel:
+    """The ``cb<n>_run`` batch of one scheme: what :meth:`allocator.Plan.run` calls."""
+
+    def __init__(self, lib: ctypes.CDLL, name: str, n_coils: int) -> None:
+        ptr = ctypes.c_void_p
+        self._fn: Any = getattr(lib, name)
+        self._fn.argtypes = (ctypes.c_long, ptr, ptr, ptr, ptr, ptr)
+        self._fn.restype = ctypes.c_int
+        self.n_coils = n_coils
+
+    def __call__(
+        self, wrenches: FloatArray, poses: FloatArray
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """Currents (k, n), wrench errors (k, 3) and return codes (k,) of k samples."""
+        w = np.ascontiguousarray(wrenches, dtype=np.float64)
+        p = np.ascontiguousarray(poses, dtype=np.float64)
+        k = p.shape[0]
+        cur = np.empty((k, self.n_coils))
+        err = np.empty((k, 3))
+        status = np.empty(k, dtype=np.intc)
+        self._fn(
+            k, p.ctypes.data, w.ctypes.data, cur.ctypes.data, err.ctypes.data, status.ctypes.data
+        )
+        return cur, err, status
+
+
+_KERNELS: dict[str, _EngineKernel | None] = {}
+
+
+def closed_form_kernel(model: Any, schedule: Any) -> _EngineKernel | None:
+    """The compiled closed form of ``model`` on ``schedule`` for :meth:`allocator.Plan.run`.
+
+    ``None`` when it cannot be had: no C compiler, a schedule that is not the model's
+    raised-cosine scheme, or ``COILBENCH_NO_COMPILE`` set (the numpy path then runs).
+    Built once per parameter set (the source's hash) and kept for the process.
+    """
+    from allocator import CommutationScheme
+
+    from .codegen import generate
+
+    if os.environ.get("COILBENCH_NO_COMPILE") or compiler() is None:
+        return None
+    if not isinstance(schedule, CommutationScheme) or schedule.n_coils != model.n_coils:
+        return None
+    if schedule.axis != 0 or schedule.pitch != model.params.coil_pitch:
+        return None
+    src = generate(model, [schedule], peak=1e300)  # _run has no peak check
+    if src.digest not in _KERNELS:
+        try:
+            lib = ctypes.CDLL(str(build(src)))
+        except (BackendNotFound, ProblemError, OSError):
+            _KERNELS[src.digest] = None
+        else:
+            name = src.functions[schedule.n_active].replace("_commutate", "_run")
+            _KERNELS[src.digest] = _EngineKernel(lib, name, model.n_coils)
+    return _KERNELS[src.digest]

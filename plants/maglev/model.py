@@ -94,6 +94,8 @@ class MaglevModel:
 
     n_dof = 3
     pose_size = 3
+    #: Largest |θ| of the model [rad] (:data:`MAX_THETA`).
+    max_theta = MAX_THETA
 
     def __init__(self, params: MaglevParameters, coil_offsets: FloatArray | None = None) -> None:
         self.params = params
@@ -209,6 +211,17 @@ class MaglevModel:
         return stage_wrench(
             -kx * decay * sin(phase), kz * decay * cos(phase), 0.0, x, z, ct, st, c, f, h
         )
+
+    def closed_form_kernel(self, schedule: Any) -> Any:
+        """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None.
+
+        The generated C of :mod:`plants.maglev.codegen` (the same formulas), built on first
+        use into the user cache (:func:`plants.maglev.compiled.closed_form_kernel`); None
+        without a C compiler, for a foreign schedule, or with ``COILBENCH_NO_COMPILE`` set.
+        """
+        from .compiled import closed_form_kernel
+
+        return closed_form_kernel(self, schedule)
 
     def flux_linkage(self, poses: FloatArray) -> FloatArray:
         r"""Flux linkage per coil [Wb] at poses (k, 3), shape (k, n_coils).
