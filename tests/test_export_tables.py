@@ -213,3 +213,17 @@ def test_coilbench_export_quick(tmp_path) -> None:
     assert (
         main(["export", "--quiet", "--out", str(tmp_path), "--clearance-grid", "2", "1", "1"]) == 2
     )
+
+
+def test_export_without_a_compiler_writes_the_sources_and_says_so(tmp_path, monkeypatch) -> None:
+    from plants.maglev import compiled
+
+    monkeypatch.setattr(compiled, "compiler", lambda: None)
+    assert main(["export", "--quick", "--quiet", "--out", str(tmp_path), "--active", "5"]) == 0
+    d = tmp_path / "export"
+    res = json.loads((d / "results.json").read_text())
+    assert res["generated_c"]["compiled"] is False
+    assert "apt install gcc" in res["generated_c"]["why_not"]
+    for name in ("commutation.h", "commutation.c", "example.c", "table_5.h", "table_5.mat"):
+        assert (d / name).stat().st_size > 0
+    assert "Not compiled here" in (d / "report.md").read_text()

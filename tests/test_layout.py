@@ -114,11 +114,18 @@ def test_no_two_modules_import_each_other_directly_or_through_others() -> None:
 
 
 def test_the_model_does_not_know_its_commutators() -> None:
+    """Γ knows its parameters, its geometry and its own compiled form, not the actuator,
+    the plans or the loops that use it."""
     graph = _graph()
     assert not {d for d in graph["plants.maglev.model"] if d.startswith("plants.maglev.")} - {
         "plants.maglev.params",
         "plants.maglev.geometry",
+        "plants.maglev.compiled",  # closed_form_kernel: the generated C of this very Γ
     }
+    for gen in ("plants.maglev.compiled", "plants.maglev.codegen"):
+        assert not {d for d in graph[gen] if d.startswith("plants.maglev.")} - {
+            "plants.maglev.codegen",
+        }, gen
 
 
 def test_every_maglev_model_shares_one_geometry() -> None:

@@ -93,7 +93,12 @@ def compiled_targets_section(perf: dict[str, Any]) -> str:
         ],
     ]
     per = [[k, v["1"], v["2"]] for k, v in tg["compiled_samples_per_s"].items()]
-    stretch = "met" if tg["met"]["stretch_2_threads"] else "not met"
+    two = tg["compiled_samples_per_s"]["nominal"]["2"]
+    stretch = (
+        "met"
+        if tg["met"]["stretch_2_threads"]
+        else f"not met, by {STRETCH_SAMPLES_PER_S / two:.2g}×"
+    )
     return (
         "### Compiled closed form (generated C) against the numpy plan\n\n"
         f"5 coils, {tg['batch']} samples per batch call, side by side in one run "
