@@ -44,7 +44,9 @@ def _samples(act: LinearMaglevActuator, n: int, k: int) -> tuple[np.ndarray, np.
 
 @pytest.mark.parametrize("real, tol", [("double", 1e-12), ("float", 1e-5)])
 @pytest.mark.parametrize("calibrated", [False, True])
-def test_compiled_commands_equal_plan_run(real: str, tol: float, calibrated: bool) -> None:
+def test_compiled_commands_equal_plan_run(
+    real: str, tol: float, calibrated: bool, monkeypatch
+) -> None:
     act = LinearMaglevActuator(coil_offsets=OFFSETS) if calibrated else LinearMaglevActuator()
     corr = CORRECTION if calibrated else None
     src = generate(
@@ -52,7 +54,7 @@ def test_compiled_commands_equal_plan_run(real: str, tol: float, calibrated: boo
     )
     for n in (5, 6, 7):
         w, poses = _samples(act, n, 100_000 if n == 5 else 20_000)
-        ref = act.plan(n, correction=corr).run(w, poses)
+        ref = _numpy_plan(act, n, monkeypatch, correction=corr).run(w, poses)  # numpy path
         want = ref.currents if ref.commanded is None else ref.commanded
         cmd, status = compiled.CompiledCommutation(src, n).run(w, poses)
         assert (status == 0).all()

@@ -100,7 +100,7 @@ def equivalence(
     theta = np.where(np.arange(k) % 2 == 0, 0.0, rng.uniform(-2e-3, 2e-3, k))
     poses = np.stack([x, rng.uniform(1.5e-3, 2.5e-3, k), theta], axis=1)
     w = rng.uniform([-20.0, -20.0, -0.3], [20.0, 20.0, 0.3], (k, 3))
-    ref = act.plan(n).run(w, poses).currents
+    ref = numpy_plan(act, n).run(w, poses).currents  # the numpy path, not the kernel
     peak = float(np.abs(ref).max())
     out = {}
     for real, src in srcs.items():

@@ -112,7 +112,7 @@ static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}
     const {real} x = pose[0], z = pose[1], th = pose[2];
     {real} gx[{a}], gz[{a}], gt[{a}], d[{a}], i[{a}];
     {real} m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
-    {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw;
+    {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw, q;
     int alpha, first, j, k;
     if (!(z > 0) || !({m["fabs"]}(th) <= {lit(model.max_theta)})) return CB_DOMAIN;
     if (!({m["fabs"]}(w[0]) <= {lit(3e38 if real == "float" else 1e308)})
@@ -121,7 +121,9 @@ static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}
         return CB_DOMAIN;
     if (!(x >= {lit(lo)} && x <= {lit(hi)})) return CB_OUTSIDE;
     /* the window alpha, clamped: the last window owns the stroke's end (eqs. 7-9) */
-    alpha = (int){m["floor"]}((x - {lit(scheme.r_min)}) / {lit(scheme.pitch)});
+    q = (x - {lit(scheme.r_min)}) / {lit(scheme.pitch)};
+    alpha = (int)q;  /* floor of a finite q, without the libm call */
+    if (q < ({real})alpha) alpha -= 1;
     if (alpha < {alphas[0]}) alpha = {alphas[0]};
     if (alpha > {alphas[-1]}) alpha = {alphas[-1]};
     first = alpha + {off};

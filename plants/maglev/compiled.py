@@ -2,7 +2,7 @@
 
 :func:`build` writes the source of :func:`plants.maglev.codegen.generate` into a user cache
 folder keyed by the hash of the source, the flags and the compiler, compiles it there on
-first use (never at install) with ``-std=c99 -O2 -Wall -Wextra -Werror -pedantic``, and
+first use (never at install) with ``-std=c99 -O3 -Wall -Wextra -Werror -pedantic``, and
 loads it. :class:`CompiledCommutation` calls it: :meth:`~CompiledCommutation.run` for a
 batch (one C call), :meth:`~CompiledCommutation.step_into` for one sample through
 preallocated buffers with no result object. Without a C compiler,
@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 #: Compiler flags: the strict set the generated code must pass, warnings as errors.
-FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
+FLAGS = ("-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared")
 
 
 def compiler() -> str | None:
