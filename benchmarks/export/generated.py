@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -27,8 +26,9 @@ from plants.maglev.codegen import CSource, generate
 
 from ..constants import CLEARANCE, WRENCH
 from ..report import atomic_write_text
+from ..timing import throughput as rate
 
-__all__ = ["EXAMPLE", "equivalence", "numpy_plan", "throughput", "write_sources"]
+__all__ = ["EXAMPLE", "compiled_throughput", "equivalence", "numpy_plan", "write_sources"]
 
 EXAMPLE = """/* A usage example of the generated commutation (coilbench export). Build:
    cc -std=c99 -O2 -Wall -Wextra -Werror -pedantic example.c commutation.c -lm -o example */
@@ -130,17 +130,9 @@ def numpy_plan(act: LinearMaglevActuator, n: int, **options: Any) -> Plan:
     return plan
 
 
-def _best(fn: Any, items: int, repeat: int = 5) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return items / best
-
-
-def throughput(act: LinearMaglevActuator, src: CSource, n: int, batch: int) -> dict[str, float]:
+def compiled_throughput(
+    act: LinearMaglevActuator, src: CSource, n: int, batch: int
+) -> dict[str, float]:
     """Samples/s of the compiled batch on 1 and 2 threads, of numpy ``plan.run`` and of
     ``plan.run`` with the compiled kernel (what a user's plan takes).
 
@@ -160,17 +152,17 @@ def throughput(act: LinearMaglevActuator, src: CSource, n: int, batch: int) -> d
             list(pool.map(lambda s: kern.run(w[s], poses[s]), parts))
 
         rates = {
-            "numpy": _best(lambda: plan.run(w, poses), batch),
-            "plan_run": _best(lambda: fast.run(w, poses), batch),
-            "1": _best(lambda: kern.run(w, poses), batch),
-            "2": _best(two, batch),
+            "numpy": rate(lambda: plan.run(w, poses), batch),
+            "plan_run": rate(lambda: fast.run(w, poses), batch),
+            "1": rate(lambda: kern.run(w, poses), batch),
+            "2": rate(two, batch),
         }
     buf = np.concatenate([poses[batch // 3], WRENCH])
     out = np.zeros(act.n_coils)
     reps = 2000
-    t_c = _best(lambda: [kern.step_into(buf, out) for _ in range(reps)], reps)
+    t_c = rate(lambda: [kern.step_into(buf, out) for _ in range(reps)], reps)
     pose, wl = poses[batch // 3].copy(), WRENCH.copy()
-    t_p = _best(lambda: [plan.step(wl, pose) for _ in range(reps)], reps)
+    t_p = rate(lambda: [plan.step(wl, pose) for _ in range(reps)], reps)
     rates["step_us"] = 1e6 / t_c
     rates["plan_step_us"] = 1e6 / t_p
     return rates
@@ -202,6 +194,6 @@ def generated_part(
     info["example_output"] = run_example(out)
     first = schemes[0]
     batch = 20_000 if quick else 100_000
-    info["timing"] = {str(first): throughput(act, srcs["double"], first, batch)}
+    info["timing"] = {str(first): compiled_throughput(act, srcs["double"], first, batch)}
     info["timing_batch"] = batch
     return info

@@ -25,7 +25,7 @@ from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.codegen import generate
 
 from ..constants import N_ACTIVE, TRAJECTORY_BATCH
-from ..export.generated import throughput
+from ..export.generated import compiled_throughput
 
 __all__ = ["COMPILED_GOALS", "compiled_targets", "compiled_targets_section"]
 
@@ -46,7 +46,7 @@ def compiled_targets(quick: bool = False) -> dict[str, Any]:
         for name, act, c in (("nominal", nominal, None), ("offsets", offsets, corr)):
             peak = float(act.params.peak_current)
             src = generate(act.model, [act.scheme(N_ACTIVE)], peak=peak, correction=c)
-            rates[name] = throughput(act, src, N_ACTIVE, batch)
+            rates[name] = compiled_throughput(act, src, N_ACTIVE, batch)
     except BackendNotFound as exc:
         out["why_not"] = str(exc)
         return out
