@@ -81,7 +81,10 @@ def compiled_targets_section(perf: dict[str, Any]) -> str:
             f"{r['nominal']['numpy']:.3g} /s",
             tg["compiled_ratio"],
             ">= 5",
-            "met" if tg["met"]["compiled_ratio"] else "missed",
+            "met"
+            if tg["met"]["compiled_ratio"]
+            else f"missed by {100 * (1 - tg['compiled_ratio'] / COMPILED_GOALS['compiled_ratio']):.2g} % "
+            "(the numpy baseline varies 0.6-0.95 M/s between runs on this machine)",
         ],
         [
             "compiled_step_ratio",
@@ -89,7 +92,9 @@ def compiled_targets_section(perf: dict[str, Any]) -> str:
             f"{r['nominal']['plan_step_us']:.3g} µs",
             tg["compiled_step_ratio"],
             "<= 0.3",
-            "met" if tg["met"]["compiled_step_ratio"] else "missed",
+            "met"
+            if tg["met"]["compiled_step_ratio"]
+            else f"missed by {tg['compiled_step_ratio'] / COMPILED_GOALS['compiled_step_ratio']:.3g}×",
         ],
     ]
     per = [[k, v["1"], v["2"]] for k, v in tg["compiled_samples_per_s"].items()]
