@@ -43,7 +43,7 @@ _DESCRIPTIONS = {
     "commutation": "5-10 (or --active) coils on the maglev actuator: loss, stroke, slew, ripple, tracking",
     "solvers": "every available backend on the same scenarios",
     "stage": "the dual-coil stage experiments of seed 001",
-    "export": "commutation tables for controllers (.mat for Simulink, CSV, .npz, a C header)",
+    "export": "commutation for controllers: lookup tables (.mat, CSV, .npz, C header) and generated C",
 }
 
 _INT = re.compile(r"[+-]?\d+")
