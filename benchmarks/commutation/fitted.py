@@ -22,6 +22,7 @@ from plants.maglev.measurement import SweepProtocol
 from plants.maglev.true import TrueMaglevActuator
 
 from .models import Commutations, held_out_error
+from .true import ripple_metrics
 
 __all__ = [
     "GENERALISATION_DRAWS",
@@ -115,7 +116,7 @@ def readings_study(
         for n in schemes:
             x = np.linspace(*act.scheme(n).stroke, 2001)
             err = c.true_wrench("fitted", n, x, clearance, wrench) - wrench
-            ripple[str(n)] = float(max(np.sqrt(np.mean(err[:, :2] ** 2, axis=0))))
+            ripple[str(n)] = rms_force(ripple_metrics(err))
         held = held_out_error(c, clearance, step)
         rows.append(
             {
@@ -149,13 +150,8 @@ def generalisation(
             x = np.linspace(*act.scheme(n).stroke, 4001)
             row = {}
             for name in ("section_v", "fitted"):
-                err = com.true_wrench(name, n, x, clearance, wrench) - wrench
-                rms = np.sqrt(np.mean(err**2, axis=0))
-                row[name] = {
-                    "fx_rms_N": float(rms[0]),
-                    "fz_rms_N": float(rms[1]),
-                    "ty_rms_Nm": float(rms[2]),
-                }
+                m = ripple_metrics(com.true_wrench(name, n, x, clearance, wrench) - wrench)
+                row[name] = {key: m[key] for key in ("fx_rms_N", "fz_rms_N", "ty_rms_Nm")}
             per[str(n)] = row
         per["held_out_max_error_pct"] = (
             100.0 * held_out_error(com, clearance, SweepProtocol().step)["max_error_fraction"]

@@ -111,42 +111,34 @@ class TrueBench:
 
     # ---- open loop -----------------------------------------------------------------------
     def _true_wrench(
-        self,
-        plant: TrueMaglevActuator,
-        model: LinearMaglevActuator,
-        x: FloatArray,
-        n: int,
-        correction: FloatArray | None,
+        self, plant: TrueMaglevActuator, model: LinearMaglevActuator, x: FloatArray, n: int
     ) -> FloatArray:
+        """The true wrench of ``model``'s uncorrected commutation on ``plant`` along ``x``."""
         w = np.broadcast_to(self.wrench, (x.size, 3))
         i = model.commutate_trajectory(w, x, self.clearance, n_active=n)
-        if correction is not None:
-            i = i - correction
         return plant.wrench_many(i, x, self.clearance)
 
     def ripple(self, n: int, x: FloatArray) -> dict[str, Any]:
-        """Ripple metrics and the true wrench, before/after calibration."""
-        raw = self._true_wrench(self.plant, self.model, x, n, None)
-        cal = self._true_wrench(
-            self.plant, self.calibrated, x, n, self.calibration.offset_correction
-        )
+        """Ripple metrics and the true wrench of every model (nominal = raw, section V =
+        calibrated), and the ripple's sources."""
+        models = {
+            name: self.models.true_wrench(name, n, x, self.clearance, self.wrench)
+            for name in MODELS
+        }
+        raw, cal = models["nominal"], models["section_v"]
         metrics: dict[str, Any] = ripple_metrics(raw - self.wrench)
         metrics["calibrated"] = ripple_metrics(cal - self.wrench)
         sources = {
-            "finite_array_only": self._true_wrench(self.ideal, self.model, x, n, None),
-            "with_harmonics": self._true_wrench(self.harmonic, self.model, x, n, None),
-            "coil_offsets_only": self._true_wrench(self.positions_only, self.model, x, n, None),
+            "finite_array_only": self._true_wrench(self.ideal, self.model, x, n),
+            "with_harmonics": self._true_wrench(self.harmonic, self.model, x, n),
+            "coil_offsets_only": self._true_wrench(self.positions_only, self.model, x, n),
             "coil_offsets_calibrated": self._true_wrench(
-                self.positions_only, self.calibrated, x, n, None
+                self.positions_only, self.calibrated, x, n
             ),
         }
         metrics["sources"] = {
             k: {"fx_rms_N": v["fx_rms_N"], "fz_rms_N": v["fz_rms_N"], "ty_rms_Nm": v["ty_rms_Nm"]}
             for k, v in ((k, ripple_metrics(w - self.wrench)) for k, w in sources.items())
-        }
-        models = {
-            name: self.models.true_wrench(name, n, x, self.clearance, self.wrench)
-            for name in MODELS
         }
         metrics["models"] = {name: ripple_metrics(w - self.wrench) for name, w in models.items()}
         return {"metrics": metrics, "true_raw": raw, "true_calibrated": cal, "models": models}
