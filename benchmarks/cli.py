@@ -37,6 +37,7 @@ SUBCOMMANDS: dict[str, str] = {
     "solvers": "benchmarks.solvers",
     "stage": "benchmarks.stage",
     "export": "benchmarks.export",
+    "sweep": "benchmarks.sweep",
 }
 
 _DESCRIPTIONS = {
@@ -44,6 +45,8 @@ _DESCRIPTIONS = {
     "solvers": "every available backend on the same scenarios",
     "stage": "the dual-coil stage experiments of seed 001",
     "export": "commutation for controllers: lookup tables (.mat, CSV, .npz, C header) and generated C",
+    "sweep": "Monte-Carlo tolerance study on dask.distributed (extra [sweep]): ripple percentiles, "
+    "yield, calibration recovery",
 }
 
 _INT = re.compile(r"[+-]?\d+")
@@ -119,7 +122,53 @@ def _parser() -> argparse.ArgumentParser:
                 metavar=("START", "STOP", "STEP"),
                 help="also grid the clearance [mm] (a 2-D table over px and pz)",
             )
+        if name == "sweep":
+            _add_sweep_options(sp)
     return parser
+
+
+def _add_sweep_options(sp: argparse.ArgumentParser) -> None:
+    """The options of ``coilbench sweep`` (defaults: the sweep's own, or ``--quick``'s)."""
+    sp.add_argument(
+        "--draws",
+        type=int,
+        default=None,
+        metavar="N",
+        help="draws per level (default 200, --quick 25)",
+    )
+    sp.add_argument(
+        "--levels",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="L",
+        help="multipliers of the default tolerance sigmas (default 0.5 1 2, --quick 1 2)",
+    )
+    sp.add_argument("--seed", type=int, default=1, metavar="S", help="root seed (default 1)")
+    sp.add_argument(
+        "--spec",
+        type=float,
+        default=0.01,
+        metavar="F",
+        help="ripple spec as a fraction of the 10 N demand (default 0.01)",
+    )
+    sp.add_argument("--closed-loop", action="store_true", help="also run the fast move")
+    sp.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="connect to a running dask scheduler instead of a local cluster",
+    )
+    sp.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local workers (default: one per core)",
+    )
+
+
+_SWEEP_OPTIONS = ("draws", "levels", "seed", "spec", "closed_loop", "scheduler", "workers")
 
 
 def _spread_active(argv: Sequence[str]) -> list[str]:
@@ -204,12 +253,16 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
     final: Path = args.out / name
     t0 = time.perf_counter()
     with staged_dir(final) as tmp:
-        extra = (
-            {"clearance_grid": getattr(args, "clearance_grid", None)} if name == "export" else {}
-        )
-        results = mod.run(
-            tmp, quick=args.quick, active=args.active, verbose=not args.quiet, **extra
-        )
+        quick = args.quick
+        extra: dict[str, Any] = {}
+        if name == "export":
+            extra = {"clearance_grid": getattr(args, "clearance_grid", None)}
+        elif name == "sweep":
+            # a plain `coilbench` runs the sweep at its quick size (the index says so)
+            quick = quick or args.command is None
+            extra = {k: getattr(args, k) for k in _SWEEP_OPTIONS if hasattr(args, k)}
+            extra["data_dir"] = args.out / "sweep-data"
+        results = mod.run(tmp, quick=quick, active=args.active, verbose=not args.quiet, **extra)
     elapsed = time.perf_counter() - t0
     print(f"== {name} ({elapsed:.1f} s) -> {final / 'report.md'}")
     print(mod.summary(results))
@@ -224,9 +277,14 @@ def _index(
     ]
     rows += [[n, f"skipped: {why}", None] for n, why in skipped.items()]
     mode = "--quick" if args.quick else "default size"
+    sweep = (
+        " The sweep ran at its quick size (`coilbench sweep` runs the full one)."
+        if "sweep" in times and not args.quick
+        else ""
+    )
     return (
         "# coilbench reports\n\n"
-        f"Run at {mode}; the whole run took {total:.1f} s of wall time.\n\n"
+        f"Run at {mode}; the whole run took {total:.1f} s of wall time.{sweep}\n\n"
         + md_table(["report", "what", "wall time [s]"], rows, digits=3)
         + "\n\nEach directory also holds `results.json` (for machines) and the PNG plots.\n"
     )

@@ -51,6 +51,10 @@ _DEPENDENCIES = (
     "piqp",
     "proxsuite",
     "highspy",
+    "dask",
+    "distributed",
+    "pyarrow",
+    "tqdm",
     "control",
 )
 

@@ -69,7 +69,8 @@ class Commutations:
     measurements, fit
         The single-coil sweeps and the model fitted to them.
     oracle_model
-        The true field as a map (upper bound).
+        The true field as a map (upper bound), or None when not built (the tolerance
+        sweep compares only the calibrations a user can run).
     """
 
     act: LinearMaglevActuator
@@ -77,7 +78,7 @@ class Commutations:
     calibration: CalibrationResult
     measurements: Measurements
     fit: FitResult
-    oracle_model: TabulatedModel
+    oracle_model: TabulatedModel | None
 
     @classmethod
     def build(
@@ -90,8 +91,9 @@ class Commutations:
         protocol: SweepProtocol | None = None,
         settings: FitSettings | None = None,
         calibration: CalibrationResult | None = None,
+        oracle: bool = True,
     ) -> Commutations:
-        """Calibrate (section V), measure and fit one draw; tabulate its oracle."""
+        """Calibrate (section V), measure and fit one draw; tabulate its oracle if asked."""
         stroke = act.scheme(N_ACTIVE).stroke
         cal = (
             calibration
@@ -100,8 +102,8 @@ class Commutations:
         )
         m = measure(plant, stroke, protocol, seed=fit_seed)
         fit = fit_profile(m, act.params, settings)
-        oracle = TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)
-        return cls(act, plant, cal, m, fit, oracle)
+        table = TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS) if oracle else None
+        return cls(act, plant, cal, m, fit, table)
 
     def plan(self, name: str, n: int) -> Plan:
         """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
@@ -116,6 +118,8 @@ class Commutations:
         if name == "fitted":
             return act.plan(n, model=self.fit.model, correction=self.fit.correction)
         if name == "oracle":
+            if self.oracle_model is None:
+                raise KeyError("model: 'oracle' was not built (Commutations.build(oracle=False))")
             tol = self.plant.tolerances
             return act.plan(n, model=self.oracle_model, correction=(tol.amp_gains, tol.amp_offsets))
         raise KeyError(f"model: expected one of {MODELS}, got {name!r}")

@@ -39,6 +39,7 @@ __all__ = [
     "SEEDS",
     "TrueBench",
     "ripple_metrics",
+    "setpoints",
 ]
 
 SEEDS = {"tolerances": 1, "load_cell_noise": 2, "fit_load_cell": 3}
@@ -61,6 +62,43 @@ def ripple_metrics(error: FloatArray) -> dict[str, float]:
     for j, (key, unit) in enumerate(zip(RIPPLE_KEYS, RIPPLE_UNITS, strict=True)):
         out[f"{key}_peak_{unit}"] = float(np.max(np.abs(error[:, j])))
     return out
+
+
+def setpoints(
+    act: LinearMaglevActuator, n: int, clearance: float, *, quick: bool = False
+) -> tuple[Setpoint, Setpoint]:
+    """The slow sweep and the fast move of scheme ``n`` at ``clearance``.
+
+    The slow sweep runs at :data:`SLOW_SPEED` over the stroke less :data:`STROKE_MARGIN`
+    at each end (3 mm with ``quick``); the fast move covers :data:`FAST_FRACTION` of the
+    stroke about its centre at :data:`FAST_ACCEL` up to :data:`FAST_SPEED`.
+    """
+    dt = 1.0 / act.params.sample_rate
+    lo, hi = act.scheme(n).stroke
+    length = hi - lo - 2 * STROKE_MARGIN
+    if quick:
+        length = min(length, 3e-3)
+    slow = move(
+        lo + STROKE_MARGIN,
+        length,
+        v_max=SLOW_SPEED,
+        accel=SLOW_ACCEL,
+        jerk_time=SLOW_JERK_TIME,
+        dt=dt,
+        dwell_after=0.02,
+        pz=clearance,
+    )
+    dist = FAST_FRACTION * (hi - lo)
+    fast = move(
+        0.5 * (lo + hi) - dist / 2,
+        dist,
+        v_max=FAST_SPEED,
+        accel=FAST_ACCEL,
+        jerk_time=JERK_TIME,
+        dt=dt,
+        pz=clearance,
+    )
+    return slow, fast
 
 
 class TrueBench:
@@ -158,32 +196,8 @@ class TrueBench:
 
     # ---- closed loop ---------------------------------------------------------------------
     def setpoints(self, n: int) -> tuple[Setpoint, Setpoint]:
-        """Slow sweep and fast move of scheme ``n``."""
-        lo, hi = self.model.scheme(n).stroke
-        length = hi - lo - 2 * STROKE_MARGIN
-        if self.quick:
-            length = min(length, 3e-3)
-        slow = move(
-            lo + STROKE_MARGIN,
-            length,
-            v_max=SLOW_SPEED,
-            accel=SLOW_ACCEL,
-            jerk_time=SLOW_JERK_TIME,
-            dt=self.dt,
-            dwell_after=0.02,
-            pz=self.clearance,
-        )
-        dist = FAST_FRACTION * (hi - lo)
-        fast = move(
-            0.5 * (lo + hi) - dist / 2,
-            dist,
-            v_max=FAST_SPEED,
-            accel=FAST_ACCEL,
-            jerk_time=JERK_TIME,
-            dt=self.dt,
-            pz=self.clearance,
-        )
-        return slow, fast
+        """Slow sweep and fast move of scheme ``n`` (:func:`setpoints`)."""
+        return setpoints(self.model, n, self.clearance, quick=self.quick)
 
     def track(
         self, n: int, setpoint: Setpoint, delay_compensation: bool = True, model: str = "section_v"
@@ -227,11 +241,12 @@ class TrueBench:
         _, fast = self.setpoints(n)
         tol = self.plant.tolerances
         scale = float(tol.amp_gains.mean())
+        oracle = self.models.oracle_model
+        if oracle is None:  # TrueBench builds it; never the nominal model in its place
+            raise KeyError("force_scale_sensitivity: the oracle model was not built")
         peaks = {}
         for key, s in (("1", 1.0), ("scaled", scale)):
-            plan = self.model.plan(
-                n, model=self.models.oracle_model, correction=(tol.amp_gains / s, tol.amp_offsets)
-            )
+            plan = self.model.plan(n, model=oracle, correction=(tol.amp_gains / s, tol.amp_offsets))
             run = simulate(self.plant, self.model, fast, n, plan=plan)
             peaks[key] = run.metrics()["x_peak_um"]
         return {

@@ -1,0 +1,277 @@
+"""Running sweep tasks on dask.distributed: the cluster, the task loop, the scale figures.
+
+Imported only once the ``[sweep]`` extra is known to be installed
+(:func:`benchmarks.sweep.run.require_extra`).
+
+* :func:`connect`: a ``LocalCluster`` (one single-threaded worker process per core, BLAS
+  at one thread) started and stopped around the run, or a client of a running scheduler
+  (``dask scheduler`` and ``dask worker`` processes, here or elsewhere).
+* :func:`execute`: keeps a bounded window of tasks in flight, writes rows as tasks
+  finish (every :data:`FLUSH_S` seconds or :data:`FLUSH_TASKS` tasks, whichever is first),
+  and retries a task that raised once, recording every failed attempt. A worker that dies
+  is dask's to handle: the scheduler re-runs its tasks elsewhere.
+* :func:`measure_scale`: tasks/s on one and on two workers of the same cluster, with
+  start-up excluded, and the round trip of a no-op task.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+import traceback
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import dask
+from distributed import Client, Future, LocalCluster, as_completed, wait
+from tqdm import tqdm
+
+from .spec import TaskSpec
+from .store import ResultStore
+from .task import noop, run_task, warm_up
+
+__all__ = ["FLUSH_S", "FLUSH_TASKS", "ExecStats", "connect", "execute", "measure_scale"]
+
+#: Flush finished rows at least this often [s] ...
+FLUSH_S = 2.0
+#: ... or after this many finished tasks.
+FLUSH_TASKS = 25
+#: Attempts per task: the first and one retry.
+ATTEMPTS = 2
+#: Environment of local workers: one BLAS/OpenMP thread each (one worker per core).
+WORKER_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+}
+#: [B] glibc's trim threshold in local workers. dask sets 64 KiB before it spawns a
+#: worker (``distributed.nanny.pre-spawn-environ``) so that memory goes back to the OS;
+#: setting any threshold also fixes glibc's mmap threshold at 128 KiB, and the tasks,
+#: which allocate numpy temporaries of 0.1-10 MB, then ran 30 % slower (measured here:
+#: 1.29 against 0.99 s per task). 128 MiB keeps the adaptive behaviour's speed; a task
+#: holds well under 100 MB. Workers started with ``dask worker`` take it from the
+#: environment (``MALLOC_TRIM_THRESHOLD_=134217728 dask worker ...``; docs/sweep.md).
+TRIM_THRESHOLD = 128 * 2**20
+
+
+@contextmanager
+def connect(scheduler: str | None, workers: int | None) -> Iterator[tuple[Client, float]]:
+    """A client and the seconds it took to get one with workers ready.
+
+    Parameters
+    ----------
+    scheduler
+        Address of a running scheduler (``tcp://host:8786``); None starts a local cluster.
+    workers
+        Local worker processes (default: one per core); ignored with ``scheduler``.
+    """
+    t0 = time.perf_counter()
+    if scheduler is not None:
+        with Client(scheduler, timeout="20s") as client:
+            client.wait_for_workers(1, timeout=60)
+            yield client, time.perf_counter() - t0
+        return
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    trim = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": TRIM_THRESHOLD}
+    with (
+        dask.config.set(trim),
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            env=WORKER_ENV,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        client.wait_for_workers(n, timeout=120)
+        yield client, time.perf_counter() - t0
+
+
+def _workers(client: Client) -> list[str]:
+    return sorted(client.scheduler_info(n_workers=-1)["workers"])
+
+
+def _future_key(run_id: str, task: TaskSpec, attempt: int) -> str:
+    return f"sweep-{run_id}-{task.level:g}-{task.draw}-{int(task.closed_loop)}-a{attempt}"
+
+
+@dataclass
+class ExecStats:
+    """What :func:`execute` did."""
+
+    tasks: int = 0
+    done: int = 0
+    failed: int = 0
+    retried: int = 0
+    rows: int = 0
+    wall_s: float = 0.0
+    task_s: list[float] = field(default_factory=list)
+    failures: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _failure_row(task: TaskSpec, attempt: int, fut: Future, run_id: str) -> dict[str, Any]:
+    from .spec import SWEEP_VERSION
+
+    exc = fut.exception()
+    tb = fut.traceback()
+    return {
+        "sweep_version": SWEEP_VERSION,
+        "root_seed": task.root_seed,
+        "level": task.level,
+        "draw": task.draw,
+        "closed_loop": task.closed_loop,
+        "schemes": ",".join(map(str, task.schemes)),
+        "attempt": attempt,
+        "error": f"{type(exc).__name__}: {exc}",
+        "traceback": "".join(traceback.format_tb(tb)) if tb is not None else "",
+        "run_id": run_id,
+    }
+
+
+def execute(
+    client: Client,
+    tasks: Sequence[TaskSpec],
+    store: ResultStore,
+    *,
+    verbose: bool = True,
+    window: int | None = None,
+) -> ExecStats:
+    """Run ``tasks`` on ``client``'s cluster, writing rows to ``store`` as they finish.
+
+    Parameters
+    ----------
+    window
+        Tasks in flight at once (default: 4 per worker thread, at least 8).
+
+    Returns
+    -------
+    ExecStats
+        Counts, the main phase's wall time and every task's own time.
+    """
+    stats = ExecStats(tasks=len(tasks))
+    if not tasks:
+        return stats
+    threads = sum(client.nthreads().values()) or 1
+    limit = window if window is not None else max(8, 4 * threads)
+    queue = list(reversed(tasks))
+    owner: dict[Any, tuple[TaskSpec, int]] = {}
+    rows: list[dict[str, Any]] = []
+    fails: list[dict[str, Any]] = []
+    bar = tqdm(total=len(tasks), desc="sweep", unit="draw", file=sys.stderr, disable=not verbose)
+    t0 = last = time.perf_counter()
+    pending_tasks = 0
+
+    def submit(task: TaskSpec, attempt: int) -> Future:
+        key = _future_key(store.run_id, task, attempt)
+        fut = client.submit(run_task, task, key=key, pure=False)
+        owner[fut.key] = (task, attempt)
+        return fut
+
+    ac = as_completed([submit(queue.pop(), 1) for _ in range(min(limit, len(queue)))])
+    for fut in ac:
+        task, attempt = owner.pop(fut.key)
+        if fut.status == "finished":
+            res = fut.result()
+            for row in res["rows"]:
+                row.update(task_s=res["task_s"], worker=res["worker"], run_id=store.run_id)
+            rows.extend(res["rows"])
+            stats.task_s.append(res["task_s"])
+            stats.done += 1
+            pending_tasks += 1
+            bar.update(1)
+        else:
+            fails.append(_failure_row(task, attempt, fut, store.run_id))
+            if attempt < ATTEMPTS:
+                stats.retried += 1
+                ac.add(submit(task, attempt + 1))
+            else:
+                stats.failed += 1
+                bar.update(1)
+        fut.release()
+        now = time.perf_counter()
+        if pending_tasks >= FLUSH_TASKS or now - last >= FLUSH_S or ac.is_empty():
+            store.append(rows)
+            store.append_failures(fails)
+            stats.rows += len(rows)
+            stats.failures.extend(fails)
+            rows, fails, pending_tasks, last = [], [], 0, now
+        while queue and ac.count() < limit:
+            ac.add(submit(queue.pop(), 1))
+    store.append(rows)
+    store.append_failures(fails)
+    stats.rows += len(rows)
+    stats.failures.extend(fails)
+    stats.wall_s = time.perf_counter() - t0
+    bar.close()
+    return stats
+
+
+def _timed_batch(client: Client, tasks: Sequence[TaskSpec], workers: list[str], tag: str) -> float:
+    """Seconds to run ``tasks`` on ``workers`` only (results discarded)."""
+    t0 = time.perf_counter()
+    futs = [
+        client.submit(
+            run_task,
+            t,
+            key=f"scale-{tag}-{i}-{time.time_ns()}",
+            workers=workers,
+            allow_other_workers=False,
+            pure=False,
+        )
+        for i, t in enumerate(tasks)
+    ]
+    wait(futs)
+    elapsed = time.perf_counter() - t0
+    bad = [f for f in futs if f.status != "finished"]
+    if bad:
+        raise RuntimeError(f"scale task failed: {bad[0].exception()!r}")
+    return elapsed
+
+
+def measure_scale(client: Client, sample: Sequence[TaskSpec], per_worker: int) -> dict[str, Any]:
+    """Tasks/s on 1 and 2 workers, and a no-op's round trip, on a warmed-up cluster.
+
+    ``per_worker`` tasks run pinned to the first worker, then ``2 × per_worker`` on the
+    first two; both from ``sample`` (the quick size's tasks). Every worker first runs
+    :func:`~benchmarks.sweep.task.warm_up` (imports, coil table), which is not timed.
+    """
+    names = _workers(client)
+    env = client.run(warm_up)
+    out: dict[str, Any] = {
+        "workers_available": len(names),
+        "per_worker_tasks": per_worker,
+        "worker_env": {k: v for k, v in env[names[0]].items() if k != "worker"},
+    }
+    seq = []
+    for i in range(50):
+        t0 = time.perf_counter()
+        client.submit(noop, i, key=f"noop-{i}-{time.time_ns()}", pure=False).result()
+        seq.append(time.perf_counter() - t0)
+    seq.sort()
+    out["noop_roundtrip_ms"] = 1e3 * seq[len(seq) // 2]
+    t0 = time.perf_counter()
+    futs = client.map(noop, range(500), key=[f"noopb-{i}-{time.time_ns()}" for i in range(500)])
+    wait(futs)
+    out["noop_pipelined_ms"] = 1e3 * (time.perf_counter() - t0) / 500
+    try:
+        t1 = _timed_batch(client, sample[:per_worker], names[:1], "1")
+        out["tasks_per_s_1"] = per_worker / t1
+        if len(names) >= 2:
+            t2 = _timed_batch(client, sample[: 2 * per_worker], names[:2], "2")
+            out["tasks_per_s_2"] = 2 * per_worker / t2
+            out["speedup_2_vs_1"] = out["tasks_per_s_2"] / out["tasks_per_s_1"]
+        else:
+            out["speedup_2_vs_1"] = None
+            out["why_no_speedup"] = "the cluster has one worker"
+    except RuntimeError as exc:
+        out["speedup_2_vs_1"] = None
+        out["why_no_speedup"] = str(exc)
+    return out

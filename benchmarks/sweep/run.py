@@ -1,0 +1,273 @@
+"""``coilbench sweep``: a Monte-Carlo tolerance study of the maglev commutation on dask.
+
+Draws of the true plant at tolerance levels (× the default σ's of ``docs/true_plant.md``),
+each calibrated as every model prescribes (nominal, section V, fitted) and swept along
+every scheme's stroke (:mod:`benchmarks.sweep.task`). The rows go to the Parquet dataset
+``DIR/sweep-data/results.parquet/`` as tasks finish; the report (``DIR/sweep/``) is made
+from every row of this sweep in the dataset, so a resumed run reports the whole sweep.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from allocator.errors import BackendNotFound
+
+from ..report import atomic_write_json, atomic_write_text, run_meta
+from .spec import SIZES, SweepSpec
+
+__all__ = ["DATA_DIR", "INSTALL", "NAME", "SPEEDUP_TARGET", "require_extra", "run", "summary"]
+
+NAME = "sweep"
+#: Folder of the datasets, beside the report folders under ``--out``.
+DATA_DIR = "sweep-data"
+INSTALL = "pip install 'coilbench[sweep]'"
+#: Tasks/s on 2 workers over 1 that the issue asks for on 2 cores.
+SPEEDUP_TARGET = 1.6
+#: Tasks pinned to one worker in the scale measurement (twice as many on two).
+SCALE_TASKS = {"quick": 4, "default": 8}
+#: The study a projection is made for: draws and cluster cores.
+PROJECT_DRAWS, PROJECT_CORES = 100_000, 64
+_EXTRA = ("distributed", "pyarrow", "tqdm")
+
+
+def require_extra() -> None:
+    """Raise :class:`BackendNotFound` with the install command if the extra is missing."""
+    missing = [m for m in _EXTRA if importlib.util.find_spec(m) is None]
+    if missing:
+        raise BackendNotFound(
+            f"coilbench sweep needs the [sweep] extra (dask.distributed, pyarrow, tqdm; "
+            f"missing: {', '.join(missing)}): {INSTALL}"
+        )
+
+
+def make_spec(
+    quick: bool,
+    active: Sequence[int] | None,
+    draws: int | None,
+    levels: Sequence[float] | None,
+    seed: int,
+    spec: float,
+    closed_loop: bool,
+) -> SweepSpec:
+    """The sweep's size from the options (``--quick`` sizes unless given)."""
+    size_draws, size_levels = SIZES["quick" if quick else "default"]
+    return SweepSpec(
+        draws=int(draws if draws is not None else size_draws),
+        levels=tuple(float(v) for v in (levels if levels else size_levels)),
+        seed=int(seed),
+        spec=float(spec),
+        closed_loop=bool(closed_loop),
+        schemes=tuple(int(n) for n in (active if active else range(5, 11))),
+    )
+
+
+def _pending(spec: SweepSpec, finished: set[tuple[Any, ...]]) -> tuple[list[Any], int]:
+    """Tasks with a scheme still missing (only those schemes), and the count skipped."""
+    from .spec import SWEEP_VERSION, TaskSpec, sigmas
+
+    out, skipped = [], 0
+    for task in spec.tasks():
+        sig = sigmas(task.level)
+        head = (SWEEP_VERSION, task.root_seed, task.level, task.draw)
+        tail = (
+            task.closed_loop,
+            sig["coil_offset_std_m"],
+            sig["amp_offset_std_A"],
+            sig["amp_gain_std"],
+        )
+        missing = tuple(n for n in task.schemes if (*head, n, *tail) not in finished)
+        if missing:
+            out.append(TaskSpec(task.root_seed, task.level, task.draw, missing, task.closed_loop))
+        else:
+            skipped += 1
+    return out, skipped
+
+
+def _projection(runtime: dict[str, Any]) -> dict[str, Any]:
+    """Wall time of a 100 000-draw study on 64 cores, from this run's figures."""
+    t_task = runtime.get("task_s_median")
+    speedup = runtime.get("speedup_2_vs_1")
+    if not t_task or not speedup:
+        return {"available": False, "why": "needs a per-task time and the 2-vs-1 speed-up"}
+    efficiency = min(1.0, speedup / 2.0)
+    compute = PROJECT_DRAWS * t_task / (PROJECT_CORES * efficiency)
+    overhead = PROJECT_DRAWS * runtime["noop_pipelined_ms"] * 1e-3
+    return {
+        "available": True,
+        "draws": PROJECT_DRAWS,
+        "cores": PROJECT_CORES,
+        "task_s": t_task,
+        "parallel_efficiency": efficiency,
+        "compute_s": compute,
+        "scheduler_overhead_s": overhead,
+        "wall_s": max(compute, overhead),
+    }
+
+
+def run(
+    out: Path,
+    *,
+    quick: bool = False,
+    active: list[int] | None = None,
+    verbose: bool = True,
+    data_dir: Path | None = None,
+    draws: int | None = None,
+    levels: Sequence[float] | None = None,
+    seed: int = 1,
+    spec: float = 0.01,
+    closed_loop: bool = False,
+    scheduler: str | None = None,
+    workers: int | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) the sweep, then write ``report.md``, ``results.json`` and PNGs.
+
+    Parameters
+    ----------
+    out
+        The report folder (``DIR/sweep``, staged by the command).
+    data_dir
+        The datasets' folder (default ``out.parent / "sweep-data"``); it survives reruns.
+    draws, levels, seed, spec, closed_loop
+        The sweep (:class:`~benchmarks.sweep.spec.SweepSpec`); ``draws`` and ``levels``
+        default to the ``--quick`` or default size.
+    scheduler, workers
+        A running scheduler's address, or the local cluster's worker count.
+
+    Raises
+    ------
+    BackendNotFound
+        Without the ``[sweep]`` extra (the command exits 2 with the install command).
+    ProblemError
+        A bad option (named).
+    """
+    sweep = make_spec(quick, active, draws, levels, seed, spec, closed_loop)
+    if workers is not None and workers < 1:
+        from allocator.errors import ProblemError
+
+        raise ProblemError(f"--workers: must be >= 1, got {workers}")
+    require_extra()
+    from .analysis import recovery, select, statistics
+    from .engine import connect, execute, measure_scale
+    from .report import report_md
+    from .store import ResultStore
+
+    t_start = time.perf_counter()
+    store = ResultStore(data_dir if data_dir is not None else Path(out).parent / DATA_DIR)
+    todo, skipped = _pending(sweep, store.finished())
+    sample = make_spec(True, sweep.schemes, None, (1.0,), seed, spec, closed_loop).tasks()
+    per_worker = SCALE_TASKS["quick" if quick else "default"]
+    with connect(scheduler, workers) as (client, startup_s):
+        n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
+        scale = measure_scale(client, sample, per_worker)
+        stats = execute(client, todo, store, verbose=verbose)
+    cols = select(store.results(), sweep)
+    failures = store.failures().to_pylist()
+    runtime: dict[str, Any] = {
+        "tasks": stats.done + stats.failed,
+        "done": stats.done,
+        "failed": stats.failed,
+        "retried": stats.retried,
+        "skipped_finished": skipped,
+        "rows_written": stats.rows,
+        "wall_s": stats.wall_s,
+        "total_s": time.perf_counter() - t_start,
+        "startup_s": startup_s,
+        "workers": n_workers,
+        "scheduler": scheduler or "LocalCluster",
+        "tasks_per_s": stats.done / stats.wall_s if stats.wall_s > 0 else None,
+        "task_s_median": float(np.median(stats.task_s)) if stats.task_s else None,
+        **scale,
+        "speedup_target": SPEEDUP_TARGET,
+    }
+    sp = runtime.get("speedup_2_vs_1")
+    runtime["speedup_met"] = None if sp is None else bool(sp >= SPEEDUP_TARGET)
+    results: dict[str, Any] = {
+        "levels": statistics(cols, sweep),
+        "recovery": recovery(cols, sweep),
+        "runtime": runtime,
+        "projection": _projection(runtime),
+        "sweep": {
+            "draws": sweep.draws,
+            "levels": list(sweep.levels),
+            "seed": sweep.seed,
+            "spec": sweep.spec,
+            "closed_loop": sweep.closed_loop,
+            "schemes": list(sweep.schemes),
+            "rows": int(cols["model"].size),
+            "dataset": str(store.results_dir),
+        },
+        "failures": _failure_summary(failures, sweep, cols),
+        "meta": run_meta(seeds={"root": sweep.seed}),
+    }
+    plots = _plots(cols, results["levels"], sweep, out)
+    atomic_write_text(out / "report.md", report_md(results, plots))
+    atomic_write_json(out / "results.json", results)
+    return results
+
+
+def _failure_summary(
+    failures: list[dict[str, Any]], sweep: SweepSpec, cols: dict[str, Any]
+) -> dict[str, Any]:
+    """This sweep's failed attempts, and the draws that never produced rows."""
+    mine = [
+        f
+        for f in failures
+        if f["root_seed"] == sweep.seed
+        and f["closed_loop"] == sweep.closed_loop
+        and f["level"] in sweep.levels
+        and f["draw"] < sweep.draws
+    ]
+    have = set(zip(cols["level"].tolist(), cols["draw"].tolist(), strict=True))
+    unresolved = sorted({(f["level"], f["draw"]) for f in mine} - have)
+    return {
+        "attempts_failed": len(mine),
+        "draws_without_rows": len(unresolved),
+        "examples": [
+            {"level": f["level"], "draw": f["draw"], "attempt": f["attempt"], "error": f["error"]}
+            for f in mine[:5]
+        ],
+    }
+
+
+def _plots(cols: dict[str, Any], stats: dict[str, Any], sweep: SweepSpec, out: Path) -> list[str]:
+    from .plots import cdf_plot, percentile_plot
+
+    if not cols["model"].size:
+        return []
+    return [cdf_plot(cols, sweep, out), percentile_plot(stats, sweep, out)]
+
+
+def _fmt(v: Any, scale: float = 1.0) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v * scale:.3g}"
+
+
+def summary(results: dict[str, Any]) -> str:
+    """A plain-text table for the terminal: P95 Fx RMS [mN] and yield at each level."""
+    lines = [
+        f"{'level':>6} {'coils':>5} "
+        + " ".join(f"{m:>22}" for m in ("nominal", "section_v", "fitted"))
+    ]
+    for lv, schemes in results["levels"].items():
+        for n, models in schemes.items():
+            cells = [
+                f"{_fmt(e['fx_rms_p95_N'], 1e3):>10} mN {_fmt(e['yield'], 100):>6} %"
+                for e in models.values()
+            ]
+            lines.append(f"{lv:>6} {n:>5} " + " ".join(f"{c:>22}" for c in cells))
+    rt = results["runtime"]
+    lines.append(
+        f"tasks {rt['tasks']} (skipped {rt['skipped_finished']}, failed {rt['failed']}) in "
+        f"{rt['wall_s']:.1f} s on {rt['workers']} workers; speed-up 2 vs 1: "
+        f"{_fmt(rt.get('speedup_2_vs_1'))}"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,197 @@
+"""What a tolerance sweep computes: its size, its tasks, their seeds and their rows.
+
+Plain Python and numpy only (no dask, no pyarrow): the workers import it, and so does
+the command before it knows whether the extra is installed.
+
+One task is one draw of the true plant at one tolerance level. Its seeds derive from
+the root seed, the level and the draw index alone (:func:`draw_seeds`), so a task's rows
+do not depend on which worker runs it, in which order, or in which run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from allocator.errors import ProblemError
+from plants.maglev.true_params import TrueMaglevParameters
+
+__all__ = [
+    "DRAW_COLUMNS",
+    "KEY_COLUMNS",
+    "METRIC_COLUMNS",
+    "MODELS",
+    "RIPPLE_STEP",
+    "SIZES",
+    "SWEEP_VERSION",
+    "TIMING_COLUMNS",
+    "SweepSpec",
+    "TaskSpec",
+    "draw_seeds",
+    "sigmas",
+]
+
+#: Bumped whenever a task's rows would change for the same key, so that old rows in a
+#: dataset are never mixed with new ones (they are keyed by it).
+SWEEP_VERSION = 1
+#: The calibrations compared, in the order of ``benchmarks.commutation.models``; the
+#: oracle is left out (it is an upper bound, not something a user can run on a build).
+MODELS = ("nominal", "section_v", "fitted")
+#: [m] position step of the open-loop ripple sweep along each stroke. Fixed (not
+#: ``--quick`` dependent) so a quick run's rows are the default run's rows. At 0.1 mm the
+#: 5th field harmonic (period 2τn/5 = 8.5 mm) has 85 samples per period; the RMS agrees
+#: with a 5 µm sweep to < 0.1 % (measured, docs/sweep.md).
+RIPPLE_STEP = 0.1e-3
+
+#: Columns that identify a row: one per (version, root seed, level, draw, scheme,
+#: model, closed loop, σ's).
+KEY_COLUMNS: dict[str, str] = {
+    "sweep_version": "int64",
+    "root_seed": "int64",
+    "level": "float64",
+    "draw": "int64",
+    "scheme": "int64",
+    "model": "string",
+    "closed_loop": "bool",
+    "coil_offset_std_m": "float64",
+    "amp_offset_std_A": "float64",
+    "amp_gain_std": "float64",
+}
+#: What was drawn (the same for every row of a draw).
+DRAW_COLUMNS: dict[str, str] = {
+    "tolerance_seed": "int64",
+    "coil_offset_rms_m": "float64",
+    "amp_offset_rms_A": "float64",
+    "amp_gain_error_rms": "float64",
+}
+#: The measured quantities, SI. The ``fast_*`` columns are null without ``--closed-loop``.
+METRIC_COLUMNS: dict[str, str] = {
+    "fx_rms_N": "float64",
+    "fz_rms_N": "float64",
+    "ty_rms_Nm": "float64",
+    "fx_peak_N": "float64",
+    "fz_peak_N": "float64",
+    "ty_peak_Nm": "float64",
+    "fast_x_rms_m": "float64",
+    "fast_x_peak_m": "float64",
+    "fast_z_peak_m": "float64",
+    "fast_theta_peak_rad": "float64",
+}
+#: Where and how long: not part of a row's identity (excluded when runs are compared).
+TIMING_COLUMNS: dict[str, str] = {
+    "task_s": "float64",
+    "worker": "string",
+    "run_id": "string",
+}
+
+
+def sigmas(level: float, params: TrueMaglevParameters | None = None) -> dict[str, float]:
+    """The tolerance σ's of ``level`` × the defaults of :class:`TrueMaglevParameters`.
+
+    Keys are the σ columns of :data:`KEY_COLUMNS`.
+    """
+    p = params if params is not None else TrueMaglevParameters()
+    return {
+        "coil_offset_std_m": level * p.coil_offset_std,
+        "amp_offset_std_A": level * p.amp_offset_std,
+        "amp_gain_std": level * p.amp_gain_std,
+    }
+
+
+def draw_seeds(root_seed: int, level: float, draw: int) -> tuple[int, int, int]:
+    """Seeds of one draw: (tolerances, section V load cell, fit load cell).
+
+    From :class:`numpy.random.SeedSequence` with entropy ``root_seed`` and spawn key
+    (level in thousandths, draw): independent streams for every (level, draw), fixed by
+    those numbers alone.
+    """
+    seq = np.random.SeedSequence(root_seed, spawn_key=(_level_key(level), int(draw)))
+    a, b, c = (int(v) for v in seq.generate_state(3, dtype=np.uint32))
+    return a, b, c
+
+
+def _level_key(level: float) -> int:
+    return round(level * 1000)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One draw to run: its level, index, the schemes wanted and whether to run the loop."""
+
+    root_seed: int
+    level: float
+    draw: int
+    schemes: tuple[int, ...]
+    closed_loop: bool
+
+    @property
+    def key(self) -> tuple[int, float, int, bool]:
+        """(root seed, level, draw, closed loop): the task's identity in the dataset."""
+        return (self.root_seed, self.level, self.draw, self.closed_loop)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """The size of a sweep (``coilbench sweep`` options).
+
+    Parameters
+    ----------
+    draws
+        Draws per level (>= 1).
+    levels
+        Multipliers of the default tolerance σ's (> 0, distinct to 0.001).
+    seed
+        Root seed (>= 0).
+    spec
+        Ripple specification as a fraction of the per-axis demand (10 N): a draw passes
+        when max(Fx RMS, Fz RMS) <= spec × 10 N and Ty RMS <= 0.01 N·m.
+    closed_loop
+        Also run the fast move for every scheme and model.
+    schemes
+        Active-coil counts (5-10).
+    """
+
+    draws: int
+    levels: tuple[float, ...]
+    seed: int
+    spec: float
+    closed_loop: bool
+    schemes: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if self.draws < 1:
+            raise ProblemError(f"--draws: must be >= 1, got {self.draws}")
+        if not self.levels:
+            raise ProblemError("--levels: give at least one level")
+        for lv in self.levels:
+            if not (math.isfinite(lv) and lv > 0):
+                raise ProblemError(f"--levels: each must be finite and > 0, got {lv}")
+        keys = [_level_key(lv) for lv in self.levels]
+        if len(set(keys)) != len(keys) or min(keys) < 1:
+            raise ProblemError(
+                f"--levels: must be distinct and >= 0.001 at 0.001 resolution, got {self.levels}"
+            )
+        if self.seed < 0:
+            raise ProblemError(f"--seed: must be >= 0, got {self.seed}")
+        if not (math.isfinite(self.spec) and self.spec > 0):
+            raise ProblemError(f"--spec: must be finite and > 0, got {self.spec}")
+        for n in self.schemes:
+            if not 5 <= n <= 10:
+                raise ProblemError(f"--active: the maglev schemes are 5-10 coils, got {n}")
+
+    def tasks(self) -> list[TaskSpec]:
+        """Every task of the sweep, level by level, draw by draw."""
+        return [
+            TaskSpec(self.seed, float(lv), d, self.schemes, self.closed_loop)
+            for lv in self.levels
+            for d in range(self.draws)
+        ]
+
+
+#: ``coilbench sweep`` sizes, (draws per level, levels): the default and ``--quick``.
+SIZES: dict[str, tuple[int, tuple[float, ...]]] = {
+    "default": (200, (0.5, 1.0, 2.0)),
+    "quick": (25, (1.0, 2.0)),
+}
