@@ -166,9 +166,25 @@ def _add_sweep_options(sp: argparse.ArgumentParser) -> None:
         metavar="N",
         help="local workers (default: one per core)",
     )
+    sp.add_argument(
+        "--scale-tasks",
+        type=int,
+        default=None,
+        metavar="N",
+        help="tasks per worker of the 1-vs-2-worker speed-up run (default 8, --quick 4; 0 skips it)",
+    )
 
 
-_SWEEP_OPTIONS = ("draws", "levels", "seed", "spec", "closed_loop", "scheduler", "workers")
+_SWEEP_OPTIONS = (
+    "draws",
+    "levels",
+    "seed",
+    "spec",
+    "closed_loop",
+    "scheduler",
+    "workers",
+    "scale_tasks",
+)
 
 
 def _spread_active(argv: Sequence[str]) -> list[str]:

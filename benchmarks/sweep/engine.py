@@ -261,6 +261,10 @@ def measure_scale(client: Client, sample: Sequence[TaskSpec], per_worker: int) -
     futs = client.map(noop, range(500), key=[f"noopb-{i}-{time.time_ns()}" for i in range(500)])
     wait(futs)
     out["noop_pipelined_ms"] = 1e3 * (time.perf_counter() - t0) / 500
+    if per_worker == 0:
+        out["speedup_2_vs_1"] = None
+        out["why_no_speedup"] = "the scale measurement was skipped (scale_tasks=0)"
+        return out
     try:
         t1 = _timed_batch(client, sample[:per_worker], names[:1], "1")
         out["tasks_per_s_1"] = per_worker / t1

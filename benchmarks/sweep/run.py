@@ -9,7 +9,7 @@ from every row of this sweep in the dataset, so a resumed run reports the whole 
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import math
 import time
 from collections.abc import Sequence
@@ -40,7 +40,12 @@ _EXTRA = ("distributed", "pyarrow", "tqdm")
 
 def require_extra() -> None:
     """Raise :class:`BackendNotFound` with the install command if the extra is missing."""
-    missing = [m for m in _EXTRA if importlib.util.find_spec(m) is None]
+    missing = []
+    for module in _EXTRA:
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            missing.append(module)
     if missing:
         raise BackendNotFound(
             f"coilbench sweep needs the [sweep] extra (dask.distributed, pyarrow, tqdm; "
@@ -126,6 +131,7 @@ def run(
     closed_loop: bool = False,
     scheduler: str | None = None,
     workers: int | None = None,
+    scale_tasks: int | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the sweep, then write ``report.md``, ``results.json`` and PNGs.
 
@@ -140,6 +146,9 @@ def run(
         default to the ``--quick`` or default size.
     scheduler, workers
         A running scheduler's address, or the local cluster's worker count.
+    scale_tasks
+        Tasks per worker of the 1-vs-2-worker measurement (default 4 with ``quick``,
+        else 8); 0 skips it (``speedup_2_vs_1`` is then null, and says why).
 
     Raises
     ------
@@ -163,7 +172,13 @@ def run(
     store = ResultStore(data_dir if data_dir is not None else Path(out).parent / DATA_DIR)
     todo, skipped = _pending(sweep, store.finished())
     sample = make_spec(True, sweep.schemes, None, (1.0,), seed, spec, closed_loop).tasks()
-    per_worker = SCALE_TASKS["quick" if quick else "default"]
+    per_worker = (
+        SCALE_TASKS["quick" if quick else "default"] if scale_tasks is None else scale_tasks
+    )
+    if per_worker < 0:
+        from allocator.errors import ProblemError
+
+        raise ProblemError(f"scale_tasks: must be >= 0, got {per_worker}")
     with connect(scheduler, workers) as (client, startup_s):
         n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
         scale = measure_scale(client, sample, per_worker)
