@@ -64,7 +64,10 @@ _BLOCK = 4096
 #: Samples from which an unbounded closed-form :meth:`Plan.run` takes the model's compiled
 #: kernel when it offers one (below, the numpy path costs less than the call).
 _COMPILED_MIN = 1024
-_UNSET: Any = object()
+#: Samples a plan runs through the numpy path before it builds a kernel that is not built
+#: yet: about a second of numpy work, what one compile costs, so a plan used once (say,
+#: one build of a tolerance sweep) never waits for the compiler.
+_COMPILE_AFTER = 2**20
 
 
 class Plan:
@@ -152,7 +155,8 @@ class Plan:
         elif dt is not None:
             raise ProblemError("dt: the slew window needs amplifier=Amplifier(...)")
         self._bounded = limits is not None or amplifier is not None
-        self._kernel: Any = _UNSET  # the model's compiled closed form, resolved on first use
+        self._compiled: bool | None = None
+        self._reset_kernel()
         self.correction = check_correction(correction, n)
         self._all = np.arange(n)
         self._prev: FloatArray | None = None
@@ -227,6 +231,32 @@ class Plan:
         """Forget the previous currents (``None``: no slew window at the next step), or set
         them (all ``n_coils``, finite)."""
         self._prev = None if currents is None else vector(currents, "currents", self.n_coils)
+
+    @property
+    def compiled(self) -> bool | None:
+        """Whether :meth:`run` may take the model's compiled kernel.
+
+        ``None`` (default): a kernel already built (in the user cache) is taken from the
+        first unbounded closed-form run of 1024 samples or more; one not built yet is
+        built once this plan has run 2²⁰ samples through numpy (about what a compile
+        costs), so a plan used briefly never waits for the compiler. ``True``: built at
+        the first such run. ``False``: always the numpy path, whose results do not depend
+        on a compiler or the cache, to the last bit. The two paths agree to ~1e-15.
+        """
+        return self._compiled
+
+    @compiled.setter
+    def compiled(self, value: bool | None) -> None:
+        if value is not None and not isinstance(value, bool):
+            raise ProblemError(f"compiled: expected True, False or None, got {value!r}")
+        self._compiled = value
+        self._reset_kernel()
+
+    def _reset_kernel(self) -> None:
+        self._kernel: Any = None  # the model's compiled closed form, once resolved
+        self._kernel_final = self._compiled is False
+        self._kernel_checked = False  # the cache has been looked at (without building)
+        self._cold = 0  # samples run through numpy while no kernel was built
 
     @property
     def stroke(self) -> Any:
@@ -498,7 +528,7 @@ class Plan:
         poses_k = samples(poses, "poses", k, self.pose_size)
         nus = None if velocities is None else samples(velocities, "velocities", k, self.n_dof)
         if not self._bounded and self._qp is None:
-            if k >= _COMPILED_MIN:
+            if k >= _COMPILED_MIN and not (self._kernel_final and self._kernel is None):
                 done = self._run_compiled(w, poses_k, t0)
                 if done is not None:
                     return done
@@ -526,20 +556,41 @@ class Plan:
             cur, status.astype(str), err, iters, self._commanded(cur), messages, _perf() - t0
         )
 
-    def _compiled_kernel(self) -> Any:
-        """The model's compiled closed form on this schedule, resolved once (or None).
+    def _compiled_kernel(self, build: bool = True) -> Any:
+        """The model's compiled closed form on this schedule (or None), building it if
+        ``build``; final once found or once a build was tried.
 
-        A model may offer ``closed_form_kernel(schedule)``: a callable ``(w (k, m),
-        poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))`` that
-        evaluates the same eq. 16, code 0 where it did.
+        A model may offer ``closed_form_kernel(schedule, *, build)``: a callable
+        ``(w (k, m), poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))``
+        that evaluates the same eq. 16, code 0 where it did; with ``build=False`` it
+        returns None rather than compile one that is not built yet.
         """
-        if self._kernel is _UNSET:
-            factory = getattr(self.model, "closed_form_kernel", None)
+        if self._kernel_final:
+            return self._kernel
+        factory = getattr(self.model, "closed_form_kernel", None)
+        kern = None
+        if callable(factory):
             try:
-                self._kernel = factory(self.schedule) if callable(factory) else None
+                kern = factory(self.schedule, build=build)
             except AllocatorError:
-                self._kernel = None
-        return self._kernel
+                build = True  # the model cannot offer one: final
+        self._kernel = kern
+        self._kernel_final = kern is not None or build or not callable(factory)
+        return kern
+
+    def _kernel_for(self, k: int) -> Any:
+        """The kernel for a run of ``k`` samples under the :attr:`compiled` policy."""
+        if self._kernel_final:
+            return self._kernel
+        if self._compiled is True or self._cold + k >= _COMPILE_AFTER:
+            return self._compiled_kernel(build=True)
+        if not self._kernel_checked:
+            self._kernel_checked = True
+            kern = self._compiled_kernel(build=False)
+            if kern is not None:
+                return kern
+        self._cold += k
+        return None
 
     def _run_compiled(self, w: FloatArray, poses: FloatArray, t0: float) -> PathResult | None:
         """:meth:`run` through the compiled kernel, or None to take the numpy path.
@@ -548,7 +599,7 @@ class Plan:
         domain, a singular Γ D Γᵀ) or whose wrench error misses the judge's common test
         sends the whole call to the numpy path, which words the error or the status.
         """
-        kern = self._compiled_kernel()
+        kern = self._kernel_for(w.shape[0])
         if kern is None:
             return None
         cur, err, codes = kern(w, poses)

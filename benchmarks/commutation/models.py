@@ -71,6 +71,8 @@ class Commutations:
     oracle_model
         The true field as a map (upper bound), or None when not built (the tolerance
         sweep compares only the calibrations a user can run).
+    compiled
+        Whether the plans may take the compiled kernel (:attr:`allocator.Plan.compiled`).
     """
 
     act: LinearMaglevActuator
@@ -79,6 +81,8 @@ class Commutations:
     measurements: Measurements
     fit: FitResult
     oracle_model: TabulatedModel | None
+    #: :attr:`allocator.Plan.compiled` of every plan made here (None: the plan's default).
+    compiled: bool | None = None
 
     @classmethod
     def build(
@@ -107,6 +111,12 @@ class Commutations:
 
     def plan(self, name: str, n: int) -> Plan:
         """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
+        plan = self._plan(name, n)
+        if self.compiled is not None:
+            plan.compiled = self.compiled
+        return plan
+
+    def _plan(self, name: str, n: int) -> Plan:
         act, n_coils = self.act, self.act.n_coils
         if name == "nominal":
             return act.plan(n)

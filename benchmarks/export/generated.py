@@ -10,7 +10,6 @@ and the one-sample call against the numpy plan, side by side.
 
 from __future__ import annotations
 
-import os
 import subprocess
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -110,23 +109,9 @@ def equivalence(
 
 
 def numpy_plan(act: LinearMaglevActuator, n: int, **options: Any) -> Plan:
-    """A closed-form plan of scheme ``n`` whose ``run`` takes the numpy path.
-
-    ``COILBENCH_NO_COMPILE`` is set while the plan resolves its kernel (on its first run
-    of 1024 samples or more), so this plan keeps the numpy path for good.
-    """
+    """A closed-form plan of scheme ``n`` whose ``run`` takes the numpy path for good."""
     plan = act.plan(n, **options)
-    x = np.linspace(*act.scheme(n).stroke, 1024)
-    poses = np.stack([x, np.full_like(x, CLEARANCE), np.zeros_like(x)], axis=1)
-    old = os.environ.get("COILBENCH_NO_COMPILE")
-    os.environ["COILBENCH_NO_COMPILE"] = "1"
-    try:
-        plan.run(np.broadcast_to(WRENCH, (x.size, 3)), poses)
-    finally:
-        if old is None:
-            del os.environ["COILBENCH_NO_COMPILE"]
-        else:
-            os.environ["COILBENCH_NO_COMPILE"] = old
+    plan.compiled = False
     return plan
 
 
@@ -144,6 +129,7 @@ def compiled_throughput(
     w = np.ascontiguousarray(np.broadcast_to(WRENCH, (batch, 3)))
     plan = numpy_plan(act, n)
     fast = act.plan(n)
+    fast.compiled = True  # a user's plan once warm (its kernel built), not mid-build
     half = batch // 2
     parts = (slice(0, half), slice(half, batch))
     with ThreadPoolExecutor(2) as pool:  # ctypes releases the GIL during the C call

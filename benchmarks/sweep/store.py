@@ -9,8 +9,10 @@ attempt. Both grow across runs; :meth:`ResultStore.finished` is what a rerun ski
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+import time
 import uuid
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -24,6 +26,9 @@ from .spec import DRAW_COLUMNS, KEY_COLUMNS, METRIC_COLUMNS, MODELS, TIMING_COLU
 
 __all__ = ["FAILURE_COLUMNS", "ROW_COLUMNS", "ResultStore"]
 
+#: [s] a temporary file older than this is a killed run's and is removed (a live run
+#: renames its file within a second).
+STALE_TMP_S = 600.0
 ROW_COLUMNS: dict[str, str] = {**KEY_COLUMNS, **DRAW_COLUMNS, **METRIC_COLUMNS, **TIMING_COLUMNS}
 #: One row per failed attempt of a task.
 FAILURE_COLUMNS: dict[str, str] = {
@@ -71,8 +76,13 @@ class ResultStore:
         self.failures_dir = self.root / "failures.parquet"
         self.run_id = run_id if run_id is not None else uuid.uuid4().hex[:12]
         self._parts = 0
+        stale = time.time() - STALE_TMP_S
         for d in (self.results_dir, self.failures_dir):
             d.mkdir(parents=True, exist_ok=True)
+            for tmp in d.glob(".tmp-*"):  # left by a run killed mid-write
+                with contextlib.suppress(OSError):
+                    if tmp.stat().st_mtime < stale:
+                        tmp.unlink()
 
     # ---- writing -------------------------------------------------------------------------
     def _write(self, folder: Path, rows: Sequence[dict[str, Any]], schema: pa.Schema) -> Path:

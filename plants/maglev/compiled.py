@@ -15,6 +15,7 @@ The cache folder is ``$COILBENCH_CACHE``, else ``$XDG_CACHE_HOME/coilbench``, el
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -37,6 +38,7 @@ __all__ = [
     "cache_dir",
     "closed_form_kernel",
     "compiler",
+    "library_path",
     "raise_for",
 ]
 
@@ -61,21 +63,36 @@ def cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "coilbench"
 
 
-def build(src: CSource) -> Path:
-    """Compile ``src`` into the cache (once per hash) and return the shared library."""
+@functools.lru_cache(maxsize=8)
+def _version(cc: str) -> str:
+    return subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+
+
+def _compiler() -> str:
     cc = compiler()
     if cc is None:
         raise BackendNotFound(
             "no C compiler found (cc, gcc or clang): install one, e.g. `apt install gcc`, "
             "or set CC; the generated source can still be written and compiled elsewhere"
         )
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
-    sfx = "_f" if src.real == "float" else ""
+    return cc
+
+
+def library_path(src: CSource) -> Path:
+    """Where :func:`build` puts ``src``'s library (it may not exist yet)."""
+    cc = _compiler()
     key = hashlib.sha256(
-        "\0".join((src.header, src.source, " ".join(FLAGS), cc, version)).encode()
+        "\0".join((src.header, src.source, " ".join(FLAGS), cc, _version(cc))).encode()
     ).hexdigest()[:24]
-    folder = cache_dir()
-    lib = folder / f"commutation_{key}.so"
+    return cache_dir() / f"commutation_{key}.so"
+
+
+def build(src: CSource) -> Path:
+    """Compile ``src`` into the cache (once per hash) and return the shared library."""
+    cc = _compiler()
+    sfx = "_f" if src.real == "float" else ""
+    lib = library_path(src)
+    folder = lib.parent
     if lib.exists():
         return lib
     folder.mkdir(parents=True, exist_ok=True)
@@ -184,14 +201,16 @@ class _EngineKernel:
 
 
 _KERNELS: dict[str, _EngineKernel | None] = {}
+_build = build  # closed_form_kernel's ``build`` flag shadows the function
 
 
-def closed_form_kernel(model: Any, schedule: Any) -> _EngineKernel | None:
+def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _EngineKernel | None:
     """The compiled closed form of ``model`` on ``schedule`` for :meth:`allocator.Plan.run`.
 
     ``None`` when it cannot be had: no C compiler, a schedule that is not the model's
-    raised-cosine scheme, or ``COILBENCH_NO_COMPILE`` set (the numpy path then runs).
-    Built once per parameter set (the source's hash) and kept for the process.
+    raised-cosine scheme, ``COILBENCH_NO_COMPILE`` set (the numpy path then runs), or,
+    with ``build=False``, a library not in the cache yet. Built once per parameter set
+    (the source's hash) and kept for the process.
     """
     from allocator import CommutationScheme
 
@@ -205,8 +224,10 @@ def closed_form_kernel(model: Any, schedule: Any) -> _EngineKernel | None:
         return None
     src = generate(model, [schedule], peak=1e300)  # _run has no peak check
     if src.digest not in _KERNELS:
+        if not build and not library_path(src).exists():
+            return None
         try:
-            lib = ctypes.CDLL(str(build(src)))
+            lib = ctypes.CDLL(str(_build(src)))
         except (BackendNotFound, ProblemError, OSError):
             _KERNELS[src.digest] = None
         else:

@@ -212,16 +212,17 @@ class MaglevModel:
             -kx * decay * sin(phase), kz * decay * cos(phase), 0.0, x, z, ct, st, c, f, h
         )
 
-    def closed_form_kernel(self, schedule: Any) -> Any:
+    def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None.
 
-        The generated C of :mod:`plants.maglev.codegen` (the same formulas), built on first
-        use into the user cache (:func:`plants.maglev.compiled.closed_form_kernel`); None
-        without a C compiler, for a foreign schedule, or with ``COILBENCH_NO_COMPILE`` set.
+        The generated C of :mod:`plants.maglev.codegen` (the same formulas), built into
+        the user cache when ``build`` (:func:`plants.maglev.compiled.closed_form_kernel`);
+        None without a C compiler, for a foreign schedule, with ``COILBENCH_NO_COMPILE``
+        set, or (``build=False``) when it is not built yet.
         """
         from .compiled import closed_form_kernel
 
-        return closed_form_kernel(self, schedule)
+        return closed_form_kernel(self, schedule, build=build)
 
     def flux_linkage(self, poses: FloatArray) -> FloatArray:
         r"""Flux linkage per coil [Wb] at poses (k, 3), shape (k, n_coils).
