@@ -259,3 +259,18 @@ def test_killed_worker_loses_only_its_running_task(
     assert killed is not None, "no sweep task was seen running"
     assert box["res"]["runtime"]["failed"] == 0
     assert _rows(tmp_path / "data") == reference
+
+
+def test_closed_loop_task_fills_the_fast_move_columns() -> None:
+    """With the loop closed, every model's fast move is measured; the fitted commutation
+    (ripple removed) disturbs θ less than the nominal one on the same build."""
+    rows = run_task(TaskSpec(SEED, LEVEL, 0, SCHEMES, True))["rows"]
+    by = {r["model"]: r for r in rows}
+    for r in rows:
+        for col in ("fast_x_rms_m", "fast_x_peak_m", "fast_z_peak_m", "fast_theta_peak_rad"):
+            assert r[col] is not None and 0 < r[col] < 1e-3, (r["model"], col, r[col])
+    assert by["fitted"]["fast_theta_peak_rad"] < by["nominal"]["fast_theta_peak_rad"]
+    # the open-loop columns are those of the open-loop task (the loop is extra work only)
+    open_rows = run_task(TaskSpec(SEED, LEVEL, 0, SCHEMES, False))["rows"]
+    for a, b in zip(rows, open_rows, strict=True):
+        assert a["fx_rms_N"] == b["fx_rms_N"] and a["ty_peak_Nm"] == b["ty_peak_Nm"]

@@ -132,6 +132,49 @@ def test_statistics_against_numpy(tmp_path: Path) -> None:
     assert select(store.results(), _spec(draws=10, levels=(2.0,)))["model"].size == 0
 
 
+def test_closed_loop_statistics_and_report(tmp_path: Path) -> None:
+    from benchmarks.sweep.analysis import recovery, select, statistics
+    from benchmarks.sweep.report import report_md
+    from benchmarks.sweep.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    for model in MODELS:
+        rows = _rows(4, model)
+        for r in rows:
+            r.update(closed_loop=True, fast_x_rms_m=1e-6, fast_x_peak_m=1e-5 * (1 + r["draw"]),
+                     fast_z_peak_m=2e-6, fast_theta_peak_rad=3e-5)  # fmt: skip
+        store.append(rows)
+    spec = _spec(draws=4, closed_loop=True)
+    cols = select(store.results(), spec)
+    e = statistics(cols, spec)["1"]["5"]["fitted"]
+    assert e["fast_x_peak_p95_m"] == pytest.approx(np.percentile([1e-5, 2e-5, 3e-5, 4e-5], 95))
+    assert e["fast_theta_peak_p50_rad"] == pytest.approx(3e-5)
+    runtime = {"tasks": 0, "done": 0, "failed": 0, "retried": 0, "skipped_finished": 4,
+               "workers": 1, "scheduler": "LocalCluster", "startup_s": 1.0, "wall_s": 0.0,
+               "tasks_per_s": None, "task_s_median": None, "speedup_2_vs_1": None,
+               "why_no_speedup": "skipped", "noop_roundtrip_ms": 1.0, "noop_pipelined_ms": 1.0,
+               "total_s": 1.0}  # fmt: skip
+    results = {
+        "levels": statistics(cols, spec),
+        "recovery": recovery(cols, spec),
+        "runtime": runtime,
+        "projection": {"available": False},
+        "sweep": {
+            "draws": 4,
+            "levels": [1.0],
+            "seed": 1,
+            "spec": 0.01,
+            "closed_loop": True,
+            "schemes": [5],
+            "rows": 12,
+            "dataset": "d",
+        },
+        "failures": {"attempts_failed": 0, "draws_without_rows": 0, "examples": []},
+    }
+    text = report_md(results, [])
+    assert "fast move" in text and "| 38.5 |" in text  # x peak P95 [µm] of the table
+
+
 def test_rows_keyed_as_the_issue_says() -> None:
     assert {"root_seed", "level", "draw", "scheme", "model"} <= set(KEY_COLUMNS)
     assert {"coil_offset_std_m", "amp_offset_std_A", "amp_gain_std"} <= set(KEY_COLUMNS)

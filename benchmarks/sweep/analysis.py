@@ -94,10 +94,10 @@ def statistics(c: Columns, spec: SweepSpec) -> dict[str, Any]:
                     entry[f"{key}_peak_p95_{unit}"] = _pct(c[f"{key}_peak_{unit}"][m], 95)
                 entry["yield"] = float(ok[m].mean()) if m.any() else None
                 if spec.closed_loop:
-                    for col in ("fast_x_peak_m", "fast_theta_peak_rad"):
-                        v = c[col][m].astype(np.float64)
-                        entry[f"{col[:-2]}_p50{col[-2:]}"] = _pct(v, 50)
-                        entry[f"{col[:-2]}_p95{col[-2:]}"] = _pct(v, 95)
+                    for name, unit in (("fast_x_peak", "m"), ("fast_theta_peak", "rad")):
+                        v = c[f"{name}_{unit}"][m].astype(np.float64)
+                        entry[f"{name}_p50_{unit}"] = _pct(v, 50)
+                        entry[f"{name}_p95_{unit}"] = _pct(v, 95)
                 per_model[model] = entry
             per_scheme[str(n)] = per_model
         out[f"{lv:g}"] = per_scheme

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import dask
+import numpy as np
 from distributed import Client, Future, LocalCluster, as_completed, wait
 from tqdm import tqdm
 
@@ -78,9 +79,13 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[tuple[Client
             yield client, time.perf_counter() - t0
         return
     n = workers if workers is not None else (os.cpu_count() or 1)
-    trim = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": TRIM_THRESHOLD}
+    config = {
+        "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": TRIM_THRESHOLD,
+        # the statistical profiler samples the task's stack every 10 ms: off (~5 % here)
+        "distributed.worker.profile.enabled": False,
+    }
     with (
-        dask.config.set(trim),
+        dask.config.set(config),
         LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -214,15 +219,18 @@ def execute(
     return stats
 
 
-def _timed_batch(client: Client, tasks: Sequence[TaskSpec], workers: list[str], tag: str) -> float:
-    """Seconds to run ``tasks`` on ``workers`` only (results discarded)."""
+def _timed_batch(
+    client: Client, tasks: Sequence[TaskSpec], workers: list[str], tag: str
+) -> tuple[float, list[float]]:
+    """Seconds to run ``tasks`` dealt in turn to ``workers`` (each pinned), and each
+    task's own time; results discarded."""
     t0 = time.perf_counter()
     futs = [
         client.submit(
             run_task,
             t,
             key=f"scale-{tag}-{i}-{time.time_ns()}",
-            workers=workers,
+            workers=[workers[i % len(workers)]],
             allow_other_workers=False,
             pure=False,
         )
@@ -233,14 +241,17 @@ def _timed_batch(client: Client, tasks: Sequence[TaskSpec], workers: list[str], 
     bad = [f for f in futs if f.status != "finished"]
     if bad:
         raise RuntimeError(f"scale task failed: {bad[0].exception()!r}")
-    return elapsed
+    return elapsed, [float(f.result()["task_s"]) for f in futs]
 
 
 def measure_scale(client: Client, sample: Sequence[TaskSpec], per_worker: int) -> dict[str, Any]:
     """Tasks/s on 1 and 2 workers, and a no-op's round trip, on a warmed-up cluster.
 
-    ``per_worker`` tasks run pinned to the first worker, then ``2 × per_worker`` on the
-    first two; both from ``sample`` (the quick size's tasks). Every worker first runs
+    ``per_worker`` tasks run pinned to the first worker, then ``2 × per_worker`` dealt in
+    turn to the first two (pinned, so neither idles while the other has a queue); both
+    from ``sample`` (the quick size's tasks). ``compute_speedup_2_vs_1`` is the same
+    ratio from the tasks' own median times: below 2 when two tasks slow each other down
+    (shared cache, memory bandwidth, a busy hypervisor), whatever the engine does. Every worker first runs
     :func:`~benchmarks.sweep.task.warm_up` (imports, coil table), which is not timed.
     """
     names = _workers(client)
@@ -266,12 +277,16 @@ def measure_scale(client: Client, sample: Sequence[TaskSpec], per_worker: int) -
         out["why_no_speedup"] = "the scale measurement was skipped (scale_tasks=0)"
         return out
     try:
-        t1 = _timed_batch(client, sample[:per_worker], names[:1], "1")
+        t1, own1 = _timed_batch(client, sample[:per_worker], names[:1], "1")
         out["tasks_per_s_1"] = per_worker / t1
+        out["task_s_1"] = float(np.median(own1))
         if len(names) >= 2:
-            t2 = _timed_batch(client, sample[: 2 * per_worker], names[:2], "2")
+            t2, own2 = _timed_batch(client, sample[: 2 * per_worker], names[:2], "2")
             out["tasks_per_s_2"] = 2 * per_worker / t2
+            out["task_s_2"] = float(np.median(own2))
             out["speedup_2_vs_1"] = out["tasks_per_s_2"] / out["tasks_per_s_1"]
+            # how much of a shortfall is the task itself running slower beside another
+            out["compute_speedup_2_vs_1"] = 2.0 * out["task_s_1"] / out["task_s_2"]
         else:
             out["speedup_2_vs_1"] = None
             out["why_no_speedup"] = "the cluster has one worker"

@@ -32,6 +32,25 @@ def _grid(n: int) -> tuple[int, int]:
     return (n + cols - 1) // cols, cols
 
 
+def _label(ax: Any, n: int, xlabel: str, ylabel: str) -> None:
+    ax.set_title(f"{n} active coils")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, which="both", alpha=0.3)
+
+
+def _finish(plt: Any, fig: Any, axes: Any, used: int, path: Path) -> str:
+    """Hide the unused panels, add the legend, save ``path``; return its name."""
+    for ax in list(axes.flat)[used:]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=6)
+    # fixed margins: tight_layout costs a second per figure here, as much as the drawing
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.09, top=0.9, wspace=0.28, hspace=0.42)
+    save_figure(fig, path)
+    plt.close(fig)
+    return path.name
+
+
 def _force(c: Columns) -> np.ndarray:
     return np.asarray(np.maximum(c["fx_rms_N"], c["fz_rms_N"]), dtype=np.float64)
 
@@ -59,19 +78,9 @@ def cdf_plot(c: Columns, spec: SweepSpec, out: Path) -> str:
                 )
         ax.axvline(spec.spec * DEMAND, color="k", lw=0.8, ls=":")
         ax.set_xscale("log")
-        ax.set_title(f"{n} active coils")
-        ax.set_xlabel("max(Fx, Fz) RMS ripple [N]")
-        ax.set_ylabel("fraction of draws")
-        ax.grid(True, which="both", alpha=0.3)
-    for ax in list(axes.flat)[len(spec.schemes) :]:
-        ax.set_visible(False)
-    axes.flat[0].legend(fontsize=6)
+        _label(ax, n, "max(Fx, Fz) RMS ripple [N]", "fraction of draws")
     fig.suptitle(f"Ripple CDF over draws (dotted: spec {spec.spec * DEMAND:g} N)")
-    fig.tight_layout()
-    name = "ripple_cdf.png"
-    save_figure(fig, out / name)
-    plt.close(fig)
-    return name
+    return _finish(plt, fig, axes, len(spec.schemes), out / "ripple_cdf.png")
 
 
 def percentile_plot(stats: dict[str, Any], spec: SweepSpec, out: Path) -> str:
@@ -89,15 +98,5 @@ def percentile_plot(stats: dict[str, Any], spec: SweepSpec, out: Path) -> str:
                     levels, y, ls, marker="o", color=_COLOURS[model], label=f"{_LABELS[model]} P{q}"
                 )
         ax.set_yscale("log")
-        ax.set_title(f"{n} active coils")
-        ax.set_xlabel("tolerance level (× default σ)")
-        ax.set_ylabel("Fx RMS ripple [N]")
-        ax.grid(True, which="both", alpha=0.3)
-    for ax in list(axes.flat)[len(spec.schemes) :]:
-        ax.set_visible(False)
-    axes.flat[0].legend(fontsize=6)
-    fig.tight_layout()
-    name = "percentiles.png"
-    save_figure(fig, out / name)
-    plt.close(fig)
-    return name
+        _label(ax, n, "tolerance level (× default σ)", "Fx RMS ripple [N]")
+    return _finish(plt, fig, axes, len(spec.schemes), out / "percentiles.png")

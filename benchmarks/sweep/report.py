@@ -13,6 +13,10 @@ __all__ = ["report_md"]
 _NAMES = {"nominal": "nominal", "section_v": "section V", "fitted": "fitted"}
 
 
+def _num(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
 def _mn(v: float | None) -> float | None:
     return None if v is None else v * 1e3
 
@@ -139,6 +143,11 @@ def _runtime(results: dict[str, Any]) -> str:
         ["tasks/s on 1 worker (scale run)", rt.get("tasks_per_s_1")],
         ["tasks/s on 2 workers (scale run)", rt.get("tasks_per_s_2")],
         ["speed-up 2 vs 1", verdict],
+        [
+            "median task time alone / beside another [s]",
+            f"{_num(rt.get('task_s_1'))} / {_num(rt.get('task_s_2'))}",
+        ],
+        ["compute-only speed-up (2 × alone / beside)", rt.get("compute_speedup_2_vs_1")],
         ["no-op round trip, one at a time [ms]", rt["noop_roundtrip_ms"]],
         ["no-op, pipelined, per task [ms]", rt["noop_pipelined_ms"]],
         ["whole command [s]", rt["total_s"]],
