@@ -274,3 +274,11 @@ def test_closed_loop_task_fills_the_fast_move_columns() -> None:
     open_rows = run_task(TaskSpec(SEED, LEVEL, 0, SCHEMES, False))["rows"]
     for a, b in zip(rows, open_rows, strict=True):
         assert a["fx_rms_N"] == b["fx_rms_N"] and a["ty_peak_Nm"] == b["ty_peak_Nm"]
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
+    from benchmarks import cli
+
+    argv = ["sweep", "--out", str(tmp_path), "--quiet", "--scheduler", "tcp://127.0.0.1:9"]
+    assert cli.main(argv) == 2
+    assert not (tmp_path / "sweep").exists()

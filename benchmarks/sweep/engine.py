@@ -31,12 +31,16 @@ import numpy as np
 from distributed import Client, Future, LocalCluster, as_completed, wait
 from tqdm import tqdm
 
+from allocator.errors import ProblemError
+
 from .spec import TaskSpec
 from .store import ResultStore
 from .task import noop, run_task, warm_up
 
 __all__ = ["FLUSH_S", "FLUSH_TASKS", "ExecStats", "connect", "execute", "measure_scale"]
 
+#: [s] how long to wait for a scheduler to answer, and for its first worker.
+CONNECT_S = 10
 #: Flush finished rows at least this often [s] ...
 FLUSH_S = 2.0
 #: ... or after this many finished tasks.
@@ -74,8 +78,17 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[tuple[Client
     """
     t0 = time.perf_counter()
     if scheduler is not None:
-        with Client(scheduler, timeout="20s") as client:
-            client.wait_for_workers(1, timeout=60)
+        try:
+            client = Client(scheduler, timeout=f"{CONNECT_S}s")
+        except (OSError, ValueError, TypeError) as exc:  # refused, timed out, bad address
+            raise ProblemError(f"--scheduler {scheduler}: cannot connect ({exc})") from exc
+        with client:
+            try:
+                client.wait_for_workers(1, timeout=CONNECT_S)
+            except TimeoutError as exc:
+                raise ProblemError(
+                    f"--scheduler {scheduler}: no worker joined within {CONNECT_S} s"
+                ) from exc
             yield client, time.perf_counter() - t0
         return
     n = workers if workers is not None else (os.cpu_count() or 1)

@@ -129,6 +129,18 @@ def _runtime(results: dict[str, Any]) -> str:
     else:
         short = rt["speedup_target"] - sp
         verdict = f"{sp:.2f}× (misses the {rt['speedup_target']}× target by {short:.2f})"
+    why = ""
+    comp = rt.get("compute_speedup_2_vs_1")
+    if sp is not None and not rt["speedup_met"] and comp is not None:
+        slower = rt["task_s_2"] / rt["task_s_1"] - 1.0
+        why = (
+            f"\n\n**Why the speed-up misses:** a task ran {100 * slower:.0f} % slower beside "
+            f"another than alone ({rt['task_s_1']:.2f} against {rt['task_s_2']:.2f} s, median), "
+            f"so the tasks' own times allow only {comp:.2f}×; the rest "
+            f"({100 * max(0.0, 1 - sp / comp):.0f} %) is the engine (submission, the last "
+            "task's tail). Two workers share the machine's cache, memory bandwidth and, on a "
+            "virtual machine, its host; rerun to see the run-to-run spread."
+        )
     rows = [
         [
             "tasks run now (done / failed after retry / retried)",
@@ -152,7 +164,7 @@ def _runtime(results: dict[str, Any]) -> str:
         ["no-op, pipelined, per task [ms]", rt["noop_pipelined_ms"]],
         ["whole command [s]", rt["total_s"]],
     ]
-    text = md_table(["", "value"], rows, digits=3)
+    text = md_table(["", "value"], rows, digits=3) + why
     if proj.get("available"):
         text += (
             f"\n\n**Projection, not a measurement:** {proj['draws']:,} draws on a "
