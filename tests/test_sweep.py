@@ -282,3 +282,34 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
     argv = ["sweep", "--out", str(tmp_path), "--quiet", "--scheduler", "tcp://127.0.0.1:9"]
     assert cli.main(argv) == 2
     assert not (tmp_path / "sweep").exists()
+
+
+def test_rows_do_not_depend_on_a_compiled_kernel_in_the_cache() -> None:
+    """The sweep pins the numpy path: rows computed here after a nominal kernel was built
+    equal those of a fresh process that cannot compile (COILBENCH_NO_COMPILE), to the last
+    bit. (Before the pin, a cached kernel changed the nominal Ty in the 16th digit.)"""
+    from plants.maglev import compiled
+    from plants.maglev.actuator import LinearMaglevActuator
+
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler: no kernel to build")
+    import numpy as np
+
+    act = LinearMaglevActuator()
+    plan = act.plan(5)
+    plan.compiled = True
+    x = np.linspace(*act.scheme(5).stroke, 2000)
+    plan.run(np.tile([10.0, 10.0, 0.0], (x.size, 1)), np.stack([x, 0 * x + 2e-3, 0 * x], 1))
+    assert plan._kernel is not None
+    here = run_task(TaskSpec(SEED, LEVEL, 0, SCHEMES, False))["rows"]
+    code = (
+        "import json; from benchmarks.sweep.task import run_task; "
+        "from benchmarks.sweep.spec import TaskSpec; "
+        f"print(json.dumps(run_task(TaskSpec({SEED}, {LEVEL}, 0, {SCHEMES}, False))['rows']))"
+    )
+    env = {**os.environ, "COILBENCH_NO_COMPILE": "1"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    fresh = json.loads(out.stdout)
+    assert sorted(map(_identity, here)) == sorted(map(_identity, fresh))

@@ -103,6 +103,7 @@ def run_task(task: TaskSpec) -> dict[str, Any]:
     tol = Tolerances.draw(scaled, seed_tol)
     plant = TrueMaglevActuator(base, tol)  # the default field: one cached coil table
     com = Commutations.build(act, plant, calibration_seed=seed_cal, fit_seed=seed_fit, oracle=False)
+    com.compiled = False  # rows independent of a compiler and its cache, to the last bit
     drawn = {
         "tolerance_seed": seed_tol,
         "coil_offset_rms_m": float(np.sqrt(np.mean(tol.coil_offsets**2))),
