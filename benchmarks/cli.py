@@ -171,7 +171,7 @@ def _add_sweep_options(sp: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="tasks per worker of the 1-vs-2-worker speed-up run (default 8, --quick 4; 0 skips it)",
+        help="tasks per worker of the 1-vs-2-worker speed-up run (default 8, --quick 3; 0 skips it)",
     )
 
 

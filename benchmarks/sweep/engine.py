@@ -45,6 +45,8 @@ CONNECT_S = 10
 FLUSH_S = 2.0
 #: ... or after this many finished tasks.
 FLUSH_TASKS = 25
+#: No-op tasks timed one at a time (median) and all at once (mean per task).
+NOOP_ROUND_TRIPS, NOOP_PIPELINED = 30, 200
 #: Attempts per task: the first and one retry.
 ATTEMPTS = 2
 #: Environment of local workers: one BLAS/OpenMP thread each (one worker per core).
@@ -275,16 +277,17 @@ def measure_scale(client: Client, sample: Sequence[TaskSpec], per_worker: int) -
         "worker_env": {k: v for k, v in env[names[0]].items() if k != "worker"},
     }
     seq = []
-    for i in range(50):
+    for i in range(NOOP_ROUND_TRIPS):
         t0 = time.perf_counter()
         client.submit(noop, i, key=f"noop-{i}-{time.time_ns()}", pure=False).result()
         seq.append(time.perf_counter() - t0)
     seq.sort()
     out["noop_roundtrip_ms"] = 1e3 * seq[len(seq) // 2]
     t0 = time.perf_counter()
-    futs = client.map(noop, range(500), key=[f"noopb-{i}-{time.time_ns()}" for i in range(500)])
+    n = NOOP_PIPELINED
+    futs = client.map(noop, range(n), key=[f"noopb-{i}-{time.time_ns()}" for i in range(n)])
     wait(futs)
-    out["noop_pipelined_ms"] = 1e3 * (time.perf_counter() - t0) / 500
+    out["noop_pipelined_ms"] = 1e3 * (time.perf_counter() - t0) / n
     if per_worker == 0:
         out["speedup_2_vs_1"] = None
         out["why_no_speedup"] = "the scale measurement was skipped (scale_tasks=0)"

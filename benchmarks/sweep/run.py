@@ -32,7 +32,7 @@ INSTALL = "pip install 'coilbench[sweep]'"
 #: Tasks/s on 2 workers over 1 that the issue asks for on 2 cores.
 SPEEDUP_TARGET = 1.6
 #: Tasks pinned to one worker in the scale measurement (twice as many on two).
-SCALE_TASKS = {"quick": 4, "default": 8}
+SCALE_TASKS = {"quick": 3, "default": 8}
 #: The study a projection is made for: draws and cluster cores.
 PROJECT_DRAWS, PROJECT_CORES = 100_000, 64
 _EXTRA = ("distributed", "pyarrow", "tqdm")
