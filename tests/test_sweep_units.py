@@ -127,6 +127,14 @@ def test_statistics_against_numpy(tmp_path: Path) -> None:
     # spec 0.01 x 10 N = 0.1 N: draws 0 and 1 (0.05, 0.10 N) pass
     assert e["yield"] == pytest.approx(0.2)
     assert recovery(cols, spec)["1"]["5"]["fitted"]["p95_removed_fraction"] == pytest.approx(0.0)
+    # 95 % of 10 draws is 10 draws (the order statistic): the largest, 0.5 N / 10 N
+    assert e["spec_for_95_yield"] == pytest.approx(0.05)
+    from benchmarks.sweep.analysis import spec_for_yield
+
+    rows = cols["model"] == "nominal"
+    assert spec_for_yield(cols, rows, 0.8) == pytest.approx(0.04)  # 8th of 10: 0.4 N
+    cols["ty_rms_Nm"][np.flatnonzero(rows)[:3]] = 1.0  # 3 of 10 fail Ty: no spec gives 80 %
+    assert spec_for_yield(cols, rows, 0.8) is None
     # other seeds' or levels' rows in the dataset are not this sweep's
     assert select(store.results(), _spec(draws=10, seed=2))["model"].size == 0
     assert select(store.results(), _spec(draws=10, levels=(2.0,)))["model"].size == 0

@@ -15,7 +15,7 @@ import pyarrow as pa
 from ..constants import WRENCH
 from .spec import MODELS, SWEEP_VERSION, SweepSpec, sigmas
 
-__all__ = ["TY_SPEC", "Columns", "passes", "recovery", "select", "statistics"]
+__all__ = ["TY_SPEC", "Columns", "passes", "recovery", "select", "spec_for_yield", "statistics"]
 
 #: [N·m] the torque part of the yield test (issue 14): Ty RMS <= 0.01 N·m.
 TY_SPEC = 0.01
@@ -63,6 +63,21 @@ def passes(c: Columns, spec: float) -> np.ndarray:
     return np.asarray((force <= spec * DEMAND) & (c["ty_rms_Nm"] <= TY_SPEC))
 
 
+def spec_for_yield(c: Columns, rows: np.ndarray, target: float) -> float | None:
+    """The smallest ``--spec`` at which ``target`` of the ``rows`` pass (None if no spec
+    does: Ty fails for more than ``1 - target`` of them).
+
+    The order statistic of max(Fx RMS, Fz RMS) / 10 N over the draws, a draw whose Ty RMS
+    exceeds 0.01 N·m counting as never passing (numpy's ``inverted_cdf`` percentile).
+    """
+    force = np.maximum(c["fx_rms_N"][rows], c["fz_rms_N"][rows]) / DEMAND
+    if not force.size:
+        return None
+    need = np.where(c["ty_rms_Nm"][rows] <= TY_SPEC, force, np.inf)
+    v = float(np.percentile(need, 100.0 * target, method="inverted_cdf"))
+    return v if np.isfinite(v) else None
+
+
 def _mask(c: Columns, level: float, scheme: int, model: str) -> np.ndarray:
     return np.asarray((c["level"] == level) & (c["scheme"] == scheme) & (c["model"] == model))
 
@@ -75,7 +90,8 @@ def statistics(c: Columns, spec: SweepSpec) -> dict[str, Any]:
     """``{"<level>": {"<scheme>": {"<model>": {...}}}}``: the results.json ``levels``.
 
     Each entry has the P50/P95/P99 of the Fx, Fz and Ty RMS, the P95 of the peaks, the
-    yield over the draws that produced rows, and the number of those draws; with
+    yield over the draws that produced rows, the spec that 95 % of them would meet
+    (:func:`spec_for_yield`), and the number of those draws; with
     ``--closed-loop`` also the fast move's P50/P95 x and θ peaks.
     """
     ok = passes(c, spec.spec)
@@ -93,6 +109,7 @@ def statistics(c: Columns, spec: SweepSpec) -> dict[str, Any]:
                         entry[f"{key}_rms_p{q}_{unit}"] = _pct(v, q)
                     entry[f"{key}_peak_p95_{unit}"] = _pct(c[f"{key}_peak_{unit}"][m], 95)
                 entry["yield"] = float(ok[m].mean()) if m.any() else None
+                entry["spec_for_95_yield"] = spec_for_yield(c, m, 0.95)
                 if spec.closed_loop:
                     for name, unit in (("fast_x_peak", "m"), ("fast_theta_peak", "rad")):
                         v = c[f"{name}_{unit}"][m].astype(np.float64)

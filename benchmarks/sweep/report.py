@@ -44,6 +44,7 @@ def _ripple_tables(results: dict[str, Any]) -> list[str]:
                         _mn(e["fz_rms_p95_N"]),
                         _mn(e["ty_rms_p95_Nm"]),
                         _pct(e["yield"]),
+                        e["spec_for_95_yield"],
                     ]
                 )
         parts.append(
@@ -59,6 +60,7 @@ def _ripple_tables(results: dict[str, Any]) -> list[str]:
                     "Fz RMS P95 [mN]",
                     "Ty RMS P95 [mN·m]",
                     "yield [%]",
+                    "spec for 95 % yield",
                 ],
                 rows,
                 digits=3,
@@ -199,7 +201,9 @@ def report_md(results: dict[str, Any], plots: list[str]) -> str:
         "runs of this sweep, resumed ones included).",
         "",
         f"**Yield** = fraction of draws with max(Fx RMS, Fz RMS) ≤ {spec_n:g} N "
-        f"({sweep['spec']:g} × {DEMAND:g} N) and Ty RMS ≤ {TY_SPEC:g} N·m.",
+        f'({sweep["spec"]:g} × {DEMAND:g} N) and Ty RMS ≤ {TY_SPEC:g} N·m; "spec for 95 % '
+        'yield" is the smallest `--spec` that 95 % of the draws would meet (- where Ty fails '
+        "for more than 5 %).",
         "",
         "## Ripple percentiles and yield",
         "",
