@@ -41,8 +41,9 @@ SWEEP_VERSION = 1
 MODELS = ("nominal", "section_v", "fitted")
 #: [m] position step of the open-loop ripple sweep along each stroke. Fixed (not
 #: ``--quick`` dependent) so a quick run's rows are the default run's rows. At 0.1 mm the
-#: 5th field harmonic (period 2τn/5 = 8.5 mm) has 85 samples per period; the RMS agrees
-#: with a 5 µm sweep to < 0.1 % (measured, docs/sweep.md).
+#: 5th field harmonic (period 2τn/5 = 8.5 mm) has 85 samples per period. Against a 5 µm
+#: sweep (draw 0 of level 1, every scheme and model) the RMS values agree within 0.5 %
+#: (Fx 0.14 %, Fz 0.20 %, Ty 0.49 %) and the peaks within 0.45 %, at 1/20 of the cost.
 RIPPLE_STEP = 0.1e-3
 
 #: Columns that identify a row: one per (version, root seed, level, draw, scheme,
