@@ -65,9 +65,12 @@ _BLOCK = 4096
 #: kernel when it offers one (below, the numpy path costs less than the call).
 _COMPILED_MIN = 1024
 #: Samples a plan runs through the numpy path before it builds a kernel that is not built
-#: yet: about a second of numpy work, what one compile costs, so a plan used once (say,
-#: one build of a tolerance sweep) never waits for the compiler.
-_COMPILE_AFTER = 2**20
+#: yet: the rent-or-buy rule. Measured here, a compile takes 0.27-0.37 s and numpy about
+#: 2.2 µs a sample (2²⁰ samples in 2.3 s), so 2¹⁷ samples (~0.3 s of numpy) cost about
+#: one compile: a plan never spends more than twice the best choice in hindsight, and a
+#: plan used briefly (one build of a tolerance sweep, a few thousand samples) never waits
+#: for the compiler.
+_COMPILE_AFTER = 2**17
 
 
 class Plan:
@@ -238,7 +241,7 @@ class Plan:
 
         ``None`` (default): a kernel already built (in the user cache) is taken from the
         first unbounded closed-form run of 1024 samples or more; one not built yet is
-        built once this plan has run 2²⁰ samples through numpy (about what a compile
+        built once this plan has run 2¹⁷ samples through numpy (about what a compile
         costs), so a plan used briefly never waits for the compiler. ``True``: built at
         the first such run. ``False``: always the numpy path, whose results do not depend
         on a compiler or the cache, to the last bit. The two paths agree to ~1e-15.

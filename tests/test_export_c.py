@@ -131,7 +131,7 @@ def test_plan_run_takes_the_compiled_kernel_and_agrees_with_numpy(calibrated, mo
     for n in (5, 8):
         w, poses = _samples(act, n, 50_000)
         fast = act.plan(n, **opts)
-        fast.compiled = True  # build at the first run (the default waits for 2**20 samples)
+        fast.compiled = True  # build at the first run (the default waits for 2**17 samples)
         got = fast.run(w, poses)
         assert fast._kernel is not None and fast._run_compiled(w, poses, 0.0) is not None
         ref = _numpy_plan(act, n, monkeypatch, **opts).run(w, poses)
@@ -164,7 +164,7 @@ def test_plan_run_falls_back_to_numpy_for_what_the_kernel_refuses(monkeypatch) -
 
 
 def test_plan_run_builds_a_kernel_only_once_it_pays(monkeypatch, tmp_path) -> None:
-    """A kernel in the cache is taken at once; one not built yet only after 2**20 samples
+    """A kernel in the cache is taken at once; one not built yet only after 2**17 samples
     (a plan used briefly, say one build of a tolerance sweep, never waits for cc)."""
     monkeypatch.setenv("COILBENCH_CACHE", str(tmp_path))
     act = LinearMaglevActuator(coil_offsets=OFFSETS * 0.37)  # a model no other test builds
@@ -174,7 +174,7 @@ def test_plan_run_builds_a_kernel_only_once_it_pays(monkeypatch, tmp_path) -> No
     plan.run(w, poses)
     assert plan._kernel is None and not list(tmp_path.glob("*.so"))  # numpy, nothing built
     big_w, big_p = np.tile(w, (262, 1)), np.tile(poses, (262, 1))  # 1 048 000 samples
-    plan.run(big_w, big_p)  # the 2**20th sample crosses the line: built, then taken
+    plan.run(big_w, big_p)  # past the 2**17th sample: built, then taken
     assert plan._kernel is not None and len(list(tmp_path.glob("*.so"))) == 1
     again = act.plan(5)  # a new plan of the same model: the cached kernel from the start
     again.run(w, poses)

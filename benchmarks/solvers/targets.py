@@ -239,7 +239,7 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
     xb = np.linspace(*act.scheme(N_ACTIVE).stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     pb = np.stack([xb, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
-    for _ in range(-(-(2**20) // batch) + 1):  # warm by use: past the plan's compile point
+    for _ in range(-(-(2**17) // batch) + 1):  # warm by use: past the plan's compile point
         plan.run(wb, pb)
     ours_tp = throughput(lambda: plan.run(wb, pb), batch)
     numpy_tp = throughput(lambda: numpy_batch(g, wb, xb, CLEARANCE), batch)
