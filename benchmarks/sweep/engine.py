@@ -61,8 +61,8 @@ WORKER_ENV = {
 #: worker (``distributed.nanny.pre-spawn-environ``) so that memory goes back to the OS;
 #: setting any threshold also fixes glibc's mmap threshold at 128 KiB, and the tasks,
 #: which allocate numpy temporaries of 0.1-10 MB, then ran 30 % slower (measured here:
-#: 1.29 against 0.99 s per task). 128 MiB keeps the adaptive behaviour's speed; a task
-#: holds well under 100 MB. Workers started with ``dask worker`` take it from the
+#: 1.29 against 0.99 s per task). 128 MiB keeps the adaptive behaviour's speed; a worker
+#: process held 145-190 MB here in all. Workers started with ``dask worker`` take it from the
 #: environment (``MALLOC_TRIM_THRESHOLD_=134217728 dask worker ...``; docs/sweep.md).
 TRIM_THRESHOLD = 128 * 2**20
 
@@ -96,7 +96,7 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[tuple[Client
     n = workers if workers is not None else (os.cpu_count() or 1)
     config = {
         "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": TRIM_THRESHOLD,
-        # the statistical profiler samples the task's stack every 10 ms: off (~5 % here)
+        # the statistical profiler samples the task's stack every 10 ms: off (2-9 % here)
         "distributed.worker.profile.enabled": False,
     }
     with (
