@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from allocator.errors import ProblemError
 
-from .spec import TaskSpec
+from .spec import SWEEP_VERSION, TaskSpec
 from .store import ResultStore
 from .task import noop, run_task, warm_up
 
@@ -127,19 +127,15 @@ def _future_key(run_id: str, task: TaskSpec, attempt: int) -> str:
 class ExecStats:
     """What :func:`execute` did."""
 
-    tasks: int = 0
     done: int = 0
     failed: int = 0
     retried: int = 0
     rows: int = 0
     wall_s: float = 0.0
     task_s: list[float] = field(default_factory=list)
-    failures: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _failure_row(task: TaskSpec, attempt: int, fut: Future, run_id: str) -> dict[str, Any]:
-    from .spec import SWEEP_VERSION
-
     exc = fut.exception()
     tb = fut.traceback()
     return {
@@ -176,7 +172,7 @@ def execute(
     ExecStats
         Counts, the main phase's wall time and every task's own time.
     """
-    stats = ExecStats(tasks=len(tasks))
+    stats = ExecStats()
     if not tasks:
         return stats
     threads = sum(client.nthreads().values()) or 1
@@ -188,6 +184,13 @@ def execute(
     bar = tqdm(total=len(tasks), desc="sweep", unit="draw", file=sys.stderr, disable=not verbose)
     t0 = last = time.perf_counter()
     pending_tasks = 0
+
+    def flush() -> None:
+        nonlocal rows, fails, pending_tasks
+        store.append(rows)
+        store.append_failures(fails)
+        stats.rows += len(rows)
+        rows, fails, pending_tasks = [], [], 0
 
     def submit(task: TaskSpec, attempt: int) -> Future:
         key = _future_key(store.run_id, task, attempt)
@@ -218,17 +221,11 @@ def execute(
         fut.release()
         now = time.perf_counter()
         if pending_tasks >= FLUSH_TASKS or now - last >= FLUSH_S or ac.is_empty():
-            store.append(rows)
-            store.append_failures(fails)
-            stats.rows += len(rows)
-            stats.failures.extend(fails)
-            rows, fails, pending_tasks, last = [], [], 0, now
+            flush()
+            last = now
         while queue and ac.count() < limit:
             ac.add(submit(queue.pop(), 1))
-    store.append(rows)
-    store.append_failures(fails)
-    stats.rows += len(rows)
-    stats.failures.extend(fails)
+    flush()
     stats.wall_s = time.perf_counter() - t0
     bar.close()
     return stats

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from allocator.errors import BackendNotFound
+from allocator.errors import BackendNotFound, ProblemError
 
 from ..report import atomic_write_json, atomic_write_text, run_meta
-from .spec import SIZES, SweepSpec
+from .spec import SCHEME_KEY, SIZES, SweepSpec, TaskSpec, scheme_key
 
 __all__ = ["DATA_DIR", "INSTALL", "NAME", "SPEEDUP_TARGET", "require_extra", "run", "summary"]
 
@@ -74,21 +74,15 @@ def make_spec(
     )
 
 
-def _pending(spec: SweepSpec, finished: set[tuple[Any, ...]]) -> tuple[list[Any], int]:
+def _pending(spec: SweepSpec, finished: set[tuple[Any, ...]]) -> tuple[list[TaskSpec], int]:
     """Tasks with a scheme still missing (only those schemes), and the count skipped."""
-    from .spec import SWEEP_VERSION, TaskSpec, sigmas
-
     out, skipped = [], 0
     for task in spec.tasks():
-        sig = sigmas(task.level)
-        head = (SWEEP_VERSION, task.root_seed, task.level, task.draw)
-        tail = (
-            task.closed_loop,
-            sig["coil_offset_std_m"],
-            sig["amp_offset_std_A"],
-            sig["amp_gain_std"],
+        missing = tuple(
+            n
+            for n in task.schemes
+            if tuple(scheme_key(task, n)[c] for c in SCHEME_KEY) not in finished
         )
-        missing = tuple(n for n in task.schemes if (*head, n, *tail) not in finished)
         if missing:
             out.append(TaskSpec(task.root_seed, task.level, task.draw, missing, task.closed_loop))
         else:
@@ -159,8 +153,6 @@ def run(
     """
     sweep = make_spec(quick, active, draws, levels, seed, spec, closed_loop)
     if workers is not None and workers < 1:
-        from allocator.errors import ProblemError
-
         raise ProblemError(f"--workers: must be >= 1, got {workers}")
     require_extra()
     from .analysis import recovery, select, statistics
@@ -176,8 +168,6 @@ def run(
         SCALE_TASKS["quick" if quick else "default"] if scale_tasks is None else scale_tasks
     )
     if per_worker < 0:
-        from allocator.errors import ProblemError
-
         raise ProblemError(f"scale_tasks: must be >= 0, got {per_worker}")
     with connect(scheduler, workers) as (client, startup_s):
         n_workers = len(client.scheduler_info(n_workers=-1)["workers"])

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,12 +25,14 @@ __all__ = [
     "METRIC_COLUMNS",
     "MODELS",
     "RIPPLE_STEP",
+    "SCHEME_KEY",
     "SIZES",
     "SWEEP_VERSION",
     "TIMING_COLUMNS",
     "SweepSpec",
     "TaskSpec",
     "draw_seeds",
+    "scheme_key",
     "sigmas",
 ]
 
@@ -86,6 +89,23 @@ TIMING_COLUMNS: dict[str, str] = {
     "worker": "string",
     "run_id": "string",
 }
+
+
+#: The key of one (draw, scheme): every key column but ``model``, in that order.
+SCHEME_KEY = tuple(c for c in KEY_COLUMNS if c != "model")
+
+
+def scheme_key(task: TaskSpec, scheme: int) -> dict[str, Any]:
+    """The :data:`SCHEME_KEY` columns of ``task``'s rows for ``scheme``."""
+    return {
+        "sweep_version": SWEEP_VERSION,
+        "root_seed": task.root_seed,
+        "level": task.level,
+        "draw": task.draw,
+        "scheme": scheme,
+        "closed_loop": task.closed_loop,
+        **sigmas(task.level),
+    }
 
 
 def sigmas(level: float, params: TrueMaglevParameters | None = None) -> dict[str, float]:

@@ -22,7 +22,7 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from .spec import DRAW_COLUMNS, KEY_COLUMNS, METRIC_COLUMNS, MODELS, TIMING_COLUMNS
+from .spec import DRAW_COLUMNS, KEY_COLUMNS, METRIC_COLUMNS, MODELS, SCHEME_KEY, TIMING_COLUMNS
 
 __all__ = ["FAILURE_COLUMNS", "ROW_COLUMNS", "ResultStore"]
 
@@ -126,9 +126,9 @@ class ResultStore:
         return self._read(self.failures_dir, FAILURE_SCHEMA, None)
 
     def finished(self) -> set[tuple[Any, ...]]:
-        """Keys ``(version, root seed, level, draw, closed loop, σ's..., scheme)`` with
-        rows of every model, as tuples in :data:`KEY_COLUMNS` order less ``model``."""
-        names = [c for c in KEY_COLUMNS if c != "model"]
+        """Keys (:data:`~benchmarks.sweep.spec.SCHEME_KEY` tuples) with rows of every
+        model."""
+        names = list(SCHEME_KEY)
         table = self.results([*names, "model"])
         counts: dict[tuple[Any, ...], set[str]] = {}
         cols = [table.column(c).to_pylist() for c in names]

@@ -36,7 +36,7 @@ from plants.maglev.true_params import Tolerances, TrueMaglevParameters
 from ..commutation.models import Commutations
 from ..commutation.true import ripple_metrics, setpoints
 from ..constants import CLEARANCE, WRENCH
-from .spec import MODELS, RIPPLE_STEP, SWEEP_VERSION, TaskSpec, draw_seeds, sigmas
+from .spec import MODELS, RIPPLE_STEP, TaskSpec, draw_seeds, scheme_key, sigmas
 
 __all__ = ["SPEED_ENV", "noop", "run_task", "warm_up", "worker_name"]
 
@@ -61,8 +61,6 @@ def warm_up() -> dict[str, str | None]:
 
     Returns the worker's name and its :data:`SPEED_ENV` variables.
     """
-    _, params = _devices()
-    TrueMaglevActuator(params, Tolerances.none(params.base.n_coils))
     run_task(TaskSpec(0, 1.0, 0, (5,), False))  # first plans, fit, compiled kernel: untimed
     return {"worker": worker_name(), **{k: os.environ.get(k) for k in SPEED_ENV}}
 
@@ -117,14 +115,8 @@ def run_task(task: TaskSpec) -> dict[str, Any]:
         for name in MODELS:
             err = com.true_wrench(name, n, x, CLEARANCE, WRENCH) - WRENCH
             row: dict[str, Any] = {
-                "sweep_version": SWEEP_VERSION,
-                "root_seed": task.root_seed,
-                "level": task.level,
-                "draw": task.draw,
-                "scheme": n,
+                **scheme_key(task, n),
                 "model": name,
-                "closed_loop": task.closed_loop,
-                **sig,
                 **drawn,
                 **ripple_metrics(err),
             }
