@@ -290,11 +290,28 @@ def test_errors_are_one_line_and_leave_the_old_report(
     assert leftovers(tmp_path) == []
 
 
+#: The real command in a child whose commutation ``run`` marks that it has started and then
+#: waits until it is interrupted: the SIGINT lands inside ``run`` on any machine's speed.
+_WAITING_CHILD = """
+import sys, time
+import benchmarks.commutation as com
+from benchmarks.cli import main
+
+def waiting_run(out, **_):
+    (out / "started").write_text("")
+    while True:
+        time.sleep(3600)
+
+com.run = waiting_run
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def test_real_sigint_exits_130_and_keeps_the_old_report(tmp_path):
     old = old_report(tmp_path / "commutation")
     argv = ["commutation", "--quick", "-q", "--active", "5", "--out", str(tmp_path)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "benchmarks.cli", *argv],
+        [sys.executable, "-c", _WAITING_CHILD, *argv],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -303,12 +320,12 @@ def test_real_sigint_exits_130_and_keeps_the_old_report(tmp_path):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
-        deadline = time.monotonic() + 60
-        while not list(tmp_path.glob(".commutation.tmp-*")):  # run() has started
+        deadline = time.monotonic() + 300  # a bound on a stuck start-up, not a timing
+        while not list(tmp_path.glob(".commutation.tmp-*/started")):  # run() is waiting
             assert proc.poll() is None and time.monotonic() < deadline, proc.returncode
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        stdout, stderr = proc.communicate(timeout=300)
     finally:
         proc.kill()
     assert proc.returncode == 130

@@ -24,6 +24,7 @@ import pytest
 pa = pytest.importorskip("pyarrow")
 distributed = pytest.importorskip("distributed")
 
+from benchmarks.sweep.engine import HOLD_ENV  # noqa: E402
 from benchmarks.sweep.run import run  # noqa: E402
 from benchmarks.sweep.spec import TIMING_COLUMNS, TaskSpec  # noqa: E402
 from benchmarks.sweep.store import ResultStore  # noqa: E402
@@ -124,24 +125,29 @@ def _parts(data: Path) -> list[Path]:
 
 
 def test_killed_run_resumes_to_the_uninterrupted_rows(tmp_path: Path, reference: list[Any]) -> None:
+    """Killed at a known point (the engine's hold hook: two tasks flushed, then it waits),
+    so the partial count is exact on any machine, then resumed to the full rows."""
     out = tmp_path / "reports"
     data = out / "sweep-data"
-    proc = subprocess.Popen(_cli(out), start_new_session=True, stderr=subprocess.PIPE)
+    held = 2
+    env = {**os.environ, HOLD_ENV: str(held)}
+    proc = subprocess.Popen(_cli(out), start_new_session=True, stderr=subprocess.PIPE, env=env)
     try:
-        deadline = time.monotonic() + 120
-        while not _parts(data) and time.monotonic() < deadline and proc.poll() is None:
+        deadline = time.monotonic() + 300  # a generous bound on a stuck run, not a timing
+        while len(_parts(data)) < held and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
-        assert _parts(data), "no rows were written before the deadline"
+        assert proc.poll() is None, "the held run exited instead of waiting to be killed"
+        assert len(_parts(data)) == held, "the held run did not flush its tasks"
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the command and its cluster, mid-run
         proc.wait()
     partial = ResultStore(data).results().num_rows
-    assert 0 < partial < DRAWS * 2 * 3, "the kill came too late to test a resume"
+    assert partial == held * 3  # one row per model, for each flushed task
     # a file caught mid-write stays a ".tmp-" file, which no reader opens
     res = subprocess.run(_cli(out), capture_output=True, text=True, check=False, timeout=300)
     assert res.returncode == 0, res.stderr
     saved = json.loads((out / "sweep" / "results.json").read_text())
-    assert saved["runtime"]["skipped_finished"] == partial // 3
+    assert saved["runtime"]["skipped_finished"] == held
     rows = _rows(data)
     assert len(rows) == DRAWS * 2 * 3  # no duplicates
     assert [r for r in rows if dict(r)["draw"] < DRAWS] == reference

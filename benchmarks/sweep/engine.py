@@ -9,7 +9,10 @@ Imported only once the ``[sweep]`` extra is known to be installed
 * :func:`execute`: keeps a bounded window of tasks in flight, writes rows as tasks
   finish (every :data:`FLUSH_S` seconds or :data:`FLUSH_TASKS` tasks, whichever is first),
   and retries a task that raised once, recording every failed attempt. A worker that dies
-  is dask's to handle: the scheduler re-runs its tasks elsewhere.
+  is dask's to handle: the scheduler re-runs its tasks elsewhere. With
+  :data:`HOLD_ENV` set to ``N``, it flushes after every task and, once ``N`` tasks' rows
+  are on disk, waits until the process is killed: a kill at a known point, so that the
+  resume test does not depend on the machine's speed.
 * :func:`measure_scale`: tasks/s on one and on two workers of the same cluster, with
   start-up excluded, and the round trip of a no-op task.
 """
@@ -37,7 +40,7 @@ from .spec import SWEEP_VERSION, TaskSpec
 from .store import ResultStore
 from .task import noop, run_task, warm_up
 
-__all__ = ["FLUSH_S", "FLUSH_TASKS", "ExecStats", "connect", "execute", "measure_scale"]
+__all__ = ["FLUSH_S", "FLUSH_TASKS", "HOLD_ENV", "ExecStats", "connect", "execute", "measure_scale"]
 
 #: [s] how long to wait for a scheduler to answer, and for its first worker.
 CONNECT_S = 10
@@ -47,6 +50,9 @@ FLUSH_S = 2.0
 FLUSH_TASKS = 25
 #: No-op tasks timed one at a time (median) and all at once (mean per task).
 NOOP_ROUND_TRIPS, NOOP_PIPELINED = 30, 200
+#: Environment variable: flush after every task and hold (sleep until killed) once this
+#: many tasks are flushed. A test hook for a deterministic mid-run kill (tests/test_sweep.py).
+HOLD_ENV = "COILBENCH_SWEEP_HOLD_AFTER"
 #: Attempts per task: the first and one retry.
 ATTEMPTS = 2
 #: Environment of local workers: one BLAS/OpenMP thread each (one worker per core).
@@ -152,6 +158,20 @@ def _failure_row(task: TaskSpec, attempt: int, fut: Future, run_id: str) -> dict
     }
 
 
+def _hold_after() -> int | None:
+    """The :data:`HOLD_ENV` count, or None when it is not set."""
+    raw = os.environ.get(HOLD_ENV)
+    if raw is None or raw == "":
+        return None
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ProblemError(f"{HOLD_ENV} must be a positive integer, got {raw!r}")
+    return n
+
+
 def execute(
     client: Client,
     tasks: Sequence[TaskSpec],
@@ -184,6 +204,8 @@ def execute(
     bar = tqdm(total=len(tasks), desc="sweep", unit="draw", file=sys.stderr, disable=not verbose)
     t0 = last = time.perf_counter()
     pending_tasks = 0
+    hold = _hold_after()
+    flush_tasks = 1 if hold is not None else FLUSH_TASKS
 
     def flush() -> None:
         nonlocal rows, fails, pending_tasks
@@ -220,9 +242,12 @@ def execute(
                 bar.update(1)
         fut.release()
         now = time.perf_counter()
-        if pending_tasks >= FLUSH_TASKS or now - last >= FLUSH_S or ac.is_empty():
+        if pending_tasks >= flush_tasks or now - last >= FLUSH_S or ac.is_empty():
             flush()
             last = now
+            if hold is not None and stats.done >= hold:
+                while True:  # the test hook: wait here to be killed
+                    time.sleep(3600)
         while queue and ac.count() < limit:
             ac.add(submit(queue.pop(), 1))
     flush()
