@@ -14,6 +14,7 @@ from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
 from .errors import (
     AllocatorError,
     BackendNotFound,
+    OutOfDomain,
     OutOfStroke,
     ProblemError,
     SingularProblem,
@@ -38,6 +39,7 @@ __all__ = [
     "CommutationScheme",
     "EffectivenessModel",
     "Limits",
+    "OutOfDomain",
     "OutOfStroke",
     "PathResult",
     "Plan",

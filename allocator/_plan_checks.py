@@ -11,13 +11,19 @@ from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
 
 __all__ = [
+    "GAIN_FLOOR",
     "check_active",
+    "check_active_one",
+    "check_commands",
+    "check_contains",
     "check_correction",
+    "check_flag",
     "check_gamma",
     "check_model",
     "check_schedule",
     "float_list",
     "float_pose",
+    "gamma_columns",
     "pose_error",
     "samples",
     "vector",
@@ -65,8 +71,15 @@ def check_schedule(schedule: Any, n_coils: int) -> int:
     return a
 
 
+#: Smallest amplifier gain of a correction (actual current per unit of command). A
+#: calibrated gain is near 1 (the maglev amplifiers' errors are a few per cent); one below
+#: 1e-6 is a unit error, and its commands (i - offset) / gain overflow to ±inf long before
+#: the gain itself underflows (a gain of 1e-320 is a subnormal number).
+GAIN_FLOOR = 1e-6
+
+
 def check_correction(correction: object, n: int) -> tuple[FloatArray, FloatArray] | None:
-    """``(gain, offset)``, each (n,) finite, gain > 0; or ``None``."""
+    """``(gain, offset)``, each (n,) finite, gain >= :data:`GAIN_FLOOR`; or ``None``."""
     if correction is None:
         return None
     if not isinstance(correction, tuple | list) or len(correction) != 2:
@@ -80,12 +93,31 @@ def check_correction(correction: object, n: int) -> tuple[FloatArray, FloatArray
     for name, arr in (("gain", gain), ("offset", offset)):
         if arr.shape != (n,):
             raise ProblemError(f"correction.{name}: expected {n} entries, got shape {arr.shape}")
-    if not (gain > 0).all():
-        k = int(np.argmax(~(gain > 0)))
-        raise ProblemError(f"correction.gain: must be > 0, got {gain[k]} for coil {k}")
+    if not (gain >= GAIN_FLOOR).all():
+        k = int(np.argmax(~(gain >= GAIN_FLOOR)))
+        raise ProblemError(
+            f"correction.gain: must be >= {GAIN_FLOOR:g} (actual current per unit of "
+            f"command), got {float(gain[k])!r} for coil {k}"
+        )
     gain.setflags(write=False)
     offset.setflags(write=False)
     return gain, offset
+
+
+def check_commands(cmd: FloatArray, cur: FloatArray) -> FloatArray:
+    """The commands ``(i - offset) / gain``, or a ProblemError where finite currents
+    give a command that is not finite (a current beyond what the gain can command)."""
+    total = float(cmd.sum())
+    if total - total == 0.0:
+        return cmd
+    bad = ~np.isfinite(cmd) & np.isfinite(cur)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ProblemError(
+            f"correction: the command of coil {idx[-1]} is {cmd[idx]} for the current "
+            f"{cur[idx]!r} A: (i - offset) / gain overflows"
+        )
+    return cmd
 
 
 def vector(value: object, field: str, size: int) -> FloatArray:
@@ -122,9 +154,35 @@ def pose_error(poses: FloatArray, j: int, stroke: object) -> str:
     return f"{where}: {poses[j].tolist()} {what} outside the schedule's stroke {stroke}"
 
 
+def _show(value: object, limit: int = 80) -> str:
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_contains(inside: Any, k: int, member: str = "schedule.contains") -> Any:
+    """The schedule's coverage, checked: a boolean array (k,)."""
+    c = np.asarray(inside) if not isinstance(inside, np.ndarray) else inside
+    if c.shape != (k,) or c.dtype != np.bool_:
+        raise ProblemError(
+            f"{member}: expected a boolean array of shape ({k},), got {c.dtype} of shape {c.shape}"
+        )
+    return c
+
+
+def check_flag(value: Any, member: str) -> bool:
+    """A bool (Python or numpy) answered by a foreign member, or a ProblemError."""
+    if value is True or value is False or isinstance(value, np.bool_):
+        return bool(value)
+    raise ProblemError(f"{member}: expected True or False, got {_show(value)}")
+
+
 def check_active(coils: Any, d: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
-    """The schedule's answer, checked: coils (k, a) integers in 0..n-1, weights (k, a)
-    finite in [0, 1]; a ProblemError naming ``schedule.active`` otherwise."""
+    """The schedule's answer, checked: coils (k, a) distinct integers in 0..n-1 per pose,
+    weights (k, a) finite in [0, 1]; a ProblemError naming ``schedule.active`` otherwise.
+
+    Distinct coils in increasing order (every raised-cosine window) take one difference
+    and one comparison; any other order is sorted first.
+    """
     c = np.asarray(coils)
     w = np.asarray(d)
     if c.shape != (k, a) or w.shape != (k, a):
@@ -132,29 +190,100 @@ def check_active(coils: Any, d: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
             f"schedule.active: returned coils {c.shape} and weights {w.shape}, expected "
             f"({k}, {a}) each"
         )
-    if c.dtype.kind not in "iu" or (k and not (c.min() >= 0 and c.max() < n)):
+    if c.dtype.kind not in "iu":
         raise ProblemError(
-            f"schedule.active: coil indices must be integers in 0..{n - 1}, got {c.dtype} "
-            f"from {c.min()} to {c.max()}"
+            f"schedule.active: coil indices must be integers in 0..{n - 1}, got dtype {c.dtype}"
         )
-    if w.dtype.kind != "f" or not (w.min() >= 0.0 and w.max() <= 1.0):
+    if k and not (c.min() >= 0 and c.max() < n):
+        j = int(np.argmax(((c < 0) | (c >= n)).any(axis=1)))
         raise ProblemError(
-            f"schedule.active: weights must be floats in [0, 1], got {w.min()}..{w.max()}"
+            f"schedule.active: coil indices must be integers in 0..{n - 1}, got "
+            f"{c[j].tolist()} at pose {j}"
         )
+    if a > 1 and k:
+        step = c[:, 1:] - c[:, :-1]
+        if not (step > 0).all():
+            s = np.sort(c, axis=1)
+            same = (s[:, 1:] == s[:, :-1]).any(axis=1)
+            if same.any():
+                j = int(np.argmax(same))
+                raise ProblemError(
+                    f"schedule.active: coil indices must be distinct, got {c[j].tolist()} at "
+                    f"pose {j}"
+                )
+    if w.dtype.kind != "f" or (k and not (w.min() >= 0.0 and w.max() <= 1.0)):
+        what = f"{w.dtype}" if w.dtype.kind != "f" else f"{w.min()}..{w.max()}"
+        raise ProblemError(f"schedule.active: weights must be floats in [0, 1], got {what}")
     return c, w
 
 
-def check_gamma(gam: Any, shape: tuple[int, int, int]) -> FloatArray:
-    """The model's Γ, checked: float64 of ``shape`` (k, m, a) and finite."""
-    g = np.asarray(gam, dtype=np.float64)
-    if g.shape != shape:
+def check_active_one(coils: Any, d: Any, a: int, n: int) -> tuple[tuple[int, ...], list[float]]:
+    """One pose's ``schedule.active_at`` answer, checked: ``a`` distinct integer coils in
+    0..n-1 (a tuple) and ``a`` finite weights in [0, 1] (a list of floats)."""
+    member = "schedule.active_at"
+    try:
+        c_t = tuple(coils)
+        d_l = list(d)
+    except TypeError:
         raise ProblemError(
-            f"model.effectiveness: returned shape {g.shape}, expected (k, m, a) = {shape}"
+            f"{member}: expected (coils, weights), two sequences of {a}, got {_show((coils, d))}"
+        ) from None
+    if len(c_t) != a or len(d_l) != a:
+        raise ProblemError(
+            f"{member}: returned {len(c_t)} coils and {len(d_l)} weights, expected {a} each"
         )
+    for v in c_t:
+        if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
+            raise ProblemError(f"{member}: coil indices must be integers, got {_show(coils)}")
+    idx = tuple(int(v) for v in c_t)
+    if not all(0 <= v < n for v in idx):
+        raise ProblemError(f"{member}: coil indices must be in 0..{n - 1}, got {list(idx)}")
+    if len(set(idx)) != a:
+        raise ProblemError(f"{member}: coil indices must be distinct, got {list(idx)}")
+    for v in d_l:
+        if isinstance(v, bool | np.bool_) or not isinstance(
+            v, float | int | np.floating | np.integer
+        ):
+            raise ProblemError(f"{member}: weights must be real numbers, got {_show(d)}")
+    w = [float(v) for v in d_l]
+    if not all(0.0 <= v <= 1.0 for v in w):
+        raise ProblemError(f"{member}: weights must be finite and in [0, 1], got {w}")
+    return idx, w
+
+
+def check_gamma(
+    gam: Any, shape: tuple[int, int, int], member: str = "model.effectiveness"
+) -> FloatArray:
+    """The model's Γ, checked: real numbers of ``shape`` (k, m, a), finite; float64."""
+    g = gam if isinstance(gam, np.ndarray) else _as_array(gam, member)
+    if g.dtype.kind not in "fiu":
+        raise ProblemError(f"{member}: expected real numbers, got dtype {g.dtype}")
+    if g.shape != shape:
+        raise ProblemError(f"{member}: returned shape {g.shape}, expected (k, m, a) = {shape}")
+    if g.dtype != np.float64:
+        g = g.astype(np.float64)
     if not np.isfinite(g).all():
         j = int(np.argmax(~np.isfinite(g).reshape(shape[0], -1).all(axis=1)))
-        raise ProblemError(f"model.effectiveness: non-finite Γ at pose {j}")
+        raise ProblemError(f"{member}: non-finite Γ at pose {j}")
     return g
+
+
+def _as_array(value: Any, member: str) -> Any:
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged: numpy's own message is the reason
+        raise ProblemError(f"{member}: not an array of numbers ({exc})") from None
+
+
+def gamma_columns(cols: Any, a: int, m: int) -> FloatArray:
+    """``model.effectiveness_at``'s ``a`` columns of ``m`` numbers, checked: Γ (m, a)."""
+    member = "model.effectiveness_at"
+    g = _as_array(cols, member)
+    if g.shape != (a, m):
+        raise ProblemError(
+            f"{member}: returned shape {g.shape}, expected one column of {m} per coil: ({a}, {m})"
+        )
+    return check_gamma(g.T[None], (1, m, a), member)[0]
 
 
 def float_list(value: object, m: int) -> list[float] | None:

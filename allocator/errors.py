@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "AllocatorError",
     "BackendNotFound",
+    "OutOfDomain",
     "OutOfStroke",
     "ProblemError",
     "SingularProblem",
@@ -40,6 +41,15 @@ class SingularProblem(ProblemError):
 
 class OutOfStroke(ProblemError):
     """A position lies outside the stroke of a commutation scheme."""
+
+
+class OutOfDomain(ProblemError):
+    """A pose lies outside an effectiveness model's valid domain.
+
+    Each model documents its domain (for the maglev models: the clearance and angle
+    bounds, and the floor on Γ below which its field has fallen away); there the pose
+    is not a commutation problem, so every path raises this rather than return a status.
+    """
 
 
 class UnsupportedLimit(AllocatorError, ValueError):

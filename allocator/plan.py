@@ -33,12 +33,17 @@ import numpy as np
 
 from ._plan_checks import (
     check_active,
+    check_active_one,
+    check_commands,
+    check_contains,
     check_correction,
+    check_flag,
     check_gamma,
     check_model,
     check_schedule,
     float_list,
     float_pose,
+    gamma_columns,
     pose_error,
     samples,
     vector,
@@ -48,7 +53,7 @@ from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
 from .backends._qp import QpBackend
 from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
-from .errors import AllocatorError, OutOfStroke, ProblemError, UnsupportedLimit
+from .errors import OutOfStroke, ProblemError, UnsupportedLimit
 from .limits import Amplifier, rl_step, slew_bounds, window_of
 from .path import PathResult
 from .problem import AllocationProblem, Limits, check_priority
@@ -71,6 +76,9 @@ _COMPILED_MIN = 1024
 #: plan used briefly (one build of a tolerance sweep, a few thousand samples) never waits
 #: for the compiler.
 _COMPILE_AFTER = 2**17
+#: Checked coil sets a plan remembers for :meth:`Plan.step` (a raised-cosine scheme has
+#: at most ``n_coils`` of them; a 2-D schedule more).
+_SETS = 4096
 
 
 class Plan:
@@ -163,6 +171,7 @@ class Plan:
         self.correction = check_correction(correction, n)
         self._all = np.arange(n)
         self._prev: FloatArray | None = None
+        self._sets: dict[tuple[int, ...], tuple[int, ...]] = {}
         # one-pose forms of the model and schedule (the same formulas on floats)
         self._scalar = all(
             callable(getattr(obj, name, None))
@@ -269,15 +278,22 @@ class Plan:
     # ---- geometry ------------------------------------------------------------------------
     def _locate(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """Checked poses (k, p) -> active coils (k, a) and weights (k, a)."""
-        inside = self.schedule.contains(poses)
-        if not bool(np.all(inside)):
-            j = int(np.argmax(~np.asarray(inside, dtype=bool)))
+        k = poses.shape[0]
+        inside = check_contains(self.schedule.contains(poses), k)
+        if not inside.all():
+            j = int(np.argmax(~inside))
             describe = getattr(self.schedule, "describe_miss", None)
             if describe is not None:
-                raise OutOfStroke(describe(poses, j))
+                msg = describe(poses, j)
+                if not isinstance(msg, str):
+                    raise ProblemError(
+                        f"schedule.describe_miss: expected a message (str), got "
+                        f"{type(msg).__name__}"
+                    )
+                raise OutOfStroke(msg)
             raise OutOfStroke(pose_error(poses, j, self.schedule.stroke))
         coils, d = self.schedule.active(poses)
-        return check_active(coils, d, poses.shape[0], self.n_active, self.n_coils)
+        return check_active(coils, d, k, self.n_active, self.n_coils)
 
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         gam = self.model.effectiveness(poses, coils)
@@ -287,8 +303,23 @@ class Plan:
         """Γ (m, a) of one pose (p,) (the model's one-pose form where it has one)."""
         if self._scalar:
             cols = self.model.effectiveness_at(tuple(pv.tolist()), tuple(coils.tolist()))
-            return check_gamma(np.array(cols).T[None], (1, self.n_dof, coils.shape[0]))[0]
+            return gamma_columns(cols, coils.shape[0], self.n_dof)
         return self._gamma(pv.reshape(1, -1), coils[None, :])[0]
+
+    def _active_one(self, answer: Any) -> tuple[tuple[int, ...], list[float]]:
+        """``schedule.active_at``'s answer, checked in full; its coil set remembered."""
+        try:
+            coils, d = answer
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"schedule.active_at: expected (coils, weights), got {type(answer).__name__}"
+            ) from None
+        c_ok, d_ok = check_active_one(coils, d, self.n_active, self.n_coils)
+        known = self._sets
+        if len(known) >= _SETS:
+            known.clear()
+        known[c_ok] = c_ok
+        return c_ok, d_ok
 
     def _box(
         self, coils: IntArray | slice, d: FloatArray
@@ -348,16 +379,41 @@ class Plan:
         pt = float_pose(pose, self.pose_size)
         if pt is None:
             pt = tuple(vector(pose, "pose", self.pose_size).tolist())
-        sched = self.schedule
-        if not sched.contains_at(pt):
+        inside = self.schedule.contains_at(pt)
+        if inside is not True and not check_flag(inside, "schedule.contains_at"):
             self._locate(np.array([pt]))  # raises OutOfStroke with the schedule's message
-        c_t, d_l = sched.active_at(pt)
-        if len(c_t) != self.n_active or not (0.0 <= min(d_l) and max(d_l) <= 1.0):
-            check_active(np.array([c_t]), np.array([d_l]), 1, self.n_active, self.n_coils)
+            raise ProblemError(
+                f"schedule.contains_at: says pose {list(pt)} is outside, "
+                "schedule.contains says inside"
+            )
+        # the schedule's answer: a coil set seen before is found in a table of checked
+        # sets (one lookup; the table's tuple is used, so only checked integers index the
+        # currents); the weights take a min, a max and a sum (NaN fails the sum)
+        answer = self.schedule.active_at(pt)
+        c_t = None
+        try:
+            c_in, d_l = answer
+            c_t = self._sets.get(c_in)
+            if c_t is not None:
+                tot = sum(d_l)
+                if (
+                    len(d_l) != self.n_active
+                    or not (0.0 <= min(d_l) and max(d_l) <= 1.0 and tot == tot)
+                    or isinstance(tot, complex)
+                ):
+                    c_t = None
+        except (TypeError, ValueError):  # not two sequences, or not numbers: named below
+            c_t = None
+        if c_t is None:
+            c_t, d_l = self._active_one(answer)
         cols = self.model.effectiveness_at(pt, c_t)
         if self._free3:
-            i = solve_one(cols, d_l, wl)
-            if i is not None:
+            try:
+                i = solve_one(cols, d_l, wl)
+            except (TypeError, ValueError):  # not a columns of 3 numbers: named below
+                gamma_columns(cols, len(c_t), 3)
+                raise
+            if i is not None and type(i[0]) is float:  # complex Γ: named below
                 cur_l = [0.0] * self.n_coils
                 for k, v in zip(c_t, i, strict=True):
                     cur_l[k] = v
@@ -373,7 +429,7 @@ class Plan:
                     solve_time_s=_perf() - t0,
                     commanded=None if self.correction is None else self._commanded(cur),
                 )
-        gam = np.array(cols).T
+        gam = gamma_columns(cols, len(c_t), self.n_dof)
         return self._sample_step(
             np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l), gam, t0
         )[0]
@@ -479,7 +535,11 @@ class Plan:
 
     def _commanded(self, cur: FloatArray) -> FloatArray | None:
         corr = self.correction
-        return None if corr is None else (cur - corr[1]) / corr[0]
+        if corr is None:
+            return None
+        with np.errstate(over="ignore", invalid="ignore"):
+            cmd = (cur - corr[1]) / corr[0]
+        return check_commands(cmd, cur)
 
     def _problem(
         self,
@@ -572,11 +632,13 @@ class Plan:
             return self._kernel
         factory = getattr(self.model, "closed_form_kernel", None)
         kern = None
-        if callable(factory):
-            try:
-                kern = factory(self.schedule, build=build)
-            except AllocatorError:
-                build = True  # the model cannot offer one: final
+        if callable(factory):  # its exceptions propagate: never a silent fallback
+            kern = factory(self.schedule, build=build)
+            if kern is not None and not callable(kern):
+                raise ProblemError(
+                    "model.closed_form_kernel: expected a callable (w, poses) -> (currents, "
+                    f"wrench error, codes) or None, got {type(kern).__name__}"
+                )
         self._kernel = kern
         self._kernel_final = kern is not None or build or not callable(factory)
         return kern
@@ -605,9 +667,15 @@ class Plan:
         kern = self._kernel_for(w.shape[0])
         if kern is None:
             return None
-        cur, err, codes = kern(w, poses)
+        cur, err, codes = _kernel_answer(kern(w, poses), w.shape[0], self.n_coils, self.n_dof)
         if codes.any():
             return None
+        total = float(cur.sum())
+        if not total - total == 0.0 and not np.isfinite(cur).all():
+            j = int(np.argmax(~np.isfinite(cur).all(axis=1)))
+            raise ProblemError(
+                f"model.closed_form_kernel: non-finite currents at sample {j} with code 0"
+            )
         a = np.abs(err.T)  # rows of the long axis: elementwise maxima, not a short reduce
         b = np.abs(w.T)
         e = np.maximum(np.maximum(a[0], a[1]), a[2]) if a.shape[0] == 3 else a.max(axis=0)
@@ -670,3 +738,29 @@ class Plan:
         out = np.zeros((k, self.n_coils, m))
         np.put_along_axis(out, coils[:, :, None], t_a, axis=1)
         return out
+
+
+def _kernel_answer(out: Any, k: int, n: int, m: int) -> tuple[FloatArray, FloatArray, Any]:
+    """A compiled kernel's ``(currents (k, n), wrench error (k, m), codes (k,))``,
+    checked: float64 arrays of those shapes and integer codes (structure only; the
+    values are checked by the caller)."""
+    member = "model.closed_form_kernel"
+    if not isinstance(out, tuple) or len(out) != 3:
+        raise ProblemError(
+            f"{member}: the kernel returned {type(out).__name__}, expected (currents, "
+            "wrench error, codes)"
+        )
+    cur, err, codes = out
+    for name, arr, shape, kinds in (
+        ("currents", cur, (k, n), "f"),
+        ("wrench error", err, (k, m), "f"),
+        ("codes", codes, (k,), "iu"),
+    ):
+        if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype.kind not in kinds:
+            got = (
+                f"{arr.dtype} of shape {arr.shape}"
+                if isinstance(arr, np.ndarray)
+                else type(arr).__name__
+            )
+            raise ProblemError(f"{member}: {name} must be an array {shape}, got {got}")
+    return cur, err, codes

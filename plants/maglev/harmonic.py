@@ -30,6 +30,7 @@ import numpy as np
 from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
 
+from .model import GAMMA_FLOOR, PoseDomain, maglev_domain
 from .params import MaglevParameters
 from .profile import ProfileModel
 
@@ -65,7 +66,13 @@ class HarmonicModel(ProfileModel):
     Notes
     -----
     Pose ``(px, pz, theta)`` and wrench ``[Fx, Fz, Ty]`` per ampere as in
-    :class:`~plants.maglev.model.MaglevModel`, with the same pose domain.
+    :class:`~plants.maglev.model.MaglevModel`. The domain
+    (:class:`~plants.maglev.profile.ProfileModel`): every finite ``px``,
+    :math:`|\\theta| \\le 0.1`, :math:`0 < p_z \\le p_{z,max}` with
+    :math:`p_{z,max} = \\max_n \\ln(A_n / \\text{floor}) / (n\\lambda)` (:math:`A_n` the
+    largest amplitude of order :math:`n`: where the slowest-decaying term reaches
+    :data:`~plants.maglev.model.GAMMA_FLOOR`), and the floor on the field at each pose.
+    A model whose every amplitude is below the floor has no field (``ProblemError``).
     """
 
     def __init__(
@@ -93,6 +100,16 @@ class HarmonicModel(ProfileModel):
         self.phases = _per_coil(phases, "phases", shape)
         lam = math.pi / params.tau_n
         self._lam = lam
+        # the clearance at which the slowest-decaying term A e^{-nλ pz} reaches the floor
+        amp = np.abs(self.amplitudes).max(axis=(0, 2))  # per order
+        reach = [
+            maglev_domain(float(a), o * lam).pz[1]
+            for a, o in zip(amp, ords, strict=True)
+            if a > GAMMA_FLOOR
+        ]
+        if not reach:
+            maglev_domain(float(amp.max()), lam)  # raises: the model has no field
+        self.set_domain(PoseDomain((0.0, max(reach))))
         # per coil: [(n·λ, A^x, φ^x, A^z, φ^z) per order] as floats for the one-pose path
         self._terms = [
             [

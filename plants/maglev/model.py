@@ -37,40 +37,150 @@ then evaluates two trigonometric functions per pose. That is the same formula wi
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from allocator.arrays import FloatArray, IntArray
-from allocator.errors import ProblemError
+from allocator.arrays import BoolArray, FloatArray, IntArray
+from allocator.errors import OutOfDomain, ProblemError
 
 from .geometry import coil_frame, stage_wrench
 from .params import MaglevParameters
 
-__all__ = ["MAX_THETA", "MaglevModel"]
+__all__ = ["GAMMA_FLOOR", "MAX_THETA", "MaglevModel", "PoseDomain", "maglev_domain"]
 
 #: Largest |θ| [rad] of the model (the small-angle range of the paper's set-up).
 MAX_THETA = 0.1
+
+#: Floor on the field of a maglev model [N/A]: at a pose where the forces per ampere of
+#: the coils asked for (their norm) are below it, the field has fallen away (a pose metres
+#: away, or off a map that ends in zeros). One newton there needs a megaampere, five
+#: orders beyond the actuator's 10 A amplifiers, and Γ D Γᵀ (∝ Γ²) sinks towards the
+#: round-off of the model: not a commutation problem, so an :class:`~allocator.OutOfDomain`
+#: rather than a status.
+GAMMA_FLOOR = 1e-6
 
 # (sin, cos) of φ − 3π/2·j in terms of (sin φ, cos φ): period 4 in j
 _QUAD = np.array(
     [((1, 0), (0, 1)), ((0, 1), (-1, 0)), ((-1, 0), (0, -1)), ((0, -1), (1, 0))], dtype=np.float64
 )
+_INF = math.inf
 
 
-def _in_domain(z: Any, th: Any) -> Any:
-    """The pose domain, elementwise (floats or arrays): ``pz > 0`` and |θ| <= MAX_THETA."""
-    return (z > 0.0) & (abs(th) <= MAX_THETA)
+@dataclass(frozen=True)
+class PoseDomain:
+    r"""The valid poses of a maglev effectiveness model: its one domain rule.
+
+    A pose ``(px, pz, theta)`` is in the domain when
+
+    .. math::
+
+        p_{x,min} \le p_x \le p_{x,max}, \qquad p_{z,min} < p_z \le p_{z,max},
+        \qquad |\theta| \le \theta_{max},
+
+    all finite, and (for the models whose field is data: harmonic, tabulated) where the
+    field of the coils evaluated, the norm of their translator-frame forces per ampere
+    :math:`(\sum_k F^{t\,2}_{x,k} + F^{t\,2}_{z,k})^{1/2}`, reaches ``gamma_floor``. Outside it every path (``effectiveness``, ``effectiveness_at``,
+    :class:`allocator.Plan`'s ``step``, ``run`` and ``table``, ``commutate`` and
+    ``commutate_trajectory``) raises :class:`~allocator.OutOfDomain`; the generated C
+    returns ``CB_DOMAIN``.
+
+    Attributes
+    ----------
+    pz
+        ``(pz_min, pz_max)`` [m]: the clearance bounds, the lower one open (a clearance
+        must be > ``pz_min``, 0 for every model here).
+    theta_max
+        Largest :math:`|\theta|` [rad].
+    gamma_floor
+        Floor on the field [N/A] (:data:`GAMMA_FLOOR`).
+    px
+        ``(px_min, px_max)`` [m], closed. The models here are infinite periodic arrays,
+        defined for every finite ``px``: ``(-inf, inf)``, and the stroke of the
+        commutation scheme bounds where they are commutated
+        (:class:`~allocator.OutOfStroke`, ``CB_OUTSIDE``).
+    """
+
+    pz: tuple[float, float]
+    theta_max: float = MAX_THETA
+    gamma_floor: float = GAMMA_FLOOR
+    px: tuple[float, float] = (-_INF, _INF)
+
+    def contains(self, poses: FloatArray) -> BoolArray:
+        """True (k,) where a pose (k, 3) is in the domain's bounds (NaN: False).
+
+        The floor on the field is a property of Γ, checked where Γ is evaluated."""
+        x, z, th = poses[:, 0], poses[:, 1], poses[:, 2]
+        lo, hi = self.pz
+        ok = (z > lo) & (z <= hi) & (np.abs(th) <= self.theta_max)
+        return np.asarray(ok & (x >= self.px[0]) & (x <= self.px[1]) & np.isfinite(x))
+
+    def check(self, poses: FloatArray) -> None:
+        """Raise :class:`~allocator.OutOfDomain` naming the first pose (k, 3) outside."""
+        x, z, th = poses[:, 0], poses[:, 1], poses[:, 2]
+        lo, hi = self.pz
+        ok = (z > lo) & (z <= hi) & (np.abs(th) <= self.theta_max)
+        tot = float(x.sum())
+        if not ok.all() or not tot - tot == 0.0 or self.px != (-_INF, _INF):
+            bad = ~self.contains(poses)
+            if bad.any():
+                j = int(np.argmax(bad))
+                self.check_one(
+                    float(x[j]), float(z[j]), float(th[j]), None if poses.shape[0] == 1 else j
+                )
+
+    def check_one(self, x: float, z: float, th: float, j: int | None = None) -> None:
+        """:meth:`check` of one pose given as floats (``j``: its index in a batch)."""
+        idx = "" if j is None else f"[{j}]"
+        lo, hi = self.pz
+        if not lo < z <= hi:
+            if not z > lo:
+                raise OutOfDomain(
+                    f"pz{idx}: the mechanical clearance must be finite and > {lo:g} m, got {z} "
+                    f"(the model's domain is ({lo:g}, {hi:.6g}] m)"
+                )
+            raise OutOfDomain(
+                f"pz{idx}: the mechanical clearance {z} m is beyond the model's domain "
+                f"({lo:g}, {hi:.6g}] m: there its field is below {self.gamma_floor:g} N/A"
+            )
+        if not abs(th) <= self.theta_max:
+            raise OutOfDomain(
+                f"theta{idx}: {th} rad is beyond the small-angle range |θ| <= {self.theta_max} rad"
+            )
+        if not self.px[0] <= x <= self.px[1] or not math.isfinite(x):
+            raise OutOfDomain(
+                f"px{idx}: {x} m is outside the model's domain [{self.px[0]:.6g}, "
+                f"{self.px[1]:.6g}] m (it must be finite)"
+            )
+
+    def check_floor(self, field: Any, poses: Any, coils: Any) -> None:
+        """Raise :class:`~allocator.OutOfDomain` where ``field`` (k,), the field of the coils
+        evaluated at each pose (the norm of their forces per ampere), is below
+        :attr:`gamma_floor`."""
+        low = ~(np.asarray(field) >= self.gamma_floor)
+        if low.any():
+            j = int(np.argmax(low))
+            pose = [float(v) for v in np.asarray(poses).reshape(-1, 3)[j]]
+            cs = np.asarray(coils)
+            cs = cs[j] if cs.ndim == 2 else cs
+            raise OutOfDomain(
+                f"pose{'' if low.size == 1 else f'[{j}]'}: {pose} is outside the model's domain: "
+                f"the field has fallen away: the forces per ampere of coils "
+                f"{cs.tolist()} have the norm {float(np.asarray(field).reshape(-1)[j]):.3g} N/A, below "
+                f"the floor {self.gamma_floor:g} N/A"
+            )
 
 
-def _domain_error(z: float, th: float, j: int | None) -> None:
-    """Raise the :class:`~allocator.ProblemError` of a pose outside the domain."""
-    idx = "" if j is None else f"[{j}]"
-    if not z > 0.0:
-        raise ProblemError(f"pz{idx}: mechanical clearance must be finite and > 0, got {z}")
-    raise ProblemError(
-        f"theta{idx}: {th} rad is beyond the small-angle range |θ| <= {MAX_THETA} rad"
-    )
+def maglev_domain(amplitude: float, decay: float) -> PoseDomain:
+    r"""The domain of a field :math:`A e^{-\kappa p_z}` (``amplitude`` A [N/A], ``decay``
+    κ [1/m]): it reaches the floor at :math:`p_{z,max} = \ln(A / \text{floor}) / \kappa`."""
+    if not amplitude > GAMMA_FLOOR:
+        raise ProblemError(
+            f"amplitudes: the largest field constant {amplitude} N/A is below the floor "
+            f"{GAMMA_FLOOR:g} N/A: the model has no field"
+        )
+    return PoseDomain((0.0, math.log(amplitude / GAMMA_FLOOR) / decay))
 
 
 class MaglevModel:
@@ -87,9 +197,15 @@ class MaglevModel:
     Notes
     -----
     Pose ``(px, pz, theta)``: position along the coils [m] (origin between the two
-    middle coils), mechanical clearance [m] (> 0), angle about y [rad]
-    (:math:`|\\theta| \\le` :data:`MAX_THETA`). Wrench ``[Fx, Fz, Ty]`` [N, N, N·m] about
-    the centre of mass, per ampere.
+    middle coils), mechanical clearance [m], angle about y [rad]. Wrench
+    ``[Fx, Fz, Ty]`` [N, N, N·m] about the centre of mass, per ampere.
+
+    The domain (:attr:`domain`, a :class:`PoseDomain`): every finite ``px``,
+    :math:`0 < p_z \\le p_{z,max}` and :math:`|\\theta| \\le` :data:`MAX_THETA`. The field's
+    amplitude :math:`K e^{-\\lambda p_z}` (:math:`K = \\max(K_x, K_z)`) reaches the floor
+    :data:`GAMMA_FLOOR` at :math:`p_{z,max} = \\ln(K/\\text{floor})/\\lambda` (107.6 mm for
+    the default parameters): the floor on Γ of this model is that clearance bound, as
+    its amplitude is known in closed form.
     """
 
     n_dof = 3
@@ -100,6 +216,9 @@ class MaglevModel:
     def __init__(self, params: MaglevParameters, coil_offsets: FloatArray | None = None) -> None:
         self.params = params
         self.n_coils = n = int(params.n_coils)
+        #: The valid poses (:class:`PoseDomain`): the model's one domain rule.
+        self.domain = maglev_domain(max(abs(params.k_x), abs(params.k_z)), params.lam)
+        self._zmax = self.domain.pz[1]
         nominal = (np.arange(n) - (n - 1) / 2) * params.coil_pitch
         offsets = np.zeros(n) if coil_offsets is None else np.asarray(coil_offsets, np.float64)
         if offsets.shape != (n,) or not np.isfinite(offsets).all():
@@ -137,15 +256,10 @@ class MaglevModel:
         return f"MaglevModel({self.n_coils} coils, {kind} centres)"
 
     # ---- the pose domain (the one copy of the maglev pose checks) -----------------------
-    @staticmethod
-    def check_poses(poses: FloatArray) -> None:
-        """Raise :class:`~allocator.ProblemError` unless every pose (k, 3) is in the domain
-        (:func:`_in_domain`: ``pz > 0`` and :math:`|\\theta| \\le` :data:`MAX_THETA`)."""
-        z, th = poses[:, 1], poses[:, 2]
-        ok = _in_domain(z, th)
-        if not ok.all():
-            j = int(np.argmax(~ok))
-            _domain_error(float(z[j]), float(th[j]), None if poses.shape[0] == 1 else j)
+    def check_poses(self, poses: FloatArray) -> None:
+        """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 3) is in
+        :attr:`domain`."""
+        self.domain.check(poses)
 
     # ---- Γ ------------------------------------------------------------------------------
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
@@ -188,8 +302,8 @@ class MaglevModel:
         per-call overhead would dominate. ``pose`` is finite.
         """
         x, z, th = pose
-        if not _in_domain(z, th):
-            _domain_error(z, th, None)
+        if not (0.0 < z <= self._zmax and -MAX_THETA <= th <= MAX_THETA and x - x == 0.0):
+            self.domain.check_one(x, z, th)
         ct, st = math.cos(th), math.sin(th)
         centres = self._centre_list
         cols = self._columns

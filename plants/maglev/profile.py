@@ -21,7 +21,7 @@ from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
 
 from .geometry import coil_frame, stage_wrench
-from .model import MaglevModel, _domain_error, _in_domain
+from .model import PoseDomain
 from .params import MaglevParameters
 
 __all__ = ["ProfileModel"]
@@ -31,8 +31,16 @@ class ProfileModel:
     """Γ from a per-coil profile on the maglev geometry (an :class:`allocator.EffectivenessModel`).
 
     Subclasses call :meth:`_init_geometry` and implement :meth:`_profile` and
-    :meth:`_profile_one`. Pose ``(px, pz, theta)``, wrench ``[Fx, Fz, Ty]`` per ampere and
-    the pose domain as in :class:`~plants.maglev.model.MaglevModel`.
+    :meth:`_profile_one`. Pose ``(px, pz, theta)`` and wrench ``[Fx, Fz, Ty]`` per ampere
+    as in :class:`~plants.maglev.model.MaglevModel`.
+
+    The domain (:attr:`domain`, a :class:`~plants.maglev.model.PoseDomain`): every finite
+    ``px``, :math:`|\\theta| \\le` :data:`~plants.maglev.model.MAX_THETA`, the clearance
+    bounds the subclass sets (default :math:`0 < p_z`), and the floor: at every pose, the
+    field of the coils evaluated, :math:`(\\sum_k F^{t\\,2}_{x,k} + F^{t\\,2}_{z,k})^{1/2}` per
+    ampere, must reach
+    :data:`~plants.maglev.model.GAMMA_FLOOR` (a field that is data can vanish anywhere,
+    e.g. off a map with ``outside="zero"``), else :class:`~allocator.OutOfDomain`.
     """
 
     n_dof = 3
@@ -59,6 +67,12 @@ class ProfileModel:
         self.coil_centres.setflags(write=False)
         self._centre_list = [float(c) for c in self.coil_centres]
         self._consts = (float(params.force_depth), float(params.com_height))
+        self.set_domain(PoseDomain((0.0, math.inf)))
+
+    def set_domain(self, domain: PoseDomain) -> None:
+        """Set :attr:`domain` (a subclass's clearance bounds; the floor is checked here)."""
+        self.domain = domain
+        self._bounds = (domain.pz[0], domain.pz[1], domain.theta_max, domain.gamma_floor)
 
     def _profile(self, u: FloatArray, gap: FloatArray, coils: IntArray) -> tuple[Any, Any, Any]:
         """``(F^t_x, F^t_z, M)`` per ampere of ``coils`` at ``(u, gap)``, elementwise."""
@@ -68,13 +82,10 @@ class ProfileModel:
         """:meth:`_profile` of coil ``k`` on Python floats (the same formula)."""
         raise NotImplementedError
 
-    @staticmethod
-    def check_poses(poses: FloatArray) -> None:
-        """The maglev pose domain (:meth:`MaglevModel.check_poses`), and a finite ``px``."""
-        MaglevModel.check_poses(poses)
-        if not np.isfinite(poses[:, 0]).all():  # a NaN px would surface as a NaN clearance
-            j = int(np.argmax(~np.isfinite(poses[:, 0])))
-            raise ProblemError(f"px[{j}]: must be finite, got {poses[j, 0]}")
+    def check_poses(self, poses: FloatArray) -> None:
+        """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 3) is within the
+        bounds of :attr:`domain`."""
+        self.domain.check(poses)
 
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
@@ -85,6 +96,11 @@ class ProfileModel:
         f, h = self._consts
         u, gap = coil_frame(x, z, ct, st, c, f)
         ftx, ftz, mom = self._profile(u, gap, coils)
+        field = ftx * ftx
+        field += ftz * ftz
+        field = field.sum(axis=1) if field.ndim == 2 else field.reshape(-1)
+        if not (field >= self._bounds[3] ** 2).all():
+            self.domain.check_floor(np.sqrt(field), poses, coils)
         return np.stack(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h), axis=1)
 
     def effectiveness_at(
@@ -92,18 +108,21 @@ class ProfileModel:
     ) -> list[tuple[float, float, float]]:
         """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
         x, z, th = pose
-        if not _in_domain(z, th):
-            _domain_error(z, th, None)
-        if not math.isfinite(x):
-            raise ProblemError(f"px: must be finite, got {x}")
+        zlo, zhi, tmax, floor = self._bounds
+        if not (zlo < z <= zhi and -tmax <= th <= tmax and x - x == 0.0):
+            self.domain.check_one(x, z, th)
         ct, st = math.cos(th), math.sin(th)
         f, h = self._consts
         centres = self._centre_list
         profile = self._profile_one
         out: list[Any] = []
+        field = 0.0
         for k in coils:
             c = centres[k]
             u, gap = coil_frame(x, z, ct, st, c, f)
             ftx, ftz, mom = profile(k, u, gap)
+            field += ftx * ftx + ftz * ftz
             out.append(stage_wrench(ftx, ftz, mom, x, z, ct, st, c, f, h))
+        if not field >= floor * floor:
+            self.domain.check_floor([math.sqrt(field)], [pose], list(coils))
         return out
