@@ -16,7 +16,9 @@ unbounded closed-form 3-DOF sample).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -668,3 +670,16 @@ def test_the_domain_is_exposed_in_one_place_for_every_model() -> None:
             with pytest.raises(OutOfDomain):
                 model.effectiveness_at(tuple(pose.tolist()), tuple(range(10)))
     assert MaglevParameters().clearance < ACT.model.domain.pz[1]  # the paper's 2 mm is inside
+
+
+def test_the_domain_example_of_the_docs_runs_as_written(capsys: pytest.CaptureFixture[str]) -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "constrained.md").read_text()
+    (code,) = [
+        b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "OutOfDomain" in b
+    ]
+    exec(compile(code, "docs/constrained.md", "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert out[1].startswith("pz: the mechanical clearance 5.0 m is beyond the model's domain")
+    assert out[2] == "optimal"
+    if "daqp" in allocator.available_backends():
+        assert out[3] == "wrench_limited"
