@@ -169,6 +169,12 @@ class Plan:
         self._compiled: bool | None = None
         self._reset_kernel()
         self.correction = check_correction(correction, n)
+        # |(i - o)/g| <= (max|i| + max|o|)/min g < 1e300 when max|i| < _cmd_safe [A]
+        self._cmd_safe = 0.0
+        if self.correction is not None:
+            gmin = float(self.correction[0].min())
+            room = 1e300 * gmin - float(np.abs(self.correction[1]).max())
+            self._cmd_safe = max(0.0, min(room, 1e150))  # its square stays finite
         self._all = np.arange(n)
         self._prev: FloatArray | None = None
         self._sets: dict[tuple[int, ...], tuple[int, ...]] = {}
@@ -534,9 +540,22 @@ class Plan:
         return i, status, iters, msg, ({"stages": stages} if stages != 1 else {})
 
     def _commanded(self, cur: FloatArray) -> FloatArray | None:
+        """The commands ``(i - offset) / gain``; finite wherever the currents are.
+
+        ``max |i|`` below :attr:`_cmd_safe` proves that no command can overflow (one
+        sample: ``‖i‖₂`` by a dot product; many: a min and a max, no BLAS call, whose
+        threads cost more than the sum on a busy machine); only other currents (huge,
+        or not finite) take the full check."""
         corr = self.correction
         if corr is None:
             return None
+        safe = self._cmd_safe
+        if cur.ndim == 1:
+            fits = cur.dot(cur) < safe * safe
+        else:
+            fits = -safe < float(cur.min()) and float(cur.max()) < safe
+        if fits:
+            return (cur - corr[1]) / corr[0]
         with np.errstate(over="ignore", invalid="ignore"):
             cmd = (cur - corr[1]) / corr[0]
         return check_commands(cmd, cur)
