@@ -12,6 +12,7 @@ from .errors import ProblemError
 
 __all__ = [
     "GAIN_FLOOR",
+    "MAX_SIZE",
     "check_active",
     "check_active_one",
     "check_commands",
@@ -34,9 +35,20 @@ _INF = float("inf")
 _isfinite = math.isfinite
 
 
+#: Largest coil count, wrench size or pose size a plan takes: far beyond any actuator
+#: (the planar one has 84 coils), and small enough that the per-coil arrays a plan
+#: allocates at construction fit in memory (a model that claims 10¹² coils is refused,
+#: not met with a MemoryError).
+MAX_SIZE = 100_000
+
+
 def _count(value: object, field: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ProblemError(f"{field}: expected an integer >= {low}, got {value!r}")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or not low <= value <= MAX_SIZE
+    ):
+        raise ProblemError(f"{field}: expected an integer in {low}..{MAX_SIZE}, got {value!r}")
     return int(value)
 
 

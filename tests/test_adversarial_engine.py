@@ -170,6 +170,18 @@ def test_distinct_coils_in_any_order_and_weight_zero_padding_are_accepted() -> N
         _close(path.currents[j], _direct(Toy(), Window(), float(x), w))
 
 
+@pytest.mark.parametrize(
+    ("member", "value"),
+    [("n_coils", 10**12), ("n_coils", 8.0), ("n_dof", 0), ("pose_size", True), ("n_active", 9)],
+)
+def test_sizes_that_no_actuator_has_are_refused_at_construction(member: str, value: object) -> None:
+    """A model claiming 10¹² coils is refused, not met with a MemoryError."""
+    model, sched = Toy(), Window()
+    setattr(sched if member == "n_active" else model, member, value)
+    with pytest.raises(ProblemError, match=rf"^(model|schedule)\.{member}: "):
+        Plan(model, sched)
+
+
 # ---- schedules that misbehave --------------------------------------------------------------
 def _twice(ans: Any, *_: Any) -> Any:
     c, d = ans
