@@ -574,15 +574,19 @@ def test_a_pose_beyond_the_clearance_bound_is_out_of_domain_on_every_path(pz: fl
                 call()
 
 
-def test_the_compiled_run_at_five_metres_is_out_of_domain() -> None:
-    """The issue's commutate_trajectory case through a plan that takes the kernel."""
+@pytest.mark.parametrize("pz", [5.0, 0.2])
+def test_the_compiled_run_beyond_the_bound_is_out_of_domain(pz: float) -> None:
+    """The issue's commutate_trajectory case through a plan that takes the kernel: at
+    5 m the C finds Γ D Γᵀ singular, at 0.2 m it could solve; both are outside."""
     plan = ACT.plan(5)
     plan.compiled = True
     k = 2048
     poses = np.column_stack([np.linspace(-0.04, 0.04, k), np.full(k, 2e-3), np.zeros(k)])
-    poses[1000, 1] = 5.0
+    ws = np.tile(WRENCH, (k, 1))
+    assert plan.run(ws, poses).all_ok  # in the domain: the kernel's answer
+    poses[1000, 1] = pz
     with pytest.raises(OutOfDomain, match=r"^pz\[1000\]"):
-        plan.run(np.tile(WRENCH, (k, 1)), poses)
+        plan.run(ws, poses)
 
 
 @pytest.mark.parametrize("pz", [-1e-3, 0.0, -1e300])
