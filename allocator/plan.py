@@ -437,7 +437,7 @@ class Plan:
                 )
         gam = gamma_columns(cols, len(c_t), self.n_dof)
         return self._sample_step(
-            np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l), gam, t0
+            np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l, dtype=np.float64), gam, t0
         )[0]
 
     def _sample_step(
@@ -771,11 +771,11 @@ def _kernel_answer(out: Any, k: int, n: int, m: int) -> tuple[FloatArray, FloatA
         )
     cur, err, codes = out
     for name, arr, shape, kinds in (
-        ("currents", cur, (k, n), "f"),
-        ("wrench error", err, (k, m), "f"),
-        ("codes", codes, (k,), "iu"),
+        ("currents", cur, (k, n), "d"),
+        ("wrench error", err, (k, m), "d"),
+        ("codes", codes, (k,), "bhilqBHILQ"),
     ):
-        if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype.kind not in kinds:
+        if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype.char not in kinds:
             got = (
                 f"{arr.dtype} of shape {arr.shape}"
                 if isinstance(arr, np.ndarray)

@@ -447,6 +447,8 @@ KERNELS: dict[str, tuple[Callable[[Any], Any], str]] = {
     "currents transposed": (lambda o: (o[0].T, o[1], o[2]), r"currents must be an array"),
     "too few samples": (lambda o: (o[0][:-1], o[1][:-1], o[2][:-1]), "must be an array"),
     "float codes": (lambda o: (o[0], o[1], o[2].astype(float)), "codes must be an array"),
+    "bool codes": (lambda o: (o[0], o[1], o[2].astype(bool)), "codes must be an array"),
+    "float32 currents": (lambda o: (o[0].astype(np.float32), o[1], o[2]), "currents must be"),
     "a list": (lambda o: list(o), "expected \\(currents"),
     "two arrays": (lambda o: o[:2], "expected \\(currents"),
     "currents as lists": (lambda o: (o[0].tolist(), o[1], o[2]), "currents must be an array"),
