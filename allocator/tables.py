@@ -28,6 +28,10 @@ the cubic interpolation.
 from __future__ import annotations
 
 import os
+import re
+import warnings
+import zipfile
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,11 +42,99 @@ import numpy as np
 from .arrays import FloatArray
 from .errors import ProblemError
 
-__all__ = ["CommutationTable", "commutation_table"]
+__all__ = ["MAX_TABLE_VALUES", "CommutationTable", "commutation_table", "read_npz"]
+
+#: The largest table a writer produces, in doubles (n_grid_points · n_coils · m): 2**24,
+#: 128 MiB in memory and about 400 MB of C source. Well below the 2**31 at which the
+#: header's ``int`` index arithmetic would overflow; the export's default tables hold
+#: 1.3-5.7e4.
+MAX_TABLE_VALUES = 2**24
+_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,30}\Z")
+_UNIT = re.compile(r"[^,\[\]#\s]{1,16}\Z")
+#: What numpy's readers raise on content that is not what they expect: the file was
+#: opened, so each of these means corrupt, truncated or foreign content.
+_CORRUPT = (
+    ValueError,
+    EOFError,
+    KeyError,
+    OSError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,
+    RuntimeError,
+    UnicodeError,
+)
+
+
+def _name(value: object, field: str) -> str:
+    """A name that is a C (and MATLAB) identifier: a letter, then letters, digits or ``_``
+    (at most 31 characters), or a ProblemError naming ``field``."""
+    if not isinstance(value, str) or not _IDENT.match(value):
+        raise ProblemError(
+            f"{field}: expected a C identifier (a letter, then letters, digits or '_', at most "
+            f"31 characters), got {value!r}"
+        )
+    return value
+
+
+def _unit(value: object, field: str) -> str:
+    """A unit string the CSV and npz round-trip: 1-16 characters, no ``, [ ] #`` or space."""
+    if not isinstance(value, str) or not _UNIT.match(value):
+        raise ProblemError(
+            f"{field}: expected a unit of 1-16 characters without ',', '[', ']', '#' or "
+            f"spaces, got {value!r}"
+        )
+    return value
+
+
+def read_npz(
+    path: str | os.PathLike[str], numeric: Sequence[str], text: Sequence[str] = ()
+) -> dict[str, np.ndarray]:
+    """The arrays of a ``.npz`` file, or a ProblemError naming the file and the field.
+
+    ``numeric`` names arrays that must hold real numbers (integer or floating dtype, never
+    complex, boolean, text or objects), ``text`` arrays of strings; every name is required,
+    and the other arrays of the file are returned as they are. A file that cannot be
+    opened raises the :class:`OSError`; one that opens but is not a readable ``.npz``
+    (empty, truncated, corrupt, pickled objects) a :class:`~allocator.ProblemError`.
+    """
+    p = Path(path)
+    with open(p, "rb") as fh:  # not found, a folder, no permission: the OSError as it is
+        try:
+            with np.load(fh, allow_pickle=False) as d:
+                files = list(d.files)
+                missing = [k for k in (*numeric, *text) if k not in files]
+                if missing:
+                    raise ProblemError(f"{p.name}: missing arrays {missing} (has {files})")
+                out = {k: np.asarray(d[k]) for k in files}
+        except ProblemError:
+            raise
+        except _CORRUPT as exc:
+            raise ProblemError(
+                f"{p.name}: not a readable .npz file ({type(exc).__name__}: {exc})"
+            ) from exc
+    for k in numeric:
+        if out[k].dtype.kind not in "iuf":
+            raise ProblemError(f"{p.name}: field {k!r} must hold real numbers, got {out[k].dtype}")
+    for k in text:
+        if out[k].dtype.kind != "U":
+            raise ProblemError(f"{p.name}: field {k!r} must hold text, got {out[k].dtype}")
+    return out
+
+
+def _numbers(text: str, field: str, where: str) -> FloatArray:
+    """Whitespace-separated numbers of a header line, or a ProblemError naming both."""
+    try:
+        return np.array(text.split(), dtype=np.float64)
+    except ValueError as exc:
+        raise ProblemError(f"{where}: header field {field!r} is not numbers: {text!r}") from exc
 
 
 def _axis(values: object, name: str) -> FloatArray:
-    a = np.array(values, dtype=np.float64) if not isinstance(values, str) else np.array([])
+    raw = np.asarray(values) if not isinstance(values, str) else np.array([])
+    if raw.dtype.kind not in "iuf":
+        raise ProblemError(f"{name}: breakpoints must be real numbers, got {raw.dtype} {values!r}")
+    a = np.array(raw, dtype=np.float64)
     if a.ndim != 1 or a.size < 2 or not np.isfinite(a).all() or not (np.diff(a) > 0).all():
         raise ProblemError(
             f"{name}: breakpoints must be >= 2 finite, strictly increasing values, got {values!r}"
@@ -81,22 +173,79 @@ class CommutationTable:
     offset: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        if len(self.axes) not in (1, 2) or len(self.axes) != len(self.breakpoints):
+        axes, bps_in = tuple(self.axes), tuple(self.breakpoints)
+        if len(axes) not in (1, 2) or len(axes) != len(bps_in):
             raise ProblemError(f"axes: expected 1 or 2 axes with breakpoints, got {self.axes}")
-        bps = tuple(_axis(b, f"breakpoints[{j}]") for j, b in enumerate(self.breakpoints))
-        object.__setattr__(self, "breakpoints", bps)
-        t = np.asarray(self.table, dtype=np.float64)
-        grid = tuple(b.size for b in bps)
-        if t.ndim != len(grid) + 2 or t.shape[: len(grid)] != grid:
-            raise ProblemError(f"table: expected shape {grid} + (n_coils, m), got {t.shape}")
-        if not np.isfinite(t).all():
-            raise ProblemError("table: must be finite")
-        if len(self.wrench_names) != t.shape[-1] or len(self.wrench_units) != t.shape[-1]:
+        for j, a in enumerate(axes):
+            _name(a, f"axes[{j}]")
+        if len({a.upper() for a in axes}) != len(axes):
+            raise ProblemError(f"axes: expected distinct names (case-blind), got {axes}")
+        if len(self.axis_units) != len(axes):
             raise ProblemError(
-                f"wrench_names: expected {t.shape[-1]} names and units, got {self.wrench_names}"
+                f"axis_units: expected {len(axes)} units, got {tuple(self.axis_units)!r}"
             )
+        for j, u in enumerate(self.axis_units):
+            _unit(u, f"axis_units[{j}]")
+        bps = tuple(_axis(b, f"breakpoints[{j}]") for j, b in enumerate(bps_in))
+        object.__setattr__(self, "axes", axes)
+        object.__setattr__(self, "breakpoints", bps)
+        object.__setattr__(self, "axis_units", tuple(self.axis_units))
+        raw = np.asarray(self.table)
+        if raw.dtype.kind not in "iuf":
+            raise ProblemError(f"table: must hold real numbers, got {raw.dtype}")
+        t = np.asarray(raw, dtype=np.float64)
+        grid = tuple(b.size for b in bps)
+        if t.ndim != len(grid) + 2 or t.shape[: len(grid)] != grid or 0 in t.shape:
+            raise ProblemError(f"table: expected shape {grid} + (n_coils, m), got {t.shape}")
+        if t.size > MAX_TABLE_VALUES:
+            raise ProblemError(
+                f"table: {t.size} values exceed the {MAX_TABLE_VALUES} a table may hold"
+            )
+        if not np.isfinite(t).all():
+            at = tuple(int(v) for v in np.argwhere(~np.isfinite(t))[0])
+            raise ProblemError(f"table{list(at)}: must be finite, got {t[at]}")
+        object.__setattr__(self, "table", t)
+        m = t.shape[-1]
+        if len(self.wrench_names) != m or len(self.wrench_units) != m:
+            raise ProblemError(
+                f"wrench_names: expected {m} names and units, got {tuple(self.wrench_names)}, "
+                f"{tuple(self.wrench_units)}"
+            )
+        for j, (w, u) in enumerate(zip(self.wrench_names, self.wrench_units, strict=True)):
+            _name(w, f"wrench_names[{j}]")
+            _unit(u, f"wrench_units[{j}]")
+        if len(set(self.wrench_names)) != m:
+            raise ProblemError(f"wrench_names: expected distinct names, got {self.wrench_names}")
+        object.__setattr__(self, "wrench_names", tuple(self.wrench_names))
+        object.__setattr__(self, "wrench_units", tuple(self.wrench_units))
         if (self.gain is None) != (self.offset is None):
             raise ProblemError("gain, offset: give both (the correction) or neither")
+        if self.gain is not None and self.offset is not None:
+            object.__setattr__(self, "gain", self._correction(self.gain, "gain"))
+            object.__setattr__(self, "offset", self._correction(self.offset, "offset"))
+            g = self.gain
+            with np.errstate(divide="ignore", over="ignore"):
+                ok = (g > 0) & np.isfinite(1.0 / g)
+            if not ok.all():
+                k = int(np.argmax(~ok))
+                raise ProblemError(
+                    f"gain[{k}]: the amplifier gain must be > 0 with a finite reciprocal "
+                    f"(commands = (T w - offset) / gain), got {g[k]}"
+                )
+
+    def _correction(self, value: object, name: str) -> FloatArray:
+        """``gain`` or ``offset``: (n_coils,) finite real numbers."""
+        raw = np.asarray(value) if not isinstance(value, str) else np.array([])
+        if raw.dtype.kind not in "iuf":
+            raise ProblemError(f"{name}: must hold real numbers, got {raw.dtype}")
+        v = np.array(raw, dtype=np.float64)
+        if v.shape != (self.n_coils,):
+            raise ProblemError(f"{name}: expected shape ({self.n_coils},), got {v.shape}")
+        if not np.isfinite(v).all():
+            k = int(np.argmax(~np.isfinite(v)))
+            raise ProblemError(f"{name}[{k}]: must be finite, got {v[k]}")
+        v.setflags(write=False)
+        return v
 
     @property
     def n_coils(self) -> int:
@@ -214,11 +363,31 @@ class CommutationTable:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> CommutationTable:
-        """Read a table written by :meth:`save` as ``.npz`` or ``.csv``."""
+        """Read a table written by :meth:`save` as ``.npz`` or ``.csv``.
+
+        Content that is not such a table (empty, truncated, corrupt, fields missing or
+        inconsistent) raises :class:`~allocator.ProblemError` naming the file and the
+        field; a file that cannot be opened, the :class:`OSError`.
+        """
         p = Path(path)
         if p.suffix == ".npz":
-            with np.load(p, allow_pickle=False) as d:
-                axes = tuple(str(a) for a in d["axes"])
+            text = ("axes", "axis_units", "wrench_names", "wrench_units")
+            d = read_npz(p, ("table",), text)
+            for k in text:
+                if d[k].ndim != 1:
+                    raise ProblemError(f"{p.name}: field {k!r} must be a 1-D list of names")
+            axes = tuple(str(a) for a in d["axes"])
+            corr = [k for k in ("gain", "offset") if k in d]
+            needed = [f"bp_{a}" for a in axes] + corr
+            missing = [k for k in needed if k not in d]
+            if missing:
+                raise ProblemError(f"{p.name}: missing arrays {missing}")
+            for k in needed:
+                if d[k].dtype.kind not in "iuf":
+                    raise ProblemError(
+                        f"{p.name}: field {k!r} must hold real numbers, got {d[k].dtype}"
+                    )
+            try:
                 return cls(
                     axes,
                     tuple(d[f"bp_{a}"] for a in axes),
@@ -226,11 +395,18 @@ class CommutationTable:
                     tuple(str(w) for w in d["wrench_names"]),
                     tuple(str(w) for w in d["wrench_units"]),
                     tuple(str(u) for u in d["axis_units"]),
-                    d["gain"] if "gain" in d.files else None,
-                    d["offset"] if "offset" in d.files else None,
+                    d.get("gain"),
+                    d.get("offset"),
                 )
+            except ProblemError as exc:
+                raise ProblemError(f"{p.name}: {exc}") from exc
         if p.suffix == ".csv":
-            return _read_csv(p)
+            try:
+                return _read_csv(p)
+            except ProblemError as exc:
+                if str(exc).startswith(p.name):
+                    raise
+                raise ProblemError(f"{p.name}: {exc}") from exc
         raise ProblemError(f"path: expected a .npz or .csv file, got {str(path)!r}")
 
     def c_header(self, prefix: str = "cb_table") -> str:
@@ -239,53 +415,75 @@ class CommutationTable:
         ``int <prefix>_currents(const double x[AXES], const double w[M], double i[N])``
         interpolates :math:`T` linearly (bilinearly for two axes) and writes
         :math:`i = T w`, then the commands ``(i - offset) / gain`` when a correction is
-        set. It returns 0, or 1 when a coordinate lies outside the grid (``i`` is then
-        left untouched: nothing is clipped). Breakpoints may be non-uniform (a binary
+        set. It returns 0, ``<PREFIX>_OUTSIDE`` (1) when a coordinate lies outside the
+        grid or is NaN, ``<PREFIX>_DOMAIN`` (2) when a wrench component is not finite
+        (``i`` is then left untouched: nothing is clipped). ``prefix`` must be a C
+        identifier. Breakpoints may be non-uniform (a binary
         search); no allocation, no recursion, fixed loop bounds.
         """
-        return _c_header(self, prefix)
+        return _c_header(self, _name(prefix, "prefix"))
 
     def _header(self, path: Path) -> None:
         path.write_text(self.c_header(), encoding="utf-8")
 
 
 def _specs(text: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """``"Fx [N], Fz [N]"`` -> (names, units)."""
+    """``"Fx [N], Fz [N]"`` -> (names, units); the table checks them."""
     names, units = [], []
     for part in text.split(","):
         name, _, unit = part.strip().partition(" [")
         names.append(name)
-        units.append(unit.rstrip("]"))
+        units.append(unit[:-1] if unit.endswith("]") else "")
     return tuple(names), tuple(units)
 
 
 def _read_csv(path: Path) -> CommutationTable:
     header: list[str] = []
+    where = path.name
     with open(path, encoding="utf-8") as fh:
-        line = ""
-        for line in fh:
-            if not line.startswith("#"):
-                break
-            header.append(line[1:].strip())
-        cols = line.strip().split(",")
         try:
-            rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+            line = ""
+            for line in fh:
+                if not line.startswith("#"):
+                    break
+                header.append(line[1:].strip())
+            cols = line.strip().split(",")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "no data": refused below
+                rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+        except UnicodeError as exc:
+            raise ProblemError(f"{where}: not a text (UTF-8) file ({exc})") from exc
         except ValueError as exc:
-            raise ProblemError(f"{path.name}: a data row is not numbers ({exc})") from exc
+            raise ProblemError(f"{where}: a data row is not numbers ({exc})") from exc
     meta = {k.strip(): v.strip() for k, _, v in (h.partition(":") for h in header)}
     if "axes" not in meta or "wrench" not in meta:
-        raise ProblemError(f"{path.name}: the header lacks the 'axes' or 'wrench' line")
+        raise ProblemError(f"{where}: the header lacks the 'axes' or 'wrench' line")
     axes, units = _specs(meta["axes"])
     wrench_names, wrench_units = _specs(meta["wrench"])
     na, m = len(axes), len(wrench_names)
-    if rows.size == 0 or rows.shape[1] != len(cols) or (len(cols) - na) % m:
-        raise ProblemError(f"{path.name}: the columns do not match the header")
+    if rows.size == 0:
+        raise ProblemError(f"{where}: no data rows")
+    if rows.shape[1] != len(cols) or len(cols) <= na or (len(cols) - na) % m:
+        raise ProblemError(
+            f"{where}: {rows.shape[1]} numbers a row under {len(cols)} columns do not match "
+            f"the header's {na} axes and {m} wrench components"
+        )
+    n = (len(cols) - na) // m
+    heads = [f"{a}_{u}" for a, u in zip(axes, units, strict=True)]
+    want = heads + [f"T_{c + 1}_{w}" for c in range(n) for w in wrench_names]
+    if cols != want:
+        bad = next(j for j, (a, b) in enumerate(zip(cols, want, strict=True)) if a != b)
+        raise ProblemError(
+            f"{where}: column {bad} is {cols[bad]!r}, the header's axes and wrench say {want[bad]!r}"
+        )
+    if not np.isfinite(rows[:, :na]).all():
+        raise ProblemError(f"{where}: the axis columns {heads} must be finite")
     bps = tuple(np.unique(rows[:, j]) for j in range(na))
     grid = tuple(b.size for b in bps)
     mesh = np.stack([g.reshape(-1) for g in np.meshgrid(*bps, indexing="ij")], axis=1)
     if rows.shape[0] != mesh.shape[0] or not np.array_equal(rows[:, :na], mesh):
-        raise ProblemError(f"{path.name}: the rows are not the {grid} grid in order")
-    table = rows[:, na:].reshape(*grid, (len(cols) - na) // m, m)
+        raise ProblemError(f"{where}: the rows are not the {grid} grid in order")
+    table = rows[:, na:].reshape(*grid, n, m)
     gain, offset = meta.get("gain"), meta.get("offset_A")
     return CommutationTable(
         axes,
@@ -294,8 +492,8 @@ def _read_csv(path: Path) -> CommutationTable:
         wrench_names,
         wrench_units,
         units,
-        None if gain is None else np.array(gain.split(), dtype=np.float64),
-        None if offset is None else np.array(offset.split(), dtype=np.float64),
+        None if gain is None else _numbers(gain, "gain", where),
+        None if offset is None else _numbers(offset, "offset_A", where),
     )
 
 
@@ -313,14 +511,42 @@ def commutation_table(
     The other pose coordinates are those of ``pose``. The plan's correction, if any, goes
     with the table.
     """
-    base = np.array(pose, dtype=np.float64)
+    raw = np.asarray(pose) if not isinstance(pose, str) else np.array([])
+    base = np.array(raw, dtype=np.float64) if raw.dtype.kind in "iuf" else np.array([])
     if base.shape != (plan.pose_size,) or not np.isfinite(base).all():
         raise ProblemError(f"pose: expected {plan.pose_size} finite values, got {pose!r}")
-    if len(axes) not in (1, 2):
-        raise ProblemError(f"axes: expected one or two, got {len(axes)}")
-    names = tuple(str(a[0]) for a in axes)
-    idx = [int(a[1]) for a in axes]
+    if isinstance(axes, str) or len(axes) not in (1, 2):
+        raise ProblemError(f"axes: expected one or two (name, index, breakpoints), got {axes!r}")
+    for j, a in enumerate(axes):
+        if isinstance(a, str) or len(a) != 3:
+            raise ProblemError(f"axes[{j}]: expected (name, pose index, breakpoints), got {a!r}")
+    names = tuple(_name(a[0], f"axes[{j}] name") for j, a in enumerate(axes))
+    idx = []
+    for j, a in enumerate(axes):
+        i = a[1]
+        if (
+            isinstance(i, bool)
+            or not isinstance(i, int | np.integer)
+            or not (0 <= i < plan.pose_size)
+        ):
+            raise ProblemError(
+                f"axes[{j}] index: expected an integer pose coordinate 0..{plan.pose_size - 1}, "
+                f"got {i!r}"
+            )
+        idx.append(int(i))
+    if len(set(idx)) != len(idx):
+        raise ProblemError(
+            f"axes: pose coordinate {idx[0]} given twice ({names}): the table would not vary "
+            "along the second"
+        )
     bps = tuple(_axis(a[2], f"breakpoints of {a[0]}") for a in axes)
+    points = int(np.prod([b.size for b in bps]))
+    need = points * int(plan.n_coils) * int(plan.n_dof)
+    if need > MAX_TABLE_VALUES:
+        raise ProblemError(
+            f"breakpoints: a {' x '.join(str(b.size) for b in bps)} grid needs {need} table "
+            f"values, more than the {MAX_TABLE_VALUES} a table may hold (a coarser grid)"
+        )
     mesh = np.meshgrid(*bps, indexing="ij")
     poses = np.tile(base, (mesh[0].size, 1))
     for j, g in zip(idx, mesh, strict=True):
@@ -360,6 +586,7 @@ def _c_header(tab: CommutationTable, prefix: str) -> str:
         f"#define {p.upper()}_M {m}",
         f"#define {p.upper()}_AXES {na}",
         "#define " + p.upper() + "_OUTSIDE 1",
+        "#define " + p.upper() + "_DOMAIN 2",
     ]
     for a, b in zip(tab.axes, tab.breakpoints, strict=True):
         parts.append(f"#define {p.upper()}_K_{a.upper()} {b.size}")
@@ -384,11 +611,14 @@ static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
 """
     parts.append(search)
     k1 = f"{p.upper()}_K_{tab.axes[0].upper()}"
+    big = "1.7976931348623157e308"
+    finite_w = " || ".join(f"!(w[{r}] >= -{big} && w[{r}] <= {big})" for r in range(m))
+    wcheck = f"    if ({finite_w}) return {p.upper()}_DOMAIN;\n"
     if na == 1:
         body = f"""    int j0, c, r;
     double t0;
     double out[{n}];
-    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
+{wcheck}    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
     for (c = 0; c < {n}; ++c) {{
         double s = 0.0;
         for (r = 0; r < {m}; ++r)
@@ -400,7 +630,7 @@ static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
         body = f"""    int j0, j1, c, r;
     double t0, t1;
     double out[{n}];
-    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
+{wcheck}    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
     if ({p}_locate({p}_bp_{tab.axes[1]}, {k2}, x[1], &j1, &t1)) return {p.upper()}_OUTSIDE;
     for (c = 0; c < {n}; ++c) {{
         double s = 0.0;
@@ -418,7 +648,8 @@ static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
         finish = f"    for (c = 0; c < {n}; ++c) i[c] = out[c];"
     parts.append(
         f"""/* 0: i holds the currents (commands with the correction); {p.upper()}_OUTSIDE: a
-   coordinate is outside the grid and i is untouched. */
+   coordinate is outside the grid or NaN; {p.upper()}_DOMAIN: a wrench component is not
+   finite. On either code i is untouched. */
 static int {p}_currents(const double x[{na}], const double w[{m}], double i[{n}])
 {{
 {body}

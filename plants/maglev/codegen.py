@@ -18,8 +18,9 @@ and the correction. A commutation is exported for one calibration, the compiler 
 constants, and on a microcontroller the tables sit in flash; a new calibration is a new
 export (the header carries a hash of its parameters). Return codes: ``CB_OK`` 0,
 ``CB_OUTSIDE`` 1 (px outside the stroke), ``CB_PEAK`` 2 (a current above the peak),
-``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (pz <= 0, |θ| beyond the
-model's range, or a non-finite input). On any code but 0 the output is left untouched;
+``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (a non-finite input, pz
+<= 0 or above the model's ``max_clearance`` where it states one, |θ| beyond the model's
+range: :func:`domain`), checked in that order: ``CB_DOMAIN`` before ``CB_OUTSIDE``. On any code but 0 the output is left untouched;
 nothing is clipped. No dynamic allocation, no recursion, no global mutable state, fixed
 loop bounds; ``double`` and ``float`` variants.
 """
@@ -38,7 +39,7 @@ from allocator.arrays import FloatArray
 from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import ProblemError
 
-__all__ = ["RETURN_CODES", "CSource", "generate"]
+__all__ = ["RETURN_CODES", "CSource", "domain", "generate"]
 
 #: Return codes of the generated functions.
 RETURN_CODES = {0: "CB_OK", 1: "CB_OUTSIDE", 2: "CB_PEAK", 3: "CB_SINGULAR", 4: "CB_DOMAIN"}
@@ -59,6 +60,30 @@ class CSource:
     batch_functions: dict[int, str]
     real: str
     digest: str
+    #: The domain baked into the C (:func:`domain`): largest clearance [m] (inf: none
+    #: but finiteness) and largest |θ| [rad].
+    max_clearance: float = math.inf
+    max_theta: float = math.inf
+
+
+def domain(model: Any) -> tuple[float, float]:
+    """The pose domain the C enforces: ``(max_clearance [m], max_theta [rad])``.
+
+    ``max_theta`` is the model's; ``max_clearance`` the model's ``max_clearance`` (or
+    its parameters'), where it states one, else ``inf`` (then only finiteness and
+    ``pz > 0`` are checked, and a clearance so large that Γ underflows gives
+    ``CB_SINGULAR``, the closed form's own test).
+    """
+    zmax = getattr(model, "max_clearance", None)
+    if zmax is None:
+        zmax = getattr(getattr(model, "params", None), "max_clearance", None)
+    zmax = math.inf if zmax is None else float(zmax)
+    theta = float(model.max_theta)
+    if not (zmax > 0 and theta > 0) or math.isnan(zmax) or math.isnan(theta):
+        raise ProblemError(
+            f"model: its domain must have max_clearance > 0 and max_theta > 0, got {zmax}, {theta}"
+        )
+    return zmax, theta
 
 
 def _lit(v: float, real: str) -> str:
@@ -100,6 +125,11 @@ def _function(
     else:
         out_expr = "cur[k]"
     gamma = _gamma_c(model, prefix, real, a)
+    max_clearance, max_theta = domain(model)
+    big = lit(float(np.finfo(np.float32 if real == "float" else np.float64).max))
+    finite_cap = math.isfinite(max_clearance)
+    zcap = f" <= {max_clearance!r} m" if finite_cap else ""
+    ztest = f" || !(z <= {lit(max_clearance)})" if finite_cap else ""
     quad = _quad_array(model, prefix, real) if model._periodic else ""
     return f"""
 /* ---- {a} active coils: stroke [{lo!r}, {hi!r}] m ---- */
@@ -114,11 +144,13 @@ static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}
     {real} m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
     {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw, q;
     int alpha, first, j, k;
-    if (!(z > 0) || !({m["fabs"]}(th) <= {lit(model.max_theta)})) return CB_DOMAIN;
-    if (!({m["fabs"]}(w[0]) <= {lit(3e38 if real == "float" else 1e308)})
-        || !({m["fabs"]}(w[1]) <= {lit(3e38 if real == "float" else 1e308)})
-        || !({m["fabs"]}(w[2]) <= {lit(3e38 if real == "float" else 1e308)}))
+    /* the model's domain (CB_DOMAIN): every input finite (NaN fails each comparison),
+       0 < pz{zcap}, |theta| <= max_theta; then the scheme's stroke (CB_OUTSIDE) */
+    if (!({m["fabs"]}(x) <= {big}) || !({m["fabs"]}(z) <= {big}) || !({m["fabs"]}(th) <= {big})
+        || !({m["fabs"]}(w[0]) <= {big}) || !({m["fabs"]}(w[1]) <= {big})
+        || !({m["fabs"]}(w[2]) <= {big}))
         return CB_DOMAIN;
+    if (!(z > 0){ztest} || !({m["fabs"]}(th) <= {lit(max_theta)})) return CB_DOMAIN;
     if (!(x >= {lit(lo)} && x <= {lit(hi)})) return CB_OUTSIDE;
     /* the window alpha, clamped: the last window owns the stroke's end (eqs. 7-9) */
     q = (x - {lit(scheme.r_min)}) / {lit(scheme.pitch)};
@@ -265,22 +297,56 @@ def generate(
     """
     if not all(hasattr(model, a) for a in ("params", "coil_centres", "_quad", "max_theta")):
         raise ProblemError(f"model: expected a MaglevModel, got {type(model).__name__}")
+    domain(model)
     if real not in _MATH:
         raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
-    if not (math.isfinite(peak) and peak > 0):
-        raise ProblemError(f"peak: must be finite and > 0 [A], got {peak}")
+    if (
+        isinstance(peak, bool)
+        or not isinstance(peak, int | float | np.integer | np.floating)
+        or not (math.isfinite(peak) and peak > 0)
+    ):
+        raise ProblemError(f"peak: must be a finite number > 0 [A], got {peak!r}")
+    if isinstance(schemes, CommutationScheme) or not isinstance(schemes, list | tuple):
+        raise ProblemError(f"schemes: expected a list of CommutationScheme, got {schemes!r:.80}")
+    if not schemes:
+        raise ProblemError("schemes: expected at least one scheme, got an empty list")
     if correction is not None:
         gain, offset = (np.asarray(v, dtype=np.float64) for v in correction)
+        if gain.dtype.kind not in "iuf" or offset.dtype.kind not in "iuf":
+            raise ProblemError(
+                f"correction: gain and offset must be real numbers, got {gain.dtype}, "
+                f"{offset.dtype}"
+            )
         if gain.shape != (model.n_coils,) or offset.shape != (model.n_coils,):
             raise ProblemError(f"correction: expected ({model.n_coils},) gain and offset")
+        with np.errstate(divide="ignore", over="ignore"):
+            inv = 1.0 / gain
         if not (np.isfinite(gain).all() and np.isfinite(offset).all() and (gain > 0).all()):
             raise ProblemError("correction: gains must be finite and > 0, offsets finite")
+        if not np.isfinite(inv).all():
+            raise ProblemError(
+                f"correction: gains must have a finite reciprocal, got {gain[~np.isfinite(inv)]}"
+            )
+        gain, offset = gain.astype(np.float64), offset.astype(np.float64)
         correction = (gain, offset)
     sfx = "_f" if real == "float" else ""
     funcs, batch, parts = {}, {}, []
-    for sch in schemes:
+    for j, sch in enumerate(schemes):
         if not isinstance(sch, CommutationScheme) or sch.n_coils != model.n_coils:
-            raise ProblemError(f"schemes: expected CommutationScheme of {model.n_coils} coils")
+            raise ProblemError(
+                f"schemes[{j}]: expected a CommutationScheme of {model.n_coils} coils, got "
+                f"{sch!r:.80}"
+            )
+        if sch.n_active in funcs:
+            raise ProblemError(
+                f"schemes[{j}]: the {sch.n_active}-coil scheme is given twice (each scheme "
+                "names its C functions cb<n>_...)"
+            )
+        if sch.axis != 0 or sch.pitch != model.params.coil_pitch:
+            raise ProblemError(
+                f"schemes[{j}]: expected the model's raised-cosine scheme along px at its coil "
+                f"pitch, got axis {sch.axis}, pitch {sch.pitch}"
+            )
         prefix = f"cb{sch.n_active}{sfx}"
         funcs[sch.n_active] = f"{prefix}_commutate"
         batch[sch.n_active] = f"{prefix}_commutate_batch"
@@ -316,4 +382,5 @@ def generate(
         f"/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}. */\n"
         f'#include <math.h>\n#include "commutation{sfx}.h"\n' + body
     )
-    return CSource(header, source, funcs, batch, real, digest)
+    zmax, theta = domain(model)
+    return CSource(header, source, funcs, batch, real, digest, zmax, theta)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import math
 import os
 import shutil
 import subprocess
@@ -27,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray
-from allocator.errors import BackendNotFound, OutOfStroke, ProblemError
+from allocator.errors import BackendNotFound, OutOfStroke, ProblemError, SingularProblem
 
 from .codegen import RETURN_CODES, CSource
 
@@ -112,13 +113,61 @@ def build(src: CSource) -> Path:
     return lib
 
 
-def raise_for(code: int, n_active: int) -> None:
-    """Map a nonzero return code to the library's typed error."""
+def _nonfinite(values: np.ndarray, name: str, offset: int = 0) -> str | None:
+    """The words of allocator's own check of a non-finite entry, or None."""
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return None
+    j = int(np.argmax(bad))
+    v = float(values[j])
+    what = "NaN" if math.isnan(v) else f"infinite value {v}"
+    return f"{name}: {what} at index ({j + offset},)"
+
+
+def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | None = None) -> None:
+    """Map a nonzero return code to the library's typed error (the Python path's own).
+
+    ``CB_OUTSIDE`` is :class:`~allocator.errors.OutOfStroke`, ``CB_SINGULAR``
+    :class:`~allocator.errors.SingularProblem`, ``CB_DOMAIN`` and ``CB_PEAK``
+    :class:`~allocator.ProblemError`. With the sample's ``inputs`` = [px, pz, θ, Fx, Fz,
+    Ty] (and the source, for its domain) the message names the offending field and value
+    as the Python path does: ``pose`` or ``wrench`` for a non-finite entry, ``pz``,
+    ``theta`` or ``px`` outside the domain or the stroke.
+    """
+    if not code:
+        return
     name = RETURN_CODES.get(code, f"code {code}")
+    row = None if inputs is None else np.asarray(inputs, dtype=np.float64).reshape(-1)
+    if row is not None and row.shape != (6,):
+        raise ProblemError(f"inputs: expected [px, pz, theta, Fx, Fz, Ty], got {row.shape}")
     if code == 1:
-        raise OutOfStroke(f"px: outside the {n_active}-coil stroke ({name})")
-    if code:
-        raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
+        where = "" if row is None else f" {row[0] * 1e3:.6g} mm is"
+        raise OutOfStroke(f"px:{where} outside the {n_active}-coil stroke ({name})")
+    if code == 3:
+        raise SingularProblem(
+            f"effectiveness: Γ D Γᵀ is numerically singular ({name}, {n_active} coils)"
+        )
+    if code == 4 and row is not None:
+        msg = _nonfinite(row[:3], "pose") or _nonfinite(row[3:], "wrench")
+        if msg is None:
+            z, th = float(row[1]), float(row[2])
+            zmax = math.inf if src is None else src.max_clearance
+            tmax = math.inf if src is None else src.max_theta
+            if not z > 0:
+                msg = f"pz: mechanical clearance must be finite and > 0, got {z}"
+            elif z > zmax:
+                msg = f"pz: the clearance {z} m is above the model's max_clearance {zmax} m"
+            elif abs(th) > tmax:
+                msg = f"theta: {th} rad is beyond the small-angle range |θ| <= {tmax} rad"
+            else:
+                msg = "pose: outside the model's domain"
+        raise ProblemError(f"{msg} ({name}, {n_active} coils)")
+    if code == 4:
+        raise ProblemError(
+            f"pose, wrench: outside the model's domain: a non-finite input, pz <= 0 or above "
+            f"max_clearance, or |theta| beyond max_theta ({name}, {n_active} coils)"
+        )
+    raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
 
 
 class CompiledCommutation:
@@ -135,6 +184,7 @@ class CompiledCommutation:
     def __init__(self, src: CSource, n_active: int) -> None:
         if n_active not in src.functions:
             raise ProblemError(f"n_active: the source has {sorted(src.functions)}, not {n_active}")
+        self.src = src
         self.path = build(src)
         self._lib = ctypes.CDLL(str(self.path))
         self.dtype = np.float64 if src.real == "double" else np.float32
@@ -148,10 +198,13 @@ class CompiledCommutation:
         self._batch.restype = ctypes.c_int
         self.n_coils = 10
 
-    def run(self, wrenches: FloatArray, poses: FloatArray) -> tuple[FloatArray, np.ndarray]:
+    def run(
+        self, wrenches: FloatArray, poses: FloatArray, *, check: bool = False
+    ) -> tuple[FloatArray, np.ndarray]:
         """Commands (k, n_coils) and return codes (k,) of k samples, in one C call.
 
-        Rows whose code is not 0 are NaN.
+        Rows whose code is not 0 are NaN; with ``check`` the first such row raises its
+        typed error instead (:func:`raise_for`, naming the sample).
         """
         w = np.ascontiguousarray(wrenches, dtype=self.dtype)
         p = np.ascontiguousarray(poses, dtype=self.dtype)
@@ -161,7 +214,28 @@ class CompiledCommutation:
         cmd = np.full((k, self.n_coils), np.nan, dtype=self.dtype)
         status = np.zeros(k, dtype=np.intc)
         self._batch(k, p.ctypes.data, w.ctypes.data, cmd.ctypes.data, status.ctypes.data)
+        if check and status.any():
+            j = int(np.argmax(status != 0))
+            try:
+                raise_for(int(status[j]), self.n_active, np.concatenate([p[j], w[j]]), self.src)
+            except ProblemError as exc:
+                raise type(exc)(f"sample {j}: {exc}") from None
         return cmd, status
+
+    def commutate(self, wrench: object, pose: object) -> np.ndarray:
+        """The commands (n_coils,) of one sample, or the typed error of its code.
+
+        ``pose`` = (px, pz, θ), ``wrench`` = (Fx, Fz, Ty); a code other than ``CB_OK``
+        raises what :func:`raise_for` says (the Python path's error for the same input).
+        """
+        w = np.asarray(wrench, dtype=np.float64).reshape(-1)
+        p = np.asarray(pose, dtype=np.float64).reshape(-1)
+        if w.shape != (3,) or p.shape != (3,):
+            raise ProblemError(f"pose, wrench: expected (3,) each, got {p.shape}, {w.shape}")
+        inputs = np.ascontiguousarray(np.concatenate([p, w]), dtype=self.dtype)
+        out = np.zeros(self.n_coils, dtype=self.dtype)
+        raise_for(self.step_into(inputs, out), self.n_active, inputs, self.src)
+        return out
 
     def step_into(self, inputs: np.ndarray, out: np.ndarray) -> int:
         """One sample: ``inputs`` = [px, pz, θ, Fx, Fz, Ty] (6,), commands into ``out``.

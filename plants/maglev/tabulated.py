@@ -46,6 +46,7 @@ from scipy.interpolate import CubicSpline
 
 from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
+from allocator.tables import read_npz
 
 from .params import MaglevParameters
 from .profile import ProfileModel
@@ -59,9 +60,17 @@ _OUTSIDE = ("zero", "error")
 _SLACK = 1e-12  # [m] grid ends: round-off of a coordinate at the last node
 
 
+def _real(a: object, name: str) -> FloatArray:
+    """``a`` as float64 if it holds real numbers (never complex, text, objects or booleans)."""
+    raw = np.asarray(a) if not isinstance(a, str) else np.array(a)
+    if raw.dtype.kind not in "iuf":
+        raise ProblemError(f"{name}: expected real numbers, got {raw.dtype} {a!r:.80}")
+    return np.array(raw, dtype=np.float64)
+
+
 def _uniform(a: object, name: str, minimum: int) -> tuple[FloatArray, float]:
     """A finite, increasing, uniform grid of at least ``minimum`` nodes and its step."""
-    g = np.array(a, dtype=np.float64) if not isinstance(a, str) else np.array([])
+    g = _real(a, name)
     if g.ndim != 1 or g.size < minimum or not np.isfinite(g).all():
         raise ProblemError(f"{name}: expected >= {minimum} finite grid values, got {a!r}")
     step = np.diff(g)
@@ -107,25 +116,27 @@ class TabulatedModel(ProfileModel):
         coil_offsets: object = None,
         outside: str = "error",
     ) -> None:
+        if coil_offsets is not None:
+            coil_offsets = _real(coil_offsets, "coil_offsets")
         self._init_geometry(params, coil_offsets)
         n = self.n_coils
-        if outside not in _OUTSIDE:
+        if not isinstance(outside, str) or outside not in _OUTSIDE:
             raise ProblemError(f"outside: expected one of {_OUTSIDE}, got {outside!r}")
         self.outside = outside
         self.u, self._du = _uniform(u, "u", 4)
         self.gaps, self._dg = _uniform(gaps, "gaps", 2)
         if not self.gaps[0] > 0:
             raise ProblemError(f"gaps: clearances must be > 0 m, got {self.gaps[0]}")
-        v = np.array(values, dtype=np.float64) if not isinstance(values, str) else None
         want = f"(1 or {n}, 3, {self.gaps.size}, {self.u.size})"
+        if isinstance(values, str):
+            raise ProblemError(f"values: expected shape {want}, got the text {values!r:.40}")
+        v = _real(values, "values")
         if (
-            v is None
-            or v.ndim != 4
+            v.ndim != 4
             or v.shape[0] not in (1, n)
             or v.shape[1:] != (3, self.gaps.size, self.u.size)
         ):
-            got = None if v is None else v.shape
-            raise ProblemError(f"values: expected shape {want}, got {got}")
+            raise ProblemError(f"values: expected shape {want}, got {v.shape}")
         if not np.isfinite(v).all():
             idx = tuple(int(i) for i in np.argwhere(~np.isfinite(v))[0])
             raise ProblemError(f"values{list(idx)}: must be finite, got {v[idx]}")
@@ -377,18 +388,32 @@ class TabulatedModel(ProfileModel):
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], params: MaglevParameters) -> TabulatedModel:
-        """Read a map written by :meth:`save` (``.npz`` or ``.csv``)."""
+        """Read a map written by :meth:`save` (``.npz`` or ``.csv``).
+
+        Content that is not such a map (empty, truncated, corrupt, a field missing, of the
+        wrong type or inconsistent with the others or with ``params``) raises
+        :class:`~allocator.ProblemError` naming the file and the field; a file that
+        cannot be opened, the :class:`OSError`.
+        """
         p = Path(path)
         if p.suffix == ".npz":
-            with np.load(p, allow_pickle=False) as d:
-                missing = {"u", "gaps", "values", "coil_offsets", "outside"} - set(d.files)
-                if missing:
-                    raise ProblemError(f"{p.name}: missing arrays {sorted(missing)}")
-                return cls(
-                    params, d["u"], d["gaps"], d["values"], d["coil_offsets"], str(d["outside"])
+            d = read_npz(p, ("u", "gaps", "values", "coil_offsets"), ("outside",))
+            if d["outside"].ndim != 0:
+                raise ProblemError(
+                    f"{p.name}: field 'outside' must be one word, got {d['outside'].tolist()!r}"
                 )
+            args = (d["u"], d["gaps"], d["values"], d["coil_offsets"], str(d["outside"]))
+            try:
+                return cls(params, *args)
+            except ProblemError as exc:
+                raise ProblemError(f"{p.name}: {exc}") from exc
         if p.suffix == ".csv":
-            return _read_csv(p, params)
+            try:
+                return _read_csv(p, params)
+            except ProblemError as exc:
+                if str(exc).startswith(p.name):
+                    raise
+                raise ProblemError(f"{p.name}: {exc}") from exc
         raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
 
 
@@ -416,48 +441,70 @@ def _csv_text(model: TabulatedModel) -> str:
 
 def _read_csv(path: Path, params: MaglevParameters) -> TabulatedModel:
     """Parse the CSV form (see the module docstring)."""
-    outside, offsets = "error", None
+    outside: str = "error"
+    offsets: FloatArray | None = None
+    where = path.name
     with open(path, encoding="utf-8") as fh:
         header = []
-        for line in fh:
-            if not line.startswith("#"):
-                break
-            header.append(line[1:].strip())
-        if line.strip() != ",".join(CSV_COLUMNS):
-            raise ProblemError(
-                f"{path.name}: expected the column header {','.join(CSV_COLUMNS)!r}, got "
-                f"{line.strip()!r}"
-            )
+        line = ""
         try:
+            for line in fh:
+                if not line.startswith("#"):
+                    break
+                header.append(line[1:].strip())
+            if line.strip() != ",".join(CSV_COLUMNS):
+                raise ProblemError(
+                    f"{where}: expected the column header {','.join(CSV_COLUMNS)!r}, got "
+                    f"{line.strip()!r}"
+                )
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)  # "no data": refused below
                 rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+        except ProblemError:
+            raise
+        except UnicodeError as exc:
+            raise ProblemError(f"{where}: not a text (UTF-8) file ({exc})") from exc
         except ValueError as exc:
             raise ProblemError(
-                f"{path.name}: a data row is not {len(CSV_COLUMNS)} numbers ({exc})"
+                f"{where}: a data row is not {len(CSV_COLUMNS)} numbers ({exc})"
             ) from exc
     if rows.size == 0:
-        raise ProblemError(f"{path.name}: no data rows")
+        raise ProblemError(f"{where}: no data rows")
     for h in header:
         if h.startswith("outside:"):
             outside = h.split(":", 1)[1].strip()
         elif h.startswith("coil_offsets_m:"):
-            offsets = [float(v) for v in h.split(":", 1)[1].split()]
+            text = h.split(":", 1)[1]
+            try:
+                offsets = np.array(text.split(), dtype=np.float64)
+            except ValueError as exc:
+                raise ProblemError(
+                    f"{where}: header field 'coil_offsets_m' is not numbers: {text.strip()!r}"
+                ) from exc
     if rows.shape[1] != len(CSV_COLUMNS):
-        raise ProblemError(f"{path.name}: expected {len(CSV_COLUMNS)} columns, got {rows.shape[1]}")
+        raise ProblemError(f"{where}: expected {len(CSV_COLUMNS)} columns, got {rows.shape[1]}")
+    if not np.isfinite(rows[:, :3]).all():
+        j = int(np.argmax(~np.isfinite(rows[:, :3]).all(axis=1)))
+        raise ProblemError(f"{where}: data row {j + 1}: map, gap_m and u_m must be finite")
     maps = np.unique(rows[:, 0])
+    n = int(params.n_coils)
+    if not (np.array_equal(maps, [-1.0]) or np.array_equal(maps, np.arange(n))):
+        raise ProblemError(
+            f"{where}: column 'map' must be -1 on every row (one shared map) or the coil "
+            f"indices 0..{n - 1} (one map each), got {maps.tolist()[:12]}"
+        )
     gaps, u = np.unique(rows[:, 1]), np.unique(rows[:, 2])
     want = maps.size * gaps.size * u.size
     if rows.shape[0] != want:
         raise ProblemError(
-            f"{path.name}: {rows.shape[0]} rows do not fill a grid of {maps.size} map(s) × "
+            f"{where}: {rows.shape[0]} rows do not fill a grid of {maps.size} map(s) × "
             f"{gaps.size} gaps × {u.size} coordinates"
         )
     order = np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))
     grid = np.stack([a.ravel() for a in np.meshgrid(maps, gaps, u, indexing="ij")], axis=1)
     if not np.array_equal(rows[order, :3], grid):
         raise ProblemError(
-            f"{path.name}: the rows do not cover each (map, gap_m, u_m) grid point exactly once"
+            f"{where}: the rows do not cover each (map, gap_m, u_m) grid point exactly once"
         )
     values = rows[order, 3:].reshape(maps.size, gaps.size, u.size, 3).transpose(0, 3, 1, 2)
     return TabulatedModel(params, u, gaps, values, offsets, outside)
