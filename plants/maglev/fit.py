@@ -60,7 +60,26 @@ from .measurement import Measurements
 from .params import MaglevParameters
 from .tabulated import TabulatedModel
 
-__all__ = ["FitResult", "FitSettings", "fit_profile"]
+__all__ = [
+    "MAX_BASIS",
+    "MAX_ITERATIONS",
+    "MAX_MAP_POINTS",
+    "FitResult",
+    "FitSettings",
+    "fit_profile",
+]
+
+#: Largest number of B-spline basis functions per clearance and component: step 1 solves
+#: sparse systems of this size, and the reported condition number is a dense one (the
+#: default 2 mm knot over a 5-coil sweep needs about 100).
+MAX_BASIS = 2000
+#: Largest number of coordinate points of the fitted map (the default 0.25 mm grid over a
+#: 5-coil sweep needs about 900; TabulatedModel keeps 12 coefficients per point and gap).
+MAX_MAP_POINTS = 100_000
+#: Largest number of alternations: each is a few ms; the default fit settles in 10-20.
+MAX_ITERATIONS = 10_000
+#: Smallest distinct positions per clearance: a cubic needs four points to be determined.
+MIN_POSITIONS = 4
 
 
 @dataclass(frozen=True)
@@ -91,14 +110,21 @@ class FitSettings:
     def __post_init__(self) -> None:
         for name in ("knot", "grid", "regularisation", "tolerance"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float | np.integer | np.floating)
+                or not (math.isfinite(v) and v > 0)
+            ):
                 raise ProblemError(f"FitSettings.{name}: must be finite and > 0, got {v!r}")
-        if isinstance(self.iterations, bool) or not (
-            isinstance(self.iterations, int) and self.iterations >= 1
+            object.__setattr__(self, name, float(v))
+        it = self.iterations
+        if isinstance(it, bool) or not (
+            isinstance(it, int | np.integer) and 1 <= it <= MAX_ITERATIONS
         ):
             raise ProblemError(
-                f"FitSettings.iterations: must be an integer >= 1, got {self.iterations!r}"
+                f"FitSettings.iterations: must be an integer in 1..{MAX_ITERATIONS}, got {it!r}"
             )
+        object.__setattr__(self, "iterations", int(it))
 
 
 @dataclass(frozen=True)
@@ -127,6 +153,10 @@ class FitResult:
         The load cell's 1σ noise (from the measurements).
     readings
         Load-cell readings used.
+    reason
+        Why the fit did not converge (empty when it did): the iterations ran out, an
+        update became non-finite or the gauge degenerate, or a coil's parameters were
+        not determined by its readings.
     """
 
     model: TabulatedModel
@@ -139,6 +169,7 @@ class FitResult:
     residual_rms: FloatArray
     sigma: FloatArray
     readings: int
+    reason: str = ""
 
     @property
     def correction(self) -> tuple[FloatArray, FloatArray]:
@@ -159,13 +190,27 @@ def _predict(
 
 
 def _check(m: Measurements, params: MaglevParameters) -> FloatArray:
-    """The measured clearances (uniform, >= 2), or a ProblemError naming the field."""
+    """The measured clearances (uniform, >= 2), or a ProblemError naming the field.
+
+    Refused: no readings, a non-finite value, a coil without readings, fewer than two
+    distinct commands per coil, fewer than two clearances (or unevenly spaced ones, which
+    the fitted map cannot hold), fewer than :data:`MIN_POSITIONS` distinct positions per
+    clearance or two per coil, and readings that do not respond to a coil's command
+    beyond the load cell's noise (a dead amplifier, all-zero readings).
+    """
     if not isinstance(m, Measurements):
         raise ProblemError(f"measurements: expected Measurements, got {type(m).__name__}")
     if not isinstance(params, MaglevParameters):
         raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
-    if not np.isfinite(m.wrench).all():
-        raise ProblemError("measurements.wrench: readings must be finite")
+    if m.readings == 0:
+        raise ProblemError("measurements: no readings")
+    for name in ("command", "px", "pz", "wrench"):
+        v = getattr(m, name)
+        if not np.isfinite(v).all():
+            j = int(np.argmax(~np.isfinite(v).reshape(m.readings, -1).all(axis=1)))
+            raise ProblemError(
+                f"measurements.{name}: readings must be finite, got {v[j]} at reading {j}"
+            )
     n = int(params.n_coils)
     if m.coil.min() < 0 or m.coil.max() >= n or np.unique(m.coil).size != n:
         raise ProblemError(
@@ -174,10 +219,81 @@ def _check(m: Measurements, params: MaglevParameters) -> FloatArray:
     gaps = np.unique(m.pz)
     if gaps.size < 2:
         raise ProblemError(f"measurements.pz: need >= 2 clearances, got {gaps}")
+    if not gaps[0] > 0:
+        raise ProblemError(f"measurements.pz: clearances must be > 0 m, got {gaps[0]}")
+    step = np.diff(gaps)
+    if np.abs(step - step.mean()).max() > 1e-9 * gaps[-1]:
+        raise ProblemError(
+            f"measurements.pz: the clearances must be uniformly spaced (the fitted map's "
+            f"grid), got {gaps}"
+        )
+    for g in gaps:
+        npos = np.unique(m.px[m.pz == g]).size
+        if npos < MIN_POSITIONS:
+            raise ProblemError(
+                f"measurements.px: clearance {g * 1e3:.6g} mm has {npos} distinct position(s); "
+                f"the cubic profile needs >= {MIN_POSITIONS}"
+            )
     for k in range(n):
-        if np.unique(m.command[m.coil == k]).size < 2:
+        mine = m.coil == k
+        if np.unique(m.command[mine]).size < 2:
             raise ProblemError(f"measurements.command: coil {k} needs >= 2 distinct commands")
+        if np.unique(m.px[mine]).size < 2:
+            raise ProblemError(f"measurements.px: coil {k} needs >= 2 distinct positions")
+    # the response to the command at a fixed pose: readings minus their mean per
+    # (coil, px, pz); noise alone leaves about sigma, a live coil several newtons
+    _, group = np.unique(np.stack([m.coil, m.px, m.pz], axis=1), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    count = np.bincount(group)
+    force = m.wrench[:, :2]
+    dev = force - np.stack([np.bincount(group, force[:, q]) / count for q in range(2)], 1)[group]
+    floor = max(3.0 * float(m.sigma[:2].max()), 1e-12 * float(np.abs(force).max()))
+    for k in range(n):
+        rms = float(_rms(dev[m.coil == k]))
+        if not rms > floor:
+            raise ProblemError(
+                f"measurements.wrench: coil {k}'s Fx, Fz readings do not change with its command "
+                f"beyond the load cell's noise (RMS change {rms:.3g} N <= {floor:.3g} N): a "
+                "dead coil or amplifier, or readings that carry no signal (all zero)"
+            )
     return gaps
+
+
+def _rms(a: FloatArray, axis: int | None = None) -> FloatArray:
+    """Root mean square, scaled so that neither huge nor tiny values over- or underflow."""
+    s = float(np.abs(a).max()) if a.size else 0.0
+    if not (s > 0 and math.isfinite(s)):
+        return np.asarray(np.sqrt(np.mean(np.square(a), axis=axis)))
+    return np.asarray(s * np.sqrt(np.mean(np.square(a / s), axis=axis)))
+
+
+def _sizes(span: float, cfg: FitSettings, what: str = "the readings' span of u") -> None:
+    """Refuse settings whose basis or map would be too large, or too coarse to hold a
+    profile, before anything is allocated."""
+    nb = span / cfg.knot + 9  # knots over the span, the 3-knot margins, the cubic's 3
+    if nb > MAX_BASIS:
+        raise ProblemError(
+            f"FitSettings.knot: {cfg.knot:.6g} m over {what} ({span:.6g} m) would need "
+            f"{nb:.4g} basis functions, more than {MAX_BASIS} "
+            f"(knot >= {span / (MAX_BASIS - 9):.3g} m)"
+        )
+    if cfg.knot > span / 4:
+        raise ProblemError(
+            f"FitSettings.knot: {cfg.knot:.6g} m is coarser than a quarter of {what} "
+            f"({span:.6g} m): the profile would have no shape (knot <= {span / 4:.3g} m)"
+        )
+    points = span / cfg.grid + 3
+    if points > MAX_MAP_POINTS:
+        raise ProblemError(
+            f"FitSettings.grid: {cfg.grid:.6g} m over {what} ({span:.6g} m) would need "
+            f"{points:.4g} map points, more than {MAX_MAP_POINTS} "
+            f"(grid >= {span / (MAX_MAP_POINTS - 3):.3g} m)"
+        )
+    if points < 4 + 3:
+        raise ProblemError(
+            f"FitSettings.grid: {cfg.grid:.6g} m gives fewer than 4 map points over {what} "
+            f"({span:.6g} m) (grid <= {span / 4:.3g} m)"
+        )
 
 
 def fit_profile(
@@ -200,7 +316,17 @@ def fit_profile(
     Raises
     ------
     ProblemError
-        If the readings do not cover every coil at two commands and two clearances.
+        If the readings cannot determine the model (see :func:`_check`: no readings,
+        non-finite values, a coil without readings or without two commands, fewer than
+        two evenly spaced clearances or four positions per clearance, readings that do
+        not respond to a coil's command), or the settings' basis or map would exceed
+        :data:`MAX_BASIS` or :data:`MAX_MAP_POINTS` (checked before anything is
+        allocated).
+
+    Notes
+    -----
+    A fit that does not settle returns ``converged=False`` with ``reason`` saying why;
+    the model is then that of the last finite iterate.
     """
     p = params if params is not None else MaglevParameters()
     cfg = settings if settings is not None else FitSettings()
@@ -214,6 +340,7 @@ def fit_profile(
     y[:, 2] += (f + m.pz + h) * y[:, 0]
     y *= np.exp(lam * m.pz)[:, None]
     u_nom = nominal[m.coil] - m.px
+    _sizes(float(u_nom.max() - u_nom.min()), cfg)
     margin = 3.0 * cfg.knot
     lo = math.floor((u_nom.min() - margin) / cfg.knot) * cfg.knot
     hi = math.ceil((u_nom.max() + margin) / cfg.knot) * cfg.knot
@@ -242,12 +369,15 @@ def fit_profile(
                 cond = max(cond, float(np.linalg.cond(normal.toarray())))
         return coefs, cond
 
-    converged, it, coil_cond = False, 0, 0.0
+    converged, it, coil_cond, reason = False, 0, 0.0, ""
+    reach = min(float(p.coil_pitch) / 2, margin)  # |δ| beyond it: not identified
+    moved = (math.inf, math.inf)
     for it in range(1, cfg.iterations + 1):
         coefs, _ = profile(delta, gain, off)
         splines = [BSpline(knots, c[:, :2], 3) for c in coefs]
         slopes = [s.derivative() for s in splines]
         step = np.zeros((n, 3))
+        short: list[int] = []
         for k, rows in enumerate(by_coil):
             jac, res = [], []
             u = nominal[k] + delta[k] - m.px[rows]
@@ -260,22 +390,55 @@ def fit_profile(
                     jac.append(np.stack([c * pr[:, q], pr[:, q], scale[sel] * dp[:, q]], axis=1))
                     res.append(y[rows][sel, q] - scale[sel] * pr[:, q])
             jk, rk = np.vstack(jac), np.concatenate(res)
-            step[k] = np.linalg.lstsq(jk, rk, rcond=None)[0]
+            if not (np.isfinite(jk).all() and np.isfinite(rk).all()):
+                short.append(k)
+                continue
+            sol, _, rank, _ = np.linalg.lstsq(jk, rk, rcond=None)
+            step[k] = sol
+            if rank < 3:
+                short.append(k)
             coil_cond = (
                 float(np.linalg.cond(jk)) if it == 1 else max(coil_cond, float(np.linalg.cond(jk)))
             )
+        if short:
+            reason = (
+                f"iteration {it}: the readings do not determine coil(s) {short}'s scale, "
+                "offset and position (a rank-deficient or non-finite Jacobian)"
+            )
+            break
         new_gain, new_off = gain + step[:, 0], off + step[:, 1]
         new_delta = delta + step[:, 2]
         new_delta -= new_delta.mean()  # the gauge: mean offset 0, mean scale 1
-        s = new_gain.mean()
+        s = float(new_gain.mean())
+        if not (math.isfinite(s) and s > 0):
+            reason = f"iteration {it}: the mean coil scale became {s:.3g} (the gauge needs > 0)"
+            break
         new_gain, new_off = new_gain / s, new_off / s
+        if not (np.isfinite(new_gain).all() and np.isfinite(new_off).all()):
+            reason = f"iteration {it}: the coil parameters became non-finite"
+            break
+        if not np.abs(new_delta).max() < reach:
+            reason = (
+                f"iteration {it}: a coil offset reached {np.abs(new_delta).max() * 1e3:.4g} mm, "
+                f"beyond {reach * 1e3:.4g} mm (half a coil pitch, or the basis' margin): "
+                "the profile is not identified"
+            )
+            break
         moved = np.abs(new_delta - delta).max(), np.abs(new_gain - gain).max()
         gain, off, delta = new_gain, new_off, new_delta
         if moved[0] < cfg.tolerance and moved[1] < cfg.tolerance / cfg.knot:
             converged = True
             break
+    if not converged and not reason:
+        reason = (
+            f"{cfg.iterations} iterations: the coil offsets still moved {moved[0]:.3g} m and "
+            f"the scales {moved[1]:.3g} in the last (tolerance {cfg.tolerance:.3g} m, "
+            f"{cfg.tolerance / cfg.knot:.3g})"
+        )
     coefs, cond = profile(delta, gain, off, conditioning=True)
     grid = cfg.grid
+    span = float(u_nom.max() + delta.max() - u_nom.min() - delta.min())
+    _sizes(span, cfg, "the span of u with the fitted coil offsets")
     u_lo = math.ceil((u_nom.min() + delta.min() - grid) / grid) * grid
     u_hi = math.floor((u_nom.max() + delta.max() + grid) / grid) * grid
     ug = np.linspace(u_lo, u_hi, round((u_hi - u_lo) / grid) + 1)
@@ -293,7 +456,8 @@ def fit_profile(
         converged=converged,
         condition=cond,
         coil_condition=coil_cond,
-        residual_rms=np.sqrt(np.mean(resid**2, axis=0)),
+        residual_rms=np.array([_rms(resid[:, q]) for q in range(3)], dtype=np.float64),
         sigma=m.sigma,
         readings=m.readings,
+        reason=reason,
     )

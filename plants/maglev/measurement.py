@@ -37,6 +37,14 @@ from .true import TrueMaglevActuator
 __all__ = ["LoadCell", "Measurements", "SweepProtocol", "measure"]
 
 
+def _numbers(value: object, name: str) -> np.ndarray:
+    """``value`` as an array of real numbers (integer or floating), or a ProblemError."""
+    a = np.asarray(value) if not isinstance(value, str) else np.array(value)
+    if a.dtype.kind not in "iuf":
+        raise ProblemError(f"Measurements.{name}: expected real numbers, got {a.dtype}")
+    return a
+
+
 @dataclass(frozen=True)
 class LoadCell:
     """A seeded load cell reading ``[Fx, Fz, Ty]`` with Gaussian noise.
@@ -165,6 +173,34 @@ class Measurements:
     pz: FloatArray
     wrench: FloatArray
     sigma: FloatArray
+
+    def __post_init__(self) -> None:
+        """Check the shapes and types (the values' finiteness is the fit's to judge)."""
+        coil = _numbers(self.coil, "coil")
+        if coil.ndim != 1:
+            raise ProblemError(f"Measurements.coil: expected shape (r,), got {coil.shape}")
+        r = coil.shape[0]
+        if coil.dtype.kind == "f":
+            if not (np.isfinite(coil).all() and (coil == np.round(coil)).all()):
+                raise ProblemError("Measurements.coil: expected integer coil indices")
+        object.__setattr__(self, "coil", coil.astype(np.intp))
+        for name in ("command", "px", "pz"):
+            v = _numbers(getattr(self, name), name).astype(np.float64)
+            if v.shape != (r,):
+                raise ProblemError(
+                    f"Measurements.{name}: expected shape ({r},) like coil, got {v.shape}"
+                )
+            object.__setattr__(self, name, v)
+        w = _numbers(self.wrench, "wrench").astype(np.float64)
+        if w.shape != (r, 3):
+            raise ProblemError(f"Measurements.wrench: expected shape ({r}, 3), got {w.shape}")
+        object.__setattr__(self, "wrench", w)
+        sig = _numbers(self.sigma, "sigma").astype(np.float64)
+        if sig.shape != (3,) or not (np.isfinite(sig).all() and (sig >= 0).all()):
+            raise ProblemError(
+                f"Measurements.sigma: expected 3 finite values >= 0 [N, N, N·m], got {sig!r}"
+            )
+        object.__setattr__(self, "sigma", sig)
 
     @property
     def readings(self) -> int:
