@@ -261,7 +261,12 @@ class CommutationTable:
         axis. A point outside the grid raises :class:`~allocator.ProblemError` (never
         clipped).
         """
-        pts = np.array(points, dtype=np.float64, ndmin=2)
+        raw = np.asarray(points) if not isinstance(points, str) else np.array([])
+        if raw.dtype.kind not in "iuf":
+            raise ProblemError(f"points: expected real numbers, got {raw.dtype}")
+        pts = np.array(raw, dtype=np.float64, ndmin=2)
+        if pts.ndim != 2:
+            raise ProblemError(f"points: expected shape (k, {len(self.axes)}), got {pts.shape}")
         if pts.shape[1] != len(self.axes):
             raise ProblemError(f"points: expected shape (k, {len(self.axes)}), got {pts.shape}")
         for j, (name, b) in enumerate(zip(self.axes, self.breakpoints, strict=True)):

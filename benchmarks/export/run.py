@@ -43,9 +43,19 @@ FORMATS = (".mat", ".csv", ".npz", ".h")
 WRENCH_NAMES, WRENCH_UNITS = ("Fx", "Fz", "Ty"), ("N", "N", "N*m")
 
 
+#: Most clearance breakpoints ``--clearance-grid`` may ask for (the 2-D table of 5 coils
+#: over px at 0.1 mm then holds 1911 x 250 x 30 = 1.4e7 values, within MAX_TABLE_VALUES).
+MAX_CLEARANCES = 250
+
+
+def _count(lo: float, hi: float, step: float) -> float:
+    """Breakpoints from lo to hi at most ``step`` apart, as a float (may be huge or inf)."""
+    return math.ceil((hi - lo) / step - 1e-9) + 1 if (hi - lo) / step < 1e15 else math.inf
+
+
 def _grid(lo: float, hi: float, step: float) -> np.ndarray:
     """Breakpoints from lo to hi, both included, at most ``step`` apart."""
-    return np.linspace(lo, hi, math.ceil((hi - lo) / step - 1e-9) + 1)
+    return np.linspace(lo, hi, int(_count(lo, hi, step)))
 
 
 def table_for(
@@ -73,10 +83,22 @@ def _clearances(spec: Sequence[float] | None) -> np.ndarray | None:
     """``--clearance-grid START STOP STEP`` [mm] as breakpoints [m], or None."""
     if spec is None:
         return None
-    start, stop, step = (float(v) for v in spec)
+    if isinstance(spec, str) or len(spec) != 3:
+        raise ProblemError(f"--clearance-grid: expected START STOP STEP [mm], got {spec!r}")
+    try:
+        start, stop, step = (float(v) for v in spec)
+    except (TypeError, ValueError) as exc:
+        raise ProblemError(f"--clearance-grid: expected three numbers [mm], got {spec!r}") from exc
     if not (0 < start < stop and step > 0 and all(map(math.isfinite, (start, stop, step)))):
         raise ProblemError(
             f"--clearance-grid: expected 0 < START < STOP and STEP > 0 [mm], got {spec}"
+        )
+    count = _count(start, stop, step)
+    if count > MAX_CLEARANCES:
+        raise ProblemError(
+            f"--clearance-grid: a {step:g} mm step from {start:g} to {stop:g} mm gives "
+            f"{count:.4g} clearances, more than {MAX_CLEARANCES} "
+            f"(STEP >= {(stop - start) / (MAX_CLEARANCES - 1):.3g} mm)"
         )
     return _grid(start * 1e-3, stop * 1e-3, step * 1e-3)
 

@@ -311,7 +311,9 @@ def generate(
     if not schemes:
         raise ProblemError("schemes: expected at least one scheme, got an empty list")
     if correction is not None:
-        gain, offset = (np.asarray(v, dtype=np.float64) for v in correction)
+        if isinstance(correction, str) or len(correction) != 2:
+            raise ProblemError(f"correction: expected (gain, offset), got {correction!r:.80}")
+        gain, offset = (np.asarray(v) for v in correction)
         if gain.dtype.kind not in "iuf" or offset.dtype.kind not in "iuf":
             raise ProblemError(
                 f"correction: gain and offset must be real numbers, got {gain.dtype}, "
