@@ -19,6 +19,14 @@ as
 * a C header of ``static const double`` arrays and a linear interpolation routine that
   returns a status code instead of clipping (:meth:`CommutationTable.c_header`).
 
+Names are C identifiers (they become C, MATLAB and CSV column names), units are free of
+the CSV's separators, the gain is > 0 with a finite reciprocal, and a table holds at most
+:data:`MAX_TABLE_VALUES` doubles: a table that exists can be written, and what is written
+reads back. :meth:`CommutationTable.load` (and :func:`read_npz`, which
+:class:`~plants.maglev.tabulated.TabulatedModel` shares) raises
+:class:`~allocator.ProblemError` naming the file and the field for empty, truncated,
+corrupt or inconsistent content.
+
 :meth:`CommutationTable.interpolate` is the reference interpolation (linear as the Lookup
 Table block computes it between breakpoints, or a not-a-knot cubic), used to state the
 table's error against the exact plan. scipy is imported only by the ``.mat`` writer and

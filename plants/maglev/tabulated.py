@@ -30,7 +30,10 @@ arrays ``u`` [m], ``gaps`` [m], ``values`` (maps, 3, gaps, u) in [N/A, N/A, N·m
 ``coil_offsets`` [m] and ``outside``; CSV with ``#`` header lines that name the units and
 one row ``map, gap_m, u_m, fx_N_per_A, fz_N_per_A, moment_Nm_per_A`` per grid point,
 written ``%.17g`` (round-trip exact). ``map`` is the coil index, or ``-1`` for a map shared
-by all coils.
+by all coils. :meth:`TabulatedModel.load` raises :class:`~allocator.ProblemError` naming
+the file and the field for empty, truncated, corrupt or inconsistent content (a ``map``
+column that is neither ``-1`` throughout nor the coil indices, a header field that is not
+numbers, arrays of the wrong type); a file that cannot be opened keeps its ``OSError``.
 """
 
 from __future__ import annotations
