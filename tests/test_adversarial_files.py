@@ -624,3 +624,26 @@ def test_export_refuses_a_clearance_grid_before_writing(tmp_path, grid, words) -
     out = tmp_path / "export"
     _raises(lambda: export_run(out, quick=True, verbose=False, clearance_grid=grid), *words)
     assert not out.exists()
+
+
+def test_tabulating_refuses_a_coil_or_model_it_cannot_read() -> None:
+    u, gaps = np.linspace(-0.03, 0.03, 13), [1.5e-3, 2.5e-3]
+    for coil in (10, -1, 1.5, True):
+        _raises(lambda: TabulatedModel.from_model(ACT.model, u, gaps, coil=coil), "coil")  # noqa: B023
+    _raises(lambda: TabulatedModel.from_model("model", u, gaps), "model")
+    _raises(lambda: TabulatedModel(P, u, gaps, np.zeros((1, 3, 2, 13)) + 1j), "values")
+    _raises(lambda: TabulatedModel(P, u, gaps, np.zeros((1, 3, 2, 13)), outside=0), "outside")
+
+
+@needs_cc
+def test_compiled_wrapper_refuses_text_and_complex(kernels) -> None:
+    cc = kernels["double"]
+    pose = [[0.01, 2e-3, 0.0]]
+    _raises(lambda: cc.run([["a", "b", "c"]], pose), "wrenches", "real numbers")
+    _raises(lambda: cc.run(np.ones((1, 3)) + 1j, pose), "wrenches", "real numbers")
+    _raises(lambda: cc.run(np.ones((1, 3)), np.ones((2, 3))), "poses, wrenches")
+    _raises(lambda: cc.commutate("abc", pose[0]), "wrench")
+    _raises(lambda: compiled.CompiledCommutation(cc.src, 6), "n_active")
+    _raises(lambda: compiled.CompiledCommutation("source", 5), "src")
+    _raises(lambda: compiled.raise_for("4", 5), "code")
+    _raises(lambda: generate(ACT.model, [ACT.scheme(5)], peak=1.0, real=["double"]), "real")

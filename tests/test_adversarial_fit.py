@@ -228,3 +228,39 @@ def test_readings_in_any_units_fit_without_overflow(plant) -> None:
         assert fit.converged, fit.reason
         np.testing.assert_allclose(fit.gains, ref.gains, rtol=0, atol=1e-9)
         assert np.isfinite(fit.residual_rms).all()
+
+
+# ---- the protocol and the measurement's arguments -------------------------------------------
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"step": "1e-3"}, "SweepProtocol.step"),
+        ({"step": True}, "SweepProtocol.step"),
+        ({"clearances": (1.5e-3 + 1j, 2.5e-3)}, "SweepProtocol.clearances"),
+        ({"clearances": ("1.5e-3", "2.5e-3")}, "SweepProtocol.clearances"),
+        ({"currents": (1.0, 1.0)}, "SweepProtocol.currents"),
+        ({"max_readings": 0}, "SweepProtocol.max_readings"),
+        ({"max_readings": 1e4}, "SweepProtocol.max_readings"),
+    ],
+)
+def test_protocol_refuses(change, field) -> None:
+    _raises(lambda: SweepProtocol(**change), field)
+
+
+def test_protocol_takes_arrays() -> None:
+    p = SweepProtocol(currents=np.array([-1.0, 1.0]), clearances=np.array([1e-3, 2e-3]))
+    assert p.currents == (-1.0, 1.0) and p.clearances == (1e-3, 2e-3)
+
+
+def test_measure_refuses_bad_arguments(plant) -> None:
+    _raises(lambda: measure(plant, "ab"), "stroke")
+    _raises(lambda: measure(plant, (0.0, 1.0, 2.0)), "stroke")
+    _raises(lambda: measure(plant, (np.nan, 0.01)), "stroke")
+    _raises(lambda: measure(plant, STROKE, protocol="fine"), "protocol")
+    _raises(lambda: measure(plant, STROKE, load_cell="cell"), "load_cell")
+    _raises(lambda: measure(plant, STROKE, seed="x"), "seed")
+    _raises(lambda: measure("plant", STROKE), "plant")
+
+
+def test_fit_refuses_settings_of_another_type(readings) -> None:
+    _raises(lambda: fit_profile(readings, ACT.params, {"knot": 2e-3}), "settings")

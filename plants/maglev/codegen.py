@@ -298,7 +298,7 @@ def generate(
     if not all(hasattr(model, a) for a in ("params", "coil_centres", "_quad", "max_theta")):
         raise ProblemError(f"model: expected a MaglevModel, got {type(model).__name__}")
     domain(model)
-    if real not in _MATH:
+    if not isinstance(real, str) or real not in _MATH:
         raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
     if (
         isinstance(peak, bool)

@@ -113,6 +113,14 @@ def build(src: CSource) -> Path:
     return lib
 
 
+def _real(value: object, name: str) -> np.ndarray:
+    """``value`` as an array of real numbers, or a ProblemError naming ``name``."""
+    a = np.asarray(value) if not isinstance(value, str) else np.array(value)
+    if a.dtype.kind not in "iuf":
+        raise ProblemError(f"{name}: expected real numbers, got {a.dtype}")
+    return a
+
+
 def _nonfinite(values: np.ndarray, name: str, offset: int = 0) -> str | None:
     """The words of allocator's own check of a non-finite entry, or None."""
     bad = ~np.isfinite(values)
@@ -134,9 +142,11 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
     as the Python path does: ``pose`` or ``wrench`` for a non-finite entry, ``pz``,
     ``theta`` or ``px`` outside the domain or the stroke.
     """
+    if isinstance(code, bool) or not isinstance(code, int | np.integer):
+        raise ProblemError(f"code: expected an integer return code, got {code!r}")
     if not code:
         return
-    name = RETURN_CODES.get(code, f"code {code}")
+    name = RETURN_CODES.get(int(code), f"code {code}")
     row = None if inputs is None else np.asarray(inputs, dtype=np.float64).reshape(-1)
     if row is not None and row.shape != (6,):
         raise ProblemError(f"inputs: expected [px, pz, theta, Fx, Fz, Ty], got {row.shape}")
@@ -182,8 +192,12 @@ class CompiledCommutation:
     """
 
     def __init__(self, src: CSource, n_active: int) -> None:
-        if n_active not in src.functions:
-            raise ProblemError(f"n_active: the source has {sorted(src.functions)}, not {n_active}")
+        if not isinstance(src, CSource):
+            raise ProblemError(f"src: expected a CSource (codegen.generate), got {src!r:.60}")
+        if isinstance(n_active, bool) or n_active not in src.functions:
+            raise ProblemError(
+                f"n_active: the source has {sorted(src.functions)}, not {n_active!r}"
+            )
         self.src = src
         self.path = build(src)
         self._lib = ctypes.CDLL(str(self.path))
@@ -206,9 +220,9 @@ class CompiledCommutation:
         Rows whose code is not 0 are NaN; with ``check`` the first such row raises its
         typed error instead (:func:`raise_for`, naming the sample).
         """
-        w = np.ascontiguousarray(wrenches, dtype=self.dtype)
-        p = np.ascontiguousarray(poses, dtype=self.dtype)
-        k = p.shape[0]
+        w = np.ascontiguousarray(_real(wrenches, "wrenches"), dtype=self.dtype)
+        p = np.ascontiguousarray(_real(poses, "poses"), dtype=self.dtype)
+        k = p.shape[0] if p.ndim else 0
         if p.shape != (k, 3) or w.shape != (k, 3):
             raise ProblemError(f"poses, wrenches: expected (k, 3) each, got {p.shape}, {w.shape}")
         cmd = np.full((k, self.n_coils), np.nan, dtype=self.dtype)
@@ -228,8 +242,8 @@ class CompiledCommutation:
         ``pose`` = (px, pz, θ), ``wrench`` = (Fx, Fz, Ty); a code other than ``CB_OK``
         raises what :func:`raise_for` says (the Python path's error for the same input).
         """
-        w = np.asarray(wrench, dtype=np.float64).reshape(-1)
-        p = np.asarray(pose, dtype=np.float64).reshape(-1)
+        w = np.asarray(_real(wrench, "wrench"), dtype=np.float64).reshape(-1)
+        p = np.asarray(_real(pose, "pose"), dtype=np.float64).reshape(-1)
         if w.shape != (3,) or p.shape != (3,):
             raise ProblemError(f"pose, wrench: expected (3,) each, got {p.shape}, {w.shape}")
         inputs = np.ascontiguousarray(np.concatenate([p, w]), dtype=self.dtype)

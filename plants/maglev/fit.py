@@ -330,6 +330,8 @@ def fit_profile(
     """
     p = params if params is not None else MaglevParameters()
     cfg = settings if settings is not None else FitSettings()
+    if not isinstance(cfg, FitSettings):
+        raise ProblemError(f"settings: expected FitSettings, got {type(cfg).__name__}")
     m = measurements
     gaps = _check(m, p)
     n = int(p.n_coils)

@@ -112,7 +112,10 @@ class SweepProtocol:
     def __post_init__(self) -> None:
         for name in ("currents", "clearances"):
             v = getattr(self, name)
-            arr = np.array(v, dtype=np.float64) if isinstance(v, tuple | list) else np.array([])
+            raw = np.asarray(v) if isinstance(v, tuple | list | np.ndarray) else np.array([])
+            if raw.dtype.kind not in "iuf":
+                raise ProblemError(f"SweepProtocol.{name}: expected real numbers, got {v!r}")
+            arr = raw.astype(np.float64)
             if arr.ndim != 1 or arr.size < 2 or not np.isfinite(arr).all():
                 raise ProblemError(f"SweepProtocol.{name}: expected >= 2 finite values, got {v!r}")
             object.__setattr__(self, name, tuple(float(x) for x in arr))
@@ -129,16 +132,25 @@ class SweepProtocol:
             raise ProblemError(
                 f"SweepProtocol.clearances: must be uniformly spaced, got {self.clearances}"
             )
-        if not (math.isfinite(self.step) and self.step > 0):
-            raise ProblemError(f"SweepProtocol.step: must be finite and > 0, got {self.step}")
-        if isinstance(self.max_readings, bool) or not isinstance(self.max_readings, int):
-            raise ProblemError(
-                f"SweepProtocol.max_readings: expected an integer, got {self.max_readings!r}"
-            )
+        st = self.step
+        if (
+            isinstance(st, bool)
+            or not isinstance(st, int | float | np.integer | np.floating)
+            or not (math.isfinite(st) and st > 0)
+        ):
+            raise ProblemError(f"SweepProtocol.step: must be finite and > 0 [m], got {st!r}")
+        object.__setattr__(self, "step", float(st))
+        mr = self.max_readings
+        if isinstance(mr, bool) or not isinstance(mr, int | np.integer) or mr < 1:
+            raise ProblemError(f"SweepProtocol.max_readings: expected an integer >= 1, got {mr!r}")
+        object.__setattr__(self, "max_readings", int(mr))
 
     def positions(self, stroke: tuple[float, float]) -> FloatArray:
         """Sweep positions [m]: both ends of ``stroke``, at most :attr:`step` apart."""
-        lo, hi = (float(v) for v in stroke)
+        raw = np.asarray(stroke) if not isinstance(stroke, str) else np.array([])
+        if raw.shape != (2,) or raw.dtype.kind not in "iuf":
+            raise ProblemError(f"stroke: expected two numbers (lo, hi) [m], got {stroke!r}")
+        lo, hi = (float(v) for v in raw)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ProblemError(f"stroke: expected finite (lo, hi) with lo < hi, got {stroke!r}")
         return np.linspace(lo, hi, math.ceil((hi - lo) / self.step - 1e-9) + 1)
@@ -245,6 +257,12 @@ def measure(
         raise ProblemError(f"plant: expected TrueMaglevActuator, got {type(plant).__name__}")
     proto = protocol if protocol is not None else SweepProtocol()
     cell = load_cell if load_cell is not None else LoadCell()
+    if not isinstance(proto, SweepProtocol):
+        raise ProblemError(f"protocol: expected SweepProtocol, got {type(proto).__name__}")
+    if not isinstance(cell, LoadCell):
+        raise ProblemError(f"load_cell: expected LoadCell, got {type(cell).__name__}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ProblemError(f"seed: expected an integer >= 0, got {seed!r}")
     n = plant.n_coils
     total = proto.readings(n, stroke)
     if total > proto.max_readings:

@@ -333,10 +333,19 @@ class TabulatedModel(ProfileModel):
         put the coil's force point at each ``(u, gap)``; the coil offsets are the model's
         (a shared map sits at every coil's centre).
         """
-        params = model.params
+        params = getattr(model, "params", None)
+        if not isinstance(params, MaglevParameters) or not hasattr(model, "coil_centres"):
+            raise ProblemError(
+                f"model: expected a maglev effectiveness model (params, coil_centres), got "
+                f"{type(model).__name__}"
+            )
         uu, _ = _uniform(u, "u", 4)
         gg, _ = _uniform(gaps, "gaps", 2)
         n = int(params.n_coils)
+        if coil is not None and (
+            isinstance(coil, bool) or not isinstance(coil, int | np.integer) or not 0 <= coil < n
+        ):
+            raise ProblemError(f"coil: expected a coil index 0..{n - 1} or None, got {coil!r}")
         ks = range(n) if coil is None else (int(coil),)
         f, h = float(params.force_depth), float(params.com_height)
         values = np.empty((len(ks), 3, gg.size, uu.size))
