@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import subprocess
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -565,24 +566,53 @@ def test_pose_outside_the_domain_or_stroke(kernels, real, pose, code, field, err
 
 
 @needs_cc
-def test_a_model_that_states_a_clearance_bound_gets_it_in_the_c(tmp_path) -> None:
-    """A model with ``max_clearance`` [m]: above it CB_DOMAIN (not CB_SINGULAR where Γ has
-    underflowed), at it CB_OK with the plan's currents."""
+def test_the_models_domain_is_baked_into_the_c() -> None:
+    """A model whose ``domain`` bounds pz to 10 mm and px to ±50 mm: beyond either CB_DOMAIN
+    (not CB_SINGULAR where Γ has underflowed), the wrapper's error names the field; at
+    the bound CB_OK with the plan's currents."""
     act = LinearMaglevActuator()
-    act.model.max_clearance = 0.01
+    act.model.domain = SimpleNamespace(pz=(0.0, 0.01), theta_max=0.1, px=(-0.05, 0.05))
     src = generate(act.model, [act.scheme(5)], peak=10.0)
-    assert src.max_clearance == 0.01 and src.max_theta == act.model.max_theta
+    assert (src.domain.max_clearance, src.domain.max_theta) == (0.01, 0.1)
     cc = compiled.CompiledCommutation(src, 5)
     out = np.zeros(10)
-    for z in (0.0100001, 5.0, 1e300):
-        assert RETURN_CODES[cc.step_into(np.array([0.01, z, 0.0, 1.0, 1.0, 0.0]), out)] == (
-            "CB_DOMAIN"
-        )
-        with pytest.raises(ProblemError, match=r"^pz: .*max_clearance"):
-            cc.commutate([1.0, 1.0, 0.0], [0.01, z, 0.0])
-    got = cc.commutate([1.0, 1.0, 0.0], [0.01, 0.01, 0.0])
-    want = ACT.plan(5).step([1.0, 1.0, 0.0], (0.01, 0.01, 0.0)).currents
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    for pose, field in [
+        ((0.01, 0.0100001, 0.0), "pz"),
+        ((0.01, 5.0, 0.0), "pz"),
+        ((0.01, 1e300, 0.0), "pz"),
+        ((0.06, 2e-3, 0.0), "px"),  # inside the stroke, outside the domain
+        ((-0.0500001, 2e-3, 0.0), "px"),
+    ]:
+        row = np.array([*pose, 1.0, 1.0, 0.0])
+        assert RETURN_CODES[cc.step_into(row, out)] == "CB_DOMAIN", pose
+        with pytest.raises(ProblemError, match=rf"^{field}: .*domain"):
+            cc.commutate([1.0, 1.0, 0.0], pose)
+    for pose in [(0.01, 0.01, 0.0), (0.05, 2e-3, 0.0)]:
+        got = cc.commutate([1.0, 1.0, 0.0], pose)
+        want = ACT.plan(5).step([1.0, 1.0, 0.0], pose).currents
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+@needs_cc
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_beyond_the_analytic_models_clearance_bound(kernels, real) -> None:
+    """Where the model states its domain (``model.domain``), the C refuses a clearance
+    beyond it as the Python path does, with the same error type; where Γ underflows (pz
+    of metres) it is CB_DOMAIN, not CB_SINGULAR."""
+    dom = getattr(ACT.model, "domain", None)
+    if dom is None:
+        pytest.skip("this version of the model states no domain (no model.domain)")
+    hi = float(dom.pz[1])
+    cc = kernels[real]
+    out = np.zeros(10, dtype=cc.dtype)
+    for z in (hi * (1 + 1e-6), 5.0, 1e300):
+        row = np.array([0.01, z, 0.0, 10.0, 10.0, 0.0], dtype=cc.dtype)
+        assert RETURN_CODES[cc.step_into(row, out)] == "CB_DOMAIN", z
+        with pytest.raises(ProblemError, match=r"^pz: ") as info:
+            cc.commutate(row[3:], row[:3])
+        with pytest.raises(ProblemError, match=r"^pz") as py:
+            ACT.plan(5).step(row[3:].astype(float), row[:3].astype(float))
+        assert type(py.value) is type(info.value)
 
 
 @needs_cc

@@ -18,9 +18,10 @@ and the correction. A commutation is exported for one calibration, the compiler 
 constants, and on a microcontroller the tables sit in flash; a new calibration is a new
 export (the header carries a hash of its parameters). Return codes: ``CB_OK`` 0,
 ``CB_OUTSIDE`` 1 (px outside the stroke), ``CB_PEAK`` 2 (a current above the peak),
-``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (a non-finite input, pz
-<= 0 or above the model's ``max_clearance`` where it states one, |θ| beyond the model's
-range: :func:`domain`), checked in that order: ``CB_DOMAIN`` before ``CB_OUTSIDE``. On any code but 0 the output is left untouched;
+``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (a non-finite input, or a
+pose outside the model's domain, :func:`domain`: the clearance bounds, where the field
+falls below the model's floor on Γ, and the angle), checked in that order: ``CB_DOMAIN``
+before ``CB_OUTSIDE``. On any code but 0 the output is left untouched;
 nothing is clipped. No dynamic allocation, no recursion, no global mutable state, fixed
 loop bounds; ``double`` and ``float`` variants.
 """
@@ -29,7 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,7 +40,7 @@ from allocator.arrays import FloatArray
 from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import ProblemError
 
-__all__ = ["RETURN_CODES", "CSource", "domain", "generate"]
+__all__ = ["RETURN_CODES", "CDomain", "CSource", "domain", "generate"]
 
 #: Return codes of the generated functions.
 RETURN_CODES = {0: "CB_OK", 1: "CB_OUTSIDE", 2: "CB_PEAK", 3: "CB_SINGULAR", 4: "CB_DOMAIN"}
@@ -60,30 +61,56 @@ class CSource:
     batch_functions: dict[int, str]
     real: str
     digest: str
-    #: The domain baked into the C (:func:`domain`): largest clearance [m] (inf: none
-    #: but finiteness) and largest |θ| [rad].
+    #: The pose domain baked into the C (:func:`domain`).
+    domain: CDomain = field(default_factory=lambda: CDomain())
+
+
+@dataclass(frozen=True)
+class CDomain:
+    """The pose domain the generated C enforces (``CB_DOMAIN`` outside it).
+
+    ``min_clearance < pz <= max_clearance`` [m], ``|theta| <= max_theta`` [rad],
+    ``px_min <= px <= px_max`` [m], every input finite. Infinite bounds are not emitted.
+    """
+
+    min_clearance: float = 0.0
     max_clearance: float = math.inf
     max_theta: float = math.inf
+    px_min: float = -math.inf
+    px_max: float = math.inf
 
-
-def domain(model: Any) -> tuple[float, float]:
-    """The pose domain the C enforces: ``(max_clearance [m], max_theta [rad])``.
-
-    ``max_theta`` is the model's; ``max_clearance`` the model's ``max_clearance`` (or
-    its parameters'), where it states one, else ``inf`` (then only finiteness and
-    ``pz > 0`` are checked, and a clearance so large that Γ underflows gives
-    ``CB_SINGULAR``, the closed form's own test).
-    """
-    zmax = getattr(model, "max_clearance", None)
-    if zmax is None:
-        zmax = getattr(getattr(model, "params", None), "max_clearance", None)
-    zmax = math.inf if zmax is None else float(zmax)
-    theta = float(model.max_theta)
-    if not (zmax > 0 and theta > 0) or math.isnan(zmax) or math.isnan(theta):
-        raise ProblemError(
-            f"model: its domain must have max_clearance > 0 and max_theta > 0, got {zmax}, {theta}"
+    @property
+    def ordered(self) -> bool:
+        """Whether the bounds are ordered and not NaN."""
+        return bool(
+            self.min_clearance < self.max_clearance
+            and self.max_theta > 0
+            and self.px_min < self.px_max
         )
-    return zmax, theta
+
+
+def domain(model: Any) -> CDomain:
+    """The pose domain the C enforces, read from the model.
+
+    The model's ``domain`` (a :class:`~plants.maglev.model.PoseDomain`: ``pz`` bounds,
+    ``theta_max``, ``px`` bounds) where it has one: the same rule as its Python path, so
+    a pose the Python path refuses with :class:`~allocator.OutOfDomain` is ``CB_DOMAIN``.
+    Without one: ``pz > 0``, the model's ``max_clearance`` [m] if it states one (else no
+    upper bound), and ``|θ| <= model.max_theta``.
+    """
+    dom = getattr(model, "domain", None)
+    if dom is not None and hasattr(dom, "pz") and hasattr(dom, "theta_max"):
+        lo, hi = (float(v) for v in dom.pz)
+        px = tuple(float(v) for v in getattr(dom, "px", (-math.inf, math.inf)))
+        out = CDomain(lo, hi, float(dom.theta_max), px[0], px[1])
+    else:
+        zmax = getattr(model, "max_clearance", None)
+        out = CDomain(0.0, math.inf if zmax is None else float(zmax), float(model.max_theta))
+    if not out.ordered or math.isnan(out.min_clearance):
+        raise ProblemError(
+            f"model: its domain must have ordered bounds and max_theta > 0, got {out}"
+        )
+    return out
 
 
 def _lit(v: float, real: str) -> str:
@@ -125,11 +152,23 @@ def _function(
     else:
         out_expr = "cur[k]"
     gamma = _gamma_c(model, prefix, real, a)
-    max_clearance, max_theta = domain(model)
+    dom = domain(model)
     big = lit(float(np.finfo(np.float32 if real == "float" else np.float64).max))
-    finite_cap = math.isfinite(max_clearance)
-    zcap = f" <= {max_clearance!r} m" if finite_cap else ""
-    ztest = f" || !(z <= {lit(max_clearance)})" if finite_cap else ""
+    tests = [f"!(z > {lit(dom.min_clearance)})"]
+    words = [f"{dom.min_clearance!r} < pz"]
+    if math.isfinite(dom.max_clearance):
+        tests.append(f"!(z <= {lit(dom.max_clearance)})")
+        words[0] += f" <= {dom.max_clearance!r} m"
+    tests.append(f"!({m['fabs']}(th) <= {lit(dom.max_theta)})")
+    words.append(f"|theta| <= {dom.max_theta!r}")
+    if math.isfinite(dom.px_min):
+        tests.append(f"!(x >= {lit(dom.px_min)})")
+    if math.isfinite(dom.px_max):
+        tests.append(f"!(x <= {lit(dom.px_max)})")
+    if math.isfinite(dom.px_min) or math.isfinite(dom.px_max):
+        words.append(f"{dom.px_min!r} <= px <= {dom.px_max!r}")
+    domain_test = " || ".join(tests)
+    domain_words = ", ".join(words)
     quad = _quad_array(model, prefix, real) if model._periodic else ""
     return f"""
 /* ---- {a} active coils: stroke [{lo!r}, {hi!r}] m ---- */
@@ -145,12 +184,12 @@ static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}
     {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw, q;
     int alpha, first, j, k;
     /* the model's domain (CB_DOMAIN): every input finite (NaN fails each comparison),
-       0 < pz{zcap}, |theta| <= max_theta; then the scheme's stroke (CB_OUTSIDE) */
+       {domain_words}; then the scheme's stroke (CB_OUTSIDE) */
     if (!({m["fabs"]}(x) <= {big}) || !({m["fabs"]}(z) <= {big}) || !({m["fabs"]}(th) <= {big})
         || !({m["fabs"]}(w[0]) <= {big}) || !({m["fabs"]}(w[1]) <= {big})
         || !({m["fabs"]}(w[2]) <= {big}))
         return CB_DOMAIN;
-    if (!(z > 0){ztest} || !({m["fabs"]}(th) <= {lit(max_theta)})) return CB_DOMAIN;
+    if ({domain_test}) return CB_DOMAIN;
     if (!(x >= {lit(lo)} && x <= {lit(hi)})) return CB_OUTSIDE;
     /* the window alpha, clamped: the last window owns the stroke's end (eqs. 7-9) */
     q = (x - {lit(scheme.r_min)}) / {lit(scheme.pitch)};
@@ -384,5 +423,4 @@ def generate(
         f"/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}. */\n"
         f'#include <math.h>\n#include "commutation{sfx}.h"\n' + body
     )
-    zmax, theta = domain(model)
-    return CSource(header, source, funcs, batch, real, digest, zmax, theta)
+    return CSource(header, source, funcs, batch, real, digest, domain(model))

@@ -27,10 +27,15 @@ from typing import Any
 
 import numpy as np
 
+from allocator import errors as _errors
 from allocator.arrays import FloatArray
 from allocator.errors import BackendNotFound, OutOfStroke, ProblemError, SingularProblem
 
 from .codegen import RETURN_CODES, CSource
+
+#: The error of a pose outside a model's domain: allocator's ``OutOfDomain`` (a
+#: ProblemError) where this version of allocator has it, else ProblemError itself.
+_OutOfDomain: type[ProblemError] = getattr(_errors, "OutOfDomain", ProblemError)
 
 __all__ = [
     "FLAGS",
@@ -132,12 +137,34 @@ def _nonfinite(values: np.ndarray, name: str, offset: int = 0) -> str | None:
     return f"{name}: {what} at index ({j + offset},)"
 
 
+def _domain_words(row: np.ndarray, src: CSource | None) -> str:
+    """The message of a finite pose outside ``src``'s domain, in the model's words."""
+    d = src.domain if src is not None else None
+    x, z, th = (float(v) for v in row[:3])
+    lo, hi = (0.0, math.inf) if d is None else (d.min_clearance, d.max_clearance)
+    if not z > lo:
+        return (
+            f"pz: the mechanical clearance must be finite and > {lo:g} m, got {z} (the "
+            f"model's domain is ({lo:g}, {hi:.6g}] m)"
+        )
+    if not z <= hi:
+        return (
+            f"pz: the mechanical clearance {z} m is beyond the model's domain ({lo:g}, {hi:.6g}] m"
+        )
+    if d is not None and not abs(th) <= d.max_theta:
+        return f"theta: {th} rad is beyond the small-angle range |θ| <= {d.max_theta} rad"
+    if d is not None and not d.px_min <= x <= d.px_max:
+        return f"px: {x} m is outside the model's domain [{d.px_min:.6g}, {d.px_max:.6g}] m"
+    return "pose: outside the model's domain"
+
+
 def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | None = None) -> None:
     """Map a nonzero return code to the library's typed error (the Python path's own).
 
     ``CB_OUTSIDE`` is :class:`~allocator.errors.OutOfStroke`, ``CB_SINGULAR``
-    :class:`~allocator.errors.SingularProblem`, ``CB_DOMAIN`` and ``CB_PEAK``
-    :class:`~allocator.ProblemError`. With the sample's ``inputs`` = [px, pz, θ, Fx, Fz,
+    :class:`~allocator.errors.SingularProblem`, ``CB_DOMAIN`` the
+    :class:`~allocator.ProblemError` of a non-finite input or the ``OutOfDomain`` of a pose
+    outside the model's domain, ``CB_PEAK`` a :class:`~allocator.ProblemError`. With the sample's ``inputs`` = [px, pz, θ, Fx, Fz,
     Ty] (and the source, for its domain) the message names the offending field and value
     as the Python path does: ``pose`` or ``wrench`` for a non-finite entry, ``pz``,
     ``theta`` or ``px`` outside the domain or the stroke.
@@ -159,23 +186,13 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
         )
     if code == 4 and row is not None:
         msg = _nonfinite(row[:3], "pose") or _nonfinite(row[3:], "wrench")
-        if msg is None:
-            z, th = float(row[1]), float(row[2])
-            zmax = math.inf if src is None else src.max_clearance
-            tmax = math.inf if src is None else src.max_theta
-            if not z > 0:
-                msg = f"pz: mechanical clearance must be finite and > 0, got {z}"
-            elif z > zmax:
-                msg = f"pz: the clearance {z} m is above the model's max_clearance {zmax} m"
-            elif abs(th) > tmax:
-                msg = f"theta: {th} rad is beyond the small-angle range |θ| <= {tmax} rad"
-            else:
-                msg = "pose: outside the model's domain"
-        raise ProblemError(f"{msg} ({name}, {n_active} coils)")
+        if msg is not None:  # what allocator's own input check raises
+            raise ProblemError(f"{msg} ({name}, {n_active} coils)")
+        raise _OutOfDomain(f"{_domain_words(row, src)} ({name}, {n_active} coils)")
     if code == 4:
-        raise ProblemError(
-            f"pose, wrench: outside the model's domain: a non-finite input, pz <= 0 or above "
-            f"max_clearance, or |theta| beyond max_theta ({name}, {n_active} coils)"
+        raise _OutOfDomain(
+            f"pose, wrench: outside the model's domain: a non-finite input, or a pose outside "
+            f"its clearance, angle or position bounds ({name}, {n_active} coils)"
         )
     raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
 
