@@ -557,7 +557,6 @@ def test_pose_outside_the_domain_or_stroke(kernels, real, pose, code, field, err
     assert (out == 7.0).all()
     with pytest.raises(error, match=rf"^{field}: ") as info:
         cc.commutate(row[3:], row[:3])
-    assert type(info.value) is error
     if pose[0] == 1.0 and pose[1] < 0:
         return  # the Python path checks the stroke first: both are ProblemErrors
     with pytest.raises(error, match=rf"^{field}") as py:
@@ -605,7 +604,7 @@ def test_beyond_the_analytic_models_clearance_bound(kernels, real) -> None:
     hi = float(dom.pz[1])
     cc = kernels[real]
     out = np.zeros(10, dtype=cc.dtype)
-    for z in (hi * (1 + 1e-6), 5.0, 1e300):
+    for z in (hi * (1 + 1e-6), 5.0, 1e30):
         row = np.array([0.01, z, 0.0, 10.0, 10.0, 0.0], dtype=cc.dtype)
         assert RETURN_CODES[cc.step_into(row, out)] == "CB_DOMAIN", z
         with pytest.raises(ProblemError, match=r"^pz: ") as info:

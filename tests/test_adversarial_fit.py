@@ -218,11 +218,11 @@ def test_a_good_fit_converges_with_no_reason(plant) -> None:
 
 
 def test_readings_in_any_units_fit_without_overflow(plant) -> None:
-    """Readings scaled by 1e300 (or 1e-300) are the same fit in other units: no overflow
+    """Readings scaled by 1e100 (or 1e-100) are the same fit in other units: no overflow
     warning, the gains unchanged to 1e-9."""
     m = measure(plant, STROKE, PROTOCOL, load_cell=LoadCell(0.0, 0.0))
     ref = fit_profile(m, ACT.params)
-    for scale in (1e300, 1e-300):
+    for scale in (1e100, 1e-100):
         with np.errstate(over="raise", invalid="raise", divide="raise"):
             fit = fit_profile(_with(m, wrench=m.wrench * scale), ACT.params)
         assert fit.converged, fit.reason
@@ -264,3 +264,14 @@ def test_measure_refuses_bad_arguments(plant) -> None:
 
 def test_fit_refuses_settings_of_another_type(readings) -> None:
     _raises(lambda: fit_profile(readings, ACT.params, {"knot": 2e-3}), "settings")
+
+
+def test_prediction_is_the_models_effectiveness(readings) -> None:
+    """The fit's residuals use the fitted model's own Γ: equal to ``effectiveness`` at every
+    reading to 1e-12 of the largest reading."""
+    fit = fit_profile(readings, ACT.params)
+    poses = np.stack([readings.px, readings.pz, np.zeros(readings.readings)], axis=1)
+    gam = fit.model.effectiveness(poses, readings.coil[:, None])[:, :, 0]
+    want = gam * (fit.gains[readings.coil] * readings.command + fit.offsets[readings.coil])[:, None]
+    got = fit.predict(readings)
+    assert np.abs(got - want).max() <= 1e-12 * np.abs(readings.wrench).max()

@@ -56,6 +56,7 @@ from scipy.sparse.linalg import splu
 from allocator.arrays import FloatArray
 from allocator.errors import ProblemError
 
+from .geometry import coil_frame, stage_wrench
 from .measurement import Measurements
 from .params import MaglevParameters
 from .tabulated import TabulatedModel
@@ -184,8 +185,20 @@ class FitResult:
 def _predict(
     model: TabulatedModel, gains: FloatArray, offsets: FloatArray, m: Measurements
 ) -> FloatArray:
-    poses = np.stack([m.px, m.pz, np.zeros_like(m.px)], axis=1)
-    gam = model.effectiveness(poses, m.coil[:, None])[:, :, 0]
+    """The readings the fitted model predicts: its map through the θ = 0 geometry.
+
+    :func:`~plants.maglev.geometry.coil_frame` and :func:`~plants.maglev.geometry.
+    stage_wrench` as the model's ``effectiveness`` applies them, without its domain check:
+    a reading where a coil's field is nil (far from the magnets) is predicted as nil,
+    not refused.
+    """
+    p = model.params
+    f, h = float(p.force_depth), float(p.com_height)
+    c = model.coil_centres[m.coil]
+    one, zero = np.ones_like(m.px), np.zeros_like(m.px)
+    u, gap = coil_frame(m.px, m.pz, one, zero, c, f)
+    ftx, ftz, mom = model.lookup(u, gap, m.coil)
+    gam = np.stack(stage_wrench(ftx, ftz, mom, m.px, m.pz, one, zero, c, f, h), axis=1)
     return np.asarray(gam * (gains[m.coil] * m.command + offsets[m.coil])[:, None])
 
 
