@@ -316,8 +316,12 @@ class CommutationTable:
         if p.suffix not in writers:
             raise ProblemError(f"path: expected .npz, .csv, .mat or .h, got {str(path)!r}")
         tmp = p.with_name(p.name + ".tmp" + p.suffix)
-        writers[p.suffix](tmp)
-        os.replace(tmp, p)
+        try:
+            writers[p.suffix](tmp)
+            os.replace(tmp, p)
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # no half-written file left beside the target
+            raise
         return p
 
     def _arrays(self) -> dict[str, Any]:

@@ -676,3 +676,18 @@ def test_compiled_wrapper_refuses_text_and_complex(kernels) -> None:
     _raises(lambda: compiled.CompiledCommutation("source", 5), "src")
     _raises(lambda: compiled.raise_for("4", 5), "code")
     _raises(lambda: generate(ACT.model, [ACT.scheme(5)], peak=1.0, real=["double"]), "real")
+
+
+def test_a_failed_write_leaves_no_temporary_file(tmp_path, shared, table) -> None:
+    """Writing onto a folder fails with its OSError and leaves nothing beside it."""
+    for name, obj in (("m.npz", shared), ("m.csv", shared), ("t.mat", table), ("t.h", table)):
+        (tmp_path / name).mkdir()
+        with pytest.raises(OSError):
+            obj.save(tmp_path / name)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.csv", "m.npz", "t.h", "t.mat"]
+    assert all(p.is_dir() for p in tmp_path.iterdir())
+
+
+def test_readers_refuse_each_others_csv(tmp_path, shared, table) -> None:
+    _raises(lambda: CommutationTable.load(shared.save(tmp_path / "m.csv")), "m.csv", "'axes'")
+    _raises(lambda: TabulatedModel.load(table.save(tmp_path / "t.csv"), P), "t.csv", "header")

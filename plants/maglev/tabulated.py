@@ -383,19 +383,23 @@ class TabulatedModel(ProfileModel):
         if p.suffix not in (".npz", ".csv"):
             raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
         tmp = p.with_name(p.name + ".tmp" + p.suffix)
-        if p.suffix == ".npz":
-            np.savez(
-                tmp,
-                u=self.u,
-                gaps=self.gaps,
-                values=self.values,
-                coil_offsets=self.coil_offsets,
-                outside=np.array(self.outside),
-            )
-        else:
-            with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write(_csv_text(self))
-        os.replace(tmp, p)
+        try:
+            if p.suffix == ".npz":
+                np.savez(
+                    tmp,
+                    u=self.u,
+                    gaps=self.gaps,
+                    values=self.values,
+                    coil_offsets=self.coil_offsets,
+                    outside=np.array(self.outside),
+                )
+            else:
+                with open(tmp, "w", encoding="utf-8") as fh:
+                    fh.write(_csv_text(self))
+            os.replace(tmp, p)
+        except BaseException:
+            tmp.unlink(missing_ok=True)  # no half-written file left beside the target
+            raise
         return p
 
     @classmethod
