@@ -655,6 +655,12 @@ def test_export_refuses_a_clearance_grid_before_writing(tmp_path, grid, words) -
     assert not out.exists()
 
 
+def test_export_refuses_a_scheme_given_twice_before_writing(tmp_path) -> None:
+    out = tmp_path / "export"
+    _raises(lambda: export_run(out, quick=True, verbose=False, active=[5, 6, 5]), "--active")
+    assert not out.exists()
+
+
 def test_tabulating_refuses_a_coil_or_model_it_cannot_read() -> None:
     u, gaps = np.linspace(-0.03, 0.03, 13), [1.5e-3, 2.5e-3]
     for coil in (10, -1, 1.5, True):

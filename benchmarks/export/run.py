@@ -116,6 +116,9 @@ def run(
     schemes = list(active) if active else list(DEFAULT_ACTIVE)
     for n in schemes:
         act.scheme(n)  # validate before any work
+    twice = sorted({n for n in schemes if schemes.count(n) > 1})
+    if twice:
+        raise ProblemError(f"--active: {twice} given twice (one table and one C function each)")
     gaps = _clearances(clearance_grid)
     steps = STUDY_STEPS[1::2] if quick else STUDY_STEPS
     prog = Progress(NAME, 2 * len(schemes) + 1, enabled=verbose)
