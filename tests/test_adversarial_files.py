@@ -697,3 +697,12 @@ def test_a_failed_write_leaves_no_temporary_file(tmp_path, shared, table) -> Non
 def test_readers_refuse_each_others_csv(tmp_path, shared, table) -> None:
     _raises(lambda: CommutationTable.load(shared.save(tmp_path / "m.csv")), "m.csv", "'axes'")
     _raises(lambda: TabulatedModel.load(table.save(tmp_path / "t.csv"), P), "t.csv", "header")
+
+
+def test_a_map_too_large_is_refused_before_it_is_allocated() -> None:
+    u = np.linspace(-0.3, 0.3, 200_001)  # 10 maps x 3 x 3 gaps x 2e5 = 1.8e7 values
+    _raises(lambda: TabulatedModel.from_model(ACT.model, u, [1e-3, 2e-3, 3e-3]), "u, gaps")
+    # a map read from a file: 1 x 3 x 2 x 7e5 = 4.2e6 values, above the 2**22 cap
+    big_u = np.linspace(-0.3, 0.3, 700_000)
+    err = _raises(lambda: TabulatedModel(P, big_u, [1e-3, 2e-3], np.zeros((1, 3, 2, 700_000))))
+    assert str(err).startswith("values:") and "exceed" in str(err)

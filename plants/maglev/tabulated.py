@@ -55,12 +55,25 @@ from .params import MaglevParameters
 from .profile import ProfileModel
 from .true import TrueMaglevActuator
 
-__all__ = ["CSV_COLUMNS", "TabulatedModel"]
+__all__ = ["CSV_COLUMNS", "MAX_MAP_VALUES", "TabulatedModel"]
 
 #: The columns of the CSV format.
 CSV_COLUMNS = ("map", "gap_m", "u_m", "fx_N_per_A", "fz_N_per_A", "moment_Nm_per_A")
 _OUTSIDE = ("zero", "error")
+#: The largest map, in values (maps · 3 · gaps · coordinates): 2**22, whose spline
+#: coefficients take 128 MiB. The oracle map of ``coilbench commutation`` holds 1.5e5
+#: (2401 coordinates at 21 clearances); a fitted map at most 3e5 per clearance.
+MAX_MAP_VALUES = 2**22
 _SLACK = 1e-12  # [m] grid ends: round-off of a coordinate at the last node
+
+
+def _check_size(values: int) -> None:
+    """Refuse a map of more than :data:`MAX_MAP_VALUES` values before it is allocated."""
+    if values > MAX_MAP_VALUES:
+        raise ProblemError(
+            f"u, gaps: the grid would need {values} map values, more than the "
+            f"{MAX_MAP_VALUES} a map may hold (a coarser grid)"
+        )
 
 
 def _real(a: object, name: str) -> FloatArray:
@@ -140,6 +153,11 @@ class TabulatedModel(ProfileModel):
             or v.shape[1:] != (3, self.gaps.size, self.u.size)
         ):
             raise ProblemError(f"values: expected shape {want}, got {v.shape}")
+        if v.size > MAX_MAP_VALUES:
+            raise ProblemError(
+                f"values: {v.size} map values {v.shape} exceed the {MAX_MAP_VALUES} a map may "
+                "hold (its spline keeps four coefficients per value)"
+            )
         if not np.isfinite(v).all():
             idx = tuple(int(i) for i in np.argwhere(~np.isfinite(v))[0])
             raise ProblemError(f"values{list(idx)}: must be finite, got {v[idx]}")
@@ -348,6 +366,7 @@ class TabulatedModel(ProfileModel):
             raise ProblemError(f"coil: expected a coil index 0..{n - 1} or None, got {coil!r}")
         ks = range(n) if coil is None else (int(coil),)
         f, h = float(params.force_depth), float(params.com_height)
+        _check_size(len(ks) * 3 * gg.size * uu.size)
         values = np.empty((len(ks), 3, gg.size, uu.size))
         for m, k in enumerate(ks):
             for j, g in enumerate(gg):
@@ -372,6 +391,7 @@ class TabulatedModel(ProfileModel):
             raise ProblemError(f"plant: expected TrueMaglevActuator, got {type(plant).__name__}")
         uu, _ = _uniform(u, "u", 4)
         gg, _ = _uniform(gaps, "gaps", 2)
+        _check_size(3 * gg.size * uu.size)
         grid_u, grid_g = np.meshgrid(uu, gg)  # (gaps, u)
         values = plant.table.lookup(grid_u, grid_g)[None]  # (1, 3, gaps, u)
         return cls(plant.params.base, uu, gg, values, plant.tolerances.coil_offsets, "zero")
