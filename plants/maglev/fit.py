@@ -37,6 +37,17 @@ profile (coil gain and magnet strength cannot be told apart). The fit fixes
 nothing more. The currents of a plan on the fitted model are then in the profile's units,
 within the mean amplifier gain (≈ 1 %/√N) of amperes.
 
+What is refused, and what is reported. The readings must be finite and consistent
+(:class:`~plants.maglev.measurement.Measurements` checks the shapes and types), cover every
+coil at two commands and two positions, two or more evenly spaced clearances with at least
+:data:`MIN_POSITIONS` positions each, and respond to each coil's command beyond the load
+cell's noise (all-zero readings, noise alone or a dead amplifier are refused, naming the
+coil). The settings' basis (:data:`MAX_BASIS`) and map (:data:`MAX_MAP_POINTS`) sizes are
+checked before anything is allocated, and a knot coarser than a quarter of the readings'
+span is refused. A fit that does not settle returns ``converged=False`` and says why in
+``reason``: the iterations ran out, a coil offset left half a coil pitch (the profile is
+not identified), an update became non-finite, or a coil's Jacobian lost rank.
+
 The commutation. The fitted :class:`~plants.maglev.tabulated.TabulatedModel` (one shared
 map, the coil offsets :math:`\\delta_k`) is the effectiveness model, and
 ``correction = (a, b)`` goes into :class:`allocator.Plan`: the plan solves
