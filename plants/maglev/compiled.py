@@ -17,6 +17,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import math
 import os
 import shutil
 import subprocess
@@ -26,10 +27,15 @@ from typing import Any
 
 import numpy as np
 
+from allocator import errors as _errors
 from allocator.arrays import FloatArray
-from allocator.errors import BackendNotFound, OutOfStroke, ProblemError
+from allocator.errors import BackendNotFound, OutOfStroke, ProblemError, SingularProblem
 
 from .codegen import RETURN_CODES, CSource
+
+#: The error of a pose outside a model's domain: allocator's ``OutOfDomain`` (a
+#: ProblemError) where this version of allocator has it, else ProblemError itself.
+_OutOfDomain: type[ProblemError] = getattr(_errors, "OutOfDomain", ProblemError)
 
 __all__ = [
     "FLAGS",
@@ -112,13 +118,83 @@ def build(src: CSource) -> Path:
     return lib
 
 
-def raise_for(code: int, n_active: int) -> None:
-    """Map a nonzero return code to the library's typed error."""
-    name = RETURN_CODES.get(code, f"code {code}")
+def _real(value: object, name: str) -> np.ndarray:
+    """``value`` as an array of real numbers, or a ProblemError naming ``name``."""
+    a = np.asarray(value) if not isinstance(value, str) else np.array(value)
+    if a.dtype.kind not in "iuf":
+        raise ProblemError(f"{name}: expected real numbers, got {a.dtype}")
+    return a
+
+
+def _nonfinite(values: np.ndarray, name: str, offset: int = 0) -> str | None:
+    """The words of allocator's own check of a non-finite entry, or None."""
+    bad = ~np.isfinite(values)
+    if not bad.any():
+        return None
+    j = int(np.argmax(bad))
+    v = float(values[j])
+    what = "NaN" if math.isnan(v) else f"infinite value {v}"
+    return f"{name}: {what} at index ({j + offset},)"
+
+
+def _domain_words(row: np.ndarray, src: CSource | None) -> str:
+    """The message of a finite pose outside ``src``'s domain, in the model's words."""
+    d = src.domain if src is not None else None
+    x, z, th = (float(v) for v in row[:3])
+    lo, hi = (0.0, math.inf) if d is None else (d.min_clearance, d.max_clearance)
+    if not z > lo:
+        return (
+            f"pz: the mechanical clearance must be finite and > {lo:g} m, got {z} (the "
+            f"model's domain is ({lo:g}, {hi:.6g}] m)"
+        )
+    if not z <= hi:
+        return (
+            f"pz: the mechanical clearance {z} m is beyond the model's domain ({lo:g}, {hi:.6g}] m"
+        )
+    if d is not None and not abs(th) <= d.max_theta:
+        return f"theta: {th} rad is beyond the small-angle range |θ| <= {d.max_theta} rad"
+    if d is not None and not d.px_min <= x <= d.px_max:
+        return f"px: {x} m is outside the model's domain [{d.px_min:.6g}, {d.px_max:.6g}] m"
+    return "pose: outside the model's domain"
+
+
+def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | None = None) -> None:
+    """Map a nonzero return code to the library's typed error (the Python path's own).
+
+    ``CB_OUTSIDE`` is :class:`~allocator.errors.OutOfStroke`, ``CB_SINGULAR``
+    :class:`~allocator.errors.SingularProblem`, ``CB_DOMAIN`` the
+    :class:`~allocator.ProblemError` of a non-finite input or the ``OutOfDomain`` of a pose
+    outside the model's domain, ``CB_PEAK`` a :class:`~allocator.ProblemError`. With the sample's ``inputs`` = [px, pz, θ, Fx, Fz,
+    Ty] (and the source, for its domain) the message names the offending field and value
+    as the Python path does: ``pose`` or ``wrench`` for a non-finite entry, ``pz``,
+    ``theta`` or ``px`` outside the domain or the stroke.
+    """
+    if isinstance(code, bool) or not isinstance(code, int | np.integer):
+        raise ProblemError(f"code: expected an integer return code, got {code!r}")
+    if not code:
+        return
+    name = RETURN_CODES.get(int(code), f"code {code}")
+    row = None if inputs is None else np.asarray(inputs, dtype=np.float64).reshape(-1)
+    if row is not None and row.shape != (6,):
+        raise ProblemError(f"inputs: expected [px, pz, theta, Fx, Fz, Ty], got {row.shape}")
     if code == 1:
-        raise OutOfStroke(f"px: outside the {n_active}-coil stroke ({name})")
-    if code:
-        raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
+        where = "" if row is None else f" {row[0] * 1e3:.6g} mm is"
+        raise OutOfStroke(f"px:{where} outside the {n_active}-coil stroke ({name})")
+    if code == 3:
+        raise SingularProblem(
+            f"effectiveness: Γ D Γᵀ is numerically singular ({name}, {n_active} coils)"
+        )
+    if code == 4 and row is not None:
+        msg = _nonfinite(row[:3], "pose") or _nonfinite(row[3:], "wrench")
+        if msg is not None:  # what allocator's own input check raises
+            raise ProblemError(f"{msg} ({name}, {n_active} coils)")
+        raise _OutOfDomain(f"{_domain_words(row, src)} ({name}, {n_active} coils)")
+    if code == 4:
+        raise _OutOfDomain(
+            f"pose, wrench: outside the model's domain: a non-finite input, or a pose outside "
+            f"its clearance, angle or position bounds ({name}, {n_active} coils)"
+        )
+    raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
 
 
 class CompiledCommutation:
@@ -133,8 +209,13 @@ class CompiledCommutation:
     """
 
     def __init__(self, src: CSource, n_active: int) -> None:
-        if n_active not in src.functions:
-            raise ProblemError(f"n_active: the source has {sorted(src.functions)}, not {n_active}")
+        if not isinstance(src, CSource):
+            raise ProblemError(f"src: expected a CSource (codegen.generate), got {src!r:.60}")
+        if isinstance(n_active, bool) or n_active not in src.functions:
+            raise ProblemError(
+                f"n_active: the source has {sorted(src.functions)}, not {n_active!r}"
+            )
+        self.src = src
         self.path = build(src)
         self._lib = ctypes.CDLL(str(self.path))
         self.dtype = np.float64 if src.real == "double" else np.float32
@@ -148,20 +229,44 @@ class CompiledCommutation:
         self._batch.restype = ctypes.c_int
         self.n_coils = 10
 
-    def run(self, wrenches: FloatArray, poses: FloatArray) -> tuple[FloatArray, np.ndarray]:
+    def run(
+        self, wrenches: FloatArray, poses: FloatArray, *, check: bool = False
+    ) -> tuple[FloatArray, np.ndarray]:
         """Commands (k, n_coils) and return codes (k,) of k samples, in one C call.
 
-        Rows whose code is not 0 are NaN.
+        Rows whose code is not 0 are NaN; with ``check`` the first such row raises its
+        typed error instead (:func:`raise_for`, naming the sample).
         """
-        w = np.ascontiguousarray(wrenches, dtype=self.dtype)
-        p = np.ascontiguousarray(poses, dtype=self.dtype)
-        k = p.shape[0]
+        w = np.ascontiguousarray(_real(wrenches, "wrenches"), dtype=self.dtype)
+        p = np.ascontiguousarray(_real(poses, "poses"), dtype=self.dtype)
+        k = p.shape[0] if p.ndim else 0
         if p.shape != (k, 3) or w.shape != (k, 3):
             raise ProblemError(f"poses, wrenches: expected (k, 3) each, got {p.shape}, {w.shape}")
         cmd = np.full((k, self.n_coils), np.nan, dtype=self.dtype)
         status = np.zeros(k, dtype=np.intc)
         self._batch(k, p.ctypes.data, w.ctypes.data, cmd.ctypes.data, status.ctypes.data)
+        if check and status.any():
+            j = int(np.argmax(status != 0))
+            try:
+                raise_for(int(status[j]), self.n_active, np.concatenate([p[j], w[j]]), self.src)
+            except ProblemError as exc:
+                raise type(exc)(f"sample {j}: {exc}") from None
         return cmd, status
+
+    def commutate(self, wrench: object, pose: object) -> np.ndarray:
+        """The commands (n_coils,) of one sample, or the typed error of its code.
+
+        ``pose`` = (px, pz, θ), ``wrench`` = (Fx, Fz, Ty); a code other than ``CB_OK``
+        raises what :func:`raise_for` says (the Python path's error for the same input).
+        """
+        w = np.asarray(_real(wrench, "wrench"), dtype=np.float64).reshape(-1)
+        p = np.asarray(_real(pose, "pose"), dtype=np.float64).reshape(-1)
+        if w.shape != (3,) or p.shape != (3,):
+            raise ProblemError(f"pose, wrench: expected (3,) each, got {p.shape}, {w.shape}")
+        inputs = np.ascontiguousarray(np.concatenate([p, w]), dtype=self.dtype)
+        out = np.zeros(self.n_coils, dtype=self.dtype)
+        raise_for(self.step_into(inputs, out), self.n_active, inputs, self.src)
+        return out
 
     def step_into(self, inputs: np.ndarray, out: np.ndarray) -> int:
         """One sample: ``inputs`` = [px, pz, θ, Fx, Fz, Ty] (6,), commands into ``out``.
