@@ -120,6 +120,7 @@ def test_the_model_does_not_know_its_commutators() -> None:
     assert not {d for d in graph["plants.maglev.model"] if d.startswith("plants.maglev.")} - {
         "plants.maglev.params",
         "plants.maglev.geometry",
+        "plants.maglev.first_harmonic",  # the field physics it shares with the planar model
         "plants.maglev.compiled",  # closed_form_kernel: the generated C of this very Γ
     }
     for gen in ("plants.maglev.compiled", "plants.maglev.codegen"):

@@ -44,6 +44,7 @@ import numpy as np
 from allocator.arrays import FloatArray, IntArray
 from allocator.errors import ProblemError
 
+from .first_harmonic import wave_force
 from .geometry import coil_frame, stage_wrench
 from .params import MaglevParameters
 
@@ -206,11 +207,8 @@ class MaglevModel:
         """
         f, h, lam, k_phase, kx, kz = self._consts
         u, gap = coil_frame(x, z, ct, st, c, f)
-        decay = exp(-lam * gap)
-        phase = k_phase * u
-        return stage_wrench(
-            -kx * decay * sin(phase), kz * decay * cos(phase), 0.0, x, z, ct, st, c, f, h
-        )
+        ftx, ftz = wave_force(u, gap, kx, kz, lam, k_phase, sin, cos, exp)
+        return stage_wrench(ftx, ftz, 0.0, x, z, ct, st, c, f, h)
 
     def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None.

@@ -1,0 +1,226 @@
+"""The pose-aware first-harmonic model Γ(p) of the HPPA-like planar actuator (§3.2).
+
+Pose :math:`(p_x, p_y, p_z, r_x, r_y, r_z)`: the reference point at the centre of the
+magnet face, above the stator centre at :math:`p = 0`, :math:`p_z` its gap above the coil
+plane; :math:`R = R_z(r_z) R_y(r_y) R_x(r_x)`. The reference point sits at a first-harmonic
+:math:`B_z` maximum (both coil-axis waves at a crest), so the field is invariant under a 90°
+rotation and orientation 1 follows from orientation 0. Coil ``j`` has centre
+:math:`c_j = (c_x, c_y, 0)` and orientation :math:`o_j` (0: long sides ∥ y, 1: ∥ x).
+
+Per coil, with the shared physics of :mod:`plants.maglev.first_harmonic`:
+
+1. :math:`q = R^\\top (c_j - p)`: the coil centre in translator axes; its gap
+   :math:`g_j = -q_z` (at zero rotation :math:`p_z`), :math:`\\delta = -q_{xy}`;
+2. :math:`K = 4NB_z\\tau_n e^{-\\lambda g_j}`, :math:`K_z = 4\\sqrt2 NB_{xy}\\tau_n
+   e^{-\\lambda g_j}`, :math:`K_t = 2\\sqrt2 NB_{xy}\\tau_n^2 e^{-\\lambda g_j}`,
+   :math:`\\varphi_{x,y} = \\pi\\delta_{x,y}/\\tau_n`;
+3. orientation 0: :math:`F^t = (K\\sin\\varphi_x, 0, K_z\\cos\\varphi_x)`,
+   :math:`T^t = (-K_t\\sin\\varphi_y, 0, 0)`; orientation 1:
+   :math:`F^t = (0, K\\sin\\varphi_y, K_z\\cos\\varphi_y)`,
+   :math:`T^t = (0, K_t\\sin\\varphi_x, 0)`, in translator axes;
+4. :math:`F = R F^t`, :math:`T = R T^t + r \\times F` with :math:`r = c_j - p_{cm}`,
+   :math:`p_{cm} = p + R (0, 0, h_{cm})`: the wrench about the centre of mass, world axes.
+
+At zero rotation :math:`R = I` exactly, and this is §3.2's zero-rotation formula term by
+term. The model neglects the coil's own tilt and yaw in the field (second order for the
+gap, first order in the yaw of the long sides across the wave): docs/planar.md gives its
+error against a filament Lorentz integral. Reciprocity gives the back-EMF
+:math:`e = \\Gamma^\\top \\nu` with :math:`\\nu = (v_{cm}, \\omega)` in world axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from allocator.arrays import BoolArray, FloatArray, IntArray
+from allocator.errors import ProblemError
+
+from ..first_harmonic import end_torque, wave_force
+from .params import PlanarParameters
+
+__all__ = ["PlanarModel", "coil_layout", "rotation"]
+
+
+def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
+    """Coil centres (n, 2) [m] and orientations (n,) of the stator.
+
+    Blocks ``(I, J)`` of :math:`4.5\\tau_n` centred on the stator, row by row (``J``
+    outer, ``I`` inner), the corner blocks (0, 0) and (blocks_x − 1, blocks_y − 1)
+    removed; in each block three parallel coils at offsets :math:`-1.5\\tau_n, 0,
+    1.5\\tau_n` across their long sides; orientation 0 where ``I + J`` is even.
+    """
+    b, tn = params.block_size, params.tau_n
+    nx, ny = params.blocks_x, params.blocks_y
+    sx, sy = params.stator_size
+    centres, orient = [], []
+    for j in range(ny):
+        for i in range(nx):
+            if (i, j) in ((0, 0), (nx - 1, ny - 1)):
+                continue
+            bx, by = (i + 0.5) * b - sx / 2, (j + 0.5) * b - sy / 2
+            o = (i + j) % 2
+            for off in (-1.5 * tn, 0.0, 1.5 * tn):
+                centres.append((bx + off, by) if o == 0 else (bx, by + off))
+                orient.append(o)
+    c = np.array(centres, dtype=np.float64)
+    o_arr = np.array(orient, dtype=np.intp)
+    c.setflags(write=False)
+    o_arr.setflags(write=False)
+    return c, o_arr
+
+
+def rotation(rx: FloatArray, ry: FloatArray, rz: FloatArray) -> FloatArray:
+    """:math:`R = R_z(r_z) R_y(r_y) R_x(r_x)`, shape (..., 3, 3)."""
+    cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
+    return np.stack(
+        [
+            np.stack([cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx], axis=-1),
+            np.stack([sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx], axis=-1),
+            np.stack([-sy, cy * sx, cy * cx], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+class PlanarModel:
+    """Γ of the planar actuator: an :class:`allocator.EffectivenessModel` (6 × 84).
+
+    Parameters
+    ----------
+    params
+        Device parameters (:class:`~plants.maglev.planar.params.PlanarParameters`).
+
+    Notes
+    -----
+    Pose ``(px, py, pz, rx, ry, rz)`` [m, m, m, rad, rad, rad]; wrench
+    ``[Fx, Fy, Fz, Tx, Ty, Tz]`` [N, N·m] about the centre of mass in world axes, per
+    ampere. Domain: ``pz > 0``, :math:`|r| \\le` ``params.max_rotation``, and the magnet
+    face's lowest corner above the coil plane.
+    """
+
+    n_dof = 6
+    pose_size = 6
+
+    def __init__(self, params: PlanarParameters) -> None:
+        self.params = params
+        self.coil_positions, self.coil_orientations = coil_layout(params)
+        self.n_coils = int(self.coil_positions.shape[0])
+        self._o = self.coil_orientations.astype(np.float64)
+        self._sign = 1.0 - 2.0 * self._o  # +1 for orientation 0, −1 for 1 (the torque)
+        self._consts = (
+            float(params.k),
+            float(params.k_z),
+            float(params.k_t),
+            float(params.lam),
+            math.pi / params.tau_n,
+            float(params.com_height),
+        )
+        self._memo: tuple[tuple[bytes, tuple[int, ...], str], FloatArray] | None = None
+
+    def __repr__(self) -> str:
+        return f"PlanarModel({self.n_coils} coils, HPPA-like)"
+
+    # ---- the pose domain --------------------------------------------------------------
+    def check_poses(self, poses: FloatArray) -> None:
+        """Raise :class:`~allocator.ProblemError` unless every pose (k, 6) is in the domain."""
+        z, rot = poses[:, 2], poses[:, 3:6]
+        lim = self.params.max_rotation
+        ok_z = z > 0.0
+        ok_r: BoolArray = np.asarray((np.abs(rot) <= lim).all(axis=1))
+        half = 0.5 * self.params.array_side
+        # the lowest corner of the magnet face: pz + R[2, :2]·(±a/2, ±a/2)
+        low = z - half * (np.abs(np.sin(rot[:, 1])) + np.abs(np.cos(rot[:, 1]) * np.sin(rot[:, 0])))
+        ok = ok_z & ok_r & (low > 0.0)
+        if ok.all():
+            return
+        j = int(np.argmax(~ok))
+        idx = "" if poses.shape[0] == 1 else f"[{j}]"
+        if not ok_z[j]:
+            raise ProblemError(f"pz{idx}: the gap above the coils must be > 0 m, got {z[j]}")
+        if not ok_r[j]:
+            names = ("rx", "ry", "rz")
+            c = int(np.argmax(np.abs(rot[j]) > lim))
+            raise ProblemError(
+                f"{names[c]}{idx}: {rot[j, c]} rad is beyond the model's small-angle range "
+                f"|r| <= {lim} rad"
+            )
+        raise ProblemError(
+            f"pose{idx}: the magnet array's lowest corner is {low[j]} m above the coils at "
+            f"pz = {z[j]} m, rx = {rot[j, 0]}, ry = {rot[j, 1]} rad: it touches the stator"
+        )
+
+    # ---- Γ --------------------------------------------------------------------------------
+    def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (k, 6, a) of coils (k, a) at poses (k, 6) (see the module docstring).
+
+        The last one-pose answer is kept (read-only) and returned again for the same pose
+        and coils: the schedule's σ_min test and the plan ask for the same Γ in a step.
+        """
+        memo = self._memo
+        if poses.shape[0] == 1:
+            key = (poses.tobytes(), coils.shape, coils.dtype.str + coils.tobytes().hex())
+            if memo is not None and memo[0] == key:
+                return memo[1]
+        self.check_poses(poses)
+        out = self._gamma(poses, coils)
+        if poses.shape[0] == 1:
+            out.flags.writeable = False
+            self._memo = (key, out)
+        return out
+
+    def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (k, 6, a) of checked poses: steps 1-4 of the module docstring."""
+        k_, kz, kt, lam, kph, h = self._consts
+        c = self.coil_positions[coils]  # (k, a, 2)
+        dx = c[..., 0] - poses[:, 0:1]
+        dy = c[..., 1] - poses[:, 1:2]
+        dz = -poses[:, 2:3]
+        o = self._o[coils]
+        out = np.empty((6, *dx.shape))
+        if not poses[:, 3:6].any():
+            # R = I exactly: the same formula with every product by 0 or 1 left out
+            gap = np.broadcast_to(-dz, dx.shape)
+            u = dx + o * (dy - dx)
+            v = dy + o * (dx - dy)
+            fpar, fz = wave_force(u, gap, k_, kz, lam, kph, np.sin, np.cos, np.exp)
+            t = self._sign[coils] * end_torque(v, gap, kt, lam, kph, np.sin, np.exp)
+            fx, fy = fpar - o * fpar, o * fpar
+            rz_ = dz - h
+            out[0], out[1], out[2] = fx, fy, fz
+            out[3] = (t - o * t) + dy * fz - rz_ * fy
+            out[4] = o * t + rz_ * fx - dx * fz
+            out[5] = dx * fy - dy * fx
+            return out.transpose(1, 0, 2)
+        ax, ay, az = poses[:, 3:4], poses[:, 4:5], poses[:, 5:6]
+        cx, sx, cy, sy = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay)
+        cz, sz = np.cos(az), np.sin(az)
+        r00, r01, r02 = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+        r10, r11, r12 = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+        r20, r21, r22 = -sy, cy * sx, cy * cx
+        qx = r00 * dx + r10 * dy + r20 * dz  # q = Rᵀ(c − p)
+        qy = r01 * dx + r11 * dy + r21 * dz
+        gap = -(r02 * dx + r12 * dy + r22 * dz)
+        u = qx + o * (qy - qx)  # offset along the coil's wave: q_x (o = 0) or q_y (o = 1)
+        v = qy + o * (qx - qy)  # ... along its long sides
+        fpar, fz = wave_force(u, gap, k_, kz, lam, kph, np.sin, np.cos, np.exp)
+        t = self._sign[coils] * end_torque(v, gap, kt, lam, kph, np.sin, np.exp)
+        ftx, fty = fpar - o * fpar, o * fpar
+        ttx, tty = t - o * t, o * t
+        fx = r00 * ftx + r01 * fty + r02 * fz  # F = R Fᵗ
+        fy = r10 * ftx + r11 * fty + r12 * fz
+        fzw = r20 * ftx + r21 * fty + r22 * fz
+        rx_ = dx - h * r02  # r = c − p − R (0, 0, h)
+        ry_ = dy - h * r12
+        rz_ = dz - h * r22
+        out[0], out[1], out[2] = fx, fy, fzw
+        out[3] = r00 * ttx + r01 * tty + ry_ * fzw - rz_ * fy  # T = R Tᵗ + r × F
+        out[4] = r10 * ttx + r11 * tty + rz_ * fx - rx_ * fzw
+        out[5] = r20 * ttx + r21 * tty + rx_ * fy - ry_ * fx
+        return out.transpose(1, 0, 2)
+
+    def full(self, poses: FloatArray) -> FloatArray:
+        """Γ (k, 6, n_coils) of every coil at poses (k, 6)."""
+        coils = np.broadcast_to(np.arange(self.n_coils), (poses.shape[0], self.n_coils))
+        return self.effectiveness(poses, coils)

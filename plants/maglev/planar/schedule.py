@@ -1,0 +1,210 @@
+"""The 2-D coil schedule of the planar actuator: the seed's raised cosine over the footprint.
+
+For coil ``j`` with half outer sizes :math:`(h_x, h_y) = (0.75\\tau_n, 2.25\\tau_n)`
+(orientation 0; swapped for 1) and :math:`\\delta = -q_{xy}`, its centre relative to the
+translator in translator axes (:mod:`plants.maglev.planar.model`, so the rule turns with
+:math:`r_z` and is continuous in it), the distance of the coil's outline beyond the
+full-weight window is
+
+.. math::
+
+    s_j = \\max(|\\delta_x| + h_x,\\; |\\delta_y| + h_y) - (a/2 - m_e),
+
+and its weight :math:`d_j = 1` for :math:`s_j \\le 0`,
+:math:`\\tfrac12 + \\tfrac12\\cos(\\pi s_j/\\rho)` for :math:`0 < s_j < \\rho`, 0 beyond
+(§3.3; :math:`a` the array side, :math:`m_e` the edge margin, :math:`\\rho` the ramp).
+:math:`d` is continuous in the pose (a max of continuous functions through a continuous
+ramp that reaches 0 and 1 at its ends), so the currents of eq. 16 are too wherever
+:math:`\\Gamma D \\Gamma^\\top` stays regular.
+
+**A fixed number of active coils.** :class:`allocator.Plan` takes ``n_active`` coils per
+sample; the number with :math:`d > 0` varies with the pose (26-33 on the nominal stroke).
+The schedule pads the set with distinct coils of weight 0 (the lowest-numbered inactive
+ones), which eq. 16 and every backend hold at exactly 0: no engine change.
+``n_active`` is an upper bound of the count over the whole domain, found exactly at
+construction (:func:`capacity`).
+
+**6-DOF controllability.** :meth:`PlanarSchedule.active` raises
+:class:`~allocator.errors.SingularProblem` where
+:math:`\\sigma_{min}(S\\Gamma D^{1/2}) <` ``params.sigma_floor`` (S weighs torques by
+:math:`2/a`, so both are N/A), naming the pose and the value: the remaining coils cannot
+control 6 DOF there, and no near-singular answer is returned.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from allocator.arrays import BoolArray, FloatArray, IntArray
+from allocator.errors import ProblemError, SingularProblem
+
+from .model import PlanarModel
+
+__all__ = ["PlanarSchedule", "capacity"]
+
+#: Largest gap [m] the schedule covers (beyond it the force constants fall below 17 %).
+MAX_GAP = 0.01
+
+
+def _half_sizes(model: PlanarModel) -> tuple[FloatArray, FloatArray]:
+    tn = model.params.tau_n
+    o = model.coil_orientations
+    return np.where(o == 0, 0.75 * tn, 2.25 * tn), np.where(o == 0, 2.25 * tn, 0.75 * tn)
+
+
+def capacity(model: PlanarModel) -> int:
+    """The most coils with weight > 0 at any pose of the domain (an exact upper bound).
+
+    A coil has :math:`d > 0` only where :math:`|q_x| < H_x = a/2 - m_e + \\rho - h_x` and
+    :math:`|q_y| < H_y`. With :math:`d' = R_z^\\top (c - p)` (:math:`d'_z = -p_z`),
+    :math:`q_x = \\cos r_y d'_x + \\sin r_y p_z` and :math:`q_y = \\cos r_x d'_y +
+    \\sin r_x (\\sin r_y d'_x - \\cos r_y p_z)`, so over :math:`|r| \\le r_{max} = \\theta`
+    and gaps up to :data:`MAX_GAP` = g, :math:`|d'_x| < B_x = (H_x + g\\sin\\theta)/\\cos\\theta`,
+    :math:`|d'_y| < B_y = (H_y + \\sin\\theta\\,(B_x\\sin\\theta + g))/\\cos\\theta`, and the world
+    offset lies in the box of half sizes :math:`B_x\\cos\\theta + B_y\\sin\\theta`,
+    :math:`B_x\\sin\\theta + B_y\\cos\\theta` (per orientation). The most points of a finite
+    set inside a sliding closed box is reached with a box edge on a point in x and one
+    in y, so the candidates are finite and the count is their maximum (the open box of
+    the strict inequality is that closed box shrunk by 0.1 µm).
+    """
+    p = model.params
+    hx, hy = _half_sizes(model)
+    w = p.array_side / 2 - p.edge_margin + p.ramp
+    cs, sn, g = math.cos(p.max_rotation), math.sin(p.max_rotation), MAX_GAP
+    b_x = (w - hx + g * sn) / cs
+    b_y = (w - hy + sn * (b_x * sn + g)) / cs
+    # d > 0 needs a strict inequality: the open box, i.e. a closed box 0.1 µm smaller
+    bx = b_x * cs + b_y * sn - 1e-7
+    by = b_x * sn + b_y * cs - 1e-7
+    c = model.coil_positions
+    xs = np.concatenate((c[:, 0] + bx, c[:, 0] - bx))  # box edges on a point
+    ys = np.concatenate((c[:, 1] + by, c[:, 1] - by))
+    inx = np.abs(c[None, :, 0] - xs[:, None]) <= bx[None, :]  # (candidates, coils)
+    iny = np.abs(c[None, :, 1] - ys[:, None]) <= by[None, :]
+    counts = inx.astype(np.int64) @ iny.T.astype(np.int64)
+    return int(counts.max())
+
+
+class PlanarSchedule:
+    """The 2-D raised-cosine schedule: an :class:`allocator.CoilSchedule`.
+
+    Parameters
+    ----------
+    model
+        The planar model (its coils, parameters and Γ for the σ_min test).
+
+    Notes
+    -----
+    ``stroke`` is ``((x_min, x_max), (y_min, y_max))`` [m]: the reference point's
+    positions that keep the (unrotated) magnet array over the stator's outline.
+    :meth:`contains` also requires a gap in (0, :data:`MAX_GAP`] and rotations within the
+    model's range; the model checks the finer domain (the array's corners).
+    """
+
+    def __init__(self, model: PlanarModel) -> None:
+        self.model = model
+        p = model.params
+        self.params = p
+        self._hx, self._hy = _half_sizes(model)
+        self._inner = p.array_side / 2 - p.edge_margin
+        sx, sy = p.stator_size
+        ex, ey = (sx - p.array_side) / 2, (sy - p.array_side) / 2
+        self.stroke: tuple[tuple[float, float], tuple[float, float]] = ((-ex, ex), (-ey, ey))
+        self.n_active = capacity(model)
+        self.sigma_floor = float(p.sigma_floor)
+        self._scale = np.array([1.0, 1.0, 1.0] + [2.0 / p.array_side] * 3)
+
+    def __repr__(self) -> str:
+        return f"PlanarSchedule(n_active={self.n_active}, HPPA-like)"
+
+    # ---- coverage ------------------------------------------------------------------------
+    def contains(self, poses: FloatArray) -> BoolArray:
+        """True (k,) where a pose (k, 6) lies in the stroke (False for NaN)."""
+        (x0, x1), (y0, y1) = self.stroke
+        lim = self.params.max_rotation
+        x, y, z = poses[:, 0], poses[:, 1], poses[:, 2]
+        rot_ok = (np.abs(poses[:, 3:6]) <= lim).all(axis=1)
+        return np.asarray(
+            (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > 0.0) & (z <= MAX_GAP) & rot_ok
+        )
+
+    def describe_miss(self, poses: FloatArray, j: int) -> str:
+        """The message of an uncovered pose ``j``, in mm and mrad."""
+        where = "pose" if poses.shape[0] == 1 else f"poses[{j}]"
+        (x0, x1), (y0, y1) = self.stroke
+        v = poses[j]
+        return (
+            f"{where}: (px, py) = ({v[0] * 1e3:.6g}, {v[1] * 1e3:.6g}) mm, pz = "
+            f"{v[2] * 1e3:.6g} mm, (rx, ry, rz) = ({v[3] * 1e3:.6g}, {v[4] * 1e3:.6g}, "
+            f"{v[5] * 1e3:.6g}) mrad is outside the stroke: px in [{x0 * 1e3:.6g}, "
+            f"{x1 * 1e3:.6g}] mm, py in [{y0 * 1e3:.6g}, {y1 * 1e3:.6g}] mm, pz in (0, "
+            f"{MAX_GAP * 1e3:g}] mm, |r| <= {self.params.max_rotation * 1e3:g} mrad"
+        )
+
+    # ---- weights -------------------------------------------------------------------------
+    def weights(self, poses: FloatArray) -> FloatArray:
+        """The raised-cosine weight of every coil (k, n_coils) at poses (k, 6)."""
+        c = self.model.coil_positions
+        dx = c[None, :, 0] - poses[:, 0:1]
+        dy = c[None, :, 1] - poses[:, 1:2]
+        if poses[:, 3:6].any():
+            rx, ry, rz = poses[:, 3:4], poses[:, 4:5], poses[:, 5:6]
+            cx_, sx_, cy_, sy_ = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry)
+            cz_, sz_ = np.cos(rz), np.sin(rz)
+            dz = -poses[:, 2:3]
+            # q = Rᵀ(c − p), first two rows of Rᵀ (R = Rz Ry Rx, as in the model)
+            qx = cz_ * cy_ * dx + sz_ * cy_ * dy - sy_ * dz
+            qy = (
+                (cz_ * sy_ * sx_ - sz_ * cx_) * dx
+                + (sz_ * sy_ * sx_ + cz_ * cx_) * dy
+                + cy_ * sx_ * dz
+            )
+        else:  # R = I
+            qx, qy = dx, dy
+        s = np.maximum(np.abs(qx) + self._hx, np.abs(qy) + self._hy) - self._inner
+        ramp = self.params.ramp
+        d = 0.5 + 0.5 * np.cos(np.pi * np.clip(s, 0.0, ramp) / ramp)
+        return np.where(s <= 0.0, 1.0, np.where(s >= ramp, 0.0, d))
+
+    def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
+        """Active coils (k, n_active) and weights, padded with weight-0 coils; checked.
+
+        Raises
+        ------
+        SingularProblem
+            Where :math:`\\sigma_{min}(S\\Gamma D^{1/2})` is below ``sigma_floor``.
+        """
+        d_all = self.weights(poses)
+        on = d_all > 0.0
+        if int(on.sum(axis=1).max()) > self.n_active:  # impossible by capacity(); kept honest
+            raise ProblemError(
+                f"schedule: {int(on.sum(axis=1).max())} coils have weight > 0, more than the "
+                f"capacity n_active = {self.n_active}"
+            )
+        order = np.argsort(~on, axis=1, kind="stable")[:, : self.n_active]
+        coils = np.ascontiguousarray(order.astype(np.intp))
+        d = np.take_along_axis(d_all, coils, axis=1)
+        self._check_rank(poses, coils, d)
+        return coils, d
+
+    def sigma_min(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> FloatArray:
+        """:math:`\\sigma_{min}(S\\Gamma_A D_A^{1/2})` (k,) [N/A] of the active coils."""
+        gam = self.model.effectiveness(poses, coils) * np.sqrt(d)[:, None, :]
+        gam *= self._scale[None, :, None]
+        gram = gam @ gam.transpose(0, 2, 1)
+        lam = np.linalg.eigvalsh(gram)[:, 0]
+        return np.sqrt(np.maximum(lam, 0.0))
+
+    def _check_rank(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> None:
+        sig = self.sigma_min(poses, coils, d)
+        bad = ~(sig >= self.sigma_floor)
+        if bad.any():
+            j = int(np.argmax(bad))
+            where = "pose" if poses.shape[0] == 1 else f"poses[{j}]"
+            raise SingularProblem(
+                f"{where}: {poses[j].tolist()}: σ_min(S·Γ·D^½) = {sig[j]:.4g} N/A is below "
+                f"the floor {self.sigma_floor:g} N/A: the {int((d[j] > 0).sum())} coils "
+                "under the array cannot control 6 DOF here"
+            )
