@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from allocator.arrays import BoolArray, FloatArray, IntArray
+from allocator.arrays import BoolArray, FloatArray, IntArray, as_float_array
 from allocator.errors import ProblemError
 
 from ..first_harmonic import end_torque, wave_force
@@ -84,6 +84,24 @@ def rotation(rx: FloatArray, ry: FloatArray, rz: FloatArray) -> FloatArray:
     )
 
 
+def _check_layout(layout: object) -> tuple[FloatArray, IntArray]:
+    """A user's ``(centres, orientations)``, checked and read-only."""
+    if not isinstance(layout, tuple | list) or len(layout) != 2:
+        raise ProblemError(f"layout: expected (centres (n, 2), orientations (n,)), got {layout!r}")
+    c = np.array(as_float_array(layout[0], "layout.centres", shape=(None, 2)))
+    o_raw = np.asarray(layout[1])
+    if o_raw.shape != (c.shape[0],) or not np.isin(o_raw, (0, 1)).all():
+        raise ProblemError(
+            f"layout.orientations: expected {c.shape[0]} values in {{0, 1}}, got {o_raw!r}"
+        )
+    if c.shape[0] < 6:
+        raise ProblemError(f"layout.centres: 6 DOF need at least 6 coils, got {c.shape[0]}")
+    o = o_raw.astype(np.intp)
+    c.setflags(write=False)
+    o.setflags(write=False)
+    return c, o
+
+
 class PlanarModel:
     """Γ of the planar actuator: an :class:`allocator.EffectivenessModel` (6 × 84).
 
@@ -91,6 +109,9 @@ class PlanarModel:
     ----------
     params
         Device parameters (:class:`~plants.maglev.planar.params.PlanarParameters`).
+    layout
+        Optional ``(centres (n, 2) [m], orientations (n,) in {0, 1})`` of another stator
+        (default :func:`coil_layout` of ``params``).
 
     Notes
     -----
@@ -103,9 +124,14 @@ class PlanarModel:
     n_dof = 6
     pose_size = 6
 
-    def __init__(self, params: PlanarParameters) -> None:
+    def __init__(
+        self, params: PlanarParameters, layout: tuple[object, object] | None = None
+    ) -> None:
         self.params = params
-        self.coil_positions, self.coil_orientations = coil_layout(params)
+        if layout is None:
+            self.coil_positions, self.coil_orientations = coil_layout(params)
+        else:
+            self.coil_positions, self.coil_orientations = _check_layout(layout)
         self.n_coils = int(self.coil_positions.shape[0])
         self._o = self.coil_orientations.astype(np.float64)
         self._sign = 1.0 - 2.0 * self._o  # +1 for orientation 0, −1 for 1 (the torque)

@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from allocator.arrays import BoolArray, FloatArray, IntArray
+from allocator.arrays import BoolArray, FloatArray, IntArray, as_float_array
 from allocator.errors import ProblemError, SingularProblem
 
 from .model import PlanarModel
@@ -87,6 +87,11 @@ def capacity(model: PlanarModel) -> int:
     return int(counts.max())
 
 
+def _one(pose: object) -> FloatArray:
+    """One pose (6,) as a (1, 6) float array (finite, checked)."""
+    return as_float_array(pose, "pose", shape=(6,)).reshape(1, 6)
+
+
 class PlanarSchedule:
     """The 2-D raised-cosine schedule: an :class:`allocator.CoilSchedule`.
 
@@ -129,6 +134,15 @@ class PlanarSchedule:
         return np.asarray(
             (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > 0.0) & (z <= MAX_GAP) & rot_ok
         )
+
+    def contains_at(self, pose: object) -> bool:
+        """:meth:`contains` of one pose (6,)."""
+        return bool(self.contains(_one(pose))[0])
+
+    def active_at(self, pose: object) -> tuple[tuple[int, ...], list[float]]:
+        """:meth:`active` of one covered pose (6,): coils and weights as Python values."""
+        coils, d = self.active(_one(pose))
+        return tuple(coils[0].tolist()), d[0].tolist()
 
     def describe_miss(self, poses: FloatArray, j: int) -> str:
         """The message of an uncovered pose ``j``, in mm and mrad."""
