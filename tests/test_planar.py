@@ -413,3 +413,20 @@ def test_back_emf_by_reciprocity_is_gamma_transpose_twist(
             poses.append(np.array([*p, *_angles(rot)]))
         rate[k] = (_flux_linkage(c, o, poses[0]) - _flux_linkage(c, o, poses[1])) / (2 * h)
     np.testing.assert_allclose(rate, col, rtol=0, atol=1e-6 * np.abs(col).max())
+
+
+def test_the_parameter_table_and_the_example_of_the_docs() -> None:
+    import re
+    from pathlib import Path
+
+    from plants._params import markdown_table
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    text = (docs / "parameters.md").read_text()
+    for row in markdown_table(PlanarParameters().table()).splitlines()[2:]:
+        assert row in text, f"docs/parameters.md is stale: missing {row!r}"
+    (code,) = re.findall(r"```python\n(.*?)```", (docs / "planar.md").read_text(), flags=re.S)
+    scope: dict[str, object] = {}
+    exec(compile(code.replace("print(", "_shown = ("), "planar.md", "exec"), scope)
+    res = scope["res"]
+    assert res.status == "optimal"  # type: ignore[attr-defined]
