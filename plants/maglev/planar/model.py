@@ -42,6 +42,10 @@ from .params import PlanarParameters
 
 __all__ = ["PlanarModel", "coil_layout", "rotation"]
 
+#: Poses up to which a zero-rotation Γ takes the basis form (one gather and one product);
+#: beyond, the elementwise form keeps the working set small.
+_FLAT_SMALL = 8
+
 
 def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
     """Coil centres (n, 2) [m] and orientations (n,) of the stator.
@@ -102,6 +106,56 @@ def _check_layout(layout: object) -> tuple[FloatArray, IntArray]:
     return c, o
 
 
+def _flat_basis(
+    c: FloatArray, o: IntArray, k: float, k_z: float, k_t: float, k_phase: float
+) -> FloatArray:
+    """C (n, 6, 16): Γ of each coil at zero rotation as C_j · v(p).
+
+    With :math:`S_x, C_x = \\sin, \\cos(k_\\varphi p_x)` (and y), the angle-difference
+    identity gives :math:`\\sin\\varphi_x = S_x\\cos a_x - C_x\\sin a_x`,
+    :math:`\\cos\\varphi_x = C_x\\cos a_x + S_x\\sin a_x` with
+    :math:`a_x = k_\\varphi c_x`, so every entry of steps 1-4 at R = I is a fixed
+    combination of :math:`v = e^{-\\lambda p_z}\\,(S_x, C_x, S_y, C_y) \\otimes (1, p_x, p_y,
+    p_z + h)`. The same formula, evaluated with one gather and one product.
+    """
+    n = c.shape[0]
+    ax, ay = k_phase * c[:, 0], k_phase * c[:, 1]
+    z = np.zeros(n)
+    s_x = np.stack([np.cos(ax), -np.sin(ax), z, z], axis=1)  # sin φx in (Sx, Cx, Sy, Cy)
+    c_x = np.stack([np.sin(ax), np.cos(ax), z, z], axis=1)  # cos φx
+    s_y = np.stack([z, z, np.cos(ay), -np.sin(ay)], axis=1)
+    c_y = np.stack([z, z, np.sin(ay), np.cos(ay)], axis=1)
+    one = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))  # multipliers in (1, px, py, pz + h)
+    arm = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    rx = np.stack([c[:, 0], -np.ones(n), z, z], axis=1)  # c_x − p_x
+    ry = np.stack([c[:, 1], z, -np.ones(n), z], axis=1)  # c_y − p_y
+
+    def t(a: FloatArray, b: FloatArray) -> FloatArray:
+        return np.einsum("ni,nj->nij", a, b).reshape(n, 16)
+
+    zero = np.zeros((n, 16))
+    rows0 = [  # orientation 0: F = (K sin φx, 0, Kz cos φx), T_int = (−Kt sin φy, 0, 0)
+        k * t(s_x, one),
+        zero,
+        k_z * t(c_x, one),
+        -k_t * t(s_y, one) + k_z * t(c_x, ry),  # T_int,x + r_y F_z − r_z F_y
+        -k * t(s_x, arm) - k_z * t(c_x, rx),  # r_z F_x − r_x F_z, r_z = −(pz + h)
+        -k * t(s_x, ry),  # r_x F_y − r_y F_x
+    ]
+    rows1 = [  # orientation 1: F = (0, K sin φy, Kz cos φy), T_int = (0, Kt sin φx, 0)
+        zero,
+        k * t(s_y, one),
+        k_z * t(c_y, one),
+        k_z * t(c_y, ry) + k * t(s_y, arm),
+        k_t * t(s_x, one) - k_z * t(c_y, rx),
+        k * t(s_y, rx),
+    ]
+    b0, b1 = np.stack(rows0, axis=1), np.stack(rows1, axis=1)  # (n, 6, 16)
+    out = np.where((o == 0)[:, None, None], b0, b1)
+    out.setflags(write=False)
+    return np.asarray(out, dtype=np.float64)
+
+
 class PlanarModel:
     """Γ of the planar actuator: an :class:`allocator.EffectivenessModel` (6 × 84).
 
@@ -144,6 +198,15 @@ class PlanarModel:
             float(params.com_height),
         )
         self._memo: tuple[tuple[bytes, tuple[int, ...], str], FloatArray] | None = None
+        self._basis = _flat_basis(
+            self.coil_positions,
+            self.coil_orientations,
+            params.k,
+            params.k_z,
+            params.k_t,
+            math.pi / params.tau_n,
+        )
+        self._basis_t = np.ascontiguousarray(self._basis.reshape(-1, 16).T)  # (16, n·6)
 
     def __repr__(self) -> str:
         return f"PlanarModel({self.n_coils} coils, HPPA-like)"
@@ -152,6 +215,8 @@ class PlanarModel:
     def check_poses(self, poses: FloatArray) -> None:
         """Raise :class:`~allocator.ProblemError` unless every pose (k, 6) is in the domain."""
         z, rot = poses[:, 2], poses[:, 3:6]
+        if poses.shape[0] == 1 and not rot.any() and z[0] > 0.0:
+            return  # one flat pose above the coils: inside (the common sample)
         lim = self.params.max_rotation
         ok_z = z > 0.0
         ok_r: BoolArray = np.asarray((np.abs(rot) <= lim).all(axis=1))
@@ -199,13 +264,16 @@ class PlanarModel:
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 6, a) of checked poses: steps 1-4 of the module docstring."""
         k_, kz, kt, lam, kph, h = self._consts
+        flat = not poses[:, 3:6].any()
+        if flat and poses.shape[0] <= _FLAT_SMALL:
+            return self._gamma_flat(poses, coils)
         c = self.coil_positions[coils]  # (k, a, 2)
         dx = c[..., 0] - poses[:, 0:1]
         dy = c[..., 1] - poses[:, 1:2]
         dz = -poses[:, 2:3]
         o = self._o[coils]
         out = np.empty((6, *dx.shape))
-        if not poses[:, 3:6].any():
+        if flat:
             # R = I exactly: the same formula with every product by 0 or 1 left out
             gap = np.broadcast_to(-dz, dx.shape)
             u = dx + o * (dy - dx)
@@ -245,6 +313,32 @@ class PlanarModel:
         out[4] = r10 * ttx + r11 * tty + rz_ * fx - rx_ * fzw
         out[5] = r20 * ttx + r21 * tty + rx_ * fy - ry_ * fx
         return out.transpose(1, 0, 2)
+
+    def _gamma_flat(self, poses: FloatArray, coils: IntArray) -> FloatArray:
+        """Γ (k, 6, a) at zero rotation as :math:`C_j v(p)` (:func:`_flat_basis`)."""
+        lam, kph, h = self._consts[3], self._consts[4], self._consts[5]
+        if poses.shape[0] == 1:  # one pose: v on Python floats
+            px, py, pz = poses[0, 0].item(), poses[0, 1].item(), poses[0, 2].item()
+            amp = math.exp(-lam * pz)
+            arm = pz + h
+            vals: list[float] = []
+            for tr in (
+                math.sin(kph * px),
+                math.cos(kph * px),
+                math.sin(kph * py),
+                math.cos(kph * py),
+            ):
+                a = amp * tr
+                vals += (a, a * px, a * py, a * arm)
+            g1 = (np.array(vals) @ self._basis_t).reshape(self.n_coils, 6)
+            return g1[coils[0]].T[None]
+        x, y, z = poses[:, 0], poses[:, 1], poses[:, 2]
+        amps = np.exp(-lam * z)
+        trig = np.stack([np.sin(kph * x), np.cos(kph * x), np.sin(kph * y), np.cos(kph * y)], 1)
+        mult = np.stack([np.ones_like(x), x, y, z + h], axis=1)
+        v = (amps[:, None, None] * trig[:, :, None] * mult[:, None, :]).reshape(-1, 16)
+        g_all = (v @ self._basis_t).reshape(-1, self.n_coils, 6)  # every coil: one product
+        return np.take_along_axis(g_all, coils[:, :, None], axis=1).transpose(0, 2, 1)
 
     def full(self, poses: FloatArray) -> FloatArray:
         """Γ (k, 6, n_coils) of every coil at poses (k, 6)."""

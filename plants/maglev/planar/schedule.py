@@ -179,8 +179,8 @@ class PlanarSchedule:
             qx, qy = dx, dy
         s = np.maximum(np.abs(qx) + self._hx, np.abs(qy) + self._hy) - self._inner
         ramp = self.params.ramp
-        d = 0.5 + 0.5 * np.cos(np.pi * np.clip(s, 0.0, ramp) / ramp)
-        return np.where(s <= 0.0, 1.0, np.where(s >= ramp, 0.0, d))
+        # cos(0) = 1 and cos(π ± 1 ulp) = −1 exactly: d = 1 for s <= 0, d = 0 for s >= ramp
+        return np.asarray(0.5 + 0.5 * np.cos(np.clip(s, 0.0, ramp) * (np.pi / ramp)))
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """Active coils (k, n_active) and weights, padded with weight-0 coils; checked.
@@ -197,9 +197,14 @@ class PlanarSchedule:
                 f"schedule: {int(on.sum(axis=1).max())} coils have weight > 0, more than the "
                 f"capacity n_active = {self.n_active}"
             )
-        order = np.argsort(~on, axis=1, kind="stable")[:, : self.n_active]
-        coils = np.ascontiguousarray(order.astype(np.intp))
-        d = np.take_along_axis(d_all, coils, axis=1)
+        if poses.shape[0] == 1:  # the coils with d > 0 in index order, then the others
+            coils = np.concatenate((np.flatnonzero(on[0]), np.flatnonzero(~on[0])))
+            coils = coils[: self.n_active][None, :]
+            d = d_all[:, coils[0]]
+        else:
+            order = np.argsort(~on, axis=1, kind="stable")[:, : self.n_active]
+            coils = np.ascontiguousarray(order.astype(np.intp))
+            d = np.take_along_axis(d_all, coils, axis=1)
         self._check_rank(poses, coils, d)
         return coils, d
 
@@ -212,6 +217,14 @@ class PlanarSchedule:
         return np.sqrt(np.maximum(lam, 0.0))
 
     def _check_rank(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> None:
+        gam = self.model.effectiveness(poses, coils) * np.sqrt(d)[:, None, :]
+        gam *= self._scale[None, :, None]
+        gram = gam @ gam.transpose(0, 2, 1)
+        try:  # σ_min >= floor  <=>  S Γ D Γᵀ S − floor² I is positive definite
+            np.linalg.cholesky(gram - (self.sigma_floor**2) * np.eye(6))
+            return
+        except np.linalg.LinAlgError:
+            pass
         sig = self.sigma_min(poses, coils, d)
         bad = ~(sig >= self.sigma_floor)
         if bad.any():

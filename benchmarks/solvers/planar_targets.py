@@ -1,0 +1,233 @@
+"""The planar actuator's speed targets: 84 coils through the engine against plain numpy.
+
+Measured side by side in one run on the HPPA-like actuator at hover, zero rotation, a
+1 mm gap and poses along a diagonal of the stroke (every pose new, so nothing is reused
+between samples):
+
+* **the numpy sample** (:func:`planar_numpy_sample`): what a user writes from §3.2-3.3,
+  vectorised over the coils with no Python loop per coil. It computes the weights of all
+  84 coils, keeps those with d > 0, builds their Γ (6 × a) and solves the 6 × 6 system of
+  eq. 16. ``planar_step_ratio`` = closed-form ``plan.step`` / it (goal <= 0.5);
+* **batched numpy** (:func:`planar_numpy_batch`): the same over k samples, every coil in
+  the batch (d = 0 drops the others). ``planar_run_ratio`` = ``plan.run`` samples/s /
+  numpy's (reported here; its goal of >= 2.5 belongs to the deployment issue, whose
+  contract gives the planar model a compiled kernel);
+* **numpy + raw DAQP**: the numpy sample, the peak box :math:`|i| \\le d\\,i_{peak}` met
+  with the R-L slew window from the previous currents, and one raw ``daqp.solve``.
+  ``planar_daqp_ratio`` = ``plan.step`` on DAQP with the amplifier (peak box and slew
+  window at 4 kHz) / it (goal <= 1.0).
+
+The absolute times sit beside the 250 µs of a 4 kHz sample. Tests never assert them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+import allocator
+from plants.maglev.planar.actuator import PlanarMaglevActuator
+
+from ..timing import throughput, time_warm_and_interleaved
+from .targets import RawDaqp
+
+__all__ = [
+    "PLANAR_GOALS",
+    "planar_numpy_batch",
+    "planar_numpy_sample",
+    "planar_targets",
+    "planar_targets_section",
+]
+
+#: Goals (``planar_run_ratio``: at least; the others: at most).
+PLANAR_GOALS = {"planar_step_ratio": 0.5, "planar_run_ratio": 2.5, "planar_daqp_ratio": 1.0}
+#: The time of one sample at 4 kHz [µs].
+SAMPLE_US = 250.0
+
+
+class _Sheet:
+    """What the numpy user reads off the data sheet once: coils, sizes, constants."""
+
+    def __init__(self, act: PlanarMaglevActuator) -> None:
+        p = act.params
+        self.c = np.asarray(act.coil_positions)
+        o = np.asarray(act.coil_orientations)
+        self.o = o.astype(np.float64)
+        self.tn, self.lam, self.h = p.tau_n, p.lam, p.com_height
+        self.k, self.kt = p.k, p.k_t
+        self.hx = np.where(o == 0, 0.75 * p.tau_n, 2.25 * p.tau_n)
+        self.hy = np.where(o == 0, 2.25 * p.tau_n, 0.75 * p.tau_n)
+        self.inner, self.ramp = p.array_side / 2 - p.edge_margin, p.ramp
+
+
+def _weights(s: _Sheet, x: Any, y: Any) -> Any:
+    """§3.3 at zero rotation, elementwise over the coils (x, y broadcast against them)."""
+    dx, dy = x - s.c[:, 0], y - s.c[:, 1]
+    r = np.maximum(np.abs(dx) + s.hx, np.abs(dy) + s.hy) - s.inner
+    d = 0.5 + 0.5 * np.cos(np.pi * np.clip(r, 0.0, s.ramp) / s.ramp)
+    return np.where(r <= 0.0, 1.0, np.where(r >= s.ramp, 0.0, d)), dx, dy
+
+
+def _gamma(s: _Sheet, dx: Any, dy: Any, o: Any, pz: float) -> Any:
+    """§3.2 at zero rotation, Γ (6, ...) of coils at offsets dx, dy (translator − coil)."""
+    amp = math.exp(-s.lam * pz)
+    phx, phy = (np.pi / s.tn) * dx, (np.pi / s.tn) * dy
+    ph = phx + o * (phy - phx)  # the coil's wave: x (orientation 0) or y (1)
+    f = s.k * amp * np.sin(ph)
+    fz = s.k * amp * np.cos(ph)
+    t = s.kt * amp * np.sin(phy + o * (phx - phy))
+    fx, fy = f - o * f, o * f
+    tx, ty = -(t - o * t), o * t
+    arm = pz + s.h  # r = (−dx, −dy, −(pz + h))
+    return np.stack(
+        [fx, fy, fz, tx - dy * fz + arm * fy, ty - arm * fx + dx * fz, dy * fx - dx * fy]
+    )
+
+
+def planar_numpy_sample(
+    s: _Sheet, w: np.ndarray, x: float, y: float, pz: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 16 at one pose, as a user writes it: (coils, Γ (6, a), d (a,), i (a,))."""
+    d_all, dx, dy = _weights(s, x, y)
+    on = np.flatnonzero(d_all > 0.0)
+    d = d_all[on]
+    gam = _gamma(s, dx[on], dy[on], s.o[on], pz)
+    gd = gam * d
+    return on, gam, d, gd.T @ np.linalg.solve(gd @ gam.T, w)
+
+
+def planar_numpy_batch(
+    s: _Sheet, w: np.ndarray, x: np.ndarray, y: np.ndarray, pz: float
+) -> np.ndarray:
+    """:func:`planar_numpy_sample` over k samples, all 84 coils: currents (k, 84)."""
+    d, dx, dy = _weights(s, x[:, None], y[:, None])
+    gam = _gamma(s, dx, dy, s.o, pz).transpose(1, 0, 2)  # (k, 6, 84)
+    gd = gam * d[:, None, :]
+    lam = np.linalg.solve(np.einsum("kmn,kpn->kmp", gd, gam), w[..., None])
+    return np.asarray(np.einsum("kmn,kmr->kn", gd, lam), dtype=np.float64)
+
+
+def planar_targets(quick: bool = False) -> dict[str, Any]:
+    """The three planar ratios and their absolute times, measured side by side."""
+    act = PlanarMaglevActuator()
+    p = act.params
+    s = _Sheet(act)
+    k = 300 if quick else 2000
+    (x0, x1), (y0, y1) = act.schedule().stroke
+    t = np.linspace(0.02, 0.98, k)
+    xs, ys = x0 + (x1 - x0) * t, y0 + (y1 - y0) * t
+    pz = float(p.gap)
+    poses = np.column_stack([xs, ys, np.full(k, pz), np.zeros((k, 3))])
+    w = np.array([0.0, 0.0, p.mass * 9.81, 0.0, 0.0, 0.0])
+    xl, yl = xs.tolist(), ys.tolist()
+    plan = act.plan()
+    sched = act.schedule()
+    acts = [sched.active(poses[j : j + 1])[0] for j in range(k)]
+    cases: dict[str, Any] = {
+        "planar_numpy_sample": lambda j: planar_numpy_sample(s, w, xl[j], yl[j], pz),
+        "planar_plan_step": lambda j: plan.step(w, poses[j]),
+        "part_schedule_active": lambda j: sched.active(poses[j : j + 1]),
+        "part_model_effectiveness": lambda j: act.model._gamma(poses[j : j + 1], acts[j]),
+    }
+    have_daqp = "daqp" in allocator.available_backends()
+    if have_daqp:
+        plan_d = act.plan("daqp", amplifier=act.amplifier())
+        dt = 1.0 / p.sample_rate
+        a = math.exp(-p.resistance * dt / p.inductance)
+        span = (1.0 - a) * p.supply_voltage / p.resistance
+        prev = np.zeros(act.n_coils)
+
+        def numpy_then_daqp(j: int) -> object:
+            coils, gam, d, _i = planar_numpy_sample(s, w, xl[j], yl[j], pz)
+            cap = d * p.peak_current
+            base = a * prev[coils]
+            lo = np.maximum(-cap, base - span)
+            hi = np.minimum(cap, base + span)
+            i = RawDaqp(gam, d)(w, lo, hi)
+            prev[:] = 0.0
+            prev[coils] = i
+            return i
+
+        cases["planar_numpy_then_raw_daqp"] = numpy_then_daqp
+        cases["planar_plan_step_daqp"] = lambda j: plan_d.step(w, poses[j])
+    times = time_warm_and_interleaved(cases, k, block=25)
+    med = {name: float(v["median_us"]) for name, v in times.items()}
+    out: dict[str, Any] = {"goals": dict(PLANAR_GOALS), "timings": times}
+    out["n_active"] = act.schedule().n_active
+    out["planar_step_ratio"] = med["planar_plan_step"] / med["planar_numpy_sample"]
+    if have_daqp:
+        out["planar_daqp_ratio"] = med["planar_plan_step_daqp"] / med["planar_numpy_then_raw_daqp"]
+    batch = 2000 if quick else 20_000
+    tb = np.linspace(0.02, 0.98, batch)
+    xb, yb = x0 + (x1 - x0) * tb, y0 + (y1 - y0) * tb
+    pb = np.column_stack([xb, yb, np.full(batch, pz), np.zeros((batch, 3))])
+    wb = np.tile(w, (batch, 1))
+    ours_tp = throughput(lambda: plan.run(wb, pb), batch, repeat=3)
+    numpy_tp = throughput(lambda: planar_numpy_batch(s, wb, xb, yb, pz), batch, repeat=3)
+    out["batch"] = batch
+    out["plan_run_samples_per_s"] = ours_tp
+    out["numpy_run_samples_per_s"] = numpy_tp
+    out["planar_run_ratio"] = ours_tp / numpy_tp
+    out["met"] = {
+        key: (out[key] >= goal if key == "planar_run_ratio" else out[key] <= goal)
+        for key, goal in PLANAR_GOALS.items()
+        if key in out
+    }
+    return out
+
+
+def planar_targets_section(perf: dict[str, Any]) -> str:
+    """The Markdown of the planar targets, with the absolute times beside 250 µs."""
+    from ..report import md_table
+
+    tg = perf.get("planar_targets")
+    if not tg:
+        return ""
+    med = {name: float(v["median_us"]) for name, v in tg["timings"].items()}
+    what = {
+        "planar_step_ratio": ("planar_plan_step", "planar_numpy_sample"),
+        "planar_daqp_ratio": ("planar_plan_step_daqp", "planar_numpy_then_raw_daqp"),
+    }
+    rows = []
+    for key, goal in PLANAR_GOALS.items():
+        if key not in tg:
+            continue
+        if key == "planar_run_ratio":
+            ours = f"{tg['plan_run_samples_per_s']:.3g} /s"
+            base = f"{tg['numpy_run_samples_per_s']:.3g} /s"
+            sign = ">="
+            verdict = "met" if tg["met"][key] else f"missed by {goal / tg[key]:.2f}x (report only)"
+        else:
+            o, b = what[key]
+            ours, base = f"{med[o]:.1f} µs", f"{med[b]:.1f} µs"
+            sign = "<="
+            verdict = "met" if tg["met"][key] else f"missed by {tg[key] / goal:.2f}x"
+        rows.append([key, ours, base, tg[key], f"{sign} {goal:g}", verdict])
+    step = med["planar_plan_step"]
+    parts = med["part_schedule_active"] + med["part_model_effectiveness"]
+    where = (
+        f"Where the closed-form `plan.step`'s {step:.1f} µs ({100 * step / SAMPLE_US:.0f} % of "
+        f"a {SAMPLE_US:.0f} µs sample at 4 kHz) go: the schedule's `active` (the weights of "
+        f"84 coils, the padding to {tg['n_active']} coils and the σ_min test, which "
+        f"evaluates Γ) {med['part_schedule_active']:.1f} µs, the model's Γ of the "
+        f"{tg['n_active']} coils {med['part_model_effectiveness']:.1f} µs (the plan reuses the "
+        f"σ_min test's), the rest ({step - parts:.1f} µs with the Γ counted once more) the "
+        "engine's checks, eq. 16 and its judge, and the result."
+    )
+    timing_rows = [
+        [n, v["median_us"], v["interleaved_median_us"]] for n, v in tg["timings"].items()
+    ]
+    return (
+        "### The planar actuator's targets (84 coils, 6 DOF)\n\n"
+        "Ours / a plain numpy baseline over the active coils, side by side in one run "
+        "(`benchmarks/solvers/planar_targets.py`; hover, zero rotation, a 1 mm gap, new "
+        "poses along the stroke's diagonal).\n\n"
+        + md_table(["key", "ours", "baseline", "ratio", "goal", ""], rows, digits=3)
+        + "\n\n"
+        + where
+        + "\n\n"
+        + md_table(["case", "warm median [µs]", "interleaved median [µs]"], timing_rows, digits=3)
+        + "\n"
+    )
