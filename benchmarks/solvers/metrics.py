@@ -28,6 +28,7 @@ from . import scenarios as sc
 from .compiled_targets import compiled_targets
 from .model_targets import MODEL_GOALS, model_targets
 from .performance import closed_form_performance, constrained_peers
+from .planar_targets import PLANAR_GOALS, planar_targets
 from .targets import GOALS, engine_targets
 
 __all__ = ["RAW", "TOL", "performance", "run_backend"]
@@ -306,6 +307,11 @@ def _engine_target_figures(quick: bool) -> dict[str, Any]:
     ):
         if key in comp:
             out[key] = comp[key]
+    planar = planar_targets(quick)
+    out["planar_targets"] = planar
+    for key in PLANAR_GOALS:
+        if key in planar:
+            out[key] = planar[key]
     return out
 
 

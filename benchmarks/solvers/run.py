@@ -30,6 +30,7 @@ from .compiled_targets import compiled_targets_section
 from .metrics import TOL, performance, run_backend
 from .model_targets import model_targets_section
 from .performance import report_section
+from .planar_targets import planar_targets_section
 from .plots import currents_plot, latency_plot
 from .targets import targets_section
 
@@ -87,6 +88,7 @@ def _report(
         targets_section(perf),
         model_targets_section(perf),
         compiled_targets_section(perf),
+        planar_targets_section(perf),
         report_section(perf),
         rs.machine_note(results["meta"]),
         rs.figures(plots),
