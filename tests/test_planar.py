@@ -443,3 +443,17 @@ def test_the_parameter_table_and_the_example_of_the_docs() -> None:
     exec(compile(code.replace("print(", "_shown = ("), "planar.md", "exec"), scope)
     res = scope["res"]
     assert res.status == "optimal"  # type: ignore[attr-defined]
+
+
+def test_the_one_pose_memo_never_returns_a_stale_gamma() -> None:
+    model = PlanarModel(P)
+    a = np.array([[0.01, 0.02, 1e-3, 0.0, 0.0, 0.0]])
+    b = np.array([[0.01, 0.02, 1e-3, 0.0, 0.0, 1e-3]])
+    coils = np.arange(40)[None, :]
+    ga = np.array(model.effectiveness(a, coils))
+    gb = np.array(model.effectiveness(b, coils))
+    assert np.abs(ga - gb).max() > 1e-3
+    np.testing.assert_array_equal(model.effectiveness(a, coils), ga)
+    np.testing.assert_array_equal(model.effectiveness(a, coils[:, ::-1]), ga[:, :, ::-1])
+    g = PlanarMaglevActuator().effectiveness(a[0])
+    g[0, 0] = 0.0  # the face returns the caller's own copy

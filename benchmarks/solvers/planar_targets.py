@@ -4,6 +4,9 @@ Measured side by side in one run on the HPPA-like actuator at hover, zero rotati
 1 mm gap and poses along a diagonal of the stroke (every pose new, so nothing is reused
 between samples):
 
+The closed-form step is also timed at rotated poses (``planar_plan_step_rotated``), where
+the model takes its general branch; the ratios use the zero-rotation poses of the baseline.
+
 * **the numpy sample** (:func:`planar_numpy_sample`): what a user writes from §3.2-3.3,
   vectorised over the coils with no Python loop per coil. It computes the weights of all
   84 coils, keeps those with d > 0, builds their Γ (6 × a) and solves the 6 × 6 system of
@@ -121,6 +124,7 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     pz = float(p.gap)
     poses = np.column_stack([xs, ys, np.full(k, pz), np.zeros((k, 3))])
     w = np.array([0.0, 0.0, p.mass * 9.81, 0.0, 0.0, 0.0])
+    turned = poses + np.array([0.0, 0.0, 0.0, 3e-4, -2e-4, 1e-3])
     xl, yl = xs.tolist(), ys.tolist()
     plan = act.plan()
     sched = act.schedule()
@@ -128,6 +132,8 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     cases: dict[str, Any] = {
         "planar_numpy_sample": lambda j: planar_numpy_sample(s, w, xl[j], yl[j], pz),
         "planar_plan_step": lambda j: plan.step(w, poses[j]),
+        # the same poses turned by 0.3, -0.2 and 1 mrad: the general (rotated) branch
+        "planar_plan_step_rotated": lambda j: plan.step(w, turned[j]),
         "part_schedule_active": lambda j: sched.active(poses[j : j + 1]),
         "part_model_effectiveness": lambda j: act.model._gamma(poses[j : j + 1], acts[j]),
     }
@@ -214,7 +220,9 @@ def planar_targets_section(perf: dict[str, Any]) -> str:
         f"evaluates Γ) {med['part_schedule_active']:.1f} µs, the model's Γ of the "
         f"{tg['n_active']} coils {med['part_model_effectiveness']:.1f} µs (the plan reuses the "
         f"σ_min test's), the rest ({step - parts:.1f} µs with the Γ counted once more) the "
-        "engine's checks, eq. 16 and its judge, and the result."
+        "engine's checks, eq. 16 and its judge, and the result. At a rotated pose (0.3, "
+        f"−0.2, 1 mrad) the step takes {med['planar_plan_step_rotated']:.1f} µs: Γ and the "
+        "weights then take the general branch (the rotation, per-coil phases)."
     )
     timing_rows = [
         [n, v["median_us"], v["interleaved_median_us"]] for n, v in tg["timings"].items()

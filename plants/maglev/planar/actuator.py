@@ -90,7 +90,7 @@ class PlanarMaglevActuator:
     def effectiveness(self, pose: object) -> FloatArray:
         """Model Γ(p), shape (6, 84): wrench [N, N·m] per ampere of each coil."""
         p = as_float_array(pose, "pose", shape=(6,))
-        return self.model.full(p[None, :])[0]
+        return np.array(self.model.full(p[None, :])[0])  # the caller's own copy
 
     def effectiveness_many(self, poses: object) -> FloatArray:
         """Γ for k poses (k, 6) at once, shape (k, 6, 84)."""

@@ -197,7 +197,7 @@ class PlanarModel:
             math.pi / params.tau_n,
             float(params.com_height),
         )
-        self._memo: tuple[tuple[bytes, tuple[int, ...], str], FloatArray] | None = None
+        self._memo: tuple[tuple[bytes, tuple[int, ...], str, bytes], FloatArray] | None = None
         self._basis = _flat_basis(
             self.coil_positions,
             self.coil_orientations,
@@ -251,7 +251,7 @@ class PlanarModel:
         """
         memo = self._memo
         if poses.shape[0] == 1:
-            key = (poses.tobytes(), coils.shape, coils.dtype.str + coils.tobytes().hex())
+            key = (poses.tobytes(), coils.shape, coils.dtype.str, coils.tobytes())
             if memo is not None and memo[0] == key:
                 return memo[1]
         self.check_poses(poses)

@@ -18,7 +18,8 @@ ramp that reaches 0 and 1 at its ends), so the currents of eq. 16 are too wherev
 :math:`\\Gamma D \\Gamma^\\top` stays regular.
 
 **A fixed number of active coils.** :class:`allocator.Plan` takes ``n_active`` coils per
-sample; the number with :math:`d > 0` varies with the pose (26-33 on the nominal stroke).
+sample; the number with :math:`d > 0` varies with the pose (30-33 measured over the
+nominal stroke at 1 mm; the data sheet says 26-33).
 The schedule pads the set with distinct coils of weight 0 (the lowest-numbered inactive
 ones), which eq. 16 and every backend hold at exactly 0: no engine change.
 ``n_active`` is an upper bound of the count over the whole domain, found exactly at
