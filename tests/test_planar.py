@@ -162,29 +162,26 @@ def test_the_pose_aware_form_at_1_mrad() -> None:
     assert flat > 3 * pose_aware
 
 
-def test_the_general_branch_equals_the_zero_rotation_shortcuts() -> None:
-    """At R = I: the elementwise shortcut is the general formula to the last bit (the
-    products by 0 and 1 left out), and the basis form (angle-difference identity, one
-    product) for few poses equals it to rounding."""
+def test_the_general_branch_equals_the_zero_rotation_basis_form() -> None:
+    """At R = I the basis form (angle-difference identity, one product; blocks of
+    poses, and Python floats for one pose) equals the general branch to rounding."""
     import plants.maglev.planar.model as pm
 
     model = PlanarModel(P)
     rng = np.random.default_rng(3)
-    k = pm._FLAT_SMALL + 3
+    k = pm._FLAT_BLOCK + 5  # two blocks
     poses = np.column_stack(
         [rng.uniform(-0.09, 0.09, (k, 2)), rng.uniform(5e-4, 3e-3, k), np.zeros((k, 3))]
     )
     coils = np.stack([rng.permutation(84)[:40] for _ in range(k)])
-    flat = model._gamma(poses, coils)  # k > _FLAT_SMALL: the elementwise shortcut
     tiny = poses.copy()
-    tiny[:, 5] = 1e-300  # the general branch with cos = 1, sin = 1e-300
-    np.testing.assert_allclose(model._gamma(tiny, coils), flat, rtol=0, atol=1e-15)
-    scale = np.abs(flat).max()
-    few = model._gamma(poses[:3], coils[:3])  # the basis form, vectorised
-    np.testing.assert_allclose(few, flat[:3], rtol=0, atol=1e-13 * scale)
+    tiny[:, 5] = 1e-300  # the general branch with cos = 1, sin = 1e-300: R = I
+    general = model._gamma(tiny, coils)
+    scale = np.abs(general).max()
+    np.testing.assert_allclose(model._gamma(poses, coils), general, rtol=0, atol=1e-13 * scale)
     for j in range(3):  # and on floats, one pose
         one = model._gamma(poses[j : j + 1], coils[j : j + 1])
-        np.testing.assert_allclose(one[0], flat[j], rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(one[0], general[j], rtol=0, atol=1e-13 * scale)
 
 
 def _q90() -> np.ndarray:

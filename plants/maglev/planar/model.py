@@ -22,7 +22,10 @@ Per coil, with the shared physics of :mod:`plants.maglev.first_harmonic`:
    :math:`p_{cm} = p + R (0, 0, h_{cm})`: the wrench about the centre of mass, world axes.
 
 At zero rotation :math:`R = I` exactly, and this is §3.2's zero-rotation formula term by
-term. The model neglects the coil's own tilt and yaw in the field (second order for the
+term. There Γ is evaluated in a basis form that uses the structure: by the
+angle-difference identity every entry is a fixed per-coil combination of 16 functions of
+the pose (:func:`_flat_basis`), so Γ of all coils is one matrix product (the same formula,
+tested equal to the general branch to rounding, ~1e-14). The model neglects the coil's own tilt and yaw in the field (second order for the
 gap, first order in the yaw of the long sides across the wave): docs/planar.md gives its
 error against a filament Lorentz integral. Reciprocity gives the back-EMF
 :math:`e = \\Gamma^\\top \\nu` with :math:`\\nu = (v_{cm}, \\omega)` in world axes.
@@ -42,9 +45,8 @@ from .params import PlanarParameters
 
 __all__ = ["PlanarModel", "coil_layout", "rotation"]
 
-#: Poses up to which a zero-rotation Γ takes the basis form (one gather and one product);
-#: beyond, the elementwise form keeps the working set small.
-_FLAT_SMALL = 8
+#: Poses per block of the basis form (its (k, n·6) product stays in cache).
+_FLAT_BLOCK = 1024
 
 
 def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
@@ -264,8 +266,7 @@ class PlanarModel:
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 6, a) of checked poses: steps 1-4 of the module docstring."""
         k_, kz, kt, lam, kph, h = self._consts
-        flat = not poses[:, 3:6].any()
-        if flat and poses.shape[0] <= _FLAT_SMALL:
+        if not poses[:, 3:6].any():  # R = I: the basis form
             return self._gamma_flat(poses, coils)
         c = self.coil_positions[coils]  # (k, a, 2)
         dx = c[..., 0] - poses[:, 0:1]
@@ -273,20 +274,6 @@ class PlanarModel:
         dz = -poses[:, 2:3]
         o = self._o[coils]
         out = np.empty((6, *dx.shape))
-        if flat:
-            # R = I exactly: the same formula with every product by 0 or 1 left out
-            gap = np.broadcast_to(-dz, dx.shape)
-            u = dx + o * (dy - dx)
-            v = dy + o * (dx - dy)
-            fpar, fz = wave_force(u, gap, k_, kz, lam, kph, np.sin, np.cos, np.exp)
-            t = self._sign[coils] * end_torque(v, gap, kt, lam, kph, np.sin, np.exp)
-            fx, fy = fpar - o * fpar, o * fpar
-            rz_ = dz - h
-            out[0], out[1], out[2] = fx, fy, fz
-            out[3] = (t - o * t) + dy * fz - rz_ * fy
-            out[4] = o * t + rz_ * fx - dx * fz
-            out[5] = dx * fy - dy * fx
-            return out.transpose(1, 0, 2)
         ax, ay, az = poses[:, 3:4], poses[:, 4:5], poses[:, 5:6]
         cx, sx, cy, sy = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay)
         cz, sz = np.cos(az), np.sin(az)
@@ -332,13 +319,20 @@ class PlanarModel:
                 vals += (a, a * px, a * py, a * arm)
             g1 = (np.array(vals) @ self._basis_t).reshape(self.n_coils, 6)
             return g1[coils[0]].T[None]
-        x, y, z = poses[:, 0], poses[:, 1], poses[:, 2]
-        amps = np.exp(-lam * z)
-        trig = np.stack([np.sin(kph * x), np.cos(kph * x), np.sin(kph * y), np.cos(kph * y)], 1)
-        mult = np.stack([np.ones_like(x), x, y, z + h], axis=1)
-        v = (amps[:, None, None] * trig[:, :, None] * mult[:, None, :]).reshape(-1, 16)
-        g_all = (v @ self._basis_t).reshape(-1, self.n_coils, 6)  # every coil: one product
-        return np.take_along_axis(g_all, coils[:, :, None], axis=1).transpose(0, 2, 1)
+        k = poses.shape[0]
+        out = np.empty((k, 6, coils.shape[1]))
+        for start in range(0, k, _FLAT_BLOCK):
+            sl = slice(start, start + _FLAT_BLOCK)
+            x, y, z = poses[sl, 0], poses[sl, 1], poses[sl, 2]
+            amps = np.exp(-lam * z)
+            sx, sy = kph * x, kph * y
+            trig = np.stack([np.sin(sx), np.cos(sx), np.sin(sy), np.cos(sy)], 1)
+            mult = np.stack([np.ones_like(x), x, y, z + h], axis=1)
+            v = (amps[:, None, None] * trig[:, :, None] * mult[:, None, :]).reshape(-1, 16)
+            g_all = (v @ self._basis_t).reshape(-1, self.n_coils, 6)  # every coil at once
+            g = np.take_along_axis(g_all, coils[sl, :, None], axis=1)
+            out[sl] = g.transpose(0, 2, 1)
+        return out
 
     def full(self, poses: FloatArray) -> FloatArray:
         """Γ (k, 6, n_coils) of every coil at poses (k, 6)."""
