@@ -20,7 +20,7 @@ from plants import PlanarMaglevActuator, PlanarParameters
 from plants.maglev.geometry import coil_frame
 from plants.maglev.model import MaglevModel
 from plants.maglev.params import MaglevParameters
-from plants.maglev.planar.model import PlanarModel, rotation
+from plants.maglev.planar.model import PlanarModel, rotation_entries
 from plants.maglev.planar.schedule import PlanarSchedule
 
 P = PlanarParameters()
@@ -214,8 +214,13 @@ def test_the_orientations_are_one_coil_turned_by_90_degrees(o: int) -> None:
 
 
 def test_the_model_rotation_is_rz_ry_rx() -> None:
-    for a in [(1e-3, 0, 0), (0, -2e-3, 0), (0, 0, 5e-3), (2e-3, -1e-3, 4e-3)]:
-        np.testing.assert_allclose(rotation(*map(np.array, a)), _rot(*a), rtol=0, atol=1e-16)
+    angles = [(1e-3, 0, 0), (0, -2e-3, 0), (0, 0, 5e-3), (2e-3, -1e-3, 4e-3)]
+    poses = np.array([[0.0, 0.0, 1e-3, *a] for a in angles])
+    many = np.stack([np.broadcast_to(e, (4, 1))[:, 0] for e in rotation_entries(poses)], axis=1)
+    for j, a in enumerate(angles):
+        np.testing.assert_allclose(many[j].reshape(3, 3), _rot(*a), rtol=0, atol=1e-16)
+        one = np.array(rotation_entries(poses[j : j + 1])).reshape(3, 3)  # the float form
+        np.testing.assert_allclose(one, _rot(*a), rtol=0, atol=1e-16)
 
 
 def test_the_planar_frame_restricted_to_one_row_is_the_linear_frame() -> None:

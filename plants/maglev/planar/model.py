@@ -34,6 +34,7 @@ error against a filament Lorentz integral. Reciprocity gives the back-EMF
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,7 @@ from allocator.errors import ProblemError
 from ..first_harmonic import end_torque, wave_force
 from .params import PlanarParameters
 
-__all__ = ["PlanarModel", "coil_layout", "rotation"]
+__all__ = ["PlanarModel", "coil_layout", "rotation_entries"]
 
 #: Poses per block of the basis form (its (k, n·6) product stays in cache).
 _FLAT_BLOCK = 1024
@@ -77,16 +78,32 @@ def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
     return c, o_arr
 
 
-def rotation(rx: FloatArray, ry: FloatArray, rz: FloatArray) -> FloatArray:
-    """:math:`R = R_z(r_z) R_y(r_y) R_x(r_x)`, shape (..., 3, 3)."""
-    cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
-    return np.stack(
-        [
-            np.stack([cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx], axis=-1),
-            np.stack([sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx], axis=-1),
-            np.stack([-sy, cy * sx, cy * cx], axis=-1),
-        ],
-        axis=-2,
+def rotation_entries(poses: FloatArray) -> tuple[Any, ...]:
+    """The nine entries :math:`R_{00}, R_{01}, \\dots, R_{22}` of
+    :math:`R = R_z(r_z) R_y(r_y) R_x(r_x)` at poses (k, 6): Python floats for one pose,
+    (k, 1) arrays otherwise (the one copy of the rotation formula)."""
+    ax: Any
+    ay: Any
+    az: Any
+    cos: Any
+    sin: Any
+    if poses.shape[0] == 1:
+        ax, ay, az = poses[0, 3].item(), poses[0, 4].item(), poses[0, 5].item()
+        cos, sin = math.cos, math.sin
+    else:
+        ax, ay, az = poses[:, 3:4], poses[:, 4:5], poses[:, 5:6]
+        cos, sin = np.cos, np.sin
+    cx, sx, cy, sy, cz, sz = cos(ax), sin(ax), cos(ay), sin(ay), cos(az), sin(az)
+    return (
+        cz * cy,
+        cz * sy * sx - sz * cx,
+        cz * sy * cx + sz * sx,
+        sz * cy,
+        sz * sy * sx + cz * cx,
+        sz * sy * cx - cz * sx,
+        -sy,
+        cy * sx,
+        cy * cx,
     )
 
 
@@ -190,6 +207,7 @@ class PlanarModel:
             self.coil_positions, self.coil_orientations = _check_layout(layout)
         self.n_coils = int(self.coil_positions.shape[0])
         self._o = self.coil_orientations.astype(np.float64)
+        self._c3 = np.column_stack([self.coil_positions, np.zeros(self.n_coils)])
         self._sign = 1.0 - 2.0 * self._o  # +1 for orientation 0, −1 for 1 (the torque)
         self._consts = (
             float(params.k),
@@ -217,12 +235,20 @@ class PlanarModel:
     def check_poses(self, poses: FloatArray) -> None:
         """Raise :class:`~allocator.ProblemError` unless every pose (k, 6) is in the domain."""
         z, rot = poses[:, 2], poses[:, 3:6]
-        if poses.shape[0] == 1 and not rot.any() and z[0] > 0.0:
-            return  # one flat pose above the coils: inside (the common sample)
         lim = self.params.max_rotation
+        half = 0.5 * self.params.array_side
+        if poses.shape[0] == 1:  # one pose on floats; a miss words its error below
+            pz, ax, ay, az = poses[0, 2:6].tolist()
+            if (
+                pz > 0.0
+                and abs(ax) <= lim
+                and abs(ay) <= lim
+                and abs(az) <= lim
+                and pz - half * (abs(math.sin(ay)) + abs(math.cos(ay) * math.sin(ax))) > 0.0
+            ):
+                return
         ok_z = z > 0.0
         ok_r: BoolArray = np.asarray((np.abs(rot) <= lim).all(axis=1))
-        half = 0.5 * self.params.array_side
         # the lowest corner of the magnet face: pz + R[2, :2]·(±a/2, ±a/2)
         low = z - half * (np.abs(np.sin(rot[:, 1])) + np.abs(np.cos(rot[:, 1]) * np.sin(rot[:, 0])))
         ok = ok_z & ok_r & (low > 0.0)
@@ -268,38 +294,36 @@ class PlanarModel:
         k_, kz, kt, lam, kph, h = self._consts
         if not poses[:, 3:6].any():  # R = I: the basis form
             return self._gamma_flat(poses, coils)
-        c = self.coil_positions[coils]  # (k, a, 2)
-        dx = c[..., 0] - poses[:, 0:1]
-        dy = c[..., 1] - poses[:, 1:2]
-        dz = -poses[:, 2:3]
+        kk = poses.shape[0]
+        ent = rotation_entries(poses)
+        if kk == 1:
+            rot = np.array(ent).reshape(1, 3, 3)
+        else:
+            rot = np.concatenate(ent, axis=1).reshape(kk, 3, 3)
+        d = self._c3[coils] - poses[:, None, 0:3]  # c − p, (k, a, 3)
+        q = d @ rot  # rows of Rᵀ(c − p)
         o = self._o[coils]
-        out = np.empty((6, *dx.shape))
-        ax, ay, az = poses[:, 3:4], poses[:, 4:5], poses[:, 5:6]
-        cx, sx, cy, sy = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay)
-        cz, sz = np.cos(az), np.sin(az)
-        r00, r01, r02 = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
-        r10, r11, r12 = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
-        r20, r21, r22 = -sy, cy * sx, cy * cx
-        qx = r00 * dx + r10 * dy + r20 * dz  # q = Rᵀ(c − p)
-        qy = r01 * dx + r11 * dy + r21 * dz
-        gap = -(r02 * dx + r12 * dy + r22 * dz)
+        qx, qy = q[..., 0], q[..., 1]
         u = qx + o * (qy - qx)  # offset along the coil's wave: q_x (o = 0) or q_y (o = 1)
         v = qy + o * (qx - qy)  # ... along its long sides
+        gap = -q[..., 2]
         fpar, fz = wave_force(u, gap, k_, kz, lam, kph, np.sin, np.cos, np.exp)
         t = self._sign[coils] * end_torque(v, gap, kt, lam, kph, np.sin, np.exp)
-        ftx, fty = fpar - o * fpar, o * fpar
-        ttx, tty = t - o * t, o * t
-        fx = r00 * ftx + r01 * fty + r02 * fz  # F = R Fᵗ
-        fy = r10 * ftx + r11 * fty + r12 * fz
-        fzw = r20 * ftx + r21 * fty + r22 * fz
-        rx_ = dx - h * r02  # r = c − p − R (0, 0, h)
-        ry_ = dy - h * r12
-        rz_ = dz - h * r22
-        out[0], out[1], out[2] = fx, fy, fzw
-        out[3] = r00 * ttx + r01 * tty + ry_ * fzw - rz_ * fy  # T = R Tᵗ + r × F
-        out[4] = r10 * ttx + r11 * tty + rz_ * fx - rx_ * fzw
-        out[5] = r20 * ttx + r21 * tty + rx_ * fy - ry_ * fx
-        return out.transpose(1, 0, 2)
+        # F = R Fᵗ and R Tᵗ: F∥ and the intrinsic torque lie along the same translator
+        # axis, R's column o (x for orientation 0, y for 1); Fz along its column 2
+        rt = rot.transpose(0, 2, 1)[:, None]  # (k, 1, 3, 3): rows are R's columns
+        axis = rt[:, :, 0] + o[..., None] * (rt[:, :, 1] - rt[:, :, 0])  # (k, a, 3)
+        f = fpar[..., None] * axis + fz[..., None] * rt[:, :, 2]
+        r = d - h * rt[:, :, 2]  # c − p_cm, p_cm = p + R (0, 0, h)
+        out = np.empty((kk, 6, coils.shape[1]))
+        f0, f1, f2 = f[..., 0], f[..., 1], f[..., 2]
+        r0, r1, r2 = r[..., 0], r[..., 1], r[..., 2]
+        out[:, 0], out[:, 1], out[:, 2] = f0, f1, f2
+        ta = t[..., None] * axis
+        out[:, 3] = ta[..., 0] + r1 * f2 - r2 * f1  # T = R Tᵗ + r × F
+        out[:, 4] = ta[..., 1] + r2 * f0 - r0 * f2
+        out[:, 5] = ta[..., 2] + r0 * f1 - r1 * f0
+        return out
 
     def _gamma_flat(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 6, a) at zero rotation as :math:`C_j v(p)` (:func:`_flat_basis`)."""

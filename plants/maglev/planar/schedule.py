@@ -41,7 +41,7 @@ import numpy as np
 from allocator.arrays import BoolArray, FloatArray, IntArray, as_float_array
 from allocator.errors import ProblemError, SingularProblem
 
-from .model import PlanarModel
+from .model import PlanarModel, rotation_entries
 
 __all__ = ["PlanarSchedule", "capacity"]
 
@@ -165,17 +165,10 @@ class PlanarSchedule:
         dx = c[None, :, 0] - poses[:, 0:1]
         dy = c[None, :, 1] - poses[:, 1:2]
         if poses[:, 3:6].any():
-            rx, ry, rz = poses[:, 3:4], poses[:, 4:5], poses[:, 5:6]
-            cx_, sx_, cy_, sy_ = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry)
-            cz_, sz_ = np.cos(rz), np.sin(rz)
+            r00, r01, _, r10, r11, _, r20, r21, _ = rotation_entries(poses)
             dz = -poses[:, 2:3]
-            # q = Rᵀ(c − p), first two rows of Rᵀ (R = Rz Ry Rx, as in the model)
-            qx = cz_ * cy_ * dx + sz_ * cy_ * dy - sy_ * dz
-            qy = (
-                (cz_ * sy_ * sx_ - sz_ * cx_) * dx
-                + (sz_ * sy_ * sx_ + cz_ * cx_) * dy
-                + cy_ * sx_ * dz
-            )
+            qx = r00 * dx + r10 * dy + r20 * dz  # q = Rᵀ(c − p), as in the model
+            qy = r01 * dx + r11 * dy + r21 * dz
         else:  # R = I
             qx, qy = dx, dy
         s = np.maximum(np.abs(qx) + self._hx, np.abs(qy) + self._hy) - self._inner
