@@ -112,7 +112,7 @@ def _window(prev: np.ndarray, dt: float, emf: np.ndarray) -> tuple[np.ndarray, n
     return lo, hi
 
 
-@pytest.mark.parametrize("backend", [b for b in _binding_backends() if b not in SLOW])
+@pytest.mark.parametrize("backend", _binding_backends())
 def test_a_binding_slew_window_is_held(backend: str) -> None:
     """From hover, a 14 m/s² step within 10 µs: out of reach, so the currents sit in the
     window (back-EMF Γᵀν included) and the status says the wrench is limited."""
