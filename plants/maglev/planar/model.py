@@ -208,6 +208,7 @@ class PlanarModel:
         self.n_coils = int(self.coil_positions.shape[0])
         self._o = self.coil_orientations.astype(np.float64)
         self._c3 = np.column_stack([self.coil_positions, np.zeros(self.n_coils)])
+        self._row_offsets = (self.n_coils * np.arange(6))[None, :, None]
         self._sign = 1.0 - 2.0 * self._o  # +1 for orientation 0, −1 for 1 (the torque)
         self._consts = (
             float(params.k),
@@ -226,7 +227,8 @@ class PlanarModel:
             params.k_t,
             math.pi / params.tau_n,
         )
-        self._basis_t = np.ascontiguousarray(self._basis.reshape(-1, 16).T)  # (16, n·6)
+        # (16, 6·n): a product with v gives Γ of every coil in the (6, n) layout
+        self._basis_t = np.ascontiguousarray(self._basis.transpose(2, 1, 0).reshape(16, -1))
 
     def __repr__(self) -> str:
         return f"PlanarModel({self.n_coils} coils, HPPA-like)"
@@ -341,10 +343,11 @@ class PlanarModel:
             ):
                 a = amp * tr
                 vals += (a, a * px, a * py, a * arm)
-            g1 = (np.array(vals) @ self._basis_t).reshape(self.n_coils, 6)
-            return g1[coils[0]].T[None]
+            g1 = (np.array(vals) @ self._basis_t).reshape(6, self.n_coils)
+            return g1[:, coils[0]][None]
         k = poses.shape[0]
         out = np.empty((k, 6, coils.shape[1]))
+        n6 = 6 * self.n_coils
         for start in range(0, k, _FLAT_BLOCK):
             sl = slice(start, start + _FLAT_BLOCK)
             x, y, z = poses[sl, 0], poses[sl, 1], poses[sl, 2]
@@ -353,9 +356,10 @@ class PlanarModel:
             trig = np.stack([np.sin(sx), np.cos(sx), np.sin(sy), np.cos(sy)], 1)
             mult = np.stack([np.ones_like(x), x, y, z + h], axis=1)
             v = (amps[:, None, None] * trig[:, :, None] * mult[:, None, :]).reshape(-1, 16)
-            g_all = (v @ self._basis_t).reshape(-1, self.n_coils, 6)  # every coil at once
-            g = np.take_along_axis(g_all, coils[sl, :, None], axis=1)
-            out[sl] = g.transpose(0, 2, 1)
+            g_all = v @ self._basis_t  # every coil at once, (kb, 6·n)
+            kb = g_all.shape[0]
+            rows = n6 * np.arange(kb)[:, None, None] + self._row_offsets  # (kb, 6, 1)
+            out[sl] = g_all.ravel()[rows + coils[sl, None, :]]
         return out
 
     def full(self, poses: FloatArray) -> FloatArray:
