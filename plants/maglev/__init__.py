@@ -9,4 +9,7 @@ harmonics, tolerances) is in :mod:`~plants.maglev.true` and
 :mod:`~plants.maglev.true_params`, and :mod:`~plants.maglev.dynamics`,
 :mod:`~plants.maglev.control`, :mod:`~plants.maglev.calibration` and
 :mod:`~plants.maglev.true_setpoints` serve the closed-loop studies.
+
+The moving-magnet physics it shares with the HPPA-like 6-DOF planar actuator
+(:mod:`plants.maglev.planar`) is :mod:`~plants.maglev.first_harmonic`.
 """
