@@ -235,3 +235,15 @@ def test_commutate_caches_plans_and_checks_its_options() -> None:
     assert res.status == "optimal"
     hover = act.loss_W(res.currents)
     assert 0 < float(hover) < 65.0 and np.abs(res.currents).max() <= 1.9  # §3.1 hover, centre
+
+
+def test_a_corrected_plan_commands_the_physical_currents() -> None:
+    rng = np.random.default_rng(8)
+    gain, offset = rng.uniform(0.97, 1.03, 84), rng.normal(0.0, 0.01, 84)
+    w, pose = _hover(3.0, -2.0), POSES[0]
+    res = ACT.commutate(w, pose, correction=(gain, offset))
+    free = ACT.commutate(w, pose)
+    np.testing.assert_array_equal(res.currents, free.currents)  # physical, unchanged
+    np.testing.assert_allclose(res.commanded, (free.currents - offset) / gain, rtol=1e-15)
+    again = ACT.commutate(w, pose, correction=(gain, offset))  # the cached plan
+    np.testing.assert_array_equal(again.commanded, res.commanded)
