@@ -459,3 +459,25 @@ def test_the_one_pose_memo_never_returns_a_stale_gamma() -> None:
     np.testing.assert_array_equal(model.effectiveness(a, coils[:, ::-1]), ga[:, :, ::-1])
     g = PlanarMaglevActuator().effectiveness(a[0])
     g[0, 0] = 0.0  # the face returns the caller's own copy
+
+
+def test_contains_is_the_same_for_one_pose_and_many() -> None:
+    sch = PlanarMaglevActuator().schedule()
+    (x0, x1), (y0, y1) = sch.stroke
+    lim = P.max_rotation
+    poses = np.array(
+        [
+            [x0, y1, 1e-3, lim, -lim, lim],  # the closed edges
+            [x1 + 1e-12, 0.0, 1e-3, 0.0, 0.0, 0.0],
+            [0.0, y0 - 1e-12, 1e-3, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # no gap
+            [0.0, 0.0, 0.011, 0.0, 0.0, 0.0],  # beyond MAX_GAP
+            [0.0, 0.0, 1e-3, 0.0, lim * 1.001, 0.0],
+            [np.nan, 0.0, 1e-3, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 1e-3, 0.0, 0.0, np.nan],
+        ]
+    )
+    many = sch.contains(poses)
+    assert many.tolist() == [True] + [False] * 7
+    for j in range(poses.shape[0]):
+        assert sch.contains(poses[j : j + 1]).tolist() == [many[j]]

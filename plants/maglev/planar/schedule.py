@@ -121,6 +121,7 @@ class PlanarSchedule:
         self.n_active = capacity(model)
         self.sigma_floor = float(p.sigma_floor)
         self._scale = np.array([1.0, 1.0, 1.0] + [2.0 / p.array_side] * 3)
+        self._floor2 = self.sigma_floor**2 * np.eye(6)
 
     def __repr__(self) -> str:
         return f"PlanarSchedule(n_active={self.n_active}, HPPA-like)"
@@ -130,6 +131,17 @@ class PlanarSchedule:
         """True (k,) where a pose (k, 6) lies in the stroke (False for NaN)."""
         (x0, x1), (y0, y1) = self.stroke
         lim = self.params.max_rotation
+        if poses.shape[0] == 1:  # one pose: the same test on floats
+            x_, y_, z_, a, b, c = poses[0].tolist()
+            one = (
+                x0 <= x_ <= x1
+                and y0 <= y_ <= y1
+                and 0.0 < z_ <= MAX_GAP
+                and abs(a) <= lim
+                and abs(b) <= lim
+                and abs(c) <= lim
+            )
+            return np.array([one])
         x, y, z = poses[:, 0], poses[:, 1], poses[:, 2]
         rot_ok = (np.abs(poses[:, 3:6]) <= lim).all(axis=1)
         return np.asarray(
@@ -211,11 +223,11 @@ class PlanarSchedule:
         return np.sqrt(np.maximum(lam, 0.0))
 
     def _check_rank(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> None:
-        gam = self.model.effectiveness(poses, coils) * np.sqrt(d)[:, None, :]
-        gam *= self._scale[None, :, None]
-        gram = gam @ gam.transpose(0, 2, 1)
+        gs = self.model.effectiveness(poses, coils) * self._scale[None, :, None]  # S Γ
+        gram = (gs * d[:, None, :]) @ gs.transpose(0, 2, 1)  # S Γ D Γᵀ S
+        gram -= self._floor2
         try:  # σ_min >= floor  <=>  S Γ D Γᵀ S − floor² I is positive definite
-            np.linalg.cholesky(gram - (self.sigma_floor**2) * np.eye(6))
+            np.linalg.cholesky(gram)
             return
         except np.linalg.LinAlgError:
             pass
