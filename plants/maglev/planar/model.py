@@ -46,8 +46,10 @@ from .params import PlanarParameters
 
 __all__ = ["PlanarModel", "coil_layout", "rotation_entries"]
 
-#: Poses per block of the basis form (its (k, n·6) product stays in cache).
-_FLAT_BLOCK = 1024
+#: Poses per block of the basis form. At 64 the (64 × 16) · (16 × 504) product stays
+#: single-threaded in OpenBLAS: with blocks of 1024 its threads cost plan.run 3× on a
+#: loaded 2-core machine (measured: 1.9·10⁴ against 5.9·10⁴ samples/s with one thread).
+_FLAT_BLOCK = 64
 
 
 def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
