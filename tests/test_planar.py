@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from allocator.errors import OutOfStroke, ProblemError, SingularProblem
+from allocator.errors import OutOfDomain, OutOfStroke, ProblemError, SingularProblem
 from plants import PlanarMaglevActuator, PlanarParameters
 from plants.maglev.geometry import coil_frame
 from plants.maglev.model import MaglevModel
@@ -392,6 +392,41 @@ def test_out_of_stroke_and_uncontrollable_poses_are_typed_errors() -> None:
     strict = PlanarMaglevActuator(PlanarParameters(sigma_floor=20.0))
     with pytest.raises(SingularProblem, match="below the floor 20"):
         strict.commutate(w, [0.0, 0.0, 1e-3, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("pz", [5.0, 0.0, -1e-3])
+def test_a_pose_outside_the_domain_is_a_typed_error_on_every_path(pz: float) -> None:
+    """pz = 5 m (a field 10^-380 of the coils' own) is not a commutation problem. The
+    schedule's stroke (pz in (0, 10] mm) is inside the model's domain, so every engine
+    path (commutate, step, run, table, a constrained backend) says OutOfStroke with the
+    stroke, and the model itself says OutOfDomain; the domain's bound is where
+    max(K, Kz)·e^(−λ pz) reaches the floor (worked by hand)."""
+    act = PlanarMaglevActuator()
+    plan = act.plan()
+    model = plan.model
+    k_max = max(P.k, P.k_z)
+    assert model.pz_max == pytest.approx(math.log(k_max / 1e-6) / P.lam, rel=1e-12)
+    assert act.schedule().contains(np.array([[0.0, 0.0, 1e-2, 0.0, 0.0, 0.0]])).all()
+    assert 1e-2 < model.pz_max
+    w = np.array([0.0, 0.0, 80.0, 0.0, 0.0, 0.0])
+    pose = np.array([0.0, 0.0, pz, 0.0, 0.0, 0.0])
+    for call in (
+        lambda: act.commutate(w, pose),
+        lambda: act.commutate(w, pose, backend="daqp"),
+        lambda: plan.step(w, pose),
+        lambda: plan.run(np.tile(w, (3, 1)), np.tile(pose, (3, 1))),
+        lambda: plan.table(pose[None, :]),
+    ):
+        with pytest.raises(OutOfStroke, match=r"pz in \(0, 10\] mm"):
+            call()
+    with pytest.raises(OutOfDomain, match="gap above the coils"):
+        act.effectiveness(pose)
+    for bad in (np.nan, np.inf):  # not a pose at all: the input check names it
+        with pytest.raises(ProblemError, match=r"pose: (NaN|inf)"):
+            plan.step(w, np.array([0.0, 0.0, bad, 0.0, 0.0, 0.0]))
+    # just inside the bound the model answers
+    gamma = act.effectiveness(np.array([0.0, 0.0, 0.999 * model.pz_max, 0.0, 0.0, 0.0]))
+    assert np.isfinite(gamma).all() and np.abs(gamma).max() > 0
 
 
 def _flux_linkage(c: tuple[float, float], orientation: int, pose: np.ndarray) -> float:

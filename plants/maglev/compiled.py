@@ -27,15 +27,16 @@ from typing import Any
 
 import numpy as np
 
-from allocator import errors as _errors
 from allocator.arrays import FloatArray
-from allocator.errors import BackendNotFound, OutOfStroke, ProblemError, SingularProblem
+from allocator.errors import (
+    BackendNotFound,
+    OutOfDomain,
+    OutOfStroke,
+    ProblemError,
+    SingularProblem,
+)
 
 from .codegen import RETURN_CODES, CSource
-
-#: The error of a pose outside a model's domain: allocator's ``OutOfDomain`` (a
-#: ProblemError) where this version of allocator has it, else ProblemError itself.
-_OutOfDomain: type[ProblemError] = getattr(_errors, "OutOfDomain", ProblemError)
 
 __all__ = [
     "FLAGS",
@@ -188,9 +189,9 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
         msg = _nonfinite(row[:3], "pose") or _nonfinite(row[3:], "wrench")
         if msg is not None:  # what allocator's own input check raises
             raise ProblemError(f"{msg} ({name}, {n_active} coils)")
-        raise _OutOfDomain(f"{_domain_words(row, src)} ({name}, {n_active} coils)")
+        raise OutOfDomain(f"{_domain_words(row, src)} ({name}, {n_active} coils)")
     if code == 4:
-        raise _OutOfDomain(
+        raise OutOfDomain(
             f"pose, wrench: outside the model's domain: a non-finite input, or a pose outside "
             f"its clearance, angle or position bounds ({name}, {n_active} coils)"
         )

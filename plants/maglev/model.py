@@ -332,15 +332,13 @@ class MaglevModel:
         None without a C compiler, for a foreign schedule, with ``COILBENCH_NO_COMPILE``
         set, or (``build=False``) when it is not built yet.
 
-        The kernel's answer marks every pose beyond the clearance bound
-        ``domain.pz[1]`` with the code ``CB_DOMAIN`` (4), so that the plan's numpy path
-        raises the domain's :class:`~allocator.OutOfDomain` there, as every other path
-        does (one maximum over the clearances; the C checks ``pz > 0`` and θ itself).
+        The C checks the model's :attr:`domain` itself (:func:`plants.maglev.codegen.domain`)
+        and answers ``CB_DOMAIN`` (4) outside it, so that the plan's numpy path raises the
+        domain's :class:`~allocator.OutOfDomain` there, as every other path does.
         """
         from .compiled import closed_form_kernel
 
-        kern = closed_form_kernel(self, schedule, build=build)
-        return None if kern is None else _BoundedKernel(kern, self.domain.pz[1])
+        return closed_form_kernel(self, schedule, build=build)
 
     def flux_linkage(self, poses: FloatArray) -> FloatArray:
         r"""Flux linkage per coil [Wb] at poses (k, 3), shape (k, n_coils).
@@ -360,17 +358,3 @@ class MaglevModel:
         u = ct * dx + st * depth
         gap = ct * depth - st * dx - p.force_depth
         return -(p.tau_n / np.pi) * p.k_x * np.exp(-p.lam * gap) * np.cos(np.pi * u / p.tau_n)
-
-
-class _BoundedKernel:
-    """A compiled closed form whose answer says ``CB_DOMAIN`` beyond ``pz_max``."""
-
-    def __init__(self, kernel: Any, pz_max: float) -> None:
-        self.kernel, self.pz_max = kernel, pz_max
-
-    def __call__(self, wrenches: FloatArray, poses: FloatArray) -> tuple[Any, Any, Any]:
-        cur, err, codes = self.kernel(wrenches, poses)
-        z = poses[:, 1]
-        if not float(z.max()) <= self.pz_max:
-            codes = np.where(z <= self.pz_max, codes, 4)  # CB_DOMAIN
-        return cur, err, codes

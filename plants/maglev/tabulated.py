@@ -48,7 +48,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from allocator.arrays import FloatArray, IntArray
-from allocator.errors import ProblemError
+from allocator.errors import OutOfDomain, ProblemError
 from allocator.tables import read_npz
 
 from .params import MaglevParameters
@@ -198,15 +198,15 @@ class TabulatedModel(ProfileModel):
         )
 
     # ---- interpolation -------------------------------------------------------------------
-    def _gap_error(self, gap: float) -> ProblemError:
+    def _gap_error(self, gap: float) -> OutOfDomain:
         lo, hi = self.gaps[0], self.gaps[-1]
-        return ProblemError(
+        return OutOfDomain(
             f"pz: the coil clearance {gap * 1e3:.6g} mm is outside the map's "
             f"[{lo * 1e3:.6g}, {hi * 1e3:.6g}] mm"
         )
 
-    def _u_error(self, coil: int, u: float) -> ProblemError:
-        return ProblemError(
+    def _u_error(self, coil: int, u: float) -> OutOfDomain:
+        return OutOfDomain(
             f"px: coil {coil}'s coordinate u = c_k - px = {u * 1e3:.6g} mm is outside the "
             f"map's [{self.u[0] * 1e3:.6g}, {self.u[-1] * 1e3:.6g}] mm (outside='error')"
         )

@@ -39,9 +39,10 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import BoolArray, FloatArray, IntArray, as_float_array
-from allocator.errors import ProblemError
+from allocator.errors import OutOfDomain, ProblemError
 
 from ..first_harmonic import end_torque, wave_force
+from ..model import GAMMA_FLOOR
 from .params import PlanarParameters
 
 __all__ = ["PlanarModel", "coil_layout", "rotation_entries"]
@@ -192,8 +193,12 @@ class PlanarModel:
     -----
     Pose ``(px, py, pz, rx, ry, rz)`` [m, m, m, rad, rad, rad]; wrench
     ``[Fx, Fy, Fz, Tx, Ty, Tz]`` [N, N·m] about the centre of mass in world axes, per
-    ampere. Domain: ``pz > 0``, :math:`|r| \\le` ``params.max_rotation``, and the magnet
-    face's lowest corner above the coil plane.
+    ampere. Domain (:attr:`pz_max`, :meth:`check_poses`): :math:`0 < p_z \\le p_{z,max}`,
+    where the largest force constant :math:`\\max(K, K_z)\\,e^{-\\lambda p_z}` falls to
+    :data:`~plants.maglev.model.GAMMA_FLOOR` (the linear models' floor: a pose that far
+    from the coils is not a commutation problem), :math:`|r| \\le` ``params.max_rotation``,
+    and the magnet face's lowest corner above the coil plane. Outside it every path raises
+    :class:`~allocator.OutOfDomain`.
     """
 
     n_dof = 6
@@ -221,6 +226,10 @@ class PlanarModel:
             float(params.com_height),
         )
         self._memo: tuple[tuple[bytes, tuple[int, ...], str, bytes], FloatArray] | None = None
+        #: [m] the largest gap of the domain: max(K, Kz)·e^(−λ pz) = GAMMA_FLOOR there
+        self.pz_max = math.log(max(float(params.k), float(params.k_z)) / GAMMA_FLOOR) / float(
+            params.lam
+        )
         self._basis = _flat_basis(
             self.coil_positions,
             self.coil_orientations,
@@ -237,21 +246,21 @@ class PlanarModel:
 
     # ---- the pose domain --------------------------------------------------------------
     def check_poses(self, poses: FloatArray) -> None:
-        """Raise :class:`~allocator.ProblemError` unless every pose (k, 6) is in the domain."""
+        """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 6) is in the domain."""
         z, rot = poses[:, 2], poses[:, 3:6]
         lim = self.params.max_rotation
         half = 0.5 * self.params.array_side
         if poses.shape[0] == 1:  # one pose on floats; a miss words its error below
             pz, ax, ay, az = poses[0, 2:6].tolist()
             if (
-                pz > 0.0
+                0.0 < pz <= self.pz_max
                 and abs(ax) <= lim
                 and abs(ay) <= lim
                 and abs(az) <= lim
                 and pz - half * (abs(math.sin(ay)) + abs(math.cos(ay) * math.sin(ax))) > 0.0
             ):
                 return
-        ok_z = z > 0.0
+        ok_z = (z > 0.0) & (z <= self.pz_max)
         ok_r: BoolArray = np.asarray((np.abs(rot) <= lim).all(axis=1))
         # the lowest corner of the magnet face: pz + R[2, :2]·(±a/2, ±a/2)
         low = z - half * (np.abs(np.sin(rot[:, 1])) + np.abs(np.cos(rot[:, 1]) * np.sin(rot[:, 0])))
@@ -261,15 +270,18 @@ class PlanarModel:
         j = int(np.argmax(~ok))
         idx = "" if poses.shape[0] == 1 else f"[{j}]"
         if not ok_z[j]:
-            raise ProblemError(f"pz{idx}: the gap above the coils must be > 0 m, got {z[j]}")
+            raise OutOfDomain(
+                f"pz{idx}: the gap above the coils must be in (0, {self.pz_max:.6g}] m (beyond, "
+                f"the field is below {GAMMA_FLOOR:g} N/A), got {z[j]}"
+            )
         if not ok_r[j]:
             names = ("rx", "ry", "rz")
             c = int(np.argmax(np.abs(rot[j]) > lim))
-            raise ProblemError(
+            raise OutOfDomain(
                 f"{names[c]}{idx}: {rot[j, c]} rad is beyond the model's small-angle range "
                 f"|r| <= {lim} rad"
             )
-        raise ProblemError(
+        raise OutOfDomain(
             f"pose{idx}: the magnet array's lowest corner is {low[j]} m above the coils at "
             f"pz = {z[j]} m, rx = {rot[j, 0]}, ry = {rot[j, 1]} rad: it touches the stator"
         )
