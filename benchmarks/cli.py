@@ -1,14 +1,26 @@
 """The ``coilbench`` console script.
 
 Each subcommand lives in its own module of :mod:`benchmarks` exposing ``NAME``,
-``run(out, *, quick, active, verbose) -> dict`` (writes ``report.md``, ``results.json``
-and PNGs into ``out``) and ``summary(results) -> str``. A plain ``coilbench`` runs every
-registered subcommand and writes ``DIR/index.md`` last.
+``run(out, *, quick, active, verbose, **options) -> dict`` (writes ``report.md``,
+``results.json`` and PNGs into ``out``), ``summary(results) -> str``,
+``check_options(*, active, **options)`` (raises a ProblemError naming an option outside
+the subcommand's domain) and ``TAKES_ACTIVE`` (whether ``--active`` selects its
+schemes). A plain ``coilbench`` runs every registered subcommand and writes
+``DIR/index.md`` last.
 
-The command fails early and clearly: ``--out`` and ``--json`` are checked before any
-computation, every error raised on purpose (and Ctrl-C) ends in one line on stderr, and
-``run`` writes into a temporary sibling of ``DIR/<subcommand>/`` that replaces the old
-folder only once it is complete (:func:`benchmarks.report.staged_dir`).
+The command fails early and clearly (the contract of docs/usage.md):
+
+* every option is checked (argparse, then each subcommand's ``check_options``), then
+  ``--json`` and ``--out``, before any folder is made or anything is computed;
+* every error ends in one line on stderr, ``coilbench: error: ...``: argparse's own
+  (:class:`_Parser`), a bad option or any :class:`~allocator.errors.AllocatorError`
+  (status 2), an OS error while writing (status 1), Ctrl-C (``coilbench: interrupted``,
+  130), and an unexpected exception, a bug (``coilbench: internal error: ...``, 3;
+  ``COILBENCH_TRACEBACK=1`` shows its traceback);
+* warnings raised during the run are held back and printed after a successful run
+  only, so that none precedes the one line of an error;
+* ``run`` writes into a temporary sibling of ``DIR/<subcommand>/`` that replaces the
+  old folder only once it is complete (:func:`benchmarks.report.staged_dir`).
 """
 
 from __future__ import annotations
@@ -16,14 +28,17 @@ from __future__ import annotations
 import argparse
 import importlib
 import itertools
+import math
+import os
 import re
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, NoReturn
 
 from allocator.errors import AllocatorError, BackendNotFound
 
@@ -50,10 +65,37 @@ _DESCRIPTIONS = {
 }
 
 _INT = re.compile(r"[+-]?\d+")
+#: Environment variable: an unexpected exception shows its traceback (a bug report).
+TRACEBACK_ENV = "COILBENCH_TRACEBACK"
 
 
 class UsageError(Exception):
-    """A bad option found after parsing (exit status 2, like argparse's own errors)."""
+    """A bad option or path (exit status 2); argparse's own errors are raised as one."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors raised as one-line :class:`UsageError` (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{message} (see {self.prog} --help)")
+
+
+def _path(text: str) -> Path:
+    """An ``--out``/``--json`` value: any non-empty path (``''`` would be the cwd)."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return Path(text)
+
+
+def _finite(text: str) -> float:
+    """A float option's value: a finite number (no nan, inf or overflow to inf)."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return x
 
 
 def _module(name: str) -> ModuleType:
@@ -73,7 +115,7 @@ def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
 
     parser.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         default=default(Path("reports")),
         metavar="DIR",
         help="report directory, created if missing (default ./reports)",
@@ -83,7 +125,7 @@ def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
     )
     parser.add_argument(
         "--json",
-        type=Path,
+        type=_path,
         default=default(None),
         metavar="FILE",
         help="also write the results to FILE",
@@ -95,7 +137,7 @@ def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
         action="extend",
         default=default(None),
         metavar="N",
-        help="numbers of active coils (commutation); may be repeated",
+        help="numbers of active coils (commutation, export, sweep: 5-10); may be repeated",
     )
     parser.add_argument(
         "-q", "--quiet", action="store_true", default=default(False), help="no progress lines"
@@ -103,7 +145,7 @@ def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="coilbench",
         description="Model-based commutation benchmarks: reports under DIR/<subcommand>/. "
         "Options go before or after the subcommand (after wins).",
@@ -116,7 +158,7 @@ def _parser() -> argparse.ArgumentParser:
         if name == "export":
             sp.add_argument(
                 "--clearance-grid",
-                type=float,
+                type=_finite,
                 nargs=3,
                 default=None,
                 metavar=("START", "STOP", "STEP"),
@@ -138,7 +180,7 @@ def _add_sweep_options(sp: argparse.ArgumentParser) -> None:
     )
     sp.add_argument(
         "--levels",
-        type=float,
+        type=_finite,
         nargs="+",
         default=None,
         metavar="L",
@@ -147,7 +189,7 @@ def _add_sweep_options(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--seed", type=int, default=1, metavar="S", help="root seed (default 1)")
     sp.add_argument(
         "--spec",
-        type=float,
+        type=_finite,
         default=0.01,
         metavar="F",
         help="ripple spec as a fraction of the 10 N demand (default 0.01)",
@@ -214,21 +256,88 @@ def _spread_active(argv: Sequence[str]) -> list[str]:
     return out
 
 
-def _cannot_write(folder: Path) -> str | None:
+def _commands(args: argparse.Namespace) -> list[str]:
+    """The subcommands this call runs: the one named, or every one."""
+    return [args.command] if args.command else list(SUBCOMMANDS)
+
+
+def _options(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword options of ``name``'s ``check_options`` (and, with ``quick``, its ``run``).
+
+    A plain ``coilbench`` gives ``--active`` only to the subcommands that take it; the
+    subcommand named alone gets it whatever it is, and refuses it if it takes none.
+    """
+    takes_active = bool(getattr(_module(name), "TAKES_ACTIVE", True))
+    opts: dict[str, Any] = {"active": args.active if args.command or takes_active else None}
+    if name == "export":
+        opts["clearance_grid"] = getattr(args, "clearance_grid", None)
+    elif name == "sweep":
+        # a plain `coilbench` runs the sweep at its quick size (the index says so)
+        opts["quick"] = args.quick or args.command is None
+        opts.update({k: getattr(args, k) for k in _SWEEP_OPTIONS if hasattr(args, k)})
+    return opts
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Every option of every subcommand to run, in its domain (a ProblemError if not)."""
+    for name in _commands(args):
+        _module(name).check_options(**_options(name, args))
+
+
+def _name_max(folder: Path) -> int:
+    """The longest file name ``folder``'s file system takes, in bytes (255 if unknown)."""
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return 255
+
+
+def _nearest(path: Path) -> Path:
+    """``path`` or its nearest existing ancestor."""
+    base = path
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    return base
+
+
+def _cannot_write(folder: Path, names: Sequence[str] = ()) -> str | None:
     """Why no folder can be made in ``folder`` (None if one can).
 
     A missing ``folder`` is judged by its nearest existing ancestor, where it would be
-    created; the probe is a real :func:`tempfile.mkdtemp`, removed at once.
+    created, and by the length of each component to create (and of ``names``, the
+    file names to be written in it); the probe is a real :func:`tempfile.mkdtemp`,
+    removed at once.
     """
-    base = folder
+    base = _nearest(folder)
+    if not base.is_dir():
+        return f"{base} is not a directory"
+    longest = _name_max(base)
+    for part in [*folder.relative_to(base).parts, *names]:
+        if len(os.fsencode(part)) > longest:
+            return f"the name {part[:40]}... is longer than the {longest} bytes {base} takes"
     try:
-        while not base.exists() and base != base.parent:
-            base = base.parent
-        if not base.is_dir():
-            return f"{base} is not a directory"
         Path(tempfile.mkdtemp(prefix=".coilbench-check-", dir=base)).rmdir()
     except OSError as exc:
         return f"cannot create a folder in {base} ({exc.strerror})"
+    return None
+
+
+def _within(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def _json_clash(js: Path, out: Path, names: Sequence[str], plain: bool) -> str | None:
+    """Why ``--json`` would collide with what the run writes under ``--out`` (or None)."""
+    js, out = js.resolve(), out.resolve()
+    if _within(out, js):
+        return f"the --out folder {out} is, or is inside, this path"
+    for name in names:
+        if js == out / name:
+            return f"it is the folder of the {name} report"
+    if plain and js == out / "index.md":
+        return "it is the index.md that coilbench writes last"
+    if "sweep" in names and _within(js, out / "sweep-data"):
+        return "it is inside the sweep's data store (sweep-data)"
     return None
 
 
@@ -237,12 +346,31 @@ def _check_json(js: Path) -> str | None:
         return "is a directory"
     if js.exists() and not js.is_file():
         return "not a regular file"
-    return _cannot_write(js.parent)
+    if js.exists() and not os.access(js, os.W_OK):
+        return "the file is read-only"
+    # atomic_write_json writes a temporary ".NAME.XXXXXXXX" beside it, then renames
+    tmp_name = f".{js.name}.XXXXXXXX"
+    if js.parent.exists() and not js.parent.is_dir():
+        return f"{js.parent} is not a directory"
+    if not js.parent.exists():
+        return _cannot_write(js.parent, [js.name, tmp_name])
+    if len(os.fsencode(tmp_name)) > _name_max(js.parent):
+        return f"the name is too long for {js.parent} (with the temporary file's suffix)"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{js.name}.", dir=js.parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return f"cannot write a file in {js.parent} ({exc.strerror})"
+    return None
 
 
-def _check_out(out: Path) -> str | None:
+def _check_out(out: Path, names: Sequence[str]) -> str | None:
     if out.exists() and not out.is_dir():
         return "not a directory"
+    data = out / "sweep-data"
+    if "sweep" in names and data.exists() and not data.is_dir():
+        return f"{data}, the sweep's data store, is not a directory"
     why = _cannot_write(out)
     if why is None:
         out.mkdir(parents=True, exist_ok=True)
@@ -251,34 +379,33 @@ def _check_out(out: Path) -> str | None:
 
 def _check_paths(args: argparse.Namespace) -> None:
     """Check ``--json`` and ``--out`` and create ``--out``, before any computation."""
-    checks = (("--json", args.json, _check_json), ("--out", args.out, _check_out))
-    for option, path, check in checks:
-        if path is None:
-            continue
+    names = _commands(args)
+    if args.json is not None:
         try:
-            why = check(path)
+            why = _json_clash(args.json, args.out, names, args.command is None)
+            why = why or _check_json(args.json)
         except OSError as exc:
             why = f"cannot use it ({exc.strerror})"
         if why:
-            raise UsageError(f"{option} {path}: {why}")
+            raise UsageError(f"--json {args.json}: {why}")
+    try:
+        why = _check_out(args.out, names)
+    except OSError as exc:
+        why = f"cannot use it ({exc.strerror})"
+    if why:
+        raise UsageError(f"--out {args.out}: {why}")
 
 
 def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float]:
     """Run one subcommand into a temporary folder and swap it in as ``DIR/<name>``."""
     mod = _module(name)
     final: Path = args.out / name
+    opts = {"quick": args.quick, **_options(name, args)}
+    if name == "sweep":
+        opts["data_dir"] = args.out / "sweep-data"
     t0 = time.perf_counter()
     with staged_dir(final) as tmp:
-        quick = args.quick
-        extra: dict[str, Any] = {}
-        if name == "export":
-            extra = {"clearance_grid": getattr(args, "clearance_grid", None)}
-        elif name == "sweep":
-            # a plain `coilbench` runs the sweep at its quick size (the index says so)
-            quick = quick or args.command is None
-            extra = {k: getattr(args, k) for k in _SWEEP_OPTIONS if hasattr(args, k)}
-            extra["data_dir"] = args.out / "sweep-data"
-        results = mod.run(tmp, quick=quick, active=args.active, verbose=not args.quiet, **extra)
+        results = mod.run(tmp, verbose=not args.quiet, **opts)
     elapsed = time.perf_counter() - t0
     print(f"== {name} ({elapsed:.1f} s) -> {final / 'report.md'}")
     print(mod.summary(results))
@@ -316,13 +443,14 @@ def _run_all(args: argparse.Namespace) -> None:
         try:
             all_results[name], times[name] = _run_one(name, args)
         except BackendNotFound as exc:  # an optional package is missing: say so, go on
-            print(f"coilbench: skipped {name}: {exc}", file=sys.stderr)
             skipped[name] = str(exc)
     total = time.perf_counter() - t0
     if args.json:
         atomic_write_json(args.json, all_results)
     atomic_write_text(args.out / "index.md", _index(args, times, total, skipped))
     print(f"index: {args.out / 'index.md'} ({total:.1f} s)")
+    for name, why in skipped.items():  # after the run: no line before an error's one
+        print(f"coilbench: skipped {name}: {why}", file=sys.stderr)
 
 
 def _fail(message: str, status: int) -> int:
@@ -337,8 +465,45 @@ def _os_message(exc: OSError) -> str:
     return f"cannot write {exc.filename}: {exc.strerror}"
 
 
+def _replay(caught: list[warnings.WarningMessage]) -> None:
+    """Show the warnings held back during a run that succeeded, as Python would have."""
+    for w in caught:
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno, w.file, w.line)
+
+
+def _internal(exc: Exception) -> int:
+    """One line for an unexpected exception (a bug), or its traceback on request."""
+    if os.environ.get(TRACEBACK_ENV):
+        raise exc
+    text = " ".join(str(exc).split())
+    if len(text) > 300:
+        text = text[:297] + "..."
+    return _fail(
+        f"internal error: {type(exc).__name__}: {text} (a bug; {TRACEBACK_ENV}=1 shows "
+        "the traceback)",
+        3,
+    )
+
+
+def _main(argv: list[str]) -> None:
+    args = _parser().parse_args(_spread_active(argv))
+    _check_options(args)
+    _check_paths(args)
+    if args.command:
+        results, _ = _run_one(args.command, args)
+        if args.json:
+            atomic_write_json(args.json, results)
+    else:
+        _run_all(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``coilbench`` console script.
+
+    Every option is checked, then ``--json`` and ``--out``, before anything is computed.
+    Warnings raised on the way are shown after a successful run only; an error is one
+    line on stderr (the last one, after any progress lines; the only one with ``-q``).
+    ``--help`` prints argparse's help and exits with status 0.
 
     Parameters
     ----------
@@ -348,25 +513,23 @@ def main(argv: list[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit status: 0 done, 1 an OS error while writing, 2 a bad option or an
-        :class:`~allocator.errors.AllocatorError`, 130 interrupted (Ctrl-C).
+        The exit status: 0 done, 1 an OS error while writing, 2 a bad option or path
+        (argparse's errors included) or an :class:`~allocator.errors.AllocatorError`,
+        3 an unexpected exception (a bug), 130 interrupted (Ctrl-C).
     """
-    try:
-        args = _parser().parse_args(_spread_active(sys.argv[1:] if argv is None else argv))
-        _check_paths(args)
-        if args.command:
-            results, _ = _run_one(args.command, args)
-            if args.json:
-                atomic_write_json(args.json, results)
-        else:
-            _run_all(args)
-        return 0
-    except KeyboardInterrupt:
-        return _fail("interrupted", 130)
-    except (UsageError, AllocatorError) as exc:
-        return _fail(f"error: {exc}", 2)
-    except OSError as exc:
-        return _fail(f"error: {_os_message(exc)}", 1)
+    with warnings.catch_warnings(record=True) as caught:  # the filters stay as they are
+        try:
+            _main(sys.argv[1:] if argv is None else argv)
+        except KeyboardInterrupt:
+            return _fail("interrupted", 130)
+        except (UsageError, AllocatorError) as exc:
+            return _fail(f"error: {exc}", 2)
+        except OSError as exc:
+            return _fail(f"error: {_os_message(exc)}", 1)
+        except Exception as exc:
+            return _internal(exc)
+    _replay(caught)
+    return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,6 +18,7 @@ import numpy as np
 from plants.maglev.actuator import LinearMaglevActuator
 
 from ..constants import CLEARANCE, SWEEP_SPEED, WRENCH
+from ..options import scheme_counts
 from ..report import (
     Progress,
     atomic_write_json,
@@ -41,10 +42,22 @@ from .report import true_plant_report
 from .report_models import models_report
 from .true import SEEDS, TrueBench
 
-__all__ = ["CLEARANCE", "DEFAULT_ACTIVE", "SWEEP_SPEED", "WRENCH", "run", "summary", "sweep"]
+__all__ = [
+    "CLEARANCE",
+    "DEFAULT_ACTIVE",
+    "SWEEP_SPEED",
+    "TAKES_ACTIVE",
+    "WRENCH",
+    "check_options",
+    "run",
+    "summary",
+    "sweep",
+]
 
 NAME = "commutation"
 DEFAULT_ACTIVE = (5, 6, 7, 8, 9, 10)
+#: ``--active`` selects the schemes (5-10 coils).
+TAKES_ACTIVE = True
 
 
 def sweep(act: LinearMaglevActuator, n_active: int, step: float) -> dict[str, Any]:
@@ -250,10 +263,8 @@ def run(
     out: Path, *, quick: bool = False, active: list[int] | None = None, verbose: bool = True
 ) -> dict[str, Any]:
     """Run the experiment, write ``report.md``, ``results.json`` and PNGs into ``out``."""
+    schemes_n = check_options(active=active)
     act = LinearMaglevActuator()
-    schemes_n = list(active) if active else list(DEFAULT_ACTIVE)
-    for n in schemes_n:
-        act.scheme(n)  # validate before any work
     # 4 kHz sample rate at 0.02 m/s is a 5 µm step; --quick uses 0.25 mm
     step = 0.25e-3 if quick else SWEEP_SPEED / act.params.sample_rate
     prog = Progress(NAME, 2 * len(schemes_n) + 3, enabled=verbose)
@@ -394,3 +405,9 @@ def summary(results: dict[str, Any]) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of this subcommand (besides the common ones)."""
+
+
+def check_options(*, active: list[int] | None = None) -> list[int]:
+    """The schemes to run: ``--active``'s coil counts (each 5-10, none twice) or
+    :data:`DEFAULT_ACTIVE`; a ProblemError naming ``--active`` otherwise."""
+    return scheme_counts(active, DEFAULT_ACTIVE)

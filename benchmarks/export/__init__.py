@@ -6,6 +6,6 @@ re-exported here for :mod:`benchmarks.cli`).
 
 from __future__ import annotations
 
-from .run import run, summary
+from .run import TAKES_ACTIVE, check_options, run, summary
 
-__all__ = ["run", "summary"]
+__all__ = ["TAKES_ACTIVE", "check_options", "run", "summary"]

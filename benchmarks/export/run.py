@@ -27,16 +27,36 @@ from allocator.tables import CommutationTable, commutation_table
 from plants.maglev.actuator import LinearMaglevActuator
 
 from ..constants import CLEARANCE
+from ..options import finite, scheme_counts
 from ..report import Progress, atomic_write_json, atomic_write_text, md_figures, md_table, run_meta
 from .generated import generated_part
 from .study import error_plot, interpolation_error
 
-__all__ = ["DEFAULT_ACTIVE", "GRID_STEP", "STUDY_STEPS", "run", "summary", "table_for"]
+__all__ = [
+    "DEFAULT_ACTIVE",
+    "GRID_STEP",
+    "MAX_CLEARANCES",
+    "MIN_CLEARANCE_STEP_MM",
+    "STUDY_STEPS",
+    "TAKES_ACTIVE",
+    "check_options",
+    "run",
+    "summary",
+    "table_for",
+]
 
 NAME = "export"
 DEFAULT_ACTIVE = (5, 6, 7)
+#: ``--active`` selects the schemes (5-10 coils).
+TAKES_ACTIVE = True
 #: Breakpoint step along px [m]: linear interpolation stays within 1e-4 of the peak current.
 GRID_STEP = 0.1e-3
+#: Most breakpoints of ``--clearance-grid``: each one adds about 0.46 MB of table (10 coils
+#: x 3 x 1911 px breakpoints in float64) per scheme at the default step, twice that in
+#: the error study's finest table, and about 4x that in the CSV.
+MAX_CLEARANCES = 101
+#: Least ``--clearance-grid`` STEP (and STOP - START) [mm].
+MIN_CLEARANCE_STEP_MM = 1e-3
 #: Grid steps of the interpolation-error study [m].
 STUDY_STEPS = (0.05e-3, 0.1e-3, 0.2e-3, 0.5e-3, 1e-3, 2e-3)
 FORMATS = (".mat", ".csv", ".npz", ".h")
@@ -70,15 +90,46 @@ def table_for(
 
 
 def _clearances(spec: Sequence[float] | None) -> np.ndarray | None:
-    """``--clearance-grid START STOP STEP`` [mm] as breakpoints [m], or None."""
+    """``--clearance-grid START STOP STEP`` [mm] as breakpoints [m], or None.
+
+    At most :data:`MAX_CLEARANCES` breakpoints; a ProblemError naming the option otherwise.
+    """
     if spec is None:
         return None
-    start, stop, step = (float(v) for v in spec)
-    if not (0 < start < stop and step > 0 and all(map(math.isfinite, (start, stop, step)))):
+    if isinstance(spec, (str, bytes)) or len(spec) != 3:
+        raise ProblemError(f"--clearance-grid: expected START STOP STEP [mm], got {spec!r}")
+    start, stop, step = (finite(v, "--clearance-grid") for v in spec)
+    if not (0 < start < stop and step > 0):
         raise ProblemError(
-            f"--clearance-grid: expected 0 < START < STOP and STEP > 0 [mm], got {spec}"
+            f"--clearance-grid: expected 0 < START < STOP and STEP > 0 [mm], "
+            f"got {start:.15g} {stop:.15g} {step:.15g}"
+        )
+    if step < MIN_CLEARANCE_STEP_MM or stop - start < MIN_CLEARANCE_STEP_MM:
+        raise ProblemError(
+            f"--clearance-grid {start:.15g} {stop:.15g} {step:.15g}: STEP and STOP - START must be at "
+            f"least {MIN_CLEARANCE_STEP_MM:g} mm (breakpoints 1 µm apart or more)"
+        )
+    intervals = (stop - start) / step  # a float division: inf at worst, never an error
+    if not intervals <= MAX_CLEARANCES - 1 + 1e-9:
+        raise ProblemError(
+            f"--clearance-grid {start:.15g} {stop:.15g} {step:.15g}: {intervals:.4g} steps from START "
+            f"to STOP; at most {MAX_CLEARANCES - 1} (a larger STEP)"
         )
     return _grid(start * 1e-3, stop * 1e-3, step * 1e-3)
+
+
+def check_options(
+    *, active: list[int] | None = None, clearance_grid: Sequence[float] | None = None
+) -> tuple[list[int], np.ndarray | None]:
+    """The schemes (``--active``, each 5-10, none twice, or :data:`DEFAULT_ACTIVE`) and
+    the clearance breakpoints [m] (None without ``--clearance-grid``).
+
+    Raises
+    ------
+    ProblemError
+        An option outside its domain, named.
+    """
+    return scheme_counts(active, DEFAULT_ACTIVE), _clearances(clearance_grid)
 
 
 def run(
@@ -90,11 +141,8 @@ def run(
     clearance_grid: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``."""
+    schemes, gaps = check_options(active=active, clearance_grid=clearance_grid)
     act = LinearMaglevActuator()
-    schemes = list(active) if active else list(DEFAULT_ACTIVE)
-    for n in schemes:
-        act.scheme(n)  # validate before any work
-    gaps = _clearances(clearance_grid)
     steps = STUDY_STEPS[1::2] if quick else STUDY_STEPS
     prog = Progress(NAME, 2 * len(schemes) + 1, enabled=verbose)
     out.mkdir(parents=True, exist_ok=True)

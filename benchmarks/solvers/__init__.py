@@ -11,6 +11,6 @@ the real-time cost against plain numpy and the peers, :mod:`~benchmarks.solvers.
 
 from __future__ import annotations
 
-from .run import run, summary
+from .run import TAKES_ACTIVE, check_options, run, summary
 
-__all__ = ["run", "summary"]
+__all__ = ["TAKES_ACTIVE", "check_options", "run", "summary"]

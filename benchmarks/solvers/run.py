@@ -23,6 +23,7 @@ from typing import Any
 import allocator
 from allocator.errors import BackendNotFound
 
+from ..options import no_active
 from ..report import Progress, atomic_write_json, atomic_write_text, run_meta
 from . import report_sections as rs
 from . import scenarios as sc
@@ -33,9 +34,21 @@ from .performance import report_section
 from .plots import currents_plot, latency_plot
 from .targets import targets_section
 
-__all__ = ["NAME", "SLOW", "TOL", "backends", "run", "run_backend", "summary"]
+__all__ = [
+    "NAME",
+    "SLOW",
+    "TAKES_ACTIVE",
+    "TOL",
+    "backends",
+    "check_options",
+    "run",
+    "run_backend",
+    "summary",
+]
 
 NAME = "solvers"
+#: Fixed scenarios: no ``--active``.
+TAKES_ACTIVE = False
 #: Backends that rebuild a solver (or a cvxpy canonicalisation) on every call.
 SLOW = ("cvxpy", "qpsolvers:osqp", "qpsolvers:clarabel", "qpsolvers:highs", "qpsolvers:scs")
 SLOW_CAP = {"default": 200, "quick": 8}
@@ -100,6 +113,7 @@ def run(
     """Run every backend on every scenario and write the report.
 
     Writes ``report.md``, ``results.json`` and the PNGs into ``out``."""
+    check_options(active=active)
     missing = [p for p in ("cvxpy", "clarabel") if importlib.util.find_spec(p) is None]
     if missing:
         raise BackendNotFound(
@@ -176,3 +190,8 @@ def summary(results: dict[str, Any]) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of this subcommand (besides the common ones)."""
+
+
+def check_options(*, active: list[int] | None = None) -> None:
+    """Refuse ``--active``: the scenarios are fixed (ProblemError naming it)."""
+    no_active(active, NAME, "fixed scenarios (maglev and aircraft)")

@@ -9,6 +9,6 @@ references, runs and identification, :mod:`~benchmarks.stage.plots` the plots,
 
 from __future__ import annotations
 
-from .run import run, summary
+from .run import TAKES_ACTIVE, check_options, run, summary
 
-__all__ = ["run", "summary"]
+__all__ = ["TAKES_ACTIVE", "check_options", "run", "summary"]

@@ -27,6 +27,7 @@ from plants.dual_coil.params import StageParameters
 from plants.dual_coil.sim import simulate
 from plants.dual_coil.stage import DualCoilStage
 
+from ..options import no_active
 from ..report import Progress, atomic_write_json, atomic_write_text, run_meta
 from .experiments import (
     EXPERIMENTS,
@@ -41,9 +42,11 @@ from .experiments import (
 from .plots import plots
 from .report import report_md
 
-__all__ = ["NAME", "run", "summary"]
+__all__ = ["NAME", "TAKES_ACTIVE", "check_options", "run", "summary"]
 
 NAME = "stage"
+#: No coil schemes: no ``--active``.
+TAKES_ACTIVE = False
 PLANT_SEED = 0
 NOISE_SEED = 1
 RESOLUTION_SEEDS = (1, 2, 3)
@@ -253,7 +256,7 @@ def run(
 
     Writes ``report.md``, ``results.json`` and the PNG plots.
     """
-    del active  # not used by this subcommand
+    check_options(active=active)
     stage = DualCoilStage(seed=PLANT_SEED)
     stage.check_sample_rate()
     prog = Progress(NAME, len(EXPERIMENTS) + 5, enabled=verbose)
@@ -357,3 +360,8 @@ def summary(results: dict[str, Any]) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of this subcommand (besides the common ones)."""
+
+
+def check_options(*, active: list[int] | None = None) -> None:
+    """Refuse ``--active``: the dual-coil stage has no coil schemes (ProblemError)."""
+    no_active(active, NAME, "the dual-coil stage (no coil schemes)")

@@ -10,6 +10,6 @@ Modules, in the order of the data: :mod:`~benchmarks.sweep.spec` (the sweep and 
 
 from __future__ import annotations
 
-from .run import run, summary
+from .run import TAKES_ACTIVE, check_options, run, summary
 
-__all__ = ["run", "summary"]
+__all__ = ["TAKES_ACTIVE", "check_options", "run", "summary"]

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
+import struct
 import sys
 import time
 import traceback
@@ -44,6 +46,8 @@ __all__ = ["FLUSH_S", "FLUSH_TASKS", "HOLD_ENV", "ExecStats", "connect", "execut
 
 #: [s] how long to wait for a scheduler to answer, and for its first worker.
 CONNECT_S = 10
+#: [B] the most a dask handshake may announce (a scheduler of dask 2026.11 sends 58 B).
+HANDSHAKE_BYTES = 64 * 2**10
 #: Flush finished rows at least this often [s] ...
 FLUSH_S = 2.0
 #: ... or after this many finished tasks.
@@ -82,14 +86,19 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[tuple[Client
     scheduler
         Address of a running scheduler (``tcp://host:8786``); None starts a local cluster.
     workers
-        Local worker processes (default: one per core); ignored with ``scheduler``.
+        Local worker processes (default: one per core); ignored with ``scheduler`` (the
+        command refuses both together).
+
+    Raises
+    ------
+    ProblemError
+        One line naming ``--scheduler``: it cannot be reached ("cannot connect"), it is
+        not a dask scheduler (a peer that sends something else, or accepts and stays
+        silent for :data:`CONNECT_S`), or no worker joins it within :data:`CONNECT_S`.
     """
     t0 = time.perf_counter()
     if scheduler is not None:
-        try:
-            client = Client(scheduler, timeout=f"{CONNECT_S}s")
-        except (OSError, ValueError, TypeError) as exc:  # refused, timed out, bad address
-            raise ProblemError(f"--scheduler {scheduler}: cannot connect ({exc})") from exc
+        client = _remote_client(scheduler)
         with client:
             try:
                 client.wait_for_workers(1, timeout=CONNECT_S)
@@ -119,6 +128,128 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[tuple[Client
     ):
         client.wait_for_workers(n, timeout=120)
         yield client, time.perf_counter() - t0
+
+
+def _handshake_probe(scheduler: str) -> None:
+    """Refuse a TCP peer that does not send a dask handshake within :data:`CONNECT_S`.
+
+    A dask server writes its handshake (an 8-byte length, then that many bytes of
+    frames, a msgpack dict) as soon as it accepts a connection. dask's client waits for
+    it with no time limit, so a peer that never answers would hang
+    :class:`distributed.Client` for ever, and one that sends other bytes makes it fail
+    in ways that log tracebacks and leave a client whose clean-up blocks for 20 s. So
+    the handshake is read and decoded here first, with dask's own decoder, under a
+    deadline. Anything else (not a TCP address, refused, closed before a byte) is left
+    to dask, whose errors :func:`_remote_client` words.
+    """
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.protocol import loads
+    from distributed.protocol.utils import unpack_frames
+
+    try:
+        scheme, loc = parse_address(scheduler, strict=False)
+        host, port = parse_host_port(loc)
+    except ValueError:
+        return
+    if scheme != "tcp":  # tls: the client speaks first; ucx, inproc: not a socket
+        return
+    deadline = time.monotonic() + CONNECT_S
+    try:
+        sock = socket.create_connection((host, port), timeout=CONNECT_S)
+    except OSError:
+        return
+    not_dask = f"--scheduler {scheduler}: not a dask scheduler"
+    with sock:
+        try:
+            head = _recv(sock, 8, deadline)
+        except TimeoutError as exc:
+            raise ProblemError(
+                f"{not_dask} (it accepted the connection but sent no dask handshake within "
+                f"{CONNECT_S} s)"
+            ) from exc
+        except OSError:  # closed or reset before a byte: dask's own connect says so
+            return
+        (size,) = struct.unpack("Q", head)
+        if not 0 < size <= HANDSHAKE_BYTES:
+            raise ProblemError(
+                f"{not_dask} (its first message announces {size} bytes; a dask handshake "
+                f"is under {HANDSHAKE_BYTES})"
+            )
+        quiet = logging.getLogger("distributed")
+        level = quiet.level
+        quiet.setLevel(logging.CRITICAL + 1)  # dask logs a failed decode as CRITICAL
+        try:
+            frames, missing = unpack_frames(_recv(sock, size, deadline), partial=True)
+            if size + sum(missing) > HANDSHAKE_BYTES:
+                raise ValueError(f"frames of {size + sum(missing)} bytes")
+            frames += [memoryview(_recv(sock, n, deadline)) for n in missing]
+            info = loads(frames, deserialize=False)
+            if not isinstance(info, dict) or "pickle-protocol" not in info:
+                raise ValueError(f"a {type(info).__name__} without dask's handshake fields")
+        except (TimeoutError, OSError) as exc:
+            raise ProblemError(f"{not_dask} (its handshake stopped short: {_brief(exc)})") from exc
+        except Exception as exc:  # whatever dask's decoder makes of foreign bytes
+            raise ProblemError(
+                f"{not_dask} (its first message is not a dask handshake: {_brief(exc)})"
+            ) from exc
+        finally:
+            quiet.setLevel(level)
+
+
+def _recv(sock: socket.socket, n: int, deadline: float) -> bytes:
+    """Exactly ``n`` bytes from ``sock`` before ``deadline``; TimeoutError or OSError."""
+    data = b""
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError
+        sock.settimeout(left)
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise ConnectionResetError("closed")
+        data += chunk
+    return data
+
+
+def _remote_client(scheduler: str) -> Client:
+    """A client of the scheduler at ``scheduler``, or a one-line ProblemError.
+
+    Refused, unreachable or timed out is "cannot connect"; an address dask cannot parse,
+    or a peer that answers but does not speak dask's protocol (a web server, ssh: dask
+    then reads garbage as frame lengths and fails with ``MemoryError``, ``struct.error``
+    or ``ValueError``), is "not a dask scheduler". dask's own log lines about the failed
+    handshake are held back; the cause is kept on the ProblemError.
+    """
+    _handshake_probe(scheduler)
+    quiet = logging.getLogger("distributed")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL + 1)
+    try:
+        return Client(scheduler, timeout=f"{CONNECT_S}s")
+    except OSError as exc:  # refused, unreachable, timed out (TimeoutError is an OSError)
+        raise ProblemError(f"--scheduler {scheduler}: cannot connect ({_brief(exc)})") from exc
+    except Exception as exc:  # whatever a foreign peer's bytes (or the address) make dask raise
+        raise ProblemError(
+            f"--scheduler {scheduler}: not a dask scheduler ({_brief(exc)})"
+        ) from exc
+    finally:
+        quiet.setLevel(level)
+
+
+def _brief(exc: BaseException) -> str:
+    """``Type: message`` of ``exc`` on one line, at most 200 characters of message."""
+    if isinstance(exc, MemoryError):  # its message is the absurd size dask tried to allocate
+        return "MemoryError: the reply is not dask's protocol"
+    kind = type(exc)
+    name = (
+        kind.__qualname__
+        if kind.__module__ == "builtins"
+        else f"{kind.__module__}.{kind.__qualname__}"
+    )
+    text = " ".join(str(exc).split())
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return f"{name}: {text}" if text else name
 
 
 def _workers(client: Client) -> list[str]:

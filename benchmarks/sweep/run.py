@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,12 +21,26 @@ import numpy as np
 
 from allocator.errors import BackendNotFound, ProblemError
 
+from ..options import count, finite, scheme_counts
 from ..report import atomic_write_json, atomic_write_text, run_meta
-from .spec import SCHEME_KEY, SIZES, SweepSpec, TaskSpec, scheme_key
+from .spec import MAX_SEED, SCHEME_KEY, SIZES, SweepSpec, TaskSpec, scheme_key
 
-__all__ = ["DATA_DIR", "INSTALL", "NAME", "SPEEDUP_TARGET", "require_extra", "run", "summary"]
+__all__ = [
+    "DATA_DIR",
+    "INSTALL",
+    "NAME",
+    "SPEEDUP_TARGET",
+    "TAKES_ACTIVE",
+    "check_options",
+    "max_workers",
+    "require_extra",
+    "run",
+    "summary",
+]
 
 NAME = "sweep"
+#: ``--active`` selects the schemes (5-10 coils; default all six).
+TAKES_ACTIVE = True
 #: Folder of the datasets, beside the report folders under ``--out``.
 DATA_DIR = "sweep-data"
 INSTALL = "pip install 'coilbench[sweep]'"
@@ -33,6 +48,11 @@ INSTALL = "pip install 'coilbench[sweep]'"
 SPEEDUP_TARGET = 1.6
 #: Tasks pinned to one worker in the scale measurement (twice as many on two).
 SCALE_TASKS = {"quick": 3, "default": 8}
+#: Most tasks per worker of the scale measurement: two workers take twice as many from
+#: the quick size's draws at level 1 (25).
+MAX_SCALE_TASKS = SIZES["quick"][0] // 2
+#: Most local workers per core: each is a process of 145-190 MB (benchmarks.sweep.engine).
+WORKERS_PER_CORE = 4
 #: The study a projection is made for: draws and cluster cores.
 PROJECT_DRAWS, PROJECT_CORES = 100_000, 64
 _EXTRA = ("distributed", "pyarrow", "tqdm")
@@ -72,6 +92,75 @@ def make_spec(
         closed_loop=bool(closed_loop),
         schemes=tuple(int(n) for n in (active if active else range(5, 11))),
     )
+
+
+def max_workers() -> int:
+    """The most local workers ``--workers`` may ask for: :data:`WORKERS_PER_CORE` per core."""
+    return WORKERS_PER_CORE * (os.cpu_count() or 1)
+
+
+def check_options(
+    *,
+    quick: bool = False,
+    active: Sequence[int] | None = None,
+    draws: int | None = None,
+    levels: Sequence[float] | None = None,
+    seed: int = 1,
+    spec: float = 0.01,
+    closed_loop: bool = False,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    scale_tasks: int | None = None,
+) -> tuple[SweepSpec, int]:
+    """The sweep and the scale measurement's tasks per worker, from checked options.
+
+    Needs neither dask nor pyarrow: the command calls it before anything is created or
+    computed.
+
+    Raises
+    ------
+    ProblemError
+        An option outside its domain (named): ``--draws`` < 1, a level or ``--spec``
+        that is not finite, ``--workers`` outside 1..:func:`max_workers` or given with
+        ``--scheduler`` (whose workers are started by ``dask worker``), ``--scale-tasks``
+        outside 0..:data:`MAX_SCALE_TASKS`, an empty or blank ``--scheduler``, and every
+        check of :class:`~benchmarks.sweep.spec.SweepSpec`.
+    """
+    schemes = scheme_counts(active, range(5, 11))
+    if draws is not None:
+        draws = count(draws, "--draws", 1)
+    if levels is not None:
+        levels = [finite(v, "--levels") for v in levels]
+    seed = count(seed, "--seed", 0, MAX_SEED, " (int64)")
+    spec = finite(spec, "--spec")
+    sweep = make_spec(quick, schemes, draws, levels, seed, spec, closed_loop)
+    if scheduler is not None:
+        if (
+            not isinstance(scheduler, str)
+            or not scheduler.strip()
+            or scheduler != scheduler.strip()
+        ):
+            raise ProblemError(
+                f"--scheduler: expected an address (tcp://host:port), got {scheduler!r}"
+            )
+        if workers is not None:
+            raise ProblemError(
+                f"--workers {workers}: sizes the local cluster only; a --scheduler's workers "
+                "are the `dask worker` processes started for it"
+            )
+    if workers is not None:
+        count(workers, "--workers", 1, max_workers(), f" ({WORKERS_PER_CORE} per core)")
+    per_worker = (
+        SCALE_TASKS["quick" if quick else "default"] if scale_tasks is None else scale_tasks
+    )
+    per_worker = count(
+        per_worker,
+        "--scale-tasks",
+        0,
+        MAX_SCALE_TASKS,
+        f" (two workers take twice as many of the {SIZES['quick'][0]} sample draws)",
+    )
+    return sweep, per_worker
 
 
 def _pending(spec: SweepSpec, finished: set[tuple[Any, ...]]) -> tuple[list[TaskSpec], int]:
@@ -141,7 +230,7 @@ def run(
     scheduler, workers
         A running scheduler's address, or the local cluster's worker count.
     scale_tasks
-        Tasks per worker of the 1-vs-2-worker measurement (default 4 with ``quick``,
+        Tasks per worker of the 1-vs-2-worker measurement (default 3 with ``quick``,
         else 8); 0 skips it (``speedup_2_vs_1`` is then null, and says why).
 
     Raises
@@ -151,9 +240,18 @@ def run(
     ProblemError
         A bad option (named).
     """
-    sweep = make_spec(quick, active, draws, levels, seed, spec, closed_loop)
-    if workers is not None and workers < 1:
-        raise ProblemError(f"--workers: must be >= 1, got {workers}")
+    sweep, per_worker = check_options(
+        quick=quick,
+        active=active,
+        draws=draws,
+        levels=levels,
+        seed=seed,
+        spec=spec,
+        closed_loop=closed_loop,
+        scheduler=scheduler,
+        workers=workers,
+        scale_tasks=scale_tasks,
+    )
     require_extra()
     from .analysis import recovery, select, statistics
     from .engine import connect, execute, measure_scale
@@ -164,11 +262,6 @@ def run(
     store = ResultStore(data_dir if data_dir is not None else Path(out).parent / DATA_DIR)
     todo, skipped = _pending(sweep, store.finished())
     sample = make_spec(True, sweep.schemes, None, (1.0,), seed, spec, closed_loop).tasks()
-    per_worker = (
-        SCALE_TASKS["quick" if quick else "default"] if scale_tasks is None else scale_tasks
-    )
-    if per_worker < 0:
-        raise ProblemError(f"scale_tasks: must be >= 0, got {per_worker}")
     with connect(scheduler, workers) as (client, startup_s):
         n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
         scale = measure_scale(client, sample, per_worker)

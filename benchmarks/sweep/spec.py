@@ -22,6 +22,9 @@ from plants.maglev.true_params import TrueMaglevParameters
 __all__ = [
     "DRAW_COLUMNS",
     "KEY_COLUMNS",
+    "MAX_LEVEL",
+    "MAX_SEED",
+    "MAX_TASKS",
     "METRIC_COLUMNS",
     "MODELS",
     "RIPPLE_STEP",
@@ -153,6 +156,15 @@ class TaskSpec:
         return (self.root_seed, self.level, self.draw, self.closed_loop)
 
 
+#: Most tasks (draws x levels) of one sweep: its task list is built in memory (about
+#: 160 MB per million tasks, measured with tracemalloc).
+MAX_TASKS = 1_000_000
+#: Largest tolerance level: at 100 x the default σ's the amplifier-gain σ is 100 %.
+MAX_LEVEL = 100.0
+#: Root seeds are stored as int64.
+MAX_SEED = 2**63 - 1
+
+
 @dataclass(frozen=True)
 class SweepSpec:
     """The size of a sweep (``coilbench sweep`` options).
@@ -160,18 +172,19 @@ class SweepSpec:
     Parameters
     ----------
     draws
-        Draws per level (>= 1).
+        Draws per level (>= 1; draws × levels at most :data:`MAX_TASKS`).
     levels
-        Multipliers of the default tolerance σ's (> 0, distinct to 0.001).
+        Multipliers of the default tolerance σ's (in (0, :data:`MAX_LEVEL`], distinct to
+        0.001).
     seed
-        Root seed (>= 0).
+        Root seed (0 to :data:`MAX_SEED`).
     spec
-        Ripple specification as a fraction of the per-axis demand (10 N): a draw passes
-        when max(Fx RMS, Fz RMS) <= spec × 10 N and Ty RMS <= 0.01 N·m.
+        Ripple specification as a fraction of the per-axis demand (10 N), in (0, 1]: a
+        draw passes when max(Fx RMS, Fz RMS) <= spec × 10 N and Ty RMS <= 0.01 N·m.
     closed_loop
         Also run the fast move for every scheme and model.
     schemes
-        Active-coil counts (5-10).
+        Active-coil counts (5-10, distinct).
     """
 
     draws: int
@@ -189,18 +202,31 @@ class SweepSpec:
         for lv in self.levels:
             if not (math.isfinite(lv) and lv > 0):
                 raise ProblemError(f"--levels: each must be finite and > 0, got {lv}")
+            if lv > MAX_LEVEL:
+                raise ProblemError(
+                    f"--levels: each must be <= {MAX_LEVEL:g} (x the default σ's), got {lv}"
+                )
+        if self.draws * len(self.levels) > MAX_TASKS:
+            raise ProblemError(
+                f"--draws {self.draws} x {len(self.levels)} levels: at most {MAX_TASKS} tasks "
+                "in one sweep"
+            )
         keys = [_level_key(lv) for lv in self.levels]
         if len(set(keys)) != len(keys) or min(keys) < 1:
             raise ProblemError(
                 f"--levels: must be distinct and >= 0.001 at 0.001 resolution, got {self.levels}"
             )
-        if self.seed < 0:
-            raise ProblemError(f"--seed: must be >= 0, got {self.seed}")
-        if not (math.isfinite(self.spec) and self.spec > 0):
-            raise ProblemError(f"--spec: must be finite and > 0, got {self.spec}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ProblemError(f"--seed: must be in 0..{MAX_SEED} (int64), got {self.seed}")
+        if not (math.isfinite(self.spec) and 0 < self.spec <= 1):
+            raise ProblemError(
+                f"--spec: must be a fraction in (0, 1] of the 10 N demand, got {self.spec}"
+            )
         for n in self.schemes:
             if not 5 <= n <= 10:
                 raise ProblemError(f"--active: the maglev schemes are 5-10 coils, got {n}")
+        if len(set(self.schemes)) != len(self.schemes):
+            raise ProblemError(f"--active: each scheme once, got {list(self.schemes)}")
 
     def tasks(self) -> list[TaskSpec]:
         """Every task of the sweep, level by level, draw by draw."""
