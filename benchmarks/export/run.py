@@ -51,9 +51,10 @@ DEFAULT_ACTIVE = (5, 6, 7)
 TAKES_ACTIVE = True
 #: Breakpoint step along px [m]: linear interpolation stays within 1e-4 of the peak current.
 GRID_STEP = 0.1e-3
-#: Most breakpoints of ``--clearance-grid``: each one adds about 0.46 MB of table (10 coils
-#: x 3 x 1911 px breakpoints in float64) per scheme at the default step, twice that in
-#: the error study's finest table, and about 4x that in the CSV.
+#: Most breakpoints of ``--clearance-grid``: each one adds 0.46 MB of table (10 coils x 3
+#: x 1911 px breakpoints of the 5-coil scheme in float64) per scheme at the default step,
+#: twice that in the error study's finest table, and 1.0-2.0x that in each of the four
+#: files (measured on an 11-clearance 5-coil table: .npz 1.0, .csv 1.6, .h 1.7, .mat 2.0).
 MAX_CLEARANCES = 101
 #: Least ``--clearance-grid`` STEP (and STOP - START) [mm].
 MIN_CLEARANCE_STEP_MM = 1e-3
