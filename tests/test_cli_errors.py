@@ -144,6 +144,22 @@ def test_more_argparse_errors_are_one_line(argv, message, tmp_path, capsys, runs
     assert not out.exists()
 
 
+def test_argparse_error_of_the_real_command_is_one_line(tmp_path):
+    """The console script's process: stderr is the one line, as in the cases above."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "benchmarks.cli", "sweep", "--draws", "x", "--out", "r"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr == (
+        "coilbench: error: argument --draws: invalid int value: 'x' (see coilbench sweep --help)\n"
+    )
+    assert proc.stdout == "" and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("argv", [["--help"], ["export", "--help"], ["sweep", "-h"]])
 def test_help_is_unchanged(argv, capsys, runs):
     with pytest.raises(SystemExit) as info:
@@ -383,12 +399,21 @@ def no_tasks(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(engine, "execute", never)
     monkeypatch.setattr(engine, "measure_scale", never)
     monkeypatch.setattr(engine, "LocalCluster", never)
-    monkeypatch.setattr(engine, "CONNECT_S", 1)  # the silent peer's wait, and dask's
+    # the connection deadline: 1 s where it is the expected outcome whatever the machine's
+    # speed (a silent peer, a refused port), else a generous guard (see ``server``)
+    monkeypatch.setattr(engine, "CONNECT_S", 1)
 
 
 @pytest.fixture
-def server(request: pytest.FixtureRequest) -> Iterator[FakeServer]:
+def server(
+    request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch, no_tasks: None
+) -> Iterator[FakeServer]:
+    """A :class:`FakeServer`; one that answers gets 60 s to do so, not ``no_tasks``'s 1 s."""
     srv = FakeServer(request.param)
+    if request.param is not None:
+        from benchmarks.sweep import engine
+
+        monkeypatch.setattr(engine, "CONNECT_S", 60)
     yield srv
     srv.close()
 
