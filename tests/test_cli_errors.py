@@ -273,9 +273,9 @@ def test_plain_run_gives_active_only_to_the_subcommands_that_take_it(tmp_path, c
 
 DOMAIN = [
     # a grid step that overflows or is absurd
-    (["export", "--clearance-grid", "1", "3", "1e-300"], "--clearance-grid 1 3 1e-300: STEP"),
-    (["export", "--clearance-grid", "1", "1e308", "1"], "steps from START to STOP; at most 100"),
-    (["export", "--clearance-grid", "1", "3", "0.0199"], "100.5 steps from START to STOP"),
+    (["export", "--clearance-grid", "1", "3", "1e-300"], "gives inf clearances, more than 250"),
+    (["export", "--clearance-grid", "1", "1e308", "1"], "gives inf clearances, more than 250"),
+    (["export", "--clearance-grid", "1", "3", "0.0079"], "gives 255 clearances, more than 250"),
     (["export", "--clearance-grid", "1", "1.0000001", "1e-9"], "at least 0.001 mm"),
     (["export", "--clearance-grid", "2", "1", "0.5"], "expected 0 < START < STOP"),
     (["export", "--clearance-grid", "0", "1", "0.5"], "expected 0 < START < STOP"),

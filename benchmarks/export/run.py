@@ -51,11 +51,6 @@ DEFAULT_ACTIVE = (5, 6, 7)
 TAKES_ACTIVE = True
 #: Breakpoint step along px [m]: linear interpolation stays within 1e-4 of the peak current.
 GRID_STEP = 0.1e-3
-#: Most breakpoints of ``--clearance-grid``: each one adds 0.46 MB of table (10 coils x 3
-#: x 1911 px breakpoints of the 5-coil scheme in float64) per scheme at the default step,
-#: twice that in the error study's finest table, and 1.0-2.0x that in each of the four
-#: files (measured on an 11-clearance 5-coil table: .npz 1.0, .csv 1.6, .h 1.7, .mat 2.0).
-MAX_CLEARANCES = 101
 #: Least ``--clearance-grid`` STEP (and STOP - START) [mm].
 MIN_CLEARANCE_STEP_MM = 1e-3
 #: Grid steps of the interpolation-error study [m].
@@ -64,9 +59,22 @@ FORMATS = (".mat", ".csv", ".npz", ".h")
 WRENCH_NAMES, WRENCH_UNITS = ("Fx", "Fz", "Ty"), ("N", "N", "N*m")
 
 
+#: Most clearance breakpoints ``--clearance-grid`` may ask for (the 2-D table of 5 coils
+#: over px at 0.1 mm then holds 1911 x 250 x 30 = 1.4e7 values, within MAX_TABLE_VALUES).
+#: Each clearance adds 0.46 MB of table per scheme at the default step, twice that in the
+#: error study's finest table, and 1.0-2.0x that in each of the four files (measured on an
+#: 11-clearance 5-coil table: .npz 1.0, .csv 1.6, .h 1.7, .mat 2.0).
+MAX_CLEARANCES = 250
+
+
+def _count(lo: float, hi: float, step: float) -> float:
+    """Breakpoints from lo to hi at most ``step`` apart, as a float (may be huge or inf)."""
+    return math.ceil((hi - lo) / step - 1e-9) + 1 if (hi - lo) / step < 1e15 else math.inf
+
+
 def _grid(lo: float, hi: float, step: float) -> np.ndarray:
     """Breakpoints from lo to hi, both included, at most ``step`` apart."""
-    return np.linspace(lo, hi, math.ceil((hi - lo) / step - 1e-9) + 1)
+    return np.linspace(lo, hi, int(_count(lo, hi, step)))
 
 
 def table_for(
@@ -105,16 +113,17 @@ def _clearances(spec: Sequence[float] | None) -> np.ndarray | None:
             f"--clearance-grid: expected 0 < START < STOP and STEP > 0 [mm], "
             f"got {start:.15g} {stop:.15g} {step:.15g}"
         )
+    count = _count(start, stop, step)
+    if count > MAX_CLEARANCES:
+        raise ProblemError(
+            f"--clearance-grid: a {step:.15g} mm step from {start:.15g} to {stop:.15g} mm "
+            f"gives {count:.4g} clearances, more than {MAX_CLEARANCES} "
+            f"(STEP >= {(stop - start) / (MAX_CLEARANCES - 1):.3g} mm)"
+        )
     if step < MIN_CLEARANCE_STEP_MM or stop - start < MIN_CLEARANCE_STEP_MM:
         raise ProblemError(
-            f"--clearance-grid {start:.15g} {stop:.15g} {step:.15g}: STEP and STOP - START must be at "
-            f"least {MIN_CLEARANCE_STEP_MM:g} mm (breakpoints 1 µm apart or more)"
-        )
-    intervals = (stop - start) / step  # a float division: inf at worst, never an error
-    if not intervals <= MAX_CLEARANCES - 1 + 1e-9:
-        raise ProblemError(
-            f"--clearance-grid {start:.15g} {stop:.15g} {step:.15g}: {intervals:.4g} steps from START "
-            f"to STOP; at most {MAX_CLEARANCES - 1} (a larger STEP)"
+            f"--clearance-grid {start:.15g} {stop:.15g} {step:.15g}: STEP and STOP - START "
+            f"must be at least {MIN_CLEARANCE_STEP_MM:g} mm (breakpoints 1 µm apart or more)"
         )
     return _grid(start * 1e-3, stop * 1e-3, step * 1e-3)
 

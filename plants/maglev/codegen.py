@@ -18,8 +18,10 @@ and the correction. A commutation is exported for one calibration, the compiler 
 constants, and on a microcontroller the tables sit in flash; a new calibration is a new
 export (the header carries a hash of its parameters). Return codes: ``CB_OK`` 0,
 ``CB_OUTSIDE`` 1 (px outside the stroke), ``CB_PEAK`` 2 (a current above the peak),
-``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (pz <= 0, |θ| beyond the
-model's range, or a non-finite input). On any code but 0 the output is left untouched;
+``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (a non-finite input, or a
+pose outside the model's domain, :func:`domain`: the clearance bounds, where the field
+falls below the model's floor on Γ, and the angle), checked in that order: ``CB_DOMAIN``
+before ``CB_OUTSIDE``. On any code but 0 the output is left untouched;
 nothing is clipped. No dynamic allocation, no recursion, no global mutable state, fixed
 loop bounds; ``double`` and ``float`` variants.
 """
@@ -28,7 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -38,7 +40,7 @@ from allocator.arrays import FloatArray
 from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import ProblemError
 
-__all__ = ["RETURN_CODES", "CSource", "generate"]
+__all__ = ["RETURN_CODES", "CDomain", "CSource", "domain", "generate"]
 
 #: Return codes of the generated functions.
 RETURN_CODES = {0: "CB_OK", 1: "CB_OUTSIDE", 2: "CB_PEAK", 3: "CB_SINGULAR", 4: "CB_DOMAIN"}
@@ -59,6 +61,56 @@ class CSource:
     batch_functions: dict[int, str]
     real: str
     digest: str
+    #: The pose domain baked into the C (:func:`domain`).
+    domain: CDomain = field(default_factory=lambda: CDomain())
+
+
+@dataclass(frozen=True)
+class CDomain:
+    """The pose domain the generated C enforces (``CB_DOMAIN`` outside it).
+
+    ``min_clearance < pz <= max_clearance`` [m], ``|theta| <= max_theta`` [rad],
+    ``px_min <= px <= px_max`` [m], every input finite. Infinite bounds are not emitted.
+    """
+
+    min_clearance: float = 0.0
+    max_clearance: float = math.inf
+    max_theta: float = math.inf
+    px_min: float = -math.inf
+    px_max: float = math.inf
+
+    @property
+    def ordered(self) -> bool:
+        """Whether the bounds are ordered and not NaN."""
+        return bool(
+            self.min_clearance < self.max_clearance
+            and self.max_theta > 0
+            and self.px_min < self.px_max
+        )
+
+
+def domain(model: Any) -> CDomain:
+    """The pose domain the C enforces, read from the model.
+
+    The model's ``domain`` (a :class:`~plants.maglev.model.PoseDomain`: ``pz`` bounds,
+    ``theta_max``, ``px`` bounds) where it has one: the same rule as its Python path, so
+    a pose the Python path refuses with :class:`~allocator.OutOfDomain` is ``CB_DOMAIN``.
+    Without one: ``pz > 0``, the model's ``max_clearance`` [m] if it states one (else no
+    upper bound), and ``|θ| <= model.max_theta``.
+    """
+    dom = getattr(model, "domain", None)
+    if dom is not None and hasattr(dom, "pz") and hasattr(dom, "theta_max"):
+        lo, hi = (float(v) for v in dom.pz)
+        px = tuple(float(v) for v in getattr(dom, "px", (-math.inf, math.inf)))
+        out = CDomain(lo, hi, float(dom.theta_max), px[0], px[1])
+    else:
+        zmax = getattr(model, "max_clearance", None)
+        out = CDomain(0.0, math.inf if zmax is None else float(zmax), float(model.max_theta))
+    if not out.ordered or math.isnan(out.min_clearance):
+        raise ProblemError(
+            f"model: its domain must have ordered bounds and max_theta > 0, got {out}"
+        )
+    return out
 
 
 def _lit(v: float, real: str) -> str:
@@ -100,6 +152,23 @@ def _function(
     else:
         out_expr = "cur[k]"
     gamma = _gamma_c(model, prefix, real, a)
+    dom = domain(model)
+    big = lit(float(np.finfo(np.float32 if real == "float" else np.float64).max))
+    tests = [f"!(z > {lit(dom.min_clearance)})"]
+    words = [f"{dom.min_clearance!r} < pz"]
+    if math.isfinite(dom.max_clearance):
+        tests.append(f"!(z <= {lit(dom.max_clearance)})")
+        words[0] += f" <= {dom.max_clearance!r} m"
+    tests.append(f"!({m['fabs']}(th) <= {lit(dom.max_theta)})")
+    words.append(f"|theta| <= {dom.max_theta!r}")
+    if math.isfinite(dom.px_min):
+        tests.append(f"!(x >= {lit(dom.px_min)})")
+    if math.isfinite(dom.px_max):
+        tests.append(f"!(x <= {lit(dom.px_max)})")
+    if math.isfinite(dom.px_min) or math.isfinite(dom.px_max):
+        words.append(f"{dom.px_min!r} <= px <= {dom.px_max!r}")
+    domain_test = " || ".join(tests)
+    domain_words = ", ".join(words)
     quad = _quad_array(model, prefix, real) if model._periodic else ""
     return f"""
 /* ---- {a} active coils: stroke [{lo!r}, {hi!r}] m ---- */
@@ -114,11 +183,13 @@ static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}
     {real} m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
     {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw, q;
     int alpha, first, j, k;
-    if (!(z > 0) || !({m["fabs"]}(th) <= {lit(model.max_theta)})) return CB_DOMAIN;
-    if (!({m["fabs"]}(w[0]) <= {lit(3e38 if real == "float" else 1e308)})
-        || !({m["fabs"]}(w[1]) <= {lit(3e38 if real == "float" else 1e308)})
-        || !({m["fabs"]}(w[2]) <= {lit(3e38 if real == "float" else 1e308)}))
+    /* the model's domain (CB_DOMAIN): every input finite (NaN fails each comparison),
+       {domain_words}; then the scheme's stroke (CB_OUTSIDE) */
+    if (!({m["fabs"]}(x) <= {big}) || !({m["fabs"]}(z) <= {big}) || !({m["fabs"]}(th) <= {big})
+        || !({m["fabs"]}(w[0]) <= {big}) || !({m["fabs"]}(w[1]) <= {big})
+        || !({m["fabs"]}(w[2]) <= {big}))
         return CB_DOMAIN;
+    if ({domain_test}) return CB_DOMAIN;
     if (!(x >= {lit(lo)} && x <= {lit(hi)})) return CB_OUTSIDE;
     /* the window alpha, clamped: the last window owns the stroke's end (eqs. 7-9) */
     q = (x - {lit(scheme.r_min)}) / {lit(scheme.pitch)};
@@ -265,22 +336,58 @@ def generate(
     """
     if not all(hasattr(model, a) for a in ("params", "coil_centres", "_quad", "max_theta")):
         raise ProblemError(f"model: expected a MaglevModel, got {type(model).__name__}")
-    if real not in _MATH:
+    domain(model)
+    if not isinstance(real, str) or real not in _MATH:
         raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
-    if not (math.isfinite(peak) and peak > 0):
-        raise ProblemError(f"peak: must be finite and > 0 [A], got {peak}")
+    if (
+        isinstance(peak, bool)
+        or not isinstance(peak, int | float | np.integer | np.floating)
+        or not (math.isfinite(peak) and peak > 0)
+    ):
+        raise ProblemError(f"peak: must be a finite number > 0 [A], got {peak!r}")
+    if isinstance(schemes, CommutationScheme) or not isinstance(schemes, list | tuple):
+        raise ProblemError(f"schemes: expected a list of CommutationScheme, got {schemes!r:.80}")
+    if not schemes:
+        raise ProblemError("schemes: expected at least one scheme, got an empty list")
     if correction is not None:
-        gain, offset = (np.asarray(v, dtype=np.float64) for v in correction)
+        if isinstance(correction, str) or len(correction) != 2:
+            raise ProblemError(f"correction: expected (gain, offset), got {correction!r:.80}")
+        gain, offset = (np.asarray(v) for v in correction)
+        if gain.dtype.kind not in "iuf" or offset.dtype.kind not in "iuf":
+            raise ProblemError(
+                f"correction: gain and offset must be real numbers, got {gain.dtype}, "
+                f"{offset.dtype}"
+            )
         if gain.shape != (model.n_coils,) or offset.shape != (model.n_coils,):
             raise ProblemError(f"correction: expected ({model.n_coils},) gain and offset")
+        with np.errstate(divide="ignore", over="ignore"):
+            inv = 1.0 / gain
         if not (np.isfinite(gain).all() and np.isfinite(offset).all() and (gain > 0).all()):
             raise ProblemError("correction: gains must be finite and > 0, offsets finite")
+        if not np.isfinite(inv).all():
+            raise ProblemError(
+                f"correction: gains must have a finite reciprocal, got {gain[~np.isfinite(inv)]}"
+            )
+        gain, offset = gain.astype(np.float64), offset.astype(np.float64)
         correction = (gain, offset)
     sfx = "_f" if real == "float" else ""
     funcs, batch, parts = {}, {}, []
-    for sch in schemes:
+    for j, sch in enumerate(schemes):
         if not isinstance(sch, CommutationScheme) or sch.n_coils != model.n_coils:
-            raise ProblemError(f"schemes: expected CommutationScheme of {model.n_coils} coils")
+            raise ProblemError(
+                f"schemes[{j}]: expected a CommutationScheme of {model.n_coils} coils, got "
+                f"{sch!r:.80}"
+            )
+        if sch.n_active in funcs:
+            raise ProblemError(
+                f"schemes[{j}]: the {sch.n_active}-coil scheme is given twice (each scheme "
+                "names its C functions cb<n>_...)"
+            )
+        if sch.axis != 0 or sch.pitch != model.params.coil_pitch:
+            raise ProblemError(
+                f"schemes[{j}]: expected the model's raised-cosine scheme along px at its coil "
+                f"pitch, got axis {sch.axis}, pitch {sch.pitch}"
+            )
         prefix = f"cb{sch.n_active}{sfx}"
         funcs[sch.n_active] = f"{prefix}_commutate"
         batch[sch.n_active] = f"{prefix}_commutate_batch"
@@ -316,4 +423,4 @@ def generate(
         f"/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}. */\n"
         f'#include <math.h>\n#include "commutation{sfx}.h"\n' + body
     )
-    return CSource(header, source, funcs, batch, real, digest)
+    return CSource(header, source, funcs, batch, real, digest, domain(model))
