@@ -314,11 +314,12 @@ def test_inlined_true_force_constant_matches_method(stage: DualCoilStage) -> Non
     from plants.dual_coil.sim import _true_k_constants
 
     for coil in ("macro", "micro"):
-        kb, a, sp, sm, d0, d1, ph = _true_k_constants(stage, coil)
+        kb, a, sp, sm, d0, d1, ph, sl, sat = _true_k_constants(stage, coil)
         for x, i in ((-4e-3, 0.3), (1e-3, -0.2), (4.9e-3, 1.0)):
             u = x / stage.params.stroke
             k = kb * (1 - a * u * u) * (sp if i >= 0 else sm)
-            k *= 1 + d0 + d1 * _m.sin(2 * _m.pi * x / stage.params.k_ripple_period + ph)
+            k *= 1 + d0 + sl * u + d1 * _m.sin(2 * _m.pi * x / stage.params.k_ripple_period + ph)
+            k *= 1 - sat * i * i
             assert k == pytest.approx(stage.k_true(coil, x, i), rel=1e-12)
 
 

@@ -11,14 +11,34 @@ plant-parameters §4.2 are used and tagged ``[ESTIMATE]``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 from allocator.errors import ProblemError
 
 from .._checks import as_count, as_scalar
 from .._params import Param
 
-__all__ = ["StageParameters", "flexure_stiffness"]
+__all__ = ["FORCE_CONSTANT_FAMILIES", "StageParameters", "flexure_stiffness"]
+
+#: The force-constant families, as the StageParameters fields each sets. ``"fitted"`` is the
+#: default (benchmarks/stage/fit.py, record plants/dual_coil/k_fit.json); ``"stand_in_x5"``
+#: the curves used before it (plant-parameters §4.2 stand-ins scaled ×5, a seeded 0.1 %
+#: mismatch with a 4 mm ripple), kept to show the change.
+FORCE_CONSTANT_FAMILIES: dict[str, dict[str, float]] = {
+    "stand_in_x5": {
+        "k_macro_curvature": 0.25,
+        "k_macro_asymmetry": 0.125,
+        "k_micro_curvature": 0.15,
+        "k_micro_asymmetry": 0.10,
+        "k_macro_offset": 0.0,
+        "k_macro_slope": 0.0,
+        "k_macro_saturation": 0.0,
+        "k_micro_offset": 0.0,
+        "k_micro_slope": 0.0,
+        "k_micro_saturation": 0.0,
+        "k_uncertainty": 0.001,
+    },
+}
 
 _SOURCES: dict[str, tuple[str, str]] = {
     "mass": ("kg", "[PAPER] eq. 20 / §4.1: identified motional mass 0.090 kg"),
@@ -42,13 +62,37 @@ _SOURCES: dict[str, tuple[str, str]] = {
         "-",
         "[ESTIMATE] push/pull 1 ± s: same stator mechanism as the macro coil (§2.5; not in plant-parameters §4.2): 0.02 scaled ×5",
     ),
+    "k_macro_offset": (
+        "-",
+        "[FITTED] δ0 of the true macro K against the F-I curve (d3 of Fig. 7): K_true = K_model·(1 + δ0 + δ1·x/x_max)·(1 − σ i²); bounds ±2 % (the §3.3 force-sensor slope fit and the open-loop dots that 'line up'); fit of benchmarks/stage/fit.py, record plants/dual_coil/k_fit.json",
+    ),
+    "k_macro_slope": (
+        "-",
+        "[FITTED] δ1, the position-dependent part of that mismatch (linear over the stroke); bounds ±2 %, as δ0",
+    ),
+    "k_macro_saturation": (
+        "1/A²",
+        "[FITTED] σ: the true K falls as 1 − σ i² with the current (§2.5: 'the stator saturates', §3.3: slopes 'take saturation into consideration'); the F-I curve is the small-current slope; bounds 0-0.02 /A² (≤ 2 % at 1 A, the current kept below at full stroke, §2.2)",
+    ),
+    "k_micro_offset": (
+        "-",
+        "[FITTED] δ0 of the true micro K against its F-I curve (d7); bounds ±5 %: forces ≤ 1 N measured with a 0.01 N sensor (§3.3), 0.5 N/A printed with one digit",
+    ),
+    "k_micro_slope": (
+        "-",
+        "estimate: δ1 of the micro coil, 0 (micro forces of a few mN do not resolve it)",
+    ),
+    "k_micro_saturation": (
+        "1/A²",
+        "estimate: σ of the micro coil, 0 (its currents are a few mA)",
+    ),
     "k_uncertainty": (
         "-",
-        "estimate: d3/d7 of Fig. 7, rms mismatch between the true force constant and the F-I block's curve: 0.1 %, the slope fit of §3.3 (0.01 N sensor resolution over forces of ≈10 N); 0.3 % already doubles the macro-only 5 mm error beyond Table 2",
+        "estimate: seeded rms mismatch (offset u/√2, 4 mm sine ripple u) of the previous stand-in model, key 'stand_in_x5' (0.1 %); 0 in the fitted family, whose mismatch is δ0, δ1, σ",
     ),
     "k_ripple_period": (
         "m",
-        "estimate: period of the position-dependent part of that mismatch, 4 mm: shorter than the stroke so that the mismatch varies along it (no paper basis)",
+        "estimate: period of the seeded ripple of 'stand_in_x5', 4 mm (no paper basis; unused when k_uncertainty = 0)",
     ),
     "g_macro": ("A/V", "[PAPER] eq. 15: measured macro drive transconductance 0.4318 A/V"),
     "i0_macro": ("A", "[PAPER] eq. 15: macro drive zero offset −0.0047 A"),
@@ -154,9 +198,16 @@ class StageParameters:
         (push = positive current).
     k_micro, k_micro_curvature, k_micro_asymmetry
         The same for the micro coil.
+    k_macro_offset, k_macro_slope, k_macro_saturation
+        Mismatch of the true macro force constant against the F-I curve (d3):
+        :math:`K_{true} = K (1 + \\delta_0 + \\delta_1 x/x_{max})(1 - \\sigma i^2)`, offset
+        :math:`\\delta_0`, position slope :math:`\\delta_1` and saturation :math:`\\sigma`
+        [1/A²].
+    k_micro_offset, k_micro_slope, k_micro_saturation
+        The same for the micro coil (d7).
     k_uncertainty, k_ripple_period
-        Relative rms mismatch of the true force constants against the model curves (d3,
-        d7) and the period [m] of its position-dependent part.
+        Seeded rms mismatch of the previous stand-in family (``"stand_in_x5"``; 0 in the
+        fitted one) and the period [m] of its sine ripple.
     g_macro, i0_macro, g_micro, i0_micro
         Drive transconductance [A/V] and zero offset [A]: :math:`I = g V + i_0` (eqs. 15-16).
     drive_bandwidth
@@ -188,6 +239,12 @@ class StageParameters:
     k_micro: float = 0.5
     k_micro_curvature: float = 0.15
     k_micro_asymmetry: float = 0.10
+    k_macro_offset: float = 0.0
+    k_macro_slope: float = 0.0
+    k_macro_saturation: float = 0.0
+    k_micro_offset: float = 0.0
+    k_micro_slope: float = 0.0
+    k_micro_saturation: float = 0.0
     k_uncertainty: float = 0.001
     k_ripple_period: float = 4e-3
     g_macro: float = 0.4318
@@ -211,8 +268,17 @@ class StageParameters:
     current_noise_micro: float = 1e-6
     force_noise: float = 2e-5
 
-    _SIGNED = ("i0_macro", "i0_micro")
+    _SIGNED = (
+        "i0_macro",
+        "i0_micro",
+        "k_macro_offset",
+        "k_macro_slope",
+        "k_micro_offset",
+        "k_micro_slope",
+    )
     _NONNEG = (
+        "k_macro_saturation",
+        "k_micro_saturation",
         "k_macro_curvature",
         "k_macro_asymmetry",
         "k_micro_curvature",
@@ -250,11 +316,40 @@ class StageParameters:
                 raise ProblemError(
                     f"StageParameters.{name}: must be < 0.5, got {getattr(self, name)}"
                 )
+        for name in ("k_macro_offset", "k_macro_slope", "k_micro_offset", "k_micro_slope"):
+            if abs(float(getattr(self, name))) >= 0.25:
+                raise ProblemError(
+                    f"StageParameters.{name}: must lie in (-0.25, 0.25), got {getattr(self, name)}"
+                )
+        for coil in ("macro", "micro"):
+            sigma = float(getattr(self, f"k_{coil}_saturation"))
+            i_lim = self.current_limit(coil)
+            if sigma * i_lim**2 >= 0.5:
+                raise ProblemError(
+                    f"StageParameters.k_{coil}_saturation: {sigma} 1/A² more than halves K at the "
+                    f"{i_lim:.3g} A current limit (σ·I² must be < 0.5)"
+                )
         if self.drive_drop >= min(self.supply_macro, self.supply_micro):
             raise ProblemError(
                 f"StageParameters.drive_drop: {self.drive_drop} V leaves no voltage from the "
                 f"supplies {self.supply_macro} V / {self.supply_micro} V"
             )
+
+    def with_(self, **changes: float) -> StageParameters:
+        """A copy with some real-valued fields changed (validated again)."""
+        return replace(self, **changes)  # type: ignore[arg-type]  # dac_bits is the one int
+
+    def with_family(self, name: str) -> StageParameters:
+        """A copy with the force-constant family ``name`` (``"fitted"`` or ``"stand_in_x5"``)."""
+        if name == "fitted":
+            defaults = StageParameters()
+            keys = FORCE_CONSTANT_FAMILIES["stand_in_x5"]
+            return self.with_(**{k: float(getattr(defaults, k)) for k in keys})
+        if name not in FORCE_CONSTANT_FAMILIES:
+            raise ProblemError(
+                f"family: expected 'fitted' or one of {sorted(FORCE_CONSTANT_FAMILIES)}, got {name!r}"
+            )
+        return self.with_(**FORCE_CONSTANT_FAMILIES[name])
 
     @property
     def ts(self) -> float:

@@ -19,6 +19,7 @@ inverse blocks of one coil, for identification).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 from allocator.errors import ProblemError
 
 from .._checks import as_count, as_flag, as_name, as_real_array, as_scalar, check_instance
+from .ablation import Ablation, ablated_stage
 from .control import ControllerGains, check_stable
 from .stage import DualCoilStage
 
@@ -134,6 +136,7 @@ def simulate(
     micro_limit: float | None = None,
     substeps: int = 5,
     check_gains: bool = True,
+    ablation: Ablation | None = None,
 ) -> SimResult:
     """Run the stage for ``len(reference)`` samples from rest.
 
@@ -164,6 +167,12 @@ def simulate(
         :meth:`~plants.dual_coil.params.StageParameters.current_limit`).
     substeps
         Plant sub-steps per sample (≥ 1).
+    check_gains
+        Check the linearised loop's stability first (raises
+        :class:`~plants.dual_coil.stage.UnstableLoop`).
+    ablation
+        Error sources to switch off (:class:`~plants.dual_coil.ablation.Ablation`; default
+        none).
     """
     check_instance(stage, DualCoilStage, "stage")
     mode = as_name(mode, "mode", MODES)  # type: ignore[assignment]
@@ -175,6 +184,17 @@ def simulate(
         check_instance(gains, ControllerGains, "gains")
     if backend is not None:
         as_name(backend, "backend")
+    abl = Ablation() if ablation is None else ablation
+    check_instance(abl, Ablation, "ablation")
+    if abl.active:
+        stage = ablated_stage(stage, abl)
+    quant_m, quant_u = not abl.dac_macro, not abl.dac_micro
+    quant_y, lag, vlimit, align = (
+        not abl.encoder,
+        not abl.drive_lag,
+        not abl.voltage_limit,
+        abl.p_inv_delay,
+    )
     p = stage.params
     stage.check_sample_rate()
     ref = as_real_array(reference, "reference")
@@ -241,6 +261,8 @@ def simulate(
     }
     x = v = im = iu = 0.0
     r1 = r2 = y1 = y2 = 0.0
+    fc1 = fc2 = 0.0
+    v_top = p.dac_range * (1.0 - 2.0 ** (1 - p.dac_bits))
     e_prev = integ = deriv = 0.0
     ef_prev = integ_u = 0.0
     failure: str | None = None
@@ -250,7 +272,7 @@ def simulate(
     macro_on = not (mode == "open_loop" and open_loop_coil == "micro")
     last = n
     for k in range(n):
-        y = round(x / res) * res
+        y = round(x / res) * res if quant_y else x
         r = refl[k]
         fu = 0.0
         if mode == "open_loop":
@@ -266,7 +288,8 @@ def simulate(
             fcmd += kp * (e + ki * integ + kd * deriv)
             if mode != "macro":
                 finf = m * (y - 2.0 * y1 + y2) / ts**2 + c * (y - y1) / ts + ks * y
-                ef = fcmd - finf
+                ef = (0.5 * (fc1 + fc2) if align else fcmd) - finf
+                fc2, fc1 = fc1, fcmd
                 integ_u += ts * ef_prev
                 ef_prev = ef
                 fu = kpu * (ef + kiu * integ_u)
@@ -274,7 +297,7 @@ def simulate(
         # macro coil: Force-to-Current, Current-to-Voltage, DAC
         w = fcmd + fu if mode == "allocation" else fcmd
         kmm = k_model("macro", y, w) if force_compensation else km_avg
-        vm, sat = dac((w / kmm - i0m) / gm) if macro_on else (0.0, False)
+        vm, sat = _dac(dac, (w / kmm - i0m) / gm, quant_m, v_top) if macro_on else (0.0, False)
         ev["dac_macro"] += sat
         if mode == "allocation":
             iq = gm * vm + i0m
@@ -285,13 +308,15 @@ def simulate(
         else:
             kum = k_model("micro", y, fu) if force_compensation else ku_avg
             iu_des = fu / kum
-        vu, sat = dac((iu_des - i0u) / gu) if micro_on else (0.0, False)
+        vu, sat = _dac(dac, (iu_des - i0u) / gu, quant_u, v_top) if micro_on else (0.0, False)
         ev["dac_micro"] += sat
         imc = gm * vm + i0m + n_im[k] if macro_on else 0.0
         iuc = gu * vu + i0u + n_iu[k] if micro_on else 0.0
         out["f"][k], out["vm"][k], out["vu"][k] = w, vm, vu
         out["x"][k], out["y"][k], out["im"][k], out["iu"][k] = x, y, im, iu
         dist = n_f[k]
+        if not lag:
+            im, iu = imc, iuc
         for _ in range(substeps):
             # k_true inlined (the hot path): model curve times the seeded mismatch
             uu = x * inv_stroke
@@ -299,17 +324,19 @@ def simulate(
                 tm[0]
                 * (1.0 - tm[1] * uu * uu)
                 * (tm[2] if imc >= 0.0 else tm[3])
-                * (1.0 + tm[4] + tm[5] * math.sin(wr * x + tm[6]))
+                * (1.0 + tm[4] + tm[7] * uu + tm[5] * math.sin(wr * x + tm[6]))
+                * (1.0 - tm[8] * im * im)
             )
             kt_u = (
                 tu[0]
                 * (1.0 - tu[1] * uu * uu)
                 * (tu[2] if iuc >= 0.0 else tu[3])
-                * (1.0 + tu[4] + tu[5] * math.sin(wr * x + tu[6]))
+                * (1.0 + tu[4] + tu[7] * uu + tu[5] * math.sin(wr * x + tu[6]))
+                * (1.0 - tu[8] * iu * iu)
             )
             f0m = fcm = 0.0
             vreq = rm * im + lm * wd * (imc - im) + kt_m * v
-            if abs(vreq) > vam:
+            if vlimit and abs(vreq) > vam:
                 ev["volt_macro"] += 1
                 i1 = _slew(im, imc, vreq, vam, rm, lm, kt_m * v, h)
                 f0m = fcm = 0.5 * kt_m * (im + i1)
@@ -318,7 +345,7 @@ def simulate(
                 f0m, fcm = kt_m * im, kt_m * imc
                 im = imc + (im - imc) * ew
             vreq = ru * iu + lu * wd * (iuc - iu) + kt_u * v
-            if abs(vreq) > vau:
+            if vlimit and abs(vreq) > vau:
                 ev["volt_micro"] += 1
                 i1 = _slew(iu, iuc, vreq, vau, ru, lu, kt_u * v, h)
                 f0u = fcu = 0.5 * kt_u * (iu + i1)
@@ -361,15 +388,28 @@ def simulate(
 def _true_k_constants(stage: DualCoilStage, coil: str) -> tuple[float, ...]:
     """Constants of :meth:`DualCoilStage.k_true` for the hot loop.
 
-    (K̄/(1 − a/3), a, 1 + s, 1 − s, δ0, δ1, φ).
+    (K̄/(1 − a/3), a, 1 + s, 1 − s, δ0 + δ0', δ1', φ, δ1, σ).
     """
     p = stage.params
     if coil == "macro":
         kbar, a, s = p.k_macro, p.k_macro_curvature, p.k_macro_asymmetry
+        off, slope, sat = p.k_macro_offset, p.k_macro_slope, p.k_macro_saturation
     else:
         kbar, a, s = p.k_micro, p.k_micro_curvature, p.k_micro_asymmetry
+        off, slope, sat = p.k_micro_offset, p.k_micro_slope, p.k_micro_saturation
     d0, d1, ph = stage.mismatch(coil)
-    return (kbar / (1.0 - a / 3.0), a, 1.0 + s, 1.0 - s, d0, d1, ph)
+    return (kbar / (1.0 - a / 3.0), a, 1.0 + s, 1.0 - s, off + d0, d1, ph, slope, sat)
+
+
+def _dac(
+    dac: Callable[[float], tuple[float, bool]], volts: float, quantise: bool, top: float
+) -> tuple[float, bool]:
+    """The DAC, or (``quantise`` False) the same range without the quantisation."""
+    if quantise:
+        return dac(volts)
+    if abs(volts) > top:
+        return math.copysign(top, volts), True
+    return volts, False
 
 
 def _slew(

@@ -149,14 +149,34 @@ class DualCoilStage:
         u = x / self.params.stroke
         return kbar / (1.0 - a / 3.0) * (1.0 - a * u * u) * (1.0 + s if current >= 0.0 else 1.0 - s)
 
+    def _mismatch_params(self, coil: str) -> tuple[float, float, float]:
+        p = self.params
+        if coil == "macro":
+            return p.k_macro_offset, p.k_macro_slope, p.k_macro_saturation
+        return p.k_micro_offset, p.k_micro_slope, p.k_micro_saturation
+
     def k_true(self, coil: str, x: float, current: float) -> float:
-        """True force constant [N/A] (model curve × seeded mismatch)."""
+        """True force constant [N/A]: model curve × mismatch × saturation.
+
+        .. math::
+
+            K_{true} = K(x, i)\\,(1 + \\delta_0 + \\delta_1 x/x_{max}
+            + \\delta_0' + \\delta_1' \\sin(2\\pi x/p + \\varphi))(1 - \\sigma i^2)
+
+        (:math:`\\delta_0', \\delta_1', \\varphi` the seeded part, zero unless
+        ``k_uncertainty`` > 0).
+        """
         k = self.k_model(coil, x, current)  # validates coil, x and current
         mm = self._mismatch[coil]
-        rel = mm.offset + mm.ripple * math.sin(
-            2.0 * math.pi * float(x) / self.params.k_ripple_period + mm.phase
+        d0, d1, sigma = self._mismatch_params(coil)
+        x, current = float(x), float(current)
+        rel = (
+            d0
+            + d1 * x / self.params.stroke
+            + mm.offset
+            + mm.ripple * math.sin(2.0 * math.pi * x / self.params.k_ripple_period + mm.phase)
         )
-        return k * (1.0 + rel)
+        return k * (1.0 + rel) * (1.0 - sigma * current * current)
 
     def mismatch(self, coil: str) -> tuple[float, float, float]:
         """The seeded :math:`(\\delta_0, \\delta_1, \\varphi)` of one coil."""
@@ -167,7 +187,8 @@ class DualCoilStage:
     def k_curve(self, coil: str, x: np.ndarray, push: bool, true: bool = False) -> np.ndarray:
         """Force constant along positions ``x`` [m], vectorised.
 
-        ``push`` selects push (``True``) or pull; ``true`` the true plant.
+        ``push`` selects push (``True``) or pull; ``true`` the true plant at small
+        current (the saturation factor :math:`1 - \\sigma i^2` left out).
         """
         kbar, a, s = self._shape(coil)
         xa = as_real_array(x, "x")
@@ -181,8 +202,11 @@ class DualCoilStage:
         )
         if true:
             mm = self._mismatch[coil]
+            d0, d1, _ = self._mismatch_params(coil)
             k = k * (
                 1.0
+                + d0
+                + d1 * xa / self.params.stroke
                 + mm.offset
                 + mm.ripple * np.sin(2 * np.pi * xa / self.params.k_ripple_period + mm.phase)
             )
