@@ -42,6 +42,8 @@ __all__ = [
     "check_stable",
     "closed_loop_poles",
     "loop_margins",
+    "max_stable_micro_gain",
+    "micro_loop_gain_margin",
     "plant_polynomials",
     "spectral_radius",
 ]
@@ -238,3 +240,74 @@ def loop_margins(stage: DualCoilStage, gains: ControllerGains) -> dict[str, Any]
         "phase_crossover_Hz": float(wcg / (2 * np.pi)) if np.isfinite(wcg) else None,
         "gain_crossover_Hz": float(wcp / (2 * np.pi)) if np.isfinite(wcp) else None,
     }
+
+
+def micro_loop_gain_margin(
+    stage: DualCoilStage,
+    ki_micro: float = 0.0,
+    *,
+    mass_only: bool = False,
+    drive_lag: bool = True,
+) -> tuple[float, float]:
+    """Gain margin of the micro loop :math:`H = C_{PI} P^{-1} G` and its frequency [Hz].
+
+    With ``mass_only`` the plant is :math:`1/(m s^2)` and :math:`P^{-1} = m(1 - z^{-1})^2/T_s^2`;
+    then, without the drive lag and the integrator,
+
+    .. math::
+
+        P^{-1} G(e^{j\\theta}) = \\cos(\\theta/2)\\, e^{-1.5 j\\theta},
+
+    whose phase reaches −180° at :math:`\\theta = 2\\pi/3` (:math:`f_s/3`) with modulus 1/2:
+    a proportional gain of exactly 2 N/N is marginal. The spring, the damper, the drive lag and
+    the integrator each lower the margin. Returns (margin, frequency of the phase crossover).
+    """
+    from scipy.signal import cont2discrete
+
+    check_instance(stage, DualCoilStage, "stage")
+    ki = as_scalar(ki_micro, "ki_micro", finite=False)
+    if not (math.isfinite(ki) and ki >= 0.0):
+        raise ProblemError(f"ki_micro: must be finite and >= 0, got {ki}")
+    p = stage.params
+    ts = p.ts
+    m, c, k = (p.mass, 0.0, 0.0) if mass_only else (p.mass, p.damping, p.stiffness)
+    den = np.array([m, c, k])
+    num = np.array([1.0])
+    if drive_lag:
+        wd = 2.0 * math.pi * p.drive_bandwidth
+        den, num = np.polymul(den, [1.0, wd]), np.array([wd])
+    bg, ag, _ = cont2discrete((num, den), ts, method="zoh")
+    theta = np.linspace(1e-4, math.pi - 1e-4, 100_000)
+    z = np.exp(1j * theta)
+    g = np.polyval(np.ravel(bg), z) / np.polyval(np.ravel(ag), z)
+    back = 1.0 - 1.0 / z
+    h = g * (m * back**2 / ts**2 + c * back / ts + k) * (1.0 + ki * ts / (z - 1.0))
+    phase = np.unwrap(np.angle(h))
+    idx = int(np.argmin(np.abs(phase + math.pi)))
+    return float(1.0 / abs(h[idx])), float(theta[idx] / (2.0 * math.pi * ts))
+
+
+def max_stable_micro_gain(
+    stage: DualCoilStage, gains: ControllerGains, step: float = 0.05, top: float = 4.0
+) -> float:
+    """Largest micro PI gain :math:`K_{p\\mu}` [N/N] below which the whole loop is stable.
+
+    Scans :math:`K_{p\\mu}` = step, 2·step, … ≤ ``top`` with the other gains of ``gains``
+    until the first unstable value, then bisects between it and the last stable one to
+    1e-4 N/N. Returns 0 if the first is unstable, ``top`` if none is.
+    """
+    check_instance(gains, ControllerGains, "gains")
+
+    def stable(kpm: float) -> bool:
+        return spectral_radius(stage, gains.with_(kp_micro=kpm), "macro_micro") < 1.0
+
+    last = 0.0
+    for kpm in np.arange(step, top + 0.5 * step, step):
+        if not stable(float(kpm)):
+            lo, hi = last, float(kpm)
+            while hi - lo > 1e-4:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+            return lo
+        last = float(kpm)
+    return last
