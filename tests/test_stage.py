@@ -97,7 +97,8 @@ def test_parameters_validation() -> None:
         StageParameters(drive_drop=25.0)
     table = DualCoilStage().table()
     assert all(p.source and p.unit for p in table)
-    assert any("[ESTIMATE]" in p.source for p in table)
+    assert any("[ESTIMATE" in p.source or p.source.startswith("estimate:") for p in table)
+    assert any("[DERIVED] fitted:" in p.source for p in table)
 
 
 # ---- discrete loop stability -------------------------------------------------------------
@@ -178,14 +179,16 @@ def test_simulation_deterministic_for_a_seed(stage: DualCoilStage) -> None:
 
 
 def test_open_loop_static_gain(stage: DualCoilStage) -> None:
-    # a constant 0.5 N through the inverse blocks settles at F/k within the DAC step and
-    # the seeded force-constant mismatch
+    # a constant 0.5 N through the inverse blocks settles at F(1 + δ0)/k within the DAC step,
+    # the seeded mismatch and the saturation at 37 mA
     n = 1500
+    p = stage.params
     sim = simulate(stage, np.zeros(n), mode="open_loop", force_input=np.full(n, 0.5), seed=1)
     x_ss = sim.position[-200:].mean()
-    lsb_force = stage.params.dac_lsb * stage.params.g_macro * 13.5
+    lsb_force = p.dac_lsb * p.g_macro * 13.5
+    slack = 3 * p.k_uncertainty + abs(p.k_macro_slope) * 0.1 + p.k_macro_saturation * 0.04**2
     assert x_ss == pytest.approx(
-        0.5 / stage.params.stiffness, rel=3 * stage.params.k_uncertainty + lsb_force / 0.5
+        0.5 * (1.0 + p.k_macro_offset) / p.stiffness, rel=slack + lsb_force / 0.5 + 1e-4
     )
 
 
@@ -206,10 +209,14 @@ def test_allocation_split_respects_micro_limit() -> None:
 def test_identification_recovers_plant(stage: DualCoilStage) -> None:
     from benchmarks.stage.experiments import identify
 
-    for coil in ("macro", "micro"):
+    # through a coil whose true K is (1 + δ0) times its F-I curve, the identified plant is
+    # the true one divided by (1 + δ0): X/F absorbs the force-constant offset
+    p = stage.params
+    for coil, d0 in (("macro", p.k_macro_offset), ("micro", p.k_micro_offset)):
         res = identify(stage, quick=True, seed=3, coil=coil)
         for key in ("m_kg", "c_Ns_per_m", "k_N_per_m"):
-            assert abs(res["error_pct"][key]) < 2.0, (coil, key, res["error_pct"])
+            expected = res["true"][key] / (1.0 + d0)
+            assert res[key] == pytest.approx(expected, rel=0.02), (coil, key, res["error_pct"])
 
 
 def test_paper_table2_percentages() -> None:
@@ -338,6 +345,10 @@ def _linear_stage() -> DualCoilStage:
             k_macro_asymmetry=0.0,
             k_micro_curvature=0.0,
             k_micro_asymmetry=0.0,
+            k_macro_offset=0.0,
+            k_macro_slope=0.0,
+            k_macro_saturation=0.0,
+            k_micro_offset=0.0,
         )
     )
 

@@ -12,6 +12,7 @@ from plants._params import markdown_table
 from plants.dual_coil.stage import DualCoilStage
 
 from ..report import md_figures
+from . import report_causes as rc
 from . import report_tables as tb
 
 __all__ = ["report_md"]
@@ -141,6 +142,70 @@ Tracking sensitivity to N:
 {tb.n_sensitivity_table(results["derivative_filter_sensitivity"])}"""
 
 
+def _causes_section(results: dict[str, Any]) -> str:
+    """The error budget of Table 2 (ablation), the micro gains, the fitted family, the split."""
+    abl = results["ablation"]
+    fit = results["force_constant_fit"]
+    fam = results["force_constant_families"]["stand_in_x5"]
+    exps = results["experiments"]
+    return f"""## Against issue 29's criteria (encoder RMSE)
+
+{rc.criteria_table(exps, results["no_force_compensation"])}
+
+## Why Table 2 misses: the error budget
+
+Encoder RMSE [µm] of each Table 2 row, macro / macro + micro, with one source removed at a time
+(`plants.dual_coil.ablation`; the Fig. 6 column is macro + micro without the F-I blocks, RMSE /
+MAXE). The last row removes every source at once: what remains is the linear loop's own tracking
+error (the 1.5-sample lag of the backward-difference feed-forward through the ZOH, rejected by the
+PID and, with the micro coil, by the micro loop), a floor no force-constant model can lower.
+The P⁻¹ row delays F_cmd by the 1.5 samples P⁻¹y lags: the unaligned comparison is what makes the
+micro loop a phase lead on the tracking error, so aligning it multiplies the macro + micro error.
+
+{rc.ablation_table(abl)}
+
+The micro PI gain, varied (ρ: largest closed-loop pole modulus; ≥ 1 unstable, the run fails):
+
+{rc.micro_gain_ablation_table(abl)}
+
+## The paper's micro gains (Kpµ = 2, Kiµ = 18) in a 1 kHz loop
+
+With the mass alone and no lag, P⁻¹G(e^jθ) = cos(θ/2)·e^(−1.5jθ): its phase reaches −180° at
+θ = 2π/3 (333 Hz) with modulus 1/2, so **Kpµ = 2 N/N is exactly the stability limit of the ideal
+loop**, and every other term lowers the margin:
+
+{rc.micro_margin_table(results["stability"])}
+
+No delay, unit or discretisation in the paper's text makes 2 N/N stable: P⁻¹ must be causal in
+y (a backward second difference: 1 sample, plus the ZOH's half sample), §3.1 fixes the 1 kHz rate
+and the 5 kHz drive. We keep Kpµ = 1 N/N = the paper's 2 read as A/N times K̄µ = 0.5 N/A.
+
+## The force-constant family, fitted
+
+Family and fit: `benchmarks/stage/fit.py` (record `plants/dual_coil/k_fit.json`, reproduced by
+`python -m benchmarks.stage.fit`). Weighted least squares on ln(ours/paper) of Table 2 (encoder
+RMSE weight 1, MAXE 0.5), Fig. 6 (8.01 / 24.88 µm) and the true K averages (13.5 / 0.5 N/A);
+Figs. 2 and 5's text as the lower bounds a, s ≥ 0.02, σ ≥ 0. Cost {fit["cost"]:.4f}.
+
+{rc.fit_table(fit)}
+
+Each residual:
+
+{rc.residual_table(fit)}
+
+The cost with one parameter at a bound:
+
+{rc.profile_table(fit)}
+
+Encoder RMSE [µm] with the fitted family (the default) and the previous curves (`stand_in_x5`):
+
+{rc.family_table(fam, exps, results["no_force_compensation"])}
+
+## The allocation split against the paper's scheme (encoder RMSE / MAXE, µm)
+
+{rc.split_table(exps)}"""
+
+
 def _sensitivity_section(results: dict[str, Any]) -> str:
     """Tracking and resolution with the estimated parameters changed."""
     return f"""## Sensitivity to the estimated parameters
@@ -179,6 +244,7 @@ def report_md(results: dict[str, Any], stage: DualCoilStage, pngs: list[str]) ->
         _resolution_section(results),
         _identification_section(results, stage),
         _stability_section(results),
+        _causes_section(results),
         _sensitivity_section(results),
         _input_checks_section(results),
         _parameters_section(stage),

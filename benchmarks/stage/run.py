@@ -21,13 +21,16 @@ from plants.dual_coil.control import (
     ControllerGains,
     check_stable,
     loop_margins,
+    max_stable_micro_gain,
+    micro_loop_gain_margin,
     spectral_radius,
 )
-from plants.dual_coil.params import StageParameters
+from plants.dual_coil.params import FORCE_CONSTANT_FAMILIES, StageParameters
 from plants.dual_coil.sim import simulate
 from plants.dual_coil.stage import DualCoilStage
 
 from ..report import Progress, atomic_write_json, atomic_write_text, run_meta
+from .ablation import ablation_study, fig6_metrics, table2_metrics
 from .experiments import (
     EXPERIMENTS,
     MODES,
@@ -78,7 +81,30 @@ def stability_study(stage: DualCoilStage, quick: bool = False) -> dict[str, Any]
         if quick  # python-control takes about a second to import
         else {f"{kp:g}": loop_margins(stage, ours.with_(kp=kp)) for kp in (15.0, 120.0, 180.0)}
     )
-    return {"rows": rows, "micro_alone": micro_alone, "macro_margins": margins}
+    margin_cases = {
+        "mass only, no drive lag, P only": dict(mass_only=True, drive_lag=False, ki=0.0),
+        "+ spring and damper": dict(mass_only=False, drive_lag=False, ki=0.0),
+        "+ 5 kHz drive lag": dict(mass_only=False, drive_lag=True, ki=0.0),
+        "+ integrator Kiµ = 18 (the loop as simulated)": dict(
+            mass_only=False, drive_lag=True, ki=ours.ki_micro
+        ),
+    }
+    micro_margin = {}
+    for label, kw in margin_cases.items():
+        gm, f = micro_loop_gain_margin(
+            stage, float(kw["ki"]), mass_only=bool(kw["mass_only"]), drive_lag=bool(kw["drive_lag"])
+        )
+        micro_margin[label] = {"gain_margin": gm, "frequency_Hz": f}
+    max_kpm = {
+        f"{kp:g}": max_stable_micro_gain(stage, ours.with_(kp=kp)) for kp in (15.0, 120.0, 180.0)
+    }
+    return {
+        "rows": rows,
+        "micro_alone": micro_alone,
+        "macro_margins": margins,
+        "micro_loop_gain_margin": micro_margin,
+        "max_stable_kp_micro": max_kpm,
+    }
 
 
 def input_checks(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
@@ -131,9 +157,12 @@ def _no_force_compensation(stage: DualCoilStage, quick: bool) -> tuple[dict[str,
         stand_in, ref, mode="macro_micro", force_compensation=False, seed=NOISE_SEED
     )
     main = res["macro_micro_without"]
+    enc = sims[("macro_micro", False)].metrics(start, encoder=True)
     out = {
         "rmse_um": main["rmse_um"],
         "maxe_um": main["maxe_um"],
+        "rmse_encoder_um": enc["rmse_um"],
+        "maxe_encoder_um": enc["maxe_um"],
         "with_compensation": res["macro_micro_with"],
         "ratio_rmse": main["rmse_um"] / res["macro_micro_with"]["rmse_um"],
         "ratio_maxe": main["maxe_um"] / res["macro_micro_with"]["maxe_um"],
@@ -148,6 +177,40 @@ def _no_force_compensation(stage: DualCoilStage, quick: bool) -> tuple[dict[str,
         "experiment": "sine 2.5 mm 1 Hz, macro + micro, averaged 13.5 and 0.5 N/A in the F-I blocks",
     }
     return out, (sims, start)
+
+
+QUICK_ABLATION_ROWS = ("sine_0.5mm_1Hz", "sine_5mm_1Hz")
+
+
+def family_comparison(quick: bool) -> dict[str, Any]:
+    """Table 2 and Fig. 6 with the previous force-constant curves (``"stand_in_x5"``)."""
+    rows = QUICK_ABLATION_ROWS if quick else None
+    st = DualCoilStage(StageParameters().with_family("stand_in_x5"), seed=PLANT_SEED)
+    return {
+        "family": "stand_in_x5",
+        "parameters": FORCE_CONSTANT_FAMILIES["stand_in_x5"],
+        "table2": table2_metrics(st, quick=quick, seed=NOISE_SEED, rows=rows),
+        "fig6": fig6_metrics(st, quick=quick, seed=NOISE_SEED),
+    }
+
+
+def fit_summary() -> dict[str, Any]:
+    """The stored force-constant fit (plants/dual_coil/k_fit.json) without its traces."""
+    from .fit import stored_fit
+
+    rec = stored_fit()
+    keys = (
+        "family",
+        "theta",
+        "bounds",
+        "weights",
+        "cost",
+        "residuals",
+        "nfev",
+        "method",
+        "command",
+    )
+    return {k: rec[k] for k in keys if k in rec}
 
 
 def micro_gain_sensitivity(stage: DualCoilStage, quick: bool) -> dict[str, Any]:
@@ -256,7 +319,7 @@ def run(
     del active  # not used by this subcommand
     stage = DualCoilStage(seed=PLANT_SEED)
     stage.check_sample_rate()
-    prog = Progress(NAME, len(EXPERIMENTS) + 5, enabled=verbose)
+    prog = Progress(NAME, len(EXPERIMENTS) + 6, enabled=verbose)
     stability = stability_study(stage, quick)
     checks = input_checks(stage, quick)
     prog.step("stability and input checks")
@@ -299,6 +362,11 @@ def run(
     model_sens = model_sensitivity(quick)
     limit_demo = micro_limit_demo(stage, quick)
     micro_gain = micro_gain_sensitivity(stage, quick)
+    ablation = ablation_study(
+        stage, quick=quick, seed=NOISE_SEED, rows=QUICK_ABLATION_ROWS if quick else None
+    )
+    families = {"stand_in_x5": family_comparison(quick)}
+    prog.step("ablation and force-constant families")
     out.mkdir(parents=True, exist_ok=True)
     pngs = plots(out, stage, traces, nofc_traces, main_res, ident, id_traces, quick)
     prog.step("plots")
@@ -313,6 +381,9 @@ def run(
         "model_sensitivity": model_sens,
         "micro_limit_demo": limit_demo,
         "micro_gain_sensitivity": micro_gain,
+        "ablation": ablation,
+        "force_constant_fit": fit_summary(),
+        "force_constant_families": families,
         "input_checks": checks,
         "gains": {"ours": ControllerGains().__dict__, "paper": PAPER_GAINS.__dict__},
         "plant": {p.name: p.value for p in stage.table()},

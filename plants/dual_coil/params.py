@@ -4,8 +4,10 @@ All in one place: every parameter of the macro–micro stage with unit and sourc
 
 Tags as in ``shared/plant-parameters.md``: ``[PAPER]`` stated in seed 001 (section or
 equation named), ``[DERIVED]`` follows from paper facts, ``estimate:`` with its reasoning.
-The force-constant curves of the paper's Fig. 5 could not be read; the stand-ins of
-plant-parameters §4.2 are used and tagged ``[ESTIMATE]``.
+The force-constant curves of the paper's Fig. 5 could not be read; the family of
+plant-parameters §4.2 is fitted to the paper's closed-loop figures (``[DERIVED] fitted:``,
+benchmarks/stage/fit.py, record ``k_fit.json``); the previous stand-ins stay under
+``FORCE_CONSTANT_FAMILIES["stand_in_x5"]``.
 """
 
 from __future__ import annotations
@@ -47,36 +49,36 @@ _SOURCES: dict[str, tuple[str, str]] = {
     "k_macro": ("N/A", "[PAPER] §3.3/§5.1: averaged macro force constant 13.5 N/A"),
     "k_macro_curvature": (
         "-",
-        "[ESTIMATE] bell shape of plant-parameters §4.2 (K falls by a·(x/5 mm)²; Fig. 5 not readable), its 0.05 scaled ×5 so that removing the F-I blocks gives the paper's Fig. 6 error (8.01 µm); see docs/stage.md",
+        "[DERIVED] fitted: curvature a of the bell shape of plant-parameters §4.2 (K falls by a·(x/5 mm)²; Fig. 5 not readable); joint fit of benchmarks/stage/fit.py to Table 2, Fig. 6 and the averages (record plants/dual_coil/k_fit.json); bounds 0.02-0.45, the lower one from §2.5 'they vary with the stroke'; the fit sits on it",
     ),
     "k_macro_asymmetry": (
         "-",
-        "[ESTIMATE] push/pull factors 1 ± s of plant-parameters §4.2 (Fig. 2a/5a: push ≠ pull), its 0.025 scaled ×5 as the curvature",
+        "[DERIVED] fitted: push/pull factors 1 ± s (§2.5/Fig. 2a: push ≠ pull; §3.4/§5.1 call it the force hysteresis); the same fit, bounds 0.02-0.30; Fig. 6's MAXE/RMSE of 3.1 is the signature of this term",
     ),
     "k_micro": ("N/A", "[PAPER] §3.3/§5.1: averaged micro force constant 0.5 N/A"),
     "k_micro_curvature": (
         "-",
-        "[ESTIMATE] plant-parameters §4.2: 0.03, scaled ×5 as the macro curve",
+        "[DERIVED] 0.6 × the fitted macro curvature (the ratio 0.03/0.05 of the plant-parameters §4.2 stand-ins) [ESTIMATE of the ratio]",
     ),
     "k_micro_asymmetry": (
         "-",
-        "[ESTIMATE] push/pull 1 ± s: same stator mechanism as the macro coil (§2.5; not in plant-parameters §4.2): 0.02 scaled ×5",
+        "[DERIVED] 0.8 × the fitted macro asymmetry (the ratio 0.02/0.025 of the previous stand-ins; same stator, §2.5) [ESTIMATE of the ratio]",
     ),
     "k_macro_offset": (
         "-",
-        "[FITTED] δ0 of the true macro K against the F-I curve (d3 of Fig. 7): K_true = K_model·(1 + δ0 + δ1·x/x_max)·(1 − σ i²); bounds ±2 % (the §3.3 force-sensor slope fit and the open-loop dots that 'line up'); fit of benchmarks/stage/fit.py, record plants/dual_coil/k_fit.json",
+        "[DERIVED] fitted: δ0 of the true macro K against the F-I curve (d3 of Fig. 7): K_true = K_model·(1 + δ0 + δ1·x/x_max)·(1 − σ i²); bounds ±2 % (the §3.3 force-sensor slope fit and the open-loop dots that 'line up'); fit of benchmarks/stage/fit.py, record plants/dual_coil/k_fit.json",
     ),
     "k_macro_slope": (
         "-",
-        "[FITTED] δ1, the position-dependent part of that mismatch (linear over the stroke); bounds ±2 %, as δ0",
+        "[DERIVED] fitted: δ1, the position-dependent part of that mismatch (linear over the stroke); bounds ±2 %, as δ0",
     ),
     "k_macro_saturation": (
         "1/A²",
-        "[FITTED] σ: the true K falls as 1 − σ i² with the current (§2.5: 'the stator saturates', §3.3: slopes 'take saturation into consideration'); the F-I curve is the small-current slope; bounds 0-0.02 /A² (≤ 2 % at 1 A, the current kept below at full stroke, §2.2)",
+        "[DERIVED] fitted: σ: the true K falls as 1 − σ i² with the current (§2.5: 'the stator saturates', §3.3: slopes 'take saturation into consideration'); the F-I curve is the small-current slope; bounds 0-0.02 /A² (≤ 2 % at 1 A, the current kept below at full stroke, §2.2)",
     ),
     "k_micro_offset": (
         "-",
-        "[FITTED] δ0 of the true micro K against its F-I curve (d7); bounds ±5 %: forces ≤ 1 N measured with a 0.01 N sensor (§3.3), 0.5 N/A printed with one digit",
+        "[DERIVED] fitted: δ0 of the true micro K against its F-I curve (d7); bounds ±5 %: forces ≤ 1 N measured with a 0.01 N sensor (§3.3), 0.5 N/A printed with one digit",
     ),
     "k_micro_slope": (
         "-",
@@ -234,18 +236,18 @@ class StageParameters:
     damping: float = 9.98
     stiffness: float = 1685.0
     k_macro: float = 13.5
-    k_macro_curvature: float = 0.25
-    k_macro_asymmetry: float = 0.125
+    k_macro_curvature: float = 0.020000000043
+    k_macro_asymmetry: float = 0.14443740055089144
     k_micro: float = 0.5
-    k_micro_curvature: float = 0.15
-    k_micro_asymmetry: float = 0.10
-    k_macro_offset: float = 0.0
-    k_macro_slope: float = 0.0
-    k_macro_saturation: float = 0.0
-    k_micro_offset: float = 0.0
+    k_micro_curvature: float = 0.0120000000258
+    k_micro_asymmetry: float = 0.11554992044071316
+    k_macro_offset: float = -1.4926954308019935e-07
+    k_macro_slope: float = -7.766016140442478e-07
+    k_macro_saturation: float = 0.00037033729109840557
+    k_micro_offset: float = -0.011111212831600242
     k_micro_slope: float = 0.0
     k_micro_saturation: float = 0.0
-    k_uncertainty: float = 0.001
+    k_uncertainty: float = 0.0
     k_ripple_period: float = 4e-3
     g_macro: float = 0.4318
     i0_macro: float = -0.0047
