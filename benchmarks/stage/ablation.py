@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from plants.dual_coil.ablation import SWITCHES, Ablation
-from plants.dual_coil.control import ControllerGains, spectral_radius
+from plants.dual_coil.control import ControllerGains, max_stable_micro_gain, spectral_radius
 from plants.dual_coil.sim import simulate
 from plants.dual_coil.stage import DualCoilStage
 
@@ -150,4 +150,22 @@ def ablation_study(
             },
         }
     out["micro_gain"] = gain_rows
+    # the linear floor of the 1 Hz rows (Kp 15) at 98 % of the largest micro gain that keeps
+    # the Kp 15 loop stable, with every source removed and with all of them present
+    k15 = 0.98 * max_stable_micro_gain(stage, base.with_(kp=15.0))
+    g15 = base.with_(kp_micro=k15)
+    all_off = cases["all_off"]
+    out["floor_near_stability_limit"] = {
+        "kp_micro": k15,
+        "rows": {
+            name: {
+                "floor": _run(
+                    stage, name, "macro_micro", quick=quick, seed=seed, gains=g15, ablation=all_off
+                ),
+                "all_sources": _run(stage, name, "macro_micro", quick=quick, seed=seed, gains=g15),
+            }
+            for name in names
+            if next(e for e in EXPERIMENTS if e.name == name).kp == 15.0
+        },
+    }
     return out

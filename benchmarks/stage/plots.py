@@ -195,12 +195,12 @@ def _force_constant_axis(ax: Any, stage: DualCoilStage, coil: str, x: Any) -> No
     )
     ax.set_xlabel("position [mm]")
     ax.set_ylabel("force constant [N/A]")
-    ax.set_title(f"Fig. 5 stand-in [ESTIMATE]: {coil} coil")
+    ax.set_title(f"Fig. 5, fitted family: {coil} coil")
     ax.grid(alpha=0.3)
 
 
 def _force_constants_plot(out: Path, stage: DualCoilStage, dpi: int) -> str:
-    """force_constants.png (Fig. 5 stand-in): both coils' force constants along the stroke."""
+    """force_constants.png (Fig. 5, fitted family): both coils' force constants along the stroke."""
     x = np.linspace(-stage.params.stroke, stage.params.stroke, 201)
     fig, axes = _plt().subplots(1, 2, figsize=(10, 3.6))
     for ax, coil in zip(axes, ("macro", "micro"), strict=True):

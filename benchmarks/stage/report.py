@@ -26,7 +26,7 @@ def _intro(results: dict[str, Any], stage: DualCoilStage) -> str:
 
 Simulated CEDAPS: mass-spring-damper m = {stage.params.mass} kg, c = {stage.params.damping} N·s/m,
 k = {stage.params.stiffness} N/m (eq. 20), macro and micro coils with position- and direction-dependent
-force constants (stand-ins for Fig. 5, [ESTIMATE]), 16-bit ±10 V DACs, drives of eqs. 15-16 with
+force constants (the family fitted to Table 2 and Fig. 6, `plants/dual_coil/k_fit.json`), 16-bit ±10 V DACs, drives of eqs. 15-16 with
 5 kHz bandwidth and supply limits, 10 nm encoder, 1 kHz control. Run at {mode}. Errors are
 `r − x` on the **true** position (the encoder-based figures, what the paper could measure, are
 listed below). Modes: *macro only* (micro drive off), *macro + micro* = the paper's scheme
@@ -175,6 +175,11 @@ With the mass alone and no lag, P⁻¹G(e^jθ) = cos(θ/2)·e^(−1.5jθ): its p
 loop**, and every other term lowers the margin:
 
 {rc.micro_margin_table(results["stability"])}
+
+The paper's 1 Hz macro + micro rows sit near the linear floor of a micro gain close to the Kp 15
+loop's limit (the same gain makes the Kp 180 loop of the 10 Hz row unstable, limit above):
+
+{rc.floor_table(abl)}
 
 No delay, unit or discretisation in the paper's text makes 2 N/N stable: P⁻¹ must be causal in
 y (a backward second difference: 1 sample, plus the ZOH's half sample), §3.1 fixes the 1 kHz rate

@@ -16,6 +16,7 @@ __all__ = [
     "criteria_table",
     "family_table",
     "fit_table",
+    "floor_table",
     "micro_gain_ablation_table",
     "micro_margin_table",
     "profile_table",
@@ -219,3 +220,32 @@ def criteria_table(exps: dict[str, Any], nofc: dict[str, Any]) -> str:
 
 def _mark(ratio: float, tol: float) -> str:
     return f"yes (±{tol:.0%})" if abs(ratio - 1.0) <= tol else f"**no** (±{tol:.0%})"
+
+
+def floor_table(abl: dict[str, Any]) -> str:
+    """Macro + micro encoder RMSE [µm] of the 1 Hz rows near the micro loop's stability limit."""
+    fl = abl["floor_near_stability_limit"]
+    body = []
+    for name, row in fl["rows"].items():
+        a = row["all_sources"]
+        body.append(
+            [
+                _short(name),
+                f"{PAPER_TABLE2[name][2]:g}",
+                f"{abl['rows']['all_off']['table2'][name]['macro_micro']['rmse_encoder_um']:.3f}",
+                f"{row['floor']['rmse_encoder_um']:.3f}",
+                "fails: " + a["failure"][:40] + "…"
+                if a["failure"]
+                else f"{a['rmse_encoder_um']:.3f}",
+            ]
+        )
+    return md_table(
+        [
+            "row (Kp 15)",
+            "paper",
+            "linear floor, ours (Kpµ 1)",
+            f"linear floor, Kpµ {fl['kp_micro']:.3f}",
+            f"all sources, Kpµ {fl['kp_micro']:.3f}",
+        ],
+        body,
+    )

@@ -204,9 +204,13 @@ def fit_summary() -> dict[str, Any]:
         "theta",
         "bounds",
         "weights",
+        "data",
         "cost",
         "residuals",
+        "profile",
+        "history",
         "nfev",
+        "max_nfev",
         "method",
         "command",
     )
