@@ -266,11 +266,15 @@ def test_results_json_keys(quick_results: dict) -> None:
     assert set(res["experiments"]) == names
     for e in res["experiments"].values():
         for mode in ("macro", "macro_micro"):
-            assert {"rmse_um", "maxe_um"} <= set(e[mode])
+            assert {"rmse_um", "maxe_um", "rmse_encoder_um", "maxe_encoder_um"} <= set(e[mode])
         assert "paper" in e
     assert {"macro", "macro_micro"} <= set(res["resolution_nm"])
     assert {"m_kg", "c_Ns_per_m", "k_N_per_m"} <= set(res["identification"])
     assert {"rmse_um", "maxe_um"} <= set(res["no_force_compensation"])
+    assert {"baseline", "all_off", "k_asymmetry", "p_inv_delay"} <= set(res["ablation"]["rows"])
+    assert set(res["force_constant_fit"]["theta"]) == set(res["force_constant_fit"]["bounds"])
+    assert "stand_in_x5" in res["force_constant_families"]
+    assert res["stability"]["max_stable_kp_micro"]["180"] < 2.0
     assert {"version", "git_commit", "seeds", "python", "cpu", "date"} <= set(res["meta"])
     for name in res["plots"]:
         assert (quick_results["out"] / name).stat().st_size > 1000
