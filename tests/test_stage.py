@@ -97,7 +97,8 @@ def test_parameters_validation() -> None:
         StageParameters(drive_drop=25.0)
     table = DualCoilStage().table()
     assert all(p.source and p.unit for p in table)
-    assert any("[ESTIMATE]" in p.source for p in table)
+    assert any("[ESTIMATE" in p.source or p.source.startswith("estimate:") for p in table)
+    assert any("[DERIVED] fitted:" in p.source for p in table)
 
 
 # ---- discrete loop stability -------------------------------------------------------------
@@ -178,14 +179,16 @@ def test_simulation_deterministic_for_a_seed(stage: DualCoilStage) -> None:
 
 
 def test_open_loop_static_gain(stage: DualCoilStage) -> None:
-    # a constant 0.5 N through the inverse blocks settles at F/k within the DAC step and
-    # the seeded force-constant mismatch
+    # a constant 0.5 N through the inverse blocks settles at F(1 + δ0)/k within the DAC step,
+    # the seeded mismatch and the saturation at 37 mA
     n = 1500
+    p = stage.params
     sim = simulate(stage, np.zeros(n), mode="open_loop", force_input=np.full(n, 0.5), seed=1)
     x_ss = sim.position[-200:].mean()
-    lsb_force = stage.params.dac_lsb * stage.params.g_macro * 13.5
+    lsb_force = p.dac_lsb * p.g_macro * 13.5
+    slack = 3 * p.k_uncertainty + abs(p.k_macro_slope) * 0.1 + p.k_macro_saturation * 0.04**2
     assert x_ss == pytest.approx(
-        0.5 / stage.params.stiffness, rel=3 * stage.params.k_uncertainty + lsb_force / 0.5
+        0.5 * (1.0 + p.k_macro_offset) / p.stiffness, rel=slack + lsb_force / 0.5 + 1e-4
     )
 
 
@@ -206,10 +209,14 @@ def test_allocation_split_respects_micro_limit() -> None:
 def test_identification_recovers_plant(stage: DualCoilStage) -> None:
     from benchmarks.stage.experiments import identify
 
-    for coil in ("macro", "micro"):
+    # through a coil whose true K is (1 + δ0) times its F-I curve, the identified plant is
+    # the true one divided by (1 + δ0): X/F absorbs the force-constant offset
+    p = stage.params
+    for coil, d0 in (("macro", p.k_macro_offset), ("micro", p.k_micro_offset)):
         res = identify(stage, quick=True, seed=3, coil=coil)
         for key in ("m_kg", "c_Ns_per_m", "k_N_per_m"):
-            assert abs(res["error_pct"][key]) < 2.0, (coil, key, res["error_pct"])
+            expected = res["true"][key] / (1.0 + d0)
+            assert res[key] == pytest.approx(expected, rel=0.02), (coil, key, res["error_pct"])
 
 
 def test_paper_table2_percentages() -> None:
@@ -259,11 +266,15 @@ def test_results_json_keys(quick_results: dict) -> None:
     assert set(res["experiments"]) == names
     for e in res["experiments"].values():
         for mode in ("macro", "macro_micro"):
-            assert {"rmse_um", "maxe_um"} <= set(e[mode])
+            assert {"rmse_um", "maxe_um", "rmse_encoder_um", "maxe_encoder_um"} <= set(e[mode])
         assert "paper" in e
     assert {"macro", "macro_micro"} <= set(res["resolution_nm"])
     assert {"m_kg", "c_Ns_per_m", "k_N_per_m"} <= set(res["identification"])
     assert {"rmse_um", "maxe_um"} <= set(res["no_force_compensation"])
+    assert {"baseline", "all_off", "k_asymmetry", "p_inv_delay"} <= set(res["ablation"]["rows"])
+    assert set(res["force_constant_fit"]["theta"]) == set(res["force_constant_fit"]["bounds"])
+    assert "stand_in_x5" in res["force_constant_families"]
+    assert res["stability"]["max_stable_kp_micro"]["180"] < 2.0
     assert {"version", "git_commit", "seeds", "python", "cpu", "date"} <= set(res["meta"])
     for name in res["plots"]:
         assert (quick_results["out"] / name).stat().st_size > 1000
@@ -314,11 +325,12 @@ def test_inlined_true_force_constant_matches_method(stage: DualCoilStage) -> Non
     from plants.dual_coil.sim import _true_k_constants
 
     for coil in ("macro", "micro"):
-        kb, a, sp, sm, d0, d1, ph = _true_k_constants(stage, coil)
+        kb, a, sp, sm, d0, d1, ph, sl, sat = _true_k_constants(stage, coil)
         for x, i in ((-4e-3, 0.3), (1e-3, -0.2), (4.9e-3, 1.0)):
             u = x / stage.params.stroke
             k = kb * (1 - a * u * u) * (sp if i >= 0 else sm)
-            k *= 1 + d0 + d1 * _m.sin(2 * _m.pi * x / stage.params.k_ripple_period + ph)
+            k *= 1 + d0 + sl * u + d1 * _m.sin(2 * _m.pi * x / stage.params.k_ripple_period + ph)
+            k *= 1 - sat * i * i
             assert k == pytest.approx(stage.k_true(coil, x, i), rel=1e-12)
 
 
@@ -337,6 +349,10 @@ def _linear_stage() -> DualCoilStage:
             k_macro_asymmetry=0.0,
             k_micro_curvature=0.0,
             k_micro_asymmetry=0.0,
+            k_macro_offset=0.0,
+            k_macro_slope=0.0,
+            k_macro_saturation=0.0,
+            k_micro_offset=0.0,
         )
     )
 
