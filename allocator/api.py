@@ -11,7 +11,7 @@ from .arrays import FloatArray
 from .backends import Backend, make_backend
 from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
-from .problem import AllocationProblem
+from .problem import AllocationProblem, priority_fault
 from .result import AllocationResult, problem_of
 
 __all__ = ["MODES", "Allocator", "allocate"]
@@ -35,9 +35,10 @@ _build = AllocationResult.build
 
 
 def _good_priority(s: FloatArray, w: FloatArray) -> bool:
-    """``s`` fits w and every entry is > 0 (checked on every call: no cache that a
+    """``s`` fits w, every entry is finite and > 0 and their ratio is representable
+    (:func:`~allocator.problem.priority_fault`; checked on every call: no cache that a
     changed array could defeat)."""
-    return s.shape == w.shape and bool((s > 0.0).all())
+    return s.ndim == 1 and priority_fault(s, w.shape[0] if w.ndim == 1 else -1) is None
 
 
 def _as_f64(value: object, field: str) -> FloatArray:
@@ -235,8 +236,9 @@ class Allocator:
             s_arg = None
         else:
             s = _as_f64(priority_weights, "priority_weights")
-            if not _good_priority(s, w):
-                raise ProblemError(f"priority_weights: expected {w.shape} entries > 0, got {s}")
+            fault = priority_fault(s, shape[0]) if s.ndim == 1 else f"got shape {s.shape}"
+            if fault is not None:
+                raise ProblemError(f"priority_weights: {fault}")
             s_arg = s
         qp = self._qp
         if qp is None:

@@ -45,6 +45,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from ._scalars import as_integer, as_real
 from .arrays import BoolArray, FloatArray, IntArray
 from .errors import OutOfStroke, ProblemError
 
@@ -134,6 +135,16 @@ class CommutationScheme:
     axis
         The pose coordinate along the array (``poses[:, axis]`` is :math:`x`) for the
         :class:`CoilSchedule` methods :meth:`contains` and :meth:`active`.
+
+    Raises
+    ------
+    ProblemError
+        A field that is not a number of its kind, or out of range, naming the field:
+        ``n_active``, ``n_coils`` and ``axis`` take integers (a numpy integer, or a
+        float equal to an integer such as ``10.0``, is taken as that int), ``pitch`` a
+        real number; ``None``, booleans, strings, complex numbers and arrays are
+        refused (:mod:`allocator._scalars`). The fields are stored as Python ``int``
+        and ``float``.
     """
 
     n_active: int
@@ -142,17 +153,30 @@ class CommutationScheme:
     axis: int = 0
 
     def __post_init__(self) -> None:
-        if self.n_coils < 2 or self.n_coils % 2:
-            raise ProblemError(f"n_coils: expected an even count >= 2, got {self.n_coils}")
-        if not (np.isfinite(self.pitch) and self.pitch > 0):
-            raise ProblemError(f"pitch: must be finite and > 0, got {self.pitch}")
-        if not (2 <= self.n_active <= self.n_coils):
+        # every field normalised to its Python type (a numpy integer or an integral float
+        # is taken as the int it equals; see allocator._scalars), so that equal schemes
+        # compare and hash equal
+        n_coils = as_integer(self.n_coils, "n_coils")
+        n_active = as_integer(self.n_active, "n_active")
+        axis = as_integer(self.axis, "axis")
+        pitch = as_real(self.pitch, "pitch")
+        if n_coils < 2 or n_coils % 2:
+            raise ProblemError(f"n_coils: expected an even count >= 2, got {self.n_coils!r}")
+        if not (math.isfinite(pitch) and pitch > 0):
+            raise ProblemError(f"pitch: must be finite and > 0, got {self.pitch!r}")
+        if not (2 <= n_active <= n_coils):
             raise ProblemError(
-                f"n_active: {self.n_active} does not fit {self.n_coils} coils "
-                f"(expected 2..{self.n_coils})"
+                f"n_active: {self.n_active!r} does not fit {n_coils} coils (expected 2..{n_coils})"
             )
-        if isinstance(self.axis, bool) or not isinstance(self.axis, int) or self.axis < 0:
+        if axis < 0:
             raise ProblemError(f"axis: expected a pose index >= 0, got {self.axis!r}")
+        for name, value in (
+            ("n_active", n_active),
+            ("pitch", pitch),
+            ("n_coils", n_coils),
+            ("axis", axis),
+        ):
+            object.__setattr__(self, name, value)
 
     # ---- window geometry -------------------------------------------------------------
     @property

@@ -33,17 +33,21 @@ The box moves with the previous current, so a trajectory carries it sample to sa
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ._scalars import as_integer, as_real
 from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
 from .problem import Limits
 
 __all__ = [
+    "WINDOW_RTOL",
     "Amplifier",
     "back_emf",
+    "check_window",
     "peak_limits",
     "rl_step",
     "slew_bounds",
@@ -52,6 +56,10 @@ __all__ = [
 ]
 
 _EMPTY: list[int] = []
+#: Relative accuracy the slew window's computed width :math:`2gV` must keep: a window
+#: centred so far from 0 (an absurd previous current or back-EMF) that its width is
+#: lost to round-off is refused instead of being returned as a point.
+WINDOW_RTOL = 1e-3
 _minimum, _maximum = np.minimum, np.maximum
 _any = np.logical_or.reduce
 
@@ -71,10 +79,23 @@ def back_emf(effectiveness: object, velocity: object) -> FloatArray:
     -------
     numpy.ndarray
         :math:`e`, shape (n,) [V].
+
+    Raises
+    ------
+    ProblemError
+        A wrong shape, a non-finite entry, or a velocity so large that the back-EMF
+        overflows (naming ``velocity``).
     """
     gam = as_float_array(effectiveness, "effectiveness", shape=(None, None))
     nu = as_float_array(velocity, "velocity", shape=(gam.shape[0],))
-    return np.asarray(gam.T @ nu, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = np.asarray(gam.T @ nu, dtype=np.float64)
+    if not np.isfinite(e).all():
+        k = int(np.argmax(~np.isfinite(e)))
+        raise ProblemError(
+            f"velocity: {nu.tolist()} makes the back-EMF of coil {k} overflow ({e[k]} V)"
+        )
+    return e
 
 
 def peak_limits(peak_current: object, n: int, weights: object = None) -> Limits:
@@ -85,12 +106,13 @@ def peak_limits(peak_current: object, n: int, weights: object = None) -> Limits:
     peak_current
         :math:`i_{peak}` [A], a scalar or shape (n,), each > 0 (``inf`` allowed).
     n
-        Number of coils.
+        Number of coils, >= 1 (an integer; a float equal to one is accepted).
     weights
         Optional fading weights :math:`d_k \\in [0, 1]` that scale the bound (the
         commutation layer's rule, so the attainable wrench set shrinks continuously
         at a switch); ``None`` means no scaling.
     """
+    n = _count(n)
     peak = _positive(peak_current, "peak_current", n)
     if weights is not None:
         d = as_float_array(weights, "weights", shape=(n,))
@@ -133,17 +155,63 @@ def slew_window(
     -------
     lower, upper
         The window, each shape (n,) [A].
+
+    Raises
+    ------
+    ProblemError
+        Naming the field: a value that is not a number (``dt`` a real scalar, the others
+        real arrays; booleans, strings and complex numbers refused), a non-finite entry,
+        ``dt``, :math:`V`, :math:`R` or :math:`L` not > 0, a back-EMF or voltage of the
+        wrong length, or previous currents and back-EMF so large that the window's
+        width is lost to round-off (:func:`check_window`).
     """
     i_prev = as_float_array(previous_currents, "previous_currents", shape=(None,))
     n = i_prev.shape[0]
-    if not (np.isfinite(dt) and dt > 0):
-        raise ProblemError(f"dt: must be finite and > 0, got {dt}")
+    if n == 0:
+        raise ProblemError("previous_currents: expected one entry per coil, got none")
+    step = _sample_time(dt)
     v = _positive(supply_voltage, "supply_voltage", n, finite=True)
     r = _positive(resistance, "resistance", n, finite=True)
     ind = _positive(inductance, "inductance", n, finite=True)
-    e = np.broadcast_to(as_float_array(emf, "emf"), (n,)).astype(np.float64)
-    a, g = rl_step(r, ind, float(dt))
-    return window_of(a, g, g * v, i_prev, e)
+    e = _per_coil(emf, "emf", n)
+    a, g = rl_step(r, ind, step)
+    gv = g * v
+    lo, hi = window_of(a, g, gv, i_prev, e)
+    check_window(lo, hi, gv, i_prev, e)
+    return lo, hi
+
+
+def check_window(
+    lower: FloatArray, upper: FloatArray, gv: FloatArray, previous: FloatArray, emf: FloatArray
+) -> None:
+    """Refuse a slew window whose width :math:`2gV` is lost to round-off.
+
+    The window :math:`a\\,i_{prev} - g\\,e \\pm gV` is computed in floating point; when
+    its centre is so far from 0 (previous currents or a back-EMF far beyond any
+    amplifier: 1e300 A, a velocity of 1e200 m/s) that ``upper - lower`` differs from
+    :math:`2gV` by more than :data:`WINDOW_RTOL`, it would be returned as a point (or
+    as ±inf) and the allocation built on it would be meaningless.
+
+    Raises
+    ------
+    ProblemError
+        Naming ``previous_currents`` or ``emf`` (whichever is the larger term) and the
+        coil.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        width = upper - lower
+        bad = ~(np.abs(width - 2.0 * gv) <= WINDOW_RTOL * 2.0 * gv)
+    if not bad.any():
+        return
+    k = int(np.argmax(bad))
+    ik = float(previous[k])
+    ek = float(np.broadcast_to(emf, previous.shape)[k])
+    field, value, unit = ("previous_currents", ik, "A") if abs(ik) >= abs(ek) else ("emf", ek, "V")
+    raise ProblemError(
+        f"{field}: {value:.6g} {unit} for coil {k} puts the slew window at "
+        f"[{float(lower[k]):.6g}, {float(upper[k]):.6g}] A, where its width "
+        f"{2.0 * float(gv[k]):.6g} A is lost to round-off"
+    )
 
 
 def rl_step(
@@ -199,12 +267,42 @@ def slew_bounds(
     return new_lo, new_hi, d, overrides, forced
 
 
+def _count(n: object) -> int:
+    """The coil count ``n`` as an int >= 1."""
+    k = as_integer(n, "n")
+    if k < 1:
+        raise ProblemError(f"n: expected a coil count >= 1, got {n!r}")
+    return k
+
+
+def _sample_time(dt: object) -> float:
+    """``dt`` as a finite float > 0 [s]."""
+    step = as_real(dt, "dt")
+    if not (math.isfinite(step) and step > 0):
+        raise ProblemError(f"dt: must be finite and > 0, got {dt!r}")
+    return step
+
+
+def _per_coil(value: object, field: str, n: int) -> FloatArray:
+    """A finite scalar broadcast to n coils, or a finite vector of n entries."""
+    arr = as_float_array(value, field)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ProblemError(
+            f"{field}: expected a scalar or {n} entries (one per coil), got shape {arr.shape}"
+        )
+    return arr
+
+
 def _positive(value: object, field: str, n: int, *, finite: bool = False) -> FloatArray:
     arr = as_float_array(value, field, allow_inf=not finite)
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
-        raise ProblemError(f"{field}: expected a scalar or {n} entries, got shape {arr.shape}")
+        raise ProblemError(
+            f"{field}: expected a scalar or {n} entries (one per coil), got shape {arr.shape}"
+        )
     if (arr <= 0).any():
         k = int(np.argmax(arr <= 0))
         raise ProblemError(f"{field}: must be > 0, got {arr[k]} for coil {k}")
@@ -248,9 +346,10 @@ class Amplifier:
             ("inductance", inductance, True),
         ):
             arr = as_float_array(value, f"Amplifier.{name}", allow_inf=not finite)
-            if arr.ndim > 1:
+            if arr.ndim > 1 or arr.size == 0:
                 raise ProblemError(
-                    f"Amplifier.{name}: expected a scalar or 1-D array, got {arr.shape}"
+                    f"Amplifier.{name}: expected a scalar or a 1-D array of one entry per coil, got shape "
+                    f"{arr.shape}"
                 )
             if (arr <= 0).any():
                 raise ProblemError(f"Amplifier.{name}: must be > 0, got {arr}")

@@ -11,14 +11,16 @@ with :math:`d_k = 0` forcing :math:`i_k = 0`. Backends never re-validate.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._scalars import as_real
 from .arrays import FloatArray, as_float_array, check_weights
 from .errors import ProblemError
 
-__all__ = ["AllocationProblem", "Limits", "check_priority"]
+__all__ = ["PRIORITY_RATIO_MIN", "AllocationProblem", "Limits", "check_priority", "priority_fault"]
 
 _min_reduce, _max_reduce = np.minimum.reduce, np.maximum.reduce
 _all = np.logical_and.reduce
@@ -44,7 +46,18 @@ class Limits:
         Coil resistances :math:`R_k` [Ω], needed with ``max_power``.
     max_power
         Bound :math:`P_{max}` [W] on :math:`\\sum_k R_k i_k^2` (a second-order cone;
-        only cone-capable backends accept it).
+        only cone-capable backends accept it): a finite real number >= 0.
+
+    Raises
+    ------
+    ProblemError
+        Naming the field: bounds that are not real numbers (strings, booleans, complex
+        numbers, ``None`` entries), NaN, an empty or 2-D array, ``lower > upper``, a
+        lower bound of ``+inf`` or an upper bound of ``-inf``; a resistance that is not
+        finite and > 0, or whose length differs from the bounds'; a ``max_power`` that
+        is not a real scalar (``"3"``, ``True``, ``[3.0]`` are refused: see
+        :mod:`allocator._scalars`), negative or not finite, or given without
+        ``resistance``.
 
     Notes
     -----
@@ -67,9 +80,10 @@ class Limits:
         lo = None if lower is None else as_float_array(lower, "limits.lower", allow_inf=True)
         hi = None if upper is None else as_float_array(upper, "limits.upper", allow_inf=True)
         for name, arr in (("lower", lo), ("upper", hi)):
-            if arr is not None and arr.ndim > 1:
+            if arr is not None and (arr.ndim > 1 or arr.size == 0):
                 raise ProblemError(
-                    f"limits.{name}: expected a scalar or 1-D array, got {arr.shape}"
+                    f"limits.{name}: expected a scalar or a 1-D array of one entry per coil, got shape "
+                    f"{arr.shape}"
                 )
         if not (
             lo is not None
@@ -85,14 +99,12 @@ class Limits:
             _check_box(lo, hi)
         res = None
         if resistance is not None:
-            res = as_float_array(resistance, "limits.resistance")
-            if (res <= 0).any():
-                raise ProblemError(f"limits.resistance: must be > 0, got {res}")
+            res = _check_resistance(resistance, lo, hi)
         pmax = None
         if max_power is not None:
-            pmax = float(max_power)
-            if not np.isfinite(pmax) or pmax < 0:
-                raise ProblemError(f"limits.max_power: must be finite and >= 0, got {max_power}")
+            pmax = as_real(max_power, "limits.max_power")
+            if not (math.isfinite(pmax) and pmax >= 0):
+                raise ProblemError(f"limits.max_power: must be finite and >= 0, got {max_power!r}")
             if res is None:
                 raise ProblemError("limits.max_power: needs limits.resistance (ohm per coil)")
         for arr in (lo, hi, res):
@@ -145,15 +157,71 @@ def _ones(m: int) -> FloatArray:
     return s
 
 
+#: Least ratio min(s)/max(s) of the priority weights: in priority mode only the ratios
+#: of the weights matter (the backends divide by max(s)), and below this one the square
+#: of the smallest, which weighs the wrench error, underflows (1e-150² = 1e-300).
+PRIORITY_RATIO_MIN = 1e-150
+
+
+def priority_fault(s: FloatArray, m: int) -> str | None:
+    """Why ``s`` cannot be priority weights for m wrench components, or ``None``.
+
+    Shape (m,), every entry finite and > 0, and min/max >= :data:`PRIORITY_RATIO_MIN`
+    (checked on Python floats: NaN fails every comparison).
+    """
+    if s.shape != (m,):
+        return f"expected shape ({m},), got {s.shape}"
+    vals = s.tolist()
+    if not vals:
+        return None
+    for k, v in enumerate(vals):
+        if not 0.0 < v < _INF:  # NaN fails too
+            return f"every entry must be finite and > 0, got {v} at index {k}"
+    lo, hi = min(vals), max(vals)
+    if lo >= PRIORITY_RATIO_MIN * hi:
+        return None
+    return (
+        f"the smallest entry {lo:.3g} is below {PRIORITY_RATIO_MIN:g} x the largest "
+        f"{hi:.3g}: its square, which weighs the wrench error, underflows"
+    )
+
+
 def check_priority(priority_weights: object, m: int) -> FloatArray:
-    """:math:`s` (m,), every entry finite and > 0, read-only (``None``: shared ones)."""
+    """:math:`s` (m,), every entry finite and > 0, read-only (``None``: shared ones).
+
+    Raises :class:`ProblemError` naming ``priority_weights`` for a wrong shape, a NaN,
+    an infinite, zero or negative entry, or a ratio min/max below
+    :data:`PRIORITY_RATIO_MIN` (see :func:`priority_fault`).
+    """
     if priority_weights is None:
         return _ones(m)
     s = as_float_array(priority_weights, "priority_weights", shape=(m,))
-    if not min(s.tolist()) > 0.0:
-        raise ProblemError(f"priority_weights: every entry must be > 0, got {s}")
+    fault = priority_fault(s, m)
+    if fault is not None:
+        raise ProblemError(f"priority_weights: {fault}")
     s.setflags(write=False)
     return s
+
+
+def _check_resistance(value: object, lo: FloatArray | None, hi: FloatArray | None) -> FloatArray:
+    """:math:`R` of :class:`Limits`: a scalar or one entry per coil (as many as the bounds
+    have), each finite and > 0."""
+    res = as_float_array(value, "limits.resistance")
+    if res.ndim > 1 or res.size == 0:
+        raise ProblemError(
+            f"limits.resistance: expected a scalar or a 1-D array of one entry per coil, got shape {res.shape}"
+        )
+    if not min(res.ravel().tolist()) > 0.0:
+        k = int(np.argmax(~(res.ravel() > 0.0)))
+        raise ProblemError(f"limits.resistance: must be > 0, got {res.ravel()[k]} for coil {k}")
+    if res.ndim == 1:
+        for name, arr in (("lower", lo), ("upper", hi)):
+            if arr is not None and arr.ndim == 1 and arr.shape != res.shape:
+                raise ProblemError(
+                    f"limits.resistance: {res.shape[0]} entries, but limits.{name} has "
+                    f"{arr.shape[0]} (one per coil each)"
+                )
+    return res
 
 
 def _check_box(lo: FloatArray | None, hi: FloatArray | None) -> None:
@@ -219,8 +287,11 @@ class AllocationProblem:
     limits
         Optional :class:`Limits` for the n coils.
     priority_weights
-        :math:`s > 0`, shape (m,): :math:`S = \\mathrm{diag}(s)` weighs the wrench error
-        when the demand cannot be met. ``None`` means :math:`S = I`.
+        :math:`s > 0`, shape (m,), finite: :math:`S = \\mathrm{diag}(s)` weighs the
+        wrench error when the demand cannot be met. ``None`` means :math:`S = I`. In
+        priority mode only the ratios matter (:math:`S` and :math:`cS` give the same
+        answer); the smallest must be at least :data:`PRIORITY_RATIO_MIN` times the
+        largest.
     """
 
     effectiveness: FloatArray

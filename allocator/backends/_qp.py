@@ -40,7 +40,7 @@ from typing import Any, final
 import numpy as np
 
 from ..arrays import FloatArray
-from ..errors import UnsupportedLimit
+from ..errors import ProblemError, UnsupportedLimit
 from ..problem import AllocationProblem
 from ..result import AllocationResult, Status
 from ._driver import (
@@ -56,6 +56,9 @@ from ._driver import (
 from ._judge import QP_WRENCH_RTOL, judge, stage1_certified, wls_certified
 from ._polish import Power, check_sample_values, refine_eq, refine_ls, refine_wls
 from ._scale import relax, scaling
+
+_max_reduce = np.maximum.reduce
+_INF = float("inf")
 
 __all__ = [
     "ALMOST",
@@ -291,6 +294,8 @@ class QpBackend(ABC):
         """
         if check:
             check_sample_values(gam, w, d, lo, hi)
+        if s is not None:
+            s = _normalised_priority(s, mode, gamma)
         # coils pinned by a zero-width box carry a known current: moved to the right-hand
         # side, so that they neither enter the solver nor set its scale (a coil held at
         # its slew-window edge with a weight floor of 1e-6 is 1000x the others in the
@@ -423,6 +428,26 @@ class QpBackend(ABC):
         return "solver_failed", _join(
             msg, f"demand not met ({v.message}) and the {what} KKT conditions do not hold"
         )
+
+
+def _normalised_priority(s: FloatArray, mode: str, gamma: float) -> FloatArray:
+    """The priority weights the drivers use: :math:`s / \\max s` in priority mode.
+
+    Both priority stages keep their minimisers under :math:`S \\to cS`, so dividing by
+    the largest weight changes no answer, and weights of 1e300 (whose squares overflow
+    in :math:`\\Gamma^\\top S^2 r`) solve like their ratios. WLS weighs
+    :math:`\\gamma \\lVert S r\\rVert^2` against the loss, so there :math:`S` is kept and
+    :math:`\\gamma \\max(s)^2` must be finite.
+    """
+    top = float(_max_reduce(s))
+    if mode == "wls":
+        if not gamma * top * top < _INF:
+            raise ProblemError(
+                f"priority_weights: with mode='wls' and gamma={gamma:g}, gamma x max(s)^2 "
+                f"overflows (max(s) = {top:g})"
+            )
+        return s
+    return s if top == 1.0 else np.asarray(s / top, dtype=np.float64)
 
 
 def _join(a: str, b: str) -> str:
