@@ -336,7 +336,9 @@ def test_registry_capabilities() -> None:
     assert not caps["qpsolvers"].updatable and not caps["cvxpy"].updatable
     assert not caps["qpsolvers"].detects_infeasibility and caps["daqp"].detects_infeasibility
     assert not caps["daqp"].refine_wls and caps["osqp"].refine_wls
-    assert caps["clarabel"].polish_eq and caps["cvxpy"].polish_eq and not caps["osqp"].polish_eq
+    # OSQP too: its own solution polish "succeeds" 0.2-1.9 A from the minimiser on
+    # near-singular rows (tests/test_judge_stage2.py), so its E answers get ours
+    assert caps["clarabel"].polish_eq and caps["cvxpy"].polish_eq and caps["osqp"].polish_eq
     # a qpsolvers solver's differences from its class: exact active-set solvers
     exact = REGISTRY["qpsolvers"].capabilities("quadprog")
     assert not exact.refine_wls and not exact.polish_eq

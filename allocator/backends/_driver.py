@@ -33,7 +33,7 @@ from ._polish import (
     refine_ls,
     refine_wls,
 )
-from ._scale import equality_rows
+from ._scale import equality_rows, near_singular
 
 
 class QpBackend(Protocol):
@@ -215,10 +215,24 @@ def drive(
     raw, ge, we = solve_eq(be, g, w, lb, ub, pw)
     if raw.state == SOLVED and raw.x is not None and _meets(g, w, raw.x):
         u = raw.x
-        if be.polish_eq and pw is None:
+        if pw is None and (be.polish_eq or near_singular(g)):
             ur = refine_eq(ge, we, lb, ub, u)
             if ur is None:
-                return u, "solver_failed", raw.iterations, _UNCERTIFIED, 1
+                # no active face certifies the solver's point (HiGHS returned a feasible
+                # vertex with twice the least loss; OSQP a point 0.2 A from the minimiser
+                # on near-singular rows, its wrench within tolerance): exact priority in
+                # two stages instead, whose active-set polishes do not depend on it
+                out = _stages(be, g, w, s, lb, ub, pw, raw)
+                msg = f"{_UNCERTIFIED}; solved in two stages: " + (out[3] or "stage 2 solved")
+                if out[1] == "optimal":
+                    # the stages met the demand: their point must be form E's certified
+                    # minimiser too (on near-singular rows a stage-1 wrench 1e-9 off w
+                    # moves stage 2 by 0.1 A)
+                    ur = refine_eq(ge, we, lb, ub, np.clip(out[0][:nu], lb, ub))
+                    if ur is None:
+                        return out[0], "solver_failed", out[2], f"{msg}; not certified", out[4]
+                    return ur, "optimal", out[2], msg, out[4]
+                return out[0], out[1], out[2], msg, out[4]
             u = ur
         elif pw is not None:
             # an interior point on the cone is accurate to about 1e-6 A here; the
@@ -314,7 +328,15 @@ def _stage2_on_face(
     lbf, ubf = lb[free], ub[free]
     raw2, ge, re_ = solve_eq(be, gf, r, lbf, ubf, None)
     if raw2.state == SOLVED and raw2.x is not None and _meets(gf, r, raw2.x):
-        uf = refine_eq(ge, re_, lbf, ubf, raw2.x) if be.polish_eq else raw2.x
+        uf: FloatArray | None = raw2.x
+        if be.polish_eq:
+            uf = refine_eq(ge, re_, lbf, ubf, raw2.x)
+        elif near_singular(gf):
+            # an exact solver's answer on near-singular rows: polished where a face
+            # certifies it, else kept (the judge's stage-2 certificate still decides)
+            uf = refine_eq(ge, re_, lbf, ubf, raw2.x)
+            if uf is None:
+                uf = raw2.x
         if uf is not None:
             u[free] = uf
             return u, raw2.iterations, raw2.message
@@ -345,7 +367,7 @@ def _stage2_full(
     iters = _add(iters, raw2.iterations)
     if raw2.state == SOLVED and raw2.x is not None and _meets(g, z, raw2.x):
         u = raw2.x
-        if be.polish_eq and pw is None:
+        if pw is None and (be.polish_eq or near_singular(g)):
             ur = refine_eq(ge, ze, lb, ub, u)
             if ur is None:
                 return u, "solver_failed", iters, _UNCERTIFIED, 3

@@ -171,6 +171,38 @@ def refine_wls(
     return None
 
 
+def _eq_dual_point(
+    g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
+) -> FloatArray | None:
+    """Form E's exact minimiser from the face of ``u`` (bounds within 1e-7), or None.
+
+    The KKT conditions of :math:`\\min \\tfrac12\\lVert u\\rVert^2` s.t. :math:`Gu = b`,
+    :math:`\\ell \\le u \\le \\upsilon` say exactly that :math:`u = \\mathrm{clip}(G^\\top
+    \\lambda, \\ell, \\upsilon)` with :math:`G u = b` (a free coil is :math:`G^\\top\\lambda`,
+    a coil at its lower bound has :math:`G^\\top\\lambda \\le \\ell`, at its upper
+    :math:`\\ge \\upsilon`). So :math:`\\lambda` from the least-norm solve on the free
+    coils of ``u``'s face, and the one test :math:`\\lVert G\\,\\mathrm{clip}(G^\\top
+    \\lambda) - b\\rVert_\\infty \\le 10^{-9}\\max(1, \\lVert b\\rVert_\\infty)` certifies the
+    clipped point (its box and multiplier signs hold by construction).
+    """
+    tol_a = 1e-7 * max(1.0, float(_max(np.abs(u))))
+    lo_hit = u <= lb + tol_a
+    hi_hit = u >= ub - tol_a
+    free = ~(lo_hit | hi_hit)
+    gf = g[:, free]
+    if gf.shape[1] < g.shape[0]:
+        return None  # λ is not determined by the free coils: the loop's lstsq
+    rhs = b - g @ np.where(lo_hit, lb, np.where(hi_hit, ub, 0.0))
+    try:
+        lam = np.linalg.solve(gf @ gf.T, rhs)
+    except np.linalg.LinAlgError:
+        return None
+    v = np.minimum(np.maximum(g.T @ lam, lb), ub)
+    if not float(_max(np.abs(g @ v - b))) <= 1e-9 * max(1.0, float(_max(np.abs(b)))):
+        return None  # NaN fails too
+    return np.asarray(v, dtype=np.float64)
+
+
 def refine_eq(
     g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray, u: FloatArray
 ) -> FloatArray | None:
@@ -182,7 +214,13 @@ def refine_eq(
     :math:`\\nu = u - G^\\top\\lambda` have the right signs. Used when an iterative
     solver reports "inaccurate" on a stage-2 problem whose feasible set is nearly a
     single point (many bounds active after stage 1).
+
+    The first face is tried by :func:`_eq_dual_point` (a third of the cost); the loop
+    over the three tolerances runs only when it fails.
     """
+    quick = _eq_dual_point(g, b, lb, ub, u)
+    if quick is not None:
+        return quick
     for at_lo, at_hi, free, uu in _faces(u, lb, ub, fill=0.0):
         gf = g[:, free]
         rhs = b - g @ uu
@@ -192,15 +230,114 @@ def refine_eq(
         except np.linalg.LinAlgError:  # fewer free coils than wrench components
             lam = np.linalg.lstsq(gram, rhs, rcond=_RCOND**2)[0]
         uu[free] = gf.T @ lam
-        if float(np.max(np.abs(g @ uu - b))) > 1e-9 * max(1.0, float(np.max(np.abs(b)))):
+        btol = 1e-9 * max(1.0, float(np.max(np.abs(b))))
+        if float(np.max(np.abs(g @ uu - b))) > btol and gf.shape[1]:
+            # the Gram solve squares the condition number of near-singular rows: the
+            # least-norm point by SVD instead (backward stable), its multiplier from it
+            uu[free] = np.linalg.lstsq(gf, rhs, rcond=None)[0]
+            lam = np.linalg.lstsq(gf.T, uu[free], rcond=None)[0]
+        if float(np.max(np.abs(g @ uu - b))) > btol:
             continue
         if _outside_box(uu, lb, ub):
             continue
         nu_ = uu - g.T @ lam
-        ntol = 1e-9 * max(1.0, float(np.max(np.abs(uu))))
+        # the multipliers of near-singular rows are large: allow the round-off of Gᵀλ
+        ntol = 1e-9 * max(1.0, float(np.max(np.abs(uu)))) + 1e-12 * float(
+            np.max(np.abs(g.T) @ np.abs(lam))
+        )
         if _wrong_sign(nu_, at_lo, at_hi, ntol):
             continue
         return np.asarray(uu, dtype=np.float64)
+    return dual_newton_eq(g, b, lb, ub, u)
+
+
+def _dual_value(
+    lam: FloatArray, g: FloatArray, b: FloatArray, lb: FloatArray, ub: FloatArray
+) -> float:
+    """The dual function of form E, :math:`q(\\lambda) = \\lambda^\\top b - \\sum_k
+    (t_k c_k - \\tfrac12 c_k^2)`, :math:`t = G^\\top\\lambda`, :math:`c = \\mathrm{clip}(t)`."""
+    t = g.T @ lam
+    c = np.minimum(np.maximum(t, lb), ub)
+    q = float(lam @ b) - float(np.sum(t * c - 0.5 * c * c))
+    return q if q == q else -_INF
+
+
+def dual_newton_eq(
+    g: FloatArray,
+    b: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    u: FloatArray,
+    steps: int = 8,
+) -> FloatArray | None:
+    """Form E's exact minimiser by semismooth Newton on its dual, from ``u``; or None.
+
+    The minimiser is :math:`\\mathrm{clip}(G^\\top\\lambda^*, \\ell, \\upsilon)` where
+    :math:`\\lambda^*` maximises the concave, piecewise quadratic dual
+    :math:`q(\\lambda)` (:func:`_dual_value`), whose gradient is
+    :math:`b - G\\,\\mathrm{clip}(G^\\top\\lambda)` and generalised Hessian
+    :math:`-G_I G_I^\\top` over the coils with :math:`G^\\top\\lambda` inside the box.
+    Started from the least-squares multiplier of ``u``'s free coils, up to ``steps``
+    (8) damped Newton steps, and only when the minimiser is within half of
+    :math:`\\max(1, \\lVert u\\rVert_\\infty)` of ``u`` (scaled units): it polishes a
+    solver's point near the optimum (OSQP's point after its 20000 iterations on a maglev
+    sample, 0.15 off, took 6 steps) and does not stand in for a solver stopped far from
+    it (OSQP after 3 iterations, 1.0 off, stays ``"solver_failed"``; the threshold is a
+    heuristic between those two measured cases); accepted when :math:`\\lVert G c - b\\rVert_\\infty \\le
+    10^{-9}\\max(1, \\lVert b\\rVert_\\infty)` and the Newton correction that residual
+    asks of the currents, :math:`G_I^\\top (G_I G_I^\\top)^{-1} r`, is below 1e-10 of
+    :math:`\\max(1, \\lVert c\\rVert_\\infty)` (on near-singular rows a residual of 1e-9
+    alone can hide a point 1e-4 A away); ``c`` is in the box and has the right
+    multiplier signs by construction. Used when no face of a solver's point within
+    1e-3 of its bounds is the optimal one (an ADMM point at its iteration limit, 1e-4
+    from several bounds).
+    """
+    m = g.shape[0]
+    if not np.isfinite(u).all():
+        return None
+    scale = 1e-7 * max(1.0, float(_max(np.abs(u))))
+    free = (u > lb + scale) & (u < ub - scale)
+    if free.any():
+        lam = np.asarray(np.linalg.lstsq(g[:, free].T, u[free], rcond=None)[0], dtype=np.float64)
+    else:
+        lam = np.zeros(m)
+    ridge = 1e-14 * max(float(np.sum(g * g)), 1e-300)
+    q = _dual_value(lam, g, b, lb, ub)
+    for _ in range(steps):
+        t = g.T @ lam
+        c = np.minimum(np.maximum(t, lb), ub)
+        r = b - g @ c
+        inside = (t > lb) & (t < ub)
+        gi = g[:, inside]
+        try:
+            step = np.linalg.solve(gi @ gi.T + ridge * np.eye(m), r)
+        except np.linalg.LinAlgError:
+            return None
+        # converged when the residual's correction in the currents is negligible (on
+        # near-singular rows a residual of 1e-9 can be a correction of 1e-4 A)
+        move = float(_max(np.abs(gi.T @ step), initial=0.0))
+        small = float(_max(np.abs(r))) <= 1e-9 * max(1.0, float(_max(np.abs(b))))
+        if small and move <= 1e-10 * max(1.0, float(_max(np.abs(c)))):
+            near = 0.5 * max(1.0, float(_max(np.abs(u))))
+            if float(_max(np.abs(c - u))) > near:
+                return None  # a solve from a rough point, not a polish of a near one
+            return np.asarray(c, dtype=np.float64)
+        if small:
+            # near the solution: full Newton steps (q changes by round-off only there,
+            # so a line search on it would stall)
+            lam = np.asarray(lam + step, dtype=np.float64)
+            q = _dual_value(lam, g, b, lb, ub)
+            continue
+        alpha = 1.0
+        for _ in range(40):
+            cand = np.asarray(lam + alpha * step, dtype=np.float64)
+            qc = _dual_value(cand, g, b, lb, ub)
+            if qc > q:
+                lam, q = cand, qc
+                break
+            alpha *= 0.5
+        else:
+            return None
     return None
 
 

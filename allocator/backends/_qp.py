@@ -53,7 +53,13 @@ from ._driver import (
     bvls_stage1,
     drive,
 )
-from ._judge import QP_WRENCH_RTOL, judge, stage1_certified, wls_certified
+from ._judge import (
+    QP_WRENCH_RTOL,
+    judge,
+    stage1_certified,
+    stage2_certificate,
+    wls_certified,
+)
 from ._polish import Power, check_sample_values, refine_eq, refine_ls, refine_wls
 from ._scale import relax, scaling
 
@@ -308,7 +314,7 @@ class QpBackend(ABC):
                 w_free = w - gam @ fixed
                 d_free = np.where(pinned, 0.0, d)
                 if not d_free.any():  # every coil pinned: nothing left to solve
-                    status, msg = self._verdict(
+                    fixed, status, msg = self._verdict(
                         gam, w, d, lo, hi, s, power, mode, gamma, fixed, "optimal", ""
                     )
                     return fixed, status, 0, msg, 1
@@ -317,7 +323,7 @@ class QpBackend(ABC):
         )
         if fixed is not None:
             i = i + fixed
-        status, msg = self._verdict(gam, w, d, lo, hi, s, power, mode, gamma, i, status, msg)
+        i, status, msg = self._verdict(gam, w, d, lo, hi, s, power, mode, gamma, i, status, msg)
         return i, status, iters, msg, stages
 
     def _solve_free(
@@ -409,33 +415,72 @@ class QpBackend(ABC):
         i: FloatArray,
         status: Status,
         msg: str,
-    ) -> tuple[Status, str]:
-        """The status of the judge for currents ``i`` (the driver's message kept)."""
+    ) -> tuple[FloatArray, Status, str]:
+        """The currents and status of the judge for currents ``i`` (the driver's message
+        kept).
+
+        A ``wrench_limited`` answer of priority mode must also pass the stage-2
+        certificate (:func:`~allocator.backends._judge.stage2_certificate`); one that
+        fails it is replaced by the certificate's exact least-loss point on the same
+        face when it found one (and that point passes the judge and stage 1 again),
+        else it is ``"solver_failed"``.
+        """
         if status == "solver_failed":
-            return status, msg
+            return i, status, msg
         v = judge(gam, w, d, lo, hi, i, power, QP_WRENCH_RTOL)
         if not v.limits_hold:
-            return "solver_failed", f"rejected by the judge: {v.message} (reported {status})"
+            return i, "solver_failed", f"rejected by the judge: {v.message} (reported {status})"
         if v.met:
-            return "optimal", msg
+            return i, "optimal", msg
         if mode == "wls":
-            ok = wls_certified(gam, w, d, lo, hi, s, i, gamma)
-        else:
-            ok = stage1_certified(gam, w, d, lo, hi, s, i, power)
-        if ok:
-            return "wrench_limited", msg
-        what = "WLS" if mode == "wls" else "stage-1 (least wrench error)"
-        return "solver_failed", _join(
-            msg, f"demand not met ({v.message}) and the {what} KKT conditions do not hold"
+            if wls_certified(gam, w, d, lo, hi, s, i, gamma):
+                return i, "wrench_limited", msg
+            return (
+                i,
+                "solver_failed",
+                _join(msg, f"demand not met ({v.message}) and the WLS KKT conditions do not hold"),
+            )
+        if not stage1_certified(gam, w, d, lo, hi, s, i, power):
+            return (
+                i,
+                "solver_failed",
+                _join(
+                    msg,
+                    f"demand not met ({v.message}) and the stage-1 (least wrench error) KKT "
+                    "conditions do not hold",
+                ),
+            )
+        c2 = stage2_certificate(gam, w, d, lo, hi, s, i, power)
+        if c2.ok:
+            return i, "wrench_limited", msg
+        why = (
+            f"the loss is not certified least on the stage-1 face (duality bound "
+            f"{c2.excess:.3g} A² above it, tolerance {c2.tol:.3g} A²)"
         )
+        p = c2.polished
+        if p is not None:
+            vp = judge(gam, w, d, lo, hi, p, power, QP_WRENCH_RTOL)
+            if vp.limits_hold and not vp.met and stage1_certified(gam, w, d, lo, hi, s, p, power):
+                return (
+                    p,
+                    "wrench_limited",
+                    _join(
+                        msg,
+                        f"{why}; replaced by the face's exact least-loss point (stage-2 polish)",
+                    ),
+                )
+        return i, "solver_failed", _join(msg, why)
 
 
 def _normalised_priority(s: FloatArray, mode: str, gamma: float) -> FloatArray:
-    """The priority weights the drivers use: :math:`s / \\max s` in priority mode.
+    """The priority weights the drivers use: :math:`s / \\max s` in priority mode when
+    :math:`\\max s` is beyond 1e±100.
 
     Both priority stages keep their minimisers under :math:`S \\to cS`, so dividing by
     the largest weight changes no answer, and weights of 1e300 (whose squares overflow
-    in :math:`\\Gamma^\\top S^2 r`) solve like their ratios. WLS weighs
+    in :math:`\\Gamma^\\top S^2 r`) solve like their ratios. Ordinary weights are kept
+    as given (the solvers' tolerances are not scale-free: Clarabel's answer on one
+    maglev sample changed when the actuator's [1, 1, 9] became [0.11, 0.11, 1]). WLS weighs
     :math:`\\gamma \\lVert S r\\rVert^2` against the loss, so there :math:`S` is kept and
     :math:`\\gamma \\max(s)^2` must be finite.
     """
@@ -447,7 +492,9 @@ def _normalised_priority(s: FloatArray, mode: str, gamma: float) -> FloatArray:
                 f"overflows (max(s) = {top:g})"
             )
         return s
-    return s if top == 1.0 else np.asarray(s / top, dtype=np.float64)
+    if 1e-100 <= top <= 1e100:
+        return s  # squares far from overflow: kept, so that ordinary weights solve as given
+    return np.asarray(s / top, dtype=np.float64)
 
 
 def _join(a: str, b: str) -> str:

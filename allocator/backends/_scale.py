@@ -42,13 +42,26 @@ import numpy as np
 
 from ..arrays import FloatArray
 
-__all__ = ["RANK_RATIO", "RELAX_BOUND", "Scaling", "equality_rows", "scaling"]
+__all__ = [
+    "POLISH_RATIO",
+    "RANK_RATIO",
+    "RELAX_BOUND",
+    "Scaling",
+    "equality_rows",
+    "near_singular",
+    "scaling",
+]
 
 #: Scaled bounds beyond ±RELAX_BOUND go to the solver as ±inf (checked afterwards).
 RELAX_BOUND = 1e9
 #: det(M)/prod(diag(M)) of the equilibrated Gram matrix M = G Gᵀ below which G's rank is
 #: found by an SVD.
 RANK_RATIO = 1e-10
+#: det(M)/prod(diag(M)) of the rows' equilibrated Gram matrix below which the rows count
+#: as near-singular (:func:`near_singular`): every backend's equality-QP answer is then
+#: polished, an exact active-set solver's too (qpsolvers→DAQP met Gu = b to its
+#: tolerance 0.24 A from the minimiser at a singular value of 1e-7 of the largest).
+POLISH_RATIO = 1e-6
 #: Singular values below SV_RTOL × the largest count as zero.
 SV_RTOL = 1e-9
 #: Relative size of the demand outside G's range that makes it unreachable.
@@ -138,3 +151,20 @@ def equality_rows(g: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]
     if float(_max(np.abs(outside))) > RANGE_RTOL * max(float(_max(np.abs(be))), 1e-300):
         return None
     return sv[:r, None] * vt[:r], proj
+
+
+def near_singular(g: FloatArray) -> bool:
+    """True when the rows of ``g`` are nearly dependent: the Hadamard ratio of their
+    equilibrated Gram matrix is below :data:`POLISH_RATIO` (or they are fewer coils than
+    rows). Rows from :func:`equality_rows`' SVD branch (scaled by their singular values)
+    are judged the same way."""
+    m, n = g.shape
+    if m == 0:
+        return False
+    if m > n:
+        return True
+    rows = _max(np.abs(g), axis=1, initial=0.0)
+    if not float(np.minimum.reduce(rows)) > 0.0:
+        return True
+    ge = g / rows[:, None]
+    return not _hadamard(ge @ ge.T) > POLISH_RATIO

@@ -8,7 +8,11 @@ warm-started from the previous primal-dual pair. At OSQP's default
 ``eps_abs = eps_rel = 1e-3`` (no polishing) the currents are up to 0.017 A off on the
 maglev scenarios here; the defaults here (tolerances 1e-6, solution polishing, and a
 warm-started re-solve at 1e-10 whenever polishing fails) keep them within 1e-6 A of the
-reference. A solve that hits the iteration limit (a warm start, or a step size adapted
+reference on well-conditioned rows. On near-singular rows (a singular value of Γ√d of
+1e-7 of the largest) OSQP's polish still reports success 0.2-1.9 A from the minimiser,
+its wrench within tolerance; so every equality-QP answer also gets the driver's exact
+active-set polish (``polish_eq``, :func:`~allocator.backends._polish.refine_eq`), and one
+that no face certifies is solved again in the two priority stages. A solve that hits the iteration limit (a warm start, or a step size adapted
 on earlier samples, far from this one) is repeated once on a freshly set-up solver.
 "Solved inaccurate", iteration or time limits count as ``"solver_failed"``; "primal
 infeasible" (also inaccurate) switches the priority driver to its two stages.
@@ -119,7 +123,7 @@ class OsqpBackend(QpBackend):
     updatable = True
     refine_wls = True
     detects_infeasibility = True
-    polish_eq = False
+    polish_eq = True
 
     def __init__(self, **settings: Any) -> None:
         import osqp
