@@ -457,13 +457,22 @@ def _cone_binds_stage1(
 ) -> bool:
     """True when the box alone admits a smaller weighted wrench error than ``i`` has
     (so the ohmic cone binds stage 1 and its minimiser is unique)."""
-    from ._driver import bvls_stage1
+    from scipy.optimize import lsq_linear
 
     on = d > 0.0
     sv = np.ones(w.shape[0]) if s is None else s
     sg = gam[:, on] * sv[:, None]
     sw = sv * w
-    free = bvls_stage1(sg, sw, lo[on], hi[on])
+    lb, ub = lo[on], hi[on]
+    # scipy's bounded-variable least squares (an exact active-set method); coils pinned
+    # by a zero-width box held there (BVLS needs lower < upper)
+    pinned = lb >= ub
+    free = np.where(pinned, lb, 0.0)
+    move = ~pinned
+    if move.any():
+        rhs = sw - sg[:, pinned] @ free[pinned]
+        res = lsq_linear(sg[:, move], rhs, bounds=(lb[move], ub[move]), method="bvls", tol=1e-15)
+        free[move] = np.clip(res.x, lb[move], ub[move])
     r_free = float(np.linalg.norm(sg @ free - sw))
     r_ball = float(np.linalg.norm(sg @ i[on] - sw))
     size = float(np.linalg.norm(np.abs(sg) @ np.abs(i[on]))) + float(np.linalg.norm(sw))

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from ..arrays import FloatArray
 from ..errors import ProblemError
+from .closed_form import _solve3
 
 __all__ = [
     "Power",
@@ -193,10 +194,15 @@ def _eq_dual_point(
     if gf.shape[1] < g.shape[0]:
         return None  # λ is not determined by the free coils: the loop's lstsq
     rhs = b - g @ np.where(lo_hit, lb, np.where(hi_hit, ub, 0.0))
-    try:
-        lam = np.linalg.solve(gf @ gf.T, rhs)
-    except np.linalg.LinAlgError:
-        return None
+    gram = gf @ gf.T
+    quick = _solve3(gram, rhs)[0] if gram.shape[0] == 3 else None  # cofactors: 1 µs
+    if quick is not None:
+        lam: FloatArray = quick
+    else:
+        try:
+            lam = np.asarray(np.linalg.solve(gram, rhs), dtype=np.float64)
+        except np.linalg.LinAlgError:
+            return None
     v = np.minimum(np.maximum(g.T @ lam, lb), ub)
     if not float(_max(np.abs(g @ v - b))) <= 1e-9 * max(1.0, float(_max(np.abs(b)))):
         return None  # NaN fails too
