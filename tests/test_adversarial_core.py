@@ -404,3 +404,39 @@ def test_wls_priority_weights_that_overflow_with_gamma_are_refused() -> None:
     prob = AllocationProblem(G, W * 10, limits=Limits(-0.3, 0.3), priority_weights=[1e160] * 3)
     with pytest.raises(ProblemError, match=r"^priority_weights: with mode='wls'.*overflows"):
         allocator.allocate(prob, backend="daqp", mode="wls", gamma=1e6)
+
+
+# ---- absurd demands on the array-level calls --------------------------------------------
+HUGE = np.full(3, 1e300)  # [N, N, N·m] from Γ of 1e-10 N/A: 1e310 A, beyond float64
+
+
+def test_allocate_batch_refuses_overflowing_currents() -> None:
+    with pytest.raises(ProblemError, match=r"^wrench: eq\. 16's currents of sample 1 overflow"):
+        allocator.allocate_batch(G * 1e-10, np.vstack((W, HUGE)))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("bounded", [False, True])
+def test_overflowing_demand_is_a_problem_error(backend: str, bounded: bool) -> None:
+    """Typed, naming the wrench, on the typed and the array-level calls (never NaN
+    currents with a status)."""
+    lo, hi = (np.full(4, -1.0), np.full(4, 1.0)) if bounded else (None, None)
+    lim = Limits(lo, hi) if bounded else None
+    with pytest.raises(ProblemError, match=r"^wrench: .*overflow"):
+        Allocator(backend).solve(AllocationProblem(G * 1e-10, HUGE, limits=lim))
+    with pytest.raises(ProblemError, match=r"^wrench: .*overflow"):
+        Allocator(backend).solve_arrays(G * 1e-10, HUGE, np.ones(4), lo, hi)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_large_but_representable_demand_is_answered(backend: str) -> None:
+    """1e150 N from Γ of 1e-10 N/A: currents of 1e160 A are representable, and eq. 16
+    (bounds inactive) is the exact answer; relative agreement 1e-9."""
+    prob = AllocationProblem(G * 1e-10, W * 1e150)
+    res = Allocator(backend).solve(prob)
+    expect = allocator.allocate_batch(G, W[None, :])[0] * 1e160
+    if res.status == "solver_failed":
+        assert backend not in {"closed-form", "daqp", "osqp", "clarabel"}, res.message
+        return
+    assert res.status == "optimal", res.message
+    np.testing.assert_allclose(res.currents, expect, rtol=1e-9, atol=0)

@@ -378,6 +378,13 @@ class QpBackend(ABC):
     ) -> tuple[FloatArray, Status, int | None, str, int]:
         """The driver on the normalised problem of :mod:`allocator.backends._scale`."""
         c, sigma = scaling(g, w, lb, ub)
+        if not sigma < _INF:
+            # ‖w‖∞ / max|Γ√d| is beyond float64 (1e300 N from 1e-10 N/A): no current
+            # scale, and the answer's currents would not be representable either
+            raise ProblemError(
+                f"wrench: ‖w‖∞ = {float(np.max(np.abs(w))):.3g} over the largest |Γ√d| = "
+                f"{c:.3g} overflows float64: the demand is beyond any representable current"
+            )
         if c == 0.0 or sigma == 0.0:
             # no coil reaches any wrench component (c = 0), or a zero demand that the
             # box admits (sigma = 0): every point of the box makes the same wrench, so

@@ -306,6 +306,14 @@ def allocate_batch(effectiveness: object, wrench: object, weights: object = None
     -------
     numpy.ndarray
         Currents, shape (k, n).
+
+    Raises
+    ------
+    ProblemError
+        Shapes, non-finite or out-of-range values (naming the field), a singular
+        :math:`\\Gamma D \\Gamma^\\top` (:class:`~allocator.SingularProblem`, naming the
+        sample), or currents that overflow (a wrench far beyond what Γ can produce,
+        e.g. 1e300 N from 1e-10 N/A), naming the sample.
     """
     w = as_float_array(wrench, "wrench", shape=(None, None))
     k, m = w.shape
@@ -330,7 +338,15 @@ def allocate_batch(effectiveness: object, wrench: object, weights: object = None
             check_weights(d)
         else:
             raise ProblemError(f"weights: expected shape ({k}, {n}) or ({n},), got {d.shape}")
-    return batch_currents(gam, w, d)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        out = batch_currents(gam, w, d)
+    if not np.isfinite(float(np.add.reduce(out, None))) and not np.isfinite(out).all():
+        j = int(np.argmax(~np.isfinite(out).all(axis=1)))
+        raise ProblemError(
+            f"wrench: eq. 16's currents of sample {j} overflow (wrench {w[j].tolist()}, "
+            f"largest |Γ| {float(np.max(np.abs(gam[j]))):.3g}): not representable in float64"
+        )
+    return out
 
 
 def verdict(
@@ -345,7 +361,16 @@ def verdict(
     """Status and message of eq. 16's currents ``i`` (the judge, wrench tolerance
     :data:`WRENCH_TOL`): ``"limits_violated"`` when they break a limit (checked, never
     enforced), ``"solver_failed"`` when they miss the demand (Γ D Γᵀ ill-conditioned),
-    else ``"optimal"``."""
+    else ``"optimal"``; :class:`~allocator.ProblemError` naming ``wrench`` when they
+    overflow."""
+    if not bool(np.isfinite(i).all()):
+        # (the judge would call these "limits broken"; the inputs are finite and Γ D Γᵀ
+        # regular, so the demand overflows: the constrained backends raise the same)
+        raise ProblemError(
+            f"wrench: eq. 16's currents overflow float64 (wrench {w.tolist()}, largest "
+            f"|Γ| {float(np.max(np.abs(gam))):.3g}): the demand is beyond any representable "
+            "current"
+        )
     v = judge(gam, w, d, lo, hi, i, power, WRENCH_TOL)
     if not v.limits_hold:
         return (
