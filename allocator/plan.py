@@ -54,7 +54,7 @@ from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
 from .backends._qp import QpBackend
 from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit
-from .limits import Amplifier, rl_step, slew_bounds, window_of
+from .limits import WINDOW_RTOL, Amplifier, check_window, rl_step, slew_bounds, window_of
 from .path import PathResult
 from .problem import AllocationProblem, Limits, check_priority
 from .result import AllocationResult, Status
@@ -238,6 +238,9 @@ class Plan:
         self.dt = float(dt)
         self._a, self._g = rl_step(vals["resistance"], vals["inductance"], self.dt)
         self._gv = self._g * vals["supply_voltage"]
+        # the window's width 2gV and the round-off it may lose (limits.check_window)
+        self._gv2 = 2.0 * self._gv
+        self._gv_tol = WINDOW_RTOL * self._gv2
 
     # ---- state ---------------------------------------------------------------------------
     @property
@@ -472,6 +475,8 @@ class Plan:
             assert lo_f is not None and hi_f is not None
             emf = 0.0 if g_all is None or nu is None else nu @ g_all
             slo, shi = window_of(self._a, self._g, self._gv, prev, emf)
+            if not (np.abs(shi - slo - self._gv2) <= self._gv_tol).all():
+                check_window(slo, shi, self._gv, prev, np.broadcast_to(emf, prev.shape))
             lo_f, hi_f, d_full, overrides, forced = slew_bounds(lo_f, hi_f, slo, shi, d_full)
             if forced:
                 coils = np.union1d(coils, forced)

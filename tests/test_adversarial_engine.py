@@ -701,3 +701,30 @@ def test_the_domain_example_of_the_docs_runs_as_written(capsys: pytest.CaptureFi
     assert out[2] == "optimal"
     if "daqp" in allocator.available_backends():
         assert out[3] == "wrench_limited"
+
+
+@pytest.mark.parametrize("backend", ["closed-form", "daqp"])
+@pytest.mark.parametrize("case", ["velocity", "previous"])
+def test_an_absurd_velocity_or_previous_current_is_named_by_plan_step(
+    backend: str, case: str
+) -> None:
+    """A velocity of 1e200 m/s or previous currents of 1e300 A put the slew window so far
+    out that its width is lost to round-off: plan.step names the field (it returned
+    wrench_limited with 3.5e199 A before), and an ordinary step still answers."""
+    act = LinearMaglevActuator()
+    p = act.params
+    plan = act.plan(
+        5, backend, amplifier=Amplifier(p.peak_current, 12.0, p.resistance, p.inductance)
+    )
+    pose = np.array([0.012, 2e-3, 0.0])
+    w = np.array([10.0, 10.0, 0.0])
+    assert plan.step(w, pose).status == "optimal"
+    if case == "velocity":
+        with pytest.raises(ProblemError, match=r"^emf: .* lost to round-off"):
+            plan.step(w, pose, np.array([1e200, 0.0, 0.0]))
+    else:
+        plan.reset(np.full(10, 1e300))
+        with pytest.raises(ProblemError, match=r"^previous_currents: 1e\+300 A .* round-off"):
+            plan.step(w, pose)
+    plan.reset()
+    assert plan.step(w, pose, np.array([0.5, 0.0, 0.0])).status == "optimal"
