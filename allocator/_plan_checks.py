@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from ._scalars import show
 from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
 
@@ -166,11 +167,6 @@ def pose_error(poses: FloatArray, j: int, stroke: object) -> str:
     return f"{where}: {poses[j].tolist()} {what} outside the schedule's stroke {stroke}"
 
 
-def _show(value: object, limit: int = 80) -> str:
-    text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def check_contains(inside: Any, k: int, member: str = "schedule.contains") -> Any:
     """The schedule's coverage, checked: a boolean array (k,)."""
     c = np.asarray(inside) if not isinstance(inside, np.ndarray) else inside
@@ -185,7 +181,7 @@ def check_flag(value: Any, member: str) -> bool:
     """A bool (Python or numpy) answered by a foreign member, or a ProblemError."""
     if value is True or value is False or isinstance(value, np.bool_):
         return bool(value)
-    raise ProblemError(f"{member}: expected True or False, got {_show(value)}")
+    raise ProblemError(f"{member}: expected True or False, got {show(value)}")
 
 
 def check_active(coils: Any, d: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
@@ -238,7 +234,7 @@ def check_active_one(coils: Any, d: Any, a: int, n: int) -> tuple[tuple[int, ...
         d_l = list(d)
     except TypeError:
         raise ProblemError(
-            f"{member}: expected (coils, weights), two sequences of {a}, got {_show((coils, d))}"
+            f"{member}: expected (coils, weights), two sequences of {a}, got {show((coils, d))}"
         ) from None
     if len(c_t) != a or len(d_l) != a:
         raise ProblemError(
@@ -246,7 +242,7 @@ def check_active_one(coils: Any, d: Any, a: int, n: int) -> tuple[tuple[int, ...
         )
     for v in c_t:
         if isinstance(v, bool | np.bool_) or not isinstance(v, int | np.integer):
-            raise ProblemError(f"{member}: coil indices must be integers, got {_show(coils)}")
+            raise ProblemError(f"{member}: coil indices must be integers, got {show(coils)}")
     idx = tuple(int(v) for v in c_t)
     if not all(0 <= v < n for v in idx):
         raise ProblemError(f"{member}: coil indices must be in 0..{n - 1}, got {list(idx)}")
@@ -256,7 +252,7 @@ def check_active_one(coils: Any, d: Any, a: int, n: int) -> tuple[tuple[int, ...
         if isinstance(v, bool | np.bool_) or not isinstance(
             v, float | int | np.floating | np.integer
         ):
-            raise ProblemError(f"{member}: weights must be real numbers, got {_show(d)}")
+            raise ProblemError(f"{member}: weights must be real numbers, got {show(d)}")
     w = [float(v) for v in d_l]
     if not all(0.0 <= v <= 1.0 for v in w):
         raise ProblemError(f"{member}: weights must be finite and in [0, 1], got {w}")

@@ -6,7 +6,7 @@ and the slew window (``dt``, the coil count ``n``) goes through one of these, so
 value that is not a number raises :class:`~allocator.ProblemError` naming the field and
 the value, never a ``TypeError`` from deep inside numpy or a silently converted number.
 
-The rules, the same as :mod:`plants`' own (``plants._checks``):
+The rules (:mod:`plants` uses these very functions, through ``plants._checks``):
 
 * **Real scalars** (:func:`as_real`): Python and numpy integers and floats and 0-d real
   arrays are accepted; ``None``, booleans (``True`` is not the number 1 here), strings
@@ -27,7 +27,7 @@ import numpy as np
 
 from .errors import ProblemError
 
-__all__ = ["as_integer", "as_real"]
+__all__ = ["as_integer", "as_real", "refuse", "show"]
 
 _REAL_TYPES = (float, int, np.floating, np.integer)
 _BOOL_TYPES = (bool, np.bool_)
@@ -35,13 +35,14 @@ _COMPLEX_TYPES = (complex, np.complexfloating)
 _TEXT_TYPES = (str, bytes)
 
 
-def _show(value: object, limit: int = 80) -> str:
+def show(value: object, limit: int = 80) -> str:
+    """``repr(value)`` on one line, cut to ``limit`` characters (for error messages)."""
     text = " ".join(repr(value).split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _refuse(value: object, field: str, want: str) -> ProblemError:
-    """The error for a value that is not a real scalar at all."""
+def refuse(value: object, field: str, want: str) -> ProblemError:
+    """The error for a value that is not a real scalar at all, naming ``field``."""
     if value is None:
         return ProblemError(f"{field}: a value is required, got None")
     if isinstance(value, _BOOL_TYPES):
@@ -53,9 +54,10 @@ def _refuse(value: object, field: str, want: str) -> ProblemError:
     if isinstance(value, (np.ndarray, list, tuple)):
         shape = value.shape if isinstance(value, np.ndarray) else np.shape(value)
         return ProblemError(
-            f"{field}: expected {want}, got an array of shape {shape} ({_show(value)})"
+            f"{field}: expected {want}, got an array of shape {shape} ({show(value)}); "
+            f"pass a scalar, e.g. float({field}[0])"
         )
-    return ProblemError(f"{field}: expected {want}, got {type(value).__name__} {_show(value)}")
+    return ProblemError(f"{field}: expected {want}, got {type(value).__name__} {show(value)}")
 
 
 def as_real(value: object, field: str) -> float:
@@ -74,7 +76,7 @@ def as_real(value: object, field: str) -> float:
         return float(value)
     if isinstance(value, numbers.Real) and not isinstance(value, _BOOL_TYPES):
         return float(value)
-    raise _refuse(value, field, "a real number")
+    raise refuse(value, field, "a real number")
 
 
 def as_integer(value: object, field: str) -> int:
@@ -88,7 +90,7 @@ def as_integer(value: object, field: str) -> int:
     if type(value) is int:
         return value
     if isinstance(value, _BOOL_TYPES):
-        raise _refuse(value, field, "an integer")
+        raise refuse(value, field, "an integer")
     if isinstance(value, (int, np.integer)):
         return int(value)
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
@@ -98,4 +100,4 @@ def as_integer(value: object, field: str) -> int:
         if not (math.isfinite(x) and x == math.floor(x)):
             raise ProblemError(f"{field}: expected an integer, got {value!r}")
         return int(x)
-    raise _refuse(value, field, "an integer")
+    raise refuse(value, field, "an integer")

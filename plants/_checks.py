@@ -14,11 +14,11 @@ otherwise, so the common case costs a type comparison.
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Any
 
 import numpy as np
 
+from allocator._scalars import as_integer, as_real, show
 from allocator.arrays import FloatArray, as_float_array
 from allocator.errors import ProblemError
 
@@ -32,34 +32,7 @@ __all__ = [
     "check_instance",
 ]
 
-_REAL_TYPES = (float, int, np.floating, np.integer)
 _BOOL_TYPES = (bool, np.bool_)
-_COMPLEX_TYPES = (complex, np.complexfloating)
-_TEXT_TYPES = (str, bytes)
-
-
-def _show(value: object, limit: int = 80) -> str:
-    text = " ".join(repr(value).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _refuse_scalar(value: object, field: str, want: str) -> ProblemError:
-    """The error for a value that is not a real number at all."""
-    if value is None:
-        return ProblemError(f"{field}: a value is required, got None")
-    if isinstance(value, _BOOL_TYPES):
-        return ProblemError(f"{field}: expected {want}, got the boolean {value!r}")
-    if isinstance(value, _COMPLEX_TYPES):
-        return ProblemError(f"{field}: expected a real number, got the complex {value!r}")
-    if isinstance(value, _TEXT_TYPES):
-        return ProblemError(f"{field}: expected {want}, got the string {value!r}")
-    if isinstance(value, (np.ndarray, list, tuple)):
-        shape = np.shape(value) if not isinstance(value, np.ndarray) else value.shape
-        return ProblemError(
-            f"{field}: expected {want}, got an array of shape {shape} ({_show(value)}); "
-            f"pass a float, e.g. float({field}[0])"
-        )
-    return ProblemError(f"{field}: expected {want}, got {type(value).__name__} {_show(value)}")
 
 
 def as_scalar(value: Any, field: str, *, finite: bool = True) -> float:
@@ -70,16 +43,7 @@ def as_scalar(value: Any, field: str, *, finite: bool = True) -> float:
     pass a float). ``finite`` also refuses NaN and inf; ``finite=False`` converts only
     (for callers that check the range themselves, NaN included).
     """
-    if type(value) is float:
-        x = value
-    elif isinstance(value, _REAL_TYPES) and not isinstance(value, _BOOL_TYPES):
-        x = float(value)
-    elif (isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf") or (
-        isinstance(value, numbers.Real) and not isinstance(value, _BOOL_TYPES)
-    ):
-        x = float(value)
-    else:
-        raise _refuse_scalar(value, field, "a float")
+    x = value if type(value) is float else as_real(value, field)
     if finite and not math.isfinite(x):
         raise ProblemError(f"{field}: must be finite, got {x}")
     return x
@@ -109,22 +73,7 @@ def as_count(value: Any, field: str, lo: int | None = None, hi: int | None = Non
     ``np.int64(5)`` are 5); ``5.5``, ``"5"``, ``True``, ``None`` and values outside the
     range raise :class:`ProblemError` naming ``field``.
     """
-    if type(value) is int:
-        n = value
-    elif isinstance(value, _BOOL_TYPES):
-        raise _refuse_scalar(value, field, "an integer")
-    elif isinstance(value, (int, np.integer)):
-        n = int(value)
-    else:
-        if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
-            value = value[()]
-        if isinstance(value, numbers.Real) and not isinstance(value, _BOOL_TYPES):
-            x = float(value)
-            if not (math.isfinite(x) and x == math.floor(x)):
-                raise ProblemError(f"{field}: expected an integer, got {value!r}")
-            n = int(x)
-        else:
-            raise _refuse_scalar(value, field, "an integer")
+    n = value if type(value) is int else as_integer(value, field)
     if (lo is not None and n < lo) or (hi is not None and n > hi):
         lo_txt = "" if lo is None else str(lo)
         hi_txt = "" if hi is None else str(hi)
@@ -141,14 +90,14 @@ def as_flag(value: Any, field: str) -> bool:
     """A bool (Python or numpy); anything else raises :class:`ProblemError`."""
     if isinstance(value, _BOOL_TYPES):
         return bool(value)
-    raise ProblemError(f"{field}: expected True or False, got {_show(value)}")
+    raise ProblemError(f"{field}: expected True or False, got {show(value)}")
 
 
 def as_name(value: Any, field: str, choices: tuple[str, ...] | None = None) -> str:
     """A string (optionally one of ``choices``); anything else raises ProblemError."""
     if not isinstance(value, str):
         want = f"one of {choices}" if choices else "a name (str)"
-        raise ProblemError(f"{field}: expected {want}, got {type(value).__name__} {_show(value)}")
+        raise ProblemError(f"{field}: expected {want}, got {type(value).__name__} {show(value)}")
     if choices is not None and value not in choices:
         raise ProblemError(f"{field}: expected one of {choices}, got {value!r}")
     return value
@@ -158,7 +107,7 @@ def check_instance(value: Any, cls: type | tuple[type, ...], field: str) -> None
     """Raise :class:`ProblemError` unless ``value`` is an instance of ``cls``."""
     if not isinstance(value, cls):
         names = " or ".join(c.__name__ for c in cls) if isinstance(cls, tuple) else cls.__name__
-        raise ProblemError(f"{field}: expected {names}, got {type(value).__name__} {_show(value)}")
+        raise ProblemError(f"{field}: expected {names}, got {type(value).__name__} {show(value)}")
 
 
 def as_real_array(
