@@ -21,6 +21,7 @@ from .errors import (
     SolverError,
     UnknownSetting,
     UnsupportedLimit,
+    UnsupportedObjective,
 )
 from .path import PathResult
 from .plan import Plan
@@ -48,6 +49,7 @@ __all__ = [
     "SolverError",
     "UnknownSetting",
     "UnsupportedLimit",
+    "UnsupportedObjective",
     "__version__",
     "allocate",
     "allocate_batch",

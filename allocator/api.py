@@ -9,14 +9,15 @@ import numpy as np
 
 from .arrays import FloatArray
 from .backends import Backend, make_backend
+from .backends._objectives import check_objective, check_support, solve_problem
 from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
-from .problem import AllocationProblem, priority_fault
+from .problem import AllocationProblem, Limits, priority_fault
 from .result import AllocationResult, problem_of
 
 __all__ = ["MODES", "Allocator", "allocate"]
 
-MODES = ("priority", "wls")
+MODES = ("priority", "wls", "direction")
 
 
 def _check_mode(mode: str, gamma: float) -> None:
@@ -71,9 +72,20 @@ class Allocator:
         those minimisers. ``"wls"``: always solve the single weighted least-squares
         problem :math:`\\min\\, \\gamma \\lVert S(\\Gamma i - w)\\rVert^2 + i^\\top D^{-1} i`
         within the limits (QCAT's ``wls``; its wrench error is of order
-        :math:`1/\\gamma` even where the demand could be met).
+        :math:`1/\\gamma` even where the demand could be met). ``"direction"``
+        (QCAT's ``dir_alloc``): the largest :math:`\\lambda \\in [0, 1]` with
+        :math:`\\Gamma i = \\lambda w` within the limits (an LP), then the objective's
+        optimum at :math:`\\lambda w`; ``extras["direction_scale"]`` is :math:`\\lambda`,
+        and :math:`\\lambda < 1` is ``"wrench_limited"`` (Clarabel and cvxpy).
     gamma
         WLS weight :math:`\\gamma` (``mode="wls"``).
+    objective
+        ``"loss"`` (the default: :math:`\\sum_k i_k^2/d_k`, eq. 16 and the QP engine),
+        ``"peak"`` (:math:`\\min \\max_k |i_k|`, then the least loss), ``"sparse"``
+        (:math:`\\min \\sum_k |i_k|/d_k`, then the least loss) or ``"thermal"``
+        (:math:`\\sum_k R_k(T_k)\\, i_k^2/d_k`, with :math:`R_{k,20}` from
+        ``limits.resistance`` and the temperatures given to :meth:`solve`). See
+        ``docs/constrained.md``, "Objectives".
     **settings
         Passed unchanged to the solver (over each backend's accurate defaults).
     """
@@ -84,9 +96,11 @@ class Allocator:
         *,
         mode: str = "priority",
         gamma: float = 1e6,
+        objective: str = "loss",
         **settings: Any,
     ) -> None:
         _check_mode(mode, gamma)
+        self.objective = check_objective(objective)
         self.mode = mode
         self.gamma = float(gamma)
         self.backend_name = backend
@@ -98,6 +112,9 @@ class Allocator:
             sample = None  # the base class's: always "take the generic driver"
         self._sample = sample
         self._name = self._backend.name
+        check_support(self._backend, objective, mode)
+        #: not the default least loss in priority or WLS mode: the objectives' engine
+        self._special = objective != "loss" or mode == "direction"
         self._unbounded: dict[int, tuple[FloatArray, FloatArray]] = {}
         self._ones: dict[int, FloatArray] = {}
 
@@ -106,10 +123,42 @@ class Allocator:
         """The backend object (holds the persistent solver state)."""
         return self._backend
 
-    def solve(self, problem: AllocationProblem) -> AllocationResult:
-        """Solve one validated problem, reusing earlier set-ups."""
+    def solve(
+        self,
+        problem: AllocationProblem,
+        *,
+        objective: str | None = None,
+        temperatures: object = None,
+    ) -> AllocationResult:
+        """Solve one validated problem, reusing earlier set-ups.
+
+        Parameters
+        ----------
+        problem
+            The validated problem.
+        objective
+            This call's objective (``None``: the allocator's, see :class:`Allocator`).
+        temperatures
+            Coil temperatures :math:`T_k` [°C] (a scalar or one per coil) of
+            ``objective="thermal"``: :math:`R_k = R_{k,20}(1 + \\alpha (T_k - 20))` with
+            :math:`\\alpha` = 0.00393 /K (copper); ``None`` = 20 °C. Another objective
+            refuses them (:class:`~allocator.ProblemError`).
+
+        Raises
+        ------
+        UnsupportedObjective
+            The backend cannot solve the objective in this mode.
+        """
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
+        if self._special or objective is not None or temperatures is not None:
+            obj = self.objective if objective is None else check_objective(objective)
+            if obj == "loss" and self.mode != "direction" and temperatures is None:
+                pass  # the default path below
+            else:
+                return solve_problem(
+                    self._backend, problem, obj, temperatures, self.mode, self.gamma
+                )
         sample = self._sample
         if sample is not None and self._qp is not None and self.mode == "priority":
             # (the closed form's own solve is as cheap, and one path keeps eq. 16's
@@ -187,6 +236,18 @@ class Allocator:
         ProblemError
             A check above fails (the message names the field).
         """
+        if self._special:
+            # the objectives' engine validates the whole problem (no per-sample shortcut)
+            given = not (lower is None and upper is None)
+            return self.solve(
+                AllocationProblem(
+                    effectiveness,
+                    wrench,
+                    weights,
+                    Limits(lower, upper) if given else None,
+                    priority_weights,
+                )
+            )
         t0 = _perf()
         gam = _as_f64(effectiveness, "effectiveness")
         w = _as_f64(wrench, "wrench")
@@ -273,6 +334,9 @@ def allocate(
     backend: str = "closed-form",
     mode: str = "priority",
     gamma: float = 1e6,
+    *,
+    objective: str = "loss",
+    temperatures: object = None,
     **settings: Any,
 ) -> AllocationResult:
     """Solve one allocation problem.
@@ -291,6 +355,10 @@ def allocate(
         enforced).
     mode, gamma
         How a demand the limits cannot meet is handled (see :class:`Allocator`).
+    objective, temperatures
+        The objective (``"loss"``, ``"peak"``, ``"sparse"``, ``"thermal"``) and the coil
+        temperatures [°C] of ``"thermal"`` (see :class:`Allocator` and
+        :meth:`Allocator.solve`).
     **settings
         Solver settings, passed through unchanged.
 
@@ -299,5 +367,11 @@ def allocate(
     AllocationResult
         ``status`` is ``"optimal"``, ``"wrench_limited"``, ``"limits_violated"``
         (closed form only) or ``"solver_failed"``.
+
+    Raises
+    ------
+    UnsupportedObjective
+        The backend cannot solve ``objective`` (or ``mode="direction"``).
     """
-    return Allocator(backend, mode=mode, gamma=gamma, **settings).solve(problem)
+    alloc = Allocator(backend, mode=mode, gamma=gamma, objective=objective, **settings)
+    return alloc.solve(problem, temperatures=temperatures)

@@ -17,6 +17,7 @@ __all__ = [
     "SolverError",
     "UnknownSetting",
     "UnsupportedLimit",
+    "UnsupportedObjective",
 ]
 
 
@@ -54,6 +55,15 @@ class OutOfDomain(ProblemError):
 
 class UnsupportedLimit(AllocatorError, ValueError):
     """The chosen backend cannot represent a requested limit (e.g. a cone)."""
+
+
+class UnsupportedObjective(AllocatorError, ValueError):
+    """The chosen backend cannot solve a requested objective or mode.
+
+    Raised before any solve, naming the backend and the objective (``objective="peak"``
+    on eq. 16, ``mode="direction"`` on a backend without an LP), or an objective that
+    has no form in the requested mode (``"peak"`` or ``"sparse"`` with ``mode="wls"``).
+    """
 
 
 class BackendNotFound(AllocatorError, ImportError):

@@ -51,9 +51,11 @@ from ._plan_checks import (
 from .api import Allocator
 from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
+from .backends._objectives import check_objective, check_support, thermal_resistance
+from .backends._objectives import solve_arrays as solve_objective_arrays
 from .backends._qp import QpBackend
 from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
-from .errors import OutOfStroke, ProblemError, UnsupportedLimit
+from .errors import OutOfStroke, ProblemError, UnsupportedLimit, UnsupportedObjective
 from .limits import WINDOW_RTOL, Amplifier, check_window, rl_step, slew_bounds, window_of
 from .path import PathResult
 from .problem import AllocationProblem, Limits, check_priority
@@ -116,6 +118,11 @@ class Plan:
     settings
         Solver settings (a mapping) for the backend; an unknown key is a
         :class:`TypeError`.
+    objective
+        ``"loss"`` (default), ``"peak"``, ``"sparse"`` or ``"thermal"`` (see
+        :class:`allocator.Allocator`); :meth:`step` and :meth:`run` may override it per
+        call. Any objective but the loss, and ``mode="direction"``, take the objectives'
+        engine sample by sample; :meth:`table` and the compiled kernel refuse them.
 
     Raises
     ------
@@ -123,6 +130,8 @@ class Plan:
         A model, schedule or option that does not fit (the message names it).
     UnsupportedLimit
         An ohmic-power cone on a backend that cannot take it.
+    UnsupportedObjective
+        An objective or ``mode="direction"`` the backend cannot solve.
     BackendNotFound
         An unknown backend, or its package is missing.
     """
@@ -141,6 +150,7 @@ class Plan:
         priority_weights: object = None,
         correction: object = None,
         settings: Mapping[str, Any] | None = None,
+        objective: str = "loss",
     ) -> None:
         n, m, p = check_model(model)
         self.model, self.schedule = model, schedule
@@ -148,12 +158,16 @@ class Plan:
         self.n_coils, self.n_dof, self.pose_size = n, m, p
         if settings is not None and not isinstance(settings, Mapping):
             raise ProblemError(f"settings: expected a mapping, got {type(settings).__name__}")
-        self.allocator = Allocator(backend, mode=mode, gamma=gamma, **dict(settings or {}))
+        self.allocator = Allocator(
+            backend, mode=mode, gamma=gamma, objective=objective, **dict(settings or {})
+        )
+        self.objective = self.allocator.objective
         self.backend = self.allocator.backend_name
         qp = self.allocator.backend
         self._qp: QpBackend | None = qp if isinstance(qp, QpBackend) else None
         self._sample = self.allocator._sample if self._qp is not None else None
         self.mode, self.gamma = self.allocator.mode, self.allocator.gamma
+        self._special = self.allocator._special
         self._s = check_priority(priority_weights, m)
         self._s_arg = None if priority_weights is None else self._s
         self.limits, self.amplifier = limits, amplifier
@@ -345,7 +359,33 @@ class Plan:
         return np.maximum(lo, -cap), np.minimum(hi, cap)
 
     # ---- one sample ----------------------------------------------------------------------
-    def step(self, wrench: object, pose: object, velocity: object = None) -> AllocationResult:
+    def _objective_of(
+        self, objective: str | None, temperatures: object
+    ) -> tuple[str, FloatArray | None] | None:
+        """``None`` for the default least-loss path, else the objective and
+        :math:`R_k(T_k)` [Ω] of all coils (``"thermal"``)."""
+        obj = self.objective if objective is None else check_objective(objective)
+        if obj == "loss" and self.mode != "direction" and temperatures is None:
+            return None
+        check_support(self.allocator.backend, obj, self.mode)
+        if obj != "thermal":
+            if temperatures is not None:
+                raise ProblemError(
+                    f"temperatures: only objective='thermal' uses them (objective={obj!r})"
+                )
+            return obj, None
+        res = None if self.limits is None else self.limits.resistance
+        return obj, thermal_resistance(res, temperatures, self.n_coils)
+
+    def step(
+        self,
+        wrench: object,
+        pose: object,
+        velocity: object = None,
+        *,
+        objective: str | None = None,
+        temperatures: object = None,
+    ) -> AllocationResult:
         """Currents of all coils for one sample; keeps them for the next slew window.
 
         Parameters
@@ -357,6 +397,11 @@ class Plan:
         velocity
             Twist (m,) matching the wrench, for the back-EMF :math:`\\Gamma^\\top \\nu`;
             ``None`` = 0.
+        objective
+            This sample's objective (``None``: the plan's).
+        temperatures
+            Coil temperatures [°C] of all ``n_coils`` (or a scalar) for
+            ``objective="thermal"``, with :math:`R_{k,20}` from ``limits.resistance``.
 
         Returns
         -------
@@ -376,6 +421,13 @@ class Plan:
         """
         t0 = _perf()
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
+        if self._special or objective is not None or temperatures is not None:
+            spec = self._objective_of(objective, temperatures)
+            if spec is not None:
+                w = vector(wrench, "wrench", self.n_dof)
+                pv = vector(pose, "pose", self.pose_size)
+                coils, d = self._locate(pv.reshape(1, -1))
+                return self._sample_step(w, pv, nu, coils[0], d[0], None, t0, spec)[0]
         if not self._scalar:
             w = vector(wrench, "wrench", self.n_dof)
             pv = vector(pose, "pose", self.pose_size)
@@ -452,6 +504,7 @@ class Plan:
         d: FloatArray,
         gam: FloatArray | None,
         t0: float,
+        spec: tuple[str, FloatArray | None] | None = None,
     ) -> tuple[AllocationResult, FloatArray, IntArray]:
         """One step of a checked sample (``gam``: Γ of ``coils``, or ``None``).
 
@@ -488,7 +541,10 @@ class Plan:
         else:
             lo, hi = self._box(coils, d)
             box = None
-        i_a, status, iters, msg, extras = self._solve(gam, w, d, lo, hi, coils)
+        if spec is None:
+            i_a, status, iters, msg, extras = self._solve(gam, w, d, lo, hi, coils)
+        else:
+            i_a, status, iters, msg, extras = self._solve_objective(gam, w, d, lo, hi, coils, spec)
         cur = np.zeros(n)
         cur[coils] = i_a
         if overrides:
@@ -544,6 +600,40 @@ class Plan:
         )
         return i, status, iters, msg, ({"stages": stages} if stages != 1 else {})
 
+    def _solve_objective(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray | None,
+        hi: FloatArray | None,
+        coils: IntArray,
+        spec: tuple[str, FloatArray | None],
+    ) -> tuple[FloatArray, Status, int | None, str, dict[str, Any]]:
+        """The objectives' engine on the active coils' problem (statuses by the judge)."""
+        obj, r_all = spec
+        power = None if self._power is None else (self._power[0][coils], self._power[1])
+        a = d.shape[0]
+        lo = self._inf[0][:a] if lo is None else lo
+        hi = self._inf[1][:a] if hi is None else hi
+        r_t = None if r_all is None else r_all[coils]
+        out = solve_objective_arrays(
+            self.allocator.backend,
+            gam,
+            w,
+            d,
+            lo,
+            hi,
+            self._s_arg,
+            power,
+            self.mode,
+            self.gamma,
+            obj,
+            r_t,
+        )
+        out[4]["objective"] = obj
+        return out
+
     def _commanded(self, cur: FloatArray) -> FloatArray | None:
         """The commands ``(i - offset) / gain``; finite wherever the currents are.
 
@@ -592,7 +682,15 @@ class Plan:
         return AllocationProblem(gam, w, d_full, limits=limits, priority_weights=self._s)
 
     # ---- many samples ----------------------------------------------------------------------
-    def run(self, wrenches: object, poses: object, velocities: object = None) -> PathResult:
+    def run(
+        self,
+        wrenches: object,
+        poses: object,
+        velocities: object = None,
+        *,
+        objective: str | None = None,
+        temperatures: object = None,
+    ) -> PathResult:
         """:meth:`step` over k samples in order, from the current previous currents.
 
         The poses are checked and located, and the model evaluated, for all samples at
@@ -608,13 +706,18 @@ class Plan:
             (k, p) poses, each in the schedule.
         velocities
             (k, m) twists for the back-EMF, or ``None`` (0).
+        objective, temperatures
+            As in :meth:`step` (the temperatures held for the whole run).
         """
         t0 = _perf()
         w = samples(wrenches, "wrenches", None, self.n_dof)
         k = w.shape[0]
         poses_k = samples(poses, "poses", k, self.pose_size)
         nus = None if velocities is None else samples(velocities, "velocities", k, self.n_dof)
-        if not self._bounded and self._qp is None:
+        spec = None
+        if self._special or objective is not None or temperatures is not None:
+            spec = self._objective_of(objective, temperatures)
+        if spec is None and not self._bounded and self._qp is None:
             if k >= _COMPILED_MIN and not (self._kernel_final and self._kernel is None):
                 done = self._run_compiled(w, poses_k, t0)
                 if done is not None:
@@ -632,7 +735,7 @@ class Plan:
         for j in range(k):
             nu = None if nus is None else nus[j]
             res, g_used, c_used = self._sample_step(
-                w[j], poses_k[j], nu, coils[j], d[j], gam[j], _perf()
+                w[j], poses_k[j], nu, coils[j], d[j], gam[j], _perf(), spec
             )
             cur[j] = res.currents
             err[j] = g_used @ res.currents[c_used] - w[j]
@@ -754,6 +857,11 @@ class Plan:
         on the active coils, 0 on the others (no limits, no correction: the commands
         of a corrected plan are :math:`(T w - \\text{offset}) / \\text{gain}`).
         """
+        if self.allocator._special:
+            raise UnsupportedObjective(
+                f"Plan.table: the commutation matrix is eq. 16's least loss; objective="
+                f"{self.objective!r}, mode={self.mode!r} has none"
+            )
         poses_k = samples(poses, "poses", None, self.pose_size)
         k, m = poses_k.shape[0], self.n_dof
         coils, d = self._locate(poses_k)

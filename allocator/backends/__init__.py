@@ -67,6 +67,12 @@ class Capabilities:
     polish_eq
         Equality-QP answers with a coil near a bound get the active-set polish
         (interior-point-like solvers).
+    objectives
+        The ``objective=`` names it solves (``"loss"`` and ``"thermal"`` everywhere;
+        ``"peak"`` and ``"sparse"``, which need an LP, on Clarabel and cvxpy); any other
+        raises :class:`~allocator.UnsupportedObjective`.
+    direction
+        ``mode="direction"`` (direction-preserving saturation, an LP for the scale).
     """
 
     bounds: bool
@@ -76,6 +82,8 @@ class Capabilities:
     refine_wls: bool
     detects_infeasibility: bool
     polish_eq: bool
+    objectives: tuple[str, ...] = ("loss", "thermal")
+    direction: bool = False
 
 
 @dataclass(frozen=True)
@@ -122,7 +130,14 @@ class BackendInfo:
         solvers need no polish).
         """
         cls = self.backend_class()
-        caps = {f.name: bool(getattr(cls, f.name)) for f in fields(Capabilities)}
+        caps: dict[str, Any] = {
+            f.name: (
+                tuple(getattr(cls, f.name))
+                if f.name == "objectives"
+                else bool(getattr(cls, f.name))
+            )
+            for f in fields(Capabilities)
+        }
         per_solver = getattr(cls, "solver_capabilities", None)
         if solver is not None and per_solver is not None:
             caps.update(per_solver(solver))

@@ -113,6 +113,11 @@ class QpBackend(ABC):
     #: :func:`~allocator.backends._polish.polish_near` (an interior point is accurate to
     #: about the square root of its gap there: 7e-6 A at gap 1e-10 on ``fast_move``).
     polish_eq: bool = False
+    #: The ``objective=`` names solved (``"thermal"`` is the loss with :math:`d_k/R_k`);
+    #: ``"peak"`` and ``"sparse"`` need :meth:`_program` (an LP).
+    objectives: tuple[str, ...] = ("loss", "thermal")
+    #: True when ``mode="direction"`` is solved (its scale is an LP: :meth:`_program`).
+    direction: bool = False
 
     @staticmethod
     def _ball_binds(

@@ -99,6 +99,8 @@ class ClarabelBackend(QpBackend):
     refine_wls = True
     detects_infeasibility = True
     polish_eq = True
+    objectives: tuple[str, ...] = ("loss", "peak", "sparse", "thermal")
+    direction = True
 
     def __init__(self, **settings: Any) -> None:
         import clarabel
@@ -221,4 +223,51 @@ class ClarabelBackend(QpBackend):
             return RawSolve(None, INFEASIBLE, iters, msg)
         if status == cl.SolverStatus.AlmostSolved:
             return RawSolve(np.asarray(sol.x, dtype=np.float64), ALMOST, iters, msg)
+        return RawSolve(np.asarray(sol.x, dtype=np.float64), FAILED, iters, msg)
+
+    def _program(
+        self,
+        h: FloatArray,
+        c: FloatArray,
+        a_eq: FloatArray,
+        b_eq: FloatArray,
+        a_le: FloatArray,
+        b_le: FloatArray,
+        pw: Power | None,
+    ) -> RawSolve:
+        """One LP/QP of the objectives (:mod:`allocator.backends._objectives`), set up anew.
+
+        .. math:: \\min_x \\tfrac12 \\sum_j h_j x_j^2 + c^\\top x \\quad \\text{s.t.} \\quad
+                  A_{eq} x = b_{eq},\\ A_{le} x \\le b_{le},\\
+                  \\lVert c_{pw} \\circ x_{1..n} \\rVert_2 \\le \\rho
+
+        (zero, nonnegative and, with ``pw``, second-order cones; no structure cache: these
+        objectives are not the per-sample loss path).
+        """
+        cl, sp = self._cl, self._sp
+        nx = c.shape[0]
+        blocks = [a_eq, a_le]
+        rhs = [b_eq, b_le]
+        cones = [cl.ZeroConeT(a_eq.shape[0]), cl.NonnegativeConeT(a_le.shape[0])]
+        if pw is not None:
+            nc = pw.coef.shape[0]
+            soc = np.zeros((nc + 1, nx))
+            soc[1:, :nc] = -np.diag(pw.coef)
+            blocks.append(soc)
+            rhs.append(np.concatenate(([pw.root_max], np.zeros(nc))))
+            cones.append(cl.SecondOrderConeT(nc + 1))
+        a = sp.csc_matrix(np.vstack(blocks))
+        on = np.flatnonzero(h)
+        p = sp.csc_matrix((h[on], (on, on)), shape=(nx, nx))
+        st = cl.DefaultSettings()
+        for k, v in self.settings.items():
+            setattr(st, k, v)
+        solver = cl.DefaultSolver(p, c, a, np.concatenate(rhs), cones, st)
+        sol = solver.solve()
+        iters = int(sol.iterations)
+        if sol.status == cl.SolverStatus.Solved:
+            return RawSolve(np.asarray(sol.x, dtype=np.float64), SOLVED, iters, "")
+        msg = f"Clarabel status {sol.status}"
+        if sol.status in (cl.SolverStatus.PrimalInfeasible, cl.SolverStatus.AlmostPrimalInfeasible):
+            return RawSolve(None, INFEASIBLE, iters, msg)
         return RawSolve(np.asarray(sol.x, dtype=np.float64), FAILED, iters, msg)

@@ -406,6 +406,8 @@ class ClosedFormBackend:
     refine_wls = False
     detects_infeasibility = False
     polish_eq = False
+    objectives: tuple[str, ...] = ("loss", "thermal")  # thermal: eq. 16 with d_k / R_k
+    direction = False
 
     def __init__(self, **settings: object) -> None:
         if settings:

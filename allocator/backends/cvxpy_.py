@@ -133,6 +133,8 @@ class CvxpyBackend(QpBackend):
     refine_wls = True
     detects_infeasibility = True
     polish_eq = True
+    objectives: tuple[str, ...] = ("loss", "peak", "sparse", "thermal")
+    direction = True
 
     def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
         import cvxpy as cp
@@ -266,3 +268,46 @@ class CvxpyBackend(QpBackend):
         if hit:
             return f"iteration or time limit reached ({named or 'the solver defaults'})"
         return f"limits in force: {named or 'the solver defaults'}"
+
+    def _program(
+        self,
+        h: FloatArray,
+        c: FloatArray,
+        a_eq: FloatArray,
+        b_eq: FloatArray,
+        a_le: FloatArray,
+        b_le: FloatArray,
+        pw: Power | None,
+    ) -> RawSolve:
+        """One LP/QP of the objectives (:mod:`allocator.backends._objectives`), built anew.
+
+        .. math:: \\min_x \\tfrac12 \\sum_j h_j x_j^2 + c^\\top x \\quad \\text{s.t.} \\quad
+                  A_{eq} x = b_{eq},\\ A_{le} x \\le b_{le},\\
+                  \\lVert c_{pw} \\circ x_{1..n} \\rVert_2 \\le \\rho
+        """
+        cp = self._cp
+        x = cp.Variable(c.shape[0])
+        obj = c @ x
+        if np.any(h):
+            obj = obj + 0.5 * cp.sum(cp.multiply(h, cp.square(x)))
+        cons = [a_eq @ x == b_eq, a_le @ x <= b_le]
+        if pw is not None:
+            cons.append(
+                cp.SOC(cp.Constant(pw.root_max), cp.multiply(pw.coef, x[: pw.coef.shape[0]]))
+            )
+        problem = cp.Problem(cp.Minimize(obj), cons)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=self.solver_name, **self.settings)
+        except cp.error.SolverError as exc:
+            return RawSolve(None, FAILED, None, f"cvxpy/{self.solver_name}: {exc}")
+        stats = problem.solver_stats
+        iters = None if stats is None or stats.num_iters is None else int(stats.num_iters)
+        if problem.status == cp.OPTIMAL and x.value is not None:
+            return RawSolve(np.asarray(x.value, dtype=np.float64), SOLVED, iters, "")
+        msg = f"cvxpy/{self.solver_name} status {problem.status!r}"
+        if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return RawSolve(None, INFEASIBLE, iters, msg)
+        val = None if x.value is None else np.asarray(x.value, dtype=np.float64)
+        return RawSolve(val, FAILED, iters, msg)
