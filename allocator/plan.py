@@ -675,6 +675,8 @@ class Plan:
         lim = self.limits
         if lim is not None and lim.max_power is not None:
             limits: Limits | None = Limits(lo, hi, lim.resistance, lim.max_power)
+        elif lim is not None and lim.resistance is not None:
+            limits = Limits(lo, hi, lim.resistance)  # R_k,20 of objective="thermal"
         elif lo is not None and hi is not None and (np.isfinite(lo).any() or np.isfinite(hi).any()):
             limits = Limits(lo, hi)
         else:

@@ -65,6 +65,10 @@ ALPHA_CU = 3.93e-3
 T_REF = 20.0
 #: Relative slack of the second stage's constraint on the first stage's optimum.
 TIE_RTOL = 1e-9
+#: Relative shrinks of the direction LP's scale λ* tried in turn for stage 2 (the
+#: interior-point λ* is accurate to about 1e-9 relative; at λ* itself the feasible set
+#: of Γ i = λ w is a point).
+SHRINK = (1e-9, 1e-8, 1e-7)
 
 Outcome = tuple[FloatArray, Status, int | None, str, dict[str, Any]]
 Power3 = tuple[FloatArray, float] | None
@@ -389,8 +393,8 @@ def direction_scale(
     """The largest :math:`\\lambda \\in [0, 1]` with :math:`\\Gamma i = \\lambda w` within the
     limits (an LP), or ``None`` with the solver's message.
 
-    A scale within :math:`10^{-9}` of 1 is 1; a smaller one is shrunk by :math:`10^{-9}`
-    (relative), so that stage 2's equality QP keeps a feasible interior in the direction of w.
+    A scale within :math:`10^{-9}` of 1 is 1 (the caller shrinks a smaller one, see
+    :data:`SHRINK`).
     """
     if not bool(np.any(w != 0.0)):
         return 1.0, 0, ""
@@ -417,7 +421,7 @@ def direction_scale(
     lam = min(1.0, max(0.0, float(raw.x[n])))
     if lam >= 1.0 - 1e-9:
         return 1.0, raw.iterations, ""
-    return lam * (1.0 - 1e-9), raw.iterations, ""
+    return lam, raw.iterations, ""
 
 
 # ---- the engine -----------------------------------------------------------------------------
@@ -514,10 +518,17 @@ def solve_arrays(
         assert r_t is not None
         d = thermal_weights(d, r_t)
     if mode == "direction":
-        lam, it1, msg1 = direction_scale(be, gam, w, d, lo, hi, power)
-        if lam is None:
+        lam_lp, it1, msg1 = direction_scale(be, gam, w, d, lo, hi, power)
+        if lam_lp is None:
             return np.full(d.shape[0], np.nan), "solver_failed", it1, msg1, {}
-        i, st, it2, msg, extras = _at(be, gam, lam * w, d, lo, hi, s, power, gamma, objective)
+        # at the LP's λ* the feasible set of Γi = λ* w is (nearly) one point: stage 2 at
+        # λ* (1 - f), the least f of SHRINK whose stage 2 meets the scaled demand
+        tries = [1.0] if lam_lp == 1.0 else []
+        tries += [lam_lp * (1.0 - f) for f in SHRINK]
+        for lam in tries:
+            i, st, it2, msg, extras = _at(be, gam, lam * w, d, lo, hi, s, power, gamma, objective)
+            if st == "optimal":
+                break
         extras["direction_scale"] = lam
         it = None if it1 is None or it2 is None else it1 + it2
         if st == "optimal" and lam < 1.0:
