@@ -35,6 +35,8 @@ pytest.importorskip("clarabel")
 pytest.importorskip("cvxpy")
 
 LP = ["clarabel", "cvxpy"]
+#: the backends of peak and mode="direction" (DAQP solves their LPs as exact active-set QPs)
+PEAK = ["clarabel", "cvxpy", "daqp"]
 ADMIRE_FILE = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "dbb_admire7_cases.json"
 
 
@@ -137,7 +139,7 @@ def _honest(res: allocator.AllocationResult) -> None:
 
 
 # ---- peak -------------------------------------------------------------------------------------
-@pytest.mark.parametrize("backend", LP)
+@pytest.mark.parametrize("backend", PEAK)
 @pytest.mark.parametrize("seed", range(12))
 def test_peak_matches_highs_and_breaks_ties_by_least_loss(backend: str, seed: int) -> None:
     p = _random(seed)
@@ -165,7 +167,7 @@ def test_peak_one_row_is_w_over_l1_norm() -> None:
     """One wrench row, no bounds: min ‖i‖∞ s.t. γᵀi = w is |w| / ‖γ‖₁, at i = t sign(γ)."""
     gamma = np.array([[0.5, -2.0, 1.5, 0.25]])
     w = np.array([3.0])
-    for backend in LP:
+    for backend in PEAK:
         res = allocate(AllocationProblem(gamma, w), backend, objective="peak")
         t = 3.0 / np.abs(gamma).sum()
         assert res.status == "optimal"
@@ -187,7 +189,7 @@ def test_peak_zero_weight_coils_stay_zero() -> None:
     d = p0.weights.copy()
     d[[1, 4]] = 0.0
     p = AllocationProblem(p0.effectiveness, p0.wrench * 0.3, d, limits=p0.limits)
-    for backend in LP:
+    for backend in PEAK:
         res = allocate(p, backend, objective="peak")
         assert res.status == "optimal"
         assert res.currents[1] == 0.0 and res.currents[4] == 0.0
@@ -304,8 +306,10 @@ def _admire() -> dict:
     return json.loads(ADMIRE_FILE.read_text())
 
 
-@pytest.mark.parametrize("backend", LP)
-@pytest.mark.parametrize("objective", ["loss", "peak", "sparse"])
+@pytest.mark.parametrize(
+    ("backend", "objective"),
+    [(b, o) for b in PEAK for o in ("loss", "peak", "sparse") if (b, o) != ("daqp", "sparse")],
+)
 def test_direction_matches_qcat_amax(backend: str, objective: str) -> None:
     """ADMIRE 3x7: v = scale · amax · dir, so λ = min(1, 1/scale), Γi = λ v."""
     data = _admire()
@@ -327,7 +331,7 @@ def test_direction_matches_qcat_amax(backend: str, objective: str) -> None:
         assert np.linalg.norm(made - lam * v) <= 1e-7 * np.linalg.norm(v)
 
 
-@pytest.mark.parametrize("backend", LP)
+@pytest.mark.parametrize("backend", PEAK)
 def test_direction_scale_matches_highs(backend: str) -> None:
     for seed in range(10):
         p = _random(seed, scale=4.0)
@@ -348,7 +352,7 @@ def test_direction_scale_matches_highs(backend: str) -> None:
 
 def test_direction_zero_demand() -> None:
     p = AllocationProblem(np.eye(2, 3), [0.0, 0.0], limits=Limits(-1, 1))
-    for backend in LP:
+    for backend in PEAK:
         res = allocate(p, backend, mode="direction")
         assert res.status == "optimal"
         assert res.extras["direction_scale"] == 1.0
@@ -381,18 +385,37 @@ def test_direction_with_power_cone_agrees() -> None:
 
 
 # ---- support and errors -------------------------------------------------------------------------
-@pytest.mark.parametrize("backend", ["closed-form", "daqp", "osqp", "qpsolvers:quadprog"])
-@pytest.mark.parametrize("objective", ["peak", "sparse"])
+@pytest.mark.parametrize(
+    ("backend", "objective"),
+    [
+        ("closed-form", "peak"),
+        ("closed-form", "sparse"),
+        ("daqp", "sparse"),
+        ("osqp", "peak"),
+        ("osqp", "sparse"),
+        ("qpsolvers:quadprog", "peak"),
+        ("qpsolvers:quadprog", "sparse"),
+    ],
+)
 def test_unsupported_objective_names_backend_and_objective(backend: str, objective: str) -> None:
     try:
         alloc_cls = backend_info(backend).backend_class()
+        Allocator(backend)
     except AllocatorError:
         pytest.skip(f"{backend} not installed")
     assert objective not in alloc_cls.objectives
     p = _random(0)
     with pytest.raises(UnsupportedObjective, match=rf"{objective}.*{backend.split(':')[0]}"):
         allocate(p, backend, objective=objective)
-    with pytest.raises(UnsupportedObjective, match="direction"):
+
+
+@pytest.mark.parametrize("backend", ["closed-form", "osqp", "qpsolvers:quadprog"])
+def test_unsupported_direction(backend: str) -> None:
+    try:
+        Allocator(backend)
+    except AllocatorError:
+        pytest.skip(f"{backend} not installed")
+    with pytest.raises(UnsupportedObjective, match=rf"direction.*{backend.split(':')[0]}"):
         Allocator(backend, mode="direction")
 
 

@@ -69,8 +69,9 @@ def test_plan_run_equals_steps_and_per_call_objective() -> None:
     assert np.all(np.abs(run.currents).max(axis=1) <= np.abs(loss.currents).max(axis=1) + 1e-9)
 
 
-def test_plan_direction_mode() -> None:
-    plan = _plan(peak=2.0, mode="direction")
+@pytest.mark.parametrize("backend", ["clarabel", "daqp"])
+def test_plan_direction_mode(backend: str) -> None:
+    plan = _plan(backend, peak=2.0, mode="direction")
     wr, poses = _samples(force=60.0)
     for w, p in zip(wr, poses, strict=True):
         res = plan.step(w, p)

@@ -69,8 +69,8 @@ class Capabilities:
         (interior-point-like solvers).
     objectives
         The ``objective=`` names it solves (``"loss"`` and ``"thermal"`` everywhere;
-        ``"peak"`` and ``"sparse"``, which need an LP, on Clarabel and cvxpy); any other
-        raises :class:`~allocator.UnsupportedObjective`.
+        ``"peak"``, an LP, on Clarabel, cvxpy and DAQP; ``"sparse"`` on Clarabel and
+        cvxpy); any other raises :class:`~allocator.UnsupportedObjective`.
     direction
         ``mode="direction"`` (direction-preserving saturation, an LP for the scale).
     """

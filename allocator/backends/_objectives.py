@@ -436,8 +436,14 @@ def _at(
     power: Power3,
     gamma: float,
     objective: str,
+    i_loss: FloatArray | None = None,
 ) -> tuple[FloatArray, Status, int | None, str, dict[str, Any]]:
-    """The objective's optimum with :math:`\\Gamma i = z` (z attainable), judged against z."""
+    """The objective's optimum with :math:`\\Gamma i = z` (z attainable), judged against z.
+
+    ``i_loss``: the certified least-loss currents that make z, if known (priority mode):
+    when they are within the peak LP's :math:`t^*`, they are peak's tie-break too (the
+    least loss over a larger set, and inside the smaller one).
+    """
     extras: dict[str, Any] = {}
     if objective in ("loss", "thermal"):
         i, st, it, msg, stages = _loss(be, gam, z, d, lo, hi, s, power, "priority", gamma)
@@ -456,11 +462,19 @@ def _at(
         if t is None:
             return np.full(n, np.nan), "solver_failed", it, msg, extras
         cap = t * (1.0 + TIE_RTOL) + 1e-300
+        extras["objective_value"] = t
+        if i_loss is not None and float(np.max(np.abs(i_loss), initial=0.0)) <= cap:
+            return (
+                i_loss,
+                "optimal",
+                it,
+                "the least-loss currents are within the least peak",
+                extras,
+            )
         on = d > 0.0
         lo2 = np.where(on, np.maximum(lo, -cap), lo)
         hi2 = np.where(on, np.minimum(hi, cap), hi)
         i, st, it2, msg2, _ = _loss(be, gam, z, d, lo2, hi2, None, power, "priority", gamma)
-        extras["objective_value"] = t
         it = None if it is None or it2 is None else it + it2
         if st != "optimal":
             # the narrowed box leaves the equality QP nearly one point: the interior-point
@@ -545,11 +559,11 @@ def solve_arrays(
     if st0 == "solver_failed":
         return i0, st0, it0, f"attainable wrench (least-loss engine): {msg0}", {}
     z = w if st0 == "optimal" else gam @ i0
-    i, st, it, msg, extras = _at(be, gam, z, d, lo, hi, s, power, gamma, objective)
+    i, st, it, msg, extras = _at(be, gam, z, d, lo, hi, s, power, gamma, objective, i0)
     if st == "solver_failed" and st0 == "optimal":
         # the demand was met within tolerance, not exactly: the LP on its attained wrench
         z = gam @ i0
-        i, st, it, msg, extras = _at(be, gam, z, d, lo, hi, s, power, gamma, objective)
+        i, st, it, msg, extras = _at(be, gam, z, d, lo, hi, s, power, gamma, objective, i0)
     it = None if it0 is None or it is None else it0 + it
     if st == "optimal" and st0 == "wrench_limited":
         st = "wrench_limited"

@@ -236,6 +236,11 @@ class DaqpBackend(QpBackend):
     refine_wls = False
     detects_infeasibility = True
     polish_eq = False
+    # peak and the direction scale are LPs, solved exactly by DAQP's proximal-point
+    # iterations (:meth:`_program`); sparse's tie-break needs the relative-interior point
+    # of an interior-point LP, which an active-set vertex is not
+    objectives: tuple[str, ...] = ("loss", "peak", "thermal")
+    direction = True
 
     def __init__(self, **settings: Any) -> None:
         import daqp
@@ -429,3 +434,44 @@ class DaqpBackend(QpBackend):
             h = np.diag(np.concatenate((np.full(nu, hu), np.full(m, hr))))
             slot = self._slot(key, h, a, nu + m, m)
         return self._run(slot, a, b, lb, ub)
+
+    def _program(
+        self,
+        h: FloatArray,
+        c: FloatArray,
+        a_eq: FloatArray,
+        b_eq: FloatArray,
+        a_le: FloatArray,
+        b_le: FloatArray,
+        pw: Power | None,
+    ) -> RawSolve:
+        """One LP/QP of the objectives (:mod:`allocator.backends._objectives`) by ``daqp.solve``.
+
+        .. math:: \\min_x \\tfrac12 \\sum_j h_j x_j^2 + c^\\top x \\quad \\text{s.t.} \\quad
+                  A_{eq} x = b_{eq},\\ A_{le} x \\le b_{le}
+
+        A singular Hessian (an LP) runs DAQP's proximal-point iterations (``eps_prox =
+        1e-2`` unless given; each outer iteration is an exact active-set QP, and the last
+        one's active set is the LP's optimal vertex). No cone (``cones`` is False).
+        """
+        if pw is not None:  # never reached: the driver refuses the cone first
+            return RawSolve(None, FAILED, None, "daqp: no second-order cone")
+        nx = c.shape[0]
+        a = np.vstack((a_eq, a_le))
+        m_eq = a_eq.shape[0]
+        bu = np.concatenate((b_eq, b_le))
+        bl = np.concatenate((b_eq, np.full(a_le.shape[0], -_INF)))
+        sense = np.zeros(a.shape[0], dtype=np.int32)
+        sense[:m_eq] = 5
+        opts = dict(self.settings)
+        if not np.all(h > 0.0):
+            opts.setdefault("eps_prox", 1e-2)
+        opts.setdefault("iter_limit", 5000)
+        x, _fval, flag, info = self._daqp.solve(np.diag(h), c, a, bu, bl, sense, **opts)
+        iters = int(info.get("iterations", 0)) if isinstance(info, dict) else None
+        if flag in (1, 2):
+            return RawSolve(np.asarray(x, dtype=np.float64), SOLVED, iters, "")
+        msg = f"DAQP exitflag {flag} ({_EXITFLAGS.get(flag, '?')})"
+        if flag == -1:
+            return RawSolve(None, INFEASIBLE, iters, msg)
+        return RawSolve(np.asarray(x, dtype=np.float64)[:nx], FAILED, iters, msg)
