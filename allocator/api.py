@@ -153,9 +153,8 @@ class Allocator:
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
         if self._special or objective is not None or temperatures is not None:
             obj = self.objective if objective is None else check_objective(objective)
-            if obj == "loss" and self.mode != "direction" and temperatures is None:
-                pass  # the default path below
-            else:
+            # (the least loss in priority or WLS mode without temperatures: the path below)
+            if obj != "loss" or self.mode == "direction" or temperatures is not None:
                 return solve_problem(
                     self._backend, problem, obj, temperatures, self.mode, self.gamma
                 )
@@ -230,6 +229,11 @@ class Allocator:
             out. The judge still checks the currents that come out (a non-finite
             answer is ``"solver_failed"``), but a NaN in Γ or w is not reported as
             such.
+
+        An allocator with another objective than the loss, or ``mode="direction"``,
+        builds and validates the full :class:`~allocator.AllocationProblem` here and takes
+        :meth:`solve` (no per-sample shortcut; ``"thermal"`` needs
+        ``limits.resistance``, so use :meth:`solve` for it).
 
         Raises
         ------

@@ -454,3 +454,20 @@ def test_peak_with_power_cone_agrees() -> None:
     assert a.status == b.status
     assert a.power_violation <= 1e-6
     assert np.abs(a.currents).max() == pytest.approx(np.abs(b.currents).max(), rel=1e-6)
+
+
+def test_thermal_wls_is_wls_with_d_over_r() -> None:
+    """mode="wls" with thermal: the WLS blend with d_k/R_k(T_k) (scaled to max 1), by DAQP."""
+    rng = np.random.default_rng(4)
+    g = rng.normal(size=(3, 6))
+    w = rng.normal(size=3) * 3
+    r20 = rng.uniform(1, 2, 6)
+    temps = rng.uniform(20, 120, 6)
+    r_t = r20 * (1 + allocator.backends._objectives.ALPHA_CU * (temps - 20.0))
+    p = AllocationProblem(g, w, limits=Limits(-0.5, 0.5, resistance=r20))
+    q = AllocationProblem(g, w, (1 / r_t) / (1 / r_t).max(), limits=Limits(-0.5, 0.5))
+    ref = allocate(q, "daqp", mode="wls")
+    for backend in ["daqp", "clarabel"]:
+        res = allocate(p, backend, mode="wls", objective="thermal", temperatures=temps)
+        assert res.status == ref.status
+        np.testing.assert_allclose(res.currents, ref.currents, atol=1e-6)
