@@ -122,7 +122,7 @@ class Plan:
         ``"loss"`` (default), ``"peak"``, ``"sparse"`` or ``"thermal"`` (see
         :class:`allocator.Allocator`); :meth:`step` and :meth:`run` may override it per
         call. Any objective but the loss, and ``mode="direction"``, take the objectives'
-        engine sample by sample; :meth:`table` and the compiled kernel refuse them.
+        engine sample by sample (never the compiled kernel); :meth:`table` refuses them.
 
     Raises
     ------

@@ -117,3 +117,24 @@ def test_plan_refuses_what_it_cannot_do() -> None:
         Plan(ACT.model, ACT.scheme(5), "clarabel").step(wr[0], poses[0], objective="thermal")
     with pytest.raises(ProblemError, match="temperatures"):
         _plan().step(wr[0], poses[0], objective="thermal", temperatures=[20.0, 30.0])
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "daqp"])
+def test_plan_peak_with_slew_window_respects_it(backend: str) -> None:
+    """With an amplifier and dt the slew window narrows each step's box: the peak answer
+    stays inside the step's full problem (its box includes the window) and equals the
+    generic allocate on it."""
+    from allocator.limits import Amplifier
+
+    amp = Amplifier(10.0, 12.0, P.resistance, P.inductance)
+    plan = Plan(
+        ACT.model, ACT.scheme(5), backend, amplifier=amp, dt=1.0 / P.sample_rate, objective="peak"
+    )
+    wr, poses = _samples(k=8)
+    for w, p in zip(wr, poses, strict=True):
+        res = plan.step(w, p)
+        pr = res.problem
+        assert res.status in ("optimal", "wrench_limited")
+        assert np.all(res.currents >= pr.lower - 1e-6) and np.all(res.currents <= pr.upper + 1e-6)
+        ref = allocate(pr, backend, objective="peak")
+        np.testing.assert_allclose(res.currents, ref.currents, atol=1e-6)
