@@ -36,7 +36,7 @@ from .dynamics import CurrentLoops, RigidTranslator
 from .true import TrueMaglevActuator
 from .true_setpoints import Setpoint
 
-__all__ = ["ClosedLoopResult", "ControllerSettings", "simulate"]
+__all__ = ["ClosedLoopResult", "ControllerSettings", "pid_gains", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,9 @@ class ClosedLoopResult:
         return out
 
 
-def _gains(j: float, bandwidth_hz: float) -> tuple[float, float, float]:
+def pid_gains(j: float, bandwidth_hz: float) -> tuple[float, float, float]:
+    """``(K_p, K_i, K_d)`` of one DOF of inertia ``j`` for crossover ``bandwidth_hz`` (the
+    module docstring's rule; the planar loop uses the same)."""
     wb = 2.0 * math.pi * bandwidth_hz
     kp = j * wb * wb / math.sqrt(10.0)
     return kp, kp * wb / 10.0, 3.0 * kp / wb
@@ -205,8 +207,8 @@ def simulate(
     loops = CurrentLoops(p, dt)
     body = RigidTranslator(p, cfg.gravity)
     m_diag = body.m_diag
-    gains = [_gains(m_diag[0], cfg.bandwidth_hz), _gains(m_diag[1], cfg.bandwidth_hz)]
-    gains.append(_gains(m_diag[2], cfg.bandwidth_theta_hz))
+    gains = [pid_gains(m_diag[0], cfg.bandwidth_hz), pid_gains(m_diag[1], cfg.bandwidth_hz)]
+    gains.append(pid_gains(m_diag[2], cfg.bandwidth_theta_hz))
     kp, ki, kd = (np.array(g) for g in zip(*gains, strict=True))
     lead = cfg.delay_samples * dt + 0.5 * dt + 1.0 / (2.0 * math.pi * p.current_bandwidth)
     if not (math.isfinite(settle) and settle >= 0):

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import expm
@@ -42,7 +43,24 @@ from allocator.errors import ProblemError
 
 from .params import MaglevParameters
 
-__all__ = ["CurrentLoops", "RigidTranslator", "StepResult"]
+__all__ = ["CoilDrive", "CurrentLoops", "RigidTranslator", "StepResult"]
+
+
+class CoilDrive(Protocol):
+    """What the current loops read of a device: per-coil R [Ω] and L [H], the supply [V],
+    the current-loop bandwidth [Hz] and the number of coils (both maglev actuators'
+    parameter sets)."""
+
+    @property
+    def resistance(self) -> float: ...
+    @property
+    def inductance(self) -> float: ...
+    @property
+    def supply_voltage(self) -> float: ...
+    @property
+    def current_bandwidth(self) -> float: ...
+    @property
+    def n_coils(self) -> int: ...
 
 
 @dataclass(frozen=True)
@@ -71,14 +89,16 @@ class CurrentLoops:
     Parameters
     ----------
     params
-        Device parameters (R, L, supply, current-loop bandwidth, number of coils).
+        Device parameters (R, L, supply, current-loop bandwidth, number of coils): a
+        :class:`CoilDrive`, e.g. :class:`~plants.maglev.params.MaglevParameters` or
+        :class:`~plants.maglev.planar.params.PlanarParameters`.
     dt
         Controller sample time [s].
     saturation_substeps
         Sub-steps used for a sample in which a voltage saturates.
     """
 
-    def __init__(self, params: MaglevParameters, dt: float, saturation_substeps: int = 10) -> None:
+    def __init__(self, params: CoilDrive, dt: float, saturation_substeps: int = 10) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ProblemError(f"dt: sample time must be finite and > 0, got {dt}")
         if saturation_substeps < 1:
