@@ -52,6 +52,7 @@ SUBCOMMANDS: dict[str, str] = {
     "solvers": "benchmarks.solvers",
     "stage": "benchmarks.stage",
     "export": "benchmarks.export",
+    "planar": "benchmarks.planar",
     "sweep": "benchmarks.sweep",
 }
 
@@ -60,6 +61,7 @@ _DESCRIPTIONS = {
     "solvers": "every available backend on the same scenarios",
     "stage": "the dual-coil stage experiments of seed 001",
     "export": "commutation for controllers: lookup tables (.mat, CSV, .npz, C header) and generated C",
+    "planar": "the 6-DOF planar actuator on its true plant: active coils, ripple, 6-DOF tracking",
     "sweep": "Monte-Carlo tolerance study on dask.distributed (extra [sweep]): ripple percentiles, "
     "yield, calibration recovery",
 }

@@ -39,6 +39,7 @@ import pytest
 import benchmarks.cli as cli
 import benchmarks.commutation
 import benchmarks.export
+import benchmarks.planar
 import benchmarks.solvers
 import benchmarks.stage
 import benchmarks.sweep
@@ -50,6 +51,7 @@ MODULES = {
     "solvers": benchmarks.solvers,
     "stage": benchmarks.stage,
     "export": benchmarks.export,
+    "planar": benchmarks.planar,
     "sweep": benchmarks.sweep,
 }
 NAMES = list(MODULES)
@@ -265,6 +267,7 @@ def test_plain_run_gives_active_only_to_the_subcommands_that_take_it(tmp_path, c
         "sweep": [6],
         "solvers": None,
         "stage": None,
+        "planar": None,
     }
     assert capsys.readouterr().err == ""
 
