@@ -109,6 +109,7 @@ def _errors(runs: dict[str, PlanarRun], out: Path) -> str:
         ax.set_xlabel("t [ms]")
     axes[0, 0].legend(fontsize=7)
     fig.suptitle("tracking error of the centre of mass (dotted: the seed's 30 µm / 100 µrad)")
+    fig.tight_layout()
     name = "tracking_errors.png"
     save_figure(fig, out / name)
     return name
@@ -125,6 +126,7 @@ def _ripple(traces: dict[str, Any], out: Path) -> str:
         ax.set_title(f"true − demanded {labels[j]}")
         ax.set_xlabel("fraction of the sweep")
     axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
     name = "ripple.png"
     save_figure(fig, out / name)
     return name
