@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray
+from allocator.errors import AllocatorError
 from plants import PlanarMaglevActuator
 from plants.maglev.planar.loop import (
     CoilFailure,
@@ -268,6 +269,51 @@ class Bench:
         w = np.array([self.params.mass * ref.acc[k, 0], 0.0, self.params.mass * 9.81, 0, 0, 0])
         i = self.model.commutate(w, ref.pose[k]).currents
         return CoilFailure(int(np.argmax(np.abs(i))), float(ref.t[k]))
+
+    def limits(self) -> dict[str, Any]:
+        """What limits the x move: the same move with one cause removed at a time.
+
+        ``ideal_plant``: the true plant's first harmonic of the infinite array over the
+        real bundles, no tolerances (the commutation error left is the bundles' own);
+        ``no_sensor_noise``; ``no_delay`` (0 samples of computation delay);
+        ``bandwidth_150Hz`` (every loop at 150 Hz).
+        """
+        ideal = TruePlanarActuator(replace(self.plant.params.ideal()))
+        cases: dict[str, tuple[TruePlanarActuator, LoopSettings]] = {
+            "ideal_plant": (ideal, self.settings),
+            "no_sensor_noise": (
+                self.plant,
+                replace(
+                    self.settings,
+                    noise_position=0.0,
+                    noise_angle=0.0,
+                    quant_position=0.0,
+                    quant_angle=0.0,
+                ),
+            ),
+            "no_delay": (self.plant, replace(self.settings, delay_samples=0)),
+            "bandwidth_150Hz": (
+                self.plant,
+                replace(
+                    self.settings,
+                    bandwidth_xy_hz=150.0,
+                    bandwidth_z_hz=150.0,
+                    bandwidth_tilt_hz=150.0,
+                    bandwidth_rz_hz=150.0,
+                ),
+            ),
+        }
+        out: dict[str, Any] = {}
+        for name, (plant, cfg) in cases.items():
+            try:
+                run = simulate_planar(
+                    plant, self.calibrated, self.reference("x"), settings=cfg, settle=self.settle
+                )
+            except AllocatorError as exc:  # e.g. the translator left the stroke: say so
+                out[name] = {"error": f"{type(exc).__name__}: {exc}"}
+                continue
+            out[name] = run.metrics()
+        return out
 
     def tracking(
         self, prog: Progress

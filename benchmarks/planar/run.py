@@ -61,7 +61,7 @@ def run(
     """Run the planar experiments and write ``report.md``, ``results.json`` and PNGs."""
     check_options(active=active)
     bench = Bench(quick=quick, verbose=verbose)
-    prog = Progress(NAME, len(MOVES) + 5, enabled=verbose)
+    prog = Progress(NAME, len(MOVES) + 6, enabled=verbose)
     classes = bench.pose_classes()
     prog.step("pose classes")
     ripple, ripple_traces = bench.ripple()
@@ -69,6 +69,8 @@ def run(
     ripple_cal, _ = bench.ripple(bench.calibrated)
     prog.step("open-loop ripple and calibration")
     tracking, runs, failure, tracking_nominal = bench.tracking(prog)
+    limits = {} if quick else bench.limits()  # --quick: skipped (four more runs)
+    prog.step("what limits the x move")
     out.mkdir(parents=True, exist_ok=True)
     pngs = plots(out, bench, runs, ripple_traces)
     prog.step("plots")
@@ -84,6 +86,7 @@ def run(
             "model_com_height_mm": bench.calibrated.params.com_height * 1e3,
         },
         "ripple_calibrated": ripple_cal,
+        "limits_x_move": limits,
         "active_coils": {"min": min(counts), "max": max(counts)},
         "pose_classes": classes,
         "ripple": ripple,
@@ -207,6 +210,40 @@ def report_md(r: dict[str, Any]) -> str:
             _track_rows(r["tracking_nominal"]),
             digits=3,
         ),
+        "",
+        "## What limits it (the x move, one cause removed at a time)",
+        "",
+        (
+            md_table(
+                [
+                    "case",
+                    "top speed",
+                    "x pk [µm]",
+                    "y pk",
+                    "z pk",
+                    "rx pk [µrad]",
+                    "ry pk",
+                    "rz pk",
+                    "x rms [µm]",
+                    "y rms",
+                    "z rms",
+                ],
+                _track_rows(
+                    {"as above": t["x"]}
+                    | {k: v for k, v in r["limits_x_move"].items() if "error" not in v}
+                ),
+                digits=3,
+            )
+            if r["limits_x_move"]
+            else "(not run with --quick)"
+        ),
+        "",
+        "".join(
+            f"`{k}` failed: {v['error']}. " for k, v in r["limits_x_move"].items() if "error" in v
+        )
+        + "`ideal_plant`: the first harmonic of the infinite array over the real bundles, no "
+        "tolerances; `no_sensor_noise`: no noise, no quantisation; `no_delay`: no "
+        "computation delay; `bandwidth_150Hz`: every loop at 150 Hz.",
         "",
         "## Coil failure",
         "",
