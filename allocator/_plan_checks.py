@@ -22,7 +22,9 @@ __all__ = [
     "check_flag",
     "check_gamma",
     "check_model",
+    "check_overflow",
     "check_schedule",
+    "check_stroke",
     "float_list",
     "float_pose",
     "gamma_columns",
@@ -81,7 +83,28 @@ def check_schedule(schedule: Any, n_coils: int) -> int:
     a = _count(schedule.n_active, "schedule.n_active", 1)
     if a > n_coils:
         raise ProblemError(f"schedule.n_active: {a} exceeds the model's {n_coils} coils")
+    check_stroke(schedule.stroke)
     return a
+
+
+def check_stroke(stroke: object) -> None:
+    """A schedule's stroke: ``(lo, hi)`` or one such pair per coordinate, of real numbers
+    (±inf = unbounded) with lo <= hi; a ProblemError naming ``schedule.stroke`` otherwise."""
+    bad = ProblemError(
+        f"schedule.stroke: expected (lo, hi) or pairs (lo, hi) of real numbers with "
+        f"lo <= hi, got {show(stroke)}"
+    )
+    if isinstance(stroke, str | bytes):
+        raise bad
+    try:
+        s = np.asarray(stroke)
+    except (TypeError, ValueError):  # ragged nesting
+        raise bad from None
+    if s.dtype.kind not in "iuf" or s.size == 0 or s.ndim not in (1, 2) or s.shape[-1] != 2:
+        raise bad
+    s = s.astype(np.float64).reshape(-1, 2)
+    if not (s[:, 0] <= s[:, 1]).all():  # NaN fails too
+        raise bad
 
 
 #: Smallest amplifier gain of a correction (actual current per unit of command). A
@@ -131,6 +154,21 @@ def check_commands(cmd: FloatArray, cur: FloatArray) -> FloatArray:
             f"{cur[idx]!r} A: (i - offset) / gain overflows"
         )
     return cmd
+
+
+def check_overflow(cur: FloatArray, err: FloatArray, w: FloatArray) -> None:
+    """A ProblemError naming the first sample whose eq. 16 currents (k, n) or wrench
+    error (k, m) are not finite for the finite demand ``w`` (k, m): a demand beyond any
+    representable current (or wrench), which :meth:`Plan.step` refuses alike. Called
+    only where a sample missed its demand (off the hot path)."""
+    bad = ~(np.isfinite(cur).all(axis=1) & np.isfinite(err).all(axis=1))
+    if bad.any():
+        j = int(np.argmax(bad))
+        what = "currents" if not np.isfinite(cur[j]).all() else "wrench Γ i"
+        raise ProblemError(
+            f"wrenches[{j}]: eq. 16's {what} overflow float64 (wrench {w[j].tolist()}): "
+            "the demand is beyond any representable current"
+        )
 
 
 def vector(value: object, field: str, size: int) -> FloatArray:
@@ -184,13 +222,19 @@ def check_flag(value: Any, member: str) -> bool:
     raise ProblemError(f"{member}: expected True or False, got {show(value)}")
 
 
-def check_active(coils: Any, d: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
-    """The schedule's answer, checked: coils (k, a) distinct integers in 0..n-1 per pose,
-    weights (k, a) finite in [0, 1]; a ProblemError naming ``schedule.active`` otherwise.
+def check_active(answer: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
+    """The schedule's answer ``(coils, weights)``, checked: coils (k, a) distinct integers
+    in 0..n-1 per pose, weights (k, a) finite in [0, 1]; a ProblemError naming
+    ``schedule.active`` otherwise.
 
     Distinct coils in increasing order (every raised-cosine window) take one difference
     and one comparison; any other order is sorted first.
     """
+    if not isinstance(answer, tuple | list) or len(answer) != 2:
+        raise ProblemError(
+            f"schedule.active: expected (coils, weights), two arrays ({k}, {a}), got {show(answer)}"
+        )
+    coils, d = answer
     c = np.asarray(coils)
     w = np.asarray(d)
     if c.shape != (k, a) or w.shape != (k, a):

@@ -206,7 +206,11 @@ def check_window(
     k = int(np.argmax(bad))
     ik = float(previous[k])
     ek = float(np.broadcast_to(emf, previous.shape)[k])
-    field, value, unit = ("previous_currents", ik, "A") if abs(ik) >= abs(ek) else ("emf", ek, "V")
+    field, value, unit = (
+        ("previous_currents", ik, "A")
+        if abs(ik) >= abs(ek)
+        else ("emf", ek, "V (the back-EMF, Γᵀ·velocity)")
+    )
     raise ProblemError(
         f"{field}: {value:.6g} {unit} for coil {k} puts the slew window at "
         f"[{float(lower[k]):.6g}, {float(upper[k]):.6g}] A, where its width "

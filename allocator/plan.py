@@ -40,6 +40,7 @@ from ._plan_checks import (
     check_flag,
     check_gamma,
     check_model,
+    check_overflow,
     check_schedule,
     float_list,
     float_pose,
@@ -301,8 +302,7 @@ class Plan:
                     )
                 raise OutOfStroke(msg)
             raise OutOfStroke(pose_error(poses, j, self.schedule.stroke))
-        coils, d = self.schedule.active(poses)
-        return check_active(coils, d, k, self.n_active, self.n_coils)
+        return check_active(self.schedule.active(poses), k, self.n_active, self.n_coils)
 
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         gam = self.model.effectiveness(poses, coils)
@@ -737,6 +737,7 @@ class Plan:
             status = np.full(k, "optimal")
             msgs: list[str] = [""] * k
         else:
+            check_overflow(cur, err, w)  # a demand beyond float64 is not a status
             status = np.where(met, "optimal", "solver_failed")
             bad = "eq. 16 misses the demand: Γ D Γᵀ ill-conditioned"
             msgs = ["" if ok else bad for ok in met.tolist()]

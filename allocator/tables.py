@@ -95,6 +95,14 @@ def _unit(value: object, field: str) -> str:
     return value
 
 
+def _strings(value: object, field: str) -> tuple[Any, ...]:
+    """A tuple or list of names or units as a tuple, or a ProblemError naming ``field``
+    (one string is not a sequence of them)."""
+    if not isinstance(value, tuple | list):
+        raise ProblemError(f"{field}: expected a tuple of strings, got {value!r:.60}")
+    return tuple(value)
+
+
 def read_npz(
     path: str | os.PathLike[str], numeric: Sequence[str], text: Sequence[str] = ()
 ) -> dict[str, np.ndarray]:
@@ -181,7 +189,14 @@ class CommutationTable:
     offset: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        axes, bps_in = tuple(self.axes), tuple(self.breakpoints)
+        axes = _strings(self.axes, "axes")
+        for field in ("wrench_names", "wrench_units", "axis_units"):
+            object.__setattr__(self, field, _strings(getattr(self, field), field))
+        if not isinstance(self.breakpoints, tuple | list):
+            raise ProblemError(
+                f"breakpoints: expected one vector per axis (a tuple), got {self.breakpoints!r:.60}"
+            )
+        bps_in = tuple(self.breakpoints)
         if len(axes) not in (1, 2) or len(axes) != len(bps_in):
             raise ProblemError(f"axes: expected 1 or 2 axes with breakpoints, got {self.axes}")
         for j, a in enumerate(axes):

@@ -344,7 +344,14 @@ class LinearMaglevActuator:
         w = as_real_array(wrenches, "wrenches", shape=(k, 3))
         n = as_count(n_active, "n_active", 5, self.n_coils)
         plan = self._cached_plan(("trajectory", n), n_active=n)
-        return plan.run(w, np.stack((x, z, th), axis=1)).currents
+        res = plan.run(w, np.stack((x, z, th), axis=1))
+        if not res.ok.all():  # only currents come back: a sample eq. 16 missed is an error
+            j = int(np.argmax(~res.ok))
+            raise ProblemError(
+                f"wrenches[{j}]: eq. 16 gives status {str(res.status[j])!r} at px = "
+                f"{float(x[j])!r} m: {res.messages[j] if res.messages else ''}"
+            )
+        return res.currents
 
 
 def _finite(px: float, pz: float, theta: float) -> tuple[float, float, float]:

@@ -88,6 +88,27 @@ def capacity(model: PlanarModel) -> int:
     return int(counts.max())
 
 
+def _poses(poses: object, finite: bool) -> FloatArray:
+    """``poses`` as a float64 array (k, 6): the plan's checked array as it is, anything
+    else checked (a real array of that shape; finite where ``finite``), else a
+    :class:`~allocator.ProblemError` naming ``poses``."""
+    if (
+        type(poses) is np.ndarray
+        and poses.dtype == np.float64
+        and poses.ndim == 2
+        and poses.shape[1] == 6
+    ):
+        return poses
+    if finite:
+        return as_float_array(poses, "poses", shape=(None, 6))
+    raw = np.asarray(poses) if not isinstance(poses, str | bytes) else np.array(None)
+    if raw.dtype.kind not in "iuf" or raw.ndim != 2 or raw.shape[1] != 6:
+        raise ProblemError(
+            f"poses: expected real numbers of shape (k, 6), got {raw.dtype} of shape {raw.shape}"
+        )
+    return raw.astype(np.float64)
+
+
 def _one(pose: object) -> FloatArray:
     """One pose (6,) as a (1, 6) float array (finite, checked)."""
     return as_float_array(pose, "pose", shape=(6,)).reshape(1, 6)
@@ -129,6 +150,7 @@ class PlanarSchedule:
     # ---- coverage ------------------------------------------------------------------------
     def contains(self, poses: FloatArray) -> BoolArray:
         """True (k,) where a pose (k, 6) lies in the stroke (False for NaN)."""
+        poses = _poses(poses, finite=False)
         (x0, x1), (y0, y1) = self.stroke
         lim = self.params.max_rotation
         if poses.shape[0] == 1:  # one pose: the same test on floats
@@ -173,6 +195,7 @@ class PlanarSchedule:
     # ---- weights -------------------------------------------------------------------------
     def weights(self, poses: FloatArray) -> FloatArray:
         """The raised-cosine weight of every coil (k, n_coils) at poses (k, 6)."""
+        poses = _poses(poses, finite=True)
         c = self.model.coil_positions
         dx = c[None, :, 0] - poses[:, 0:1]
         dy = c[None, :, 1] - poses[:, 1:2]
@@ -196,6 +219,7 @@ class PlanarSchedule:
         SingularProblem
             Where :math:`\\sigma_{min}(S\\Gamma D^{1/2})` is below ``sigma_floor``.
         """
+        poses = _poses(poses, finite=True)
         d_all = self.weights(poses)
         on = d_all > 0.0
         if int(on.sum(axis=1).max()) > self.n_active:  # impossible by capacity(); kept honest
