@@ -11,6 +11,7 @@ from .api import Allocator, allocate
 from .backends import available_backends
 from .backends.closed_form import allocate_batch
 from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
+from .emit import EmittableModel, EmittableSchedule
 from .errors import (
     AllocatorError,
     BackendNotFound,
@@ -38,6 +39,8 @@ __all__ = [
     "CoilSchedule",
     "CommutationScheme",
     "EffectivenessModel",
+    "EmittableModel",
+    "EmittableSchedule",
     "Limits",
     "OutOfDomain",
     "OutOfStroke",

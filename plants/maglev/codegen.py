@@ -1,68 +1,51 @@
-"""Generated C99 for the maglev actuator's exact closed-form commutation.
+"""Generated C99 of the maglev models' Γ, through the contract of :mod:`allocator.emit`.
 
-One function per scheme, straight-line code from the same parameters as the numpy path:
+:func:`generate` is :func:`allocator.emit.generate` with the model's pose domain recorded
+(:func:`domain`): the model-independent C (the schedule, the m × m solve with the
+singularity test, the correction, the checks and the return codes) is written there,
+once. Here are the maglev models' parts, what their ``emit_c`` methods return
+(:class:`allocator.emit.ModelC`):
 
-    pose → α and the active coils (eqs. 7-9) → the raised-cosine weights (eqs. 13-15)
-         → Γ of the active coils (eqs. 3-6, :meth:`MaglevModel._columns` on the geometry
-           of :mod:`plants.maglev.geometry`) → Gram ΓDΓᵀ and its 3 × 3 cofactor solve
-         → currents of all coils (eq. 16) → the peak check → the amplifier correction.
+* :func:`maglev_c`: :class:`~plants.maglev.model.MaglevModel`, eqs. 3-6 on the rigid-body
+  geometry of :mod:`plants.maglev.geometry` (the template of ``MaglevModel._columns``),
+  and at θ = 0 with nominal centres the two-trigonometric form of
+  :meth:`~plants.maglev.model.MaglevModel.effectiveness` (the same expressions);
+* :func:`profile_c`: a :class:`~plants.maglev.profile.ProfileModel` (harmonic, tabulated):
+  the geometry and the floor on the field once, the profile from the subclass:
+  :func:`harmonic_profile_c` (the harmonic series, amplitudes and phases as
+  ``static const`` arrays) and :func:`tabulated_profile_c` (the spline coefficients of the
+  map as ``static const`` arrays, the Hermite blend in the clearance).
 
-The C beside the numpy formula is a template (:data:`_GAMMA_C` is
-``MaglevModel._columns``, :data:`_WEIGHTS_C` is ``CommutationScheme._edges``, the solve
-is ``closed_form._cofactor3`` with its singularity test); tests compile it and compare it
-with :meth:`allocator.Plan.run` on 10⁵ random poses.
-
-Parameters are **baked in as constants** (``static const`` arrays and literal
-``#define``s): the pitch, the force constants, the coil centres (nominal or calibrated)
-and the correction. A commutation is exported for one calibration, the compiler folds the
-constants, and on a microcontroller the tables sit in flash; a new calibration is a new
-export (the header carries a hash of its parameters). Return codes: ``CB_OK`` 0,
-``CB_OUTSIDE`` 1 (px outside the stroke), ``CB_PEAK`` 2 (a current above the peak),
-``CB_SINGULAR`` 3 (ΓDΓᵀ numerically singular), ``CB_DOMAIN`` 4 (a non-finite input, or a
-pose outside the model's domain, :func:`domain`: the clearance bounds, where the field
-falls below the model's floor on Γ, and the angle), checked in that order: ``CB_DOMAIN``
-before ``CB_OUTSIDE``. On any code but 0 the output is left untouched;
-nothing is clipped. No dynamic allocation, no recursion, no global mutable state, fixed
-loop bounds; ``double`` and ``float`` variants.
+Parameters are **baked in as constants**: a new calibration is a new export (the header
+carries a hash of its parameters). :func:`domain` is the pose domain the C enforces
+(``CB_DOMAIN`` outside it), read from the model's :class:`~plants.maglev.model.PoseDomain`.
 """
 
 from __future__ import annotations
 
-import hashlib
+import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from allocator import CommutationScheme
+from allocator.emit import RETURN_CODES, CSource, CTarget, ModelC
+from allocator.emit import generate as _generate
 from allocator.arrays import FloatArray
-from allocator.backends.closed_form import SINGULARITY_RATIO
 from allocator.errors import ProblemError
 
-__all__ = ["RETURN_CODES", "CDomain", "CSource", "domain", "generate"]
-
-#: Return codes of the generated functions.
-RETURN_CODES = {0: "CB_OK", 1: "CB_OUTSIDE", 2: "CB_PEAK", 3: "CB_SINGULAR", 4: "CB_DOMAIN"}
-
-_MATH = {
-    "double": {"sin": "sin", "cos": "cos", "exp": "exp", "floor": "floor", "fabs": "fabs"},
-    "float": {"sin": "sinf", "cos": "cosf", "exp": "expf", "floor": "floorf", "fabs": "fabsf"},
-}
-
-
-@dataclass(frozen=True)
-class CSource:
-    """A generated header and source: ``header``, ``source``, the function names."""
-
-    header: str
-    source: str
-    functions: dict[int, str]
-    batch_functions: dict[int, str]
-    real: str
-    digest: str
-    #: The pose domain baked into the C (:func:`domain`).
-    domain: CDomain = field(default_factory=lambda: CDomain())
+__all__ = [
+    "RETURN_CODES",
+    "CDomain",
+    "CSource",
+    "domain",
+    "generate",
+    "harmonic_profile_c",
+    "maglev_c",
+    "profile_c",
+    "tabulated_profile_c",
+]
 
 
 @dataclass(frozen=True)
@@ -113,314 +96,248 @@ def domain(model: Any) -> CDomain:
     return out
 
 
-def _lit(v: float, real: str) -> str:
-    s = f"{float(v):.17g}"
-    if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
-        s += ".0"
-    return s + ("f" if real == "float" else "")
-
-
-def _array(name: str, values: FloatArray, real: str) -> str:
-    body = ", ".join(_lit(v, real) for v in values)
-    return f"static const {real} {name}[{values.size}] = {{{body}}};"
-
-
-def _function(
-    model: Any,
-    scheme: CommutationScheme,
-    prefix: str,
-    real: str,
-    peak: float,
-    correction: tuple[FloatArray, FloatArray] | None,
-) -> str:
-    """The C of one scheme (see the module docstring)."""
-    m = _MATH[real]
-    lit = lambda v: _lit(v, real)  # noqa: E731
-    n, a = model.n_coils, scheme.n_active
-    lo, hi = scheme.stroke
-    alphas = scheme.alphas
-    off = scheme.first_coil(0)
-    corr = ""
-    if correction is not None:
-        corr = (
-            _array(f"{prefix}_gain", np.asarray(correction[0], dtype=np.float64), real)
-            + "\n"
-            + _array(f"{prefix}_offset", np.asarray(correction[1], dtype=np.float64), real)
-            + "\n"
-        )
-        out_expr = f"(cur[k] - {prefix}_offset[k]) / {prefix}_gain[k]"
-    else:
-        out_expr = "cur[k]"
-    gamma = _gamma_c(model, prefix, real, a)
+def domain_c(model: Any, t: CTarget) -> str:
+    """The body of ``<prefix>_domain``: the bounds of :func:`domain` (finite ones only)."""
     dom = domain(model)
-    big = lit(float(np.finfo(np.float32 if real == "float" else np.float64).max))
-    tests = [f"!(z > {lit(dom.min_clearance)})"]
-    words = [f"{dom.min_clearance!r} < pz"]
+    lit, fabs = t.lit, t.fn("fabs")
+    tests = [f"!(pose[1] > {lit(dom.min_clearance)})"]
     if math.isfinite(dom.max_clearance):
-        tests.append(f"!(z <= {lit(dom.max_clearance)})")
-        words[0] += f" <= {dom.max_clearance!r} m"
-    tests.append(f"!({m['fabs']}(th) <= {lit(dom.max_theta)})")
-    words.append(f"|theta| <= {dom.max_theta!r}")
+        tests.append(f"!(pose[1] <= {lit(dom.max_clearance)})")
+    if math.isfinite(dom.max_theta):
+        tests.append(f"!({fabs}(pose[2]) <= {lit(dom.max_theta)})")
     if math.isfinite(dom.px_min):
-        tests.append(f"!(x >= {lit(dom.px_min)})")
+        tests.append(f"!(pose[0] >= {lit(dom.px_min)})")
     if math.isfinite(dom.px_max):
-        tests.append(f"!(x <= {lit(dom.px_max)})")
-    if math.isfinite(dom.px_min) or math.isfinite(dom.px_max):
-        words.append(f"{dom.px_min!r} <= px <= {dom.px_max!r}")
-    domain_test = " || ".join(tests)
-    domain_words = ", ".join(words)
-    quad = _quad_array(model, prefix, real) if model._periodic else ""
-    return f"""
-/* ---- {a} active coils: stroke [{lo!r}, {hi!r}] m ---- */
-{quad}
-{_array(f"{prefix}_centre", np.asarray(model.coil_centres), real)}
-{corr}
-/* eq. 16 of one sample: the currents of all coils and the wrench error Γi − w */
-static int {prefix}_core(const {real} pose[3], const {real} w[3], {real} cur[{n}], {real} err[3])
-{{
-    const {real} x = pose[0], z = pose[1], th = pose[2];
-    {real} gx[{a}], gz[{a}], gt[{a}], d[{a}], i[{a}];
-    {real} m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
-    {real} c00, c01, c02, c11, c12, c22, det, prod, l0, l1, l2, r, cw, q;
-    int alpha, first, j, k;
-    /* the model's domain (CB_DOMAIN): every input finite (NaN fails each comparison),
-       {domain_words}; then the scheme's stroke (CB_OUTSIDE) */
-    if (!({m["fabs"]}(x) <= {big}) || !({m["fabs"]}(z) <= {big}) || !({m["fabs"]}(th) <= {big})
-        || !({m["fabs"]}(w[0]) <= {big}) || !({m["fabs"]}(w[1]) <= {big})
-        || !({m["fabs"]}(w[2]) <= {big}))
+        tests.append(f"!(pose[0] <= {lit(dom.px_max)})")
+    words = (
+        f"{dom.min_clearance!r} < pz <= {dom.max_clearance!r} m, |theta| <= "
+        f"{dom.max_theta!r} rad, {dom.px_min!r} <= px <= {dom.px_max!r} m"
+    )
+    cond = "\n        || ".join(tests)
+    return f"""    /* the model's domain (PoseDomain): {words} */
+    if ({cond})
         return CB_DOMAIN;
-    if ({domain_test}) return CB_DOMAIN;
-    if (!(x >= {lit(lo)} && x <= {lit(hi)})) return CB_OUTSIDE;
-    /* the window alpha, clamped: the last window owns the stroke's end (eqs. 7-9) */
-    q = (x - {lit(scheme.r_min)}) / {lit(scheme.pitch)};
-    alpha = (int)q;  /* floor of a finite q, without the libm call */
-    if (q < ({real})alpha) alpha -= 1;
-    if (alpha < {alphas[0]}) alpha = {alphas[0]};
-    if (alpha > {alphas[-1]}) alpha = {alphas[-1]};
-    first = alpha + {off};
-    /* raised-cosine weights of the outer coils (eqs. 13-15) */
-    r = x - ({real})alpha * {lit(scheme.pitch)};
-    cw = {m["cos"]}({lit(math.pi / scheme.pitch)} * (r - {lit(scheme.r_min)}));
-    for (j = 0; j < {a}; ++j) d[j] = 1;
-    d[0] = {lit(0.5)} + {lit(0.5)} * cw;
-    d[{a - 1}] = {lit(0.5)} - {lit(0.5)} * cw;
-    /* Γ of the active coils (eqs. 3-6 on the rigid-body geometry) */
-{gamma}
-    /* Gram matrix Γ D Γᵀ and its cofactor solve (eq. 16) */
-    for (j = 0; j < {a}; ++j) {{
-        const {real} dgx = d[j] * gx[j], dgz = d[j] * gz[j], dgt = d[j] * gt[j];
-        m00 += dgx * gx[j]; m01 += dgx * gz[j]; m02 += dgx * gt[j];
-        m11 += dgz * gz[j]; m12 += dgz * gt[j]; m22 += dgt * gt[j];
-    }}
-    c00 = m11 * m22 - m12 * m12;
-    c01 = m02 * m12 - m01 * m22;
-    c02 = m01 * m12 - m02 * m11;
-    det = m00 * c00 + m01 * c01 + m02 * c02;
-    prod = m00 * m11 * m22;
-    if (!(prod > 0) || !(det / prod > {lit(SINGULARITY_RATIO)})) return CB_SINGULAR;
-    c11 = m00 * m22 - m02 * m02;
-    c12 = m01 * m02 - m00 * m12;
-    c22 = m00 * m11 - m01 * m01;
-    l0 = (c00 * w[0] + c01 * w[1] + c02 * w[2]) / det;
-    l1 = (c01 * w[0] + c11 * w[1] + c12 * w[2]) / det;
-    l2 = (c02 * w[0] + c12 * w[1] + c22 * w[2]) / det;
-    for (j = 0; j < {a}; ++j) i[j] = d[j] * (gx[j] * l0 + gz[j] * l1 + gt[j] * l2);
-    err[0] = -w[0];
-    err[1] = -w[1];
-    err[2] = -w[2];
-    for (j = 0; j < {a}; ++j) {{
-        err[0] += gx[j] * i[j];
-        err[1] += gz[j] * i[j];
-        err[2] += gt[j] * i[j];
-    }}
-    for (k = 0; k < {n}; ++k) cur[k] = 0;
-    for (j = 0; j < {a}; ++j) cur[first + j] = i[j];
-    return CB_OK;
-}}
-
-int {prefix}_commutate(const {real} pose[3], const {real} w[3], {real} cmd[{n}])
-{{
-    {real} cur[{n}], err[3];
-    int k, rc = {prefix}_core(pose, w, cur, err);
-    if (rc != CB_OK) return rc;
-    for (k = 0; k < {n}; ++k)
-        if (!({m["fabs"]}(cur[k]) <= {lit(peak)})) return CB_PEAK;
-    for (k = 0; k < {n}; ++k) cmd[k] = {out_expr};
-    return CB_OK;
-}}
-
-int {prefix}_commutate_batch(long count, const {real} *poses, const {real} *w, {real} *cmd,
-                             int *status)
-{{
-    long s;
-    int failed = 0;
-    for (s = 0; s < count; ++s) {{
-        status[s] = {prefix}_commutate(poses + 3 * s, w + 3 * s, cmd + {n} * s);
-        failed += status[s] != CB_OK;
-    }}
-    return failed;
-}}
-
-/* the engine's batch (allocator.Plan.run): currents before any correction, no peak check,
-   the wrench error, a code per sample */
-int {prefix}_run(long count, const {real} *poses, const {real} *w, {real} *cur, {real} *err,
-                 int *status)
-{{
-    long s;
-    int failed = 0;
-    for (s = 0; s < count; ++s) {{
-        status[s] = {prefix}_core(poses + 3 * s, w + 3 * s, cur + {n} * s, err + 3 * s);
-        failed += status[s] != CB_OK;
-    }}
-    return failed;
-}}
-"""
+    return CB_OK;"""
 
 
-def _quad_array(model: Any, prefix: str, real: str) -> str:
-    """Per coil, Fx and Fz per ampere in terms of (sin φ, cos φ) (MaglevModel._quad)."""
-    q = np.stack(model._quad, axis=1)  # (n, 4): Fx from sin, Fx from cos, Fz from sin, cos
-    return _array(f"{prefix}_quad", q.reshape(-1), real)
-
-
-def _gamma_c(model: Any, prefix: str, real: str, a: int) -> str:
-    """Γ of the active coils in C: the general formula, and at θ = 0 with nominal centres
-    the two-trig form of :meth:`MaglevModel.effectiveness` (the same expressions)."""
+def maglev_c(model: Any, t: CTarget) -> ModelC:
+    """The C of :class:`~plants.maglev.model.MaglevModel`'s Γ (its ``emit_c``)."""
     p = model.params
-    m = _MATH[real]
+    real, lit = t.real, t.lit
+    sin, cos, exp = t.fn("sin"), t.fn("cos"), t.fn("exp")
     f, h, lam = float(p.force_depth), float(p.com_height), float(p.lam)
     kph, kx, kz = math.pi / p.tau_n, float(p.k_x), float(p.k_z)
-    lit = lambda v: _lit(v, real)  # noqa: E731
-    general = f"""        {real} ct = {m["cos"]}(th), st = {m["sin"]}(th);
-        for (j = 0; j < {a}; ++j) {{
-            const {real} c = {prefix}_centre[first + j];
+    pre = t.prefix
+    decls = [t.array(f"{pre}_centre", np.asarray(model.coil_centres))]
+    general = f"""        const {real} ct = {cos}(th), st = {sin}(th);
+        for (j = 0; j < count; ++j) {{
+            const {real} c = {pre}_centre[coil[j]];
             const {real} dx = c - x, depth = z + {lit(f)};
             const {real} u = ct * dx + st * depth, gap = ct * depth - st * dx - {lit(f)};
-            const {real} decay = {m["exp"]}({lit(-lam)} * gap), phase = {lit(kph)} * u;
-            const {real} ftx = {lit(-kx)} * decay * {m["sin"]}(phase);
-            const {real} ftz = {lit(kz)} * decay * {m["cos"]}(phase);
-            gx[j] = ct * ftx + st * ftz;
-            gz[j] = ct * ftz - st * ftx;
-            gt[j] = ({lit(-f)} - (z + ct * {lit(h)})) * gx[j] - (c - (x + st * {lit(h)})) * gz[j];
+            const {real} decay = {exp}({lit(-lam)} * gap), phase = {lit(kph)} * u;
+            const {real} ftx = {lit(-kx)} * decay * {sin}(phase);
+            const {real} ftz = {lit(kz)} * decay * {cos}(phase);
+            const {real} gx = ct * ftx + st * ftz, gz = ct * ftz - st * ftx;
+            g[j] = gx;
+            g[count + j] = gz;
+            g[2 * count + j] = ({lit(-f)} - (z + ct * {lit(h)})) * gx - (c - (x + st * {lit(h)})) * gz;
         }}"""
-    if not model._periodic:
-        return f"    {{\n{general}\n    }}"
-    c0 = float(model.coil_centres[0])
-    return f"""    if (th == 0) {{  /* nominal centres 270° apart: two trigonometric functions */
-        const {real} amp = {m["exp"]}({lit(-lam)} * z), phi = {lit(kph)} * (x - {lit(c0)});
-        const {real} s_ = amp * {m["sin"]}(phi), c_ = amp * {m["cos"]}(phi);
-        for (j = 0; j < {a}; ++j) {{
-            const {real} *q = {prefix}_quad + 4 * (first + j);
-            const {real} c = {prefix}_centre[first + j];
-            gx[j] = q[0] * s_ + q[1] * c_;
-            gz[j] = q[2] * s_ + q[3] * c_;
-            gt[j] = (x - c) * gz[j] - ({lit(f)} + z + {lit(h)}) * gx[j];
+    head = f"""    const {real} x = pose[0], z = pose[1], th = pose[2];
+    int j;
+    /* Γ of the coils (eqs. 3-6 on the rigid-body geometry) */"""
+    if model._periodic:
+        q = np.stack(model._quad, axis=1)  # (n, 4): Fx from sin, Fx from cos, Fz from sin, cos
+        decls.append(t.array(f"{pre}_quad", q.reshape(-1)))
+        c0 = float(model.coil_centres[0])
+        body = f"""{head}
+    if (th == 0) {{  /* nominal centres 270° apart: two trigonometric functions */
+        const {real} amp = {exp}({lit(-lam)} * z), phi = {lit(kph)} * (x - {lit(c0)});
+        const {real} s_ = amp * {sin}(phi), c_ = amp * {cos}(phi);
+        for (j = 0; j < count; ++j) {{
+            const {real} *q = {pre}_quad + 4 * coil[j];
+            const {real} c = {pre}_centre[coil[j]];
+            const {real} gx = q[0] * s_ + q[1] * c_, gz = q[2] * s_ + q[3] * c_;
+            g[j] = gx;
+            g[count + j] = gz;
+            g[2 * count + j] = (x - c) * gz - ({lit(f)} + z + {lit(h)}) * gx;
         }}
     }} else {{
 {general}
+    }}
+    return CB_OK;"""
+    else:
+        body = f"{head}\n    {{\n{general}\n    }}\n    return CB_OK;"
+    kind = "nominal" if not model.coil_offsets.any() else "calibrated"
+    about = (
+        f"MaglevModel, {model.n_coils} coils, {kind} centres (first harmonic, seed 000 eqs. "
+        "3-6). pose = (px [m], pz [m], theta [rad]), w = (Fx [N], Fz [N], Ty [N m])"
+    )
+    return ModelC("\n".join(decls), domain_c(model, t), body, about)
+
+
+def profile_c(model: Any, t: CTarget, profile: tuple[str, str], what: str) -> ModelC:
+    """The C of a :class:`~plants.maglev.profile.ProfileModel`'s Γ.
+
+    ``profile`` = (declarations, body of ``static int <prefix>_profile(int k, real u,
+    real gap, real out[3])``: ``(F^t_x, F^t_z, M)`` per ampere of coil ``k``, ``CB_OK`` or
+    ``CB_DOMAIN``). The geometry (:func:`~plants.maglev.geometry.coil_frame`,
+    :func:`~plants.maglev.geometry.stage_wrench`) and the floor on the field are here.
+    """
+    real, lit, pre = t.real, t.lit, t.prefix
+    f, h = (float(v) for v in model._consts)
+    floor = float(model.domain.gamma_floor)
+    decls = "\n".join(
+        [
+            t.array(f"{pre}_centre", np.asarray(model.coil_centres)),
+            profile[0],
+            f"static int {pre}_profile(int k, {real} u, {real} gap, {real} out[3])\n"
+            f"{{\n{profile[1]}\n}}",
+        ]
+    )
+    body = f"""    const {real} x = pose[0], z = pose[1], th = pose[2];
+    const {real} ct = {t.fn("cos")}(th), st = {t.fn("sin")}(th);
+    {real} field = 0, pr[3];
+    int j, rc;
+    for (j = 0; j < count; ++j) {{
+        const {real} c = {pre}_centre[coil[j]];
+        const {real} dx = c - x, depth = z + {lit(f)};
+        const {real} u = ct * dx + st * depth, gap = ct * depth - st * dx - {lit(f)};
+        {real} gx, gz;
+        rc = {pre}_profile(coil[j], u, gap, pr);
+        if (rc != CB_OK) return rc;
+        field += pr[0] * pr[0] + pr[1] * pr[1];
+        gx = ct * pr[0] + st * pr[1];
+        gz = ct * pr[1] - st * pr[0];
+        g[j] = gx;
+        g[count + j] = gz;
+        g[2 * count + j] = ({lit(-f)} - (z + ct * {lit(h)})) * gx - (c - (x + st * {lit(h)})) * gz + pr[2];
+    }}
+    /* the floor on the field of the coils evaluated (PoseDomain.gamma_floor) */
+    if (!(field >= {lit(floor * floor)})) return CB_DOMAIN;
+    return CB_OK;"""
+    return ModelC(decls, domain_c(model, t), body, what)
+
+
+def harmonic_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
+    """The harmonic series of :class:`~plants.maglev.harmonic.HarmonicModel` in C."""
+    real, pre = t.real, t.prefix
+    sin, cos, exp = t.fn("sin"), t.fn("cos"), t.fn("exp")
+    nl = np.array([o * model._lam for o in model.orders])
+    no = len(model.orders)
+    a, ph = model.amplitudes, model.phases  # (n, orders, 2)
+    decls = "\n".join(
+        [
+            t.array(f"{pre}_nl", nl),
+            t.array(f"{pre}_ax", a[:, :, 0]),
+            t.array(f"{pre}_phx", ph[:, :, 0]),
+            t.array(f"{pre}_az", a[:, :, 1]),
+            t.array(f"{pre}_phz", ph[:, :, 1]),
+        ]
+    )
+    body = f"""    /* F^t_x = -sum A^x e^(-n lam g) sin(n lam u + phx), F^t_z = sum A^z e^(...) cos(...) */
+    {real} ftx = 0, ftz = 0;
+    int o;
+    for (o = 0; o < {no}; ++o) {{
+        const {real} decay = {exp}(-{pre}_nl[o] * gap), arg = {pre}_nl[o] * u;
+        ftx -= {pre}_ax[k * {no} + o] * decay * {sin}(arg + {pre}_phx[k * {no} + o]);
+        ftz += {pre}_az[k * {no} + o] * decay * {cos}(arg + {pre}_phz[k * {no} + o]);
+    }}
+    out[0] = ftx;
+    out[1] = ftz;
+    out[2] = 0;
+    return CB_OK;"""
+    return decls, body
+
+
+def tabulated_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
+    """The map of :class:`~plants.maglev.tabulated.TabulatedModel` in C: its spline
+    coefficients as one ``static const`` array, the same interpolation as ``lookup``."""
+    from .tabulated import _SLACK
+
+    real, lit, pre = t.real, t.lit, t.prefix
+    g0, dg, ng, u0, du, nu, lam = model._scalars
+    coef = model._coef  # (maps, gaps, intervals, 3, 4)
+    decls = "\n".join(
+        [
+            f"/* spline coefficients of the map: (maps {coef.shape[0]}, gaps {ng}, intervals "
+            f"{nu - 1}, (Fx, Fz, M), t^3 t^2 t 1) */",
+            t.array(f"{pre}_coef", coef),
+            t.int_array(f"{pre}_map", model._map),
+        ]
+    )
+    outside = (
+        "return CB_DOMAIN;  /* outside='error' */"
+        if model.outside == "error"
+        else "{ out[0] = 0; out[1] = 0; out[2] = 0; return CB_OK; }  /* outside='zero' */"
+    )
+    if ng == 2:
+        blend = f"""    if (fg < 0) fg = 0;
+    if (fg > 1) fg = 1;
+    nodes[0] = 0; wt[0] = 1 - fg;
+    nodes[1] = 1; wt[1] = fg;
+    nodes[2] = 0; wt[2] = 0;
+    nodes[3] = 0; wt[3] = 0;"""
+    else:
+        blend = f"""    {{  /* cubic Hermite in g with finite-difference slopes, as weights on 4 nodes */
+        {real} s, s2, s3, wa, wb;
+        int jg, jm, jp;
+        if (fg < 0) fg = 0;
+        if (fg > {lit(ng - 1.0)}) fg = {lit(ng - 1.0)};
+        jg = (int)fg;
+        if (jg > {ng - 2}) jg = {ng - 2};
+        s = fg - ({real})jg;
+        s2 = s * s;
+        s3 = s * s * s;
+        jm = jg > 0 ? jg - 1 : 0;
+        jp = jg + 2 < {ng - 1} ? jg + 2 : {ng - 1};
+        wa = (s3 - 2 * s2 + s) / ({real})(jg + 1 - jm);
+        wb = (s3 - s2) / ({real})(jp - jg);
+        nodes[0] = jm; wt[0] = -wa;
+        nodes[1] = jg; wt[1] = 2 * s3 - 3 * s2 + 1 - wb;
+        nodes[2] = jg + 1; wt[2] = -2 * s3 + 3 * s2 + wa;
+        nodes[3] = jp; wt[3] = wb;
     }}"""
+    body = f"""    {real} fg = (gap - {lit(g0)}) / {lit(dg)}, fu = (u - {lit(u0)}) / {lit(du)}, t, e, wt[4];
+    {real} acc[3] = {{0, 0, 0}};
+    int iu, nodes[4], q, r;
+    if (!(fg >= {lit(-_SLACK / dg)} && fg <= {lit(ng - 1 + _SLACK / dg)}))
+        return CB_DOMAIN;  /* the clearance is off the map */
+    if (!(fu >= {lit(-_SLACK / du)} && fu <= {lit(nu - 1 + _SLACK / du)}))
+        {outside}
+    if (fu < 0) fu = 0;
+    if (fu > {lit(nu - 1.0)}) fu = {lit(nu - 1.0)};
+    iu = (int)fu;
+    if (iu > {nu - 2}) iu = {nu - 2};
+    t = (fu - ({real})iu) * {lit(du)};
+{blend}
+    for (q = 0; q < 4; ++q) {{
+        const {real} *c = {pre}_coef + 12 * (({pre}_map[k] * {ng} + nodes[q]) * {nu - 1} + iu);
+        for (r = 0; r < 3; ++r)
+            acc[r] += (((c[4 * r] * t + c[4 * r + 1]) * t + c[4 * r + 2]) * t + c[4 * r + 3]) * wt[q];
+    }}
+    e = {t.fn("exp")}({lit(-lam)} * gap);
+    out[0] = acc[0] * e;
+    out[1] = acc[1] * e;
+    out[2] = acc[2] * e;
+    return CB_OK;"""
+    return decls, body
 
 
 def generate(
     model: Any,
-    schemes: list[CommutationScheme],
+    schemes: list[Any],
     *,
     peak: float,
     correction: tuple[FloatArray, FloatArray] | None = None,
     real: str = "double",
 ) -> CSource:
-    """The header and source of ``schemes`` on ``model`` (one function pair per scheme).
+    """:func:`allocator.emit.generate` of a maglev model, its :func:`domain` recorded.
 
     ``peak`` [A] bounds every current (``CB_PEAK`` above it); ``correction`` is
     ``(gain, offset)`` per coil, commands = (i − offset) / gain.
     """
-    if not all(hasattr(model, a) for a in ("params", "coil_centres", "_quad", "max_theta")):
-        raise ProblemError(f"model: expected a MaglevModel, got {type(model).__name__}")
-    domain(model)
-    if not isinstance(real, str) or real not in _MATH:
-        raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
-    if (
-        isinstance(peak, bool)
-        or not isinstance(peak, int | float | np.integer | np.floating)
-        or not (math.isfinite(peak) and peak > 0)
-    ):
-        raise ProblemError(f"peak: must be a finite number > 0 [A], got {peak!r}")
-    if isinstance(schemes, CommutationScheme) or not isinstance(schemes, list | tuple):
-        raise ProblemError(f"schemes: expected a list of CommutationScheme, got {schemes!r:.80}")
-    if not schemes:
-        raise ProblemError("schemes: expected at least one scheme, got an empty list")
-    if correction is not None:
-        if isinstance(correction, str) or len(correction) != 2:
-            raise ProblemError(f"correction: expected (gain, offset), got {correction!r:.80}")
-        gain, offset = (np.asarray(v) for v in correction)
-        if gain.dtype.kind not in "iuf" or offset.dtype.kind not in "iuf":
-            raise ProblemError(
-                f"correction: gain and offset must be real numbers, got {gain.dtype}, "
-                f"{offset.dtype}"
-            )
-        if gain.shape != (model.n_coils,) or offset.shape != (model.n_coils,):
-            raise ProblemError(f"correction: expected ({model.n_coils},) gain and offset")
-        with np.errstate(divide="ignore", over="ignore"):
-            inv = 1.0 / gain
-        if not (np.isfinite(gain).all() and np.isfinite(offset).all() and (gain > 0).all()):
-            raise ProblemError("correction: gains must be finite and > 0, offsets finite")
-        if not np.isfinite(inv).all():
-            raise ProblemError(
-                f"correction: gains must have a finite reciprocal, got {gain[~np.isfinite(inv)]}"
-            )
-        gain, offset = gain.astype(np.float64), offset.astype(np.float64)
-        correction = (gain, offset)
-    sfx = "_f" if real == "float" else ""
-    funcs, batch, parts = {}, {}, []
-    for j, sch in enumerate(schemes):
-        if not isinstance(sch, CommutationScheme) or sch.n_coils != model.n_coils:
-            raise ProblemError(
-                f"schemes[{j}]: expected a CommutationScheme of {model.n_coils} coils, got "
-                f"{sch!r:.80}"
-            )
-        if sch.n_active in funcs:
-            raise ProblemError(
-                f"schemes[{j}]: the {sch.n_active}-coil scheme is given twice (each scheme "
-                "names its C functions cb<n>_...)"
-            )
-        if sch.axis != 0 or sch.pitch != model.params.coil_pitch:
-            raise ProblemError(
-                f"schemes[{j}]: expected the model's raised-cosine scheme along px at its coil "
-                f"pitch, got axis {sch.axis}, pitch {sch.pitch}"
-            )
-        prefix = f"cb{sch.n_active}{sfx}"
-        funcs[sch.n_active] = f"{prefix}_commutate"
-        batch[sch.n_active] = f"{prefix}_commutate_batch"
-        parts.append(_function(model, sch, prefix, real, peak, correction))
-    body = "".join(parts)
-    digest = hashlib.sha256(body.encode()).hexdigest()[:16]
-    guard = f"CB_COMMUTATION{sfx.upper()}_H"
-    decls = "\n".join(
-        f"int {funcs[k]}(const {real} pose[3], const {real} w[3], {real} cmd[{model.n_coils}]);\n"
-        f"int {batch[k]}(long count, const {real} *poses, const {real} *w, {real} *cmd, "
-        "int *status);\n"
-        f"int {funcs[k].replace('_commutate', '_run')}(long count, const {real} *poses, "
-        f"const {real} *w, {real} *cur, {real} *err, int *status);"
-        for k in funcs
-    )
-    header = f"""/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}.
-   Exact closed-form commutation of the maglev actuator (seed 000, eq. 16), {real}.
-   pose = (px [m], pz [m], theta [rad]), w = (Fx [N], Fz [N], Ty [N m]),
-   cmd = the {model.n_coils} amplifier commands [A]. Returns CB_OK (0), CB_OUTSIDE (1),
-   CB_PEAK (2), CB_SINGULAR (3) or CB_DOMAIN (4); cmd is untouched unless CB_OK. */
-#ifndef {guard}
-#define {guard}
-#define CB_OK 0
-#define CB_OUTSIDE 1
-#define CB_PEAK 2
-#define CB_SINGULAR 3
-#define CB_DOMAIN 4
-#define CB_N_COILS {model.n_coils}
-{decls}
-#endif
-"""
-    source = (
-        f"/* Generated by coilbench (plants/maglev/codegen.py), parameters {digest}. */\n"
-        f'#include <math.h>\n#include "commutation{sfx}.h"\n' + body
-    )
-    return CSource(header, source, funcs, batch, real, digest, domain(model))
+    if not callable(getattr(model, "emit_c", None)):
+        raise ProblemError(f"model: expected a model with emit_c, got {type(model).__name__}")
+    src = _generate(model, schemes, peak=peak, correction=correction, real=real)
+    dom = domain(model) if hasattr(model, "domain") or hasattr(model, "max_theta") else None
+    return dataclasses.replace(src, domain=dom)

@@ -1,6 +1,8 @@
 """The generated commutation C, compiled by the system compiler and loaded through ctypes.
 
-:func:`build` writes the source of :func:`plants.maglev.codegen.generate` into a user cache
+Any :class:`allocator.emit.CSource` (any model through the contract of
+:mod:`allocator.emit`, any ``n_coils``, ``m`` and pose size, read from the source).
+:func:`build` writes the source of :func:`allocator.emit.generate` into a user cache
 folder keyed by the hash of the source, the flags and the compiler, compiles it there on
 first use (never at install) with ``-std=c99 -O3 -Wall -Wextra -Werror -pedantic``, and
 loads it. :class:`CompiledCommutation` calls it: :meth:`~CompiledCommutation.run` for a
@@ -22,6 +24,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +39,9 @@ from allocator.errors import (
     SingularProblem,
 )
 
-from .codegen import RETURN_CODES, CSource
+from allocator.emit import RETURN_CODES, CSource, EmittableModel
+
+from .codegen import CDomain
 
 __all__ = [
     "FLAGS",
@@ -97,7 +102,6 @@ def library_path(src: CSource) -> Path:
 def build(src: CSource) -> Path:
     """Compile ``src`` into the cache (once per hash) and return the shared library."""
     cc = _compiler()
-    sfx = "_f" if src.real == "float" else ""
     lib = library_path(src)
     folder = lib.parent
     if lib.exists():
@@ -105,11 +109,12 @@ def build(src: CSource) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
         t = Path(tmp)
-        (t / f"commutation{sfx}.h").write_text(src.header, encoding="utf-8")
-        (t / f"commutation{sfx}.c").write_text(src.source, encoding="utf-8")
+        stem = src.header_name[:-2]
+        (t / src.header_name).write_text(src.header, encoding="utf-8")
+        (t / f"{stem}.c").write_text(src.source, encoding="utf-8")
         out = t / "lib.so"
         done = subprocess.run(
-            [cc, *FLAGS, "-o", str(out), str(t / f"commutation{sfx}.c"), "-lm"],
+            [cc, *FLAGS, "-o", str(out), str(t / f"{stem}.c"), "-lm"],
             capture_output=True,
             text=True,
         )
@@ -140,7 +145,7 @@ def _nonfinite(values: np.ndarray, name: str, offset: int = 0) -> str | None:
 
 def _domain_words(row: np.ndarray, src: CSource | None) -> str:
     """The message of a finite pose outside ``src``'s domain, in the model's words."""
-    d = src.domain if src is not None else None
+    d = src.domain if src is not None and isinstance(src.domain, CDomain) else None
     x, z, th = (float(v) for v in row[:3])
     lo, hi = (0.0, math.inf) if d is None else (d.min_clearance, d.max_clearance)
     if not z > lo:
@@ -175,9 +180,11 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
     if not code:
         return
     name = RETURN_CODES.get(int(code), f"code {code}")
+    p = 3 if src is None else src.pose_size
+    size = 6 if src is None else src.pose_size + src.n_dof
     row = None if inputs is None else np.asarray(inputs, dtype=np.float64).reshape(-1)
-    if row is not None and row.shape != (6,):
-        raise ProblemError(f"inputs: expected [px, pz, theta, Fx, Fz, Ty], got {row.shape}")
+    if row is not None and row.shape != (size,):
+        raise ProblemError(f"inputs: expected the pose and the wrench ({size},), got {row.shape}")
     if code == 1:
         where = "" if row is None else f" {row[0] * 1e3:.6g} mm is"
         raise OutOfStroke(f"px:{where} outside the {n_active}-coil stroke ({name})")
@@ -186,9 +193,11 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
             f"effectiveness: Γ D Γᵀ is numerically singular ({name}, {n_active} coils)"
         )
     if code == 4 and row is not None:
-        msg = _nonfinite(row[:3], "pose") or _nonfinite(row[3:], "wrench")
+        msg = _nonfinite(row[:p], "pose") or _nonfinite(row[p:], "wrench")
         if msg is not None:  # what allocator's own input check raises
             raise ProblemError(f"{msg} ({name}, {n_active} coils)")
+        if p != 3 or not isinstance(src.domain if src is not None else None, CDomain | None):
+            raise OutOfDomain(f"pose: {row[:p].tolist()} is outside the model's domain ({name})")
         raise OutOfDomain(f"{_domain_words(row, src)} ({name}, {n_active} coils)")
     if code == 4:
         raise OutOfDomain(
@@ -198,13 +207,46 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
     raise ProblemError(f"compiled commutation: {name} ({n_active} coils)")
 
 
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """The process's worker threads for batch calls (ctypes releases the GIL in C)."""
+    global _POOL
+    if _POOL is None or _POOL._max_workers < threads:  # noqa: SLF001 - the pool's own size
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="coilbench-c")
+    return _POOL
+
+
+def _threads(threads: object) -> int:
+    if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
+        raise ProblemError(f"threads: expected an integer >= 1, got {threads!r}")
+    return int(threads)
+
+
+def _split(fn: Any, k: int, threads: int, arrays: list[tuple[np.ndarray, int]]) -> None:
+    """``fn(count, *pointers)`` over ``k`` samples in ``threads`` contiguous chunks, each
+    chunk one C call on a worker thread (the GIL is released during the call)."""
+    if threads == 1 or k < 2 * threads:
+        fn(k, *(a.ctypes.data for a, _ in arrays))
+        return
+    bounds = np.linspace(0, k, threads + 1).astype(np.int64)
+
+    def chunk(j: int) -> None:
+        lo, hi = int(bounds[j]), int(bounds[j + 1])
+        fn(hi - lo, *(a.ctypes.data + lo * row * a.itemsize for a, row in arrays))
+
+    list(_pool(threads).map(chunk, range(threads)))
+
+
 class CompiledCommutation:
     """One scheme's generated closed form, compiled and loaded.
 
     Parameters
     ----------
     src
-        The generated code (:func:`plants.maglev.codegen.generate`).
+        The generated code (:func:`allocator.emit.generate`); its ``n_coils``, ``n_dof``
+        (m) and ``pose_size`` (p) size every array here.
     n_active
         The scheme to call.
     """
@@ -228,80 +270,107 @@ class CompiledCommutation:
         self._batch: Any = getattr(self._lib, src.batch_functions[n_active])
         self._batch.argtypes = (ctypes.c_long, ptr, ptr, ptr, ptr)
         self._batch.restype = ctypes.c_int
-        self.n_coils = 10
+        self.n_coils = src.n_coils
+        self.n_dof = src.n_dof
+        self.pose_size = src.pose_size
 
     def run(
-        self, wrenches: FloatArray, poses: FloatArray, *, check: bool = False
+        self, wrenches: FloatArray, poses: FloatArray, *, check: bool = False, threads: int = 1
     ) -> tuple[FloatArray, np.ndarray]:
-        """Commands (k, n_coils) and return codes (k,) of k samples, in one C call.
+        """Commands (k, n_coils) and return codes (k,) of k samples, in one C call per thread.
 
         Rows whose code is not 0 are NaN; with ``check`` the first such row raises its
-        typed error instead (:func:`raise_for`, naming the sample).
+        typed error instead (:func:`raise_for`, naming the sample). ``threads`` splits
+        the batch into that many contiguous chunks, each one C call on its own thread.
         """
+        nt = _threads(threads)
+        p_, m_ = self.pose_size, self.n_dof
         w = np.ascontiguousarray(_real(wrenches, "wrenches"), dtype=self.dtype)
         p = np.ascontiguousarray(_real(poses, "poses"), dtype=self.dtype)
         k = p.shape[0] if p.ndim else 0
-        if p.shape != (k, 3) or w.shape != (k, 3):
-            raise ProblemError(f"poses, wrenches: expected (k, 3) each, got {p.shape}, {w.shape}")
-        cmd = np.full((k, self.n_coils), np.nan, dtype=self.dtype)
-        status = np.zeros(k, dtype=np.intc)
-        self._batch(k, p.ctypes.data, w.ctypes.data, cmd.ctypes.data, status.ctypes.data)
-        if check and status.any():
-            j = int(np.argmax(status != 0))
-            try:
-                raise_for(int(status[j]), self.n_active, np.concatenate([p[j], w[j]]), self.src)
-            except ProblemError as exc:
-                raise type(exc)(f"sample {j}: {exc}") from None
+        if p.shape != (k, p_) or w.shape != (k, m_):
+            raise ProblemError(
+                f"poses, wrenches: expected (k, {p_}) and (k, {m_}), got {p.shape}, {w.shape}"
+            )
+        cmd = np.empty((k, self.n_coils), dtype=self.dtype)
+        status = np.empty(k, dtype=np.intc)
+        _split(self._batch, k, nt, [(p, p_), (w, m_), (cmd, self.n_coils), (status, 1)])
+        if status.any():
+            bad = status != 0
+            cmd[bad] = np.nan
+            if check:
+                j = int(np.argmax(bad))
+                try:
+                    raise_for(
+                        int(status[j]), self.n_active, np.concatenate([p[j], w[j]]), self.src
+                    )
+                except ProblemError as exc:
+                    raise type(exc)(f"sample {j}: {exc}") from None
         return cmd, status
 
     def commutate(self, wrench: object, pose: object) -> np.ndarray:
         """The commands (n_coils,) of one sample, or the typed error of its code.
 
-        ``pose`` = (px, pz, θ), ``wrench`` = (Fx, Fz, Ty); a code other than ``CB_OK``
-        raises what :func:`raise_for` says (the Python path's error for the same input).
+        ``pose`` (p,), ``wrench`` (m,); a code other than ``CB_OK`` raises what
+        :func:`raise_for` says (the Python path's error for the same input).
         """
         w = np.asarray(_real(wrench, "wrench"), dtype=np.float64).reshape(-1)
         p = np.asarray(_real(pose, "pose"), dtype=np.float64).reshape(-1)
-        if w.shape != (3,) or p.shape != (3,):
-            raise ProblemError(f"pose, wrench: expected (3,) each, got {p.shape}, {w.shape}")
+        if w.shape != (self.n_dof,) or p.shape != (self.pose_size,):
+            raise ProblemError(
+                f"pose, wrench: expected ({self.pose_size},) and ({self.n_dof},), got "
+                f"{p.shape}, {w.shape}"
+            )
         inputs = np.ascontiguousarray(np.concatenate([p, w]), dtype=self.dtype)
         out = np.zeros(self.n_coils, dtype=self.dtype)
         raise_for(self.step_into(inputs, out), self.n_active, inputs, self.src)
         return out
 
     def step_into(self, inputs: np.ndarray, out: np.ndarray) -> int:
-        """One sample: ``inputs`` = [px, pz, θ, Fx, Fz, Ty] (6,), commands into ``out``.
+        """One sample: ``inputs`` = [pose (p), wrench (m)], commands into ``out`` (n,).
 
         Both are preallocated contiguous arrays of this kernel's dtype; returns the C
         return code (``out`` is untouched unless 0). No checks, no result object: the
         low-level call of a real-time loop.
         """
         addr = inputs.ctypes.data
-        return int(self._one(addr, addr + 3 * inputs.itemsize, out.ctypes.data))
+        return int(self._one(addr, addr + self.pose_size * inputs.itemsize, out.ctypes.data))
 
 
 class _EngineKernel:
-    """The ``cb<n>_run`` batch of one scheme: what :meth:`allocator.Plan.run` calls."""
+    """The ``<p>_run`` batch of one scheme: what :meth:`allocator.Plan.run` calls."""
 
-    def __init__(self, lib: ctypes.CDLL, name: str, n_coils: int) -> None:
+    def __init__(
+        self, lib: ctypes.CDLL, name: str, n_coils: int, n_dof: int = 3, pose_size: int = 3
+    ) -> None:
         ptr = ctypes.c_void_p
         self._fn: Any = getattr(lib, name)
         self._fn.argtypes = (ctypes.c_long, ptr, ptr, ptr, ptr, ptr)
         self._fn.restype = ctypes.c_int
         self.n_coils = n_coils
+        self.n_dof = n_dof
+        self.pose_size = pose_size
+        #: Threads per call (contiguous chunks, one C call each, the GIL released).
+        self.threads = 1
 
     def __call__(
         self, wrenches: FloatArray, poses: FloatArray
     ) -> tuple[FloatArray, FloatArray, np.ndarray]:
-        """Currents (k, n), wrench errors (k, 3) and return codes (k,) of k samples."""
+        """Currents (k, n), wrench errors (k, m) and return codes (k,) of k samples.
+
+        A failed sample's rows are not written (their code says why)."""
         w = np.ascontiguousarray(wrenches, dtype=np.float64)
         p = np.ascontiguousarray(poses, dtype=np.float64)
         k = p.shape[0]
         cur = np.empty((k, self.n_coils))
-        err = np.empty((k, 3))
+        err = np.empty((k, self.n_dof))
         status = np.empty(k, dtype=np.intc)
-        self._fn(
-            k, p.ctypes.data, w.ctypes.data, cur.ctypes.data, err.ctypes.data, status.ctypes.data
+        _split(
+            self._fn,
+            k,
+            self.threads,
+            [(p, self.pose_size), (w, self.n_dof), (cur, self.n_coils), (err, self.n_dof),
+             (status, 1)],
         )
         return cur, err, status
 
@@ -313,20 +382,24 @@ _build = build  # closed_form_kernel's ``build`` flag shadows the function
 def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _EngineKernel | None:
     """The compiled closed form of ``model`` on ``schedule`` for :meth:`allocator.Plan.run`.
 
-    ``None`` when it cannot be had: no C compiler, a schedule that is not the model's
-    raised-cosine scheme, ``COILBENCH_NO_COMPILE`` set (the numpy path then runs), or,
-    with ``build=False``, a library not in the cache yet. Built once per parameter set
-    (the source's hash) and kept for the process.
+    Any :class:`allocator.emit.EmittableModel` on a :class:`allocator.CommutationScheme`
+    (or an :class:`allocator.emit.EmittableSchedule`) of its coils. ``None`` when it
+    cannot be had: no C compiler, a schedule that cannot be emitted,
+    ``COILBENCH_NO_COMPILE`` set (the numpy path then runs), or, with ``build=False``, a
+    library not in the cache yet. Built once per parameter set (the source's hash) and
+    kept for the process.
     """
     from allocator import CommutationScheme
-
-    from .codegen import generate
+    from allocator.emit import EmittableSchedule, generate
 
     if os.environ.get("COILBENCH_NO_COMPILE") or compiler() is None:
         return None
-    if not isinstance(schedule, CommutationScheme) or schedule.n_coils != model.n_coils:
+    if not isinstance(model, EmittableModel):
         return None
-    if schedule.axis != 0 or schedule.pitch != model.params.coil_pitch:
+    if isinstance(schedule, CommutationScheme):
+        if schedule.n_coils != model.n_coils or schedule.axis >= model.pose_size:
+            return None
+    elif not isinstance(schedule, EmittableSchedule):
         return None
     src = generate(model, [schedule], peak=1e300)  # _run has no peak check
     if src.digest not in _KERNELS:
@@ -337,6 +410,8 @@ def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _Eng
         except (BackendNotFound, ProblemError, OSError):
             _KERNELS[src.digest] = None
         else:
-            name = src.functions[schedule.n_active].replace("_commutate", "_run")
-            _KERNELS[src.digest] = _EngineKernel(lib, name, model.n_coils)
+            name = src.run_functions[schedule.n_active]
+            _KERNELS[src.digest] = _EngineKernel(
+                lib, name, src.n_coils, src.n_dof, src.pose_size
+            )
     return _KERNELS[src.digest]

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray, IntArray
+from allocator.emit import CTarget
 from allocator.errors import ProblemError
 
 from .model import GAMMA_FLOOR, PoseDomain, maglev_domain
@@ -151,3 +152,9 @@ class HarmonicModel(ProfileModel):
             ftx -= ax * decay * sin(nl * u + px_)
             ftz += az * decay * cos(nl * u + pz_)
         return ftx, ftz, 0.0
+
+    def _emit_profile(self, target: CTarget) -> tuple[str, str]:
+        """The harmonic series in C (:func:`plants.maglev.codegen.harmonic_profile_c`)."""
+        from .codegen import harmonic_profile_c
+
+        return harmonic_profile_c(self, target)

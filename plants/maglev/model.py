@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import BoolArray, FloatArray, IntArray
+from allocator.emit import CTarget, ModelC
 from allocator.errors import OutOfDomain, ProblemError
 
 from .first_harmonic import wave_force
@@ -323,6 +324,13 @@ class MaglevModel:
         u, gap = coil_frame(x, z, ct, st, c, f)
         ftx, ftz = wave_force(u, gap, kx, kz, lam, k_phase, sin, cos, exp)
         return stage_wrench(ftx, ftz, 0.0, x, z, ct, st, c, f, h)
+
+    def emit_c(self, target: CTarget) -> ModelC:
+        """The C of Γ and of the domain test (:class:`allocator.emit.EmittableModel`):
+        :func:`plants.maglev.codegen.maglev_c`, the same formulas as :meth:`effectiveness`."""
+        from .codegen import maglev_c
+
+        return maglev_c(self, target)
 
     def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None.

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray, IntArray
+from allocator.emit import CTarget, ModelC
 from allocator.errors import ProblemError
 
 from .geometry import coil_frame, stage_wrench
@@ -81,6 +82,30 @@ class ProfileModel:
     def _profile_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
         """:meth:`_profile` of coil ``k`` on Python floats (the same formula)."""
         raise NotImplementedError
+
+    def _emit_profile(self, target: CTarget) -> tuple[str, str]:
+        """The C of :meth:`_profile` (declarations, body of ``<prefix>_profile``, see
+        :func:`plants.maglev.codegen.profile_c`)."""
+        raise NotImplementedError
+
+    def emit_c(self, target: CTarget) -> ModelC:
+        """The C of Γ and of the domain test (:class:`allocator.emit.EmittableModel`): the
+        geometry and the floor here (:func:`plants.maglev.codegen.profile_c`), the profile
+        from the subclass (:meth:`_emit_profile`)."""
+        from .codegen import profile_c
+
+        what = (
+            f"{self!r}, centres {self.coil_centres.tolist()} m. pose = (px [m], pz [m], "
+            "theta [rad]), w = (Fx [N], Fz [N], Ty [N m])"
+        )
+        return profile_c(self, target, self._emit_profile(target), what)
+
+    def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
+        """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None
+        (:func:`plants.maglev.compiled.closed_form_kernel`: the C of :meth:`emit_c`)."""
+        from .compiled import closed_form_kernel
+
+        return closed_form_kernel(self, schedule, build=build)
 
     def check_poses(self, poses: FloatArray) -> None:
         """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 3) is within the

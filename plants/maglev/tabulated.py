@@ -48,6 +48,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from allocator.arrays import FloatArray, IntArray
+from allocator.emit import CTarget
 from allocator.errors import OutOfDomain, ProblemError
 from allocator.tables import read_npz
 
@@ -332,6 +333,13 @@ class TabulatedModel(ProfileModel):
     def _profile_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
         """The interpolated map on floats (:meth:`_lookup_one`)."""
         return self._lookup_one(k, u, gap)
+
+    def _emit_profile(self, target: CTarget) -> tuple[str, str]:
+        """The map in C: its spline coefficients as ``static const`` arrays, the same
+        interpolation as :meth:`lookup` (:func:`plants.maglev.codegen.tabulated_profile_c`)."""
+        from .codegen import tabulated_profile_c
+
+        return tabulated_profile_c(self, target)
 
     # ---- construction from other sources -------------------------------------------------
     @classmethod
