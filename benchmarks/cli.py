@@ -122,6 +122,12 @@ def _parser() -> argparse.ArgumentParser:
                 metavar=("START", "STOP", "STEP"),
                 help="also grid the clearance [mm] (a 2-D table over px and pz)",
             )
+            sp.add_argument(
+                "--model",
+                choices=("nominal", "section_v", "fitted", "harmonic"),
+                default="nominal",
+                help="the commutation model exported as tables and C (default nominal)",
+            )
         if name == "sweep":
             _add_sweep_options(sp)
     return parser
@@ -272,7 +278,10 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
         quick = args.quick
         extra: dict[str, Any] = {}
         if name == "export":
-            extra = {"clearance_grid": getattr(args, "clearance_grid", None)}
+            extra = {
+                "clearance_grid": getattr(args, "clearance_grid", None),
+                "model": getattr(args, "model", "nominal"),
+            }
         elif name == "sweep":
             # a plain `coilbench` runs the sweep at its quick size (the index says so)
             quick = quick or args.command is None

@@ -1,7 +1,9 @@
 """The generated C part of ``coilbench export``: sources, a usage example, checks, timing.
 
 Writes ``commutation.h``/``.c`` (double) and ``commutation_f.h``/``.c`` (float) for the
-selected schemes of the nominal model, and ``example.c``. Where a C compiler exists it
+selected schemes of the model ``--model`` selects (:mod:`benchmarks.export.variants`:
+nominal, section V, fitted, harmonic; every one through the contract of
+:mod:`allocator.emit`), and ``example.c``. Where a C compiler exists it
 compiles them (the strict flags of :data:`plants.maglev.compiled.FLAGS`), checks the
 commands against :meth:`allocator.Plan.run` on random samples with every α switch and both
 stroke ends, builds and runs the example, and times the compiled batch (1 and 2 threads)
@@ -11,17 +13,19 @@ and the one-sample call against the numpy plan, side by side.
 from __future__ import annotations
 
 import subprocess
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from allocator import Plan
+from allocator.arrays import FloatArray
 from allocator.errors import BackendNotFound
 from plants.maglev import compiled
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.codegen import CSource, generate
+
+from .variants import Variant, variant
 
 from ..constants import CLEARANCE, WRENCH
 from ..report import atomic_write_text
@@ -55,12 +59,18 @@ int main(void)
 """
 
 
-def write_sources(act: LinearMaglevActuator, schemes: list[int], out: Path) -> dict[str, CSource]:
+def write_sources(
+    act: LinearMaglevActuator, schemes: list[int], out: Path, var: Variant | None = None
+) -> dict[str, CSource]:
     """Generate and write the double and float sources and the example into ``out``."""
     peak = float(act.params.peak_current)
+    model = act.model if var is None else var.model
+    corr = None if var is None else var.correction
     srcs = {}
     for real, sfx in (("double", ""), ("float", "_f")):
-        src = generate(act.model, [act.scheme(n) for n in schemes], peak=peak, real=real)
+        src = generate(
+            model, [act.scheme(n) for n in schemes], peak=peak, correction=corr, real=real
+        )
         atomic_write_text(out / f"commutation{sfx}.h", src.header)
         atomic_write_text(out / f"commutation{sfx}.c", src.source)
         srcs[real] = src
@@ -86,9 +96,14 @@ def run_example(out: Path) -> str | None:
 
 
 def equivalence(
-    act: LinearMaglevActuator, srcs: dict[str, CSource], n: int, k: int, seed: int = 0
+    act: LinearMaglevActuator,
+    srcs: dict[str, CSource],
+    n: int,
+    k: int,
+    seed: int = 0,
+    var: Variant | None = None,
 ) -> dict[str, float]:
-    """Largest |compiled − Plan.run| commands / peak current, double and float."""
+    """Largest |compiled − Plan.run| commands / peak command, double and float."""
     rng = np.random.default_rng(seed)
     sch = act.scheme(n)
     lo, hi = sch.stroke
@@ -97,9 +112,12 @@ def equivalence(
     x[: sw.size] = sw
     x[sw.size : sw.size + 2] = lo, hi
     theta = np.where(np.arange(k) % 2 == 0, 0.0, rng.uniform(-2e-3, 2e-3, k))
-    poses = np.stack([x, rng.uniform(1.5e-3, 2.5e-3, k), theta], axis=1)
+    # the clearance where every model is defined at |θ| <= 2 mrad (the fitted map: 1.5-2.5 mm)
+    poses = np.stack([x, rng.uniform(1.7e-3, 2.3e-3, k), theta], axis=1)
     w = rng.uniform([-20.0, -20.0, -0.3], [20.0, 20.0, 0.3], (k, 3))
-    ref = numpy_plan(act, n).run(w, poses).currents  # the numpy path, not the kernel
+    opts: dict[str, Any] = {} if var is None else {"model": var.model, "correction": var.correction}
+    res = numpy_plan(act, n, **opts).run(w, poses)  # the numpy path, not the kernel
+    ref = res.currents if res.commanded is None else res.commanded
     peak = float(np.abs(ref).max())
     out = {}
     for real, src in srcs.items():
@@ -115,34 +133,79 @@ def numpy_plan(act: LinearMaglevActuator, n: int, **options: Any) -> Plan:
     return plan
 
 
+#: Samples per batch call of the compiled rates (the issue's ">= 10⁶ per call").
+COMPILED_BATCH = 1_000_000
+
+
 def compiled_throughput(
-    act: LinearMaglevActuator, src: CSource, n: int, batch: int
+    act: LinearMaglevActuator,
+    src: CSource,
+    n: int,
+    batch: int,
+    *,
+    model: Any = None,
+    correction: tuple[FloatArray, FloatArray] | None = None,
+    compiled_batch: int = COMPILED_BATCH,
 ) -> dict[str, float]:
     """Samples/s of the compiled batch on 1 and 2 threads, of numpy ``plan.run`` and of
-    ``plan.run`` with the compiled kernel (what a user's plan takes).
+    ``plan.run`` with the compiled kernel (what a user's plan takes), and the wrapper.
 
-    Also the one-sample call (``step_into``) and ``plan.step`` [µs], side by side.
+    numpy ``plan.run`` is timed on ``batch`` samples; the compiled batch on
+    ``compiled_batch`` samples per call (``"1"``, ``"2"``: ``CompiledCommutation.run``
+    with 1 and 2 threads, the arrays allocated by each call; ``"kernel_2"``: the bare C
+    calls on 2 threads into preallocated arrays, so ``1 - kernel_2/2`` of the time is the
+    wrapper: allocation, first touch of the output pages and the checks). ``plan_run``
+    is ``plan.run`` through the kernel; ``plan_run_kernel_share`` the share of its time
+    spent in the kernel call itself (the rest: the input checks, the wrench-error test
+    and the result arrays). Also the one-sample call (``step_into``) and ``plan.step``
+    [µs], side by side.
     """
     kern = compiled.CompiledCommutation(src, n)
-    x = np.linspace(*act.scheme(n).stroke, batch)
-    poses = np.stack([x, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
-    w = np.ascontiguousarray(np.broadcast_to(WRENCH, (batch, 3)))
-    plan = numpy_plan(act, n)
-    fast = act.plan(n)
+    opts: dict[str, Any] = {}
+    if model is not None:
+        opts = {"model": model, "correction": correction}
+
+    def samples(k: int) -> tuple[np.ndarray, np.ndarray]:
+        x = np.linspace(*act.scheme(n).stroke, k)
+        poses = np.stack([x, np.full(k, CLEARANCE), np.zeros(k)], axis=1)
+        return np.ascontiguousarray(np.broadcast_to(WRENCH, (k, 3))), poses
+
+    w, poses = samples(batch)
+    wc, pc = samples(compiled_batch)
+    plan = numpy_plan(act, n, **opts)
+    fast = act.plan(n, **opts)
     fast.compiled = True  # a user's plan once warm (its kernel built), not mid-build
-    half = batch // 2
-    parts = (slice(0, half), slice(half, batch))
-    with ThreadPoolExecutor(2) as pool:  # ctypes releases the GIL during the C call
+    engine = fast._compiled_kernel(build=True)
+    cmd = np.empty((compiled_batch, kern.n_coils))
+    status = np.empty(compiled_batch, dtype=np.intc)
+    half = compiled_batch // 2
+    bare = kern._batch
 
-        def two() -> None:
-            list(pool.map(lambda s: kern.run(w[s], poses[s]), parts))
+    def bare2() -> None:
+        list(
+            compiled._pool(2).map(
+                lambda lo: bare(
+                    half,
+                    pc.ctypes.data + lo * 24,
+                    wc.ctypes.data + lo * 24,
+                    cmd.ctypes.data + lo * 8 * kern.n_coils,
+                    status.ctypes.data + lo * 4,
+                ),
+                (0, half),
+            )
+        )
 
-        rates = {
-            "numpy": rate(lambda: plan.run(w, poses), batch),
-            "plan_run": rate(lambda: fast.run(w, poses), batch),
-            "1": rate(lambda: kern.run(w, poses), batch),
-            "2": rate(two, batch),
-        }
+    rates = {
+        "numpy": rate(lambda: plan.run(w, poses), batch),
+        "plan_run": rate(lambda: fast.run(w, poses), batch),
+        "1": rate(lambda: kern.run(wc, pc), compiled_batch),
+        "2": rate(lambda: kern.run(wc, pc, threads=2), compiled_batch),
+        "kernel_2": rate(bare2, compiled_batch),
+        "compiled_batch": float(compiled_batch),
+    }
+    if engine is not None:
+        rates["plan_run_kernel"] = rate(lambda: engine(w, poses), batch)
+        rates["plan_run_kernel_share"] = rates["plan_run"] / rates["plan_run_kernel"]
     buf = np.concatenate([poses[batch // 3], WRENCH])
     out = np.zeros(act.n_coils)
     reps = 2000
@@ -155,11 +218,20 @@ def compiled_throughput(
 
 
 def generated_part(
-    act: LinearMaglevActuator, schemes: list[int], out: Path, quick: bool
+    act: LinearMaglevActuator,
+    schemes: list[int],
+    out: Path,
+    quick: bool,
+    model: str | Variant = "nominal",
 ) -> dict[str, Any]:
-    """Write, compile, check and time the generated C (``results["generated_c"]``)."""
-    srcs = write_sources(act, schemes, out)
+    """Write, compile, check and time the generated C (``results["generated_c"]``) of
+    the export model ``model`` (:data:`benchmarks.export.variants.EXPORT_MODELS`)."""
+    var = model if isinstance(model, Variant) else variant(act, model)
+    srcs = write_sources(act, schemes, out, var)
     info: dict[str, Any] = {
+        "model": var.name,
+        "model_description": var.describe,
+        "model_info": var.info,
         "files": [*sorted(p.name for p in out.glob("commutation*")), "example.c"],
         "digest": srcs["double"].digest,
         "constants": "baked in (static const arrays and literals; a new calibration is a new export)",
@@ -175,11 +247,15 @@ def generated_part(
     info["compiler"] = compiled.compiler()
     info["flags"] = " ".join(compiled.FLAGS)
     k = 20_000 if quick else 100_000
-    info["equivalence"] = {str(n): equivalence(act, srcs, n, k) for n in schemes}
+    info["equivalence"] = {str(n): equivalence(act, srcs, n, k, var=var) for n in schemes}
     info["equivalence_samples"] = k
     info["example_output"] = run_example(out)
     first = schemes[0]
     batch = 20_000 if quick else 100_000
-    info["timing"] = {str(first): compiled_throughput(act, srcs["double"], first, batch)}
+    info["timing"] = {
+        str(first): compiled_throughput(
+            act, srcs["double"], first, batch, model=var.model, correction=var.correction
+        )
+    }
     info["timing_batch"] = batch
     return info

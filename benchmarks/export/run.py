@@ -30,6 +30,7 @@ from ..constants import CLEARANCE
 from ..report import Progress, atomic_write_json, atomic_write_text, md_figures, md_table, run_meta
 from .generated import generated_part
 from .study import error_plot, interpolation_error
+from .variants import EXPORT_MODELS, variant
 
 __all__ = ["DEFAULT_ACTIVE", "GRID_STEP", "STUDY_STEPS", "run", "summary", "table_for"]
 
@@ -59,10 +60,15 @@ def _grid(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def table_for(
-    act: LinearMaglevActuator, n: int, step: float, clearances: np.ndarray | None = None
+    act: LinearMaglevActuator,
+    n: int,
+    step: float,
+    clearances: np.ndarray | None = None,
+    model: Any = None,
 ) -> CommutationTable:
-    """The closed-form table of the ``n``-coil scheme over px (and the clearance)."""
-    plan = act.plan(n)
+    """The closed-form table of the ``n``-coil scheme over px (and the clearance), of
+    ``model`` (default: the actuator's nominal model); no correction (docs/export.md)."""
+    plan = act.plan(n) if model is None else act.plan(n, model=model)
     bp_x = _grid(*act.scheme(n).stroke, step)
     axes: list[tuple[str, int, object]] = [("px", 0, bp_x)]
     units = ["m"]
@@ -110,9 +116,17 @@ def run(
     active: list[int] | None = None,
     verbose: bool = True,
     clearance_grid: Sequence[float] | None = None,
+    model: str = "nominal",
 ) -> dict[str, Any]:
-    """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``."""
+    """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``.
+
+    ``model`` (``--model``): which commutation model is exported, tables and C
+    (:data:`benchmarks.export.variants.EXPORT_MODELS`).
+    """
     act = LinearMaglevActuator()
+    if model not in EXPORT_MODELS:
+        raise ProblemError(f"--model: expected one of {EXPORT_MODELS}, got {model!r}")
+    var = variant(act, model)
     schemes = list(active) if active else list(DEFAULT_ACTIVE)
     for n in schemes:
         act.scheme(n)  # validate before any work
@@ -125,13 +139,15 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"schemes": {}, "grid_step_mm": GRID_STEP * 1e3}
     for n in schemes:
-        tab = table_for(act, n, GRID_STEP, gaps)
+        tab = table_for(act, n, GRID_STEP, gaps, var.model)
         files = {}
         for suffix in FORMATS:
             path = tab.save(out / f"table_{n}{suffix}")
             files[suffix[1:]] = {"file": path.name, "bytes": os.path.getsize(path)}
         prog.step(f"{n} active coils: {tab.table.shape[:-2]} grid, {len(FORMATS)} formats")
-        study = interpolation_error(act, n, steps, partial(table_for, act, n))
+        study = interpolation_error(
+            act, n, steps, partial(table_for, act, n, model=var.model), var.model
+        )
         results["schemes"][str(n)] = {
             "grid": list(tab.table.shape[:-2]),
             "axes": list(tab.axes),
@@ -145,7 +161,8 @@ def run(
     plot = error_plot(results["schemes"], GRID_STEP, out)
     results["plots"] = [plot]
     results["clearance_grid_mm"] = None if gaps is None else (gaps * 1e3).tolist()
-    results["generated_c"] = generated_part(act, schemes, out, quick)
+    results["model"] = {"name": model, "description": var.describe, **var.info}
+    results["generated_c"] = generated_part(act, schemes, out, quick, var)
     prog.step(
         "generated C: written"
         + (", compiled and checked" if results["generated_c"]["compiled"] else "")

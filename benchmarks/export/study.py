@@ -25,15 +25,16 @@ def interpolation_error(
     n: int,
     steps: tuple[float, ...],
     build: Callable[[float], CommutationTable],
+    model: Any = None,
 ) -> list[dict[str, Any]]:
     """Per grid step: the largest current error of linear and cubic interpolation.
 
     Along the ``n``-coil stroke at w = [10, 10, 0] N and 2 mm, as a fraction of the
-    sweep's peak current (exact: ``plan.run``).
+    sweep's peak current (exact: ``plan.run`` of ``model``, default the actuator's).
     """
     x = np.linspace(*act.scheme(n).stroke, SWEEP_POSES)
     poses = np.stack([x, np.full_like(x, CLEARANCE), np.zeros_like(x)], axis=1)
-    exact = act.plan(n).run(np.broadcast_to(WRENCH, (x.size, 3)), poses).currents
+    exact = (act.plan(n) if model is None else act.plan(n, model=model)).run(np.broadcast_to(WRENCH, (x.size, 3)), poses).currents
     peak = float(np.abs(exact).max())
     rows = []
     for step in steps:
