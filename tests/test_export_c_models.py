@@ -95,8 +95,17 @@ def _compile_alone(tmp: Path, src, opt: str) -> None:
     c = folder / (src.header_name[:-2] + ".c")
     c.write_text(src.source)
     done = subprocess.run(
-        [compiled.compiler(), *STRICT, opt, "-I", str(folder), "-c", str(c), "-o",
-         str(folder / "x.o")],
+        [
+            compiled.compiler(),
+            *STRICT,
+            opt,
+            "-I",
+            str(folder),
+            "-c",
+            str(c),
+            "-o",
+            str(folder / "x.o"),
+        ],
         capture_output=True,
         text=True,
         cwd=folder,
@@ -144,7 +153,7 @@ def test_return_codes_nan_inf_stroke_domain_peak_are_documented() -> None:
     sch = act.scheme(5)
     src = generate(act.model, [sch], peak=5.0)
     cc = compiled.CompiledCommutation(src, 5)
-    lo, hi = sch.stroke
+    hi = sch.stroke[1]
     zmax = act.model.domain.pz[1]
     cases = [
         ((np.nan, 2e-3, 0.0), (1.0, 1.0, 0.0), 4),  # NaN pose

@@ -25,11 +25,10 @@ from plants.maglev import compiled
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.codegen import CSource, generate
 
-from .variants import Variant, variant
-
 from ..constants import CLEARANCE, WRENCH
 from ..report import atomic_write_text
 from ..timing import throughput as rate
+from .variants import Variant, variant
 
 __all__ = ["EXAMPLE", "compiled_throughput", "equivalence", "numpy_plan", "write_sources"]
 

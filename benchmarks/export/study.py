@@ -34,7 +34,11 @@ def interpolation_error(
     """
     x = np.linspace(*act.scheme(n).stroke, SWEEP_POSES)
     poses = np.stack([x, np.full_like(x, CLEARANCE), np.zeros_like(x)], axis=1)
-    exact = (act.plan(n) if model is None else act.plan(n, model=model)).run(np.broadcast_to(WRENCH, (x.size, 3)), poses).currents
+    exact = (
+        (act.plan(n) if model is None else act.plan(n, model=model))
+        .run(np.broadcast_to(WRENCH, (x.size, 3)), poses)
+        .currents
+    )
     peak = float(np.abs(exact).max())
     rows = []
     for step in steps:

@@ -128,10 +128,10 @@ def variant(act: LinearMaglevActuator, name: str) -> Variant:
         )
     lo, hi = act.scheme(N_ACTIVE).stroke
     span = max(abs(lo), abs(hi)) + 3 * act.params.coil_pitch
-    model, resid = harmonic_fit(fit.model, fit.model.coil_offsets, span)
+    harm, resid = harmonic_fit(fit.model, fit.model.coil_offsets, span)
     return Variant(
         name,
-        model,
+        harm,
         fit.correction,
         f"harmonic model (orders {HARMONIC_ORDERS}) fitted to the fitted map, at "
         "the fitted map's coil centres",

@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from allocator.arrays import FloatArray
 from allocator.emit import RETURN_CODES, CSource, CTarget, ModelC
 from allocator.emit import generate as _generate
-from allocator.arrays import FloatArray
 from allocator.errors import ProblemError
 
 __all__ = [
@@ -271,7 +271,7 @@ def tabulated_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
         else "{ out[0] = 0; out[1] = 0; out[2] = 0; return CB_OK; }  /* outside='zero' */"
     )
     if ng == 2:
-        blend = f"""    if (fg < 0) fg = 0;
+        blend = """    if (fg < 0) fg = 0;
     if (fg > 1) fg = 1;
     nodes[0] = 0; wt[0] = 1 - fg;
     nodes[1] = 1; wt[1] = fg;

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray
+from allocator.emit import RETURN_CODES, CSource, EmittableModel
 from allocator.errors import (
     BackendNotFound,
     OutOfDomain,
@@ -38,8 +39,6 @@ from allocator.errors import (
     ProblemError,
     SingularProblem,
 )
-
-from allocator.emit import RETURN_CODES, CSource, EmittableModel
 
 from .codegen import CDomain
 
@@ -213,7 +212,7 @@ _POOL: ThreadPoolExecutor | None = None
 def _pool(threads: int) -> ThreadPoolExecutor:
     """The process's worker threads for batch calls (ctypes releases the GIL in C)."""
     global _POOL
-    if _POOL is None or _POOL._max_workers < threads:  # noqa: SLF001 - the pool's own size
+    if _POOL is None or _POOL._max_workers < threads:
         _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="coilbench-c")
     return _POOL
 
@@ -301,9 +300,7 @@ class CompiledCommutation:
             if check:
                 j = int(np.argmax(bad))
                 try:
-                    raise_for(
-                        int(status[j]), self.n_active, np.concatenate([p[j], w[j]]), self.src
-                    )
+                    raise_for(int(status[j]), self.n_active, np.concatenate([p[j], w[j]]), self.src)
                 except ProblemError as exc:
                     raise type(exc)(f"sample {j}: {exc}") from None
         return cmd, status
@@ -369,8 +366,13 @@ class _EngineKernel:
             self._fn,
             k,
             self.threads,
-            [(p, self.pose_size), (w, self.n_dof), (cur, self.n_coils), (err, self.n_dof),
-             (status, 1)],
+            [
+                (p, self.pose_size),
+                (w, self.n_dof),
+                (cur, self.n_coils),
+                (err, self.n_dof),
+                (status, 1),
+            ],
         )
         return cur, err, status
 
@@ -411,7 +413,5 @@ def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _Eng
             _KERNELS[src.digest] = None
         else:
             name = src.run_functions[schedule.n_active]
-            _KERNELS[src.digest] = _EngineKernel(
-                lib, name, src.n_coils, src.n_dof, src.pose_size
-            )
+            _KERNELS[src.digest] = _EngineKernel(lib, name, src.n_coils, src.n_dof, src.pose_size)
     return _KERNELS[src.digest]
