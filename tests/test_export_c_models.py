@@ -277,3 +277,41 @@ def test_no_compiler_is_a_clear_error_and_the_sources_are_still_written(
     assert info["compiled"] is False and "no C compiler" in info["why_not"]
     for f in ("commutation.h", "commutation.c", "commutation_f.h", "commutation_f.c"):
         assert (tmp_path / f).stat().st_size > 0
+
+
+def test_the_harmonic_fit_recovers_a_known_series() -> None:
+    from benchmarks.export.variants import harmonic_fit
+
+    n = P.n_coils
+    amp = np.zeros((n, 3, 2))
+    amp[:] = [[8.0, 7.5], [0.3, 0.1], [0.05, 0.02]]
+    ph = np.zeros_like(amp)
+    ph[:] = [[0.01, -0.02], [0.4, -0.3], [2.0, 1.0]]
+    truth = HarmonicModel(P, (1, 3, 5), amp, ph)
+    u = np.linspace(-0.1, 0.1, 801)
+    tab = TabulatedModel.from_model(truth, u, np.linspace(1.5e-3, 2.5e-3, 3), coil=0)
+    model, resid = harmonic_fit(tab, np.zeros(n), 0.08)
+    assert resid <= 1e-8
+    assert np.allclose(model.amplitudes, amp, rtol=1e-7, atol=1e-9)
+    wrapped = np.angle(np.exp(1j * (model.phases - ph)))
+    assert np.abs(wrapped).max() <= 1e-6
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["section_v", "fitted"])
+def test_coilbench_export_model_writes_that_model(name: str, tmp_path) -> None:
+    import json
+
+    from benchmarks.cli import main
+
+    args = ["export", "--quick", "--quiet", "--out", str(tmp_path), "--active", "5"]
+    assert main([*args, "--model", name]) == 0
+    res = json.loads((tmp_path / "export" / "results.json").read_text())
+    g = res["generated_c"]
+    assert res["model"]["name"] == g["model"] == name
+    assert g["compiled"] and g["equivalence"]["5"]["double"] <= 1e-12
+    src = (tmp_path / "export" / "commutation.c").read_text()
+    assert "cb_model_coef" in src if name == "fitted" else "cb_model_centre" in src
+    with pytest.raises(SystemExit) as exc:  # argparse refuses a model it does not know
+        main([*args, "--model", "oracle"])
+    assert exc.value.code == 2

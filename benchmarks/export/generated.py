@@ -13,6 +13,8 @@ and the one-sample call against the numpy plan, side by side.
 from __future__ import annotations
 
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -111,8 +113,9 @@ def equivalence(
     x[: sw.size] = sw
     x[sw.size : sw.size + 2] = lo, hi
     theta = np.where(np.arange(k) % 2 == 0, 0.0, rng.uniform(-2e-3, 2e-3, k))
-    # the clearance where every model is defined at |θ| <= 2 mrad (the fitted map: 1.5-2.5 mm)
-    poses = np.stack([x, rng.uniform(1.7e-3, 2.3e-3, k), theta], axis=1)
+    # a clearance where every model is defined at |θ| <= 2 mrad (the fitted map: 1.5-2.5 mm at
+    # the coils, the gap moves by θ·(c − px), up to 0.25 mm)
+    poses = np.stack([x, rng.uniform(1.8e-3, 2.2e-3, k), theta], axis=1)
     w = rng.uniform([-20.0, -20.0, -0.3], [20.0, 20.0, 0.3], (k, 3))
     opts: dict[str, Any] = {} if var is None else {"model": var.model, "correction": var.correction}
     res = numpy_plan(act, n, **opts).run(w, poses)  # the numpy path, not the kernel
@@ -202,9 +205,10 @@ def compiled_throughput(
         "kernel_2": rate(bare2, compiled_batch),
         "compiled_batch": float(compiled_batch),
     }
-    if engine is not None:
-        rates["plan_run_kernel"] = rate(lambda: engine(w, poses), batch)
-        rates["plan_run_kernel_share"] = rates["plan_run"] / rates["plan_run_kernel"]
+    if engine is not None:  # alternated, best of 7 each: the share of one machine state
+        t_plan, t_kern = _alternated(lambda: fast.run(w, poses), lambda: engine(w, poses))
+        rates["plan_run_kernel"] = batch / t_kern
+        rates["plan_run_kernel_share"] = t_kern / t_plan
     buf = np.concatenate([poses[batch // 3], WRENCH])
     out = np.zeros(act.n_coils)
     reps = 2000
@@ -214,6 +218,23 @@ def compiled_throughput(
     rates["step_us"] = 1e6 / t_c
     rates["plan_step_us"] = 1e6 / t_p
     return rates
+
+
+def _alternated(
+    a: Callable[[], object], b: Callable[[], object], repeat: int = 7
+) -> tuple[float, float]:
+    """Best wall time [s] of ``a`` and of ``b``, called alternately ``repeat`` times each."""
+    a()
+    b()
+    ta = tb = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        a()
+        t1 = time.perf_counter()
+        b()
+        t2 = time.perf_counter()
+        ta, tb = min(ta, t1 - t0), min(tb, t2 - t1)
+    return ta, tb
 
 
 def generated_part(

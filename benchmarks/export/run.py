@@ -218,12 +218,14 @@ interpolation stays within {worst:.2g} (goal 1e-4).
 
 
 def _generated_section(g: dict[str, Any]) -> str:
-    head = f"""## Generated C of the exact closed form
+    head = f"""## Generated C of the exact closed form: the {g["model"]} model
 
-`commutation.h` / `commutation.c` (double) and `commutation_f.h` / `commutation_f.c`
-(float), parameters {g["digest"]}, one `cb<n>_commutate(pose, w, cmd)` and
-`cb<n>_commutate_batch` per scheme: pose → α → weights → Γ → 3 × 3 cofactor solve →
-currents → peak check (10 A) → correction, with the constants {g["constants"]}. Return codes
+Model: {g["model_description"]} (`--model {g["model"]}`; its C through the contract of
+`allocator.emit`). `commutation.h` / `commutation.c` (double) and `commutation_f.h` /
+`commutation_f.c` (float), parameters {g["digest"]}, one `cb<n>_commutate(pose, w, cmd)`,
+`cb<n>_commutate_batch` and `cb<n>_run` per scheme: pose → domain → α → weights → Γ (the
+model's C) → 3 × 3 cofactor solve → currents → peak check (10 A) → correction, with the
+constants {g["constants"]}. Return codes
 0 `CB_OK`, 1 `CB_OUTSIDE`, 2 `CB_PEAK`, 3 `CB_SINGULAR`, 4 `CB_DOMAIN`; the output is
 untouched unless 0. `example.c` shows the call (docs/export.md)."""
     if not g["compiled"]:
@@ -237,6 +239,11 @@ untouched unless 0. `example.c` shows the call (docs/export.md)."""
             ["numpy `plan.run`", f"{r['numpy']:.3g} /s", 1.0],
             ["compiled batch, 1 thread", f"{r['1']:.3g} /s", r["1"] / r["numpy"]],
             ["compiled batch, 2 threads", f"{r['2']:.3g} /s", r["2"] / r["numpy"]],
+            [
+                "the bare C calls, 2 threads, preallocated arrays",
+                f"{r['kernel_2']:.3g} /s",
+                r["kernel_2"] / r["numpy"],
+            ],
             [
                 "`plan.run` (takes the compiled kernel)",
                 f"{r['plan_run']:.3g} /s",
@@ -263,10 +270,16 @@ peak current (goals: double 1e-12, float 1e-5):
 
 {md_table(["active", "double", "float"], rows, digits=3)}
 
-Speed, {n} coils, side by side in this run ({g["timing_batch"]} samples per batch call; the
-one-sample call through ctypes with preallocated buffers):
+Speed, {n} coils, side by side in this run (numpy `plan.run` and `plan.run` on
+{g["timing_batch"]} samples per call, the compiled batch on {int(r["compiled_batch"])} per
+call; the one-sample call through ctypes with preallocated buffers):
 
 {timing}
+
+The wrapper's share of the 2-thread batch (allocating and first touching the result
+arrays, the status scan): {1 - r["2"] / r["kernel_2"]:.2g}. The kernel call's share of
+`plan.run` through the kernel: {r.get("plan_run_kernel_share", float("nan")):.2g} (the
+rest: the input checks, the wrench-error test and the result arrays).
 
 `example.c`, compiled and run:
 

@@ -8,7 +8,9 @@
   :class:`~plants.maglev.tabulated.TabulatedModel`, its spline coefficients in the C;
 * ``harmonic``: a :class:`~plants.maglev.harmonic.HarmonicModel` of orders 1, 3, 5 at
   the fitted map's coil centres, its amplitudes and phases the least-squares fit of the
-  fitted map's profile over the coordinates the 5-coil scheme uses, at the map's
+  fitted map's profile over the coordinates the 5-coil scheme's active coils see
+  (|u| <= 2.5 pitches: beyond, the finite magnet array's field falls off, which a periodic
+  series does not represent), at the map's
   clearances (each order decays as :math:`e^{-n\\lambda g}`, so the fit is linear); the
   fitted map's correction. Its residual against the map is reported.
 
@@ -29,8 +31,6 @@ from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.harmonic import HarmonicModel
 from plants.maglev.model import MaglevModel
 from plants.maglev.tabulated import TabulatedModel
-
-from ..constants import N_ACTIVE
 
 __all__ = ["EXPORT_MODELS", "Variant", "harmonic_fit", "variant"]
 
@@ -126,8 +126,10 @@ def variant(act: LinearMaglevActuator, name: str) -> Variant:
             f"fitted map from the load-cell sweeps ({m.u.size} x {m.gaps.size} nodes)",
             {"map_nodes": int(m.u.size * m.gaps.size), "coefficients": int(m._coef.size)},
         )
-    lo, hi = act.scheme(N_ACTIVE).stroke
-    span = max(abs(lo), abs(hi)) + 3 * act.params.coil_pitch
+    # the 5-coil scheme's active coils sit within 2.5 pitches of px; beyond, the map's
+    # field falls off at the magnet array's ends, which no periodic series represents
+    # (measured here: residual 1.9 % of the peak force at 2.5 pitches, 11 % at 3, 39 % at 3.5)
+    span = 2.5 * act.params.coil_pitch
     harm, resid = harmonic_fit(fit.model, fit.model.coil_offsets, span)
     return Variant(
         name,
