@@ -37,7 +37,8 @@ pose outside the model's domain, or a field the model refuses), checked in the o
 above. Nothing is clipped.
 
 Schedules: :class:`~allocator.CommutationScheme` is emitted here
-(:func:`emit_scheme`); any other schedule may implement :class:`EmittableSchedule`.
+(:func:`emit_scheme`); any other schedule may implement :class:`EmittableSchedule`, or
+the model may emit the schedules made for it (``emit_schedule_c``, :func:`schedule_c`).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ __all__ = [
     "ScheduleC",
     "emit_scheme",
     "generate",
+    "schedule_c",
 ]
 
 #: Return codes of the generated functions.
@@ -170,11 +172,17 @@ class ScheduleC:
         ``contains`` is False), else the active coils and their weights and ``CB_OK``.
     describe
         One line for the header (e.g. the stroke).
+    check
+        Optional: the body of ``static int <prefix>_check(const real pose[P],
+        const int coil[A], const real d[A], const real g[])``, called after Γ
+        (row-major (m, A)): ``CB_SINGULAR`` where the schedule's own rank test refuses the
+        active set (e.g. the planar schedule's σ_min floor), else ``CB_OK``. Empty: none.
     """
 
     declarations: str
     active: str
     describe: str = ""
+    check: str = ""
 
 
 @runtime_checkable
@@ -217,6 +225,32 @@ class EmittableSchedule(Protocol):
     def emit_c(self, target: CTarget) -> ScheduleC:
         """The C of the active set and weights for ``target`` (see :class:`ScheduleC`)."""
         ...
+
+
+def schedule_c(model: object, schedule: object, target: CTarget) -> ScheduleC | None:
+    """The C of ``schedule`` for ``model``, or None when it cannot be emitted.
+
+    A :class:`~allocator.CommutationScheme` of the model's coils is emitted here
+    (:func:`emit_scheme`); an :class:`EmittableSchedule` emits itself; otherwise a model
+    may emit the schedules made for it, ``model.emit_schedule_c(schedule, target)``
+    (a :class:`ScheduleC`, or None for a schedule it does not know).
+    """
+    if isinstance(schedule, CommutationScheme):
+        n, p = getattr(model, "n_coils", None), getattr(model, "pose_size", None)
+        if schedule.n_coils != n or not isinstance(p, int) or schedule.axis >= p:
+            return None
+        return emit_scheme(schedule, target)
+    out: object
+    if isinstance(schedule, EmittableSchedule):
+        out = schedule.emit_c(target)
+    else:
+        emitter = getattr(model, "emit_schedule_c", None)
+        out = emitter(schedule, target) if callable(emitter) else None
+    if out is None:
+        return None
+    if not isinstance(out, ScheduleC):
+        raise ProblemError(f"schedule C: expected a ScheduleC, got {type(out).__name__}")
+    return out
 
 
 def emit_scheme(scheme: CommutationScheme, target: CTarget) -> ScheduleC:
@@ -359,6 +393,14 @@ def _scheme_part(
     if real == "float":
         solve = solve.replace("sqrt(", "sqrtf(")
     out_expr = f"(cur[k] - {mp}_offset[k]) / {mp}_gain[k]" if correction else "cur[k]"
+    check_fn = check_call = ""
+    if sched.check:
+        check_fn = (
+            f"\n/* the schedule's rank test of the active set (CB_SINGULAR) */\n"
+            f"static int {sp}_check(const {real} pose[{p}], const int coil[{a}], "
+            f"const {real} d[{a}], const {real} g[{m * a}])\n{{\n{sched.check}\n}}\n"
+        )
+        check_call = f"\n    rc = {sp}_check(pose, coil, d, g);\n    if (rc != CB_OK) return rc;"
     return f"""
 /* ---- scheme {sp}: {sched.describe} ---- */
 {sched.declarations}
@@ -366,7 +408,7 @@ static int {sp}_active(const {real} pose[{p}], int coil[{a}], {real} d[{a}])
 {{
 {sched.active}
 }}
-
+{check_fn}
 /* eq. 16 of one sample: the currents of all coils and the wrench error Γi − w */
 static int {sp}_core(const {real} pose[{p}], const {real} w[{m}], {real} cur[{n}], {real} err[{m}])
 {{
@@ -380,7 +422,7 @@ static int {sp}_core(const {real} pose[{p}], const {real} w[{m}], {real} cur[{n}
     rc = {sp}_active(pose, coil, d);
     if (rc != CB_OK) return rc;
     rc = {mp}_gamma(pose, {a}, coil, g);
-    if (rc != CB_OK) return rc;
+    if (rc != CB_OK) return rc;{check_call}
     /* Gram matrix M = Γ D Γᵀ (symmetric) and its solve M λ = w */
     for (r = 0; r < {m}; ++r)
         for (c = r; c < {m}; ++c) {{
@@ -554,24 +596,16 @@ def generate(
             )
         sp = f"cb{a}{sfx}"
         st = CTarget(real, sp)
-        if isinstance(sch, CommutationScheme):
-            if sch.n_coils != n:
-                raise ProblemError(
-                    f"schedules[{j}]: expected a CommutationScheme of {n} coils, got {sch!r:.80}"
-                )
-            if sch.axis >= p:
-                raise ProblemError(f"schedules[{j}]: axis {sch.axis} is not a pose index < {p}")
-            sc = emit_scheme(sch, st)
-        elif isinstance(sch, EmittableSchedule):
-            sc = sch.emit_c(st)
-            if not isinstance(sc, ScheduleC):
-                raise ProblemError(
-                    f"schedules[{j}].emit_c: expected a ScheduleC, got {type(sc).__name__}"
-                )
-        else:
+        if isinstance(sch, CommutationScheme) and (sch.n_coils != n or sch.axis >= p):
             raise ProblemError(
-                f"schedules[{j}]: expected a CommutationScheme or an EmittableSchedule, got "
-                f"{type(sch).__name__}"
+                f"schedules[{j}]: expected a CommutationScheme of {n} coils along a pose index "
+                f"< {p}, got {sch!r:.80}"
+            )
+        sc = schedule_c(model, sch, st)
+        if sc is None:
+            raise ProblemError(
+                f"schedules[{j}]: expected a CommutationScheme, an EmittableSchedule or a "
+                f"schedule the model emits (emit_schedule_c), got {type(sch).__name__}"
             )
         funcs[a], batch[a], runs[a] = (f"{sp}_{k}" for k in ("commutate", "commutate_batch", "run"))
         what.append(f"{sp}: {sc.describe}")

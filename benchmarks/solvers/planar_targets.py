@@ -13,8 +13,8 @@ the model takes its general branch; the ratios use the zero-rotation poses of th
   eq. 16. ``planar_step_ratio`` = closed-form ``plan.step`` / it (goal <= 0.5);
 * **batched numpy** (:func:`planar_numpy_batch`): the same over k samples, every coil in
   the batch (d = 0 drops the others). ``planar_run_ratio`` = ``plan.run`` samples/s /
-  numpy's (reported here; its goal of >= 2.5 belongs to the deployment issue, whose
-  contract gives the planar model a compiled kernel);
+  numpy's (goal >= 2.5): ``plan.run`` takes the planar model's compiled closed form
+  (:mod:`allocator.emit`, ``PlanarModel.emit_c``), the numpy path without a C compiler;
 * **numpy + raw DAQP**: the numpy sample, the peak box :math:`|i| \\le d\\,i_{peak}` met
   with the R-L slew window from the previous currents, and one raw ``daqp.solve``.
   ``planar_daqp_ratio`` = ``plan.step`` on DAQP with the amplifier (peak box and slew
@@ -170,7 +170,11 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     xb, yb = x0 + (x1 - x0) * tb, y0 + (y1 - y0) * tb
     pb = np.column_stack([xb, yb, np.full(batch, pz), np.zeros((batch, 3))])
     wb = np.tile(w, (batch, 1))
-    ours_tp = throughput(lambda: plan.run(wb, pb), batch, repeat=3)
+    # plan.run as a warm user's plan runs it: through the model's compiled closed form
+    # (allocator.emit; built once into the user cache), the numpy path without a compiler
+    run_plan = act.plan()
+    run_plan.compiled = True
+    ours_tp = throughput(lambda: run_plan.run(wb, pb), batch, repeat=3)
     numpy_tp = throughput(lambda: planar_numpy_batch(s, wb, xb, yb, pz), batch, repeat=3)
     out["batch"] = batch
     out["plan_run_samples_per_s"] = ours_tp

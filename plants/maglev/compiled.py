@@ -384,24 +384,21 @@ _build = build  # closed_form_kernel's ``build`` flag shadows the function
 def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _EngineKernel | None:
     """The compiled closed form of ``model`` on ``schedule`` for :meth:`allocator.Plan.run`.
 
-    Any :class:`allocator.emit.EmittableModel` on a :class:`allocator.CommutationScheme`
-    (or an :class:`allocator.emit.EmittableSchedule`) of its coils. ``None`` when it
+    Any :class:`allocator.emit.EmittableModel` on a schedule :func:`allocator.emit.schedule_c`
+    emits (a :class:`allocator.CommutationScheme` of its coils, an
+    :class:`allocator.emit.EmittableSchedule`, or one the model emits itself). ``None`` when it
     cannot be had: no C compiler, a schedule that cannot be emitted,
     ``COILBENCH_NO_COMPILE`` set (the numpy path then runs), or, with ``build=False``, a
     library not in the cache yet. Built once per parameter set (the source's hash) and
     kept for the process.
     """
-    from allocator import CommutationScheme
-    from allocator.emit import EmittableSchedule, generate
+    from allocator.emit import CTarget, generate, schedule_c
 
     if os.environ.get("COILBENCH_NO_COMPILE") or compiler() is None:
         return None
     if not isinstance(model, EmittableModel):
         return None
-    if isinstance(schedule, CommutationScheme):
-        if schedule.n_coils != model.n_coils or schedule.axis >= model.pose_size:
-            return None
-    elif not isinstance(schedule, EmittableSchedule):
+    if schedule_c(model, schedule, CTarget("double", "cb_probe")) is None:
         return None
     src = generate(model, [schedule], peak=1e300)  # _run has no peak check
     if src.digest not in _KERNELS:

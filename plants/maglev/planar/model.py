@@ -376,6 +376,31 @@ class PlanarModel:
             out[sl] = g_all.ravel()[rows + coils[sl, None, :]]
         return out
 
+    # ---- generated C (allocator.emit) --------------------------------------------------------
+    def emit_c(self, target: Any) -> Any:
+        """The C of Γ and of the domain (:class:`allocator.emit.EmittableModel`):
+        :func:`plants.maglev.codegen.planar_c`."""
+        from ..codegen import planar_c
+
+        return planar_c(self, target)
+
+    def emit_schedule_c(self, schedule: object, target: Any) -> Any:
+        """The C of this model's :class:`~plants.maglev.planar.schedule.PlanarSchedule`
+        (:func:`plants.maglev.codegen.planar_schedule_c`), None for another schedule."""
+        from ..codegen import planar_schedule_c
+        from .schedule import PlanarSchedule
+
+        if not isinstance(schedule, PlanarSchedule) or schedule.model is not self:
+            return None
+        return planar_schedule_c(schedule, target)
+
+    def closed_form_kernel(self, schedule: object, *, build: bool = True) -> Any:
+        """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None
+        (:func:`plants.maglev.compiled.closed_form_kernel`)."""
+        from ..compiled import closed_form_kernel
+
+        return closed_form_kernel(self, schedule, build=build)
+
     def full(self, poses: FloatArray) -> FloatArray:
         """Γ (k, 6, n_coils) of every coil at poses (k, 6)."""
         coils = np.broadcast_to(np.arange(self.n_coils), (poses.shape[0], self.n_coils))
