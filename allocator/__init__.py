@@ -11,7 +11,7 @@ from .api import Allocator, allocate
 from .backends import available_backends
 from .backends.closed_form import allocate_batch
 from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
-from .emit import EmittableModel, EmittableSchedule
+from .emit import ClosedFormKernel, EmittableModel, EmittableSchedule, KernelModel
 from .errors import (
     AllocatorError,
     BackendNotFound,
@@ -36,11 +36,13 @@ __all__ = [
     "Allocator",
     "AllocatorError",
     "BackendNotFound",
+    "ClosedFormKernel",
     "CoilSchedule",
     "CommutationScheme",
     "EffectivenessModel",
     "EmittableModel",
     "EmittableSchedule",
+    "KernelModel",
     "Limits",
     "OutOfDomain",
     "OutOfStroke",

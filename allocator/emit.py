@@ -59,8 +59,10 @@ __all__ = [
     "RETURN_CODES",
     "CSource",
     "CTarget",
+    "ClosedFormKernel",
     "EmittableModel",
     "EmittableSchedule",
+    "KernelModel",
     "ModelC",
     "ScheduleC",
     "emit_scheme",
@@ -213,6 +215,40 @@ class EmittableModel(Protocol):
 
     def emit_c(self, target: CTarget) -> ModelC:
         """The C of Γ and of the domain test for ``target`` (see :class:`ModelC`)."""
+        ...
+
+
+class ClosedFormKernel(Protocol):
+    """A compiled closed form: what ``closed_form_kernel`` returns and :meth:`allocator.Plan.run`
+    calls for an unbounded closed-form run of k samples.
+
+    ``(wrenches (k, m), poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))``,
+    float64 arrays and integer codes (:data:`RETURN_CODES`); the rows of a sample whose
+    code is not 0 are unspecified (the plan then runs the numpy path, which words the
+    error). It evaluates the same eq. 16 as the numpy path.
+    """
+
+    def __call__(
+        self, wrenches: FloatArray, poses: FloatArray
+    ) -> tuple[FloatArray, FloatArray, IntArray]:
+        """Currents, wrench errors and return codes of k samples."""
+        ...
+
+
+@runtime_checkable
+class KernelModel(Protocol):
+    """An effectiveness model that offers a compiled closed form to :class:`allocator.Plan`.
+
+    ``closed_form_kernel(schedule, *, build)`` returns a :class:`ClosedFormKernel` of the
+    model on ``schedule``, or None (no compiler, a schedule it cannot emit, or with
+    ``build=False`` one not built yet). The maglev models build theirs from
+    :meth:`EmittableModel.emit_c` (``plants.maglev.compiled.closed_form_kernel``).
+    """
+
+    def closed_form_kernel(
+        self, schedule: object, *, build: bool = True
+    ) -> ClosedFormKernel | None:
+        """The compiled closed form on ``schedule``, or None."""
         ...
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from .limits import Amplifier, rl_step, slew_bounds, window_of
 from .path import PathResult
 from .problem import AllocationProblem, Limits, check_priority
 from .result import AllocationResult, Status
+
+if TYPE_CHECKING:
+    from .emit import ClosedFormKernel
 
 __all__ = ["Plan"]
 
@@ -271,7 +274,7 @@ class Plan:
         self._reset_kernel()
 
     def _reset_kernel(self) -> None:
-        self._kernel: Any = None  # the model's compiled closed form, once resolved
+        self._kernel: ClosedFormKernel | None = None  # the model's compiled closed form
         self._kernel_final = self._compiled is False
         self._kernel_checked = False  # the cache has been looked at (without building)
         self._cold = 0  # samples run through numpy while no kernel was built
@@ -638,11 +641,12 @@ class Plan:
             cur, status.astype(str), err, iters, self._commanded(cur), messages, _perf() - t0
         )
 
-    def _compiled_kernel(self, build: bool = True) -> Any:
+    def _compiled_kernel(self, build: bool = True) -> ClosedFormKernel | None:
         """The model's compiled closed form on this schedule (or None), building it if
         ``build``; final once found or once a build was tried.
 
-        A model may offer ``closed_form_kernel(schedule, *, build)``: a callable
+        A model may offer ``closed_form_kernel(schedule, *, build)``
+        (:class:`allocator.emit.KernelModel`): a callable (:class:`allocator.emit.ClosedFormKernel`)
         ``(w (k, m), poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))``
         that evaluates the same eq. 16, code 0 where it did; with ``build=False`` it
         returns None rather than compile one that is not built yet.
@@ -662,7 +666,7 @@ class Plan:
         self._kernel_final = kern is not None or build or not callable(factory)
         return kern
 
-    def _kernel_for(self, k: int) -> Any:
+    def _kernel_for(self, k: int) -> ClosedFormKernel | None:
         """The kernel for a run of ``k`` samples under the :attr:`compiled` policy."""
         if self._kernel_final:
             return self._kernel

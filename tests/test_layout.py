@@ -122,6 +122,7 @@ def test_the_model_does_not_know_its_commutators() -> None:
         "plants.maglev.geometry",
         "plants.maglev.first_harmonic",  # the field physics it shares with the planar model
         "plants.maglev.compiled",  # closed_form_kernel: the generated C of this very Γ
+        "plants.maglev.codegen",  # emit_c: the C text of this very Γ (allocator.emit)
     }
     for gen in ("plants.maglev.compiled", "plants.maglev.codegen"):
         assert not {d for d in graph[gen] if d.startswith("plants.maglev.")} - {

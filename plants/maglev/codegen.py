@@ -251,11 +251,11 @@ def harmonic_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
     return decls, body
 
 
-def tabulated_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
+def tabulated_profile_c(model: Any, t: CTarget, slack: float) -> tuple[str, str]:
     """The map of :class:`~plants.maglev.tabulated.TabulatedModel` in C: its spline
-    coefficients as one ``static const`` array, the same interpolation as ``lookup``."""
-    from .tabulated import _SLACK
-
+    coefficients as one ``static const`` array, the same interpolation as ``lookup``
+    (``slack`` [m]: the round-off the map allows at its grid's ends)."""
+    _SLACK = slack
     real, lit, pre = t.real, t.lit, t.prefix
     g0, dg, ng, u0, du, nu, lam = model._scalars
     coef = model._coef  # (maps, gaps, intervals, 3, 4)
@@ -449,6 +449,24 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
     return ModelC(decls, domain, gamma, about)
 
 
+def _largest_gap(schedule: Any) -> float:
+    """The largest gap [m] ``schedule.contains`` covers at the stroke's centre, zero
+    rotation: read off the schedule's own test, exactly (bisection over the doubles in
+    (0, 1] m, whose bit patterns are ordered), so the C's bound is the Python one."""
+    def covered(bits: int) -> bool:
+        z = float(np.array(bits, dtype=np.int64).view(np.float64))
+        return bool(schedule.contains(np.array([[0.0, 0.0, z, 0.0, 0.0, 0.0]]))[0])
+
+    lo = int(np.array(5e-324).view(np.int64))
+    hi = int(np.array(1.0).view(np.int64))
+    if not covered(lo) or covered(hi):
+        raise ProblemError("schedule: expected it to cover small gaps and not 1 m at the centre")
+    while hi - lo > 1:  # covered(lo), not covered(hi)
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if covered(mid) else (lo, mid)
+    return float(np.array(lo, dtype=np.int64).view(np.float64))
+
+
 def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
     """The C of :class:`~plants.maglev.planar.schedule.PlanarSchedule` (an
     :class:`allocator.emit.ScheduleC`): the raised cosine of every coil over the footprint,
@@ -456,9 +474,8 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
     and its rank test σ_min(S Γ D^½) >= sigma_floor as the Cholesky factorisation of
     S Γ D Γᵀ S − floor² I (CB_SINGULAR where it fails: the Python test's first step; at
     σ_min within rounding of the floor the Python path's eigenvalue decides)."""
-    from .planar.schedule import MAX_GAP
-
     real, lit, pre = t.real, t.lit, t.prefix
+    MAX_GAP = _largest_gap(schedule)
     cos, fabs, sqrt = t.fn("cos"), t.fn("fabs"), t.fn("sqrt")
     model = schedule.model
     p = schedule.params

@@ -339,7 +339,7 @@ class TabulatedModel(ProfileModel):
         interpolation as :meth:`lookup` (:func:`plants.maglev.codegen.tabulated_profile_c`)."""
         from .codegen import tabulated_profile_c
 
-        return tabulated_profile_c(self, target)
+        return tabulated_profile_c(self, target, _SLACK)
 
     # ---- construction from other sources -------------------------------------------------
     @classmethod

@@ -385,12 +385,17 @@ class PlanarModel:
         return planar_c(self, target)
 
     def emit_schedule_c(self, schedule: object, target: Any) -> Any:
-        """The C of this model's :class:`~plants.maglev.planar.schedule.PlanarSchedule`
-        (:func:`plants.maglev.codegen.planar_schedule_c`), None for another schedule."""
-        from ..codegen import planar_schedule_c
-        from .schedule import PlanarSchedule
+        """The C of a :class:`~plants.maglev.planar.schedule.PlanarSchedule` of this model
+        (:func:`plants.maglev.codegen.planar_schedule_c`), None for another schedule.
 
-        if not isinstance(schedule, PlanarSchedule) or schedule.model is not self:
+        Recognised by what it is built on (this model, the attributes of its rule), not by
+        its class: the schedule's module imports this one."""
+        from ..codegen import planar_schedule_c
+
+        need = ("_hx", "_hy", "_inner", "_scale", "sigma_floor", "stroke", "n_active")
+        if getattr(schedule, "model", None) is not self or not all(
+            hasattr(schedule, a) for a in need
+        ):
             return None
         return planar_schedule_c(schedule, target)
 
