@@ -128,6 +128,12 @@ def _parser() -> argparse.ArgumentParser:
                 default="nominal",
                 help="the commutation model exported as tables and C (default nominal)",
             )
+            sp.add_argument(
+                "--actuator",
+                choices=("linear", "planar"),
+                default="linear",
+                help="the actuator whose commutation is exported (planar: its C only)",
+            )
         if name == "sweep":
             _add_sweep_options(sp)
     return parser
@@ -281,6 +287,7 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
             extra = {
                 "clearance_grid": getattr(args, "clearance_grid", None),
                 "model": getattr(args, "model", "nominal"),
+                "actuator": getattr(args, "actuator", "linear"),
             }
         elif name == "sweep":
             # a plain `coilbench` runs the sweep at its quick size (the index says so)

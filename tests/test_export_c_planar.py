@@ -111,3 +111,23 @@ def test_the_planar_return_codes_are_the_python_errors() -> None:
     assert c2.step_into(np.array([*pose, *w]), np.zeros(84)) == 3
     with pytest.raises(SingularProblem):
         strict.plan().step(w, pose)
+
+
+def test_coilbench_export_actuator_planar(tmp_path) -> None:
+    import json
+
+    from benchmarks.cli import main
+
+    args = ["export", "--quick", "--quiet", "--out", str(tmp_path), "--actuator", "planar"]
+    assert main(args) == 0
+    d = tmp_path / "export"
+    res = json.loads((d / "results.json").read_text())
+    g = res["generated_c"]
+    assert res["actuator"] == "planar" and g["compiled"]
+    assert g["equivalence"]["double"] <= 1e-12 and g["equivalence"]["float"] <= 1e-5
+    for f in ("commutation.h", "commutation.c", "commutation_f.h", "commutation_f.c"):
+        assert (d / f).stat().st_size > 0
+    a = ACT.schedule().n_active
+    decl = f"int cb{a}_commutate(const double pose[6], const double w[6], double cmd[84]);"
+    assert decl in (d / "commutation.h").read_text()
+    assert main([*args, "--model", "fitted"]) == 2  # the planar actuator has one model

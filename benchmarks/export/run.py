@@ -117,12 +117,27 @@ def run(
     verbose: bool = True,
     clearance_grid: Sequence[float] | None = None,
     model: str = "nominal",
+    actuator: str = "linear",
 ) -> dict[str, Any]:
     """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``.
 
     ``model`` (``--model``): which commutation model is exported, tables and C
-    (:data:`benchmarks.export.variants.EXPORT_MODELS`).
+    (:data:`benchmarks.export.variants.EXPORT_MODELS`). ``actuator`` (``--actuator``):
+    ``linear`` (default) or ``planar`` (:func:`benchmarks.export.planar.run_planar`: its
+    generated C only, the nominal model, no ``--active`` or ``--clearance-grid``).
     """
+    if actuator not in ("linear", "planar"):
+        raise ProblemError(f"--actuator: expected 'linear' or 'planar', got {actuator!r}")
+    if actuator == "planar":
+        if model != "nominal" or active or clearance_grid is not None:
+            raise ProblemError(
+                "--actuator planar: exports its nominal model's C only (no --model other than "
+                "nominal, no --active, no --clearance-grid: its schedule is the planar one, "
+                "and a table over a 6-coordinate pose is not written)"
+            )
+        from .planar import run_planar
+
+        return run_planar(out, quick=quick, verbose=verbose)
     act = LinearMaglevActuator()
     if model not in EXPORT_MODELS:
         raise ProblemError(f"--model: expected one of {EXPORT_MODELS}, got {model!r}")
@@ -291,6 +306,16 @@ rest: the input checks, the wrench-error test and the result arrays).
 
 def summary(results: dict[str, Any]) -> str:
     """A plain-text table for the terminal."""
+    if results.get("actuator") == "planar":
+        g = results["generated_c"]
+        if not g["compiled"]:
+            return f"planar C written, not compiled: {g['why_not']}"
+        t = g["timing"]
+        return (
+            f"planar C: {g['n_active']} active of 84 coils, double error "
+            f"{g['equivalence']['double']:.2e}; plan.run {t['plan_run']:.3g}/s, numpy "
+            f"{t['numpy']:.3g}/s, compiled {t['1']:.3g}/s (1 thread), {t['2']:.3g}/s (2)"
+        )
     lines = [f"{'active':>6} {'grid':>12} {'linear err':>11} {'files':>30}"]
     for n, s in results["schemes"].items():
         grid = "x".join(map(str, s["grid"]))
