@@ -176,15 +176,23 @@ class ScheduleC:
         One line for the header (e.g. the stroke).
     check
         Optional: the body of ``static int <prefix>_check(const real pose[P],
-        const int coil[A], const real d[A], const real g[])``, called after Γ
-        (row-major (m, A)): ``CB_SINGULAR`` where the schedule's own rank test refuses the
-        active set (e.g. the planar schedule's σ_min floor), else ``CB_OK``. Empty: none.
+        const real gram[M * M])``, called with the weighted Gram matrix
+        :math:`\\Gamma D \\Gamma^\\top` (row-major m × m): ``CB_SINGULAR`` where the
+        schedule's own rank test refuses the active set (e.g. the planar schedule's σ_min
+        floor), else ``CB_OK``. Empty: none.
+    sparse
+        True when many active coils may have weight 0 (a schedule padded to a fixed
+        count): the generated core then moves the coils with d > 0 to the front and
+        evaluates Γ, the Gram matrix and the currents on those only (a weight-0 coil adds
+        exactly 0 to every sum, and its current is exactly 0). False (default): every
+        loop runs over the A active coils, a constant the compiler unrolls.
     """
 
     declarations: str
     active: str
     describe: str = ""
     check: str = ""
+    sparse: bool = False
 
 
 @runtime_checkable
@@ -433,10 +441,24 @@ def _scheme_part(
     if sched.check:
         check_fn = (
             f"\n/* the schedule's rank test of the active set (CB_SINGULAR) */\n"
-            f"static int {sp}_check(const {real} pose[{p}], const int coil[{a}], "
-            f"const {real} d[{a}], const {real} g[{m * a}])\n{{\n{sched.check}\n}}\n"
+            f"static int {sp}_check(const {real} pose[{p}], const {real} gram[{m * m}])\n"
+            f"{{\n{sched.check}\n}}\n"
         )
-        check_call = f"\n    rc = {sp}_check(pose, coil, d, g);\n    if (rc != CB_OK) return rc;"
+        check_call = f"\n    rc = {sp}_check(pose, gram);\n    if (rc != CB_OK) return rc;"
+    if sched.sparse:
+        na = "na"
+        compact = f"""
+    /* the coils with d > 0 to the front (a weight-0 coil adds exactly 0 everywhere) */
+    na = 0;
+    for (j = 0; j < {a}; ++j)
+        if (d[j] > 0) {{
+            coil[na] = coil[j];
+            d[na] = d[j];
+            ++na;
+        }}"""
+        decl_na = ", na"
+    else:
+        na, compact, decl_na = str(a), "", ""
     return f"""
 /* ---- scheme {sp}: {sched.describe} ---- */
 {sched.declarations}
@@ -449,38 +471,41 @@ static int {sp}_active(const {real} pose[{p}], int coil[{a}], {real} d[{a}])
 static int {sp}_core(const {real} pose[{p}], const {real} w[{m}], {real} cur[{n}], {real} err[{m}])
 {{
     {real} g[{m * a}], d[{a}], i[{a}], gram[{m * m}], lam[{m}];
-    int coil[{a}], j, k, r, c, rc;
+    int coil[{a}], j, k, r, c, rc{decl_na};
     /* every input finite (NaN fails each comparison), then the model's domain */
     if ({finite})
         return CB_DOMAIN;
     rc = {mp}_domain(pose);
     if (rc != CB_OK) return rc;
     rc = {sp}_active(pose, coil, d);
+    if (rc != CB_OK) return rc;{compact}
+    rc = {mp}_gamma(pose, {na}, coil, g);
     if (rc != CB_OK) return rc;
-    rc = {mp}_gamma(pose, {a}, coil, g);
-    if (rc != CB_OK) return rc;{check_call}
-    /* Gram matrix M = Γ D Γᵀ (symmetric) and its solve M λ = w */
+    /* Gram matrix M = Γ D Γᵀ (symmetric): per entry the sum over the coils in order,
+       the entries accumulated side by side */
     for (r = 0; r < {m}; ++r)
-        for (c = r; c < {m}; ++c) {{
-            {real} s = 0;
-            for (j = 0; j < {a}; ++j) s += d[j] * g[r * {a} + j] * g[c * {a} + j];
-            gram[r * {m} + c] = s;
-            gram[c * {m} + r] = s;
+        for (c = r; c < {m}; ++c) gram[r * {m} + c] = 0;
+    for (j = 0; j < {na}; ++j)
+        for (r = 0; r < {m}; ++r) {{
+            const {real} dg = d[j] * g[r * {na} + j];
+            for (c = r; c < {m}; ++c) gram[r * {m} + c] += dg * g[c * {na} + j];
         }}
+    for (r = 1; r < {m}; ++r)
+        for (c = 0; c < r; ++c) gram[r * {m} + c] = gram[c * {m} + r];{check_call}
 {solve}
     /* i = D Γᵀ λ and the wrench error Γ i − w */
-    for (j = 0; j < {a}; ++j) {{
+    for (j = 0; j < {na}; ++j) {{
         {real} s = 0;
-        for (r = 0; r < {m}; ++r) s += g[r * {a} + j] * lam[r];
+        for (r = 0; r < {m}; ++r) s += g[r * {na} + j] * lam[r];
         i[j] = d[j] * s;
     }}
     for (r = 0; r < {m}; ++r) {{
         {real} s = -w[r];
-        for (j = 0; j < {a}; ++j) s += g[r * {a} + j] * i[j];
+        for (j = 0; j < {na}; ++j) s += g[r * {na} + j] * i[j];
         err[r] = s;
     }}
     for (k = 0; k < {n}; ++k) cur[k] = 0;
-    for (j = 0; j < {a}; ++j) cur[coil[j]] = i[j];
+    for (j = 0; j < {na}; ++j) cur[coil[j]] = i[j];
     return CB_OK;
 }}
 

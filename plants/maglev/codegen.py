@@ -396,13 +396,12 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
             v[4 * q + 2] = a * py;
             v[4 * q + 3] = a * arm;
         }}
-        for (j = 0; j < count; ++j) {{
+        for (j = 0; j < count; ++j) {{  /* the six rows side by side, each summed in q */
             const {real} *b = {pre}_basis + 96 * coil[j];
-            for (r = 0; r < 6; ++r) {{
-                {real} s = 0;
-                for (q = 0; q < 16; ++q) s += b[16 * r + q] * v[q];
-                g[r * count + j] = s;
-            }}
+            {real} acc[6] = {{0, 0, 0, 0, 0, 0}};
+            for (q = 0; q < 16; ++q)
+                for (r = 0; r < 6; ++r) acc[r] += b[16 * r + q] * v[q];
+            for (r = 0; r < 6; ++r) g[r * count + j] = acc[r];
         }}
         return CB_OK;
     }}
@@ -453,6 +452,7 @@ def _largest_gap(schedule: Any) -> float:
     """The largest gap [m] ``schedule.contains`` covers at the stroke's centre, zero
     rotation: read off the schedule's own test, exactly (bisection over the doubles in
     (0, 1] m, whose bit patterns are ordered), so the C's bound is the Python one."""
+
     def covered(bits: int) -> bool:
         z = float(np.array(bits, dtype=np.int64).view(np.float64))
         return bool(schedule.contains(np.array([[0.0, 0.0, z, 0.0, 0.0, 0.0]]))[0])
@@ -534,15 +534,11 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
     check = f"""    /* sigma_min(S Γ D^½) >= floor  <=>  S Γ D Γᵀ S − floor² I is positive definite */
     static const {real} sc[6] = {{{", ".join(lit(v) for v in scale)}}};
     {real} m[36], s;
-    int r, c, q, j;
+    int r, c, q;
     (void)pose;
-    (void)coil;
     for (r = 0; r < 6; ++r)
-        for (c = 0; c <= r; ++c) {{
-            s = 0;
-            for (j = 0; j < {a}; ++j) s += g[r * {a} + j] * d[j] * g[c * {a} + j];
-            m[r * 6 + c] = sc[r] * sc[c] * s - (r == c ? {lit(schedule.sigma_floor**2)} : 0);
-        }}
+        for (c = 0; c <= r; ++c)
+            m[r * 6 + c] = sc[r] * sc[c] * gram[r * 6 + c] - (r == c ? {lit(schedule.sigma_floor**2)} : 0);
     for (c = 0; c < 6; ++c) {{
         s = m[c * 6 + c];
         for (q = 0; q < c; ++q) s -= m[c * 6 + q] * m[c * 6 + q];
@@ -560,4 +556,4 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
         f"with weight-0 coils), stroke px [{x0!r}, {x1!r}] m, py [{y0!r}, {y1!r}] m, "
         f"0 < pz <= {MAX_GAP!r} m, |r| <= {lim!r} rad; sigma_min floor {schedule.sigma_floor!r} N/A"
     )
-    return ScheduleC(decls, active, what, check)
+    return ScheduleC(decls, active, what, check, sparse=True)
