@@ -106,12 +106,17 @@ class CTarget:
         return s + ("f" if self.real == "float" else "")
 
     def array(self, name: str, values: object) -> str:
-        """``static const real name[size] = {...};`` of ``values`` (flattened)."""
+        """``static const real name[size] = {...};`` of ``values`` (flattened), each the
+        shortest literal that round-trips (Python's ``repr``; ``f``-suffixed in float)."""
         a = np.asarray(values, dtype=np.float64).reshape(-1)
-        body = ",\n    ".join(
-            ", ".join(self.lit(v) for v in a[i : i + 6]) for i in range(0, max(a.size, 1), 6)
-        )
-        return f"static const {self.real} {name}[{max(a.size, 1)}] = {{\n    {body}}};"
+        if not np.isfinite(a).all():
+            raise ProblemError(f"C array {name}: its values must be finite")
+        if a.size == 0:
+            a = np.zeros(1)
+        sfx = "f" if self.real == "float" else ""
+        lits = [repr(v) + sfx for v in a.tolist()]  # finite: always a '.' or an exponent
+        body = ",\n    ".join(", ".join(lits[i : i + 6]) for i in range(0, len(lits), 6))
+        return f"static const {self.real} {name}[{a.size}] = {{\n    {body}}};"
 
     def int_array(self, name: str, values: object) -> str:
         """``static const int name[size] = {...};``."""
@@ -588,6 +593,7 @@ def generate(
     correction: tuple[FloatArray, FloatArray] | None = None,
     real: str = "double",
     name: str = "commutation",
+    field: str = "schedules",
 ) -> CSource:
     """The header and source of ``schedules`` on ``model`` (one function set per schedule).
 
@@ -606,6 +612,8 @@ def generate(
         ``"double"`` or ``"float"`` (the float functions end in ``_f``).
     name
         The file stem: the source includes ``<name><_f>.h``.
+    field
+        What the messages call ``schedules`` (the caller's name for the argument).
     """
     if not isinstance(model, EmittableModel):
         raise ProblemError(
@@ -622,9 +630,9 @@ def generate(
     ):
         raise ProblemError(f"peak: must be a finite number > 0 [A], got {peak!r}")
     if isinstance(schedules, CommutationScheme) or not isinstance(schedules, list | tuple):
-        raise ProblemError(f"schedules: expected a list of schedules, got {schedules!r:.80}")
+        raise ProblemError(f"{field}: expected a list of schedules, got {schedules!r:.80}")
     if not schedules:
-        raise ProblemError("schedules: expected at least one schedule, got an empty list")
+        raise ProblemError(f"{field}: expected at least one schedule, got an empty list")
     if not isinstance(name, str) or not name.isidentifier():
         raise ProblemError(f"name: expected a C identifier as the file stem, got {name!r}")
     corr = _check_correction(correction, n)
@@ -649,23 +657,23 @@ def generate(
     for j, sch in enumerate(schedules):
         a = getattr(sch, "n_active", None)
         if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= n:
-            raise ProblemError(f"schedules[{j}]: n_active must be 1..{n}, got {a!r}")
+            raise ProblemError(f"{field}[{j}]: n_active must be 1..{n}, got {a!r}")
         if a in funcs:
             raise ProblemError(
-                f"schedules[{j}]: the {a}-coil schedule is given twice (each schedule names "
+                f"{field}[{j}]: the {a}-coil schedule is given twice (each schedule names "
                 f"its C functions cb<n>_...)"
             )
         sp = f"cb{a}{sfx}"
         st = CTarget(real, sp)
         if isinstance(sch, CommutationScheme) and (sch.n_coils != n or sch.axis >= p):
             raise ProblemError(
-                f"schedules[{j}]: expected a CommutationScheme of {n} coils along a pose index "
+                f"{field}[{j}]: expected a CommutationScheme of {n} coils along a pose index "
                 f"< {p}, got {sch!r:.80}"
             )
         sc = schedule_c(model, sch, st)
         if sc is None:
             raise ProblemError(
-                f"schedules[{j}]: expected a CommutationScheme, an EmittableSchedule or a "
+                f"{field}[{j}]: expected a CommutationScheme, an EmittableSchedule or a "
                 f"schedule the model emits (emit_schedule_c), got {type(sch).__name__}"
             )
         funcs[a], batch[a], runs[a] = (f"{sp}_{k}" for k in ("commutate", "commutate_batch", "run"))

@@ -340,7 +340,7 @@ def generate(
     """
     if not callable(getattr(model, "emit_c", None)):
         raise ProblemError(f"model: expected a model with emit_c, got {type(model).__name__}")
-    src = _generate(model, schemes, peak=peak, correction=correction, real=real)
+    src = _generate(model, schemes, peak=peak, correction=correction, real=real, field="schemes")
     dom = domain(model) if hasattr(model, "domain") or hasattr(model, "max_theta") else None
     return dataclasses.replace(src, domain=dom)
 

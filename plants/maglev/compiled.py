@@ -24,6 +24,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -378,6 +379,10 @@ class _EngineKernel:
 
 
 _KERNELS: dict[str, _EngineKernel | None] = {}
+#: The source of each (model, schedule) already generated: a plan's cache lookup costs a
+#: generation otherwise (0.2 s for the fitted map's 4.6·10⁴ coefficients). Weak in the
+#: model: a model's parameters are read-only, and a model that is gone is forgotten.
+_SOURCES: weakref.WeakKeyDictionary[Any, dict[Any, CSource]] = weakref.WeakKeyDictionary()
 _build = build  # closed_form_kernel's ``build`` flag shadows the function
 
 
@@ -400,7 +405,20 @@ def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _Eng
         return None
     if schedule_c(model, schedule, CTarget("double", "cb_probe")) is None:
         return None
-    src = generate(model, [schedule], peak=1e300)  # _run has no peak check
+    try:
+        per_model = _SOURCES.setdefault(model, {})
+    except TypeError:  # a model that cannot be weakly referenced: generate every time
+        per_model = {}
+    try:
+        src = per_model.get(schedule)
+    except TypeError:  # an unhashable schedule
+        src, per_model = None, {}
+    if src is None:
+        src = generate(model, [schedule], peak=1e300)  # _run has no peak check
+        try:
+            per_model[schedule] = src
+        except TypeError:
+            pass
     if src.digest not in _KERNELS:
         if not build and not library_path(src).exists():
             return None

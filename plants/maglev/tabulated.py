@@ -56,11 +56,14 @@ from .params import MaglevParameters
 from .profile import ProfileModel
 from .true import TrueMaglevActuator
 
-__all__ = ["CSV_COLUMNS", "MAX_MAP_VALUES", "TabulatedModel"]
+__all__ = ["CSV_COLUMNS", "MAX_KERNEL_COEFFICIENTS", "MAX_MAP_VALUES", "TabulatedModel"]
 
 #: The columns of the CSV format.
 CSV_COLUMNS = ("map", "gap_m", "u_m", "fx_N_per_A", "fz_N_per_A", "moment_Nm_per_A")
 _OUTSIDE = ("zero", "error")
+#: The largest map (in spline coefficients) whose plans take a compiled kernel
+#: (:meth:`TabulatedModel.closed_form_kernel`): 2¹⁸; the fitted map holds 4.6·10⁴.
+MAX_KERNEL_COEFFICIENTS = 2**18
 #: The largest map, in values (maps · 3 · gaps · coordinates): 2**22, whose spline
 #: coefficients take 128 MiB. The oracle map of ``coilbench commutation`` holds 1.5e5
 #: (2401 coordinates at 21 clearances); a fitted map at most 3e5 per clearance.
@@ -333,6 +336,20 @@ class TabulatedModel(ProfileModel):
     def _profile_one(self, k: int, u: float, gap: float) -> tuple[float, float, float]:
         """The interpolated map on floats (:meth:`_lookup_one`)."""
         return self._lookup_one(k, u, gap)
+
+    def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
+        """The compiled closed form for :meth:`allocator.Plan.run`, or None; also None for
+        a map of more than :data:`MAX_KERNEL_COEFFICIENTS` spline coefficients.
+
+        The plan builds a kernel once it has run 2¹⁷ samples through numpy, the samples a
+        0.3 s compile is worth; a large map compiles for far longer (the oracle map of
+        ``coilbench commutation``, 6.0·10⁵ coefficients, a 13 MB source: 2.3 s to generate
+        and 7.2 s to compile here), so its plans keep the numpy path. Such a map still
+        exports as C (:func:`allocator.emit.generate`).
+        """
+        if self._coef.size > MAX_KERNEL_COEFFICIENTS:
+            return None
+        return super().closed_form_kernel(schedule, build=build)
 
     def _emit_profile(self, target: CTarget) -> tuple[str, str]:
         """The map in C: its spline coefficients as ``static const`` arrays, the same
