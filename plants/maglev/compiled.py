@@ -380,7 +380,7 @@ class _EngineKernel:
 
 _KERNELS: dict[str, _EngineKernel | None] = {}
 #: The source of each (model, schedule) already generated: a plan's cache lookup costs a
-#: generation otherwise (0.2 s for the fitted map's 4.6·10⁴ coefficients). Weak in the
+#: generation otherwise (0.14 s for the fitted map's 4.6·10⁴ coefficients, measured here). Weak in the
 #: model: a model's parameters are read-only, and a model that is gone is forgotten.
 _SOURCES: weakref.WeakKeyDictionary[Any, dict[Any, CSource]] = weakref.WeakKeyDictionary()
 _build = build  # closed_form_kernel's ``build`` flag shadows the function

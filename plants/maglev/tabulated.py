@@ -343,8 +343,9 @@ class TabulatedModel(ProfileModel):
 
         The plan builds a kernel once it has run 2¹⁷ samples through numpy, the samples a
         0.3 s compile is worth; a large map compiles for far longer (the oracle map of
-        ``coilbench commutation``, 6.0·10⁵ coefficients, a 13 MB source: 2.3 s to generate
-        and 7.2 s to compile here), so its plans keep the numpy path. Such a map still
+        ``coilbench commutation``, 6.0·10⁵ coefficients, a 13 MB source: 0.9 s to generate
+        and 7.2 s to compile here, against 0.14 s and 0.54 s for the fitted map's 4.6·10⁴),
+        so its plans keep the numpy path. Such a map still
         exports as C (:func:`allocator.emit.generate`).
         """
         if self._coef.size > MAX_KERNEL_COEFFICIENTS:
