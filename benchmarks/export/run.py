@@ -65,10 +65,12 @@ def table_for(
     step: float,
     clearances: np.ndarray | None = None,
     model: Any = None,
+    correction: Any = None,
 ) -> CommutationTable:
     """The closed-form table of the ``n``-coil scheme over px (and the clearance), of
-    ``model`` (default: the actuator's nominal model); no correction (docs/export.md)."""
-    plan = act.plan(n) if model is None else act.plan(n, model=model)
+    ``model`` (default: the actuator's nominal model), carrying ``correction`` (the
+    table's ``gain`` and ``offset``, docs/export.md)."""
+    plan = act.plan(n) if model is None else act.plan(n, model=model, correction=correction)
     bp_x = _grid(*act.scheme(n).stroke, step)
     axes: list[tuple[str, int, object]] = [("px", 0, bp_x)]
     units = ["m"]
@@ -154,7 +156,7 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"schemes": {}, "grid_step_mm": GRID_STEP * 1e3}
     for n in schemes:
-        tab = table_for(act, n, GRID_STEP, gaps, var.model)
+        tab = table_for(act, n, GRID_STEP, gaps, var.model, var.correction)
         files = {}
         for suffix in FORMATS:
             path = tab.save(out / f"table_{n}{suffix}")
@@ -207,7 +209,9 @@ def _report(results: dict[str, Any], plots: list[str]) -> str:
     return f"""# Commutation tables for controllers (coilbench export)
 
 The closed form's commutation matrix T(p) (i = T(p) w, eq. 16 with the raised-cosine
-weights; `allocator.Plan.table`) of the maglev actuator's nominal model, sampled over
+weights; `allocator.Plan.table`) of the maglev actuator's {results["model"]["name"]} model
+({results["model"]["description"]}; its amplifier correction, if any, in the table's gain
+and offset), sampled over
 {axes} at θ = 0 (clearance {CLEARANCE * 1e3:g} mm unless gridded), every
 {GRID_STEP * 1e3:g} mm along the stroke with both ends included. Each scheme's table is
 written as `table_<n>.mat` (scipy.io: breakpoints `bp_px`[, `bp_pz`] and one table
