@@ -8,9 +8,9 @@ side by side in one run, closed-form plans of the 5-coil scheme on the analytic 
 * ``model_step_ratio``: ``plan.step`` fitted / analytic, warm medians on the poses of
   ``plan_step_ratio`` (goal <= 2);
 * ``model_run_ratio``: ``plan.run`` samples per second fitted / analytic, 10⁵ samples
-  per call, best of 5 (goal >= 0.3). The analytic plan is timed on its numpy path, as the
-  goal was set; since the export issue an analytic plan's ``run`` takes the compiled
-  kernel, and that rate is reported beside it (``analytic_compiled``).
+  per call, best of 5 (goal >= 0.3). Both plans are timed on their numpy paths, as the
+  goal was set; since the export issues their ``run`` takes a compiled kernel, and those
+  rates are reported beside them (``analytic_compiled``, ``fitted_compiled``).
 
 Both go into the ``performance`` object of ``solvers/results.json``; tests never assert
 them.
@@ -49,9 +49,14 @@ def model_targets(quick: bool = False) -> dict[str, Any]:
     fit = fit_profile(measure(plant, act.scheme(N_ACTIVE).stroke, seed=FIT_NOISE_SEED), act.params)
     plans = {
         "analytic": numpy_plan(act, N_ACTIVE),  # the numpy path, as the goal was set
-        "fitted": act.plan(N_ACTIVE, model=fit.model, correction=fit.correction),
+        # the numpy path too: whether a plan finds its kernel in the user cache must not
+        # decide the ratio (the fitted model has a compiled kernel since issue 22)
+        "fitted": numpy_plan(act, N_ACTIVE, model=fit.model, correction=fit.correction),
         "analytic_compiled": act.plan(N_ACTIVE),  # what the analytic plan takes now
+        "fitted_compiled": act.plan(N_ACTIVE, model=fit.model, correction=fit.correction),
     }
+    plans["analytic_compiled"].compiled = True  # a warm user's plans: through their kernels
+    plans["fitted_compiled"].compiled = True
     k = 300 if quick else 2000
     x = np.linspace(*act.scheme(N_ACTIVE).stroke, k)
     poses = np.stack([x, np.full(k, CLEARANCE), np.zeros(k)], axis=1)
@@ -128,6 +133,7 @@ def model_targets_section(perf: dict[str, Any]) -> str:
         + f"\n\nThe analytic `plan.run` above is its numpy path, as the goal was set. An analytic "
         f"plan's `run` now takes the compiled closed form (docs/export.md): "
         f"{rates['analytic_compiled']:.4g} samples/s in this run, "
-        f"{rates['analytic_compiled'] / rates['fitted']:.2g}× the fitted model's, which has no "
-        "generated C yet.\n"
+        f"{rates['analytic_compiled'] / rates['fitted']:.2g}× the fitted model's numpy path; the "
+        f"fitted plan through its own compiled kernel (allocator.emit): "
+        f"{rates.get('fitted_compiled', float('nan')):.4g} samples/s.\n"
     )
