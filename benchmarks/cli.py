@@ -166,6 +166,18 @@ def _parser() -> argparse.ArgumentParser:
                 metavar=("START", "STOP", "STEP"),
                 help="also grid the clearance [mm] (a 2-D table over px and pz)",
             )
+            sp.add_argument(
+                "--model",
+                choices=("nominal", "section_v", "fitted", "harmonic"),
+                default="nominal",
+                help="the commutation model exported as tables and C (default nominal)",
+            )
+            sp.add_argument(
+                "--actuator",
+                choices=("linear", "planar"),
+                default="linear",
+                help="the actuator whose commutation is exported (planar: its C only)",
+            )
         if name == "sweep":
             _add_sweep_options(sp)
     return parser
@@ -273,6 +285,8 @@ def _options(name: str, args: argparse.Namespace) -> dict[str, Any]:
     opts: dict[str, Any] = {"active": args.active if args.command or takes_active else None}
     if name == "export":
         opts["clearance_grid"] = getattr(args, "clearance_grid", None)
+        opts["model"] = getattr(args, "model", "nominal")
+        opts["actuator"] = getattr(args, "actuator", "linear")
     elif name == "sweep":
         # a plain `coilbench` runs the sweep at its quick size (the index says so)
         opts["quick"] = args.quick or args.command is None

@@ -31,6 +31,7 @@ from ..options import finite, scheme_counts
 from ..report import Progress, atomic_write_json, atomic_write_text, md_figures, md_table, run_meta
 from .generated import generated_part
 from .study import error_plot, interpolation_error
+from .variants import EXPORT_MODELS, variant
 
 __all__ = [
     "DEFAULT_ACTIVE",
@@ -78,10 +79,17 @@ def _grid(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def table_for(
-    act: LinearMaglevActuator, n: int, step: float, clearances: np.ndarray | None = None
+    act: LinearMaglevActuator,
+    n: int,
+    step: float,
+    clearances: np.ndarray | None = None,
+    model: Any = None,
+    correction: Any = None,
 ) -> CommutationTable:
-    """The closed-form table of the ``n``-coil scheme over px (and the clearance)."""
-    plan = act.plan(n)
+    """The closed-form table of the ``n``-coil scheme over px (and the clearance), of
+    ``model`` (default: the actuator's nominal model), carrying ``correction`` (the
+    table's ``gain`` and ``offset``, docs/export.md)."""
+    plan = act.plan(n) if model is None else act.plan(n, model=model, correction=correction)
     bp_x = _grid(*act.scheme(n).stroke, step)
     axes: list[tuple[str, int, object]] = [("px", 0, bp_x)]
     units = ["m"]
@@ -129,16 +137,32 @@ def _clearances(spec: Sequence[float] | None) -> np.ndarray | None:
 
 
 def check_options(
-    *, active: list[int] | None = None, clearance_grid: Sequence[float] | None = None
+    *,
+    active: list[int] | None = None,
+    clearance_grid: Sequence[float] | None = None,
+    model: str = "nominal",
+    actuator: str = "linear",
 ) -> tuple[list[int], np.ndarray | None]:
     """The schemes (``--active``, each 5-10, none twice, or :data:`DEFAULT_ACTIVE`) and
-    the clearance breakpoints [m] (None without ``--clearance-grid``).
+    the clearance breakpoints [m] (None without ``--clearance-grid``), after checking
+    ``--model`` (one of :data:`~benchmarks.export.variants.EXPORT_MODELS`) and
+    ``--actuator`` (``linear`` or ``planar``; the planar export is its nominal C only).
 
     Raises
     ------
     ProblemError
         An option outside its domain, named.
     """
+    if actuator not in ("linear", "planar"):
+        raise ProblemError(f"--actuator: expected 'linear' or 'planar', got {actuator!r}")
+    if model not in EXPORT_MODELS:
+        raise ProblemError(f"--model: expected one of {EXPORT_MODELS}, got {model!r}")
+    if actuator == "planar" and (model != "nominal" or active or clearance_grid is not None):
+        raise ProblemError(
+            "--actuator planar: exports its nominal model's C only (no --model other than "
+            "nominal, no --active, no --clearance-grid: its schedule is the planar one, "
+            "and a table over a 6-coordinate pose is not written)"
+        )
     return scheme_counts(active, DEFAULT_ACTIVE), _clearances(clearance_grid)
 
 
@@ -149,22 +173,39 @@ def run(
     active: list[int] | None = None,
     verbose: bool = True,
     clearance_grid: Sequence[float] | None = None,
+    model: str = "nominal",
+    actuator: str = "linear",
 ) -> dict[str, Any]:
-    """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``."""
-    schemes, gaps = check_options(active=active, clearance_grid=clearance_grid)
+    """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``.
+
+    ``model`` (``--model``): which commutation model is exported, tables and C
+    (:data:`benchmarks.export.variants.EXPORT_MODELS`). ``actuator`` (``--actuator``):
+    ``linear`` (default) or ``planar`` (:func:`benchmarks.export.planar.run_planar`: its
+    generated C only, the nominal model, no ``--active`` or ``--clearance-grid``).
+    """
+    schemes, gaps = check_options(
+        active=active, clearance_grid=clearance_grid, model=model, actuator=actuator
+    )
+    if actuator == "planar":
+        from .planar import run_planar
+
+        return run_planar(out, quick=quick, verbose=verbose)
     act = LinearMaglevActuator()
+    var = variant(act, model)
     steps = STUDY_STEPS[1::2] if quick else STUDY_STEPS
     prog = Progress(NAME, 2 * len(schemes) + 1, enabled=verbose)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"schemes": {}, "grid_step_mm": GRID_STEP * 1e3}
     for n in schemes:
-        tab = table_for(act, n, GRID_STEP, gaps)
+        tab = table_for(act, n, GRID_STEP, gaps, var.model, var.correction)
         files = {}
         for suffix in FORMATS:
             path = tab.save(out / f"table_{n}{suffix}")
             files[suffix[1:]] = {"file": path.name, "bytes": os.path.getsize(path)}
         prog.step(f"{n} active coils: {tab.table.shape[:-2]} grid, {len(FORMATS)} formats")
-        study = interpolation_error(act, n, steps, partial(table_for, act, n))
+        study = interpolation_error(
+            act, n, steps, partial(table_for, act, n, model=var.model), var.model
+        )
         results["schemes"][str(n)] = {
             "grid": list(tab.table.shape[:-2]),
             "axes": list(tab.axes),
@@ -178,7 +219,8 @@ def run(
     plot = error_plot(results["schemes"], GRID_STEP, out)
     results["plots"] = [plot]
     results["clearance_grid_mm"] = None if gaps is None else (gaps * 1e3).tolist()
-    results["generated_c"] = generated_part(act, schemes, out, quick)
+    results["model"] = {"name": model, "description": var.describe, **var.info}
+    results["generated_c"] = generated_part(act, schemes, out, quick, var)
     prog.step(
         "generated C: written"
         + (", compiled and checked" if results["generated_c"]["compiled"] else "")
@@ -208,7 +250,9 @@ def _report(results: dict[str, Any], plots: list[str]) -> str:
     return f"""# Commutation tables for controllers (coilbench export)
 
 The closed form's commutation matrix T(p) (i = T(p) w, eq. 16 with the raised-cosine
-weights; `allocator.Plan.table`) of the maglev actuator's nominal model, sampled over
+weights; `allocator.Plan.table`) of the maglev actuator's {results["model"]["name"]} model
+({results["model"]["description"]}; its amplifier correction, if any, in the table's gain
+and offset), sampled over
 {axes} at θ = 0 (clearance {CLEARANCE * 1e3:g} mm unless gridded), every
 {GRID_STEP * 1e3:g} mm along the stroke with both ends included. Each scheme's table is
 written as `table_<n>.mat` (scipy.io: breakpoints `bp_px`[, `bp_pz`] and one table
@@ -234,12 +278,14 @@ interpolation stays within {worst:.2g} (goal 1e-4).
 
 
 def _generated_section(g: dict[str, Any]) -> str:
-    head = f"""## Generated C of the exact closed form
+    head = f"""## Generated C of the exact closed form: the {g["model"]} model
 
-`commutation.h` / `commutation.c` (double) and `commutation_f.h` / `commutation_f.c`
-(float), parameters {g["digest"]}, one `cb<n>_commutate(pose, w, cmd)` and
-`cb<n>_commutate_batch` per scheme: pose → α → weights → Γ → 3 × 3 cofactor solve →
-currents → peak check (10 A) → correction, with the constants {g["constants"]}. Return codes
+Model: {g["model_description"]} (`--model {g["model"]}`; its C through the contract of
+`allocator.emit`). `commutation.h` / `commutation.c` (double) and `commutation_f.h` /
+`commutation_f.c` (float), parameters {g["digest"]}, one `cb<n>_commutate(pose, w, cmd)`,
+`cb<n>_commutate_batch` and `cb<n>_run` per scheme: pose → domain → α → weights → Γ (the
+model's C) → 3 × 3 cofactor solve → currents → peak check (10 A) → correction, with the
+constants {g["constants"]}. Return codes
 0 `CB_OK`, 1 `CB_OUTSIDE`, 2 `CB_PEAK`, 3 `CB_SINGULAR`, 4 `CB_DOMAIN`; the output is
 untouched unless 0. `example.c` shows the call (docs/export.md)."""
     if not g["compiled"]:
@@ -253,6 +299,11 @@ untouched unless 0. `example.c` shows the call (docs/export.md)."""
             ["numpy `plan.run`", f"{r['numpy']:.3g} /s", 1.0],
             ["compiled batch, 1 thread", f"{r['1']:.3g} /s", r["1"] / r["numpy"]],
             ["compiled batch, 2 threads", f"{r['2']:.3g} /s", r["2"] / r["numpy"]],
+            [
+                "the bare C calls, 2 threads, preallocated arrays",
+                f"{r['kernel_2']:.3g} /s",
+                r["kernel_2"] / r["numpy"],
+            ],
             [
                 "`plan.run` (takes the compiled kernel)",
                 f"{r['plan_run']:.3g} /s",
@@ -279,10 +330,16 @@ peak current (goals: double 1e-12, float 1e-5):
 
 {md_table(["active", "double", "float"], rows, digits=3)}
 
-Speed, {n} coils, side by side in this run ({g["timing_batch"]} samples per batch call; the
-one-sample call through ctypes with preallocated buffers):
+Speed, {n} coils, side by side in this run (numpy `plan.run` and `plan.run` on
+{g["timing_batch"]} samples per call, the compiled batch on {int(r["compiled_batch"])} per
+call; the one-sample call through ctypes with preallocated buffers):
 
 {timing}
+
+The wrapper's share of the 2-thread batch (allocating and first touching the result
+arrays, the status scan): {1 - r["2"] / r["kernel_2"]:.2g}. The kernel call's share of
+`plan.run` through the kernel: {r.get("plan_run_kernel_share", float("nan")):.2g} (the
+rest: the input checks, the wrench-error test and the result arrays).
 
 `example.c`, compiled and run:
 
@@ -294,6 +351,16 @@ one-sample call through ctypes with preallocated buffers):
 
 def summary(results: dict[str, Any]) -> str:
     """A plain-text table for the terminal."""
+    if results.get("actuator") == "planar":
+        g = results["generated_c"]
+        if not g["compiled"]:
+            return f"planar C written, not compiled: {g['why_not']}"
+        t = g["timing"]
+        return (
+            f"planar C: {g['n_active']} active of 84 coils, double error "
+            f"{g['equivalence']['double']:.2e}; plan.run {t['plan_run']:.3g}/s, numpy "
+            f"{t['numpy']:.3g}/s, compiled {t['1']:.3g}/s (1 thread), {t['2']:.3g}/s (2)"
+        )
     lines = [f"{'active':>6} {'grid':>12} {'linear err':>11} {'files':>30}"]
     for n, s in results["schemes"].items():
         grid = "x".join(map(str, s["grid"]))
