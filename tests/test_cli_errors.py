@@ -247,7 +247,8 @@ def test_active_outside_the_subcommand_is_refused(
 
 def test_repeated_active_is_checked_as_one_list(tmp_path, capsys, runs):
     out = tmp_path / "reports"
-    line = refused(["export", "--active", "5", "-q", "--out", str(out), "--act=5"], capsys, runs)
+    # (an abbreviation is no longer unique: --actuator exists beside --active)
+    line = refused(["export", "--active", "5", "-q", "--out", str(out), "--active=5"], capsys, runs)
     assert "--active: 5 is given twice" in line
 
 

@@ -312,6 +312,5 @@ def test_coilbench_export_model_writes_that_model(name: str, tmp_path) -> None:
     assert g["compiled"] and g["equivalence"]["5"]["double"] <= 1e-12
     src = (tmp_path / "export" / "commutation.c").read_text()
     assert "cb_model_coef" in src if name == "fitted" else "cb_model_centre" in src
-    with pytest.raises(SystemExit) as exc:  # argparse refuses a model it does not know
-        main([*args, "--model", "oracle"])
-    assert exc.value.code == 2
+    # argparse refuses a model it does not know: one line, exit 2 (the CLI's error contract)
+    assert main([*args, "--model", "oracle"]) == 2

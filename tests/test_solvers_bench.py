@@ -79,3 +79,20 @@ def test_summary(results: tuple[dict, Path]) -> None:
     data, _ = results
     text = solvers.summary(data)
     assert "sweep" in text and "performance" in text
+
+
+def test_objectives_on_the_fast_move(results: tuple[dict, Path]) -> None:
+    """Issue 30's comparison: every objective on the same samples, with the invariants
+    that hold whatever the solver: the least-peak objective's largest current is no larger
+    than the least-loss one's, and every objective meets the same attainable wrench (the
+    priority stage 1 is shared), so the shortfalls agree."""
+    data, d = results
+    obj = data["objectives"]
+    for name in ("loss", "peak", "sparse", "thermal"):
+        row = obj[name]
+        assert {"loss_W", "peak_A", "coils_used", "shortfall", "median_us"} <= set(row)
+        assert row["failed"] == 0 and row["samples"] >= 1, (name, row)
+        assert row["loss_W"] > 0 and row["median_us"] > 0
+        assert row["shortfall"] == pytest.approx(obj["loss"]["shortfall"], rel=1e-6, abs=1e-9)
+    assert obj["peak"]["peak_A"] <= obj["loss"]["peak_A"] * (1 + 1e-9)
+    assert "## Objectives on the fast move" in (d / "report.md").read_text()

@@ -22,6 +22,7 @@ from typing import Any
 
 import allocator
 from allocator.errors import BackendNotFound
+from plants.maglev.actuator import LinearMaglevActuator
 
 from ..options import no_active
 from ..report import Progress, atomic_write_json, atomic_write_text, run_meta
@@ -30,6 +31,7 @@ from . import scenarios as sc
 from .compiled_targets import compiled_targets_section
 from .metrics import TOL, performance, run_backend
 from .model_targets import model_targets_section
+from .objectives import compare_objectives, objectives_section
 from .performance import report_section
 from .planar_targets import planar_targets_section
 from .plots import currents_plot, latency_plot
@@ -95,6 +97,7 @@ def _report(
         rs.fast_move_note(scen["fast_move"].info),
         rs.coil_failure_note(scen["coil_failure"].info),
         *(rs.scenario_section(sname, rows) for sname, rows in results["scenarios"].items()),
+        objectives_section(results["objectives"]),
         rs.performance_intro(perf),
         rs.performance_table(perf),
         rs.closed_form_note(perf),
@@ -125,7 +128,7 @@ def run(
     size = "quick" if quick else "default"
     k = SAMPLES[size]
     cap = SLOW_CAP[size]
-    prog = Progress(NAME, 10, enabled=verbose)
+    prog = Progress(NAME, 11, enabled=verbose)
     scen_list = sc.maglev_scenarios(k, quick)
     prog.step("maglev scenarios and cvxpy references built")
     scen_list += [sc.f18("priority"), sc.f18("wls"), sc.admire7()]
@@ -147,9 +150,12 @@ def run(
         prog.step(f"{s.name}: {len(s.samples)} samples x {len(rows)} backends")
     perf = performance(scen["peak_limit_ok"], quick)
     prog.step("performance")
+    objectives = compare_objectives(scen["fast_move"], LinearMaglevActuator().params.resistance)
+    prog.step("objectives on the fast move")
     results: dict[str, Any] = {
         "scenarios": table,
         "performance": perf,
+        "objectives": objectives,
         "settings": {
             "samples_per_maglev_scenario": k,
             "slow_cap": cap,
