@@ -209,3 +209,15 @@ def test_an_absurd_velocity_is_named_as_the_back_emf_of_the_velocity() -> None:
         "emf",
         "velocity",
     )
+
+
+def test_a_planar_demand_whose_wrench_overflows_is_named_by_the_closed_form() -> None:
+    """6 × 1e308 N: eq. 16's currents are finite (7.6e307 A) but Γi overflows; the closed
+    form names the wrench, as the 3-DOF path and plan.run do (it said solver_failed,
+    'Γ D Γᵀ ill-conditioned'), and an ordinary demand still answers."""
+    act = PlanarMaglevActuator()
+    pose = [0.0, 0.0, 1e-3, 0.0, 0.0, 0.0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        with pytest.raises(ProblemError, match=r"^wrench: .*overflows float64"):
+            act.commutate(np.full(6, 1e308), pose)
+    assert act.commutate([0.0, 0.0, 80.0, 0.0, 0.0, 0.0], pose).status == "optimal"

@@ -378,6 +378,15 @@ def verdict(
             f"eq. 16 breaks the limits: {v.message}; use a constrained backend",
         )
     if not v.met:
+        with np.errstate(over="ignore", invalid="ignore"):
+            reached = gam @ i
+        if not bool(np.isfinite(reached).all()):
+            # finite currents whose wrench Γi overflows: the demand, not the solve, is at fault
+            raise ProblemError(
+                f"wrench: the wrench of eq. 16's currents overflows float64 (wrench "
+                f"{w.tolist()}, largest |i| {float(np.max(np.abs(i))):.3g} A): the demand is "
+                "beyond any representable wrench"
+            )
         return "solver_failed", f"eq. 16 misses the demand: {v.message}; Γ D Γᵀ ill-conditioned"
     return "optimal", ""
 
