@@ -23,9 +23,9 @@ import numpy as np
 from allocator import Plan
 from allocator.arrays import FloatArray
 from plants.maglev.actuator import LinearMaglevActuator
-from plants.maglev.calibration import CalibrationResult, calibrate
+from plants.maglev.calibration import CalibrationResult, LabSettings, calibrate, calibrate_lab
 from plants.maglev.fit import FitResult, FitSettings, fit_profile
-from plants.maglev.measurement import Measurements, SweepProtocol, measure
+from plants.maglev.measurement import LoadCell, Measurements, SweepProtocol, measure
 from plants.maglev.model import MaglevModel
 from plants.maglev.tabulated import TabulatedModel
 from plants.maglev.true import TrueMaglevActuator
@@ -33,6 +33,7 @@ from plants.maglev.true import TrueMaglevActuator
 from ..constants import N_ACTIVE
 
 __all__ = [
+    "LAB_PROTOCOL",
     "MODELS",
     "MODEL_LABELS",
     "ORACLE_GAPS",
@@ -52,6 +53,9 @@ MODEL_LABELS = {
 #: clearances 1.0-3.0 mm in 0.1 mm (the true plant's own gap step).
 ORACLE_U = np.linspace(-0.3, 0.3, 2401)
 ORACLE_GAPS = np.linspace(1.0e-3, 3.0e-3, 21)
+#: The lab-grade sweeps: four clearances 0.5 mm apart around the held-out 2 mm, 1 mm
+#: position spacing (the readings study's flat part): 10 × 3 × 4 × 192 = 23 040 readings.
+LAB_PROTOCOL = SweepProtocol(clearances=(1.25e-3, 1.75e-3, 2.25e-3, 2.75e-3), step=1e-3)
 
 
 @dataclass
@@ -96,15 +100,27 @@ class Commutations:
         settings: FitSettings | None = None,
         calibration: CalibrationResult | None = None,
         oracle: bool = True,
+        lab: LabSettings | None = None,
     ) -> Commutations:
-        """Calibrate (section V), measure and fit one draw; tabulate its oracle if asked."""
+        """Calibrate (section V), measure and fit one draw; tabulate its oracle if asked.
+
+        With ``lab``, the fitted model's sweeps use the lab-grade calibration of the
+        measurement chain (:func:`~plants.maglev.calibration.calibrate_lab`: the load
+        cell against reference masses, the clearance by touch-down) and, unless
+        ``protocol`` says otherwise, :data:`LAB_PROTOCOL` (four clearances).
+        """
         stroke = act.scheme(N_ACTIVE).stroke
         cal = (
             calibration
             if calibration is not None
             else calibrate(plant, stroke, seed=calibration_seed)
         )
-        m = measure(plant, stroke, protocol, seed=fit_seed)
+        if lab is not None:
+            chain = calibrate_lab(plant, LoadCell().sigma, lab, seed=fit_seed)
+            proto = protocol if protocol is not None else LAB_PROTOCOL
+            m = measure(plant, stroke, proto, seed=fit_seed, correction=chain)
+        else:
+            m = measure(plant, stroke, protocol, seed=fit_seed)
         fit = fit_profile(m, act.params, settings)
         table = TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS) if oracle else None
         return cls(act, plant, cal, m, fit, table)

@@ -38,7 +38,15 @@ from .actuator import LinearMaglevActuator
 from .params import MaglevParameters
 from .true import TrueMaglevActuator
 
-__all__ = ["CalibrationResult", "CalibrationSettings", "calibrate"]
+__all__ = [
+    "CalibrationResult",
+    "CalibrationSettings",
+    "LabCalibration",
+    "LabSettings",
+    "calibrate",
+    "calibrate_lab",
+    "calibrate_load_cell",
+]
 
 
 @dataclass(frozen=True)
@@ -167,14 +175,24 @@ def calibrate(
     offsets, ratios, crossings, orders = np.zeros(n), np.zeros(n), np.zeros(n), []
     steps = np.arange(-cfg.half_range, cfg.half_range + 0.5 * cfg.step, cfg.step)
     tol = plant.tolerances
+    lab = plant.lab
     for k in range(n):
         m = _order(float(nominal[k]), p.tau_n, lo, hi)
         expected = float(nominal[k]) + m * p.tau_n
         x = expected + steps
-        gam = plant.effectiveness_many(x, cfg.pz, 0.0)[:, :2, k]  # (s, 2): Fx, Fz per ampere
         i_on = tol.amp_gains[k] * cfg.current + tol.amp_offsets[k]
-        f_on = gam * i_on + rng.normal(0.0, cfg.noise, gam.shape)
-        f_off = gam * tol.amp_offsets[k] + rng.normal(0.0, cfg.noise, gam.shape)
+        if lab is None:
+            gam = plant.effectiveness_many(x, cfg.pz, 0.0)[:, :2, k]  # (s, 2): Fx, Fz per A
+            on, off = gam * i_on, gam * tol.amp_offsets[k]
+        else:  # the same lab as the sweeps: axis, clearance reference, tilt, load cell
+            g3 = plant.effectiveness_many(
+                lab.position(x), cfg.pz + lab.clearance_error, lab.sweep_tilt
+            )[:, :, k]
+            mid = np.full(x.size, 0.5)
+            on = lab.read(g3 * i_on, mid)[:, :2]
+            off = lab.read(g3 * tol.amp_offsets[k], mid)[:, :2]
+        f_on = on + rng.normal(0.0, cfg.noise, on.shape)
+        f_off = off + rng.normal(0.0, cfg.noise, off.shape)
         delta = f_on - f_off  # = γ g I (+ noise)
         x_star, slope = _crossing(x, delta[:, 0], expected, cfg.fit_half_width)
         x_star, slope = _crossing(x, delta[:, 0], x_star, cfg.fit_half_width)  # re-centred
@@ -189,3 +207,159 @@ def calibrate(
         crossings[k] = x_star
         orders.append(m)
     return CalibrationResult(offsets, ratios, crossings, tuple(orders))
+
+
+# ---- lab-grade calibration of the measurement chain (issue 24) ---------------------------
+
+#: Standard gravity [m/s²] of the reference weights (the lab knows its local g to 1e-5).
+G_LOCAL = 9.80665
+
+
+@dataclass(frozen=True)
+class LabSettings:
+    """What a good lab uses to calibrate its load cell and its clearance reference.
+
+    Parameters
+    ----------
+    masses
+        Reference masses [kg] hung on the cell along each axis (Fx with the cell turned
+        on its side, Fz upright) and at ± ``arm`` for Ty.
+    mass_rel_std
+        Relative 1σ error of a reference mass and of g (estimate: 1e-4, OIML class M1
+        weights with g from a gravity map).
+    alignment_std
+        1σ misalignment of the applied force with the cell axis [rad] (estimate: 0.5 mrad,
+        a fixture levelled with a 0.1 mm/m spirit level, twice over).
+    arm
+        Lever arm of the torque weights [m] (estimate: 50 mm, known to ``arm_std``).
+    arm_std
+        1σ error of that arm [m] (estimate: 20 µm, a machined lever measured with calipers).
+    repeats
+        Readings averaged per load.
+    touchdown_std
+        1σ error of the clearance reference after a touch-down against a gauge block [m]
+        (estimate: 2 µm, 1 µm gauge plus the contact detection).
+    """
+
+    masses: tuple[float, ...] = (0.5, 1.0, 2.0)
+    mass_rel_std: float = 1e-4
+    alignment_std: float = 0.5e-3
+    arm: float = 0.05
+    arm_std: float = 20e-6
+    repeats: int = 20
+    touchdown_std: float = 2e-6
+
+    def __post_init__(self) -> None:
+        m = np.asarray(self.masses, dtype=np.float64)
+        if m.ndim != 1 or m.size < 1 or not (np.isfinite(m).all() and (m > 0).all()):
+            raise ProblemError(f"LabSettings.masses: expected masses > 0 [kg], got {self.masses!r}")
+        for name in ("mass_rel_std", "alignment_std", "arm_std", "touchdown_std"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise ProblemError(f"LabSettings.{name}: must be finite and >= 0, got {v}")
+        if not (math.isfinite(self.arm) and self.arm > 0):
+            raise ProblemError(f"LabSettings.arm: must be > 0 [m], got {self.arm}")
+        if isinstance(self.repeats, bool) or not isinstance(self.repeats, int) or self.repeats < 1:
+            raise ProblemError(
+                f"LabSettings.repeats: expected an integer >= 1, got {self.repeats!r}"
+            )
+
+
+@dataclass(frozen=True)
+class LabCalibration:
+    """The lab's corrections of its measurement chain.
+
+    Parameters
+    ----------
+    cell_matrix
+        Estimated load-cell matrix :math:`\\hat C` (3, 3): indicated = C · true; readings
+        are corrected by :math:`\\hat C^{-1}`.
+    clearance_error
+        Estimated true minus indicated clearance of the sweeps [m] (touch-down).
+    """
+
+    cell_matrix: FloatArray
+    clearance_error: float
+
+    def correct(self, readings: FloatArray) -> FloatArray:
+        """Readings (k, 3) corrected by :math:`\\hat C^{-1}`."""
+        w = np.asarray(readings, dtype=np.float64)
+        return np.asarray(np.linalg.solve(self.cell_matrix, w.T).T)
+
+
+def calibrate_load_cell(
+    cell_matrix: FloatArray,
+    noise: FloatArray,
+    settings: LabSettings | None = None,
+    seed: int = 0,
+) -> FloatArray:
+    """Estimate the load cell's matrix :math:`C` from reference masses.
+
+    Each load (mass :math:`m` along +x, −x, +z, −z, and a force couple :math:`m g a`
+    at ± the arm for Ty, plus zero) is applied ``repeats`` times; the cell indicates
+    :math:`C w + \\varepsilon` for the true :math:`w`, which differs from the nominal
+    :math:`w_0` by the mass, g, alignment and arm errors. Least squares over the loads
+    (with a zero column for the cell's offset) gives :math:`\\hat C` from :math:`w_0`
+    alone: the lab never sees :math:`C` nor :math:`w`.
+
+    Parameters
+    ----------
+    cell_matrix
+        The true :math:`C` (3, 3) (the simulation's; the estimate uses only readings).
+    noise
+        1σ reading noise of ``[Fx, Fz, Ty]``.
+    settings, seed
+        The lab's references, and the seed of their errors and of the noise.
+    """
+    cfg = settings if settings is not None else LabSettings()
+    c = np.asarray(cell_matrix, dtype=np.float64)
+    if c.shape != (3, 3) or not np.isfinite(c).all():
+        raise ProblemError(f"cell_matrix: expected a finite (3, 3) matrix, got shape {c.shape}")
+    rng = np.random.default_rng([int(seed), 2024])
+    nominal, true = [], []
+    for m in cfg.masses:
+        f0 = m * G_LOCAL
+        for sign in (1.0, -1.0):
+            for axis in range(3):
+                w0 = np.zeros(3)
+                w0[axis] = sign * (f0 * cfg.arm if axis == 2 else f0)
+                f = f0 * (1.0 + float(rng.normal(0.0, cfg.mass_rel_std)))
+                a = float(rng.normal(0.0, cfg.alignment_std))
+                w = np.zeros(3)
+                if axis == 2:
+                    w[2] = sign * f * (cfg.arm + rng.normal(0.0, cfg.arm_std))
+                else:
+                    w[axis] = sign * f * math.cos(a)
+                    w[1 - axis] = sign * f * math.sin(a)
+                for _ in range(cfg.repeats):
+                    nominal.append(w0)
+                    true.append(w)
+    w0s = np.array(nominal)
+    ws = np.array(true)
+    sig = np.asarray(noise, dtype=np.float64)
+    readings = ws @ c.T + rng.normal(0.0, 1.0, ws.shape) * sig
+    design = np.column_stack([w0s, np.ones(len(w0s))])
+    coef, *_ = np.linalg.lstsq(design, readings, rcond=None)
+    return np.asarray(coef[:3].T)
+
+
+def calibrate_lab(
+    plant: TrueMaglevActuator,
+    noise: FloatArray,
+    settings: LabSettings | None = None,
+    seed: int = 0,
+) -> LabCalibration:
+    """The lab-grade calibration of ``plant``'s measurement chain.
+
+    The load cell against reference masses (:func:`calibrate_load_cell`) and the
+    clearance reference by a touch-down against a gauge block (its error
+    ``touchdown_std``). A plant without imperfections (``plant.lab`` None) has an ideal
+    chain, which the procedure still estimates from its (noisy) references.
+    """
+    cfg = settings if settings is not None else LabSettings()
+    lab = plant.lab
+    c = np.eye(3) if lab is None else lab.cell_matrix
+    clr = 0.0 if lab is None else lab.clearance_error
+    rng = np.random.default_rng([int(seed), 2025])
+    est = clr + rng.normal(0.0, cfg.touchdown_std)
+    return LabCalibration(calibrate_load_cell(c, noise, cfg, seed), float(est))

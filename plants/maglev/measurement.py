@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -34,7 +35,20 @@ from allocator.errors import ProblemError
 
 from .true import TrueMaglevActuator
 
-__all__ = ["LoadCell", "Measurements", "SweepProtocol", "measure"]
+__all__ = ["LabCorrection", "LoadCell", "Measurements", "SweepProtocol", "measure"]
+
+
+class LabCorrection(Protocol):
+    """What :func:`measure` needs of a lab calibration (``calibration.LabCalibration``)."""
+
+    @property
+    def clearance_error(self) -> float:
+        """Estimated true minus indicated clearance of the sweeps [m]."""
+        ...
+
+    def correct(self, readings: FloatArray) -> FloatArray:
+        """Readings (k, 3) corrected for the load cell's matrix."""
+        ...
 
 
 def _numbers(value: object, name: str) -> np.ndarray:
@@ -233,8 +247,17 @@ def measure(
     protocol: SweepProtocol | None = None,
     load_cell: LoadCell | None = None,
     seed: int = 0,
+    correction: LabCorrection | None = None,
 ) -> Measurements:
-    """Run the single-coil sweeps of ``protocol`` on the plant.
+    r"""Run the single-coil sweeps of ``protocol`` on the plant.
+
+    With imperfections (``plant.lab``, issue 24) the readings pass through the real lab:
+    the sweep axis puts the translator at ``lab.position(px)`` (a repeatable per-position
+    error and a scale error), the true clearance is the indicated one plus the reference
+    error, θ is the fixture's tilt, the amplifier is the one before its drift
+    (:meth:`~plants.maglev.true.TrueMaglevActuator.amplifier_at_calibration`), and the
+    cell indicates :math:`C w` plus a zero drift linear in the reading's index. The
+    recorded ``px``, ``pz`` are the indicated ones.
 
     Parameters
     ----------
@@ -247,6 +270,11 @@ def measure(
         :class:`LoadCell`).
     seed
         Seed of the load-cell noise.
+    correction
+        The lab's calibration of its chain
+        (:class:`~plants.maglev.calibration.LabCalibration`, duck-typed: ``correct(w)``
+        and ``clearance_error``): readings corrected by :math:`\hat C^{-1}` and the
+        clearances set against the touch-down reference.
 
     Raises
     ------
@@ -272,15 +300,28 @@ def measure(
         )
     x = proto.positions(stroke)
     rng = np.random.default_rng(seed)
+    lab = plant.lab
+    # the lab's reality (issue 24): where the axis really is, the true clearance and tilt
+    x_true = x if lab is None else lab.position(x)
+    g_err, tilt = (0.0, 0.0) if lab is None else (lab.clearance_error, lab.sweep_tilt)
+    if correction is not None:
+        g_err -= correction.clearance_error  # the lab zeroes its z axis at the reference
     blocks = []
+    done = 0
     for g in proto.clearances:
-        gam = plant.effectiveness_many(x, g, 0.0)  # (s, 3, n) per ampere of coil current
+        gam = plant.effectiveness_many(x_true, g + g_err, tilt)  # (s, 3, n) per ampere
         for k in range(n):
             for c in proto.currents:
                 cmd = np.zeros((x.size, n))
                 cmd[:, k] = c
-                actual = plant.amplifier(cmd)[:, k]  # only amplifier k is enabled
-                w = cell.read(gam[:, :, k] * actual[:, None], rng)
+                actual = plant.amplifier_at_calibration(cmd)[:, k]  # only amplifier k is on
+                true = gam[:, :, k] * actual[:, None]
+                if lab is not None:
+                    true = lab.read(true, (done + np.arange(x.size)) / total)
+                done += x.size
+                w = cell.read(true, rng)
+                if correction is not None:
+                    w = correction.correct(w)
                 blocks.append((np.full(x.size, k), np.full(x.size, c), x, np.full(x.size, g), w))
     coil, command, px, pz, wrench = (np.concatenate(parts) for parts in zip(*blocks, strict=True))
     return Measurements(coil.astype(np.intp), command, px, pz, wrench, cell.sigma)

@@ -51,6 +51,7 @@ the commutation model; the tilt of the coil within the field is neglected (secon
 from __future__ import annotations
 
 import array
+import copy
 import functools
 import math
 
@@ -60,7 +61,7 @@ from allocator.arrays import FloatArray, as_float_array
 from allocator.errors import ProblemError
 
 from .geometry import coil_frame, stage_wrench
-from .true_params import Tolerances, TrueMaglevParameters
+from .true_params import ImperfectionDraw, Imperfections, Tolerances, TrueMaglevParameters
 
 __all__ = [
     "MU0",
@@ -69,6 +70,8 @@ __all__ = [
     "coil_table",
     "effective_force_depth",
     "field_on_grid",
+    "shape_basis",
+    "shaped_tables",
     "underside_amplitude",
 ]
 
@@ -159,15 +162,19 @@ class CoilTable:
     point [N·m/A], stored multiplied by :math:`e^{k_0 g}`.
     """
 
-    def __init__(self, tp: TrueMaglevParameters) -> None:
+    def __init__(
+        self, tp: TrueMaglevParameters, coil: tuple[float, float, float, float] | None = None
+    ) -> None:
         p = tp.base
         self.k0 = math.pi / p.tau_n
         self.du = tp.grid_step
         self.gaps = np.arange(tp.gap_min, tp.gap_max + 0.5 * tp.gap_step, tp.gap_step)
         self.dg = tp.gap_step
         k, src, n_fft = _spectrum(tp)
-        hc, cw, b = tp.coil_height, tp.bundle_width, p.tau_n
-        scale = tp.active_length * p.turns
+        hc, cw, b, ell = (
+            (tp.coil_height, tp.bundle_width, p.tau_n, tp.active_length) if coil is None else coil
+        )
+        scale = ell * p.turns
         with np.errstate(divide="ignore", invalid="ignore"):
             r = np.sinc(k * cw / (2.0 * np.pi))
             dr = np.where(k > 0, (np.cos(k * cw / 2.0) - r) / k, 0.0)
@@ -277,6 +284,56 @@ def coil_table(tp: TrueMaglevParameters) -> CoilTable:
     return CoilTable(tp)
 
 
+#: Relative central-difference step of the shape derivatives of :func:`shape_basis`.
+SHAPE_STEP = 0.02
+
+
+@functools.lru_cache(maxsize=4)
+def shape_basis(tp: TrueMaglevParameters) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    r"""The nominal coil table and its derivatives in the coil's shape, as flat arrays.
+
+    Returns ``(T, dT/d ln c_w, dT/d ln h_c, dT/d b)`` (each (3, gaps·u), the layout of
+    :attr:`CoilTable.flat`), by central differences of step :data:`SHAPE_STEP` (of the
+    bundle width and height, and of τn for the pitch b). The magnet array is the
+    nominal one in every build; only the coil's current distribution changes. A coil
+    with relative errors :math:`(\epsilon_w, \epsilon_h, \epsilon_\ell)` and pitch error
+    :math:`\Delta b` then has the table
+    :math:`(1 + \epsilon_\ell)(T + \epsilon_w T_w + \epsilon_h T_h + \Delta b\,T_b)`,
+    exact to first order (the linear combination keeps a draw cheap: no FFT per coil).
+    Six builds of about 0.15 s each, cached per parameter set.
+    """
+    p = tp.base
+    hc, cw, b, ell = tp.coil_height, tp.bundle_width, p.tau_n, tp.active_length
+    h = SHAPE_STEP
+
+    def flat(c: tuple[float, float, float, float]) -> FloatArray:
+        return CoilTable(tp, c).flat
+
+    t0 = coil_table(tp).flat
+    dw = (flat((hc, cw * (1 + h), b, ell)) - flat((hc, cw * (1 - h), b, ell))) / (2 * h)
+    dh = (flat((hc * (1 + h), cw, b, ell)) - flat((hc * (1 - h), cw, b, ell))) / (2 * h)
+    db = (flat((hc, cw, b * (1 + h), ell)) - flat((hc, cw, b * (1 - h), ell))) / (2 * h * b)
+    return t0, dw, dh, db
+
+
+def shaped_tables(tp: TrueMaglevParameters, shape: FloatArray) -> list[CoilTable]:
+    """One :class:`CoilTable` per coil for per-coil shape errors ``shape`` (N, 4).
+
+    Columns: relative bundle width, relative coil height, relative effective length,
+    pitch error [m] (:attr:`~plants.maglev.true_params.ImperfectionDraw.shape`); the
+    tables are :func:`shape_basis`'s linear combinations.
+    """
+    t0, dw, dh, db = shape_basis(tp)
+    base = coil_table(tp)
+    out = []
+    for ew, eh, el, eb in np.asarray(shape, dtype=np.float64):
+        t = copy.copy(base)
+        t.flat = np.asarray((1.0 + el) * (t0 + ew * dw + eh * dh + eb * db))
+        t._columns = None
+        out.append(t)
+    return out
+
+
 class TrueMaglevActuator:
     """The "measured" actuator: finite array, harmonics, tolerances.
 
@@ -287,7 +344,16 @@ class TrueMaglevActuator:
     tolerances
         Coil offsets and amplifier errors; ``None`` draws them with ``seed``.
     seed
-        Seed for :meth:`Tolerances.draw` when ``tolerances`` is None (default 0).
+        Seed for :meth:`Tolerances.draw` when ``tolerances`` is None (default 0), and
+        for :meth:`ImperfectionDraw.draw` when ``imperfections`` are spreads.
+    imperfections
+        What no model contains (issue 24): ``None`` (default) for none, the in-family
+        plant; :class:`~plants.maglev.true_params.Imperfections` spreads drawn with
+        ``seed``; or a given :class:`~plants.maglev.true_params.ImperfectionDraw`. The
+        coil shapes and the amplifier drift act on the actuator; the load cell, the
+        clearance reference, the sweep axis and its tilt act only on what
+        :mod:`~plants.maglev.measurement` and :mod:`~plants.maglev.calibration` read
+        (:attr:`lab`).
 
     Notes
     -----
@@ -303,6 +369,7 @@ class TrueMaglevActuator:
         params: TrueMaglevParameters | None = None,
         tolerances: Tolerances | None = None,
         seed: int = 0,
+        imperfections: Imperfections | ImperfectionDraw | None = None,
     ) -> None:
         self.params = params if params is not None else TrueMaglevParameters()
         n = self.params.base.n_coils
@@ -318,6 +385,23 @@ class TrueMaglevActuator:
         ) * self.params.base.coil_pitch
         self.coil_centres: FloatArray = self.nominal_centres + self.tolerances.coil_offsets
         self.table = coil_table(self.params)
+        if isinstance(imperfections, Imperfections):
+            imperfections = ImperfectionDraw.draw(imperfections, n, seed)
+        elif imperfections is not None and not isinstance(imperfections, ImperfectionDraw):
+            raise ProblemError(
+                f"imperfections: expected Imperfections, ImperfectionDraw or None, got "
+                f"{type(imperfections).__name__}"
+            )
+        #: The drawn imperfections (None: the in-family plant).
+        self.lab: ImperfectionDraw | None = imperfections
+        #: Per-coil tables when the coil shapes differ (None: every coil uses :attr:`table`).
+        self.tables: list[CoilTable] | None = None
+        if imperfections is not None and np.any(imperfections.shape != 0):
+            if imperfections.shape.shape != (n, 4):
+                raise ProblemError(
+                    f"imperfections.shape: expected ({n}, 4), got {imperfections.shape.shape}"
+                )
+            self.tables = shaped_tables(self.params, imperfections.shape)
         self._centre_list = [float(c) for c in self.coil_centres]
         self._geometry = (float(self.params.base.force_depth), float(self.params.base.com_height))
 
@@ -341,7 +425,12 @@ class TrueMaglevActuator:
         cth, sth = np.cos(th)[:, None], np.sin(th)[:, None]
         x1, z1, c = x[:, None], z[:, None], self.coil_centres[None, :]
         u, gap = coil_frame(x1, z1, cth, sth, c, f)
-        ftx, ftz, mom = self.table.lookup(u, gap)
+        if self.tables is None:
+            ftx, ftz, mom = self.table.lookup(u, gap)
+        else:
+            ftx, ftz, mom = np.stack(
+                [t.lookup(u[:, k], gap[:, k]) for k, t in enumerate(self.tables)], axis=-1
+            )
         return np.stack(stage_wrench(ftx, ftz, mom, x1, z1, cth, sth, c, f, p.com_height), axis=1)
 
     def effectiveness_one(self, px: float, pz: float, theta: float) -> FloatArray:
@@ -351,9 +440,13 @@ class TrueMaglevActuator:
         """
         f, h = self._geometry
         cth, sth = math.cos(theta), math.sin(theta)
-        lookup = self.table.lookup_one
+        lookups = (
+            [self.table.lookup_one] * len(self._centre_list)
+            if self.tables is None
+            else [t.lookup_one for t in self.tables]
+        )
         cols = []
-        for c in self._centre_list:
+        for c, lookup in zip(self._centre_list, lookups, strict=True):
             u, gap = coil_frame(px, pz, cth, sth, c, f)
             ftx, ftz, mom = lookup(u, gap)
             cols.append(stage_wrench(ftx, ftz, mom, px, pz, cth, sth, c, f, h))
@@ -363,6 +456,22 @@ class TrueMaglevActuator:
         """Actual coil currents for commands (..., N) [A].
 
         :math:`i_k = g_k i_{k,cmd} + o_k`.
+        """
+        i = np.asarray(commanded, dtype=np.float64)
+        tol = self.tolerances
+        if self.lab is not None and (
+            self.lab.amp_gain_drift.any() or self.lab.amp_offset_drift.any()
+        ):
+            gain = tol.amp_gains + self.lab.amp_gain_drift
+            return np.asarray(gain * i + tol.amp_offsets + self.lab.amp_offset_drift)
+        return np.asarray(tol.amp_gains * i + tol.amp_offsets, dtype=np.float64)
+
+    def amplifier_at_calibration(self, commanded: object) -> FloatArray:
+        """Actual coil currents during the lab's sweeps (before the amplifier drift) [A].
+
+        :math:`i_k = g_k i_{k,cmd} + o_k`: :meth:`amplifier` without the drift of
+        :attr:`lab`; what :mod:`~plants.maglev.measurement` and
+        :mod:`~plants.maglev.calibration` see.
         """
         i = np.asarray(commanded, dtype=np.float64)
         tol = self.tolerances

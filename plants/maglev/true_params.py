@@ -21,7 +21,14 @@ from allocator.errors import ProblemError
 from .._params import Param
 from .params import MaglevParameters
 
-__all__ = ["Tolerances", "TrueMaglevParameters"]
+__all__ = [
+    "CELL_ARM",
+    "IMPERFECTIONS",
+    "ImperfectionDraw",
+    "Imperfections",
+    "Tolerances",
+    "TrueMaglevParameters",
+]
 
 _SOURCES: dict[str, tuple[str, str]] = {
     "magnet_height": (
@@ -241,3 +248,271 @@ class Tolerances:
             object.__setattr__(self, name, a)
         if (np.asarray(self.amp_gains) <= 0).any():
             raise ProblemError(f"Tolerances.amp_gains: must be > 0, got {self.amp_gains}")
+
+
+# ---- imperfections outside every model's family (issue 24) --------------------------------
+
+_IMPERFECTION_SOURCES: dict[str, tuple[str, str]] = {
+    "shape_std": (
+        "-",
+        "[ESTIMATE] 3 % (1σ) per-coil relative error of the bundle width and of the coil "
+        "height: hand-wound coils of 10 mm bundles whose wire layers pack to ±0.3 mm "
+        "(one wire diameter of a 0.5 mm wire, half of it per side), issue 24's default",
+    ),
+    "length_std": (
+        "-",
+        "[ESTIMATE] 1 % (1σ) per-coil effective length error: the end turns' shape and the "
+        "potting of a 85 mm long side vary by about 1 mm",
+    ),
+    "pitch_std": (
+        "m",
+        "[ESTIMATE] 0.1 mm (1σ) per-coil error of the bundle-centre spacing (winding pitch) "
+        "of a former-wound coil",
+    ),
+    "cell_gain_std": (
+        "-",
+        "[ESTIMATE] 0.5 % (1σ) per-channel gain error of a 6-axis strain-gauge load cell "
+        "used with its factory calibration (typical 0.5-1 % of full scale), issue 24's "
+        "default",
+    ),
+    "cell_crosstalk_std": (
+        "-",
+        "[ESTIMATE] 0.5 % (1σ) off-diagonal crosstalk between Fx and Fz (and, times a "
+        "10 mm arm, from each force into Ty): the 1-2 % crosstalk datasheets quote, "
+        "half of it after the factory decoupling matrix; issue 24's default",
+    ),
+    "cell_drift_std": (
+        "N",
+        "[ESTIMATE] 10 mN (1σ) zero drift of each force channel over the whole sweep "
+        "campaign (hours; a few mK of temperature on a 0.02 N-noise cell); Ty drifts by "
+        "this times 10 mm",
+    ),
+    "clearance_ref_std": (
+        "m",
+        "[ESTIMATE] 20 µm (1σ) error of the clearance reference of the sweeps (the zero of "
+        "the z stage set against a shim or by eye), issue 24's default",
+    ),
+    "position_noise_std": (
+        "m",
+        "[ESTIMATE] 2 µm (1σ) random positioning error of the sweep axis per position "
+        "(a ball-screw H-drive with a rotary encoder)",
+    ),
+    "position_scale_std": (
+        "-",
+        "[ESTIMATE] 100 ppm (1σ) scale error of the sweep axis (lead error of a C5 ball screw, "
+        "thermal expansion of the frame)",
+    ),
+    "sweep_tilt_std": (
+        "rad",
+        "[ESTIMATE] 50 µrad (1σ) constant tilt θ of the translator in the sweep fixture "
+        "(levelled to 0.05 mm/m)",
+    ),
+    "amp_gain_drift_std": (
+        "-",
+        "[ESTIMATE] 0.05 % (1σ) amplifier gain change between the calibration and operation "
+        "(current-sense shunt tempco 25 ppm/K over 20 K of amplifier warm-up)",
+    ),
+    "amp_offset_drift_std": (
+        "A",
+        "[ESTIMATE] 2 mA (1σ) amplifier offset change between calibration and operation "
+        "(10 µV/K op-amp offset drift on a 0.1 Ω shunt over 20 K of warm-up)",
+    ),
+}
+
+#: The imperfections, each with its own switch, and the σ fields each one scales.
+IMPERFECTIONS: dict[str, tuple[str, ...]] = {
+    "coil_shape": ("shape_std", "length_std", "pitch_std"),
+    "load_cell_gain": ("cell_gain_std",),
+    "load_cell_crosstalk": ("cell_crosstalk_std",),
+    "load_cell_drift": ("cell_drift_std",),
+    "clearance_reference": ("clearance_ref_std",),
+    "sweep_position": ("position_noise_std", "position_scale_std"),
+    "sweep_tilt": ("sweep_tilt_std",),
+    "amplifier_drift": ("amp_gain_drift_std", "amp_offset_drift_std"),
+}
+#: Arm [m] that turns a force-channel crosstalk or drift into the Ty channel's [N·m].
+CELL_ARM = 0.01
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """Spreads of the imperfections no commutation model contains, each switchable.
+
+    Every σ has a unit and an estimate (:meth:`table`). ``Imperfections()`` is the
+    default magnitude of each; :meth:`none` switches all off (the in-family plant of
+    the measured-Γ issue), :meth:`only` keeps one, :meth:`scaled` multiplies every σ
+    (the sweep's level).
+
+    Parameters
+    ----------
+    shape_std, length_std
+        Per-coil relative errors (1σ) of bundle width and coil height, and of the
+        effective length [-].
+    pitch_std
+        Per-coil error of the bundle-centre spacing [m].
+    cell_gain_std, cell_crosstalk_std
+        Load-cell channel gain errors and off-diagonal crosstalk [-].
+    cell_drift_std
+        Load-cell zero drift over the sweep campaign, per force channel [N].
+    clearance_ref_std
+        Error of the clearance reference of the sweeps [m].
+    position_noise_std, position_scale_std
+        Sweep-axis random positioning error [m] and scale error [-].
+    sweep_tilt_std
+        Tilt θ of the translator during the sweeps [rad].
+    amp_gain_drift_std, amp_offset_drift_std
+        Amplifier gain [-] and offset [A] changes between calibration and operation.
+    """
+
+    shape_std: float = 0.03
+    length_std: float = 0.01
+    pitch_std: float = 0.1e-3
+    cell_gain_std: float = 0.005
+    cell_crosstalk_std: float = 0.005
+    cell_drift_std: float = 0.01
+    clearance_ref_std: float = 20e-6
+    position_noise_std: float = 2e-6
+    position_scale_std: float = 100e-6
+    sweep_tilt_std: float = 50e-6
+    amp_gain_drift_std: float = 0.0005
+    amp_offset_drift_std: float = 0.002
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float | np.integer | np.floating)
+                or not (math.isfinite(v) and v >= 0)
+            ):
+                raise ProblemError(f"Imperfections.{f.name}: must be finite and >= 0, got {v!r}")
+            object.__setattr__(self, f.name, float(v))
+        if self.shape_std > 0.2 or self.length_std > 0.2:
+            raise ProblemError(
+                f"Imperfections.shape_std/length_std: at most 0.2 (the tables are linearised "
+                f"in the shape), got {self.shape_std}, {self.length_std}"
+            )
+
+    @classmethod
+    def none(cls) -> Imperfections:
+        """Every imperfection switched off."""
+        return cls(**{f.name: 0.0 for f in fields(cls)})
+
+    @classmethod
+    def only(cls, name: str, base: Imperfections | None = None) -> Imperfections:
+        """Only imperfection ``name`` (a key of :data:`IMPERFECTIONS`) at ``base``'s σ."""
+        if name not in IMPERFECTIONS:
+            raise ProblemError(
+                f"imperfection: expected one of {tuple(IMPERFECTIONS)}, got {name!r}"
+            )
+        src = base if base is not None else cls()
+        keep = IMPERFECTIONS[name]
+        return cls(**{f.name: getattr(src, f.name) if f.name in keep else 0.0 for f in fields(cls)})
+
+    def scaled(self, level: float) -> Imperfections:
+        """Every σ times ``level`` (>= 0)."""
+        if not (math.isfinite(level) and level >= 0):
+            raise ProblemError(f"level: must be finite and >= 0, got {level!r}")
+        return Imperfections(**{f.name: getattr(self, f.name) * level for f in fields(self)})
+
+    def active(self) -> tuple[str, ...]:
+        """The imperfections with a nonzero σ."""
+        return tuple(
+            k for k, names in IMPERFECTIONS.items() if any(getattr(self, n) for n in names)
+        )
+
+    def table(self) -> tuple[Param, ...]:
+        """Every σ with its unit and source."""
+        return tuple(
+            Param(f.name, float(getattr(self, f.name)), *_IMPERFECTION_SOURCES[f.name])
+            for f in fields(self)
+        )
+
+
+def _stream(seed: int, name: str) -> np.random.Generator:
+    """An independent generator per (seed, imperfection): one switch never moves another."""
+    return np.random.default_rng([int(seed), 24, *name.encode()])
+
+
+@dataclass(frozen=True)
+class ImperfectionDraw:
+    """One seeded draw of :class:`Imperfections` (what the lab and the actuator really are).
+
+    Parameters
+    ----------
+    spreads
+        The σ's drawn from.
+    shape
+        Per coil (N, 4): relative bundle width, relative coil height, relative effective
+        length and absolute pitch errors [-, -, -, m].
+    cell_matrix
+        The load cell's reading of a true ``[Fx, Fz, Ty]``, (3, 3): identity plus gain
+        errors on the diagonal, crosstalk off it (Ty rows and columns through
+        :data:`CELL_ARM`).
+    cell_drift
+        Zero drift of ``[Fx, Fz, Ty]`` at the end of the campaign [N, N, N·m] (linear in
+        the reading's index from 0).
+    clearance_error
+        True minus indicated clearance of the sweeps [m].
+    position_scale
+        Relative scale error of the sweep axis [-].
+    position_noise
+        Generator seed of the per-position error (drawn per position by :meth:`position`).
+    sweep_tilt
+        θ of the translator during the sweeps [rad].
+    amp_gain_drift, amp_offset_drift
+        Per coil, operating minus calibration-time gain [-] and offset [A].
+    """
+
+    spreads: Imperfections
+    shape: FloatArray
+    cell_matrix: FloatArray
+    cell_drift: FloatArray
+    clearance_error: float
+    position_scale: float
+    position_noise: int
+    sweep_tilt: float
+    amp_gain_drift: FloatArray
+    amp_offset_drift: FloatArray
+
+    @classmethod
+    def draw(cls, spreads: Imperfections, n_coils: int, seed: int) -> ImperfectionDraw:
+        """Normal draws, one independent stream per imperfection (deterministic in seed)."""
+        s = spreads
+        r = _stream(seed, "coil_shape")
+        shape = r.normal(0.0, 1.0, (n_coils, 4)) * np.array(
+            [s.shape_std, s.shape_std, s.length_std, s.pitch_std]
+        )
+        c = np.eye(3)
+        c[np.diag_indices(3)] += _stream(seed, "load_cell_gain").normal(0.0, s.cell_gain_std, 3)
+        x = _stream(seed, "load_cell_crosstalk").normal(0.0, s.cell_crosstalk_std, 6)
+        c[0, 1], c[1, 0] = x[0], x[1]
+        c[2, 0], c[2, 1] = x[2] * CELL_ARM, x[3] * CELL_ARM
+        c[0, 2], c[1, 2] = x[4] / CELL_ARM, x[5] / CELL_ARM
+        d = _stream(seed, "load_cell_drift").normal(0.0, s.cell_drift_std, 3) * np.array(
+            [1.0, 1.0, CELL_ARM]
+        )
+        clr = float(_stream(seed, "clearance_reference").normal(0.0, s.clearance_ref_std))
+        rp = _stream(seed, "sweep_position")
+        scale = float(rp.normal(0.0, s.position_scale_std))
+        noise_seed = int(rp.integers(0, 2**31))
+        tilt = float(_stream(seed, "sweep_tilt").normal(0.0, s.sweep_tilt_std))
+        ra = _stream(seed, "amplifier_drift")
+        gd = ra.normal(0.0, s.amp_gain_drift_std, n_coils)
+        od = ra.normal(0.0, s.amp_offset_drift_std, n_coils)
+        return cls(s, shape, c, d, clr, scale, noise_seed, tilt, gd, od)
+
+    def position(self, px: FloatArray) -> FloatArray:
+        """True sweep-axis positions for indicated ``px`` [m] (scale and random error)."""
+        x = np.asarray(px, dtype=np.float64)
+        out = x * (1.0 + self.position_scale)
+        if self.spreads.position_noise_std:
+            rng = np.random.default_rng(self.position_noise)
+            out = out + rng.normal(0.0, self.spreads.position_noise_std, x.shape)
+        return np.asarray(out, dtype=np.float64)
+
+    def read(self, wrench: FloatArray, fraction: FloatArray) -> FloatArray:
+        """What the load cell indicates for true wrenches (k, 3) read at campaign
+        ``fraction`` in [0, 1] (k,): ``C w + fraction · drift``."""
+        w = np.asarray(wrench, dtype=np.float64)
+        return np.asarray(w @ self.cell_matrix.T + np.outer(fraction, self.cell_drift))
