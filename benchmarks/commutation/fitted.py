@@ -17,11 +17,13 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibration import LabSettings
 from plants.maglev.fit import FitResult
 from plants.maglev.measurement import SweepProtocol
 from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_params import Imperfections
 
-from .models import Commutations, held_out_error
+from .models import LAB_PROTOCOL, Commutations, held_out_error
 from .true import ripple_metrics
 
 __all__ = [
@@ -35,7 +37,10 @@ __all__ = [
 ]
 
 #: Position spacings [m] of the readings study (the default protocol's is 0.75 mm).
-READING_STEPS = (4e-3, 2e-3, 1e-3, 0.75e-3, 0.5e-3)
+#: With the four clearances of LAB_PROTOCOL the budget of 30 000 readings allows 1 mm.
+READING_STEPS = (4e-3, 2e-3, 1.5e-3, 1e-3)
+#: Readings of LAB_PROTOCOL over the 5-coil stroke (fit_summary names the protocol by it).
+LAB_READINGS = LAB_PROTOCOL.readings(10, LinearMaglevActuator().scheme(5).stroke)
 #: Tolerance draws of the generalisation check (draw 1 is the report's).
 GENERALISATION_DRAWS = (2, 3, 4)
 #: Ripple limits of the fitted model [N, N·m] and the factor over section V.
@@ -59,7 +64,7 @@ def fit_summary(com: Commutations, clearance: float) -> dict[str, Any]:
     m = com.measurements
     true_delta = tol.coil_offsets - tol.coil_offsets.mean()
     true_scale = tol.amp_gains / tol.amp_gains.mean()
-    protocol = SweepProtocol()
+    protocol = LAB_PROTOCOL if com.measurements.readings == LAB_READINGS else SweepProtocol()
     return {
         "readings": fit.readings,
         "budget": protocol.max_readings,
@@ -109,8 +114,9 @@ def readings_study(
             plant,
             calibration_seed=0,
             fit_seed=fit_seed,
-            protocol=SweepProtocol(step=step),
+            protocol=SweepProtocol(step=step, clearances=LAB_PROTOCOL.clearances),
             calibration=com.calibration,
+            lab=LabSettings(),
         )
         ripple = {}
         for n in schemes:
@@ -143,8 +149,10 @@ def generalisation(
     """Open-loop ripple of section V and of the fitted model on other tolerance draws."""
     out: dict[str, Any] = {}
     for d in draws:
-        plant = TrueMaglevActuator(seed=d)
-        com = Commutations.build(act, plant, calibration_seed=calibration_seed, fit_seed=fit_seed)
+        plant = TrueMaglevActuator(seed=d, imperfections=Imperfections())
+        com = Commutations.build(
+            act, plant, calibration_seed=calibration_seed, fit_seed=fit_seed, lab=LabSettings()
+        )
         per: dict[str, Any] = {}
         for n in schemes:
             x = np.linspace(*act.scheme(n).stroke, 4001)
@@ -154,7 +162,7 @@ def generalisation(
                 row[name] = {key: m[key] for key in ("fx_rms_N", "fz_rms_N", "ty_rms_Nm")}
             per[str(n)] = row
         per["held_out_max_error_pct"] = (
-            100.0 * held_out_error(com, clearance, SweepProtocol().step)["max_error_fraction"]
+            100.0 * held_out_error(com, clearance, LAB_PROTOCOL.step)["max_error_fraction"]
         )
         out[str(d)] = per
     return out

@@ -40,6 +40,8 @@ __all__ = [
     "ORACLE_U",
     "Commutations",
     "held_out_error",
+    "operating_amplifier",
+    "oracle_map",
 ]
 
 MODELS = ("nominal", "section_v", "fitted", "oracle")
@@ -122,7 +124,7 @@ class Commutations:
         else:
             m = measure(plant, stroke, protocol, seed=fit_seed)
         fit = fit_profile(m, act.params, settings)
-        table = TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS) if oracle else None
+        table = oracle_map(plant) if oracle else None
         return cls(act, plant, cal, m, fit, table)
 
     def plan(self, name: str, n: int) -> Plan:
@@ -146,8 +148,7 @@ class Commutations:
         if name == "oracle":
             if self.oracle_model is None:
                 raise KeyError("model: 'oracle' was not built (Commutations.build(oracle=False))")
-            tol = self.plant.tolerances
-            return act.plan(n, model=self.oracle_model, correction=(tol.amp_gains, tol.amp_offsets))
+            return act.plan(n, model=self.oracle_model, correction=operating_amplifier(self.plant))
         raise KeyError(f"model: expected one of {MODELS}, got {name!r}")
 
     def true_wrench(
@@ -158,6 +159,26 @@ class Commutations:
         res = self.plan(name, n).run(np.broadcast_to(wrench, (x.size, 3)), poses)
         cmd = res.currents if res.commanded is None else res.commanded
         return self.plant.wrench_many(cmd, x, clearance)
+
+
+def operating_amplifier(plant: TrueMaglevActuator) -> tuple[FloatArray, FloatArray]:
+    """The amplifiers' true gains and offsets in operation (after any drift, issue 24)."""
+    tol = plant.tolerances
+    if plant.lab is None:
+        return tol.amp_gains, tol.amp_offsets
+    return tol.amp_gains + plant.lab.amp_gain_drift, tol.amp_offsets + plant.lab.amp_offset_drift
+
+
+def oracle_map(plant: TrueMaglevActuator) -> TabulatedModel:
+    """The true field as a map at the true coil centres: one map per coil when the coil
+    shapes differ (issue 24), else :meth:`TabulatedModel.from_field`'s shared one."""
+    if plant.tables is None:
+        return TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)
+    grid_u, grid_g = np.meshgrid(ORACLE_U, ORACLE_GAPS)
+    values = np.stack([t.lookup(grid_u, grid_g) for t in plant.tables])  # (N, 3, gaps, u)
+    return TabulatedModel(
+        plant.params.base, ORACLE_U, ORACLE_GAPS, values, plant.tolerances.coil_offsets, "zero"
+    )
 
 
 def held_out_error(

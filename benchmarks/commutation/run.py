@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibration import LabSettings
+from plants.maglev.true import TrueMaglevActuator
 
 from ..constants import CLEARANCE, SWEEP_SPEED, WRENCH
 from ..options import scheme_counts
@@ -28,6 +30,7 @@ from ..report import (
     run_meta,
     save_figure,
 )
+from .budget import budget_report, budget_rows, error_budget
 from .fitted import (
     GENERALISATION_DRAWS,
     READING_STEPS,
@@ -36,11 +39,11 @@ from .fitted import (
     readings_study,
     targets,
 )
-from .models import MODEL_LABELS, MODELS
+from .models import MODEL_LABELS, MODELS, Commutations
 from .plots import delay_plot, readings_plot, ripple_models_plot, tracking_plot, wrench_plot
 from .report import true_plant_report
 from .report_models import models_report
-from .true import SEEDS, TrueBench
+from .true import SEEDS, TrueBench, ripple_metrics
 
 __all__ = [
     "CLEARANCE",
@@ -267,9 +270,20 @@ def run(
     act = LinearMaglevActuator()
     # 4 kHz sample rate at 0.02 m/s is a 5 µm step; --quick uses 0.25 mm
     step = 0.25e-3 if quick else SWEEP_SPEED / act.params.sample_rate
-    prog = Progress(NAME, 2 * len(schemes_n) + 3, enabled=verbose)
-    bench = TrueBench(act, WRENCH, CLEARANCE, quick)
-    prog.step(f"true plant tables, calibration, {bench.models.fit.readings}-reading fit")
+    rows = budget_rows()
+    prog = Progress(NAME, 2 * len(schemes_n) + 4 + len(rows), enabled=verbose)
+    bench = TrueBench(act, WRENCH, CLEARANCE, quick, lab=LabSettings())
+    prog.step(
+        f"true plant with {len(bench.imperfections.active())} imperfections, calibrations, "
+        f"{bench.models.fit.readings}-reading fit"
+    )
+    in_family = Commutations.build(
+        act,
+        TrueMaglevActuator(seed=SEEDS["tolerances"]),
+        calibration_seed=SEEDS["load_cell_noise"],
+        fit_seed=SEEDS["fit_load_cell"],
+    )
+    prog.step("the in-family plant of the measured-Γ issue, its calibration and fit")
     sweeps: dict[int, dict[str, Any]] = {}
     schemes: dict[str, dict[str, Any]] = {}
     ripples: dict[int, dict[str, Any]] = {}
@@ -280,6 +294,12 @@ def run(
         ripples[n] = bench.ripple(n, sweeps[n]["x"])
         schemes[str(n)]["ripple_models"] = ripples[n]["metrics"].pop("models")
         schemes[str(n)]["ripple"] = ripples[n]["metrics"]
+        schemes[str(n)]["ripple_models_in_family"] = {
+            name: ripple_metrics(
+                in_family.true_wrench(name, n, sweeps[n]["x"], CLEARANCE, WRENCH) - WRENCH
+            )
+            for name in MODELS
+        }
         prog.step(f"{n} active coils, {sweeps[n]['x'].size} samples, ripple")
         schemes[str(n)]["tracking"], runs[n] = bench.tracking(n)
         schemes[str(n)]["tracking_models"], _ = bench.tracking_models(n, runs[n])
@@ -293,7 +313,23 @@ def run(
             "peak_current_limit_A": act.params.peak_current,
         }
         prog.step(f"{n} active coils, closed loop")
+    budget, detection = error_budget(
+        act,
+        schemes=schemes_n,
+        clearance=CLEARANCE,
+        wrench=WRENCH,
+        seeds=dict(SEEDS),
+        samples=501 if quick else 2001,
+        progress=lambda row: prog.step(f"error budget: {row}"),
+    )
+    for n in schemes_n:
+        schemes[str(n)]["error_budget"] = budget[str(n)]
     measured = _measured_models(act, bench, schemes, schemes_n, quick)
+    measured["error_budget_detection"] = detection
+    measured["imperfections"] = {
+        p.name: {"value": p.value, "unit": p.unit, "source": p.source}
+        for p in bench.imperfections.table()
+    }
     prog.step("readings study and other tolerance draws")
     out.mkdir(parents=True, exist_ok=True)
     plots = _plots(act, sweeps, out)
@@ -336,6 +372,8 @@ def run(
         + true_plant_report(schemes, bench, true_plots)
         + "\n"
         + models_report(schemes, measured, model_plots)
+        + "\n"
+        + budget_report(budget, detection)
     )
     atomic_write_text(out / "report.md", text)
     return results
@@ -357,7 +395,7 @@ def _measured_models(
         clearance=CLEARANCE,
         wrench=WRENCH,
         fit_seed=SEEDS["fit_load_cell"],
-        steps=(2e-3, 0.75e-3) if quick else READING_STEPS,
+        steps=(2e-3, 1e-3) if quick else READING_STEPS,
     )
     general = generalisation(
         act,

@@ -20,15 +20,15 @@ import numpy as np
 
 from allocator.arrays import FloatArray
 from plants.maglev.actuator import LinearMaglevActuator
-from plants.maglev.calibration import CalibrationResult, calibrate
+from plants.maglev.calibration import CalibrationResult, LabSettings, calibrate
 from plants.maglev.control import ClosedLoopResult, ControllerSettings, simulate
 from plants.maglev.true import TrueMaglevActuator
-from plants.maglev.true_params import Tolerances
+from plants.maglev.true_params import Imperfections, Tolerances
 from plants.maglev.true_setpoints import Setpoint, move
 
 from ..constants import FAST_ACCEL, FAST_FRACTION, FAST_SPEED, N_ACTIVE
 from ..constants import SWEEP_SPEED as SLOW_SPEED
-from .models import MODELS, Commutations
+from .models import MODELS, Commutations, operating_amplifier
 
 __all__ = [
     "FAST_ACCEL",
@@ -112,16 +112,32 @@ class TrueBench:
         The constant wrench and clearance of the open-loop sweep (§V).
     quick
         Shorter slow sweep (for tests).
+    imperfections
+        The plant's imperfections outside every model's family (issue 24; default: all at
+        their default magnitudes). ``Imperfections.none()`` is the in-family plant of the
+        measured-Γ issue.
+    lab
+        The lab's references for the fitted model's sweeps: the lab-grade chain
+        calibration and :data:`~benchmarks.commutation.models.LAB_PROTOCOL` (None:
+        today's protocol on the uncalibrated chain).
     """
 
     def __init__(
-        self, model: LinearMaglevActuator, wrench: FloatArray, clearance: float, quick: bool
+        self,
+        model: LinearMaglevActuator,
+        wrench: FloatArray,
+        clearance: float,
+        quick: bool,
+        imperfections: Imperfections | None = None,
+        lab: LabSettings | None = None,
     ) -> None:
         self.model = model
         self.wrench = np.asarray(wrench, dtype=np.float64)
         self.clearance = float(clearance)
         self.quick = quick
-        self.plant = TrueMaglevActuator(seed=SEEDS["tolerances"])
+        self.imperfections = imperfections if imperfections is not None else Imperfections()
+        self.lab = lab
+        self.plant = TrueMaglevActuator(seed=SEEDS["tolerances"], imperfections=self.imperfections)
         self.ideal = TrueMaglevActuator(
             self.plant.params.ideal(), Tolerances.none(self.model.n_coils)
         )
@@ -144,6 +160,7 @@ class TrueBench:
             calibration_seed=SEEDS["load_cell_noise"],
             fit_seed=SEEDS["fit_load_cell"],
             calibration=self.calibration,
+            lab=lab,
         )
         self.dt = 1.0 / model.params.sample_rate
 
@@ -239,14 +256,14 @@ class TrueBench:
         gain; this shows what that alone does to the fast move (schemes of 5-7 coils).
         """
         _, fast = self.setpoints(n)
-        tol = self.plant.tolerances
-        scale = float(tol.amp_gains.mean())
+        gains, offsets = operating_amplifier(self.plant)
+        scale = float(gains.mean())
         oracle = self.models.oracle_model
         if oracle is None:  # TrueBench builds it; never the nominal model in its place
             raise KeyError("force_scale_sensitivity: the oracle model was not built")
         peaks = {}
         for key, s in (("1", 1.0), ("scaled", scale)):
-            plan = self.model.plan(n, model=oracle, correction=(tol.amp_gains / s, tol.amp_offsets))
+            plan = self.model.plan(n, model=oracle, correction=(gains / s, offsets))
             run = simulate(self.plant, self.model, fast, n, plan=plan)
             peaks[key] = run.metrics()["x_peak_um"]
         return {
