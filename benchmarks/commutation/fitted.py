@@ -39,8 +39,6 @@ __all__ = [
 #: Position spacings [m] of the readings study (the default protocol's is 0.75 mm).
 #: With the four clearances of LAB_PROTOCOL the budget of 30 000 readings allows 1 mm.
 READING_STEPS = (4e-3, 2e-3, 1.5e-3, 1e-3)
-#: Readings of LAB_PROTOCOL over the 5-coil stroke (fit_summary names the protocol by it).
-LAB_READINGS = LAB_PROTOCOL.readings(10, LinearMaglevActuator().scheme(5).stroke)
 #: Tolerance draws of the generalisation check (draw 1 is the report's).
 GENERALISATION_DRAWS = (2, 3, 4)
 #: Ripple limits of the fitted model [N, N·m] and the factor over section V.
@@ -64,7 +62,7 @@ def fit_summary(com: Commutations, clearance: float) -> dict[str, Any]:
     m = com.measurements
     true_delta = tol.coil_offsets - tol.coil_offsets.mean()
     true_scale = tol.amp_gains / tol.amp_gains.mean()
-    protocol = LAB_PROTOCOL if com.measurements.readings == LAB_READINGS else SweepProtocol()
+    protocol = LAB_PROTOCOL if com.growth is not None else SweepProtocol()
     return {
         "readings": fit.readings,
         "budget": protocol.max_readings,
@@ -76,6 +74,8 @@ def fit_summary(com: Commutations, clearance: float) -> dict[str, Any]:
             "force_noise_N": float(m.sigma[0]),
             "torque_noise_Nm": float(m.sigma[2]),
         },
+        "per_coil_rank": None if com.growth is None else com.growth.rank,
+        "per_coil_cv_error": None if com.growth is None else list(com.growth.cv_error),
         "iterations": fit.iterations,
         "converged": fit.converged,
         "condition": fit.condition,

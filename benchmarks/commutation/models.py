@@ -24,7 +24,7 @@ from allocator import Plan
 from allocator.arrays import FloatArray
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.calibration import CalibrationResult, LabSettings, calibrate, calibrate_lab
-from plants.maglev.fit import FitResult, FitSettings, fit_profile
+from plants.maglev.fit import FitResult, FitSettings, GrowthResult, fit_profile, grow_per_coil
 from plants.maglev.measurement import LoadCell, Measurements, SweepProtocol, measure
 from plants.maglev.model import MaglevModel
 from plants.maglev.tabulated import TabulatedModel
@@ -89,6 +89,8 @@ class Commutations:
     oracle_model: TabulatedModel | None
     #: :attr:`allocator.Plan.compiled` of every plan made here (None: the plan's default).
     compiled: bool | None = None
+    #: The cross-validated per-coil growth of the fit (lab-grade builds only), else None.
+    growth: GrowthResult | None = None
 
     @classmethod
     def build(
@@ -109,7 +111,9 @@ class Commutations:
         With ``lab``, the fitted model's sweeps use the lab-grade calibration of the
         measurement chain (:func:`~plants.maglev.calibration.calibrate_lab`: the load
         cell against reference masses, the clearance by touch-down) and, unless
-        ``protocol`` says otherwise, :data:`LAB_PROTOCOL` (four clearances).
+        ``protocol`` says otherwise, :data:`LAB_PROTOCOL` (four clearances); the fit is
+        then grown by per-coil corrections of the cross-validated rank
+        (:func:`~plants.maglev.fit.grow_per_coil`).
         """
         stroke = act.scheme(N_ACTIVE).stroke
         cal = (
@@ -117,6 +121,7 @@ class Commutations:
             if calibration is not None
             else calibrate(plant, stroke, seed=calibration_seed)
         )
+        growth = None
         if lab is not None:
             chain = calibrate_lab(plant, LoadCell().sigma, lab, seed=fit_seed)
             proto = protocol if protocol is not None else LAB_PROTOCOL
@@ -124,8 +129,11 @@ class Commutations:
         else:
             m = measure(plant, stroke, protocol, seed=fit_seed)
         fit = fit_profile(m, act.params, settings)
+        if lab is not None:
+            growth = grow_per_coil(fit, m, act.params)
+            fit = growth.fit
         table = oracle_map(plant) if oracle else None
-        return cls(act, plant, cal, m, fit, table)
+        return cls(act, plant, cal, m, fit, table, growth=growth)
 
     def plan(self, name: str, n: int) -> Plan:
         """The closed-form plan of model ``name`` for the ``n``-coil scheme."""

@@ -57,7 +57,7 @@ map, the coil offsets :math:`\\delta_k`) is the effectiveness model, and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -72,13 +72,18 @@ from .measurement import Measurements
 from .params import MaglevParameters
 from .tabulated import TabulatedModel
 
+BoolArray = np.ndarray[tuple[int], np.dtype[np.bool_]]
+
 __all__ = [
     "MAX_BASIS",
     "MAX_ITERATIONS",
     "MAX_MAP_POINTS",
     "FitResult",
     "FitSettings",
+    "GrowthResult",
+    "GrowthSettings",
     "fit_profile",
+    "grow_per_coil",
 ]
 
 #: Largest number of B-spline basis functions per clearance and component: step 1 solves
@@ -487,3 +492,206 @@ def fit_profile(
         readings=m.readings,
         reason=reason,
     )
+
+
+# ---- the family grown where held-out readings support it (issue 24) ----------------------
+
+
+@dataclass(frozen=True)
+class GrowthSettings:
+    """Settings of :func:`grow_per_coil`.
+
+    Parameters
+    ----------
+    knot
+        Knot spacing of the per-coil correction profiles [m] (default 4 mm: a coil's
+        shape error changes its profile smoothly, the 3rd and 5th harmonics included).
+    regularisation
+        Relative weight of the curvature penalty (as :attr:`FitSettings.regularisation`).
+    ridge
+        Relative weight of a penalty on the coefficients themselves: where a coil has no
+        readings its correction is pulled to zero instead of extrapolated.
+    folds
+        Cross-validation folds (positions interleaved: position index mod ``folds``).
+    max_rank
+        Largest rank tried (None: the number of coils, a free profile per coil).
+    """
+
+    knot: float = 4e-3
+    regularisation: float = 1e-3
+    ridge: float = 1e-6
+    folds: int = 5
+    max_rank: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("knot", "regularisation", "ridge"):
+            v = getattr(self, name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not (math.isfinite(v) and v > 0)
+            ):
+                raise ProblemError(f"GrowthSettings.{name}: must be finite and > 0, got {v!r}")
+        if isinstance(self.folds, bool) or not isinstance(self.folds, int) or self.folds < 2:
+            raise ProblemError(
+                f"GrowthSettings.folds: expected an integer >= 2, got {self.folds!r}"
+            )
+        r = self.max_rank
+        if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 0):
+            raise ProblemError(f"GrowthSettings.max_rank: expected an integer >= 0, got {r!r}")
+
+
+@dataclass(frozen=True)
+class GrowthResult:
+    """The per-coil growth of a shared-profile fit, its order chosen by held-out error.
+
+    Parameters
+    ----------
+    fit
+        The grown fit (its model has one map per coil when ``rank`` > 0; else the input).
+    rank
+        The chosen rank of the per-coil corrections (0: the shared profile stays).
+    cv_error
+        Held-out RMS of the whitened residual (1.0 = the load cell's noise) per rank
+        tried, index = rank.
+    """
+
+    fit: FitResult
+    rank: int
+    cv_error: tuple[float, ...]
+
+
+def grow_per_coil(
+    fit: FitResult,
+    measurements: Measurements,
+    params: MaglevParameters | None = None,
+    settings: GrowthSettings | None = None,
+) -> GrowthResult:
+    """Grow the shared profile by per-coil low-rank corrections where the readings support it.
+
+    The model. Coil :math:`k`'s profile becomes
+    :math:`P_k(u, g) = P(u, g) + \\sum_{j \\le r} \\alpha_{kj} Q_j(u, g)`, the rank-:math:`r`
+    part of free per-coil corrections: a coil's bundle width, height or winding pitch
+    changes its profile along a few shared directions (their derivative profiles), which
+    no shared profile can hold.
+
+    The estimate. In the profile space of :func:`fit_profile` (Fx, Fz, Q, times
+    :math:`e^{\\lambda g}`), the readings' residual of ``fit`` for coil :math:`k` at
+    clearance :math:`g_j` is :math:`(a_k c + b_k) C_{kj}(u)`; :math:`C_{kj}` is a cubic
+    B-spline (knot ``settings.knot``) fitted by regularised least squares (curvature and
+    ridge penalties), each component whitened by the load cell's noise. The coefficients
+    of all coils, stacked, are truncated to rank :math:`r` by an SVD.
+
+    The order. For every :math:`r = 0 \\ldots` ``max_rank``, ``folds``-fold cross-validation
+    over the positions (each fold holds out every ``folds``-th position of every coil
+    and clearance): fitted on the rest, truncated to :math:`r`, the held-out whitened
+    residual's RMS. The rank with the least held-out error is chosen: the truth is never
+    consulted. (The shared profile and the coil parameters stay those of ``fit``, fitted
+    on all readings; the corrections are cross-validated given them.)
+    """
+    p = params if params is not None else MaglevParameters()
+    cfg = settings if settings is not None else GrowthSettings()
+    m = measurements
+    model = fit.model
+    n = int(p.n_coils)
+    f, h, lam = float(p.force_depth), float(p.com_height), float(p.lam)
+    gaps = np.asarray(model.gaps)
+
+    def to_profile(w: FloatArray) -> FloatArray:
+        y = np.array(w, dtype=np.float64)
+        y[:, 2] += (f + m.pz + h) * y[:, 0]
+        return np.asarray(y * np.exp(lam * m.pz)[:, None])
+
+    resid = to_profile(m.wrench) - to_profile(fit.predict(m))
+    sig = np.array(
+        [m.sigma[0], m.sigma[1], math.hypot(m.sigma[2], (f + float(gaps.mean()) + h) * m.sigma[0])]
+    ) * math.exp(lam * float(gaps.mean()))
+    white = resid / sig
+    u = model.coil_centres[m.coil] - m.px
+    scale = fit.gains[m.coil] * m.command + fit.offsets[m.coil]
+    lo = math.floor((u.min() - 3 * cfg.knot) / cfg.knot) * cfg.knot
+    hi = math.ceil((u.max() + 3 * cfg.knot) / cfg.knot) * cfg.knot
+    inner = np.linspace(lo, hi, round((hi - lo) / cfg.knot) + 1)
+    knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
+    nb = knots.size - 4
+    curv = np.diff(np.eye(nb), 2, axis=0)
+    pen = curv.T @ curv
+    pos_index = np.searchsorted(np.unique(m.px), m.px)
+    groups = [[np.flatnonzero((m.coil == k) & (m.pz == g)) for g in gaps] for k in range(n)]
+
+    # per (coil, clearance): its rows and their basis (per ampere) and current, once
+    basis_of = [
+        [BSpline.design_matrix(u[rows], knots, 3).toarray() for rows in per] for per in groups
+    ]
+
+    def solve(train: BoolArray) -> FloatArray:
+        """Per-coil coefficients (n, gaps·nb·3) from the readings where ``train``."""
+        out = np.zeros((n, gaps.size, nb, 3))
+        for k in range(n):
+            for j, rows in enumerate(groups[k]):
+                keep = train[rows]
+                if not keep.any():
+                    continue
+                r = rows[keep]
+                a = basis_of[k][j][keep] * scale[r, None]
+                ata = a.T @ a
+                tr = float(np.trace(ata))
+                normal = (
+                    ata
+                    + cfg.regularisation * tr / float(np.trace(pen)) * pen
+                    + cfg.ridge * tr / nb * np.eye(nb)
+                )
+                sol = np.linalg.solve(normal, a.T @ white[r])
+                sol[~(np.abs(a).sum(axis=0) > 0)] = 0.0  # no readings under it: no correction
+                out[k, j] = sol
+        return out.reshape(n, -1)
+
+    def truncations(coef: FloatArray, top: int) -> list[FloatArray]:
+        """``coef`` truncated to every rank 0..top (one SVD)."""
+        uu, ss, vt = np.linalg.svd(coef, full_matrices=False)
+        out = [np.zeros_like(coef)]
+        for rank in range(1, top + 1):
+            out.append(coef if rank >= n else np.asarray((uu[:, :rank] * ss[:rank]) @ vt[:rank]))
+        return out
+
+    def held_sse(coef: FloatArray, held: BoolArray) -> float:
+        c = coef.reshape(n, gaps.size, nb, 3)
+        total = 0.0
+        for k in range(n):
+            for j, rows in enumerate(groups[k]):
+                keep = held[rows]
+                r = rows[keep]
+                pred = (basis_of[k][j][keep] @ c[k, j]) * scale[r, None]
+                total += float(np.sum((white[r] - pred) ** 2))
+        return total
+
+    top = n if cfg.max_rank is None else min(cfg.max_rank, n)
+    sse = np.zeros(top + 1)
+    for fold in range(cfg.folds):
+        held = pos_index % cfg.folds == fold
+        for rank, c in enumerate(truncations(solve(~held), top)):
+            sse[rank] += held_sse(c, held)
+    cv = np.sqrt(sse / (3 * m.readings))
+    rank = int(np.argmin(cv))
+    if rank == 0:
+        return GrowthResult(fit, 0, tuple(float(v) for v in cv))
+    coef = truncations(solve(np.ones(m.readings, dtype=bool)), rank)[rank]
+    coef = coef.reshape(n, gaps.size, nb, 3)
+    ug = np.asarray(model.u)
+    shared = np.asarray(model.values)[0]
+    values = np.repeat(shared[None], n, axis=0)
+    basis = BSpline.design_matrix(np.clip(ug, lo, hi), knots, 3).toarray()
+    for k in range(n):
+        for j, g in enumerate(gaps):
+            dfx, dfz, dq = ((basis @ coef[k, j]) * sig).T * math.exp(-lam * g)
+            values[k, 0, j] += dfx
+            values[k, 1, j] += dfz
+            values[k, 2, j] += dq + ug * dfz  # M = Q + u Fz
+    grown = TabulatedModel(p, ug, gaps, values, model.coil_offsets, outside=model.outside)
+    res = m.wrench - _predict(grown, fit.gains, fit.offsets, m)
+    out = replace(
+        fit,
+        model=grown,
+        residual_rms=np.array([_rms(res[:, q]) for q in range(3)], dtype=np.float64),
+    )
+    return GrowthResult(out, rank, tuple(float(v) for v in cv))
