@@ -92,14 +92,17 @@ def error_budget(
                 "fitted_raw_lab": _ripple(raw, "fitted", n, x, clearance, wrench),
             }
         m = com.measurements
-        resid = m.wrench - com.fit.predict(m)
+        base = com.fit if com.growth is None else com.growth.base
+        resid = m.wrench - base.predict(m)
         per_coil = np.array(
             [np.sqrt(np.mean(resid[m.coil == k] ** 2, axis=0)) for k in range(plant.n_coils)]
         )
         detection[row] = {
-            "residual_over_noise": (com.fit.residual_rms / m.sigma).tolist(),
+            "residual_over_noise": (base.residual_rms / m.sigma).tolist(),
             "worst_coil_residual_over_noise": (per_coil.max(axis=0) / m.sigma).tolist(),
+            "grown_residual_over_noise": (com.fit.residual_rms / m.sigma).tolist(),
             "raw_lab_residual_over_noise": (raw.fit.residual_rms / m.sigma).tolist(),
+            "per_coil_rank": None if com.growth is None else com.growth.rank,
             "readings": com.fit.readings,
         }
         if progress is not None:
@@ -116,7 +119,7 @@ def budget_report(budget: dict[str, Any], detection: dict[str, Any]) -> str:
     schemes = list(budget)
     rows = list(next(iter(budget.values())))
     head = ["imperfection", *(f"{n}: sec. V / fitted (raw lab) [mN]" for n in schemes)]
-    head += ["residual / noise (Fx, Fz, Ty)", "worst coil"]
+    head += ["residual / noise (Fx, Fz, Ty)", "worst coil", "rank"]
     table = []
     for row in rows:
         cells: list[Any] = [row]
@@ -129,6 +132,7 @@ def budget_report(budget: dict[str, Any], detection: dict[str, Any]) -> str:
         d = detection[row]
         cells.append(", ".join(f"{v:.2f}" for v in d["residual_over_noise"]))
         cells.append(", ".join(f"{v:.2f}" for v in d["worst_coil_residual_over_noise"]))
+        cells.append(d["per_coil_rank"])
         table.append(cells)
     none = detection["none"]["residual_over_noise"]
     seen, hidden = [], []
@@ -162,13 +166,14 @@ Tolerance draw 1 with each imperfection alone at its default magnitude
 of them; open-loop ripple max(Fx RMS, Fz RMS) at the held-out 2 mm clearance. "fitted" is
 the fit after the lab-grade calibration of the measurement chain (load cell against
 reference masses, clearance by touch-down, four clearances, `LAB_PROTOCOL`); "raw lab" is
-today's protocol on the uncalibrated chain. The residual columns are the fit's residual RMS
-over the load cell's 1σ noise (1.0 = noise alone), over all coils and for the worst coil.
+today's protocol on the uncalibrated chain. The residual columns are the shared-profile fit's
+residual RMS over the load cell's 1σ noise (1.0 = noise alone), over all coils and for the
+worst coil, before the per-coil growth; "rank" is the growth's cross-validated rank.
 
 {md_table(head, table)}
 
-* **What the chain calibration removes** ({first} coils, fitted ripple halved or better
-  against the raw lab): {", ".join(removed) or "nothing"}.
+* **What the lab-grade calibration and the grown family remove** ({first} coils, fitted
+  ripple halved or better against the raw lab): {", ".join(removed) or "nothing"}.
 * **What the fit residual detects** (residual above the `none` row's by > 2 %, or the
   worst coil's by > 5 %): {", ".join(seen) or "nothing"}.
 * **What nothing here detects** (the readings fit as well as without it): {

@@ -7,10 +7,13 @@ Per draw (:func:`run_task`):
 
 1. Tolerances :math:`\\delta_k \\sim N(0, \\sigma_c)`, :math:`o_k \\sim N(0, \\sigma_o)`,
    :math:`g_k - 1 \\sim N(0, \\sigma_g)` of :meth:`Tolerances.draw` at the level's σ's,
-   on the default true plant (one coil table for every draw).
+   on the default true plant, with every imperfection of
+   :class:`~plants.maglev.true_params.Imperfections` at σ × level (per-coil shapes from
+   one set of cached shape tables, the lab's chain, the amplifier drift).
 2. The calibrations of :class:`~benchmarks.commutation.models.Commutations`: section V
-   (crossings and offset ratios) and the fitted profile (15 360 load-cell readings),
-   each with its own load-cell noise seed.
+   (crossings and offset ratios) and the lab-grade fitted profile (the chain calibrated
+   against reference masses and a touch-down, 23 040 readings at four clearances, grown
+   per coil to the cross-validated rank), each with its own load-cell noise seed.
 3. For each scheme and model: the §V constant wrench (10 N, 10 N, 0) along the whole
    stroke every :data:`~benchmarks.sweep.spec.RIPPLE_STEP` at 2 mm, through the
    amplifiers into the true plant; RMS and peak of true minus demanded wrench.
@@ -29,9 +32,10 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibration import LabSettings
 from plants.maglev.control import simulate
 from plants.maglev.true import TrueMaglevActuator
-from plants.maglev.true_params import Tolerances, TrueMaglevParameters
+from plants.maglev.true_params import Imperfections, Tolerances, TrueMaglevParameters
 
 from ..commutation.models import Commutations
 from ..commutation.true import ripple_metrics, setpoints
@@ -99,8 +103,18 @@ def run_task(task: TaskSpec) -> dict[str, Any]:
     )
     seed_tol, seed_cal, seed_fit = draw_seeds(task.root_seed, task.level, task.draw)
     tol = Tolerances.draw(scaled, seed_tol)
-    plant = TrueMaglevActuator(base, tol)  # the default field: one cached coil table
-    com = Commutations.build(act, plant, calibration_seed=seed_cal, fit_seed=seed_fit, oracle=False)
+    # every imperfection of issue 24 at the level (σ × level), drawn from the build's seed;
+    # the fitted model is the lab-grade one (chain calibrated, four clearances, grown)
+    imperfections = Imperfections().scaled(task.level)
+    plant = TrueMaglevActuator(base, tol, seed=seed_tol, imperfections=imperfections)
+    com = Commutations.build(
+        act,
+        plant,
+        calibration_seed=seed_cal,
+        fit_seed=seed_fit,
+        oracle=False,
+        lab=LabSettings(),
+    )
     com.compiled = False  # rows independent of a compiler and its cache, to the last bit
     drawn = {
         "tolerance_seed": seed_tol,

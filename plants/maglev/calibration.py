@@ -284,7 +284,8 @@ class LabCalibration:
     def correct(self, readings: FloatArray) -> FloatArray:
         """Readings (k, 3) corrected by :math:`\\hat C^{-1}`."""
         w = np.asarray(readings, dtype=np.float64)
-        return np.asarray(np.linalg.solve(self.cell_matrix, w.T).T)
+        inv = np.linalg.inv(self.cell_matrix)
+        return np.asarray(np.einsum("ij,kj->ki", inv, w))  # einsum: no threaded BLAS
 
 
 def calibrate_load_cell(
@@ -337,9 +338,12 @@ def calibrate_load_cell(
     w0s = np.array(nominal)
     ws = np.array(true)
     sig = np.asarray(noise, dtype=np.float64)
-    readings = ws @ c.T + rng.normal(0.0, 1.0, ws.shape) * sig
+    readings = np.einsum("ij,kj->ki", c, ws) + rng.normal(0.0, 1.0, ws.shape) * sig
     design = np.column_stack([w0s, np.ones(len(w0s))])
-    coef, *_ = np.linalg.lstsq(design, readings, rcond=None)
+    # normal equations by einsum (4 x 4): the same bits on any number of BLAS threads
+    coef = np.linalg.solve(
+        np.einsum("ki,kj->ij", design, design), np.einsum("ki,kj->ij", design, readings)
+    )
     return np.asarray(coef[:3].T)
 
 

@@ -554,11 +554,15 @@ class GrowthResult:
     cv_error
         Held-out RMS of the whitened residual (1.0 = the load cell's noise) per rank
         tried, index = rank.
+    base
+        The shared-profile fit it grew from (its residual is what the readings show
+        beyond the shared family).
     """
 
     fit: FitResult
     rank: int
     cv_error: tuple[float, ...]
+    base: FitResult
 
 
 def grow_per_coil(
@@ -614,14 +618,16 @@ def grow_per_coil(
     inner = np.linspace(lo, hi, round((hi - lo) / cfg.knot) + 1)
     knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
     nb = knots.size - 4
-    curv = np.diff(np.eye(nb), 2, axis=0)
-    pen = curv.T @ curv
+    curv = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(nb - 2, nb), dtype=np.float64)
+    pen = (curv.T @ curv).tocsc()
+    eye = sp.identity(nb, format="csc", dtype=np.float64)
     pos_index = np.searchsorted(np.unique(m.px), m.px)
     groups = [[np.flatnonzero((m.coil == k) & (m.pz == g)) for g in gaps] for k in range(n)]
-
-    # per (coil, clearance): its rows and their basis (per ampere) and current, once
+    # per (coil, clearance): the basis at its rows (sparse), once. Sparse products, SuperLU
+    # and einsum only: no threaded BLAS, so a draw's result is the same to the last bit on
+    # any number of threads (the sweep compares rows exactly)
     basis_of = [
-        [BSpline.design_matrix(u[rows], knots, 3).toarray() for rows in per] for per in groups
+        [BSpline.design_matrix(u[rows], knots, 3).tocsr() for rows in per] for per in groups
     ]
 
     def solve(train: BoolArray) -> FloatArray:
@@ -633,25 +639,33 @@ def grow_per_coil(
                 if not keep.any():
                     continue
                 r = rows[keep]
-                a = basis_of[k][j][keep] * scale[r, None]
-                ata = a.T @ a
-                tr = float(np.trace(ata))
+                a = basis_of[k][j][np.flatnonzero(keep)].multiply(scale[r, None]).tocsr()
+                ata = (a.T @ a).tocsc()
+                tr = float(ata.diagonal().sum())
                 normal = (
                     ata
-                    + cfg.regularisation * tr / float(np.trace(pen)) * pen
-                    + cfg.ridge * tr / nb * np.eye(nb)
-                )
-                sol = np.linalg.solve(normal, a.T @ white[r])
-                sol[~(np.abs(a).sum(axis=0) > 0)] = 0.0  # no readings under it: no correction
+                    + (cfg.regularisation * tr / float(pen.diagonal().sum())) * pen
+                    + (cfg.ridge * tr / nb) * eye
+                ).tocsc()
+                sol = splu(normal).solve(np.asarray(a.T @ white[r]))
+                seen = np.asarray(abs(a).sum(axis=0)).reshape(-1) > 0
+                sol[~seen] = 0.0  # no readings under it: no correction
                 out[k, j] = sol
         return out.reshape(n, -1)
 
     def truncations(coef: FloatArray, top: int) -> list[FloatArray]:
-        """``coef`` truncated to every rank 0..top (one SVD)."""
-        uu, ss, vt = np.linalg.svd(coef, full_matrices=False)
+        """``coef`` projected on its top 0..top left singular vectors (Gram eigenvectors)."""
+        gram = np.einsum("ik,jk->ij", coef, coef)
+        _, vec = np.linalg.eigh(gram)  # ascending; n x n, n = coils
+        vec = vec[:, ::-1]
         out = [np.zeros_like(coef)]
         for rank in range(1, top + 1):
-            out.append(coef if rank >= n else np.asarray((uu[:, :rank] * ss[:rank]) @ vt[:rank]))
+            if rank >= n:
+                out.append(coef)
+                continue
+            v = vec[:, :rank]
+            proj = np.einsum("ir,jr->ij", v, v)
+            out.append(np.einsum("ij,jk->ik", proj, coef))
         return out
 
     def held_sse(coef: FloatArray, held: BoolArray) -> float:
@@ -661,8 +675,8 @@ def grow_per_coil(
             for j, rows in enumerate(groups[k]):
                 keep = held[rows]
                 r = rows[keep]
-                pred = (basis_of[k][j][keep] @ c[k, j]) * scale[r, None]
-                total += float(np.sum((white[r] - pred) ** 2))
+                pred = np.asarray(basis_of[k][j][np.flatnonzero(keep)] @ c[k, j]) * scale[r, None]
+                total += float(np.einsum("ij,ij->", white[r] - pred, white[r] - pred))
         return total
 
     top = n if cfg.max_rank is None else min(cfg.max_rank, n)
@@ -674,16 +688,16 @@ def grow_per_coil(
     cv = np.sqrt(sse / (3 * m.readings))
     rank = int(np.argmin(cv))
     if rank == 0:
-        return GrowthResult(fit, 0, tuple(float(v) for v in cv))
+        return GrowthResult(fit, 0, tuple(float(v) for v in cv), fit)
     coef = truncations(solve(np.ones(m.readings, dtype=bool)), rank)[rank]
     coef = coef.reshape(n, gaps.size, nb, 3)
     ug = np.asarray(model.u)
     shared = np.asarray(model.values)[0]
     values = np.repeat(shared[None], n, axis=0)
-    basis = BSpline.design_matrix(np.clip(ug, lo, hi), knots, 3).toarray()
+    basis = BSpline.design_matrix(np.clip(ug, lo, hi), knots, 3).tocsr()
     for k in range(n):
         for j, g in enumerate(gaps):
-            dfx, dfz, dq = ((basis @ coef[k, j]) * sig).T * math.exp(-lam * g)
+            dfx, dfz, dq = (np.asarray(basis @ coef[k, j]) * sig).T * math.exp(-lam * g)
             values[k, 0, j] += dfx
             values[k, 1, j] += dfz
             values[k, 2, j] += dq + ug * dfz  # M = Q + u Fz
@@ -694,4 +708,4 @@ def grow_per_coil(
         model=grown,
         residual_rms=np.array([_rms(res[:, q]) for q in range(3)], dtype=np.float64),
     )
-    return GrowthResult(out, rank, tuple(float(v) for v in cv))
+    return GrowthResult(out, rank, tuple(float(v) for v in cv), fit)

@@ -515,4 +515,5 @@ class ImperfectionDraw:
         """What the load cell indicates for true wrenches (k, 3) read at campaign
         ``fraction`` in [0, 1] (k,): ``C w + fraction · drift``."""
         w = np.asarray(wrench, dtype=np.float64)
-        return np.asarray(w @ self.cell_matrix.T + np.outer(fraction, self.cell_drift))
+        indicated = np.einsum("ij,kj->ki", self.cell_matrix, w)  # einsum: no threaded BLAS
+        return np.asarray(indicated + np.outer(fraction, self.cell_drift))
