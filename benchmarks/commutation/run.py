@@ -17,6 +17,7 @@ import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.calibration import LabSettings
+from plants.maglev.measurement import save_csv
 from plants.maglev.true import TrueMaglevActuator
 
 from ..constants import CLEARANCE, SWEEP_SPEED, WRENCH
@@ -332,6 +333,9 @@ def run(
     }
     prog.step("readings study and other tolerance draws")
     out.mkdir(parents=True, exist_ok=True)
+    # the simulated lab's readings (after its load-cell calibration), for a user's own path:
+    # plants.maglev.measurement.load_csv -> fit_profile -> grow_per_coil -> model.save
+    save_csv(bench.models.measurements, out / "readings_lab.csv")
     plots = _plots(act, sweeps, out)
     true_plots = [
         wrench_plot(
@@ -363,6 +367,7 @@ def run(
         "calibration": bench.calibration_summary(),
         "measured_models": measured,
         "plots": plots + true_plots + model_plots,
+        "readings_csv": "readings_lab.csv",
         "meta": run_meta(dict(SEEDS)),
     }
     atomic_write_json(out / "results.json", results)

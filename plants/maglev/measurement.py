@@ -25,7 +25,9 @@ field, coil offsets or amplifier errors.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -35,7 +37,16 @@ from allocator.errors import ProblemError
 
 from .true import TrueMaglevActuator
 
-__all__ = ["LabCorrection", "LoadCell", "Measurements", "SweepProtocol", "measure"]
+__all__ = [
+    "CSV_COLUMNS",
+    "LabCorrection",
+    "LoadCell",
+    "Measurements",
+    "SweepProtocol",
+    "load_csv",
+    "measure",
+    "save_csv",
+]
 
 
 class LabCorrection(Protocol):
@@ -325,3 +336,76 @@ def measure(
                 blocks.append((np.full(x.size, k), np.full(x.size, c), x, np.full(x.size, g), w))
     coil, command, px, pz, wrench = (np.concatenate(parts) for parts in zip(*blocks, strict=True))
     return Measurements(coil.astype(np.intp), command, px, pz, wrench, cell.sigma)
+
+
+# ---- a user's own readings (issue 24, item 5) ---------------------------------------------
+
+#: The columns of a readings CSV, in order, with their units.
+CSV_COLUMNS = ("coil", "command_A", "px_m", "pz_m", "fx_N", "fz_N", "ty_Nm")
+
+
+def save_csv(m: Measurements, path: str | os.PathLike[str]) -> Path:
+    """Write readings as CSV: one header comment with the noise, then :data:`CSV_COLUMNS`.
+
+    ``coil`` is the 0-based coil index, ``command_A`` the enabled amplifier's command
+    [A], ``px_m``/``pz_m`` the indicated position and clearance [m], ``fx_N``, ``fz_N``,
+    ``ty_Nm`` the load cell's reading about the translator's centre of mass [N, N, N·m].
+    The first line, ``# sigma: σFx,σFz,σTy``, is the cell's 1σ noise [N, N, N·m].
+    """
+    out = Path(path)
+    sig = ",".join(repr(float(v)) for v in m.sigma)
+    lines = [f"# sigma: {sig}", ",".join(CSV_COLUMNS)]
+    cols = (m.coil, m.command, m.px, m.pz, m.wrench[:, 0], m.wrench[:, 1], m.wrench[:, 2])
+    for row in zip(*cols, strict=True):
+        lines.append(",".join([str(int(row[0]))] + [repr(float(v)) for v in row[1:]]))
+    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return out
+
+
+def load_csv(path: str | os.PathLike[str], correction: LabCorrection | None = None) -> Measurements:
+    """Read :func:`save_csv`'s format (a lab's own readings) into :class:`Measurements`.
+
+    With ``correction`` (the lab's :class:`~plants.maglev.calibration.LabCalibration`),
+    the readings are corrected by its :math:`\\hat C^{-1}`; the clearances are taken as
+    already referenced (the lab measured them against its touch-down).
+
+    Raises
+    ------
+    ProblemError
+        A missing file, a missing ``# sigma`` line, other columns than
+        :data:`CSV_COLUMNS`, or a value that is not a number (naming the line and column).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ProblemError(f"path: no readings file at {str(p)!r}")
+    text = p.read_text(encoding="utf-8").splitlines()
+    if len(text) < 2 or not text[0].startswith("# sigma:"):
+        raise ProblemError(f"{p.name}: line 1 must be '# sigma: σFx,σFz,σTy' [N, N, N·m]")
+    try:
+        sigma = np.array([float(v) for v in text[0].split(":", 1)[1].split(",")])
+    except ValueError as exc:
+        raise ProblemError(f"{p.name}: line 1: the noise is not three numbers ({exc})") from None
+    head = tuple(c.strip() for c in text[1].split(","))
+    if head != CSV_COLUMNS:
+        raise ProblemError(f"{p.name}: line 2: expected the columns {CSV_COLUMNS}, got {head}")
+    rows = []
+    for i, line in enumerate(text[2:], start=3):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        if len(parts) != len(CSV_COLUMNS):
+            raise ProblemError(f"{p.name}: line {i}: expected {len(CSV_COLUMNS)} values")
+        vals = []
+        for name, v in zip(CSV_COLUMNS, parts, strict=True):
+            try:
+                vals.append(float(v))
+            except ValueError:
+                raise ProblemError(f"{p.name}: line {i}, {name}: not a number: {v!r}") from None
+        rows.append(vals)
+    if not rows:
+        raise ProblemError(f"{p.name}: no readings")
+    a = np.array(rows)
+    wrench = a[:, 4:7]
+    if correction is not None:
+        wrench = correction.correct(wrench)
+    return Measurements(a[:, 0], a[:, 1], a[:, 2], a[:, 3], wrench, sigma)
