@@ -23,9 +23,9 @@ import numpy as np
 from allocator import Plan
 from allocator.arrays import FloatArray
 from plants.maglev.actuator import LinearMaglevActuator
-from plants.maglev.calibration import CalibrationResult, calibrate
-from plants.maglev.fit import FitResult, FitSettings, fit_profile
-from plants.maglev.measurement import Measurements, SweepProtocol, measure
+from plants.maglev.calibration import CalibrationResult, LabSettings, calibrate, calibrate_lab
+from plants.maglev.fit import FitResult, FitSettings, GrowthResult, fit_profile, grow_per_coil
+from plants.maglev.measurement import LoadCell, Measurements, SweepProtocol, measure
 from plants.maglev.model import MaglevModel
 from plants.maglev.tabulated import TabulatedModel
 from plants.maglev.true import TrueMaglevActuator
@@ -33,12 +33,15 @@ from plants.maglev.true import TrueMaglevActuator
 from ..constants import N_ACTIVE
 
 __all__ = [
+    "LAB_PROTOCOL",
     "MODELS",
     "MODEL_LABELS",
     "ORACLE_GAPS",
     "ORACLE_U",
     "Commutations",
     "held_out_error",
+    "operating_amplifier",
+    "oracle_map",
 ]
 
 MODELS = ("nominal", "section_v", "fitted", "oracle")
@@ -52,6 +55,9 @@ MODEL_LABELS = {
 #: clearances 1.0-3.0 mm in 0.1 mm (the true plant's own gap step).
 ORACLE_U = np.linspace(-0.3, 0.3, 2401)
 ORACLE_GAPS = np.linspace(1.0e-3, 3.0e-3, 21)
+#: The lab-grade sweeps: four clearances 0.5 mm apart around the held-out 2 mm, 1 mm
+#: position spacing (the readings study's flat part): 10 × 3 × 4 × 192 = 23 040 readings.
+LAB_PROTOCOL = SweepProtocol(clearances=(1.25e-3, 1.75e-3, 2.25e-3, 2.75e-3), step=1e-3)
 
 
 @dataclass
@@ -83,6 +89,8 @@ class Commutations:
     oracle_model: TabulatedModel | None
     #: :attr:`allocator.Plan.compiled` of every plan made here (None: the plan's default).
     compiled: bool | None = None
+    #: The cross-validated per-coil growth of the fit (lab-grade builds only), else None.
+    growth: GrowthResult | None = None
 
     @classmethod
     def build(
@@ -96,18 +104,36 @@ class Commutations:
         settings: FitSettings | None = None,
         calibration: CalibrationResult | None = None,
         oracle: bool = True,
+        lab: LabSettings | None = None,
     ) -> Commutations:
-        """Calibrate (section V), measure and fit one draw; tabulate its oracle if asked."""
+        """Calibrate (section V), measure and fit one draw; tabulate its oracle if asked.
+
+        With ``lab``, the fitted model's sweeps use the lab-grade calibration of the
+        measurement chain (:func:`~plants.maglev.calibration.calibrate_lab`: the load
+        cell against reference masses, the clearance by touch-down) and, unless
+        ``protocol`` says otherwise, :data:`LAB_PROTOCOL` (four clearances); the fit is
+        then grown by per-coil corrections of the cross-validated rank
+        (:func:`~plants.maglev.fit.grow_per_coil`).
+        """
         stroke = act.scheme(N_ACTIVE).stroke
         cal = (
             calibration
             if calibration is not None
             else calibrate(plant, stroke, seed=calibration_seed)
         )
-        m = measure(plant, stroke, protocol, seed=fit_seed)
+        growth = None
+        if lab is not None:
+            chain = calibrate_lab(plant, LoadCell().sigma, lab, seed=fit_seed)
+            proto = protocol if protocol is not None else LAB_PROTOCOL
+            m = measure(plant, stroke, proto, seed=fit_seed, correction=chain)
+        else:
+            m = measure(plant, stroke, protocol, seed=fit_seed)
         fit = fit_profile(m, act.params, settings)
-        table = TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS) if oracle else None
-        return cls(act, plant, cal, m, fit, table)
+        if lab is not None:
+            growth = grow_per_coil(fit, m, act.params)
+            fit = growth.fit
+        table = oracle_map(plant) if oracle else None
+        return cls(act, plant, cal, m, fit, table, growth=growth)
 
     def plan(self, name: str, n: int) -> Plan:
         """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
@@ -130,8 +156,7 @@ class Commutations:
         if name == "oracle":
             if self.oracle_model is None:
                 raise KeyError("model: 'oracle' was not built (Commutations.build(oracle=False))")
-            tol = self.plant.tolerances
-            return act.plan(n, model=self.oracle_model, correction=(tol.amp_gains, tol.amp_offsets))
+            return act.plan(n, model=self.oracle_model, correction=operating_amplifier(self.plant))
         raise KeyError(f"model: expected one of {MODELS}, got {name!r}")
 
     def true_wrench(
@@ -142,6 +167,26 @@ class Commutations:
         res = self.plan(name, n).run(np.broadcast_to(wrench, (x.size, 3)), poses)
         cmd = res.currents if res.commanded is None else res.commanded
         return self.plant.wrench_many(cmd, x, clearance)
+
+
+def operating_amplifier(plant: TrueMaglevActuator) -> tuple[FloatArray, FloatArray]:
+    """The amplifiers' true gains and offsets in operation (after any drift, issue 24)."""
+    tol = plant.tolerances
+    if plant.lab is None:
+        return tol.amp_gains, tol.amp_offsets
+    return tol.amp_gains + plant.lab.amp_gain_drift, tol.amp_offsets + plant.lab.amp_offset_drift
+
+
+def oracle_map(plant: TrueMaglevActuator) -> TabulatedModel:
+    """The true field as a map at the true coil centres: one map per coil when the coil
+    shapes differ (issue 24), else :meth:`TabulatedModel.from_field`'s shared one."""
+    if plant.tables is None:
+        return TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)
+    grid_u, grid_g = np.meshgrid(ORACLE_U, ORACLE_GAPS)
+    values = np.stack([t.lookup(grid_u, grid_g) for t in plant.tables])  # (N, 3, gaps, u)
+    return TabulatedModel(
+        plant.params.base, ORACLE_U, ORACLE_GAPS, values, plant.tolerances.coil_offsets, "zero"
+    )
 
 
 def held_out_error(
