@@ -71,6 +71,8 @@ def test_keys_and_values(results: tuple[dict, Path]) -> None:
         assert {"ours_median_us", "raw_median_us", "ratio"} <= set(perf[b])
         assert perf[b]["max_difference_A"] <= 1e-6
     assert "commutation_sample_us" in perf and "trajectory_samples_per_s" in perf
+    if "compiled_ratio" in perf:  # design.md's performance keys, beside each other
+        assert perf["fitted_compiled_ratio"] == perf["compiled_targets"]["fitted_compiled_ratio"]
     meta = data["meta"]
     assert meta["cpu"] and meta["dependencies"]["daqp"]
 

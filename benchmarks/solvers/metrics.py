@@ -301,6 +301,7 @@ def _engine_target_figures(quick: bool) -> dict[str, Any]:
     out["compiled_targets"] = comp
     for key in (
         "compiled_ratio",
+        "fitted_compiled_ratio",
         "compiled_samples_per_s",
         "compiled_step_ratio",
         "compiled_step_us",
