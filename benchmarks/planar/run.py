@@ -131,6 +131,25 @@ def _track_rows(tracking: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
+#: The tracking tables' columns after the first two (peaks, then RMS of the translations).
+_TRACK_COLUMNS = [
+    "x pk [µm]",
+    "y pk",
+    "z pk",
+    "rx pk [µrad]",
+    "ry pk",
+    "rz pk",
+    "x rms [µm]",
+    "y rms",
+    "z rms",
+]
+
+
+def _track_table(tracking: dict[str, Any], first: str, speed: str) -> str:
+    """One tracking table of the report: a row per move (or case) of ``tracking``."""
+    return md_table([first, speed, *_TRACK_COLUMNS], _track_rows(tracking), digits=3)
+
+
 def report_md(r: dict[str, Any]) -> str:
     """The report."""
     t, f = r["tracking"], r["coil_failure"]
@@ -165,23 +184,7 @@ def report_md(r: dict[str, Any]) -> str:
         "",
         "## Tracking against the seed's 30 µm / 100 µrad",
         "",
-        md_table(
-            [
-                "move",
-                "top speed [m/s or rad/s]",
-                "x pk [µm]",
-                "y pk",
-                "z pk",
-                "rx pk [µrad]",
-                "ry pk",
-                "rz pk",
-                "x rms [µm]",
-                "y rms",
-                "z rms",
-            ],
-            _track_rows(t),
-            digits=3,
-        ),
+        _track_table(t, "move", "top speed [m/s or rad/s]"),
         "",
         f"Within 30 µm / 100 µrad: {ok}. Within the moonshot 10 µm / 30 µrad: {moon}.",
         "",
@@ -193,46 +196,16 @@ def report_md(r: dict[str, Any]) -> str:
         f"{r['calibration']['model_com_height_mm']:.3f} mm. With the nominal model (the "
         "force at the coil plane) the same moves give:",
         "",
-        md_table(
-            [
-                "move",
-                "top speed",
-                "x pk [µm]",
-                "y pk",
-                "z pk",
-                "rx pk [µrad]",
-                "ry pk",
-                "rz pk",
-                "x rms [µm]",
-                "y rms",
-                "z rms",
-            ],
-            _track_rows(r["tracking_nominal"]),
-            digits=3,
-        ),
+        _track_table(r["tracking_nominal"], "move", "top speed"),
         "",
         "## What limits it (the x move, one cause removed at a time)",
         "",
         (
-            md_table(
-                [
-                    "case",
-                    "top speed",
-                    "x pk [µm]",
-                    "y pk",
-                    "z pk",
-                    "rx pk [µrad]",
-                    "ry pk",
-                    "rz pk",
-                    "x rms [µm]",
-                    "y rms",
-                    "z rms",
-                ],
-                _track_rows(
-                    {"as above": t["x"]}
-                    | {k: v for k, v in r["limits_x_move"].items() if "error" not in v}
-                ),
-                digits=3,
+            _track_table(
+                {"as above": t["x"]}
+                | {k: v for k, v in r["limits_x_move"].items() if "error" not in v},
+                "case",
+                "top speed",
             )
             if r["limits_x_move"]
             else "(not run with --quick)"
@@ -251,23 +224,7 @@ def report_md(r: dict[str, Any]) -> str:
         f"t = {f['time_s'] * 1e3:.1f} ms of the x move; the schedule sets its weight to 0 at "
         "the same sample.",
         "",
-        md_table(
-            [
-                "case",
-                "top speed",
-                "x pk [µm]",
-                "y pk",
-                "z pk",
-                "rx pk [µrad]",
-                "ry pk",
-                "rz pk",
-                "x rms [µm]",
-                "y rms",
-                "z rms",
-            ],
-            _track_rows({"x move, coil off": f, "x move, intact": t["x"]}),
-            digits=3,
-        ),
+        _track_table({"x move, coil off": f, "x move, intact": t["x"]}, "case", "top speed"),
         "",
         "## Amplifier and copper limits (data sheet ±10 A, ±50 V, 345 W)",
         "",
