@@ -320,3 +320,57 @@ def test_near_singular_rows_with_active_bounds_against_the_exact_minimiser(
         return
     assert res.status == "optimal", (res.status, res.message)
     np.testing.assert_allclose(res.currents, istar, atol=1e-6, rtol=0, err_msg=res.message)
+
+
+# ---- faces the certificate must not make up ------------------------------------------
+def _alternating_face() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Four free coils whose Fx and Ty columns are parallel and whose Fz is round-off
+    (the linear actuator's coils at a zero of their vertical force): the face
+    {Γ i = z} is a 3-plane in exact arithmetic, Fz imposes nothing."""
+    fx = np.array([6.18383208, -6.18383208, 6.18383208, -6.18383208])
+    fz = np.array([-1.86e-14, -1.14e-15, -1.14e-15, 3.41e-15])
+    gam = np.vstack([fx, fz, -0.0155599 * fx])
+    best = np.array([-0.0169, 0.0169, -0.0169, 0.0169])  # least norm with fx·i fixed
+    return gam, best, best + 0.008 * np.array([1.0, 1.0, 0.0, 0.0])  # same fx·i
+
+
+def test_a_round_off_row_is_no_constraint_of_the_face() -> None:
+    """Found on a 1 V, 1 A, 8-coil trajectory: the one-shot DAQP answer, 0.008 A from the
+    face's least-loss point with 9e-5 A² more loss, was certified by a multiplier on the
+    round-off Fz row. The certificate is on the row space of the free columns."""
+    gam, best, worse = _alternating_face()
+    w = gam @ best + np.array([30.0, -30.0, 0.3])  # not met: stage 1 stops on the face
+    d, lo, hi = np.ones(4), np.full(4, -1.0), np.full(4, 1.0)
+    # the least-norm point of the face made up by taking Fz·i = round-off as a row
+    rows = gam[[0, 1]]
+    made_up = rows.T @ np.linalg.solve(rows @ rows.T, rows @ worse)
+    # the independent truth: all three make the same Fx and Ty, best has the least loss
+    for point in (worse, made_up):
+        np.testing.assert_allclose((gam @ point)[[0, 2]], (gam @ best)[[0, 2]], rtol=1e-14)
+        assert point @ point - best @ best > 1e-5
+    assert stage2_certificate(gam, w, d, lo, hi, None, best, None).ok
+    assert not stage2_certificate(gam, w, d, lo, hi, None, worse, None).ok
+    assert not stage2_certificate(gam, w, d, lo, hi, None, made_up, None).ok
+
+
+def test_a_forced_coil_does_not_swell_the_tolerance() -> None:
+    """A coil the slew window fixes (box of one point, d = 1e-6) carries 10⁶ A² of loss;
+    the tolerance is a fraction of the loss of the coils free to move, so an answer
+    with twice their least loss is not certified."""
+    rng = np.random.default_rng(3)
+    gam = np.hstack([rng.normal(size=(2, 4)), rng.normal(size=(2, 1))])
+    d = np.array([1.0, 1.0, 1.0, 1.0, 1e-6])
+    lo = np.array([-5.0, -5.0, -5.0, -5.0, 1.0])
+    hi = np.array([5.0, 5.0, 5.0, 5.0, 1.0])
+    free = gam[:, :4]
+    z = np.array([0.3, -0.2])
+    best = np.append(np.linalg.pinv(free) @ (z - gam[:, 4]), 1.0)
+    step = null_space(free)[:, 0]
+    worse = best + np.append(0.5 * np.linalg.norm(best[:4]) * step, 0.0)
+    # not met, with a residual the forced coil's column does not see (no stage-1 force
+    # holds it at its bound, as on the trajectory where this was found)
+    w = z - 100.0 * np.array([-gam[1, 4], gam[0, 4]])
+    np.testing.assert_allclose(gam @ worse, gam @ best, atol=1e-12)
+    assert stage2_certificate(gam, w, d, lo, hi, None, best, None).ok
+    bad = stage2_certificate(gam, w, d, lo, hi, None, worse, None)
+    assert not bad.ok

@@ -1,9 +1,9 @@
 """Closed-form maglev plans compute exactly the validated model and eq. 16.
 
 Every entry point of the closed form (``plan.step``, ``plan.run``, ``plan.table``,
-``act.commutate``, ``act.commutate_trajectory``) must equal a direct
-:func:`allocator.allocate` of the full problem (``tests/maglev_reference.py``: Γ of
-``act.effectiveness``, the weights of ``scheme.full_weights``; no plan involved).
+``act.commutate``, ``act.commutate_trajectory``) must equal eq. 16 computed without the code under test (``tests/maglev_reference.py``:
+Γ written out from eqs. 3-5, the raised-cosine weights of eqs. 14-15 restated per coil,
+the minimum-norm solve by LAPACK; no model, schedule, closed form or plan involved).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 
 from allocator import OutOfStroke, ProblemError
 from plants.maglev.actuator import LinearMaglevActuator
-from tests.maglev_reference import reference_commutate
+from tests.maglev_reference import reference_eq16, reference_gamma, reference_weights
 
 ACT = LinearMaglevActuator()
 RNG = np.random.default_rng(7)
@@ -22,9 +22,8 @@ RNG = np.random.default_rng(7)
 def _reference(
     act: LinearMaglevActuator, w: np.ndarray, px: float, pz: float, theta: float, n: int
 ) -> np.ndarray:
-    return reference_commutate(
-        act, w, float(px), float(pz), theta=float(theta), n_active=n
-    ).currents
+    gam = reference_gamma(act, float(px), float(pz), float(theta))
+    return reference_eq16(gam, reference_weights(act, float(px), n), w)
 
 
 @pytest.mark.parametrize("n", [5, 6, 7, 8, 9, 10])

@@ -65,7 +65,8 @@ def _same(got: AllocationResult, ref: AllocationResult, j: int, tol: float = 1e-
     np.testing.assert_allclose(got.currents, ref.currents, atol=tol, rtol=0)
     gp, rp = got.problem, ref.problem
     np.testing.assert_allclose(gp.effectiveness, rp.effectiveness, atol=1e-12, rtol=1e-12)
-    np.testing.assert_allclose(gp.weights, rp.weights, atol=0, rtol=1e-15)
+    # the reference's weights are eqs. 14-15 restated per coil: equal to round-off
+    np.testing.assert_allclose(gp.weights, rp.weights, atol=1e-15, rtol=1e-14)
     # the two chains carry their own previous currents (equal to tol): so do the windows
     np.testing.assert_allclose(gp.lower, rp.lower, atol=tol, rtol=0)
     np.testing.assert_allclose(gp.upper, rp.upper, atol=tol, rtol=0)
@@ -325,7 +326,7 @@ def test_random_trajectories_equal_the_reference(
         )
         gp = got.problem
         np.testing.assert_allclose(gp.effectiveness, want.effectiveness, atol=1e-12, rtol=1e-12)
-        np.testing.assert_allclose(gp.weights, want.weights, atol=0, rtol=1e-15)
+        np.testing.assert_allclose(gp.weights, want.weights, atol=1e-15, rtol=1e-14)
         np.testing.assert_allclose(gp.lower, want.lower, atol=1e-12, rtol=0)
         np.testing.assert_allclose(gp.upper, want.upper, atol=1e-12, rtol=0)
         np.testing.assert_array_equal(gp.priority_weights, want.priority_weights)

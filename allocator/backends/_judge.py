@@ -303,7 +303,10 @@ def stage2_certificate(
     stage-1 minimisers, which all make the same wrench :math:`z` (:math:`\\lVert
     S(\\Gamma i - w)\\rVert^2` is strictly convex in :math:`\\Gamma i`). The coils whose
     stage-1 gradient :math:`g = \\Gamma^\\top S^2(\\Gamma i - w)` points out of the bound
-    they sit at (beyond round-off, the driver's rule) are held there; on the others,
+    they sit at (beyond round-off, the driver's rule) are held there, and so are the
+    coils whose box is one point (their loss is a constant of the face, and would
+    otherwise swell the tolerance: a forced coil at d = 1e-6 carries 10⁴ times the loss of
+    the free ones); on the others,
     in :math:`u = D^{-1/2} i` with :math:`G = \\Gamma D^{1/2}` and the box
     :math:`[\\ell, \\upsilon]`, the face is :math:`\\{u : Gu = b\\}` with :math:`b = Gu`
     the answer's own wrench. For any multiplier :math:`\\lambda`, with
@@ -349,13 +352,15 @@ def stage2_certificate(
         tau = 1e-9 * float(_max(_abs(g_on.T) @ (s2 * _abs(res)), initial=0.0))
         atol = 1e-9 * max(1.0, float(_max(_abs(u_on), initial=0.0)))
         held = ((grad > tau) & (u_on <= lo[on] + atol)) | ((grad < -tau) & (u_on >= hi[on] - atol))
-        move = idx[~held]
+        # a coil whose box is one point (a slew window that forces it) is a constant of
+        # the face: left out, so that its loss does not swell the tolerance
+        move = idx[~held & (lo[on] < hi[on])]
     else:
         move = idx
     if move.size == 0:
         return Stage2(True, 0.0, 0.0, None)
     sq = np.sqrt(d[move])
-    g = gam[:, move] * sq
+    g = _row_space(gam[:, move] * sq)
     lb, ub = lo[move] / sq, hi[move] / sq
     u = np.minimum(np.maximum(i[move] / sq, lb), ub)
     tol = LOSS_RTOL * float(u @ u)
@@ -378,6 +383,30 @@ def stage2_certificate(
         out[move] = v * sq
         return Stage2(False, excess, tol, out)
     return Stage2(False, excess, tol, None)
+
+
+#: Singular values of the free coils' Γ D^½ below this fraction of the largest are
+#: round-off: a wrench component that those coils cannot make (entries of 1e-15 of the
+#: others, e.g. Fz at a pose where every free coil sits at a zero of its vertical force).
+ROW_SPACE_RTOL = 1e-10
+
+
+def _row_space(g: FloatArray) -> FloatArray:
+    """``g`` itself when its rows are independent, else a basis of its row space.
+
+    The face :math:`\\{u : Gu = b\\}` is meant in exact arithmetic. A row that the free
+    coils cannot make (round-off entries) would otherwise become a constraint with a
+    round-off right-hand side, and that artificial face passes answers whose loss is
+    well above the true face's least: :math:`\\Sigma_r V_r^\\top` keeps the same face
+    without it.
+    """
+    if g.shape[0] < 2:
+        return g
+    _, sv, vt = np.linalg.svd(g, full_matrices=False)
+    keep = sv > ROW_SPACE_RTOL * sv[0]
+    if keep.all():
+        return g
+    return np.asarray(sv[keep, None] * vt[keep], dtype=np.float64)
 
 
 def _excess(g: FloatArray, u: FloatArray, lb: FloatArray, ub: FloatArray, lam: FloatArray) -> float:
