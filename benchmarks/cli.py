@@ -178,6 +178,11 @@ def _parser() -> argparse.ArgumentParser:
                 default="linear",
                 help="the actuator whose commutation is exported (planar: its C only)",
             )
+            sp.add_argument(
+                "--limits",
+                action="store_true",
+                help="also the constrained commutation in C (peak box, slew window, priority)",
+            )
         if name == "sweep":
             _add_sweep_options(sp)
     return parser
@@ -287,6 +292,7 @@ def _options(name: str, args: argparse.Namespace) -> dict[str, Any]:
         opts["clearance_grid"] = getattr(args, "clearance_grid", None)
         opts["model"] = getattr(args, "model", "nominal")
         opts["actuator"] = getattr(args, "actuator", "linear")
+        opts["limits"] = bool(getattr(args, "limits", False))
     elif name == "sweep":
         # a plain `coilbench` runs the sweep at its quick size (the index says so)
         opts["quick"] = args.quick or args.command is None

@@ -142,11 +142,13 @@ def check_options(
     clearance_grid: Sequence[float] | None = None,
     model: str = "nominal",
     actuator: str = "linear",
+    limits: bool = False,
 ) -> tuple[list[int], np.ndarray | None]:
     """The schemes (``--active``, each 5-10, none twice, or :data:`DEFAULT_ACTIVE`) and
     the clearance breakpoints [m] (None without ``--clearance-grid``), after checking
     ``--model`` (one of :data:`~benchmarks.export.variants.EXPORT_MODELS`) and
-    ``--actuator`` (``linear`` or ``planar``; the planar export is its nominal C only).
+    ``--actuator`` (``linear`` or ``planar``; the planar export is its nominal C only) and
+    ``--limits`` (the constrained C; linear actuator only).
 
     Raises
     ------
@@ -157,6 +159,14 @@ def check_options(
         raise ProblemError(f"--actuator: expected 'linear' or 'planar', got {actuator!r}")
     if model not in EXPORT_MODELS:
         raise ProblemError(f"--model: expected one of {EXPORT_MODELS}, got {model!r}")
+    if not isinstance(limits, bool):
+        raise ProblemError(f"--limits: expected a flag (True or False), got {limits!r}")
+    if actuator == "planar" and limits:
+        raise ProblemError(
+            "--limits with --actuator planar: the constrained C is written for the linear "
+            "actuator (one DAQP workspace per problem size up to n_coils: 84 planar coils "
+            "would need about 38 MB of workspaces)"
+        )
     if actuator == "planar" and (model != "nominal" or active or clearance_grid is not None):
         raise ProblemError(
             "--actuator planar: exports its nominal model's C only (no --model other than "
@@ -175,6 +185,7 @@ def run(
     clearance_grid: Sequence[float] | None = None,
     model: str = "nominal",
     actuator: str = "linear",
+    limits: bool = False,
 ) -> dict[str, Any]:
     """Write the tables, ``report.md``, ``results.json`` and the error plot into ``out``.
 
@@ -182,9 +193,11 @@ def run(
     (:data:`benchmarks.export.variants.EXPORT_MODELS`). ``actuator`` (``--actuator``):
     ``linear`` (default) or ``planar`` (:func:`benchmarks.export.planar.run_planar`: its
     generated C only, the nominal model, no ``--active`` or ``--clearance-grid``).
+    ``limits`` (``--limits``): also the constrained C beside the closed form
+    (:func:`benchmarks.export.constrained.constrained_part`, ``results["constrained"]``).
     """
     schemes, gaps = check_options(
-        active=active, clearance_grid=clearance_grid, model=model, actuator=actuator
+        active=active, clearance_grid=clearance_grid, model=model, actuator=actuator, limits=limits
     )
     if actuator == "planar":
         from .planar import run_planar
@@ -193,7 +206,7 @@ def run(
     act = LinearMaglevActuator()
     var = variant(act, model)
     steps = STUDY_STEPS[1::2] if quick else STUDY_STEPS
-    prog = Progress(NAME, 2 * len(schemes) + 1, enabled=verbose)
+    prog = Progress(NAME, 2 * len(schemes) + 1 + int(limits), enabled=verbose)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"schemes": {}, "grid_step_mm": GRID_STEP * 1e3}
     for n in schemes:
@@ -225,6 +238,14 @@ def run(
         "generated C: written"
         + (", compiled and checked" if results["generated_c"]["compiled"] else "")
     )
+    if limits:
+        from .constrained import constrained_part
+
+        results["constrained"] = constrained_part(act, var, out, quick, schemes)
+        prog.step(
+            "constrained C: written"
+            + (", checked and timed" if results["constrained"]["compiled"] else "")
+        )
     results["meta"] = run_meta({})
     atomic_write_json(out / "results.json", results)
     atomic_write_text(out / "report.md", _report(results, [plot]))
@@ -272,9 +293,17 @@ interpolation stays within {worst:.2g} (goal 1e-4).
 {md_table(["active", "step [mm]", "breakpoints", "linear", "cubic"], rows, digits=3)}
 
 {_generated_section(results["generated_c"])}
-
+{_constrained_section(results)}
 {md_figures(plots)}
 """
+
+
+def _constrained_section(results: dict[str, Any]) -> str:
+    if "constrained" not in results:
+        return ""
+    from .constrained import report_section
+
+    return "\n" + report_section(results["constrained"]) + "\n"
 
 
 def _generated_section(g: dict[str, Any]) -> str:
