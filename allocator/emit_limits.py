@@ -470,26 +470,57 @@ def build_constrained(src: ConstrainedSource, *, daqp_dir: Path | str | None = N
     return lib
 
 
+def _daqp_objects(root: Path, cc: str) -> list[str]:
+    """DAQP's object files (:data:`DAQP_FLAGS`), compiled once into the user cache."""
+    texts = [(root / "src" / f).read_bytes() for f in _DAQP_FILES]
+    texts += [p.read_bytes() for p in sorted((root / "include").glob("*.h"))]
+    key = hashlib.sha256(
+        b"\0".join([*texts, " ".join(DAQP_FLAGS).encode(), cc.encode()])
+    ).hexdigest()[:20]
+    folder = _cache() / f"daqp_{key}"
+    objs = [folder / (Path(f).stem + ".o") for f in _DAQP_FILES]
+    if all(o.exists() for o in objs):
+        return [str(o) for o in objs]
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder.parent) as tmp:
+        t = Path(tmp)
+        for f in _DAQP_FILES:
+            _compile(
+                cc, root / "src" / f, t / (Path(f).stem + ".o"), DAQP_FLAGS, [root / "include"]
+            )
+        if not folder.exists():
+            try:
+                os.replace(t, folder)  # atomic: a concurrent build finds all objects or none
+            except OSError:
+                pass  # another process put its copy first
+            else:
+                t.mkdir()  # (the context manager removes its folder)
+    return [str(o) for o in objs]
+
+
+def _compile(cc: str, path: Path, obj: Path, flags: tuple[str, ...], inc: list[Path]) -> None:
+    done = subprocess.run(
+        [cc, *flags, *(f"-I{i}" for i in inc), "-c", str(path), "-o", str(obj)],
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0:
+        raise ProblemError(f"constrained C: {cc} failed on {path.name}:\n{done.stderr[-4000:]}")
+
+
 def _objects(src: ConstrainedSource, t: Path, root: Path, cc: str, extra: list[str]) -> list[str]:
-    """Compile the generated file, the ``extra`` C texts and DAQP's files in ``t``."""
+    """Compile the generated file and the ``extra`` C texts in ``t``; with DAQP's objects."""
     write_sources(src, t)
-    jobs: list[tuple[Path, tuple[str, ...]]] = [(t / src.source_name, FLAGS)]
+    paths = [t / src.source_name]
     for j, text in enumerate(extra):
         (t / f"extra{j}.c").write_text(text, encoding="utf-8")
-        jobs.append((t / f"extra{j}.c", FLAGS))
-    jobs += [(root / "src" / f, DAQP_FLAGS) for f in _DAQP_FILES]
+        paths.append(t / f"extra{j}.c")
     objs = []
-    for path, flags in jobs:
+    for path in paths:
         obj = t / (path.stem + ".o")
-        done = subprocess.run(
-            [cc, *flags, f"-I{t}", f"-I{root / 'include'}", "-c", str(path), "-o", str(obj)],
-            capture_output=True,
-            text=True,
-        )
-        if done.returncode != 0:
-            raise ProblemError(f"constrained C: {cc} failed on {path.name}:\n{done.stderr[-4000:]}")
+        _compile(cc, path, obj, FLAGS, [t, root / "include"])
         objs.append(str(obj))
-    return objs
+    return objs + _daqp_objects(root, cc)
 
 
 _COUNTER = r"""/* counts the allocator calls of cbl_init and of cbl_run (linked with --wrap) */

@@ -521,6 +521,7 @@ static int cbl_fast(cbl_workspace *ws, const double *gam, const double *w, const
 {
     double sq[CBL_NMAX], bl[CBL_NMAX], bu[CBL_NMAX], g[CBL_M * CBL_NMAX], rr = 0, ww = 0, xx = 0;
     cbl_slot *s = &ws->e[CBL_M - 1][k - 1];
+    long it = 0; /* counted only when accepted, as the engine reports its iterations */
     int i, j, flag, inside = 1;
     if (k < CBL_M) return 0; /* no such workspace in the backend (M rows need M coils) */
     for (j = 0; j < k; ++j) {
@@ -530,7 +531,7 @@ static int cbl_fast(cbl_workspace *ws, const double *gam, const double *w, const
     }
     for (i = 0; i < CBL_M; ++i)
         for (j = 0; j < k; ++j) g[i * k + j] = gam[i * k + j] * sq[j];
-    flag = cbl_slot_solve(s, g, w, bl, bu, iters);
+    flag = cbl_slot_solve(s, g, w, bl, bu, &it);
     if (flag != 1) return 0;
     for (i = 0; i < CBL_M; ++i) {
         double r = -w[i];
@@ -549,6 +550,7 @@ static int cbl_fast(cbl_workspace *ws, const double *gam, const double *w, const
             if (!(bl[j] <= s->x[j] + t && s->x[j] - t <= bu[j])) return 0;
     }
     for (j = 0; j < k; ++j) i_out[j] = s->x[j] * sq[j];
+    *iters += it;
     return 1;
 }
 
