@@ -115,19 +115,28 @@ def test_answers_against_the_problem_and_bvls(nominal, python_nominal, move) -> 
             assert ours > 1e-6  # a real shortfall, reported as such
 
 
-def test_fitted_model_equal_to_plan_step(act, move) -> None:
+def test_fitted_model_equal_to_plan_step(act, move, monkeypatch) -> None:
+    """The fitted map along the move's first 14 300 samples: sample 14 235 is one where
+    DAQP's stage-1 point lies on no optimal face and the Python driver falls back to
+    scipy's BVLS (the C to its own bounded least squares): the branch is reached."""
+    import allocator.backends._driver as driver
+
     var = variant(act, "fitted")
-    k = 600
-    sub = Move(move.poses[:k], move.wrenches[:k], move.velocities[:k], move.start)
+    k = 14_300
+    long = fast_move(act, k)
     plan = constrained_plan(act, var)
     cc = CompiledConstrained(plan)
-    cur, _err, code, _, _ = cc.run(sub.wrenches, sub.poses, sub.velocities, sub.start)
-    ref, status, _it, _p = _python(constrained_plan(act, var), sub)
+    cur, _err, code, _, _ = cc.run(long.wrenches, long.poses, long.velocities, long.start)
+    calls = []
+    real = driver.bvls_stage1
+    monkeypatch.setattr(driver, "bvls_stage1", lambda *a: calls.append(1) or real(*a))
+    ref, status, _it, _p = _python(constrained_plan(act, var), long)
+    assert calls  # the fallback branch is on this move
     assert [STATUS_OF.get(int(c)) for c in code] == status
     assert np.abs(cur - ref).max() <= 1e-9
     # the commands carry the fitted model's amplifier correction
-    plan.reset(sub.start)
-    r = plan.step(sub.wrenches[0], sub.poses[0], sub.velocities[0])
+    plan.reset(long.start)
+    r = plan.step(long.wrenches[0], long.poses[0], long.velocities[0])
     out = np.zeros(act.n_coils)
     assert (
         cc._lib.cbl_commands(
@@ -135,6 +144,7 @@ def test_fitted_model_equal_to_plan_step(act, move) -> None:
         )
         == 0
     )
+    assert r.commanded is not None
     assert np.allclose(out, r.commanded, rtol=0, atol=1e-9)
 
 

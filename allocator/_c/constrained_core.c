@@ -403,6 +403,92 @@ static int cbl_refine_ls(const double *sg, const double *sw, const double *lb, c
     return 1;
 }
 
+/* Bounded-variable least squares from scratch (the role of scipy's BVLS in the Python
+   driver, allocator.backends._driver.bvls_stage1): an active-set method of the Lawson-Hanson
+   kind, min ½‖sg u − sw‖² over lb <= u <= ub, with minimum-norm steps on the free set
+   (its columns may be dependent: M rows). Coils pinned by a zero-width box stay there.
+   At most CBL_BVLS_ITER outer and inner steps each; the caller polishes and certifies the
+   point (cbl_refine_ls), so an unconverged point is refused there, never returned. */
+#define CBL_BVLS_ITER (8 * CBL_NMAX + 8)
+static void cbl_bvls(const double *sg, const double *sw, const double *lb, const double *ub,
+                     double *u, int k)
+{
+    double res[CBL_M], gf[CBL_M * CBL_NMAX], rhs[CBL_M], z[CBL_NMAX], gtol;
+    int fr[CBL_NMAX], isfree[CBL_NMAX], outer, inner, i, j, nf, best;
+    gtol = cbl_maxabs(sg, CBL_M * k) * cbl_maxabs(sw, CBL_M);
+    gtol = 1e-12 * (gtol > 1 ? gtol : 1);
+    for (j = 0; j < k; ++j) { /* from the box's point nearest 0; the coils inside it free */
+        u[j] = cbl_clip(0.0, lb[j], ub[j]);
+        isfree[j] = lb[j] < u[j] && u[j] < ub[j];
+    }
+    for (outer = 0; outer < CBL_BVLS_ITER; ++outer) {
+        double top = gtol;
+        for (i = 0; i < CBL_M; ++i) {
+            double s = -sw[i];
+            for (j = 0; j < k; ++j) s += sg[i * k + j] * u[j];
+            res[i] = s;
+        }
+        best = -1;
+        for (j = 0; j < k; ++j) {
+            double s = 0;
+            for (i = 0; i < CBL_M; ++i) s -= sg[i * k + j] * res[i];
+            /* s: the descent direction −∇ */
+            if (isfree[j] || lb[j] >= ub[j]) continue;
+            if ((u[j] <= lb[j] && s > top) || (u[j] >= ub[j] && -s > top)) {
+                top = fabs(s);
+                best = j;
+            }
+        }
+        /* KKT: no bound whose release lowers the error (after a first solve on the
+           coils that start free) */
+        if (best < 0 && outer > 0) return;
+        if (best >= 0) isfree[best] = 1;
+        nf = 0;
+        for (j = 0; j < k; ++j) nf += isfree[j];
+        if (nf == 0) return;
+        for (inner = 0; inner < CBL_BVLS_ITER; ++inner) {
+            double alpha = 1;
+            int hit = 0;
+            nf = 0;
+            for (j = 0; j < k; ++j)
+                if (isfree[j]) fr[nf++] = j;
+            for (i = 0; i < CBL_M; ++i) {
+                double s = sw[i];
+                for (j = 0; j < k; ++j)
+                    if (!isfree[j]) s -= sg[i * k + j] * u[j];
+                rhs[i] = s;
+                for (j = 0; j < nf; ++j) gf[i * nf + j] = sg[i * k + fr[j]];
+            }
+            cbl_lstsq(gf, rhs, CBL_M, nf, z);
+            for (j = 0; j < nf; ++j) {
+                const int c = fr[j];
+                double a = 1;
+                if (z[j] < lb[c]) a = (lb[c] - u[c]) / (z[j] - u[c]);
+                else if (z[j] > ub[c]) a = (ub[c] - u[c]) / (z[j] - u[c]);
+                if (a < alpha) alpha = a;
+                if (a < 1) hit = 1;
+            }
+            if (alpha < 0) alpha = 0;
+            for (j = 0; j < nf; ++j) {
+                const int c = fr[j];
+                u[c] = hit ? cbl_clip(u[c] + alpha * (z[j] - u[c]), lb[c], ub[c]) : z[j];
+            }
+            if (!hit) break;
+            for (j = 0; j < nf; ++j) { /* the coils that reached a bound leave the free set */
+                const int c = fr[j];
+                const double tol = 1e-14 * (1 + fabs(u[c]));
+                if (u[c] <= lb[c] + tol) {
+                    u[c] = lb[c];
+                    isfree[c] = 0;
+                } else if (u[c] >= ub[c] - tol) {
+                    u[c] = ub[c];
+                    isfree[c] = 0;
+                }
+            }
+        }
+    }
+}
+
 /* ---- the priority driver on scaled data (allocator.backends._driver.drive) ----
    g, w: M x k rows and demand (scaled), lb, ub: bounds. Writes u; returns CB_OK (demand
    met), CB_WRENCH_LIMITED, CB_SOLVER_FAILED or CB_UNREPRODUCED. */
@@ -445,8 +531,12 @@ static int cbl_drive(cbl_workspace *ws, const double *g, const double *w, const 
     flag = cbl_slot_solve(s, sg, sw, lb, ub, iters);
     if (flag != 1) return CB_SOLVER_FAILED;
     for (j = 0; j < k; ++j) u[j] = cbl_clip(s->x[j], lb[j], ub[j]);
-    /* only its wrench matters: exact on its active face (else the driver's BVLS, not carried) */
-    if (cbl_refine_ls(sg, sw, lb, ub, u, k)) return CB_UNREPRODUCED;
+    /* only its wrench matters: exact on its active face; where DAQP's point is on no
+       optimal face, an exact least squares from scratch, polished the same way */
+    if (cbl_refine_ls(sg, sw, lb, ub, u, k)) {
+        cbl_bvls(sg, sw, lb, ub, u, k);
+        if (cbl_refine_ls(sg, sw, lb, ub, u, k)) return CB_UNREPRODUCED;
+    }
     /* stage 2 on the stage-1 face: the coils with a nonzero gradient held at their bound */
     for (i = 0; i < CBL_M; ++i) {
         double a = 0, b = -sw[i];

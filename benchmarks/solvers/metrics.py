@@ -26,6 +26,7 @@ from ..constants import GRAVITY, TRAJECTORY_BATCH, WARM_BLOCK
 from ..timing import time_warm_and_interleaved
 from . import scenarios as sc
 from .compiled_targets import compiled_targets
+from .constrained_c import constrained_c_figures
 from .model_targets import MODEL_GOALS, model_targets
 from .performance import closed_form_performance, constrained_peers
 from .planar_targets import PLANAR_GOALS, planar_targets
@@ -401,5 +402,6 @@ def performance(scen: sc.Scenario, quick: bool) -> dict[str, Any]:
     step = _constrained_step_us(trajectory)
     if step is not None:
         out["constrained_step_us"] = step
+    out.update(constrained_c_figures(quick))  # the constrained C (issue 25)
     out["scenario"] = scen.name
     return out

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..report import md_figures, md_table
 from . import scenarios as sc
+from .constrained_c import constrained_c_note
 
 __all__ = [
     "closed_form_note",
@@ -171,6 +172,7 @@ def closed_form_note(perf: dict[str, Any]) -> str:
         )
         + "."
         + _step_note(perf.get("constrained_step_us"))
+        + constrained_c_note(perf)
         + "\n"
     )
 
