@@ -217,20 +217,20 @@ static int control_isr(const double pose[3], const double nu[3], const double w[
 int main(void)
 {
     const double m = 2.0, g = 9.81, a = 14.0;        /* kg (see constrained.h), m/s², m/s² */
-    double pose[3] = {-0.05, 0.002, 0.0}, nu[3] = {0.0, 0.0, 0.0}, w[3], cmd[CBL_N];
+    double pose[3] = {-0.07, 0.002, 0.0}, nu[3] = {0.0, 0.0, 0.0}, w[3], cmd[CBL_N];
     double cf[CB_N_COILS];
     int s, rc, counts[9] = {0};
     if (cbl_init(&ws) != CB_OK) { printf("cbl_init failed\\n"); return 1; }
-    for (s = 0; s < 2000; ++s) {                     /* 0.2 s: accelerate, then brake */
-        const double acc = s < 1000 ? a : -a;
+    for (s = 0; s < 1600; ++s) {                     /* 0.16 s: accelerate, then brake */
+        const double acc = s < 800 ? a : -a;
         w[0] = m * acc; w[1] = m * g; w[2] = 0.0;
         rc = control_isr(pose, nu, w, cmd);
         counts[rc] += 1;
         nu[0] += acc * 1e-4;
         pose[0] += nu[0] * 1e-4;
     }
-    printf("2000 samples: %d optimal, %d wrench-limited, %d other\\n", counts[CB_OK],
-           counts[CB_WRENCH_LIMITED], 2000 - counts[CB_OK] - counts[CB_WRENCH_LIMITED]);
+    printf("1600 samples (90 mm): %d optimal, %d wrench-limited, %d other\\n", counts[CB_OK],
+           counts[CB_WRENCH_LIMITED], 1600 - counts[CB_OK] - counts[CB_WRENCH_LIMITED]);
     printf("last command:");
     for (s = 0; s < CBL_N; ++s) printf(" %+.4f", cmd[s]);
     printf("\\n");
@@ -309,8 +309,12 @@ def constrained_part(
     out: Path,
     quick: bool,
     schemes: list[int],
+    python_samples: int | None = None,
 ) -> dict[str, Any]:
-    """Write, build, check and time the constrained C (``results["constrained"]``)."""
+    """Write, build, check and time the constrained C (``results["constrained"]``).
+
+    The C runs the whole :func:`fast_move`; ``plan.step`` its first ``python_samples``
+    (default: all of it, 2·10⁴ with ``quick``)."""
     plan = constrained_plan(act, var)
     src = generate_constrained(plan)
     write_sources(src, out)
@@ -343,7 +347,7 @@ def constrained_part(
     info["compiled"] = True
     info["compiler"] = compiled.compiler()
     move = fast_move(act)
-    k_py = 20_000 if quick else len(move)
+    k_py = python_samples if python_samples is not None else (20_000 if quick else len(move))
     sub = Move(move.poses[:k_py], move.wrenches[:k_py], move.velocities[:k_py], move.start)
     py = python_path(constrained_plan(act, var), sub)
     eq = compare(cc, py, move)
