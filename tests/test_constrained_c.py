@@ -309,3 +309,23 @@ def test_peak_current_inf_is_emitted(act) -> None:
     amp = Amplifier(math.inf, 12.0, p.resistance, p.inductance)
     src = generate_constrained(act.plan(6, "daqp", amplifier=amp, dt=1e-4))
     assert "HUGE_VAL" in src.source
+
+
+@pytest.mark.parametrize("level", [0.5, 3.0, 9.0])
+def test_forced_and_overridden_coils_as_the_engine(nominal, act, move, level) -> None:
+    """Previous currents the window cannot bring to 0 (or into the box) within a sample:
+    coils forced into the problem with weight 1e-6, windows overriding the peak box
+    (pinned coils), as :func:`allocator.limits.slew_bounds` has it."""
+    rng = np.random.default_rng(int(level * 10))
+    plan = constrained_plan(act)
+    seen_forced = seen_override = False
+    for j in (0, 900, 2100):
+        prev = level * rng.choice([-1.0, 1.0], act.n_coils)
+        plan.reset(prev)
+        r = plan.step(move.wrenches[j], move.poses[j], move.velocities[j])
+        seen_forced |= bool(r.extras.get("forced_coils"))
+        seen_override |= bool(r.extras.get("slew_overrides"))
+        code, cur, _err, _ = nominal.step(move.wrenches[j], move.poses[j], move.velocities[j], prev)
+        assert STATUS_OF.get(code) == r.status, (j, code, r.status, r.message)
+        assert np.abs(cur - r.currents).max() <= 1e-9
+    assert seen_forced and seen_override
