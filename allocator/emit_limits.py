@@ -21,8 +21,9 @@ Return codes (:data:`CONSTRAINED_CODES`): those of :data:`allocator.emit.RETURN_
 cannot be met: the currents are the exact priority answer, ``err`` the shortfall),
 ``CB_SOLVER_FAILED`` 6 (DAQP did not solve stage 1, or the judge refused the currents),
 ``CB_UNREPRODUCED`` 7 (the Python driver would take a rescue branch the C does not carry:
-a near-singular polish, scipy's BVLS after a failed stage-1 polish, a stage-2 re-solve;
-treat it as ``solver_failed``), ``CB_NOT_READY`` 8 (no :c:func:`cbl_init`). The currents
+the near-singular polish of the first equality QP, a stage-1 point that neither DAQP nor
+the C's bounded least squares puts on a certified face, a stage-2 re-solve; treat it as
+``solver_failed``; docs/export.md lists them with how often the Python path reaches them), ``CB_NOT_READY`` 8 (no :c:func:`cbl_init`). The currents
 and the shortfall are written only for codes 0 and 5.
 
 The QPs are DAQP's (Arnström, Bemporad, Axehill, IEEE TAC 2022), from its C sources
@@ -57,6 +58,7 @@ __all__ = [
     "DAQP_FLAGS",
     "DAQP_VERSION",
     "FLAGS",
+    "STATUS_OF",
     "CompiledConstrained",
     "ConstrainedSource",
     "DaqpSourcesMissing",

@@ -401,7 +401,9 @@ p99 {t["p99_us"]:.3g} µs, max {t["max_us"]:.3g} µs, at most {t["max_iterations
 iterations a sample; `plan.step` median {t["python_step_median_us"]:.3g} µs: ratio
 {t["ratio"]:.3g} (goal ≤ 0.1).
 
-`example.c`, compiled and run:
+`example.c` (with `--limits` it is this 10 kHz interrupt routine, which also calls the
+closed form: the closed-form example above ran before it was replaced), compiled with
+DAQP's sources from `daqp/` and run:
 
 ```
 {(c.get("example_output") or "").strip()}
