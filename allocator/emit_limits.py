@@ -372,20 +372,22 @@ _HELPER = r"""/* coilbench's ctypes helpers of the constrained C (not part of th
 
 size_t cbl_workspace_size(void) { return sizeof(cbl_workspace); }
 
-/* cbl_run with each cbl_step timed (CLOCK_MONOTONIC, ns) */
+/* cbl_run with each cbl_step timed in ns: CLOCK_MONOTONIC (wall), or with cpu != 0
+   CLOCK_THREAD_CPUTIME_ID (the thread's CPU time: preemption excluded) */
 long cbl_time_run(cbl_workspace *ws, long count, const double *poses, const double *w,
                   const double *nu, const double *prev0, double *cur, double *err,
-                  int *status, long *iterations, double *ns)
+                  int *status, long *iterations, double *ns, int cpu)
 {
     long s, failed = 0;
     const double *prev = prev0;
     struct timespec t0, t1;
+    const clockid_t clk = cpu ? CLOCK_THREAD_CPUTIME_ID : CLOCK_MONOTONIC;
     for (s = 0; s < count; ++s) {
-        clock_gettime(CLOCK_MONOTONIC, &t0);
+        clock_gettime(clk, &t0);
         status[s] = cbl_step(ws, poses + CBL_P * s, w + CBL_M * s,
                              nu == NULL ? NULL : nu + CBL_M * s, prev, cur + CBL_N * s,
                              err + CBL_M * s, iterations + s);
-        clock_gettime(CLOCK_MONOTONIC, &t1);
+        clock_gettime(clk, &t1);
         ns[s] = (double)(t1.tv_sec - t0.tv_sec) * 1e9 + (double)(t1.tv_nsec - t0.tv_nsec);
         if (status[s] == CB_OK || status[s] == CB_WRENCH_LIMITED)
             prev = cur + CBL_N * s;
@@ -663,7 +665,7 @@ class CompiledConstrained:
         run_args: list[Any] = [ctypes.c_void_p, ctypes.c_long, _D, _D, _D, _D, _D, _D, _I, _L]
         lib.cbl_run.argtypes = run_args
         lib.cbl_run.restype = ctypes.c_long
-        lib.cbl_time_run.argtypes = [*run_args, _D]
+        lib.cbl_time_run.argtypes = [*run_args, _D, ctypes.c_int]
         lib.cbl_time_run.restype = ctypes.c_long
         self._lib = lib
         self._ws = ctypes.create_string_buffer(int(lib.cbl_workspace_size()))
@@ -719,9 +721,12 @@ class CompiledConstrained:
         previous: object = None,
         *,
         timed: bool = False,
+        cpu: bool = False,
     ) -> tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray | None]:
         """``cbl_run`` over k samples: currents (k, n), shortfalls (k, m), codes (k,),
-        DAQP iterations (k,) and, with ``timed``, each step's time [ns] (else None)."""
+        DAQP iterations (k,) and, with ``timed``, each step's time [ns] (else None):
+        wall time (``CLOCK_MONOTONIC``), or with ``cpu`` the thread's CPU time
+        (``CLOCK_THREAD_CPUTIME_ID``: preemption excluded, each read a system call)."""
         w = np.ascontiguousarray(np.asarray(wrenches, dtype=np.float64))
         if w.ndim != 2 or w.shape[1] != self.n_dof:
             raise ProblemError(f"wrenches: expected shape (k, {self.n_dof}), got {w.shape}")
@@ -750,7 +755,7 @@ class CompiledConstrained:
         ns = None
         if timed:
             ns = np.zeros(k)
-            self._lib.cbl_time_run(*args, _ptr(ns))
+            self._lib.cbl_time_run(*args, _ptr(ns), int(cpu))
         else:
             self._lib.cbl_run(*args)
         return cur, err, status.astype(np.int64), iters.astype(np.int64), ns

@@ -226,10 +226,11 @@ def test_infeasible_demand_is_wrench_limited_not_clipped(nominal, act, move) -> 
 def test_iteration_bound_and_no_allocation_per_step(nominal, move) -> None:
     """cbl_init allocates (DAQP's workspaces), cbl_step never; iterations are bounded.
 
-    The bound: at most three QPs a sample (equality QP, stage 1, stage 2), each within
-    DAQP's iteration limit (10 000); on the move far fewer."""
+    The bound: at most four DAQP solves a sample (fast path, equality QP, stage 1, stage 2),
+    each within DAQP's iteration limit (10 000; stage 1's proximal loop within twice it):
+    5·10⁴ (docs/export.md); on the move far fewer."""
     _cur, _e, _c, iters, _ = nominal.run(move.wrenches, move.poses, move.velocities, move.start)
-    assert iters.max() <= 3 * 10_000
+    assert iters.max() <= 5 * 10_000
     assert iters.min() >= 1
     counts = count_allocations(
         nominal.source, move.wrenches, move.poses, move.velocities, move.start

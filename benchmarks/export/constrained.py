@@ -158,6 +158,8 @@ def compare(cc: CompiledConstrained, py: dict[str, Any], move: Move) -> dict[str
         move.wrenches, move.poses, move.velocities, move.start, timed=True
     )
     assert ns is not None
+    cpu_ns = cc.run(move.wrenches, move.poses, move.velocities, move.start, timed=True, cpu=True)[4]
+    assert cpu_ns is not None
     k = len(py["status"])
     c_status = np.array([STATUS_OF.get(int(c), CONSTRAINED_CODES.get(int(c), "?")) for c in code])
     same = c_status[:k] == py["status"]
@@ -179,6 +181,11 @@ def compare(cc: CompiledConstrained, py: dict[str, Any], move: Move) -> dict[str
             "p99_us": float(np.percentile(us, 99)),
             "max_us": float(us.max()),
             "max_iterations": int(iters.max()),
+        },
+        "c_cpu_us": {
+            "median_us": float(np.median(cpu_ns) * 1e-3),
+            "p99_us": float(np.percentile(cpu_ns, 99) * 1e-3),
+            "max_us": float(cpu_ns.max() * 1e-3),
         },
         "python_step_median_us": float(np.median(py["step_s"]) * 1e6),
     }
@@ -359,6 +366,7 @@ def constrained_part(
         info["example_output"] = run_example(out)
     info["timing"] = {
         **eq["c_us"],
+        "cpu_time": eq["c_cpu_us"],
         "python_step_median_us": eq["python_step_median_us"],
         "ratio": eq["c_us"]["median_us"] / eq["python_step_median_us"],
     }
@@ -399,7 +407,10 @@ timed; 10 kHz back-and-forth moves at 14 m/s²): largest current difference
 C step (timed inside C, CLOCK_MONOTONIC around each call): median {t["median_us"]:.3g} µs,
 p99 {t["p99_us"]:.3g} µs, max {t["max_us"]:.3g} µs, at most {t["max_iterations"]} DAQP
 iterations a sample; `plan.step` median {t["python_step_median_us"]:.3g} µs: ratio
-{t["ratio"]:.3g} (goal ≤ 0.1).
+{t["ratio"]:.3g} (goal ≤ 0.1). In the thread's CPU time (CLOCK_THREAD_CPUTIME_ID, a second
+pass: preemption excluded, each clock read a system call): median
+{t["cpu_time"]["median_us"]:.3g} µs, p99 {t["cpu_time"]["p99_us"]:.3g} µs, max
+{t["cpu_time"]["max_us"]:.3g} µs.
 
 `example.c` (with `--limits` it is this 10 kHz interrupt routine, which also calls the
 closed form: the closed-form example above ran before it was replaced), compiled with

@@ -50,6 +50,7 @@ def constrained_c_figures(quick: bool) -> dict[str, Any]:
             "samples_timed": eq["samples_timed"],
             "python_samples": eq["samples"],
             "python_step_median_us": eq["python_step_median_us"],
+            "cpu_time_us": eq["c_cpu_us"],
             "status_mismatches": eq["status_mismatches"],
             "max_current_difference_A": eq["max_current_difference_A"],
             "wrench_limited_samples": eq["wrench_limited_samples"],
@@ -69,7 +70,8 @@ def constrained_c_note(perf: dict[str, Any]) -> str:
         f" The same commutation as generated C on DAQP's C (`coilbench export --limits`, "
         f"{info['samples_timed']} samples of the 10 kHz fast move timed inside C): "
         f"{us['median_us']:.2f} µs median, p99 {us['p99_us']:.2f} µs, max {us['max_us']:.0f} µs, "
-        f"at most {us['max_iterations']} DAQP iterations a sample; "
+        f"at most {us['max_iterations']} DAQP iterations a sample (thread CPU time: max "
+        f"{info['cpu_time_us']['max_us']:.1f} µs); "
         f"`constrained_c_ratio` {ratio:.3g} against `plan.step` ({info['python_step_median_us']:.1f} "
         f"µs median over {info['python_samples']} samples; goal ≤ 0.1), "
         f"{info['status_mismatches']} status mismatches and at most "
