@@ -176,8 +176,8 @@ def test_return_codes_for_bad_input(nominal, act, move) -> None:
     huge[0] = 1e300
     assert nominal.step(w, pose, nu, huge)[0] == 4
     plan = constrained_plan(act)
-    plan.reset(huge)
     with pytest.raises(ProblemError, match="previous_currents"), np.errstate(over="ignore"):
+        plan.reset(huge)
         plan.step(w, pose, nu)
     # a workspace that was never set up
     import ctypes
