@@ -3,7 +3,7 @@
 Each imperfection of :class:`~plants.maglev.true_params.Imperfections` alone, none, and
 all together, on tolerance draw 1: the plant is drawn, calibrated (section V), its
 measurement chain calibrated as a good lab would (:func:`~plants.maglev.calibration.calibrate_lab`),
-measured with :data:`~benchmarks.commutation.models.LAB_PROTOCOL` and fitted; then the
+measured with :data:`~plants.maglev.calibrated.LAB_PROTOCOL` and fitted; then the
 open-loop ripple of the nominal, section V and fitted models at the held-out 2 mm
 clearance, and the same fit without the chain calibration (today's two-clearance
 protocol, ``fitted_raw_lab``), which shows what the chain calibration removes. The fit's
@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibrated import CalibratedModels
 from plants.maglev.calibration import LabSettings
 from plants.maglev.true import TrueMaglevActuator
 from plants.maglev.true_params import IMPERFECTIONS, Imperfections
 
 from ..report import md_table
-from .models import Commutations
 from .true import ripple_metrics
 
 __all__ = ["BUDGET_MODELS", "budget_report", "budget_rows", "error_budget"]
@@ -40,7 +40,7 @@ def budget_rows() -> dict[str, Imperfections]:
 
 
 def _ripple(
-    com: Commutations, name: str, n: int, x: np.ndarray, clearance: float, wrench: np.ndarray
+    com: CalibratedModels, name: str, n: int, x: np.ndarray, clearance: float, wrench: np.ndarray
 ) -> dict[str, float]:
     m = ripple_metrics(com.true_wrench(name, n, x, clearance, wrench) - wrench)
     return {k: m[k] for k in KEYS}
@@ -67,7 +67,7 @@ def error_budget(
     lab = LabSettings()
     for row, imp in budget_rows().items():
         plant = TrueMaglevActuator(seed=seeds["tolerances"], imperfections=imp)
-        com = Commutations.build(
+        com = CalibratedModels.build(
             act,
             plant,
             calibration_seed=seeds["load_cell_noise"],
@@ -75,7 +75,7 @@ def error_budget(
             oracle=False,
             lab=lab,
         )
-        raw = Commutations.build(
+        raw = CalibratedModels.build(
             act,
             plant,
             calibration_seed=seeds["load_cell_noise"],

@@ -17,13 +17,14 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibrated import LAB_PROTOCOL, CalibratedModels
 from plants.maglev.calibration import LabSettings
 from plants.maglev.fit import FitResult
 from plants.maglev.measurement import SweepProtocol
 from plants.maglev.true import TrueMaglevActuator
 from plants.maglev.true_params import Imperfections
 
-from .models import LAB_PROTOCOL, Commutations, held_out_error
+from .models import held_out_error
 from .true import ripple_metrics
 
 __all__ = [
@@ -55,7 +56,7 @@ def rms_force(metrics: dict[str, float]) -> float:
     return max(metrics["fx_rms_N"], metrics["fz_rms_N"])
 
 
-def fit_summary(com: Commutations, clearance: float) -> dict[str, Any]:
+def fit_summary(com: CalibratedModels, clearance: float) -> dict[str, Any]:
     """The fit's figures: data, conditioning, residual, estimates against the truth."""
     fit: FitResult = com.fit
     tol = com.plant.tolerances
@@ -98,7 +99,7 @@ def fit_summary(com: Commutations, clearance: float) -> dict[str, Any]:
 def readings_study(
     act: LinearMaglevActuator,
     plant: TrueMaglevActuator,
-    com: Commutations,
+    com: CalibratedModels,
     *,
     clearance: float,
     wrench: np.ndarray,
@@ -109,7 +110,7 @@ def readings_study(
     """Held-out error and fitted ripple against the number of readings (one draw)."""
     rows = []
     for step in steps:
-        c = Commutations.build(
+        c = CalibratedModels.build(
             act,
             plant,
             calibration_seed=0,
@@ -150,7 +151,7 @@ def generalisation(
     out: dict[str, Any] = {}
     for d in draws:
         plant = TrueMaglevActuator(seed=d, imperfections=Imperfections())
-        com = Commutations.build(
+        com = CalibratedModels.build(
             act, plant, calibration_seed=calibration_seed, fit_seed=fit_seed, lab=LabSettings()
         )
         per: dict[str, Any] = {}

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from plants.maglev.calibrated import MODELS
+
 from ..report import md_figures, md_table
 from .fitted import rms_force
-from .models import MODELS
 from .report import RIPPLE_HEADS, ripple_cells
 
 __all__ = ["models_report"]

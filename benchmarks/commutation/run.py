@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibrated import MODEL_LABELS, MODELS, CalibratedModels
 from plants.maglev.calibration import LabSettings
 from plants.maglev.measurement import save_csv
 from plants.maglev.true import TrueMaglevActuator
@@ -40,7 +41,6 @@ from .fitted import (
     readings_study,
     targets,
 )
-from .models import MODEL_LABELS, MODELS, Commutations
 from .plots import delay_plot, readings_plot, ripple_models_plot, tracking_plot, wrench_plot
 from .report import true_plant_report
 from .report_models import models_report
@@ -278,7 +278,7 @@ def run(
         f"true plant with {len(bench.imperfections.active())} imperfections, calibrations, "
         f"{bench.models.fit.readings}-reading fit"
     )
-    in_family = Commutations.build(
+    in_family = CalibratedModels.build(
         act,
         TrueMaglevActuator(seed=SEEDS["tolerances"]),
         calibration_seed=SEEDS["load_cell_noise"],

@@ -20,6 +20,7 @@ import numpy as np
 
 from allocator.arrays import FloatArray
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibrated import MODELS, CalibratedModels, operating_amplifier
 from plants.maglev.calibration import CalibrationResult, LabSettings, calibrate
 from plants.maglev.control import ClosedLoopResult, ControllerSettings, simulate
 from plants.maglev.true import TrueMaglevActuator
@@ -28,7 +29,6 @@ from plants.maglev.true_setpoints import Setpoint, move
 
 from ..constants import FAST_ACCEL, FAST_FRACTION, FAST_SPEED, N_ACTIVE
 from ..constants import SWEEP_SPEED as SLOW_SPEED
-from .models import MODELS, Commutations, operating_amplifier
 
 __all__ = [
     "FAST_ACCEL",
@@ -118,7 +118,7 @@ class TrueBench:
         measured-Γ issue.
     lab
         The lab's references for the fitted model's sweeps: the lab-grade chain
-        calibration and :data:`~benchmarks.commutation.models.LAB_PROTOCOL` (None:
+        calibration and :data:`~plants.maglev.calibrated.LAB_PROTOCOL` (None:
         today's protocol on the uncalibrated chain).
     """
 
@@ -154,7 +154,7 @@ class TrueBench:
         )
         self.calibrated = self.calibration.model(model.params)
         #: The four commutation models of this draw (nominal, section V, fitted, oracle).
-        self.models = Commutations.build(
+        self.models = CalibratedModels.build(
             model,
             self.plant,
             calibration_seed=SEEDS["load_cell_noise"],

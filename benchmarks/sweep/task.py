@@ -10,7 +10,7 @@ Per draw (:func:`run_task`):
    on the default true plant, with every imperfection of
    :class:`~plants.maglev.true_params.Imperfections` at σ × level (per-coil shapes from
    one set of cached shape tables, the lab's chain, the amplifier drift).
-2. The calibrations of :class:`~benchmarks.commutation.models.Commutations`: section V
+2. The calibrations of :class:`~plants.maglev.calibrated.CalibratedModels`: section V
    (crossings and offset ratios) and the lab-grade fitted profile (the chain calibrated
    against reference masses and a touch-down, 23 040 readings at four clearances, grown
    per coil to the cross-validated rank), each with its own load-cell noise seed.
@@ -32,12 +32,12 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibrated import CalibratedModels
 from plants.maglev.calibration import LabSettings
 from plants.maglev.control import simulate
 from plants.maglev.true import TrueMaglevActuator
 from plants.maglev.true_params import Imperfections, Tolerances, TrueMaglevParameters
 
-from ..commutation.models import Commutations
 from ..commutation.true import ripple_metrics, setpoints
 from ..constants import CLEARANCE, WRENCH
 from .spec import MODELS, RIPPLE_STEP, TaskSpec, draw_seeds, scheme_key, sigmas
@@ -107,7 +107,7 @@ def run_task(task: TaskSpec) -> dict[str, Any]:
     # the fitted model is the lab-grade one (chain calibrated, four clearances, grown)
     imperfections = Imperfections().scaled(task.level)
     plant = TrueMaglevActuator(base, tol, seed=seed_tol, imperfections=imperfections)
-    com = Commutations.build(
+    com = CalibratedModels.build(
         act,
         plant,
         calibration_seed=seed_cal,
@@ -140,7 +140,7 @@ def run_task(task: TaskSpec) -> dict[str, Any]:
 
 
 def _fast_move(
-    com: Commutations,
+    com: CalibratedModels,
     act: LinearMaglevActuator,
     plant: TrueMaglevActuator,
     name: str,

@@ -1,0 +1,207 @@
+"""The commutation models of one true-plant draw: nominal, section V, fitted, oracle.
+
+The calibration pipeline of the maglev actuator, beside the measurement
+(:mod:`~plants.maglev.measurement`), the fit (:mod:`~plants.maglev.fit`) and the
+calibrations (:mod:`~plants.maglev.calibration`) it strings together:
+
+* ``nominal``: the first-harmonic model of seed 000 (eqs. 3-6), nominal coil centres, no
+  amplifier correction.
+* ``section_v``: the same model at the coil centres of the section V calibration, with
+  its amplifier-offset correction :math:`(1, \\hat o/\\hat g)`
+  (:func:`~plants.maglev.calibration.calibrate`).
+* ``fitted``: the shared-profile model identified from single-coil load-cell sweeps
+  (:func:`~plants.maglev.measurement.measure`, :func:`~plants.maglev.fit.fit_profile`),
+  with its amplifier scale and offset correction. It sees the readings only; with the
+  lab-grade chain calibration it is grown per coil (:func:`~plants.maglev.fit.grow_per_coil`).
+* ``oracle``: the upper bound, not a calibration: the true field tabulated at the true
+  coil centres (:meth:`~plants.maglev.tabulated.TabulatedModel.from_field`), with the
+  true amplifier gains and offsets corrected.
+
+``coilbench commutation`` and ``coilbench sweep`` build their models here
+(``benchmarks.commutation.models.Commutations`` is this class under its former name).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from allocator import Plan
+from allocator.arrays import FloatArray
+
+from .actuator import LinearMaglevActuator
+from .calibration import CalibrationResult, LabSettings, calibrate, calibrate_lab
+from .fit import FitResult, FitSettings, GrowthResult, fit_profile, grow_per_coil
+from .measurement import LoadCell, Measurements, SweepProtocol, measure
+from .model import MaglevModel
+from .tabulated import TabulatedModel
+from .true import TrueMaglevActuator
+
+__all__ = [
+    "LAB_PROTOCOL",
+    "MODELS",
+    "MODEL_LABELS",
+    "ORACLE_GAPS",
+    "ORACLE_U",
+    "SWEEP_COILS",
+    "CalibratedModels",
+    "operating_amplifier",
+    "oracle_map",
+]
+
+MODELS = ("nominal", "section_v", "fitted", "oracle")
+MODEL_LABELS = {
+    "nominal": "nominal (eqs. 3-6)",
+    "section_v": "section V calibration",
+    "fitted": "fitted (load-cell sweeps)",
+    "oracle": "oracle (true field, true errors; upper bound)",
+}
+#: The oracle's map [m]: u over ±0.3 m in 0.25 mm (the true plant's table is zero beyond),
+#: clearances 1.0-3.0 mm in 0.1 mm (the true plant's own gap step).
+ORACLE_U = np.linspace(-0.3, 0.3, 2401)
+ORACLE_GAPS = np.linspace(1.0e-3, 3.0e-3, 21)
+#: The lab-grade sweeps: four clearances 0.5 mm apart around the held-out 2 mm, 1 mm
+#: position spacing (the readings study's flat part): 10 × 3 × 4 × 192 = 23 040 readings.
+LAB_PROTOCOL = SweepProtocol(clearances=(1.25e-3, 1.75e-3, 2.25e-3, 2.75e-3), step=1e-3)
+#: Active coils of the scheme whose stroke the calibration sweeps cover: the 5-coil
+#: scheme, the smallest and so the longest stroke [-].
+SWEEP_COILS = 5
+
+
+@dataclass
+class CalibratedModels:
+    """The four commutation models of one plant draw, and their plans.
+
+    Parameters
+    ----------
+    act
+        The nominal commutation model (its schemes serve every model).
+    plant
+        The true actuator of this draw.
+    calibration
+        Section V's estimates.
+    measurements, fit
+        The single-coil sweeps and the model fitted to them.
+    oracle_model
+        The true field as a map (upper bound), or None when not built (the tolerance
+        sweep compares only the calibrations a user can run).
+    compiled
+        Whether the plans may take the compiled kernel (:attr:`allocator.Plan.compiled`).
+    growth
+        The cross-validated per-coil growth of the fit (lab-grade builds only), else None.
+    """
+
+    act: LinearMaglevActuator
+    plant: TrueMaglevActuator
+    calibration: CalibrationResult
+    measurements: Measurements
+    fit: FitResult
+    oracle_model: TabulatedModel | None
+    #: :attr:`allocator.Plan.compiled` of every plan made here (None: the plan's default).
+    compiled: bool | None = None
+    #: The cross-validated per-coil growth of the fit (lab-grade builds only), else None.
+    growth: GrowthResult | None = None
+
+    @classmethod
+    def build(
+        cls,
+        act: LinearMaglevActuator,
+        plant: TrueMaglevActuator,
+        *,
+        calibration_seed: int,
+        fit_seed: int,
+        protocol: SweepProtocol | None = None,
+        settings: FitSettings | None = None,
+        calibration: CalibrationResult | None = None,
+        oracle: bool = True,
+        lab: LabSettings | None = None,
+        sweep_coils: int = SWEEP_COILS,
+    ) -> CalibratedModels:
+        """Calibrate (section V), measure and fit one draw; tabulate its oracle if asked.
+
+        The sweeps cover the stroke of the ``sweep_coils``-coil scheme. With ``lab``, the
+        fitted model's sweeps use the lab-grade calibration of the measurement chain
+        (:func:`~plants.maglev.calibration.calibrate_lab`: the load cell against
+        reference masses, the clearance by touch-down, the amplifiers re-zeroed) and,
+        unless ``protocol`` says otherwise, :data:`LAB_PROTOCOL` (four clearances); the
+        fit is then grown by per-coil corrections of the cross-validated rank
+        (:func:`~plants.maglev.fit.grow_per_coil`).
+        """
+        stroke = act.scheme(sweep_coils).stroke
+        cal = (
+            calibration
+            if calibration is not None
+            else calibrate(plant, stroke, seed=calibration_seed)
+        )
+        growth = None
+        if lab is not None:
+            chain = calibrate_lab(plant, LoadCell().sigma, lab, seed=fit_seed)
+            proto = protocol if protocol is not None else LAB_PROTOCOL
+            m = measure(plant, stroke, proto, seed=fit_seed, correction=chain)
+        else:
+            m = measure(plant, stroke, protocol, seed=fit_seed)
+        fit = fit_profile(m, act.params, settings)
+        if lab is not None:
+            growth = grow_per_coil(fit, m, act.params)
+            fit = growth.fit
+        table = oracle_map(plant) if oracle else None
+        return cls(act, plant, cal, m, fit, table, growth=growth)
+
+    def plan(self, name: str, n: int) -> Plan:
+        """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
+        plan = self._plan(name, n)
+        if self.compiled is not None:
+            plan.compiled = self.compiled
+        return plan
+
+    def _plan(self, name: str, n: int) -> Plan:
+        act, n_coils = self.act, self.act.n_coils
+        if name == "nominal":
+            return act.plan(n)
+        if name == "section_v":
+            model = MaglevModel(act.params, self.calibration.coil_offsets)
+            return act.plan(
+                n, model=model, correction=(np.ones(n_coils), self.calibration.offset_correction)
+            )
+        if name == "fitted":
+            return act.plan(n, model=self.fit.model, correction=self.fit.correction)
+        if name == "oracle":
+            if self.oracle_model is None:
+                raise KeyError(
+                    "model: 'oracle' was not built (CalibratedModels.build(oracle=False))"
+                )
+            return act.plan(n, model=self.oracle_model, correction=operating_amplifier(self.plant))
+        raise KeyError(f"model: expected one of {MODELS}, got {name!r}")
+
+    def true_wrench(
+        self, name: str, n: int, x: FloatArray, clearance: float, wrench: FloatArray
+    ) -> FloatArray:
+        """The true wrench (k, 3) of model ``name``'s commands for ``wrench`` along ``x``."""
+        poses = np.stack([x, np.full_like(x, clearance), np.zeros_like(x)], axis=1)
+        res = self.plan(name, n).run(np.broadcast_to(wrench, (x.size, 3)), poses)
+        cmd = res.currents if res.commanded is None else res.commanded
+        return self.plant.wrench_many(cmd, x, clearance)
+
+
+def operating_amplifier(plant: TrueMaglevActuator) -> tuple[FloatArray, FloatArray]:
+    """The amplifiers' true gains and offsets in operation (after any drift, issue 24)."""
+    tol = plant.tolerances
+    if plant.lab is None:
+        return tol.amp_gains, tol.amp_offsets
+    return tol.amp_gains + plant.lab.amp_gain_drift, tol.amp_offsets + plant.lab.amp_offset_drift
+
+
+def oracle_map(plant: TrueMaglevActuator) -> TabulatedModel:
+    """The true field as a map at the true coil centres.
+
+    One map per coil when the coil shapes differ (issue 24), else
+    :meth:`TabulatedModel.from_field`'s shared one.
+    """
+    if plant.tables is None:
+        return TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)
+    grid_u, grid_g = np.meshgrid(ORACLE_U, ORACLE_GAPS)
+    values = np.stack([t.lookup(grid_u, grid_g) for t in plant.tables])  # (N, 3, gaps, u)
+    return TabulatedModel(
+        plant.params.base, ORACLE_U, ORACLE_GAPS, values, plant.tolerances.coil_offsets, "zero"
+    )
