@@ -62,6 +62,8 @@ def test_each_switch_changes_only_its_own_source(name: str) -> None:
         "sweep_position": ("position_scale",),
         "sweep_tilt": ("sweep_tilt",),
         "amplifier_drift": ("amp_gain_drift", "amp_offset_drift"),
+        "magnet_array": ("magnet_remanence", "magnet_angle"),
+        "temperature": ("magnet_temperature",),
     }[name]
     none = ImperfectionDraw.draw(Imperfections.none(), 10, 1)
     for f in (
@@ -72,6 +74,9 @@ def test_each_switch_changes_only_its_own_source(name: str) -> None:
         "sweep_tilt",
         "amp_gain_drift",
         "amp_offset_drift",
+        "magnet_remanence",
+        "magnet_angle",
+        "magnet_temperature",
     ):
         v, ref = np.asarray(getattr(one, f)), np.asarray(getattr(none, f))
         if f in fields:
@@ -86,18 +91,19 @@ def test_each_switch_changes_only_its_own_source(name: str) -> None:
     assert (np.any(off != 0)) == (name == "load_cell_crosstalk")
     if name not in ("load_cell_gain", "load_cell_crosstalk"):
         np.testing.assert_array_equal(one.cell_matrix, eye)
-    # what the actuator does: only shapes and amplifier drift change the operating wrench
+    # what the actuator does: shapes, magnets, temperature and amplifier drift change the
+    # operating wrench
     plant = TrueMaglevActuator(seed=1, imperfections=Imperfections.only(name))
     today = TrueMaglevActuator(seed=1)
     cmd = np.tile(np.linspace(-1, 1, 10), (41, 1))
     moved = not np.allclose(
         plant.wrench_many(cmd, *POSES), today.wrench_many(cmd, *POSES), rtol=0, atol=1e-12
     )
-    assert moved == (name in ("coil_shape", "amplifier_drift"))
-    # what the lab reads: every imperfection but the amplifier drift (after calibration)
-    # changes the readings; the drift does not (it happens after the sweeps)
+    assert moved == (name in ("coil_shape", "amplifier_drift", "magnet_array", "temperature"))
+    # what the lab reads: every imperfection but the amplifier drift and the temperature
+    # changes the readings; those two do not (they happen after the sweeps)
     reads_moved = not np.allclose(_readings(plant), _readings(today), rtol=0, atol=1e-12)
-    assert reads_moved == (name != "amplifier_drift")
+    assert reads_moved == (name not in ("amplifier_drift", "temperature"))
 
 
 def test_shape_tables_are_the_exact_coil_to_first_order() -> None:
@@ -136,7 +142,7 @@ def test_bad_imperfections_are_refused() -> None:
     with pytest.raises(ProblemError, match="cell_gain_std"):
         Imperfections(cell_gain_std=-1.0)
     with pytest.raises(ProblemError, match="imperfection"):
-        Imperfections.only("temperature")
+        Imperfections.only("current_loop")
     with pytest.raises(ProblemError, match="imperfections"):
         TrueMaglevActuator(imperfections=0.5)  # type: ignore[arg-type]
     with pytest.raises(ProblemError, match="level"):

@@ -68,7 +68,9 @@ def test_budget_none_row_is_the_in_family_plant(budget: tuple[dict, dict]) -> No
 def test_budget_physics(budget: tuple[dict, dict]) -> None:
     """A load-cell gain error: invisible in the residual, removed by the reference masses.
     The coil shapes: visible in the residual (Ty), reduced by the grown family. The
-    amplifier drift: invisible and not removed (it happens after the sweeps)."""
+    amplifier drift: invisible in the readings (it happens after the sweeps), removed
+    only by the warm trim. The magnet array: absorbed by the shared profile, not by
+    section V's first harmonic. The temperature: invisible in the readings."""
     b, det = budget
     rows = b["5"]
     gain = rows["load_cell_gain"]
@@ -79,8 +81,32 @@ def test_budget_physics(budget: tuple[dict, dict]) -> None:
     assert det["coil_shape"]["per_coil_rank"] > 0
     assert _force(shape["fitted"]) < 0.7 * _force(shape["fitted_raw_lab"])
     drift = rows["amplifier_drift"]
-    assert _force(drift["fitted"]) > 3 * _force(rows["none"]["fitted"])
+    assert _force(drift["fitted_no_trim"]) > 3 * _force(rows["none"]["fitted_no_trim"])
+    assert _force(drift["fitted"]) < 0.5 * _force(drift["fitted_no_trim"])
     assert det["amplifier_drift"]["residual_over_noise"][2] < 1.05
+    magnets = rows["magnet_array"]
+    assert _force(magnets["section_v"]) > 1.05 * _force(rows["none"]["section_v"])
+    assert _force(magnets["fitted"]) < 1.1 * _force(rows["none"]["fitted"])
+    assert det["temperature"]["residual_over_noise"] == det["none"]["residual_over_noise"]
     # all together is worse than none for every model
     for m in ("nominal", "section_v", "fitted"):
         assert _force(rows["all"][m]) > _force(rows["none"][m])
+
+
+def test_temperature_scales_the_operating_wrench_exactly() -> None:
+    """The magnets' temperature is not in the sweeps: the same readings, the same fit and
+    commands, and the true wrench in operation is (1 + α_Br ΔT_m) times the cold one."""
+    cold = TrueMaglevActuator(seed=1, imperfections=Imperfections.none())
+    warm = TrueMaglevActuator(seed=1, imperfections=Imperfections.only("temperature"))
+    lab = warm.lab
+    assert lab is not None and lab.magnet_temperature != 0.0
+    scale = 1.0 + lab.thermal.remanence_coefficient * lab.magnet_temperature
+    assert warm.remanence_scale == pytest.approx(scale, abs=1e-15)
+    a = Commutations.build(ACT, cold, calibration_seed=2, fit_seed=3, oracle=False)
+    b = Commutations.build(ACT, warm, calibration_seed=2, fit_seed=3, oracle=False)
+    np.testing.assert_array_equal(a.measurements.wrench, b.measurements.wrench)
+    x = np.linspace(*ACT.scheme(5).stroke, 101)
+    for name in ("section_v", "fitted"):
+        wa = a.true_wrench(name, 5, x, 2e-3, WRENCH)
+        wb = b.true_wrench(name, 5, x, 2e-3, WRENCH)
+        np.testing.assert_allclose(wb, scale * wa, rtol=1e-12, atol=1e-15)

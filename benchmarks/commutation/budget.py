@@ -5,13 +5,15 @@ all together, on tolerance draw 1: the plant is drawn, calibrated (section V), i
 measurement chain calibrated as a good lab would (:func:`~plants.maglev.calibration.calibrate_lab`),
 measured with :data:`~plants.maglev.calibrated.LAB_PROTOCOL` and fitted; then the
 open-loop ripple of the nominal, section V and fitted models at the held-out 2 mm
-clearance, and the same fit without the chain calibration (today's two-clearance
-protocol, ``fitted_raw_lab``), which shows what the chain calibration removes. The fit's
+clearance, the same fit without the warm amplifier trim (``fitted_no_trim``), and the
+same fit without the chain calibration (today's two-clearance protocol,
+``fitted_raw_lab``), which show what the trim and the chain calibration remove. The fit's
 residual against the load cell's noise is what the readings themselves can detect.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -27,8 +29,9 @@ from .true import ripple_metrics
 
 __all__ = ["BUDGET_MODELS", "budget_report", "budget_rows", "error_budget"]
 
-#: Models of each budget row (``fitted_raw_lab``: the fit without the chain calibration).
-BUDGET_MODELS = ("nominal", "section_v", "fitted", "fitted_raw_lab")
+#: Models of each budget row (``fitted_no_trim``: the lab-grade fit without the warm
+#: amplifier trim; ``fitted_raw_lab``: the fit without any chain calibration).
+BUDGET_MODELS = ("nominal", "section_v", "fitted", "fitted_no_trim", "fitted_raw_lab")
 KEYS = ("fx_rms_N", "fz_rms_N", "ty_rms_Nm")
 
 
@@ -83,12 +86,14 @@ def error_budget(
             oracle=False,
             calibration=com.calibration,
         )
+        untrimmed = replace(com, trim=None)
         for n in schemes:
             x = np.linspace(*act.scheme(n).stroke, samples)
             budget[str(n)][row] = {
                 "nominal": _ripple(com, "nominal", n, x, clearance, wrench),
                 "section_v": _ripple(com, "section_v", n, x, clearance, wrench),
                 "fitted": _ripple(com, "fitted", n, x, clearance, wrench),
+                "fitted_no_trim": _ripple(untrimmed, "fitted", n, x, clearance, wrench),
                 "fitted_raw_lab": _ripple(raw, "fitted", n, x, clearance, wrench),
             }
         m = com.measurements

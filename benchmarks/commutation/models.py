@@ -57,7 +57,7 @@ def held_out_error(
     x = 0.5 * (grid[1:] + grid[:-1])
     n = com.plant.n_coils
     tol, fit = com.plant.tolerances, com.fit
-    gam_true = com.plant.effectiveness_many(x, clearance, 0.0)[:, :2]  # (s, 2, n)
+    gam_true = com.plant.effectiveness_many(x, clearance, 0.0, at_calibration=True)[:, :2]
     poses = np.stack([x, np.full_like(x, clearance), np.zeros_like(x)], axis=1)
     errors, peaks = [], []
     for k in range(n):

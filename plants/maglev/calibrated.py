@@ -31,7 +31,14 @@ from allocator import Plan
 from allocator.arrays import FloatArray
 
 from .actuator import LinearMaglevActuator
-from .calibration import CalibrationResult, LabSettings, calibrate, calibrate_lab
+from .calibration import (
+    AmplifierTrim,
+    CalibrationResult,
+    LabSettings,
+    calibrate,
+    calibrate_lab,
+    trim_amplifiers,
+)
 from .fit import FitResult, FitSettings, GrowthResult, fit_profile, grow_per_coil
 from .measurement import LoadCell, Measurements, SweepProtocol, measure
 from .model import MaglevModel
@@ -90,6 +97,10 @@ class CalibratedModels:
         Whether the plans may take the compiled kernel (:attr:`allocator.Plan.compiled`).
     growth
         The cross-validated per-coil growth of the fit (lab-grade builds only), else None.
+    trim
+        The warm re-measurement of the amplifiers (lab-grade builds with
+        ``LabSettings.amplifier_trim``), else None; the fitted plan's correction follows it
+        (:attr:`fitted_correction`), ``fit`` stays what the sweeps gave.
     """
 
     act: LinearMaglevActuator
@@ -102,6 +113,14 @@ class CalibratedModels:
     compiled: bool | None = None
     #: The cross-validated per-coil growth of the fit (lab-grade builds only), else None.
     growth: GrowthResult | None = None
+    #: The amplifiers' warm trim (lab-grade builds), else None.
+    trim: AmplifierTrim | None = None
+
+    @property
+    def fitted_correction(self) -> tuple[FloatArray, FloatArray]:
+        """The fitted model's ``(gain, offset)`` in operation (the fit's, trimmed if any)."""
+        gains, offsets = self.fit.correction
+        return (gains, offsets) if self.trim is None else self.trim.apply(gains, offsets)
 
     @classmethod
     def build(
@@ -123,10 +142,12 @@ class CalibratedModels:
         The sweeps cover the stroke of the ``sweep_coils``-coil scheme. With ``lab``, the
         fitted model's sweeps use the lab-grade calibration of the measurement chain
         (:func:`~plants.maglev.calibration.calibrate_lab`: the load cell against
-        reference masses, the clearance by touch-down, the amplifiers re-zeroed) and,
-        unless ``protocol`` says otherwise, :data:`LAB_PROTOCOL` (four clearances); the
-        fit is then grown by per-coil corrections of the cross-validated rank
-        (:func:`~plants.maglev.fit.grow_per_coil`).
+        reference masses, the clearance by touch-down) and, unless ``protocol`` says
+        otherwise, :data:`LAB_PROTOCOL` (four clearances); the fit is then grown by
+        per-coil corrections of the cross-validated rank
+        (:func:`~plants.maglev.fit.grow_per_coil`), and, with
+        ``lab.amplifier_trim``, the amplifiers are re-measured warm before operation
+        (:func:`~plants.maglev.calibration.trim_amplifiers`).
         """
         stroke = act.scheme(sweep_coils).stroke
         cal = (
@@ -135,6 +156,7 @@ class CalibratedModels:
             else calibrate(plant, stroke, seed=calibration_seed)
         )
         growth = None
+        trim = None
         if lab is not None:
             chain = calibrate_lab(plant, LoadCell().sigma, lab, seed=fit_seed)
             proto = protocol if protocol is not None else LAB_PROTOCOL
@@ -145,8 +167,10 @@ class CalibratedModels:
         if lab is not None:
             growth = grow_per_coil(fit, m, act.params)
             fit = growth.fit
+            if lab.amplifier_trim:
+                trim = trim_amplifiers(plant, lab, seed=fit_seed)
         table = oracle_map(plant) if oracle else None
-        return cls(act, plant, cal, m, fit, table, growth=growth)
+        return cls(act, plant, cal, m, fit, table, growth=growth, trim=trim)
 
     def plan(self, name: str, n: int) -> Plan:
         """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
@@ -165,7 +189,7 @@ class CalibratedModels:
                 n, model=model, correction=(np.ones(n_coils), self.calibration.offset_correction)
             )
         if name == "fitted":
-            return act.plan(n, model=self.fit.model, correction=self.fit.correction)
+            return act.plan(n, model=self.fit.model, correction=self.fitted_correction)
         if name == "oracle":
             if self.oracle_model is None:
                 raise KeyError(
@@ -193,15 +217,18 @@ def operating_amplifier(plant: TrueMaglevActuator) -> tuple[FloatArray, FloatArr
 
 
 def oracle_map(plant: TrueMaglevActuator) -> TabulatedModel:
-    """The true field as a map at the true coil centres.
+    """The true field in operation as a map at the true coil centres.
 
-    One map per coil when the coil shapes differ (issue 24), else
-    :meth:`TabulatedModel.from_field`'s shared one.
+    One map per coil when the coil shapes or the magnets differ (issue 24), else
+    :meth:`TabulatedModel.from_field`'s shared one; times the plant's
+    ``remanence_scale`` (the magnets' temperature in operation) when it is not 1.
     """
-    if plant.tables is None:
+    if plant.tables is None and plant.remanence_scale == 1.0:
         return TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)
     grid_u, grid_g = np.meshgrid(ORACLE_U, ORACLE_GAPS)
-    values = np.stack([t.lookup(grid_u, grid_g) for t in plant.tables])  # (N, 3, gaps, u)
+    tables = plant.tables if plant.tables is not None else [plant.table]
+    values = np.stack([t.lookup(grid_u, grid_g) for t in tables])  # (N or 1, 3, gaps, u)
+    values = values * plant.remanence_scale
     return TabulatedModel(
         plant.params.base, ORACLE_U, ORACLE_GAPS, values, plant.tolerances.coil_offsets, "zero"
     )

@@ -39,6 +39,7 @@ from .params import MaglevParameters
 from .true import TrueMaglevActuator
 
 __all__ = [
+    "AmplifierTrim",
     "CalibrationResult",
     "CalibrationSettings",
     "LabCalibration",
@@ -46,6 +47,7 @@ __all__ = [
     "calibrate",
     "calibrate_lab",
     "calibrate_load_cell",
+    "trim_amplifiers",
 ]
 
 
@@ -182,11 +184,13 @@ def calibrate(
         x = expected + steps
         i_on = tol.amp_gains[k] * cfg.current + tol.amp_offsets[k]
         if lab is None:
-            gam = plant.effectiveness_many(x, cfg.pz, 0.0)[:, :2, k]  # (s, 2): Fx, Fz per A
+            gam = plant.effectiveness_many(x, cfg.pz, 0.0, at_calibration=True)[
+                :, :2, k
+            ]  # (s, 2): Fx, Fz per A
             on, off = gam * i_on, gam * tol.amp_offsets[k]
         else:  # the same lab as the sweeps: axis, clearance reference, tilt, load cell
             g3 = plant.effectiveness_many(
-                lab.position(x), cfg.pz + lab.clearance_error, lab.sweep_tilt
+                lab.position(x), cfg.pz + lab.clearance_error, lab.sweep_tilt, at_calibration=True
             )[:, :, k]
             mid = np.full(x.size, 0.5)
             on = lab.read(g3 * i_on, mid)[:, :2]
@@ -239,6 +243,21 @@ class LabSettings:
     touchdown_std
         1σ error of the clearance reference after a touch-down against a gauge block [m]
         (estimate: 2 µm, 1 µm gauge plus the contact detection).
+    amplifier_trim
+        Whether the lab re-measures each amplifier's offset and gain when warm, just before
+        operation (:func:`trim_amplifiers`); the fitted model's correction then follows it.
+    trim_gain_std
+        1σ relative error of one gain measurement against the reference shunt, the
+        operating wander after the trim included (estimate: 1e-4, a 0.01 % four-wire shunt
+        read by a 6½-digit DMM at 2 A, plus 25 ppm/K × 2 K of amplifier temperature after
+        warm-up).
+    trim_offset_std
+        1σ error of one zero-command offset measurement, the operating wander included [A]
+        (estimate: 0.2 mA: about 5 µV of thermal EMF and DMM noise on the 0.1 Ω shunt,
+        0.05 mA, plus 10 µV/K × 2 K of amplifier temperature after warm-up, 0.2 mA).
+    shunt_rel_std
+        1σ tolerance of the reference shunt (estimate: 1e-4, a 0.01 % class shunt); common
+        to the cold and the warm measurement, so it cancels in the gain ratio.
     """
 
     masses: tuple[float, ...] = (0.5, 1.0, 2.0)
@@ -248,12 +267,28 @@ class LabSettings:
     arm_std: float = 20e-6
     repeats: int = 20
     touchdown_std: float = 2e-6
+    amplifier_trim: bool = True
+    trim_gain_std: float = 1e-4
+    trim_offset_std: float = 0.2e-3
+    shunt_rel_std: float = 1e-4
 
     def __post_init__(self) -> None:
         m = np.asarray(self.masses, dtype=np.float64)
         if m.ndim != 1 or m.size < 1 or not (np.isfinite(m).all() and (m > 0).all()):
             raise ProblemError(f"LabSettings.masses: expected masses > 0 [kg], got {self.masses!r}")
-        for name in ("mass_rel_std", "alignment_std", "arm_std", "touchdown_std"):
+        if not isinstance(self.amplifier_trim, bool):
+            raise ProblemError(
+                f"LabSettings.amplifier_trim: expected a bool, got {self.amplifier_trim!r}"
+            )
+        for name in (
+            "mass_rel_std",
+            "alignment_std",
+            "arm_std",
+            "touchdown_std",
+            "trim_gain_std",
+            "trim_offset_std",
+            "shunt_rel_std",
+        ):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise ProblemError(f"LabSettings.{name}: must be finite and >= 0, got {v}")
@@ -367,3 +402,67 @@ def calibrate_lab(
     rng = np.random.default_rng([int(seed), 2025])
     est = clr + rng.normal(0.0, cfg.touchdown_std)
     return LabCalibration(calibrate_load_cell(c, noise, cfg, seed), float(est))
+
+
+@dataclass(frozen=True)
+class AmplifierTrim:
+    """The lab's re-measurement of its amplifiers when warm, just before operation.
+
+    Parameters
+    ----------
+    gain_ratio
+        Per coil, the measured warm gain over the gain measured during the sweeps [-].
+    offset_shift
+        Per coil, the measured warm offset minus the offset during the sweeps [A].
+    gain_at_sweeps
+        Per coil, the gain measured during the sweeps against the reference shunt [-].
+    """
+
+    gain_ratio: FloatArray
+    offset_shift: FloatArray
+    gain_at_sweeps: FloatArray
+
+    def apply(self, gains: FloatArray, offsets: FloatArray) -> tuple[FloatArray, FloatArray]:
+        r"""A fitted correction ``(a, b)`` carried to operation.
+
+        The fit's per-coil scale and offset are in profile units,
+        :math:`a_k \approx s_k g_k`, :math:`b_k \approx s_k o_k` with an unknown
+        :math:`s_k`; the trim knows :math:`g_k` from the shunt, so
+        :math:`s_k \approx a_k/\hat g_k` and
+
+        .. math::
+
+            a_k' = a_k\,\widehat{g'_k/g_k}, \qquad
+            b_k' = b_k + \frac{a_k}{\hat g_k}\,\widehat{\Delta o_k} .
+        """
+        a = np.asarray(gains, dtype=np.float64)
+        b = np.asarray(offsets, dtype=np.float64)
+        return a * self.gain_ratio, b + a / self.gain_at_sweeps * self.offset_shift
+
+
+def trim_amplifiers(
+    plant: TrueMaglevActuator, settings: LabSettings | None = None, seed: int = 0
+) -> AmplifierTrim:
+    """Re-measure every amplifier's offset and gain when warm (a lab's pre-operation trim).
+
+    Each amplifier drives a reference shunt (four-wire, read by a DMM) at zero command and
+    at a test current, once during the sweeps and once after warm-up at the operating
+    duty; each measurement has the relative gain error ``trim_gain_std`` and the offset
+    error ``trim_offset_std`` (drawn independently), and the shunt's own tolerance
+    (``shunt_rel_std``, common to both) cancels in the ratio. What it sees is the amplifier drift of
+    ``plant.lab`` (:class:`~plants.maglev.true_params.ImperfectionDraw`), nothing else:
+    the magnets' temperature is not in the current.
+    """
+    cfg = settings if settings is not None else LabSettings()
+    tol = plant.tolerances
+    n = plant.n_coils
+    lab = plant.lab
+    g_drift = np.zeros(n) if lab is None else lab.amp_gain_drift
+    o_drift = np.zeros(n) if lab is None else lab.amp_offset_drift
+    rng = np.random.default_rng([int(seed), 2026])
+    shunt = 1.0 + rng.normal(0.0, cfg.shunt_rel_std)  # the shunt's tolerance, common to both
+    cold_g = tol.amp_gains * shunt * (1.0 + rng.normal(0.0, cfg.trim_gain_std, n))
+    warm_g = (tol.amp_gains + g_drift) * shunt * (1.0 + rng.normal(0.0, cfg.trim_gain_std, n))
+    cold_o = tol.amp_offsets + rng.normal(0.0, cfg.trim_offset_std, n)
+    warm_o = tol.amp_offsets + o_drift + rng.normal(0.0, cfg.trim_offset_std, n)
+    return AmplifierTrim(warm_g / cold_g, warm_o - cold_o, cold_g)

@@ -266,7 +266,8 @@ def measure(
     the sweep axis puts the translator at ``lab.position(px)`` (a repeatable per-position
     error and a scale error), the true clearance is the indicated one plus the reference
     error, θ is the fixture's tilt, the amplifier is the one before its drift
-    (:meth:`~plants.maglev.true.TrueMaglevActuator.amplifier_at_calibration`), and the
+    (:meth:`~plants.maglev.true.TrueMaglevActuator.amplifier_at_calibration`), the
+    magnets are at the reference temperature (``at_calibration``), and the
     cell indicates :math:`C w` plus a zero drift linear in the reading's index. The
     recorded ``px``, ``pz`` are the indicated ones.
 
@@ -320,7 +321,7 @@ def measure(
     blocks = []
     done = 0
     for g in proto.clearances:
-        gam = plant.effectiveness_many(x_true, g + g_err, tilt)  # (s, 3, n) per ampere
+        gam = plant.effectiveness_many(x_true, g + g_err, tilt, at_calibration=True)  # per A
         for k in range(n):
             for c in proto.currents:
                 cmd = np.zeros((x.size, n))

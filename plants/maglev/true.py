@@ -61,7 +61,13 @@ from allocator.arrays import FloatArray, as_float_array
 from allocator.errors import ProblemError
 
 from .geometry import coil_frame, stage_wrench
-from .true_params import ImperfectionDraw, Imperfections, Tolerances, TrueMaglevParameters
+from .true_params import (
+    ImperfectionDraw,
+    Imperfections,
+    Tolerances,
+    TrueMaglevParameters,
+    magnet_segments,
+)
 
 __all__ = [
     "MU0",
@@ -70,6 +76,8 @@ __all__ = [
     "coil_table",
     "effective_force_depth",
     "field_on_grid",
+    "magnet_error_source",
+    "magnet_error_table",
     "shape_basis",
     "shaped_tables",
     "underside_amplitude",
@@ -163,7 +171,10 @@ class CoilTable:
     """
 
     def __init__(
-        self, tp: TrueMaglevParameters, coil: tuple[float, float, float, float] | None = None
+        self,
+        tp: TrueMaglevParameters,
+        coil: tuple[float, float, float, float] | None = None,
+        source: FloatArray | None = None,
     ) -> None:
         p = tp.base
         self.k0 = math.pi / p.tau_n
@@ -171,6 +182,8 @@ class CoilTable:
         self.gaps = np.arange(tp.gap_min, tp.gap_max + 0.5 * tp.gap_step, tp.gap_step)
         self.dg = tp.gap_step
         k, src, n_fft = _spectrum(tp)
+        if source is not None:  # another magnetisation (a perturbation: the table is linear in it)
+            src = source
         hc, cw, b, ell = (
             (tp.coil_height, tp.bundle_width, p.tau_n, tp.active_length) if coil is None else coil
         )
@@ -284,6 +297,72 @@ def coil_table(tp: TrueMaglevParameters) -> CoilTable:
     return CoilTable(tp)
 
 
+def magnet_error_source(
+    tp: TrueMaglevParameters, remanence: FloatArray, angle: FloatArray
+) -> FloatArray:
+    r"""The source spectrum of per-segment magnet errors (the array's own is :func:`_spectrum`).
+
+    The array is cut into :math:`S` segments of width :math:`w = L/S` (two per pole
+    pitch), segment :math:`j` centred at :math:`x_j` and magnetised along
+    :math:`\psi_j = k_0 x_j` (from z towards x) with the magnitude
+    :math:`M_0 = a_1/\mathrm{sinc}(1/4)` of a four-segment-per-period Halbach array of
+    first harmonic :math:`a_1`. A remanence error :math:`\epsilon_j` and an angle error
+    :math:`\phi_j` add
+
+    .. math::
+
+        \Delta M_x = M_0(\epsilon_j\sin\psi_j + \phi_j\cos\psi_j), \quad
+        \Delta M_z = M_0(\epsilon_j\cos\psi_j - \phi_j\sin\psi_j)
+
+    over the segment. A magnetisation uniform over the magnet height gives below the
+    array :math:`\hat B_z = \tfrac{\mu_0}{2}(1 - e^{-|k|h_m})e^{|k|z}(\hat M_z +
+    i\,\mathrm{sgn}(k)\hat M_x)` (its sheet and volume charges; for the nominal
+    Halbach this is the :math:`C(k)` of the module docstring), so the error's source is
+
+    .. math::
+
+        \Delta C(k) = \sum_j w\,\mathrm{sinc}(kw/2)\,e^{-ikx_j}
+                       (\Delta M_{z,j} + i\,\Delta M_{x,j}), \quad k \ge 0 .
+
+    Returns the complex source (the ``src`` of :class:`CoilTable`) on the FFT grid.
+    """
+    rem = np.asarray(remanence, dtype=np.float64)
+    ang = np.asarray(angle, dtype=np.float64)
+    if (
+        rem.ndim != 1
+        or rem.shape != ang.shape
+        or not (np.isfinite(rem).all() and np.isfinite(ang).all())
+    ):
+        raise ProblemError(
+            f"magnet errors: expected two finite arrays of one shape (S,), got {rem.shape}, "
+            f"{ang.shape}"
+        )
+    n_fft = round(tp.grid_span / tp.grid_step)
+    k = np.asarray(2.0 * np.pi * np.fft.rfftfreq(n_fft, d=tp.grid_step), dtype=np.float64)
+    k0 = math.pi / tp.base.tau_n
+    length = tp.base.array_length
+    w = length / rem.size
+    xj = -0.5 * length + (np.arange(rem.size) + 0.5) * w
+    m0 = _harmonics(tp)[0][1] / float(np.sinc(0.25))
+    psi = k0 * xj
+    dmx = m0 * (rem * np.sin(psi) + ang * np.cos(psi))
+    dmz = m0 * (rem * np.cos(psi) - ang * np.sin(psi))
+    c = np.zeros(k.size, dtype=np.complex128)
+    for x, mx, mz in zip(xj, dmx, dmz, strict=True):
+        if mx or mz:
+            c += np.exp(-1j * k * x) * (mz + 1j * mx)
+    c *= w * np.sinc(k * w / (2.0 * np.pi))
+    return np.asarray(0.5 * MU0 * (1.0 - np.exp(-k * tp.magnet_height)) * c)
+
+
+def magnet_error_table(
+    tp: TrueMaglevParameters, remanence: FloatArray, angle: FloatArray
+) -> FloatArray:
+    """The change of the nominal coil's table (:attr:`CoilTable.flat` layout) by the
+    magnet errors of :func:`magnet_error_source` (exact: the table is linear in the source)."""
+    return CoilTable(tp, source=magnet_error_source(tp, remanence, angle)).flat
+
+
 #: Relative central-difference step of the shape derivatives of :func:`shape_basis`.
 SHAPE_STEP = 0.02
 
@@ -386,7 +465,9 @@ class TrueMaglevActuator:
         self.coil_centres: FloatArray = self.nominal_centres + self.tolerances.coil_offsets
         self.table = coil_table(self.params)
         if isinstance(imperfections, Imperfections):
-            imperfections = ImperfectionDraw.draw(imperfections, n, seed)
+            imperfections = ImperfectionDraw.draw(
+                imperfections, n, seed, segments=magnet_segments(self.params)
+            )
         elif imperfections is not None and not isinstance(imperfections, ImperfectionDraw):
             raise ProblemError(
                 f"imperfections: expected Imperfections, ImperfectionDraw or None, got "
@@ -402,6 +483,26 @@ class TrueMaglevActuator:
                     f"imperfections.shape: expected ({n}, 4), got {imperfections.shape.shape}"
                 )
             self.tables = shaped_tables(self.params, imperfections.shape)
+        if imperfections is not None and (
+            np.any(imperfections.magnet_remanence) or np.any(imperfections.magnet_angle)
+        ):
+            # the array's errors move with it: every coil sees the same change of its table
+            # (to first order; the product with a coil's shape error is second order)
+            delta = magnet_error_table(
+                self.params, imperfections.magnet_remanence, imperfections.magnet_angle
+            )
+
+            def moved(t: CoilTable) -> CoilTable:
+                c = copy.copy(t)
+                c.flat = np.asarray(t.flat + delta)
+                c._columns = None
+                return c
+
+            self.tables = (
+                [moved(self.table)] * n if self.tables is None else [moved(t) for t in self.tables]
+            )
+        #: Γ in operation over Γ during the sweeps (the magnets' temperature), else 1.
+        self.remanence_scale = 1.0 if imperfections is None else imperfections.remanence_scale
         self._centre_list = [float(c) for c in self.coil_centres]
         self._geometry = (float(self.params.base.force_depth), float(self.params.base.com_height))
 
@@ -410,10 +511,14 @@ class TrueMaglevActuator:
         """Number of coils."""
         return int(self.params.base.n_coils)
 
-    def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
+    def effectiveness_many(
+        self, px: object, pz: object, theta: object = 0.0, *, at_calibration: bool = False
+    ) -> FloatArray:
         """True Γ for k poses, shape (k, 3, N).
 
-        Per ampere of actual coil current.
+        Per ampere of actual coil current, in operation: times :attr:`remanence_scale`
+        (the magnets' temperature, issue 24), unless ``at_calibration`` (the lab's sweeps,
+        at the reference temperature).
         """
         x, z, th = np.broadcast_arrays(
             np.asarray(px, dtype=np.float64).reshape(-1),
@@ -431,7 +536,10 @@ class TrueMaglevActuator:
             ftx, ftz, mom = np.stack(
                 [t.lookup(u[:, k], gap[:, k]) for k, t in enumerate(self.tables)], axis=-1
             )
-        return np.stack(stage_wrench(ftx, ftz, mom, x1, z1, cth, sth, c, f, p.com_height), axis=1)
+        out = np.stack(stage_wrench(ftx, ftz, mom, x1, z1, cth, sth, c, f, p.com_height), axis=1)
+        if self.remanence_scale != 1.0 and not at_calibration:
+            out = out * self.remanence_scale
+        return np.asarray(out, dtype=np.float64)
 
     def effectiveness_one(self, px: float, pz: float, theta: float) -> FloatArray:
         """True Γ (3, N) at one pose.
@@ -450,6 +558,8 @@ class TrueMaglevActuator:
             u, gap = coil_frame(px, pz, cth, sth, c, f)
             ftx, ftz, mom = lookup(u, gap)
             cols.append(stage_wrench(ftx, ftz, mom, px, pz, cth, sth, c, f, h))
+        if self.remanence_scale != 1.0:
+            return np.array(cols).T * self.remanence_scale
         return np.array(cols).T
 
     def amplifier(self, commanded: object) -> FloatArray:

@@ -26,8 +26,10 @@ __all__ = [
     "IMPERFECTIONS",
     "ImperfectionDraw",
     "Imperfections",
+    "ThermalModel",
     "Tolerances",
     "TrueMaglevParameters",
+    "magnet_segments",
 ]
 
 _SOURCES: dict[str, tuple[str, str]] = {
@@ -317,6 +319,30 @@ _IMPERFECTION_SOURCES: dict[str, tuple[str, str]] = {
         "[ESTIMATE] 2 mA (1σ) amplifier offset change between calibration and operation "
         "(10 µV/K op-amp offset drift on a 0.1 Ω shunt over 20 K of warm-up)",
     ),
+    "magnet_remanence_std": (
+        "-",
+        "[ESTIMATE] 1 % (1σ) relative remanence error of each magnet segment: sintered NdFeB "
+        "of one grade is sold to ±2-3 % of Br batch to batch, ±1 % within a sorted batch; "
+        "the 2-D field model has one magnet per x segment, so the errors are not averaged "
+        "over the magnets along a coil's length (an upper estimate)",
+    ),
+    "magnet_angle_std": (
+        "rad",
+        "[ESTIMATE] 1° (17.5 mrad, 1σ) error of each segment's magnetisation direction: "
+        "the ±1-3° direction tolerance magnet makers quote, plus the segment's placement "
+        "in the array",
+    ),
+    "ambient_temperature_std": (
+        "K",
+        "[ESTIMATE] 1 K (1σ) magnet-array temperature in operation minus during the sweeps "
+        "from the lab's ambient (an air-conditioned lab holds about ±1 K over a day)",
+    ),
+    "coil_heating": (
+        "-",
+        "[CHOICE] multiplier of the coil losses of the thermal model (1: the operating "
+        "current of ThermalModel; 0 switches the heating off; the sweep's level multiplies "
+        "it like a σ)",
+    ),
 }
 
 #: The imperfections, each with its own switch, and the σ fields each one scales.
@@ -329,6 +355,8 @@ IMPERFECTIONS: dict[str, tuple[str, ...]] = {
     "sweep_position": ("position_noise_std", "position_scale_std"),
     "sweep_tilt": ("sweep_tilt_std",),
     "amplifier_drift": ("amp_gain_drift_std", "amp_offset_drift_std"),
+    "magnet_array": ("magnet_remanence_std", "magnet_angle_std"),
+    "temperature": ("ambient_temperature_std", "coil_heating"),
 }
 #: Arm [m] that turns a force-channel crosstalk or drift into the Ty channel's [N·m].
 CELL_ARM = 0.01
@@ -362,6 +390,14 @@ class Imperfections:
         Tilt θ of the translator during the sweeps [rad].
     amp_gain_drift_std, amp_offset_drift_std
         Amplifier gain [-] and offset [A] changes between calibration and operation.
+    magnet_remanence_std, magnet_angle_std
+        Per-segment relative remanence error [-] and magnetisation-angle error [rad] of
+        the magnet array (they move with the translator).
+    ambient_temperature_std
+        The magnets' temperature in operation minus during the sweeps, from the ambient [K].
+    coil_heating
+        Multiplier of the coil losses of :class:`ThermalModel` [-] (the deterministic
+        heating of the magnets by the coils in operation).
     """
 
     shape_std: float = 0.03
@@ -376,6 +412,10 @@ class Imperfections:
     sweep_tilt_std: float = 50e-6
     amp_gain_drift_std: float = 0.0005
     amp_offset_drift_std: float = 0.002
+    magnet_remanence_std: float = 0.01
+    magnet_angle_std: float = math.radians(1.0)
+    ambient_temperature_std: float = 1.0
+    coil_heating: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -429,6 +469,119 @@ class Imperfections:
         )
 
 
+_THERMAL_SOURCES: dict[str, tuple[str, str]] = {
+    "remanence_coefficient": (
+        "1/K",
+        "[ESTIMATE] -0.11 %/K reversible temperature coefficient of Br, the middle of "
+        "sintered NdFeB's -0.10 to -0.12 %/K (magnet makers' datasheets; issue 24)",
+    ),
+    "copper_coefficient": (
+        "1/K",
+        "[DERIVED] +0.39 %/K, copper's resistance coefficient near 20 °C (0.00393/K of the "
+        "annealed-copper standard, IEC 60028; plant-parameters §2.3)",
+    ),
+    "thermal_resistance": (
+        "K/W",
+        "[ESTIMATE] 2 K/W from a coil to the stator plate's ambient: a potted 85 × 32 mm coil "
+        "glued to an aluminium plate (about 1 K/W through 1 mm of epoxy over its footprint, "
+        "the same again from the plate to the air)",
+    ),
+    "magnet_coupling": (
+        "-",
+        "[ESTIMATE] 0.25 of the coils' temperature rise reaches the translator's magnets at "
+        "steady state: heat crosses the 2 mm air gap by conduction and radiation while the "
+        "translator loses it to the air from its whole surface",
+    ),
+    "operating_current": (
+        "A",
+        "[DERIVED] 0.6 A RMS per active coil in operation: the nominal model's currents for "
+        "the §V demand (10 N, 10 N, 0) over the 5-coil stroke are 0.48-0.67 A RMS on the "
+        "central coils (measured with LinearMaglevActuator().plan(5))",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class ThermalModel:
+    r"""The magnets' temperature in operation: coil losses and a gap coupling.
+
+    A coil carrying the RMS current :math:`I` loses :math:`P = I^2 R_{20}(1 + \alpha_{Cu}
+    \Delta T_c)`; through the thermal resistance :math:`R_{th}` it settles at
+
+    .. math::
+
+        \Delta T_c = \frac{R_{th} I^2 R_{20}}{1 - \alpha_{Cu} R_{th} I^2 R_{20}},
+
+    (the copper's resistance rising with its temperature, a fixed point), and the magnets
+    above it at :math:`\Delta T_m = \kappa\,\Delta T_c`. Their remanence, and so every
+    coil's Γ, scales by :math:`1 + \alpha_{Br}\Delta T_m`. The amplifiers drive current,
+    so the copper's resistance changes the loss and the voltage headroom, not the force;
+    the coil's thermal expansion (17 ppm/K of copper over a few K) is neglected. The
+    sweeps run one coil at a time at 2 A for about a second per position step: their
+    heating is taken as zero (the reference temperature).
+
+    Parameters
+    ----------
+    remanence_coefficient
+        :math:`\alpha_{Br}` [1/K].
+    copper_coefficient
+        :math:`\alpha_{Cu}` [1/K].
+    thermal_resistance
+        :math:`R_{th}`, coil to ambient [K/W].
+    magnet_coupling
+        :math:`\kappa`, the fraction of the coils' rise the magnets reach [-].
+    operating_current
+        :math:`I`, RMS current of an active coil in operation [A].
+    resistance
+        :math:`R_{20}` [Ω] (the device's, :class:`~plants.maglev.params.MaglevParameters`).
+    """
+
+    remanence_coefficient: float = -0.0011
+    copper_coefficient: float = 0.0039
+    thermal_resistance: float = 2.0
+    magnet_coupling: float = 0.25
+    operating_current: float = 0.6
+    resistance: float = MaglevParameters().resistance
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = float(getattr(self, f.name))
+            if not math.isfinite(v):
+                raise ProblemError(f"ThermalModel.{f.name}: must be finite, got {v}")
+            if f.name != "remanence_coefficient" and v < 0:
+                raise ProblemError(f"ThermalModel.{f.name}: must be >= 0, got {v}")
+
+    def coil_rise(self, heating: float = 1.0) -> float:
+        """Steady coil temperature rise [K] at ``heating`` times the operating loss."""
+        p20 = heating * self.operating_current**2 * self.resistance
+        loop = self.copper_coefficient * self.thermal_resistance * p20
+        if loop >= 1.0:
+            raise ProblemError(
+                f"ThermalModel: thermal runaway (α_Cu R_th P = {loop:.3g} >= 1) at heating "
+                f"{heating}"
+            )
+        return self.thermal_resistance * p20 / (1.0 - loop)
+
+    def magnet_rise(self, heating: float = 1.0) -> float:
+        """Steady magnet temperature rise [K] from the coils."""
+        return self.magnet_coupling * self.coil_rise(heating)
+
+    def table(self) -> tuple[Param, ...]:
+        """Every constant with its unit and source (``resistance``: the device's)."""
+        out = []
+        for f in fields(self):
+            unit, src = _THERMAL_SOURCES.get(
+                f.name, ("Ω", "the device's coil resistance (MaglevParameters.resistance)")
+            )
+            out.append(Param(f.name, float(getattr(self, f.name)), unit, src))
+        return tuple(out)
+
+
+def magnet_segments(tp: TrueMaglevParameters) -> int:
+    """Magnet segments of the array: a Halbach array of two segments per pole pitch τn."""
+    return max(1, round(tp.base.array_length / (0.5 * tp.base.tau_n)))
+
+
 def _stream(seed: int, name: str) -> np.random.Generator:
     """An independent generator per (seed, imperfection): one switch never moves another."""
     return np.random.default_rng([int(seed), 24, *name.encode()])
@@ -462,6 +615,14 @@ class ImperfectionDraw:
         θ of the translator during the sweeps [rad].
     amp_gain_drift, amp_offset_drift
         Per coil, operating minus calibration-time gain [-] and offset [A].
+    magnet_remanence, magnet_angle
+        Per magnet segment (S,), relative remanence error [-] and magnetisation-angle
+        error [rad] (segment 0 at the array's −x end).
+    magnet_temperature
+        The magnets' temperature in operation minus during the sweeps [K]: the coils'
+        heating (:class:`ThermalModel`) plus the ambient's change.
+    thermal
+        The thermal model used.
     """
 
     spreads: Imperfections
@@ -474,10 +635,25 @@ class ImperfectionDraw:
     sweep_tilt: float
     amp_gain_drift: FloatArray
     amp_offset_drift: FloatArray
+    magnet_remanence: FloatArray = field(default_factory=lambda: np.zeros(0))
+    magnet_angle: FloatArray = field(default_factory=lambda: np.zeros(0))
+    magnet_temperature: float = 0.0
+    thermal: ThermalModel = field(default_factory=lambda: ThermalModel())
 
     @classmethod
-    def draw(cls, spreads: Imperfections, n_coils: int, seed: int) -> ImperfectionDraw:
-        """Normal draws, one independent stream per imperfection (deterministic in seed)."""
+    def draw(
+        cls,
+        spreads: Imperfections,
+        n_coils: int,
+        seed: int,
+        segments: int | None = None,
+        thermal: ThermalModel | None = None,
+    ) -> ImperfectionDraw:
+        """Normal draws, one independent stream per imperfection (deterministic in seed).
+
+        ``segments`` is the array's magnet count (default: :func:`magnet_segments` of the
+        default device); ``thermal`` the thermal model (default :class:`ThermalModel`).
+        """
         s = spreads
         r = _stream(seed, "coil_shape")
         shape = r.normal(0.0, 1.0, (n_coils, 4)) * np.array(
@@ -500,7 +676,22 @@ class ImperfectionDraw:
         ra = _stream(seed, "amplifier_drift")
         gd = ra.normal(0.0, s.amp_gain_drift_std, n_coils)
         od = ra.normal(0.0, s.amp_offset_drift_std, n_coils)
-        return cls(s, shape, c, d, clr, scale, noise_seed, tilt, gd, od)
+        n_seg = magnet_segments(TrueMaglevParameters()) if segments is None else int(segments)
+        rm = _stream(seed, "magnet_array")
+        rem = rm.normal(0.0, s.magnet_remanence_std, n_seg)
+        ang = rm.normal(0.0, s.magnet_angle_std, n_seg)
+        th = thermal if thermal is not None else ThermalModel()
+        heat = th.magnet_rise(s.coil_heating) if s.coil_heating else 0.0
+        temp = heat + float(_stream(seed, "temperature").normal(0.0, s.ambient_temperature_std))
+        return cls(s, shape, c, d, clr, scale, noise_seed, tilt, gd, od, rem, ang, temp, th)
+
+    @property
+    def remanence_scale(self) -> float:
+        r"""Every coil's Γ in operation over Γ during the sweeps.
+
+        :math:`1 + \alpha_{Br}\Delta T_m` (1 without the temperature imperfection).
+        """
+        return 1.0 + self.thermal.remanence_coefficient * self.magnet_temperature
 
     def position(self, px: FloatArray) -> FloatArray:
         """True sweep-axis positions for indicated ``px`` [m] (scale and random error)."""
