@@ -67,9 +67,38 @@ def test_true_plant_example_runs() -> None:
 
 def test_measured_models_example_runs(tmp_path, monkeypatch) -> None:
     """The measured-Γ example of docs/usage.md runs as written (its map file in tmp_path)."""
-    (code,) = [b for b in _python_blocks(DOCS / "usage.md") if "fit_profile" in b]
+    (code,) = [
+        b for b in _python_blocks(DOCS / "usage.md") if "fit_profile" in b and "load_csv" not in b
+    ]
     monkeypatch.chdir(tmp_path)
     scope: dict[str, object] = {}
     exec(compile(code, "usage.md", "exec"), scope)
     assert (tmp_path / "fitted_map.npz").exists()
     assert scope["fit"].readings <= 30_000  # type: ignore[attr-defined]
+
+
+def test_readings_csv_example_runs(tmp_path, monkeypatch) -> None:
+    """The CSV walk-through of docs/usage.md runs as written, its file is the one
+    ``coilbench commutation`` builds its fitted model from, and every table is written."""
+    import numpy as np
+
+    from plants.maglev.calibrated import CalibratedModels
+    from plants.maglev.calibration import LabSettings
+
+    (code,) = [b for b in _python_blocks(DOCS / "usage.md") if "load_csv" in b]
+    monkeypatch.chdir(tmp_path)
+    scope: dict[str, object] = {}
+    exec(compile(code, "usage.md", "exec"), scope)
+    for name in ("fitted.npz", "fitted_5.npz", "fitted_5.csv", "fitted_5.mat", "fitted_5.h"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    com = CalibratedModels.build(
+        scope["act"],  # type: ignore[arg-type]
+        scope["lab_plant"],  # type: ignore[arg-type]
+        calibration_seed=2,
+        fit_seed=3,
+        oracle=False,
+        lab=LabSettings(),
+    )
+    m = scope["m"]
+    np.testing.assert_array_equal(m.wrench, com.measurements.wrench)  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(scope["model"].values, com.fit.model.values)  # type: ignore[attr-defined]
