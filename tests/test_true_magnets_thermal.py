@@ -149,3 +149,31 @@ def test_warm_trim_recovers_the_drift_exactly_without_its_errors() -> None:
     err = noisy.offset_shift - lab.amp_offset_drift
     assert np.abs(err).max() < 5 * math.sqrt(2) * LabSettings().trim_offset_std
     assert np.any(err != 0)
+
+
+def test_thermal_compensation_is_the_true_scale_without_its_errors() -> None:
+    """Exact thermometer, κ and α: the lab's scale is the plant's Γ(operation)/Γ(sweeps)."""
+    from plants.maglev.calibration import compensate_temperature
+
+    plant = TrueMaglevActuator(seed=6, imperfections=Imperfections.only("temperature"))
+    exact = LabSettings(
+        thermometer_std=0.0, coupling_rel_std=0.0, remanence_coefficient_rel_std=0.0
+    )
+    assert plant.remanence_scale != 1.0
+    assert compensate_temperature(plant, exact, seed=2) == pytest.approx(
+        plant.remanence_scale, abs=1e-15
+    )
+    # with the lab's errors the estimate misses by about α·(0.2 K ⊕ 0.3 κΔT_c ⊕ 0.1 ΔT_m)
+    th = ThermalModel()
+    misses = [
+        compensate_temperature(plant, LabSettings(), seed=s) - plant.remanence_scale
+        for s in range(200)
+    ]
+    lab = plant.lab
+    assert lab is not None
+    bound = abs(th.remanence_coefficient) * math.sqrt(
+        0.2**2 + (0.3 * th.magnet_rise()) ** 2 + (0.1 * lab.magnet_temperature) ** 2
+    )
+    assert 0.7 * bound < float(np.std(misses)) < 1.3 * bound
+    none = TrueMaglevActuator(seed=6)
+    assert compensate_temperature(none, exact, seed=2) == 1.0

@@ -5,7 +5,8 @@ all together, on tolerance draw 1: the plant is drawn, calibrated (section V), i
 measurement chain calibrated as a good lab would (:func:`~plants.maglev.calibration.calibrate_lab`),
 measured with :data:`~plants.maglev.calibrated.LAB_PROTOCOL` and fitted; then the
 open-loop ripple of the nominal, section V and fitted models at the held-out 2 mm
-clearance, the same fit without the warm amplifier trim (``fitted_no_trim``), and the
+clearance, the same fit without the warm amplifier trim and the thermal compensation
+(``fitted_no_trim``: what the sweeps alone give), and the
 same fit without the chain calibration (today's two-clearance protocol,
 ``fitted_raw_lab``), which show what the trim and the chain calibration remove. The fit's
 residual against the load cell's noise is what the readings themselves can detect.
@@ -30,7 +31,8 @@ from .true import ripple_metrics
 __all__ = ["BUDGET_MODELS", "budget_report", "budget_rows", "error_budget"]
 
 #: Models of each budget row (``fitted_no_trim``: the lab-grade fit without the warm
-#: amplifier trim; ``fitted_raw_lab``: the fit without any chain calibration).
+#: amplifier trim and the thermal compensation, what the sweeps alone give;
+#: ``fitted_raw_lab``: the fit without any chain calibration).
 BUDGET_MODELS = ("nominal", "section_v", "fitted", "fitted_no_trim", "fitted_raw_lab")
 KEYS = ("fx_rms_N", "fz_rms_N", "ty_rms_Nm")
 
@@ -86,7 +88,7 @@ def error_budget(
             oracle=False,
             calibration=com.calibration,
         )
-        untrimmed = replace(com, trim=None)
+        untrimmed = replace(com, trim=None, thermal_scale=1.0)
         for n in schemes:
             x = np.linspace(*act.scheme(n).stroke, samples)
             budget[str(n)][row] = {

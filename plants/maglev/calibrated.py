@@ -37,6 +37,7 @@ from .calibration import (
     LabSettings,
     calibrate,
     calibrate_lab,
+    compensate_temperature,
     trim_amplifiers,
 )
 from .fit import FitResult, FitSettings, GrowthResult, fit_profile, grow_per_coil
@@ -101,6 +102,9 @@ class CalibratedModels:
         The warm re-measurement of the amplifiers (lab-grade builds with
         ``LabSettings.amplifier_trim``), else None; the fitted plan's correction follows it
         (:attr:`fitted_correction`), ``fit`` stays what the sweeps gave.
+    thermal_scale
+        The lab's estimate of Γ in operation over Γ during the sweeps (the magnets'
+        temperature, lab-grade builds with ``LabSettings.thermal_compensation``), else 1.
     """
 
     act: LinearMaglevActuator
@@ -115,12 +119,24 @@ class CalibratedModels:
     growth: GrowthResult | None = None
     #: The amplifiers' warm trim (lab-grade builds), else None.
     trim: AmplifierTrim | None = None
+    #: The estimated Γ(operation)/Γ(sweeps) of the magnets' temperature (1: none).
+    thermal_scale: float = 1.0
 
     @property
     def fitted_correction(self) -> tuple[FloatArray, FloatArray]:
-        """The fitted model's ``(gain, offset)`` in operation (the fit's, trimmed if any)."""
+        r"""The fitted model's ``(gain, offset)`` in operation.
+
+        The fit's, carried through the warm trim if any, and times :attr:`thermal_scale`:
+        the force of the fitted model is :math:`\Gamma_{fit}(a\,i_{cmd} + b)` in profile
+        units, and warm magnets scale it by :math:`s_T`, which is the same as
+        :math:`(s_T a, s_T b)`.
+        """
         gains, offsets = self.fit.correction
-        return (gains, offsets) if self.trim is None else self.trim.apply(gains, offsets)
+        if self.trim is not None:
+            gains, offsets = self.trim.apply(gains, offsets)
+        if self.thermal_scale != 1.0:
+            return gains * self.thermal_scale, offsets * self.thermal_scale
+        return gains, offsets
 
     @classmethod
     def build(
@@ -145,9 +161,11 @@ class CalibratedModels:
         reference masses, the clearance by touch-down) and, unless ``protocol`` says
         otherwise, :data:`LAB_PROTOCOL` (four clearances); the fit is then grown by
         per-coil corrections of the cross-validated rank
-        (:func:`~plants.maglev.fit.grow_per_coil`), and, with
-        ``lab.amplifier_trim``, the amplifiers are re-measured warm before operation
-        (:func:`~plants.maglev.calibration.trim_amplifiers`).
+        (:func:`~plants.maglev.fit.grow_per_coil`); with ``lab.amplifier_trim`` the
+        amplifiers are re-measured warm before operation
+        (:func:`~plants.maglev.calibration.trim_amplifiers`), and with
+        ``lab.thermal_compensation`` the fitted model follows the magnets' estimated
+        temperature (:func:`~plants.maglev.calibration.compensate_temperature`).
         """
         stroke = act.scheme(sweep_coils).stroke
         cal = (
@@ -157,6 +175,7 @@ class CalibratedModels:
         )
         growth = None
         trim = None
+        thermal = 1.0
         if lab is not None:
             chain = calibrate_lab(plant, LoadCell().sigma, lab, seed=fit_seed)
             proto = protocol if protocol is not None else LAB_PROTOCOL
@@ -169,8 +188,10 @@ class CalibratedModels:
             fit = growth.fit
             if lab.amplifier_trim:
                 trim = trim_amplifiers(plant, lab, seed=fit_seed)
+            if lab.thermal_compensation:
+                thermal = compensate_temperature(plant, lab, seed=fit_seed)
         table = oracle_map(plant) if oracle else None
-        return cls(act, plant, cal, m, fit, table, growth=growth, trim=trim)
+        return cls(act, plant, cal, m, fit, table, growth=growth, trim=trim, thermal_scale=thermal)
 
     def plan(self, name: str, n: int) -> Plan:
         """The closed-form plan of model ``name`` for the ``n``-coil scheme."""

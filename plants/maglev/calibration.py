@@ -47,6 +47,7 @@ __all__ = [
     "calibrate",
     "calibrate_lab",
     "calibrate_load_cell",
+    "compensate_temperature",
     "trim_amplifiers",
 ]
 
@@ -258,6 +259,20 @@ class LabSettings:
     shunt_rel_std
         1σ tolerance of the reference shunt (estimate: 1e-4, a 0.01 % class shunt); common
         to the cold and the warm measurement, so it cancels in the gain ratio.
+    thermal_compensation
+        Whether the fitted model is scaled for the magnets' estimated temperature in
+        operation (:func:`compensate_temperature`): the translator carries no sensor (a
+        cable-free moving-magnet stage), so the lab estimates it from an air thermometer
+        beside the translator and the coils' temperature from their resistance.
+    thermometer_std
+        1σ error of the magnets' ambient-driven temperature change as the air thermometer
+        sees it [K] (estimate: 0.2 K, a Pt100 reads the air to 0.05 K; the magnets lag it).
+    coupling_rel_std
+        1σ relative error of the lab's coil-to-magnet coupling κ (estimate: 0.3, from one
+        warm-up run with a thermocouple on the parked translator).
+    remanence_coefficient_rel_std
+        1σ relative error of the magnets' α_Br the lab takes from the datasheet (estimate:
+        0.1, the datasheet's −0.10 to −0.12 %/K).
     """
 
     masses: tuple[float, ...] = (0.5, 1.0, 2.0)
@@ -271,15 +286,20 @@ class LabSettings:
     trim_gain_std: float = 1e-4
     trim_offset_std: float = 0.2e-3
     shunt_rel_std: float = 1e-4
+    thermal_compensation: bool = True
+    thermometer_std: float = 0.2
+    coupling_rel_std: float = 0.3
+    remanence_coefficient_rel_std: float = 0.1
 
     def __post_init__(self) -> None:
         m = np.asarray(self.masses, dtype=np.float64)
         if m.ndim != 1 or m.size < 1 or not (np.isfinite(m).all() and (m > 0).all()):
             raise ProblemError(f"LabSettings.masses: expected masses > 0 [kg], got {self.masses!r}")
-        if not isinstance(self.amplifier_trim, bool):
-            raise ProblemError(
-                f"LabSettings.amplifier_trim: expected a bool, got {self.amplifier_trim!r}"
-            )
+        for flag in ("amplifier_trim", "thermal_compensation"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ProblemError(
+                    f"LabSettings.{flag}: expected a bool, got {getattr(self, flag)!r}"
+                )
         for name in (
             "mass_rel_std",
             "alignment_std",
@@ -288,6 +308,9 @@ class LabSettings:
             "trim_gain_std",
             "trim_offset_std",
             "shunt_rel_std",
+            "thermometer_std",
+            "coupling_rel_std",
+            "remanence_coefficient_rel_std",
         ):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
@@ -466,3 +489,36 @@ def trim_amplifiers(
     cold_o = tol.amp_offsets + rng.normal(0.0, cfg.trim_offset_std, n)
     warm_o = tol.amp_offsets + o_drift + rng.normal(0.0, cfg.trim_offset_std, n)
     return AmplifierTrim(warm_g / cold_g, warm_o - cold_o, cold_g)
+
+
+def compensate_temperature(
+    plant: TrueMaglevActuator, settings: LabSettings | None = None, seed: int = 0
+) -> float:
+    r"""The lab's estimate of :math:`\Gamma_{operation}/\Gamma_{sweeps}` (the magnets' temperature).
+
+    The magnets' change :math:`\Delta T_m = \Delta T_{amb} + \kappa\,\Delta T_c`
+    (:class:`~plants.maglev.true_params.ThermalModel`) is estimated term by term: the
+    ambient part from an air thermometer (error ``thermometer_std``), the coils' rise
+    :math:`\Delta T_c` from their resistance (copper's +0.39 %/K, read to about 0.1 K:
+    negligible beside the rest) times the lab's :math:`\hat\kappa` (relative error
+    ``coupling_rel_std``), and the scale is :math:`1 + \hat\alpha_{Br}\widehat{\Delta T_m}`
+    with :math:`\hat\alpha_{Br}` known to ``remanence_coefficient_rel_std``. Returns 1.0
+    for a plant without imperfections (the lab still reads its thermometer: its error
+    stays in the estimate).
+    """
+    cfg = settings if settings is not None else LabSettings()
+    lab = plant.lab
+    rng = np.random.default_rng([int(seed), 2027])
+    e_th, e_k, e_a = rng.normal(0.0, 1.0, 3)
+    if lab is None:
+        from .true_params import ThermalModel
+
+        thermal, total, heating = ThermalModel(), 0.0, 0.0
+    else:
+        thermal, total = lab.thermal, lab.magnet_temperature
+        spread = lab.spreads.coil_heating
+        heating = thermal.magnet_rise(spread) if spread else 0.0
+    ambient = total - heating
+    estimate = ambient + cfg.thermometer_std * e_th + heating * (1.0 + cfg.coupling_rel_std * e_k)
+    alpha = thermal.remanence_coefficient * (1.0 + cfg.remanence_coefficient_rel_std * e_a)
+    return float(1.0 + alpha * estimate)
