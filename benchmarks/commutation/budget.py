@@ -125,7 +125,10 @@ def budget_report(budget: dict[str, Any], detection: dict[str, Any]) -> str:
     """The budget section of ``report.md``: the table, then what is removed, detected, hidden."""
     schemes = list(budget)
     rows = list(next(iter(budget.values())))
-    head = ["imperfection", *(f"{n}: sec. V / fitted (raw lab) [mN]" for n in schemes)]
+    head = [
+        "imperfection",
+        *(f"{n}: sec. V / fitted / sweeps only (raw lab) [mN]" for n in schemes),
+    ]
     head += ["residual / noise (Fx, Fz, Ty)", "worst coil", "rank"]
     table = []
     for row in rows:
@@ -133,8 +136,8 @@ def budget_report(budget: dict[str, Any], detection: dict[str, Any]) -> str:
         for n in schemes:
             b = budget[n][row]
             cells.append(
-                f"{1e3 * _force(b['section_v']):.0f} / {1e3 * _force(b['fitted']):.1f} "
-                f"({1e3 * _force(b['fitted_raw_lab']):.1f})"
+                f"{1e3 * _force(b['section_v']):.0f} / {1e3 * _force(b['fitted']):.1f} / "
+                f"{1e3 * _force(b['fitted_no_trim']):.1f} ({1e3 * _force(b['fitted_raw_lab']):.1f})"
             )
         d = detection[row]
         cells.append(", ".join(f"{v:.2f}" for v in d["residual_over_noise"]))
@@ -162,6 +165,12 @@ def budget_report(budget: dict[str, Any], detection: dict[str, Any]) -> str:
         if r not in ("none", "all")
         and _force(budget[first][r]["fitted"]) < 0.5 * _force(budget[first][r]["fitted_raw_lab"])
     ]
+    warm = [
+        r
+        for r in rows
+        if r not in ("none", "all")
+        and _force(budget[first][r]["fitted"]) < 0.7 * _force(budget[first][r]["fitted_no_trim"])
+    ]
     dominant = sorted(
         (r for r in rows if r not in ("none", "all")),
         key=lambda r: -_force(budget[first][r]["fitted"]),
@@ -172,15 +181,23 @@ Tolerance draw 1 with each imperfection alone at its default magnitude
 (`plants/maglev/true_params.py`, `Imperfections`; docs/true_plant.md), none of them and all
 of them; open-loop ripple max(Fx RMS, Fz RMS) at the held-out 2 mm clearance. "fitted" is
 the fit after the lab-grade calibration of the measurement chain (load cell against
-reference masses, clearance by touch-down, four clearances, `LAB_PROTOCOL`); "raw lab" is
-today's protocol on the uncalibrated chain. The residual columns are the shared-profile fit's
+reference masses, clearance by touch-down, four clearances, `LAB_PROTOCOL`), then the
+amplifiers re-measured warm and the model scaled for the magnets' estimated temperature;
+"sweeps only" is the same fit without these two warm steps; "raw lab" is the in-family
+protocol on the uncalibrated chain. The residual columns are the shared-profile fit's
 residual RMS over the load cell's 1σ noise (1.0 = noise alone), over all coils and for the
 worst coil, before the per-coil growth; "rank" is the growth's cross-validated rank.
 
 {md_table(head, table)}
 
-* **What the lab-grade calibration and the grown family remove** ({first} coils, fitted
-  ripple halved or better against the raw lab): {", ".join(removed) or "nothing"}.
+* **What the lab-grade protocol removes** (chain calibration, grown family and warm
+  steps; {first} coils, fitted ripple halved or better against the raw lab): {
+        ", ".join(removed) or "nothing"
+    }.
+* **What the warm steps remove** (the amplifier trim and the thermal compensation:
+  fitted below 0.7 of "sweeps only" at {first} coils): {", ".join(warm) or "nothing"}; their
+  own errors cost the `none` row {1e3 * _force(budget[first]["none"]["fitted"]):.1f} against
+  {1e3 * _force(budget[first]["none"]["fitted_no_trim"]):.1f} mN.
 * **What the fit residual detects** (residual above the `none` row's by > 2 %, or the
   worst coil's by > 5 %): {", ".join(seen) or "nothing"}.
 * **What nothing here detects** (the readings fit as well as without it): {

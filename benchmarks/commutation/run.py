@@ -20,6 +20,7 @@ from plants.maglev.calibrated import MODEL_LABELS, MODELS, CalibratedModels
 from plants.maglev.calibration import LabSettings
 from plants.maglev.measurement import save_csv
 from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_params import ThermalModel
 
 from ..constants import CLEARANCE, SWEEP_SPEED, WRENCH
 from ..options import scheme_counts
@@ -330,6 +331,23 @@ def run(
     measured["imperfections"] = {
         p.name: {"value": p.value, "unit": p.unit, "source": p.source}
         for p in bench.imperfections.table()
+    }
+    lab_draw = bench.plant.lab
+    measured["thermal_model"] = {
+        p.name: {"value": p.value, "unit": p.unit, "source": p.source}
+        for p in (lab_draw.thermal if lab_draw is not None else ThermalModel()).table()
+    }
+    trim = bench.models.trim
+    measured["warm_steps"] = {
+        "magnet_temperature_K": 0.0 if lab_draw is None else lab_draw.magnet_temperature,
+        "remanence_scale_true": bench.plant.remanence_scale,
+        "remanence_scale_estimated": bench.models.thermal_scale,
+        "amp_offset_drift_true_mA": None
+        if lab_draw is None
+        else (lab_draw.amp_offset_drift * 1e3).tolist(),
+        "amp_offset_drift_estimated_mA": None
+        if trim is None
+        else (trim.offset_shift * 1e3).tolist(),
     }
     prog.step("readings study and other tolerance draws")
     out.mkdir(parents=True, exist_ok=True)
