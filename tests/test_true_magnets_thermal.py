@@ -177,3 +177,15 @@ def test_thermal_compensation_is_the_true_scale_without_its_errors() -> None:
     assert 0.7 * bound < float(np.std(misses)) < 1.3 * bound
     none = TrueMaglevActuator(seed=6)
     assert compensate_temperature(none, exact, seed=2) == 1.0
+
+
+def test_docs_tables_in_sync() -> None:
+    """docs/true_plant.md carries the current Imperfections and ThermalModel tables."""
+    from pathlib import Path
+
+    from plants._params import markdown_table
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "true_plant.md").read_text()
+    for table in (Imperfections().table(), ThermalModel().table()):
+        for row in markdown_table(table).splitlines()[2:]:
+            assert row in text, f"docs/true_plant.md is stale: missing {row!r}"
