@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 
 from plants.maglev.actuator import LinearMaglevActuator
+from plants.maglev.calibrated import MODEL_LABELS, MODELS, CalibratedModels
 from plants.maglev.calibration import LabSettings
 from plants.maglev.measurement import save_csv
 from plants.maglev.true import TrueMaglevActuator
+from plants.maglev.true_params import ThermalModel
 
 from ..constants import CLEARANCE, SWEEP_SPEED, WRENCH
 from ..options import scheme_counts
@@ -40,7 +42,6 @@ from .fitted import (
     readings_study,
     targets,
 )
-from .models import MODEL_LABELS, MODELS, Commutations
 from .plots import delay_plot, readings_plot, ripple_models_plot, tracking_plot, wrench_plot
 from .report import true_plant_report
 from .report_models import models_report
@@ -278,7 +279,7 @@ def run(
         f"true plant with {len(bench.imperfections.active())} imperfections, calibrations, "
         f"{bench.models.fit.readings}-reading fit"
     )
-    in_family = Commutations.build(
+    in_family = CalibratedModels.build(
         act,
         TrueMaglevActuator(seed=SEEDS["tolerances"]),
         calibration_seed=SEEDS["load_cell_noise"],
@@ -330,6 +331,23 @@ def run(
     measured["imperfections"] = {
         p.name: {"value": p.value, "unit": p.unit, "source": p.source}
         for p in bench.imperfections.table()
+    }
+    lab_draw = bench.plant.lab
+    measured["thermal_model"] = {
+        p.name: {"value": p.value, "unit": p.unit, "source": p.source}
+        for p in (lab_draw.thermal if lab_draw is not None else ThermalModel()).table()
+    }
+    trim = bench.models.trim
+    measured["warm_steps"] = {
+        "magnet_temperature_K": 0.0 if lab_draw is None else lab_draw.magnet_temperature,
+        "remanence_scale_true": bench.plant.remanence_scale,
+        "remanence_scale_estimated": bench.models.thermal_scale,
+        "amp_offset_drift_true_mA": None
+        if lab_draw is None
+        else (lab_draw.amp_offset_drift * 1e3).tolist(),
+        "amp_offset_drift_estimated_mA": None
+        if trim is None
+        else (trim.offset_shift * 1e3).tolist(),
     }
     prog.step("readings study and other tolerance draws")
     out.mkdir(parents=True, exist_ok=True)
