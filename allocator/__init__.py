@@ -8,7 +8,7 @@ Importing this package loads numpy only; solver packages load when a backend is 
 from __future__ import annotations
 
 from .api import Allocator, allocate
-from .backends import available_backends
+from .backends import available_backends, register_backend
 from .backends.closed_form import allocate_batch
 from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
 from .emit import ClosedFormKernel, EmittableModel, EmittableSchedule, KernelModel
@@ -59,4 +59,5 @@ __all__ = [
     "allocate",
     "allocate_batch",
     "available_backends",
+    "register_backend",
 ]

@@ -214,5 +214,6 @@ def test_a_backend_outside_the_table_passes_its_names() -> None:
     check_settings("my-backend", {"tol": 1.0}, accepted=frozenset({"tol", "max_iter"}))
     with pytest.raises(TypeError, match=_unknown("my-backend", "tl")):
         check_settings("my-backend", {"tl": 1.0}, accepted=frozenset({"tol", "max_iter"}))
-    with pytest.raises(ValueError, match="no settings table"):
+    # without them, the class registered under the name is asked: none is
+    with pytest.raises(allocator.BackendNotFound, match="'my-backend' is unknown"):
         check_settings("my-backend", {"tol": 1.0})

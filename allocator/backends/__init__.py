@@ -1,44 +1,131 @@
-"""Backend registry: one module per backend, imported on first use.
+"""Backend registry: one class per backend, its module imported on first use.
 
-Each entry records the module and class that implement it, the solver packages it
-needs (detected with :func:`importlib.util.find_spec`, so ``import allocator`` never
-imports a solver) and the pip extra that installs them. A backend's capabilities are
-class attributes of its class, declared there once; :meth:`BackendInfo.capabilities`
-reads them (importing the backend's module, never its solver: every backend imports
-its solver package in its constructor).
+Each entry records the class that implements a backend (for the built-in ones, the
+module and class name, imported on first use), the solver packages it needs (detected
+with :func:`importlib.util.find_spec`, so ``import allocator`` never imports a solver)
+and how to install them. Everything else a backend *is* it declares on its class, once
+(:class:`Backend`): its capabilities (read by :meth:`BackendInfo.capabilities` without
+constructing it or importing its solver), the ``objective=`` names it solves, and the
+solver settings it accepts (:meth:`Backend.settings_spec`, which the settings check
+asks). A backend from another package joins with :func:`register_backend`, and is then
+listed by :func:`available_backends` (and run by ``coilbench solvers``) like the
+built-in ones.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
-from dataclasses import dataclass, fields
-from typing import Any, Protocol
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
-from ..errors import BackendNotFound
+from ..errors import BackendNotFound, ProblemError
 from ..problem import AllocationProblem
 from ..result import AllocationResult
+from ._spec import SettingsSpec
 
 __all__ = [
     "REGISTRY",
     "Backend",
     "BackendInfo",
     "Capabilities",
+    "ListsSolvers",
+    "PerSolverCapabilities",
+    "SettingsSpec",
     "available_backends",
     "backend_info",
     "make_backend",
+    "register_backend",
+    "settings_spec",
 ]
+
+#: The capability flags every backend class declares (the booleans of :class:`Capabilities`).
+CAPABILITY_FLAGS = (
+    "bounds",
+    "cones",
+    "warm_start",
+    "updatable",
+    "refine_wls",
+    "detects_infeasibility",
+    "polish_eq",
+    "direction",
+)
 
 
 class Backend(Protocol):
-    """The shape every backend has: a name and a ``solve`` method."""
+    """What every backend is: its class's declarations, and ``solve``.
+
+    The registry reads the class attributes from the class (no solver is imported);
+    :class:`allocator.Allocator` constructs it with the solver settings (``cls(**settings)``,
+    or ``cls(solver, **settings)`` for a ``"<name>:<solver>"`` registry name) and calls
+    :meth:`solve`. :class:`~allocator.backends._qp.QpBackend` gives all of it but the
+    kernel; see docs/developing.md, "Add a backend".
+
+    Attributes
+    ----------
+    name
+        The registry name (results and messages name the backend by it).
+    bounds, cones, warm_start, updatable, refine_wls, detects_infeasibility, polish_eq, direction
+        The capabilities (see :class:`Capabilities`).
+    objectives
+        The ``objective=`` names it solves.
+    """
 
     name: str
+    bounds: bool
+    cones: bool
+    warm_start: bool
+    updatable: bool
+    refine_wls: bool
+    detects_infeasibility: bool
+    polish_eq: bool
+    objectives: tuple[str, ...]
+    direction: bool
+
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """The setting names it accepts (for ``solver``, the part after ``":"``).
+
+        ``settings`` are the ones given (a solver's table may depend on one, as
+        proxqp's on ``backend``). May import the solver package: it is called when the
+        backend is constructed.
+        """
+        ...
 
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
     ) -> AllocationResult:
         """Solve one problem (persistent backends reuse their set-up)."""
+        ...
+
+
+@runtime_checkable
+class PerSolverCapabilities(Protocol):
+    """Optional: a backend over several solvers whose capabilities differ by solver.
+
+    ``solver_capabilities(solver)`` gives the flags that ``solver`` (the part after
+    ``":"`` of the registry name) sets differently from the class's (qpsolvers: the
+    exact active-set solvers need no polish).
+    """
+
+    @staticmethod
+    def solver_capabilities(solver: str) -> dict[str, bool]:
+        """The flags that differ from the class's for ``solver``."""
+        ...
+
+
+@runtime_checkable
+class ListsSolvers(Protocol):
+    """Optional: a backend over several solvers lists its registry names itself.
+
+    ``registry_names()`` gives the ``"<name>:<solver>"`` names of the solvers installed
+    (:func:`available_backends` lists them instead of the bare name; qpsolvers).
+    """
+
+    @classmethod
+    def registry_names(cls) -> list[str]:
+        """The registry names of its installed solvers."""
         ...
 
 
@@ -95,11 +182,18 @@ class BackendInfo:
     name
         Registry name (``"qpsolvers"`` and ``"cvxpy"`` also accept ``":<solver>"``).
     module, cls
-        Where the implementation lives (relative to :mod:`allocator.backends`).
+        Where the implementation lives (relative to :mod:`allocator.backends`, or
+        absolute), imported on first use.
     packages
         Import names of the solver packages it needs.
     extra
         The ``coilbench`` extra that installs them.
+    install
+        The install command of a backend from another package (its messages give it
+        instead of the extra's).
+    impl
+        The class itself, for a backend registered by :func:`register_backend` (then
+        ``module`` and ``cls`` only describe it).
     """
 
     name: str
@@ -107,12 +201,20 @@ class BackendInfo:
     cls: str
     packages: tuple[str, ...] = ()
     extra: str | None = None
+    install: str | None = None
+    impl: type[Backend] | None = None
 
     def installed(self) -> bool:
         """True when every package it needs can be imported."""
         return all(importlib.util.find_spec(p) is not None for p in self.packages)
 
-    def backend_class(self) -> type:
+    def install_hint(self) -> str:
+        """How to install what it needs (``pip install ...``)."""
+        if self.install is not None:
+            return self.install
+        return f"pip install 'coilbench[{self.extra}]'"
+
+    def backend_class(self) -> type[Backend]:
         """The backend's class (imports its module, not its solver package).
 
         Raises
@@ -120,38 +222,43 @@ class BackendInfo:
         BackendNotFound
             The module fails to import.
         """
+        if self.impl is not None:
+            return self.impl
         return _import_class(self, self.name)
 
     def capabilities(self, solver: str | None = None) -> Capabilities:
         """The capabilities its class declares (no solver package is imported).
 
-        ``solver`` (the part after ``":"``, qpsolvers only) applies that solver's
-        differences (``QpsolversBackend.solver_capabilities``: the exact active-set
-        solvers need no polish).
+        ``solver`` (the part after ``":"``) applies that solver's differences, for a
+        class that has them (:class:`PerSolverCapabilities`; qpsolvers: the exact
+        active-set solvers need no polish).
         """
         cls = self.backend_class()
-        caps: dict[str, Any] = {
-            f.name: (
-                tuple(getattr(cls, f.name))
-                if f.name == "objectives"
-                else bool(getattr(cls, f.name))
-            )
-            for f in fields(Capabilities)
+        flags = {
+            "bounds": cls.bounds,
+            "cones": cls.cones,
+            "warm_start": cls.warm_start,
+            "updatable": cls.updatable,
+            "refine_wls": cls.refine_wls,
+            "detects_infeasibility": cls.detects_infeasibility,
+            "polish_eq": cls.polish_eq,
+            "direction": cls.direction,
         }
-        per_solver = getattr(cls, "solver_capabilities", None)
-        if solver is not None and per_solver is not None:
-            caps.update(per_solver(solver))
-        return Capabilities(**caps)
+        if solver is not None and isinstance(cls, PerSolverCapabilities):
+            flags.update(cls.solver_capabilities(solver))
+        return Capabilities(
+            objectives=tuple(cls.objectives), **{k: bool(v) for k, v in flags.items()}
+        )
 
 
-def _import_class(info: BackendInfo, name: str) -> type:
+def _import_class(info: BackendInfo, name: str) -> type[Backend]:
     try:
         module = importlib.import_module(info.module, __name__)
     except ModuleNotFoundError as exc:
         raise BackendNotFound(
-            f"backend {name!r} failed to import ({exc}); pip install 'coilbench[{info.extra}]'"
+            f"backend {name!r} failed to import ({exc}); {info.install_hint()}"
         ) from exc
-    cls: type = getattr(module, info.cls)
+    cls: type[Backend] = getattr(module, info.cls)
     return cls
 
 
@@ -166,6 +273,100 @@ REGISTRY: dict[str, BackendInfo] = {
         BackendInfo("cvxpy", ".cvxpy_", "CvxpyBackend", ("cvxpy",), "cvxpy"),
     )
 }
+
+
+def _missing_members(cls: type) -> list[str]:
+    """The :class:`Backend` members that class ``cls`` lacks or declares wrongly."""
+    bad = [f for f in CAPABILITY_FLAGS if not isinstance(getattr(cls, f, None), bool)]
+    objectives = getattr(cls, "objectives", None)
+    if not (
+        isinstance(objectives, tuple) and objectives and all(isinstance(o, str) for o in objectives)
+    ):
+        bad.append("objectives")
+    bad += [m for m in ("settings_spec", "solve") if not callable(getattr(cls, m, None))]
+    return bad
+
+
+def register_backend(
+    name: str,
+    backend_class: type[Backend],
+    *,
+    packages: Sequence[str] = (),
+    install: str | None = None,
+    replace: bool = False,
+) -> BackendInfo:
+    """Register a backend from any package under registry name ``name``.
+
+    It is then listed by :func:`available_backends` (when ``packages`` import), built by
+    :class:`allocator.Allocator`, :func:`allocator.allocate` and :class:`allocator.Plan`
+    by that name, and run by ``coilbench solvers``. Call it on import of the package
+    that defines the backend (its ``__init__``).
+
+    Parameters
+    ----------
+    name
+        The registry name: a non-empty string without ``":"`` (reserved for a
+        backend's solvers), equal to ``backend_class.name``.
+    backend_class
+        The class (a :class:`Backend`: capability flags, ``objectives``,
+        ``settings_spec``, ``solve``; subclassing
+        :class:`~allocator.backends._qp.QpBackend` gives all but the kernel).
+    packages
+        Import names of the solver packages it needs (found with
+        :func:`importlib.util.find_spec`; none is imported here).
+    install
+        What to tell a user whose ``packages`` are missing (e.g. ``"pip install mysolver"``).
+    replace
+        Allow replacing an entry of the same name (never a built-in one).
+
+    Returns
+    -------
+    BackendInfo
+        The entry, as stored in :data:`REGISTRY`.
+
+    Raises
+    ------
+    ProblemError
+        A bad name, a name already registered (without ``replace``), a built-in name, or
+        a class that is not a :class:`Backend` (the message names the missing members).
+    """
+    if not isinstance(name, str) or not name or ":" in name or name != name.strip():
+        raise ProblemError(
+            f"register_backend: name must be a non-empty string without ':', got {name!r}"
+        )
+    if not isinstance(backend_class, type):
+        raise ProblemError(
+            f"register_backend({name!r}): expected a class, got {type(backend_class).__name__}"
+        )
+    old = REGISTRY.get(name)
+    if old is not None and (old.impl is None or not replace):
+        why = "a built-in backend" if old.impl is None else "registered (pass replace=True)"
+        raise ProblemError(f"register_backend: {name!r} is already {why}")
+    missing = _missing_members(backend_class)
+    if missing:
+        raise ProblemError(
+            f"register_backend({name!r}): {backend_class.__qualname__} is not a Backend: "
+            f"it lacks {missing} (see allocator.backends.Backend)"
+        )
+    if getattr(backend_class, "name", None) != name:
+        raise ProblemError(
+            f"register_backend({name!r}): {backend_class.__qualname__}.name is "
+            f"{getattr(backend_class, 'name', None)!r}; results name the backend by it, so "
+            "the two must agree"
+        )
+    if isinstance(packages, str) or not all(isinstance(p, str) for p in packages):
+        raise ProblemError(f"register_backend: packages must be import names, got {packages!r}")
+    info = BackendInfo(
+        name,
+        backend_class.__module__,
+        backend_class.__qualname__,
+        tuple(packages),
+        None,
+        install or f"pip install the package that provides backend {name!r}",
+        backend_class,
+    )
+    REGISTRY[name] = info
+    return info
 
 
 def _split(name: str) -> tuple[str, str | None]:
@@ -189,7 +390,19 @@ def backend_info(name: str) -> BackendInfo:
         ) from None
 
 
-def make_backend(name: str, **settings: Any) -> Backend:
+def settings_spec(name: str, settings: Mapping[str, object]) -> SettingsSpec:
+    """The setting names backend ``name`` accepts, as its class declares them.
+
+    Raises
+    ------
+    BackendNotFound
+        An unknown name.
+    """
+    base, sub = _split(name)
+    return backend_info(base).backend_class().settings_spec(sub, settings)
+
+
+def make_backend(name: str, **settings: object) -> Backend:
     """Import and construct the backend ``name`` with solver ``settings``.
 
     Raises
@@ -205,32 +418,36 @@ def make_backend(name: str, **settings: Any) -> Backend:
     missing = [p for p in info.packages if importlib.util.find_spec(p) is None]
     if missing:
         raise BackendNotFound(
-            f"backend {name!r} needs {missing}, which is not installed; "
-            f"pip install 'coilbench[{info.extra}]'"
+            f"backend {name!r} needs {missing}, which is not installed; {info.install_hint()}"
         )
-    cls = _import_class(info, name)
+    cls = info.backend_class()
     _, sub = _split(name)
-    if sub is not None:
-        backend: Backend = cls(sub, **settings)
-    else:
-        backend = cls(**settings)
-    return backend
+    factory: _Factory = cls  # type: ignore[assignment]  # a Backend class, called
+    return factory(sub, **settings) if sub is not None else factory(**settings)
+
+
+class _Factory(Protocol):
+    """A backend class seen as its constructor."""
+
+    def __call__(self, *solver: str, **settings: object) -> Backend: ...
 
 
 def available_backends() -> list[str]:
     """Names of the backends whose packages are installed (qpsolvers ones expanded).
 
-    ``"qpsolvers:<solver>"`` is listed for every solver qpsolvers reports as
-    available (this imports qpsolvers, but no other solver package).
+    A backend over several solvers (:class:`ListsSolvers`) lists its own names:
+    ``"qpsolvers:<solver>"`` for every solver qpsolvers reports as available (this
+    imports qpsolvers, but no other solver package). Backends
+    registered by :func:`register_backend` follow the built-in ones, in the order
+    they were registered.
     """
     names: list[str] = []
     for info in REGISTRY.values():
         if not info.installed():
             continue
-        if info.name == "qpsolvers":
-            import qpsolvers
-
-            names.extend(f"qpsolvers:{s}" for s in sorted(qpsolvers.available_solvers))
+        cls = info.backend_class()
+        if isinstance(cls, ListsSolvers):
+            names.extend(cls.registry_names())
         else:
             names.append(info.name)
     return names

@@ -35,7 +35,8 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from typing import Any, final
+from collections.abc import Mapping
+from typing import Any, ClassVar, final
 
 import numpy as np
 
@@ -62,6 +63,7 @@ from ._judge import (
 )
 from ._polish import Power, check_sample_values, refine_eq, refine_ls, refine_wls
 from ._scale import relax, scaling
+from ._spec import SettingsSpec
 
 _max_reduce = np.maximum.reduce
 _INF = float("inf")
@@ -118,6 +120,14 @@ class QpBackend(ABC):
     objectives: tuple[str, ...] = ("loss", "thermal")
     #: True when ``mode="direction"`` is solved (its scale is an LP: :meth:`_program`).
     direction: bool = False
+    #: The solver settings accepted (a backend whose names come from its solver
+    #: package overrides :meth:`settings_spec` instead).
+    accepted_settings: ClassVar[frozenset[str]] = frozenset()
+
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """The setting names accepted: :attr:`accepted_settings` (see :class:`~allocator.backends.Backend`)."""
+        return SettingsSpec(cls.accepted_settings)
 
     @staticmethod
     def _ball_binds(

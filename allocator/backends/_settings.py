@@ -12,7 +12,11 @@ instead of a silently ignored keyword or a ``"solver_failed"`` on every later sa
 Only the *names* are checked here; a wrong value of a known setting is the solver's
 business (each backend's docstring says what it then raises or reports). The names come
 from the installed packages wherever they expose them, and are read once per process
-(importing the solver, which constructing the backend does anyway):
+(importing the solver, which constructing the backend does anyway). Each backend class
+declares its own (its ``settings_spec`` classmethod, :class:`allocator.backends.Backend`),
+built from the readers of this module; a backend from another package declares its
+names there too (:attr:`~allocator.backends._qp.QpBackend.accepted_settings`). The
+built-in classes declare:
 
 ===================  ==================================================================
 backend              accepted names
@@ -85,15 +89,20 @@ import sys
 import tempfile
 import textwrap
 import warnings
-from collections.abc import Callable, Mapping
-from typing import Any, NamedTuple
+from collections.abc import Mapping
+from typing import Any
 
 from ..errors import UnknownSetting
+from ._spec import Probe, SettingsSpec
 
 __all__ = [
+    "SettingsSpec",
     "UnknownSetting",
     "accepted_settings",
     "check_settings",
+    "clarabel_names",
+    "daqp_model",
+    "osqp_names",
     "quiet_highs_banner",
     "unknown_settings",
 ]
@@ -133,20 +142,8 @@ _SCS_DOCUMENTED = (
 #: What cvxpy's PROXQP interface (``qp_solvers/proxqp_qpif.py``) reads of the settings.
 _CVXPY_PROXQP = frozenset({"backend", "eps_abs", "eps_rel", "max_iter", "rho", "mu_eq", "mu_in"})
 
-Probe = Callable[[dict[str, Any]], "BaseException | None"]
-
-
-class _Spec(NamedTuple):
-    """What one backend accepts.
-
-    ``names`` are listed in the error message; ``known`` answers for a name outside
-    them (HiGHS has advanced options no list shows); ``probe`` runs the settings on a
-    1-variable problem when the solver lists none, and returns what it raised.
-    """
-
-    names: frozenset[str]
-    known: Callable[[str], bool] | None = None
-    probe: Probe | None = None
+#: The old private name of :class:`~allocator.backends._spec.SettingsSpec`.
+_Spec = SettingsSpec
 
 
 # ---- message --------------------------------------------------------------------------
@@ -182,7 +179,7 @@ def _public(obj: Any) -> frozenset[str]:
 
 
 @functools.cache
-def _daqp_model() -> frozenset[str]:
+def daqp_model() -> frozenset[str]:
     import daqp
 
     return frozenset(daqp.Model().settings)
@@ -198,7 +195,7 @@ def _daqp_solve() -> frozenset[str]:
 
 
 @functools.cache
-def _osqp() -> frozenset[str]:
+def osqp_names() -> frozenset[str]:
     import osqp
 
     ext = osqp.OSQP().ext  # the default algebra's extension module
@@ -210,7 +207,7 @@ def _osqp() -> frozenset[str]:
 
 
 @functools.cache
-def _clarabel() -> frozenset[str]:
+def clarabel_names() -> frozenset[str]:
     import clarabel
 
     return _public(clarabel.DefaultSettings())
@@ -377,25 +374,25 @@ def _cvxpy_probe(solver: str) -> Probe:
 # ---- per backend ----------------------------------------------------------------------
 
 
-def _qpsolvers_spec(solver: str, settings: Mapping[str, Any]) -> _Spec:
+def _qpsolvers_spec(solver: str, settings: Mapping[str, Any]) -> SettingsSpec:
     own = QPSOLVERS_OWN
     if solver == "clarabel":
-        return _Spec(own | _clarabel())
+        return SettingsSpec(own | clarabel_names())
     if solver == "daqp":
-        return _Spec(own | _daqp_solve())
+        return SettingsSpec(own | _daqp_solve())
     if solver == "highs":
-        return _Spec(own | _highs(), known=_highs_known)
+        return SettingsSpec(own | _highs(), known=_highs_known)
     if solver == "osqp":
-        return _Spec(own | _osqp() | {"raise_error"})
+        return SettingsSpec(own | osqp_names() | {"raise_error"})
     if solver == "piqp":
-        return _Spec(own | _piqp() | {"backend"})
+        return SettingsSpec(own | _piqp() | {"backend"})
     if solver == "proxqp":
-        return _Spec(own | _proxqp(settings.get("backend") == "sparse") | {"backend"})
+        return SettingsSpec(own | _proxqp(settings.get("backend") == "sparse") | {"backend"})
     if solver == "quadprog":
-        return _Spec(own)
+        return SettingsSpec(own)
     if solver == "scs":
-        return _Spec(own | _scs())
-    return _Spec(own, probe=_qpsolvers_probe(solver))
+        return SettingsSpec(own | _scs())
+    return SettingsSpec(own, probe=_qpsolvers_probe(solver))
 
 
 @functools.cache
@@ -407,50 +404,39 @@ def _cvxpy_own() -> frozenset[str]:
     return frozenset(params | {"solver_verbose"})  # popped from the keywords by _solve
 
 
-def _cvxpy_spec(solver: str) -> _Spec:
+def _cvxpy_spec(solver: str) -> SettingsSpec:
     own = _cvxpy_own()
     if solver == "CLARABEL":
         from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import CLARABEL
 
         extra = {"use_quad_obj", str(getattr(CLARABEL, "ACCEPT_UNKNOWN", "accept_unknown"))}
-        return _Spec(own | _clarabel() | extra)
+        return SettingsSpec(own | clarabel_names() | extra)
     if solver == "OSQP":
-        return _Spec(own | _osqp())
+        return SettingsSpec(own | osqp_names())
     if solver == "SCS":
-        return _Spec(own | _scs() | {"eps", "use_indirect", "use_quad_obj"})
+        return SettingsSpec(own | _scs() | {"eps", "use_indirect", "use_quad_obj"})
     if solver == "PIQP":
-        return _Spec(own | _piqp() | {"backend"})
+        return SettingsSpec(own | _piqp() | {"backend"})
     if solver == "PROXQP":
-        return _Spec(own | _CVXPY_PROXQP)
+        return SettingsSpec(own | _CVXPY_PROXQP)
     if solver == "HIGHS":
-        return _Spec(own | _highs() | {"highs_options", "write_model_file"}, known=_highs_known)
+        return SettingsSpec(
+            own | _highs() | {"highs_options", "write_model_file"}, known=_highs_known
+        )
     if solver == "DAQP":
         from cvxpy.reductions.solvers.qp_solvers.daqp_qpif import DAQP
 
-        return _Spec(own | frozenset(DAQP.ALLOWED_SOLVER_OPTS))
+        return SettingsSpec(own | frozenset(DAQP.ALLOWED_SOLVER_OPTS))
     if solver == "SCIPY":
-        return _Spec(own | {"scipy_options"})
-    return _Spec(own, probe=_cvxpy_probe(solver))
+        return SettingsSpec(own | {"scipy_options"})
+    return SettingsSpec(own, probe=_cvxpy_probe(solver))
 
 
-def _spec(backend: str, settings: Mapping[str, Any]) -> _Spec:
-    base, _, sub = backend.partition(":")
-    if base == "closed-form":
-        return _Spec(frozenset())
-    if base == "daqp":
-        return _Spec(_daqp_model())
-    if base == "osqp":
-        return _Spec(_osqp())
-    if base == "clarabel":
-        return _Spec(_clarabel())
-    if base == "qpsolvers":
-        return _qpsolvers_spec(sub, settings)
-    if base == "cvxpy":
-        return _cvxpy_spec((sub or "CLARABEL").upper())
-    raise ValueError(
-        f"no settings table for backend {backend!r}: pass its accepted names to "
-        "check_settings(name, settings, accepted)"
-    )
+def _spec(backend: str, settings: Mapping[str, Any]) -> SettingsSpec:
+    """What the class registered as ``backend`` declares (:meth:`Backend.settings_spec`)."""
+    from . import settings_spec
+
+    return settings_spec(backend, settings)
 
 
 def accepted_settings(backend: str) -> frozenset[str]:
@@ -463,12 +449,17 @@ def accepted_settings(backend: str) -> frozenset[str]:
 
 
 def check_settings(
-    backend: str, settings: Mapping[str, Any], accepted: frozenset[str] | None = None
+    backend: str,
+    settings: Mapping[str, Any],
+    accepted: frozenset[str] | None = None,
+    *,
+    spec: SettingsSpec | None = None,
 ) -> None:
     """Raise :class:`TypeError` when ``settings`` has a name ``backend`` does not accept.
 
-    ``accepted`` gives the names of a backend this module has no table for (a new
-    backend's class declares them); ``None`` looks ``backend`` up in the table.
+    ``spec`` is what the backend's class declares (its ``settings_spec``: every backend
+    passes its own); ``accepted``, the same as a plain set of names; with neither, the
+    class registered as ``backend`` is asked.
 
     Raises
     ------
@@ -478,7 +469,8 @@ def check_settings(
     """
     if not settings:
         return
-    spec = _Spec(accepted) if accepted is not None else _spec(backend, settings)
+    if spec is None:
+        spec = SettingsSpec(accepted) if accepted is not None else _spec(backend, settings)
     unknown = [
         k
         for k in settings

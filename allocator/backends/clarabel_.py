@@ -32,14 +32,17 @@ that allocation ends ``"solver_failed"`` with Clarabel's error in its message.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import SolverError
+from . import _settings
 from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 from ._settings import check_settings
+from ._spec import SettingsSpec
 
 __all__ = ["DEFAULT_SETTINGS", "ClarabelBackend"]
 
@@ -102,12 +105,17 @@ class ClarabelBackend(QpBackend):
     objectives: tuple[str, ...] = ("loss", "peak", "sparse", "thermal")
     direction = True
 
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """The public data attributes of ``clarabel.DefaultSettings()``."""
+        return SettingsSpec(_settings.clarabel_names())
+
     def __init__(self, **settings: Any) -> None:
         import clarabel
         import scipy.sparse as sp
 
         # checked here, not as a solver_failed on every later sample
-        check_settings(self.name, settings)
+        check_settings(self.name, settings, spec=self.settings_spec(None, settings))
         self._cl = clarabel
         self._sp = sp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)

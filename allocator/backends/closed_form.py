@@ -14,6 +14,7 @@ warm start; limits are *checked*, never enforced: a violated limit gives status
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from ..errors import ProblemError, SingularProblem
 from ..problem import AllocationProblem
 from ..result import AllocationResult, Status
 from ._judge import CLOSED_FORM_WRENCH_RTOL, judge
+from ._spec import SettingsSpec
 
 __all__ = [
     "ClosedFormBackend",
@@ -418,11 +420,16 @@ class ClosedFormBackend:
     objectives: tuple[str, ...] = ("loss", "thermal")  # thermal: eq. 16 with d_k / R_k
     direction = False
 
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """None: eq. 16 has no settings."""
+        return SettingsSpec(frozenset())
+
     def __init__(self, **settings: object) -> None:
         if settings:
             from ._settings import check_settings
 
-            check_settings(self.name, settings)
+            check_settings(self.name, settings, spec=self.settings_spec(None, settings))
 
     def solve_sample(
         self,

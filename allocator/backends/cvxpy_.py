@@ -43,14 +43,17 @@ ends ``"solver_failed"`` with the error in its message.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import BackendNotFound, SolverError
+from . import _settings
 from ._qp import ALMOST, FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 from ._settings import check_settings
+from ._spec import SettingsSpec
 
 __all__ = ["DEFAULT_SETTINGS", "CvxpyBackend"]
 
@@ -136,6 +139,11 @@ class CvxpyBackend(QpBackend):
     objectives: tuple[str, ...] = ("loss", "peak", "sparse", "thermal")
     direction = True
 
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """The keywords of ``Problem.solve`` and what the interface to ``solver`` reads."""
+        return _settings._cvxpy_spec((solver or "CLARABEL").upper())
+
     def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
         import cvxpy as cp
 
@@ -148,7 +156,7 @@ class CvxpyBackend(QpBackend):
         self._cp = cp
         self.solver_name = solver
         self.name = "cvxpy" if solver_name is None else f"cvxpy:{solver_name}"
-        check_settings(self.name, settings)
+        check_settings(self.name, settings, spec=self.settings_spec(solver_name, settings))
         self.settings = settings_with(DEFAULT_SETTINGS.get(solver, {}), settings)
         self._models: dict[tuple[Any, ...], _Model] = {}
 

@@ -24,12 +24,14 @@ string), and the allocation ends ``"solver_failed"`` with DAQP's error in its me
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..result import Status
+from . import _settings
 from ._judge import QP_WRENCH_RTOL
 from ._qp import (
     FAILED,
@@ -42,6 +44,7 @@ from ._qp import (
     settings_with,
 )
 from ._settings import check_settings
+from ._spec import SettingsSpec
 
 __all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
 
@@ -242,10 +245,17 @@ class DaqpBackend(QpBackend):
     objectives: tuple[str, ...] = ("loss", "peak", "thermal")
     direction = True
 
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """The keys of ``daqp.Model().settings`` (imports daqp)."""
+        return SettingsSpec(_settings.daqp_model())
+
     def __init__(self, **settings: Any) -> None:
         import daqp
 
-        check_settings(self.name, settings)  # DAQP itself ignores unknown keys silently
+        check_settings(
+            self.name, settings, spec=self.settings_spec(None, settings)
+        )  # DAQP itself ignores unknown keys silently
         self._daqp = daqp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)
         self._slots: dict[tuple[Any, ...], _Slot] = {}

@@ -38,14 +38,17 @@ construction too: the settings are tried once there, on a 1-variable set-up.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import SolverError
+from . import _settings
 from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 from ._settings import check_settings
+from ._spec import SettingsSpec
 
 __all__ = ["DEFAULT_SETTINGS", "OsqpBackend"]
 
@@ -125,11 +128,16 @@ class OsqpBackend(QpBackend):
     detects_infeasibility = True
     polish_eq = True
 
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """The fields of OSQP's ``OSQPSettings`` and the names ``update_settings`` handles."""
+        return SettingsSpec(_settings.osqp_names())
+
     def __init__(self, **settings: Any) -> None:
         import osqp
         import scipy.sparse as sp
 
-        check_settings(self.name, settings)
+        check_settings(self.name, settings, spec=self.settings_spec(None, settings))
         self._osqp = osqp
         self._sp = sp
         self.settings = settings_with(DEFAULT_SETTINGS, settings)

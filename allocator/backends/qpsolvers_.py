@@ -88,14 +88,17 @@ that qpsolvers does not read).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import BackendNotFound, SolverError
+from . import _settings
 from ._qp import FAILED, INFEASIBLE, SOLVED, Power, QpBackend, RawSolve, settings_with
 from ._settings import check_settings, quiet_highs_banner
+from ._spec import SettingsSpec
 
 __all__ = ["DEFAULT_SETTINGS", "EXACT_SOLVERS", "QpsolversBackend"]
 
@@ -258,6 +261,18 @@ class QpsolversBackend(QpBackend):
             return {"refine_wls": False, "polish_eq": False}
         return {}
 
+    @classmethod
+    def registry_names(cls) -> list[str]:
+        """``"qpsolvers:<solver>"`` for every solver qpsolvers finds (imports qpsolvers)."""
+        import qpsolvers
+
+        return [f"qpsolvers:{s}" for s in sorted(qpsolvers.available_solvers)]
+
+    @classmethod
+    def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
+        """What ``qpsolvers.solve_problem`` and the wrapper of ``solver`` consume."""
+        return _settings._qpsolvers_spec(solver or "", settings)
+
     def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
         import qpsolvers
 
@@ -279,7 +294,7 @@ class QpsolversBackend(QpBackend):
             setattr(self, cap, value)
         if solver_name == "highs":
             quiet_highs_banner()
-        check_settings(self.name, settings)
+        check_settings(self.name, settings, spec=self.settings_spec(solver_name, settings))
         self.settings = settings_with(DEFAULT_SETTINGS.get(solver_name, {}), settings)
 
     def _call(
