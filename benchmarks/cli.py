@@ -1,12 +1,15 @@
 """The ``coilbench`` console script.
 
-Each subcommand lives in its own module of :mod:`benchmarks` exposing ``NAME``,
-``run(out, *, quick, active, verbose, **options) -> dict`` (writes ``report.md``,
-``results.json`` and PNGs into ``out``), ``summary(results) -> str``,
-``check_options(*, active, **options)`` (raises a ProblemError naming an option outside
-the subcommand's domain) and ``TAKES_ACTIVE`` (whether ``--active`` selects its
-schemes). A plain ``coilbench`` runs every registered subcommand and writes
-``DIR/index.md`` last.
+Each subcommand is a subpackage of :mod:`benchmarks` whose ``__init__`` is a
+:class:`Subcommand` (its help text, its place in a plain ``coilbench``, its own options
+and its run). The command finds them by a package scan (:func:`discover`) and names
+none of them; a plain ``coilbench`` runs every one in their ``ORDER`` and writes
+``DIR/index.md`` last. Why a package scan and not an entry-point group: a subcommand
+belongs to this repository (it reports on its plants, next to the others, design.md's
+"one subpackage per subcommand"), and a scan needs no reinstall after a new folder is
+added, where an entry point is only seen once the distribution's metadata is rebuilt
+(``pip install -e .`` again), the trap a newcomer falls into first. A backend from
+another package, by contrast, registers itself (:func:`allocator.register_backend`).
 
 The command fails early and clearly (the contract of docs/usage.md):
 
@@ -28,8 +31,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import itertools
-import math
 import os
+import pkgutil
 import re
 import sys
 import tempfile
@@ -37,34 +40,99 @@ import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from types import ModuleType
-from typing import Any, NoReturn
+from typing import Any, NoReturn, Protocol, runtime_checkable
 
+import benchmarks
 from allocator.errors import AllocatorError, BackendNotFound
 
 from .report import atomic_write_json, atomic_write_text, md_table, staged_dir
 
-__all__ = ["SUBCOMMANDS", "main"]
+__all__ = ["SUBCOMMANDS", "Subcommand", "discover", "main"]
 
-#: Subcommand name -> module, in the order a plain ``coilbench`` runs them.
-SUBCOMMANDS: dict[str, str] = {
-    "commutation": "benchmarks.commutation",
-    "solvers": "benchmarks.solvers",
-    "stage": "benchmarks.stage",
-    "export": "benchmarks.export",
-    "planar": "benchmarks.planar",
-    "sweep": "benchmarks.sweep",
-}
 
-_DESCRIPTIONS = {
-    "commutation": "5-10 (or --active) coils on the maglev actuator: loss, stroke, slew, ripple, tracking",
-    "solvers": "every available backend on the same scenarios",
-    "stage": "the dual-coil stage experiments of seed 001",
-    "export": "commutation for controllers: lookup tables (.mat, CSV, .npz, C header) and generated C",
-    "planar": "the 6-DOF planar actuator on its true plant: active coils, ripple, 6-DOF tracking",
-    "sweep": "Monte-Carlo tolerance study on dask.distributed (extra [sweep]): ripple percentiles, "
-    "yield, calibration recovery",
-}
+@runtime_checkable
+class Subcommand(Protocol):
+    """What a ``coilbench`` subcommand is: the ``__init__`` of a subpackage of :mod:`benchmarks`.
+
+    Attributes
+    ----------
+    NAME
+        The subcommand's name (``coilbench NAME``; its report folder ``DIR/NAME``).
+    HELP
+        One line for ``coilbench --help`` and the index.
+    ORDER
+        Its place in a plain ``coilbench`` (ascending; ties by name).
+    PLAIN_QUICK
+        A plain ``coilbench`` runs it at its quick size even without ``--quick`` (the
+        index says so).
+    TAKES_ACTIVE
+        ``--active`` selects its schemes. A plain ``coilbench`` gives ``--active`` only to
+        the subcommands that take it; named alone, one that takes none refuses it.
+    OUTPUTS
+        Folders it writes under ``DIR`` besides ``DIR/NAME`` (checked with ``--out``,
+        and never a ``--json`` target).
+
+    Notes
+    -----
+    The common options (``--out``, ``--quick``, ``--json``, ``--active``, ``-q``) are the
+    command's; the rest are the subcommand's own: :meth:`add_arguments` adds them,
+    :meth:`options` reads them back as keywords, and :meth:`check_options` and
+    :meth:`run` take them. ``run`` is keyword-only, as users and tests call it from
+    Python (``run(out, quick=True, active=[5])``), so the command passes ``options(args)``
+    rather than the namespace itself.
+    """
+
+    NAME: str
+    HELP: str
+    ORDER: int
+    PLAIN_QUICK: bool
+    TAKES_ACTIVE: bool
+    OUTPUTS: tuple[str, ...]
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None:
+        """Add its own options to its subparser."""
+        ...
+
+    def options(self, args: argparse.Namespace) -> dict[str, Any]:
+        """Its own options from the parsed namespace, as keywords of :meth:`run`."""
+        ...
+
+    def check_options(self, *, quick: bool = False, active: Any = None, **options: Any) -> object:
+        """Raise a ProblemError naming an option outside its domain (before any output)."""
+        ...
+
+    def run(
+        self, out: Path, *, quick: bool, active: Any, verbose: bool, **options: Any
+    ) -> dict[str, Any]:
+        """Write ``report.md``, ``results.json`` and PNGs into ``out``; the results."""
+        ...
+
+    def summary(self, results: dict[str, Any]) -> str:
+        """The table printed after the run."""
+        ...
+
+
+def discover() -> dict[str, str]:
+    """Subcommand name -> module: every subpackage of :mod:`benchmarks` that is a :class:`Subcommand`.
+
+    In ``ORDER`` (ties by name). A subpackage that is not one (no ``NAME``, ...) is no
+    subcommand; one whose ``NAME`` is not its folder's name is a bug, raised here.
+    """
+    found: list[tuple[int, str, str]] = []
+    for info in pkgutil.iter_modules(benchmarks.__path__, "benchmarks."):
+        if not info.ispkg:
+            continue
+        mod = importlib.import_module(info.name)
+        if not isinstance(mod, Subcommand):
+            continue
+        if mod.NAME != info.name.rpartition(".")[2]:
+            raise RuntimeError(f"{info.name}: NAME is {mod.NAME!r}, not its folder's name")
+        found.append((mod.ORDER, mod.NAME, info.name))
+    return {name: module for _, name, module in sorted(found)}
+
+
+#: Subcommand name -> module, in the order a plain ``coilbench`` runs them (:func:`discover`).
+SUBCOMMANDS: dict[str, str] = discover()
 
 _INT = re.compile(r"[+-]?\d+")
 #: Environment variable: an unexpected exception shows its traceback (a bug report).
@@ -89,19 +157,11 @@ def _path(text: str) -> Path:
     return Path(text)
 
 
-def _finite(text: str) -> float:
-    """A float option's value: a finite number (no nan, inf or overflow to inf)."""
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return x
-
-
-def _module(name: str) -> ModuleType:
-    return importlib.import_module(SUBCOMMANDS[name])
+def _module(name: str) -> Subcommand:
+    mod = importlib.import_module(SUBCOMMANDS[name])
+    if not isinstance(mod, Subcommand):
+        raise RuntimeError(f"{SUBCOMMANDS[name]} is not a coilbench Subcommand")
+    return mod
 
 
 def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
@@ -114,6 +174,8 @@ def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
 
     def default(value: Any) -> Any:
         return value if defaults else argparse.SUPPRESS
+
+    takes = ", ".join(n for n in SUBCOMMANDS if _module(n).TAKES_ACTIVE)
 
     parser.add_argument(
         "--out",
@@ -139,7 +201,7 @@ def _add_options(parser: argparse.ArgumentParser, defaults: bool) -> None:
         action="extend",
         default=default(None),
         metavar="N",
-        help="numbers of active coils (commutation, export, sweep: 5-10); may be repeated",
+        help=f"numbers of active coils ({takes}: 5-10); may be repeated",
     )
     parser.add_argument(
         "-q", "--quiet", action="store_true", default=default(False), help="no progress lines"
@@ -155,92 +217,11 @@ def _parser() -> argparse.ArgumentParser:
     _add_options(parser, defaults=True)
     sub = parser.add_subparsers(dest="command")
     for name in SUBCOMMANDS:
-        sp = sub.add_parser(name, help=_DESCRIPTIONS.get(name, name))
+        mod = _module(name)
+        sp = sub.add_parser(name, help=mod.HELP)
         _add_options(sp, defaults=False)
-        if name == "export":
-            sp.add_argument(
-                "--clearance-grid",
-                type=_finite,
-                nargs=3,
-                default=None,
-                metavar=("START", "STOP", "STEP"),
-                help="also grid the clearance [mm] (a 2-D table over px and pz)",
-            )
-            sp.add_argument(
-                "--model",
-                choices=("nominal", "section_v", "fitted", "harmonic"),
-                default="nominal",
-                help="the commutation model exported as tables and C (default nominal)",
-            )
-            sp.add_argument(
-                "--actuator",
-                choices=("linear", "planar"),
-                default="linear",
-                help="the actuator whose commutation is exported (planar: its C only)",
-            )
-        if name == "sweep":
-            _add_sweep_options(sp)
+        mod.add_arguments(sp)
     return parser
-
-
-def _add_sweep_options(sp: argparse.ArgumentParser) -> None:
-    """The options of ``coilbench sweep`` (defaults: the sweep's own, or ``--quick``'s)."""
-    sp.add_argument(
-        "--draws",
-        type=int,
-        default=None,
-        metavar="N",
-        help="draws per level (default 200, --quick 25)",
-    )
-    sp.add_argument(
-        "--levels",
-        type=_finite,
-        nargs="+",
-        default=None,
-        metavar="L",
-        help="multipliers of the default tolerance sigmas (default 0.5 1 2, --quick 1 2)",
-    )
-    sp.add_argument("--seed", type=int, default=1, metavar="S", help="root seed (default 1)")
-    sp.add_argument(
-        "--spec",
-        type=_finite,
-        default=0.01,
-        metavar="F",
-        help="ripple spec as a fraction of the 10 N demand (default 0.01)",
-    )
-    sp.add_argument("--closed-loop", action="store_true", help="also run the fast move")
-    sp.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="connect to a running dask scheduler instead of a local cluster",
-    )
-    sp.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        metavar="N",
-        help="local workers (default: one per core)",
-    )
-    sp.add_argument(
-        "--scale-tasks",
-        type=int,
-        default=None,
-        metavar="N",
-        help="tasks per worker of the 1-vs-2-worker speed-up run (default 8, --quick 3; 0 skips it)",
-    )
-
-
-_SWEEP_OPTIONS = (
-    "draws",
-    "levels",
-    "seed",
-    "spec",
-    "closed_loop",
-    "scheduler",
-    "workers",
-    "scale_tasks",
-)
 
 
 def _spread_active(argv: Sequence[str]) -> list[str]:
@@ -276,22 +257,19 @@ def _commands(args: argparse.Namespace) -> list[str]:
 
 
 def _options(name: str, args: argparse.Namespace) -> dict[str, Any]:
-    """The keyword options of ``name``'s ``check_options`` (and, with ``quick``, its ``run``).
+    """The keyword options of ``name``'s ``check_options`` and ``run`` (``verbose`` aside).
 
-    A plain ``coilbench`` gives ``--active`` only to the subcommands that take it; the
-    subcommand named alone gets it whatever it is, and refuses it if it takes none.
+    A plain ``coilbench`` gives ``--active`` only to the subcommands that take it (the
+    subcommand named alone gets it whatever it is, and refuses it if it takes none), and
+    runs a ``PLAIN_QUICK`` one at its quick size.
     """
-    takes_active = bool(getattr(_module(name), "TAKES_ACTIVE", True))
-    opts: dict[str, Any] = {"active": args.active if args.command or takes_active else None}
-    if name == "export":
-        opts["clearance_grid"] = getattr(args, "clearance_grid", None)
-        opts["model"] = getattr(args, "model", "nominal")
-        opts["actuator"] = getattr(args, "actuator", "linear")
-    elif name == "sweep":
-        # a plain `coilbench` runs the sweep at its quick size (the index says so)
-        opts["quick"] = args.quick or args.command is None
-        opts.update({k: getattr(args, k) for k in _SWEEP_OPTIONS if hasattr(args, k)})
-    return opts
+    mod = _module(name)
+    plain = args.command is None
+    return {
+        "quick": args.quick or (plain and mod.PLAIN_QUICK),
+        "active": args.active if not plain or mod.TAKES_ACTIVE else None,
+        **mod.options(args),
+    }
 
 
 def _check_options(args: argparse.Namespace) -> None:
@@ -352,8 +330,10 @@ def _json_clash(js: Path, out: Path, names: Sequence[str], plain: bool) -> str |
             return f"it is the folder of the {name} report"
     if plain and js == out / "index.md":
         return "it is the index.md that coilbench writes last"
-    if "sweep" in names and _within(js, out / "sweep-data"):
-        return "it is inside the sweep's data store (sweep-data)"
+    for name in names:
+        for folder in _module(name).OUTPUTS:
+            if _within(js, out / folder):
+                return f"it is inside the {name}'s data store ({folder})"
     return None
 
 
@@ -384,9 +364,11 @@ def _check_json(js: Path) -> str | None:
 def _check_out(out: Path, names: Sequence[str]) -> str | None:
     if out.exists() and not out.is_dir():
         return "not a directory"
-    data = out / "sweep-data"
-    if "sweep" in names and data.exists() and not data.is_dir():
-        return f"{data}, the sweep's data store, is not a directory"
+    for name in names:
+        for folder in _module(name).OUTPUTS:
+            data = out / folder
+            if data.exists() and not data.is_dir():
+                return f"{data}, the {name}'s data store, is not a directory"
     why = _cannot_write(out)
     if why is None:
         out.mkdir(parents=True, exist_ok=True)
@@ -416,9 +398,7 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
     """Run one subcommand into a temporary folder and swap it in as ``DIR/<name>``."""
     mod = _module(name)
     final: Path = args.out / name
-    opts = {"quick": args.quick, **_options(name, args)}
-    if name == "sweep":
-        opts["data_dir"] = args.out / "sweep-data"
+    opts = _options(name, args)
     t0 = time.perf_counter()
     with staged_dir(final) as tmp:
         results = mod.run(tmp, verbose=not args.quiet, **opts)
@@ -431,14 +411,15 @@ def _run_one(name: str, args: argparse.Namespace) -> tuple[dict[str, Any], float
 def _index(
     args: argparse.Namespace, times: dict[str, float], total: float, skipped: dict[str, str]
 ) -> str:
-    rows: list[list[object]] = [
-        [f"[{n}]({n}/report.md)", _DESCRIPTIONS.get(n, ""), times[n]] for n in times
-    ]
+    rows: list[list[object]] = [[f"[{n}]({n}/report.md)", _module(n).HELP, times[n]] for n in times]
     rows += [[n, f"skipped: {why}", None] for n, why in skipped.items()]
     mode = "--quick" if args.quick else "default size"
+    quick = [n for n in times if _module(n).PLAIN_QUICK]
     sweep = (
-        " The sweep ran at its quick size (`coilbench sweep` runs the full one)."
-        if "sweep" in times and not args.quick
+        "".join(
+            f" The {n} ran at its quick size (`coilbench {n}` runs the full one)." for n in quick
+        )
+        if not args.quick
         else ""
     )
     return (

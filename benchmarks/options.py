@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from allocator.errors import ProblemError
 from plants.maglev.actuator import LinearMaglevActuator
 
-__all__ = ["count", "finite", "no_active", "scheme_counts"]
+__all__ = ["count", "finite", "finite_arg", "no_active", "scheme_counts"]
 
 
 def count(
@@ -43,6 +43,19 @@ def finite(value: object, option: str) -> float:
     x = float(value)
     if not math.isfinite(x):
         raise ProblemError(f"{option}: must be finite, got {x}")
+    return x
+
+
+def finite_arg(text: str) -> float:
+    """An argparse ``type``: a finite number (no nan, inf or overflow to inf)."""
+    import argparse
+
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return x
 
 

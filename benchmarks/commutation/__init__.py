@@ -9,6 +9,30 @@ plots and report sections.
 
 from __future__ import annotations
 
-from .run import TAKES_ACTIVE, check_options, run, summary
+from .run import (
+    HELP,
+    NAME,
+    ORDER,
+    OUTPUTS,
+    PLAIN_QUICK,
+    TAKES_ACTIVE,
+    add_arguments,
+    check_options,
+    options,
+    run,
+    summary,
+)
 
-__all__ = ["TAKES_ACTIVE", "check_options", "run", "summary"]
+__all__ = [
+    "HELP",
+    "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
+    "TAKES_ACTIVE",
+    "add_arguments",
+    "check_options",
+    "options",
+    "run",
+    "summary",
+]

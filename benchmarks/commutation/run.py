@@ -49,16 +49,31 @@ from .true import SEEDS, TrueBench, ripple_metrics
 __all__ = [
     "CLEARANCE",
     "DEFAULT_ACTIVE",
+    "HELP",
+    "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
     "SWEEP_SPEED",
     "TAKES_ACTIVE",
     "WRENCH",
+    "add_arguments",
     "check_options",
+    "options",
     "run",
     "summary",
     "sweep",
 ]
 
 NAME = "commutation"
+#: One line for ``coilbench --help`` and the index.
+HELP = "5-10 (or --active) coils on the maglev actuator: loss, stroke, slew, ripple, tracking"
+#: Its place in a plain ``coilbench``.
+ORDER = 10
+#: A plain ``coilbench`` runs it at its size (--quick or default).
+PLAIN_QUICK = False
+#: Folders written under ``--out`` besides its own: none.
+OUTPUTS: tuple[str, ...] = ()
 DEFAULT_ACTIVE = (5, 6, 7, 8, 9, 10)
 #: ``--active`` selects the schemes (5-10 coils).
 TAKES_ACTIVE = True
@@ -447,10 +462,15 @@ def summary(results: dict[str, Any]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of this subcommand (besides the common ones)."""
+    """Options of this subcommand besides the common ones: none."""
 
 
-def check_options(*, active: list[int] | None = None) -> list[int]:
+def options(args: argparse.Namespace) -> dict[str, Any]:
+    """Its own options from the parsed namespace: none."""
+    return {}
+
+
+def check_options(*, quick: bool = False, active: list[int] | None = None) -> list[int]:
     """The schemes to run: ``--active``'s coil counts (each 5-10, none twice) or
     :data:`DEFAULT_ACTIVE`; a ProblemError naming ``--active`` otherwise."""
     return scheme_counts(active, DEFAULT_ACTIVE)

@@ -6,6 +6,30 @@ re-exported here for :mod:`benchmarks.cli`).
 
 from __future__ import annotations
 
-from .run import TAKES_ACTIVE, check_options, run, summary
+from .run import (
+    HELP,
+    NAME,
+    ORDER,
+    OUTPUTS,
+    PLAIN_QUICK,
+    TAKES_ACTIVE,
+    add_arguments,
+    check_options,
+    options,
+    run,
+    summary,
+)
 
-__all__ = ["TAKES_ACTIVE", "check_options", "run", "summary"]
+__all__ = [
+    "HELP",
+    "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
+    "TAKES_ACTIVE",
+    "add_arguments",
+    "check_options",
+    "options",
+    "run",
+    "summary",
+]

@@ -13,6 +13,7 @@ cubic interpolation.
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 from collections.abc import Sequence
@@ -27,7 +28,7 @@ from allocator.tables import CommutationTable, commutation_table
 from plants.maglev.actuator import LinearMaglevActuator
 
 from ..constants import CLEARANCE
-from ..options import finite, scheme_counts
+from ..options import finite, finite_arg, scheme_counts
 from ..report import Progress, atomic_write_json, atomic_write_text, md_figures, md_table, run_meta
 from .generated import generated_part
 from .study import error_plot, interpolation_error
@@ -36,17 +37,32 @@ from .variants import EXPORT_MODELS, variant
 __all__ = [
     "DEFAULT_ACTIVE",
     "GRID_STEP",
+    "HELP",
     "MAX_CLEARANCES",
     "MIN_CLEARANCE_STEP_MM",
+    "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
     "STUDY_STEPS",
     "TAKES_ACTIVE",
+    "add_arguments",
     "check_options",
+    "options",
     "run",
     "summary",
     "table_for",
 ]
 
 NAME = "export"
+#: One line for ``coilbench --help`` and the index.
+HELP = "commutation for controllers: lookup tables (.mat, CSV, .npz, C header) and generated C"
+#: Its place in a plain ``coilbench``.
+ORDER = 40
+#: A plain ``coilbench`` runs it at its size (--quick or default).
+PLAIN_QUICK = False
+#: Folders written under ``--out`` besides its own: none.
+OUTPUTS: tuple[str, ...] = ()
 DEFAULT_ACTIVE = (5, 6, 7)
 #: ``--active`` selects the schemes (5-10 coils).
 TAKES_ACTIVE = True
@@ -136,8 +152,46 @@ def _clearances(spec: Sequence[float] | None) -> np.ndarray | None:
     return _grid(start * 1e-3, stop * 1e-3, step * 1e-3)
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--clearance-grid``, ``--model`` and ``--actuator`` (besides the common options)."""
+    parser.add_argument(
+        "--clearance-grid",
+        type=finite_arg,
+        nargs=3,
+        default=None,
+        metavar=("START", "STOP", "STEP"),
+        help="also grid the clearance [mm] (a 2-D table over px and pz)",
+    )
+    parser.add_argument(
+        "--model",
+        choices=("nominal", "section_v", "fitted", "harmonic"),
+        default="nominal",
+        help="the commutation model exported as tables and C (default nominal)",
+    )
+    parser.add_argument(
+        "--actuator",
+        choices=("linear", "planar"),
+        default="linear",
+        help="the actuator whose commutation is exported (planar: its C only)",
+    )
+
+
+def options(args: argparse.Namespace) -> dict[str, Any]:
+    """``clearance_grid``, ``model`` and ``actuator`` from the parsed namespace.
+
+    A plain ``coilbench`` has no export subparser: the defaults then.
+    """
+    given = vars(args)
+    return {
+        "clearance_grid": given.get("clearance_grid"),
+        "model": given.get("model", "nominal"),
+        "actuator": given.get("actuator", "linear"),
+    }
+
+
 def check_options(
     *,
+    quick: bool = False,
     active: list[int] | None = None,
     clearance_grid: Sequence[float] | None = None,
     model: str = "nominal",

@@ -9,6 +9,7 @@ waveforms and tracking errors (:mod:`~benchmarks.planar.plots`).
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +28,29 @@ from .experiments import (
 )
 from .plots import plots
 
-__all__ = ["NAME", "TAKES_ACTIVE", "check_options", "run", "summary"]
+__all__ = [
+    "HELP",
+    "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
+    "TAKES_ACTIVE",
+    "add_arguments",
+    "check_options",
+    "options",
+    "run",
+    "summary",
+]
 
 NAME = "planar"
+#: One line for ``coilbench --help`` and the index.
+HELP = "the 6-DOF planar actuator on its true plant: active coils, ripple, 6-DOF tracking"
+#: Its place in a plain ``coilbench``.
+ORDER = 50
+#: A plain ``coilbench`` runs it at its size (--quick or default).
+PLAIN_QUICK = False
+#: Folders written under ``--out`` besides its own: none.
+OUTPUTS: tuple[str, ...] = ()
 #: The planar schedule picks its coils itself: no ``--active``.
 TAKES_ACTIVE = False
 _DOF_KEYS = (
@@ -44,7 +65,16 @@ _RIPPLE_RMS = ("fx_rms_N", "fy_rms_N", "fz_rms_N", "tx_rms_Nm", "ty_rms_Nm", "tz
 _LIMITS = {"peak_current_A": 10.0, "peak_voltage_V": 50.0, "peak_loss_W": 345.0}
 
 
-def check_options(*, active: list[int] | None = None) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of this subcommand besides the common ones: none."""
+
+
+def options(args: argparse.Namespace) -> dict[str, Any]:
+    """Its own options from the parsed namespace: none."""
+    return {}
+
+
+def check_options(*, quick: bool = False, active: list[int] | None = None) -> None:
     """Refuse ``--active``: the planar schedule chooses its coils (ProblemError)."""
     no_active(active, NAME, "the planar actuator, whose schedule chooses its coils")
 

@@ -38,18 +38,32 @@ from .plots import currents_plot, latency_plot
 from .targets import targets_section
 
 __all__ = [
+    "HELP",
     "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
     "SLOW",
     "TAKES_ACTIVE",
     "TOL",
+    "add_arguments",
     "backends",
     "check_options",
+    "options",
     "run",
     "run_backend",
     "summary",
 ]
 
 NAME = "solvers"
+#: One line for ``coilbench --help`` and the index.
+HELP = "every available backend on the same scenarios"
+#: Its place in a plain ``coilbench``.
+ORDER = 20
+#: A plain ``coilbench`` runs it at its size (--quick or default).
+PLAIN_QUICK = False
+#: Folders written under ``--out`` besides its own: none.
+OUTPUTS: tuple[str, ...] = ()
 #: Fixed scenarios: no ``--active``.
 TAKES_ACTIVE = False
 #: Backends that rebuild a solver (or a cvxpy canonicalisation) on every call.
@@ -197,9 +211,14 @@ def summary(results: dict[str, Any]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of this subcommand (besides the common ones)."""
+    """Options of this subcommand besides the common ones: none."""
 
 
-def check_options(*, active: list[int] | None = None) -> None:
+def options(args: argparse.Namespace) -> dict[str, Any]:
+    """Its own options from the parsed namespace: none."""
+    return {}
+
+
+def check_options(*, quick: bool = False, active: list[int] | None = None) -> None:
     """Refuse ``--active``: the scenarios are fixed (ProblemError naming it)."""
     no_active(active, NAME, "fixed scenarios (maglev and aircraft)")

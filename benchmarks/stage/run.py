@@ -45,9 +45,29 @@ from .experiments import (
 from .plots import plots
 from .report import report_md
 
-__all__ = ["NAME", "TAKES_ACTIVE", "check_options", "run", "summary"]
+__all__ = [
+    "HELP",
+    "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
+    "TAKES_ACTIVE",
+    "add_arguments",
+    "check_options",
+    "options",
+    "run",
+    "summary",
+]
 
 NAME = "stage"
+#: One line for ``coilbench --help`` and the index.
+HELP = "the dual-coil stage experiments of seed 001"
+#: Its place in a plain ``coilbench``.
+ORDER = 30
+#: A plain ``coilbench`` runs it at its size (--quick or default).
+PLAIN_QUICK = False
+#: Folders written under ``--out`` besides its own: none.
+OUTPUTS: tuple[str, ...] = ()
 #: No coil schemes: no ``--active``.
 TAKES_ACTIVE = False
 PLANT_SEED = 0
@@ -434,9 +454,14 @@ def summary(results: dict[str, Any]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of this subcommand (besides the common ones)."""
+    """Options of this subcommand besides the common ones: none."""
 
 
-def check_options(*, active: list[int] | None = None) -> None:
+def options(args: argparse.Namespace) -> dict[str, Any]:
+    """Its own options from the parsed namespace: none."""
+    return {}
+
+
+def check_options(*, quick: bool = False, active: list[int] | None = None) -> None:
     """Refuse ``--active``: the dual-coil stage has no coil schemes (ProblemError)."""
     no_active(active, NAME, "the dual-coil stage (no coil schemes)")

@@ -9,6 +9,7 @@ from every row of this sweep in the dataset, so a resumed run reports the whole 
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import math
 import os
@@ -21,28 +22,45 @@ import numpy as np
 
 from allocator.errors import BackendNotFound, ProblemError
 
-from ..options import count, finite, scheme_counts
+from ..options import count, finite, finite_arg, scheme_counts
 from ..report import atomic_write_json, atomic_write_text, run_meta
 from .spec import MAX_SEED, SCHEME_KEY, SIZES, SweepSpec, TaskSpec, scheme_key
 
 __all__ = [
     "DATA_DIR",
+    "HELP",
     "INSTALL",
     "NAME",
+    "ORDER",
+    "OUTPUTS",
+    "PLAIN_QUICK",
     "SPEEDUP_TARGET",
     "TAKES_ACTIVE",
+    "add_arguments",
     "check_options",
     "max_workers",
+    "options",
     "require_extra",
     "run",
     "summary",
 ]
 
 NAME = "sweep"
+#: One line for ``coilbench --help`` and the index.
+HELP = (
+    "Monte-Carlo tolerance study on dask.distributed (extra [sweep]): ripple percentiles, "
+    "yield, calibration recovery"
+)
+#: Its place in a plain ``coilbench``.
+ORDER = 60
+#: A plain ``coilbench`` runs it at its quick size (the full sweep takes long).
+PLAIN_QUICK = True
 #: ``--active`` selects the schemes (5-10 coils; default all six).
 TAKES_ACTIVE = True
 #: Folder of the datasets, beside the report folders under ``--out``.
 DATA_DIR = "sweep-data"
+#: Folders written under ``--out`` besides ``sweep/``: the datasets.
+OUTPUTS = (DATA_DIR,)
 INSTALL = "pip install 'coilbench[sweep]'"
 #: Tasks/s on 2 workers over 1 that the issue asks for on 2 cores.
 SPEEDUP_TARGET = 1.6
@@ -97,6 +115,65 @@ def make_spec(
 def max_workers() -> int:
     """The most local workers ``--workers`` may ask for: :data:`WORKERS_PER_CORE` per core."""
     return WORKERS_PER_CORE * (os.cpu_count() or 1)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The sweep's own options (defaults: the sweep's, or ``--quick``'s)."""
+    parser.add_argument(
+        "--draws",
+        type=int,
+        default=None,
+        metavar="N",
+        help="draws per level (default 200, --quick 25)",
+    )
+    parser.add_argument(
+        "--levels",
+        type=finite_arg,
+        nargs="+",
+        default=None,
+        metavar="L",
+        help="multipliers of the default tolerance sigmas (default 0.5 1 2, --quick 1 2)",
+    )
+    parser.add_argument("--seed", type=int, default=1, metavar="S", help="root seed (default 1)")
+    parser.add_argument(
+        "--spec",
+        type=finite_arg,
+        default=0.01,
+        metavar="F",
+        help="ripple spec as a fraction of the 10 N demand (default 0.01)",
+    )
+    parser.add_argument("--closed-loop", action="store_true", help="also run the fast move")
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="connect to a running dask scheduler instead of a local cluster",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local workers (default: one per core)",
+    )
+    parser.add_argument(
+        "--scale-tasks",
+        type=int,
+        default=None,
+        metavar="N",
+        help="tasks per worker of the 1-vs-2-worker speed-up run (default 8, --quick 3; 0 skips it)",
+    )
+
+
+#: The keywords :func:`add_arguments` adds (``dest`` names).
+_OPTIONS = ("draws", "levels", "seed", "spec", "closed_loop", "scheduler", "workers", "scale_tasks")
+
+
+def options(args: argparse.Namespace) -> dict[str, Any]:
+    """The sweep's own options from the parsed namespace (those a plain ``coilbench`` lacks
+    are left to :func:`run`'s defaults)."""
+    given = vars(args)
+    return {k: given[k] for k in _OPTIONS if k in given}
 
 
 def check_options(
