@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .arrays import FloatArray
-from .backends import Backend, make_backend
+from .backends import Backend, SampleBackend, make_backend
 from .backends._objectives import check_objective, check_support, solve_problem
 from .backends._qp import QpBackend, check_sample_values
 from .errors import ProblemError
@@ -107,7 +107,7 @@ class Allocator:
         self._backend: Backend = make_backend(backend, **settings)
         self._qp: QpBackend | None = self._backend if isinstance(self._backend, QpBackend) else None
         # the backend's per-sample entry, where it has one (see QpBackend.solve_sample)
-        sample = getattr(self._backend, "solve_sample", None)
+        sample = self._backend.solve_sample if isinstance(self._backend, SampleBackend) else None
         if self._qp is not None and type(self._qp).solve_sample is QpBackend.solve_sample:
             sample = None  # the base class's: always "take the generic driver"
         self._sample = sample

@@ -39,6 +39,7 @@ and the inner ones :math:`d = 1`. At a window boundary the coil leaving the set 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Protocol, runtime_checkable
@@ -49,7 +50,18 @@ from ._scalars import as_integer, as_real
 from .arrays import BoolArray, FloatArray, IntArray
 from .errors import OutOfStroke, ProblemError
 
-__all__ = ["CoilSchedule", "CommutationScheme", "EffectivenessModel"]
+__all__ = [
+    "CoilSchedule",
+    "CommutationScheme",
+    "DescribesMiss",
+    "EffectivenessModel",
+    "ScalarModel",
+    "ScalarSchedule",
+    "Stroke",
+]
+
+#: A schedule's stroke: one ``(lo, hi)`` per pose coordinate it uses, or the pair itself.
+Stroke = tuple[float, float] | tuple[tuple[float, float], ...]
 
 
 @runtime_checkable
@@ -75,9 +87,20 @@ class EffectivenessModel(Protocol):
     its structure to evaluate it fast, but never keeps a second copy beside it.
     """
 
-    n_coils: int
-    n_dof: int
-    pose_size: int
+    @property
+    def n_coils(self) -> int:
+        """Number of coils ``n``."""
+        ...
+
+    @property
+    def n_dof(self) -> int:
+        """Wrench components ``m``."""
+        ...
+
+    @property
+    def pose_size(self) -> int:
+        """Pose coordinates ``p``."""
+        ...
 
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p)."""
@@ -100,14 +123,20 @@ class CoilSchedule(Protocol):
 
     Notes
     -----
-    Optionally, ``describe_miss(poses, j)`` returns the message of an uncovered pose
-    ``j`` in the schedule's own terms (the plan's default names the pose and stroke).
+    Optional members, each in its own protocol: :class:`ScalarSchedule`
+    (``contains_at``, ``active_at``: one pose on Python floats) and
+    :class:`DescribesMiss` (``describe_miss``: the message of an uncovered pose in the
+    schedule's own terms). A schedule that can emit C is an
+    :class:`~allocator.emit.EmittableSchedule`.
     """
 
-    n_active: int
+    @property
+    def n_active(self) -> int:
+        """Coils ``a`` energised at once."""
+        ...
 
     @property
-    def stroke(self) -> tuple[float, float] | tuple[tuple[float, float], ...]:
+    def stroke(self) -> Stroke:
         """The bounding box of the covered poses."""
         ...
 
@@ -117,6 +146,59 @@ class CoilSchedule(Protocol):
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """The active coils (k, a) int and their weights (k, a) in [0, 1] at covered poses."""
+        ...
+
+
+@runtime_checkable
+class ScalarModel(Protocol):
+    """Optional member of an :class:`EffectivenessModel`: Γ of one pose on Python floats.
+
+    ``effectiveness_at(pose, coils)`` gives one column of ``m`` floats per coil of
+    ``coils``, the same formula as ``effectiveness`` evaluated with :mod:`math`
+    (write the formula once, elementwise: ``MaglevModel._columns``). ``pose`` is a tuple
+    of ``p`` finite floats and ``coils`` distinct indices in ``0..n-1`` (the plan has
+    checked both); the model checks its own domain, as ``effectiveness`` does.
+    :meth:`allocator.Plan.step` uses it, with :class:`ScalarSchedule`, where numpy's
+    per-call overhead would dominate a 3 × 5 problem.
+    """
+
+    def effectiveness_at(
+        self, pose: tuple[float, ...], coils: tuple[int, ...]
+    ) -> Sequence[Sequence[float]]:
+        """Γ's columns (one m-sequence of floats per coil) at one pose."""
+        ...
+
+
+@runtime_checkable
+class ScalarSchedule(Protocol):
+    """Optional members of a :class:`CoilSchedule`: one pose on Python floats.
+
+    The same laws as ``contains`` and ``active`` (one elementwise formula:
+    ``CommutationScheme._edges``); :meth:`allocator.Plan.step` takes them only when the
+    model is a :class:`ScalarModel` too, and checks every answer.
+    """
+
+    def contains_at(self, pose: tuple[float, ...]) -> bool:
+        """True when the pose (``p`` finite floats) is covered."""
+        ...
+
+    def active_at(self, pose: tuple[float, ...]) -> tuple[tuple[int, ...], Sequence[float]]:
+        """The active coils (``a`` ints) and their weights (``a`` floats in [0, 1])."""
+        ...
+
+
+@runtime_checkable
+class DescribesMiss(Protocol):
+    """Optional member of a :class:`CoilSchedule`: its own words for an uncovered pose.
+
+    ``describe_miss(poses, j)`` is the message of the
+    :class:`~allocator.OutOfStroke` the plan raises for pose ``j`` of ``poses`` (k, p)
+    (the maglev scheme names ``px`` in mm); without it the plan names the pose and the
+    stroke.
+    """
+
+    def describe_miss(self, poses: FloatArray, j: int) -> str:
+        """The message for uncovered pose ``j``."""
         ...
 
 

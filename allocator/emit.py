@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -52,7 +53,7 @@ import numpy as np
 
 from .arrays import FloatArray, IntArray
 from .backends.closed_form import SINGULARITY_RATIO
-from .commutation import CommutationScheme
+from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
 from .errors import ProblemError
 
 __all__ = [
@@ -218,9 +219,20 @@ class EmittableModel(Protocol):
     ``CB_DOMAIN``.
     """
 
-    n_coils: int
-    n_dof: int
-    pose_size: int
+    @property
+    def n_coils(self) -> int:
+        """Number of coils ``n``."""
+        ...
+
+    @property
+    def n_dof(self) -> int:
+        """Wrench components ``m``."""
+        ...
+
+    @property
+    def pose_size(self) -> int:
+        """Pose coordinates ``p``."""
+        ...
 
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p)."""
@@ -259,7 +271,7 @@ class KernelModel(Protocol):
     """
 
     def closed_form_kernel(
-        self, schedule: object, *, build: bool = True
+        self, schedule: CoilSchedule, *, build: bool = True
     ) -> ClosedFormKernel | None:
         """The compiled closed form on ``schedule``, or None."""
         ...
@@ -269,14 +281,32 @@ class KernelModel(Protocol):
 class EmittableSchedule(Protocol):
     """A :class:`~allocator.CoilSchedule` that can emit its active set and weights as C99."""
 
-    n_active: int
+    @property
+    def n_active(self) -> int:
+        """Coils ``a`` energised at once."""
+        ...
 
     def emit_c(self, target: CTarget) -> ScheduleC:
         """The C of the active set and weights for ``target`` (see :class:`ScheduleC`)."""
         ...
 
 
-def schedule_c(model: object, schedule: object, target: CTarget) -> ScheduleC | None:
+@runtime_checkable
+class EmitsSchedules(Protocol):
+    """Optional member of an :class:`EmittableModel`: the C of schedules made for it.
+
+    ``emit_schedule_c(schedule, target)`` is a :class:`ScheduleC`, or None for a
+    schedule it does not know (the planar model emits its planar schedule so).
+    """
+
+    def emit_schedule_c(self, schedule: CoilSchedule, target: CTarget) -> ScheduleC | None:
+        """The C of ``schedule``'s active set and weights, or None."""
+        ...
+
+
+def schedule_c(
+    model: EffectivenessModel, schedule: CoilSchedule, target: CTarget
+) -> ScheduleC | None:
     """The C of ``schedule`` for ``model``, or None when it cannot be emitted.
 
     A :class:`~allocator.CommutationScheme` of the model's coils is emitted here
@@ -285,16 +315,17 @@ def schedule_c(model: object, schedule: object, target: CTarget) -> ScheduleC | 
     (a :class:`ScheduleC`, or None for a schedule it does not know).
     """
     if isinstance(schedule, CommutationScheme):
-        n, p = getattr(model, "n_coils", None), getattr(model, "pose_size", None)
+        n, p = model.n_coils, model.pose_size
         if schedule.n_coils != n or not isinstance(p, int) or schedule.axis >= p:
             return None
         return emit_scheme(schedule, target)
     out: object
     if isinstance(schedule, EmittableSchedule):
         out = schedule.emit_c(target)
+    elif isinstance(model, EmitsSchedules):
+        out = model.emit_schedule_c(schedule, target)
     else:
-        emitter = getattr(model, "emit_schedule_c", None)
-        out = emitter(schedule, target) if callable(emitter) else None
+        out = None
     if out is None:
         return None
     if not isinstance(out, ScheduleC):
@@ -551,8 +582,7 @@ int {sp}_run(long count, const {real} *poses, const {real} *w, {real} *cur, {rea
 """
 
 
-def _positive_int(model: object, name: str) -> int:
-    v = getattr(model, name, None)
+def _positive_int(v: object, name: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
         raise ProblemError(f"model.{name}: expected an integer >= 1, got {v!r}")
     return int(v)
@@ -587,7 +617,7 @@ def _check_correction(correction: object, n: int) -> tuple[FloatArray, FloatArra
 
 def generate(
     model: EmittableModel,
-    schedules: list[object],
+    schedules: Sequence[CoilSchedule],
     *,
     peak: float,
     correction: tuple[FloatArray, FloatArray] | None = None,
@@ -620,7 +650,11 @@ def generate(
             f"model: expected an EmittableModel (effectiveness and emit_c), got "
             f"{type(model).__name__}"
         )
-    n, m, p = (_positive_int(model, k) for k in ("n_coils", "n_dof", "pose_size"))
+    n, m, p = (
+        _positive_int(model.n_coils, "n_coils"),
+        _positive_int(model.n_dof, "n_dof"),
+        _positive_int(model.pose_size, "pose_size"),
+    )
     if not isinstance(real, str) or real not in ("double", "float"):
         raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
     if (
@@ -655,7 +689,7 @@ def generate(
     runs: dict[int, str] = {}
     what: list[str] = []
     for j, sch in enumerate(schedules):
-        a = getattr(sch, "n_active", None)
+        a = sch.n_active if isinstance(sch, CoilSchedule) else None
         if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= n:
             raise ProblemError(f"{field}[{j}]: n_active must be 1..{n}, got {a!r}")
         if a in funcs:

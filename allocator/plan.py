@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -56,6 +56,15 @@ from .backends._objectives import check_objective, check_support, thermal_resist
 from .backends._objectives import solve_arrays as solve_objective_arrays
 from .backends._qp import QpBackend
 from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
+from .commutation import (
+    CoilSchedule,
+    DescribesMiss,
+    EffectivenessModel,
+    ScalarModel,
+    ScalarSchedule,
+    Stroke,
+)
+from .emit import KernelModel
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit, UnsupportedObjective
 from .limits import WINDOW_RTOL, Amplifier, check_window, rl_step, slew_bounds, window_of
 from .path import PathResult
@@ -142,8 +151,8 @@ class Plan:
 
     def __init__(
         self,
-        model: Any,
-        schedule: Any,
+        model: EffectivenessModel,
+        schedule: CoilSchedule,
         backend: str = "closed-form",
         *,
         limits: Limits | None = None,
@@ -197,14 +206,9 @@ class Plan:
         self._prev: FloatArray | None = None
         self._sets: dict[tuple[int, ...], tuple[int, ...]] = {}
         # one-pose forms of the model and schedule (the same formulas on floats)
-        self._scalar = all(
-            callable(getattr(obj, name, None))
-            for obj, name in (
-                (model, "effectiveness_at"),
-                (schedule, "contains_at"),
-                (schedule, "active_at"),
-            )
-        )
+        self._scalar = isinstance(model, ScalarModel) and isinstance(schedule, ScalarSchedule)
+        self._pm = cast(ScalarModel, model)  # both used only when self._scalar
+        self._ps = cast(ScalarSchedule, schedule)
         # an unbounded closed-form 3-DOF sample: solve_one on floats
         self._free3 = self._scalar and not self._bounded and self._qp is None and m == 3
 
@@ -298,7 +302,7 @@ class Plan:
         self._cold = 0  # samples run through numpy while no kernel was built
 
     @property
-    def stroke(self) -> Any:
+    def stroke(self) -> Stroke:
         """The schedule's stroke (see :class:`~allocator.commutation.CoilSchedule`)."""
         return self.schedule.stroke
 
@@ -309,9 +313,8 @@ class Plan:
         inside = check_contains(self.schedule.contains(poses), k)
         if not inside.all():
             j = int(np.argmax(~inside))
-            describe = getattr(self.schedule, "describe_miss", None)
-            if describe is not None:
-                msg = describe(poses, j)
+            if isinstance(self.schedule, DescribesMiss):
+                msg: object = self.schedule.describe_miss(poses, j)
                 if not isinstance(msg, str):
                     raise ProblemError(
                         f"schedule.describe_miss: expected a message (str), got "
@@ -328,7 +331,7 @@ class Plan:
     def _gamma1(self, pv: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (m, a) of one pose (p,) (the model's one-pose form where it has one)."""
         if self._scalar:
-            cols = self.model.effectiveness_at(tuple(pv.tolist()), tuple(coils.tolist()))
+            cols = self._pm.effectiveness_at(tuple(pv.tolist()), tuple(coils.tolist()))
             return gamma_columns(cols, coils.shape[0], self.n_dof)
         return self._gamma(pv.reshape(1, -1), coils[None, :])[0]
 
@@ -443,7 +446,7 @@ class Plan:
         pt = float_pose(pose, self.pose_size)
         if pt is None:
             pt = tuple(vector(pose, "pose", self.pose_size).tolist())
-        inside = self.schedule.contains_at(pt)
+        inside = self._ps.contains_at(pt)
         if inside is not True and not check_flag(inside, "schedule.contains_at"):
             self._locate(np.array([pt]))  # raises OutOfStroke with the schedule's message
             raise ProblemError(
@@ -453,7 +456,7 @@ class Plan:
         # the schedule's answer: a coil set seen before is found in a table of checked
         # sets (one lookup; the table's tuple is used, so only checked integers index the
         # currents); the weights take a min, a max and a sum (NaN fails the sum)
-        answer = self.schedule.active_at(pt)
+        answer = self._ps.active_at(pt)
         c_t = None
         try:
             c_in, d_l = answer
@@ -470,7 +473,7 @@ class Plan:
             c_t = None
         if c_t is None:
             c_t, d_l = self._active_one(answer)
-        cols = self.model.effectiveness_at(pt, c_t)
+        cols = self._pm.effectiveness_at(pt, c_t)
         if self._free3:
             try:
                 i = solve_one(cols, d_l, wl)
@@ -763,18 +766,19 @@ class Plan:
         """
         if self._kernel_final:
             return self._kernel
-        factory = getattr(self.model, "closed_form_kernel", None)
-        kern = None
-        if callable(factory):  # its exceptions propagate: never a silent fallback
-            kern = factory(self.schedule, build=build)
+        model = self.model
+        offers = isinstance(model, KernelModel)
+        kern: object = None
+        if isinstance(model, KernelModel):  # its exceptions propagate: no silent fallback
+            kern = model.closed_form_kernel(self.schedule, build=build)
             if kern is not None and not callable(kern):
                 raise ProblemError(
                     "model.closed_form_kernel: expected a callable (w, poses) -> (currents, "
                     f"wrench error, codes) or None, got {type(kern).__name__}"
                 )
-        self._kernel = kern
-        self._kernel_final = kern is not None or build or not callable(factory)
-        return kern
+        self._kernel = cast("ClosedFormKernel | None", kern)
+        self._kernel_final = kern is not None or build or not offers
+        return self._kernel
 
     def _kernel_for(self, k: int) -> ClosedFormKernel | None:
         """The kernel for a run of ``k`` samples under the :attr:`compiled` policy."""

@@ -43,12 +43,15 @@ import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .arrays import FloatArray
 from .errors import ProblemError
+
+if TYPE_CHECKING:
+    from .plan import Plan
 
 __all__ = ["MAX_TABLE_VALUES", "CommutationTable", "commutation_table", "read_npz"]
 
@@ -530,7 +533,7 @@ def _read_csv(path: Path) -> CommutationTable:
 
 
 def commutation_table(
-    plan: Any,
+    plan: Plan,
     pose: Sequence[float],
     axes: Sequence[tuple[str, int, object]],
     *,

@@ -20,6 +20,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from ..arrays import FloatArray
 from ..errors import BackendNotFound, ProblemError
 from ..problem import AllocationProblem
 from ..result import AllocationResult
@@ -32,6 +33,7 @@ __all__ = [
     "Capabilities",
     "ListsSolvers",
     "PerSolverCapabilities",
+    "SampleBackend",
     "SettingsSpec",
     "available_backends",
     "backend_info",
@@ -126,6 +128,29 @@ class ListsSolvers(Protocol):
     @classmethod
     def registry_names(cls) -> list[str]:
         """The registry names of its installed solvers."""
+        ...
+
+
+@runtime_checkable
+class SampleBackend(Protocol):
+    """Optional: a per-sample entry for :meth:`allocator.Allocator.solve_arrays`.
+
+    ``solve_sample(gam, w, d, lo, hi, check)`` returns ``(currents, iterations)`` for
+    the common sample (the demand met within every bound, every value check of
+    ``check`` kept), or None: the generic driver then decides (its statuses, its
+    messages). See docs/developing.md, "Add a backend", step 6.
+    """
+
+    def solve_sample(
+        self,
+        gam: FloatArray,
+        w: FloatArray,
+        d: FloatArray,
+        lo: FloatArray | None,
+        hi: FloatArray | None,
+        check: bool = True,
+    ) -> tuple[FloatArray, int | None] | None:
+        """Currents and iterations of one common sample, or None."""
         ...
 
 

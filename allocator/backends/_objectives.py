@@ -31,7 +31,7 @@ through the backend's own certified loss engine. Every answer is judged by
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +43,10 @@ from ..result import AllocationResult, Status
 from ._driver import SOLVED, RawSolve
 from ._judge import QP_WRENCH_RTOL, judge
 from ._polish import Power
+from ._qp import QpBackend
+
+if TYPE_CHECKING:
+    from . import Backend
 
 __all__ = [
     "ALPHA_CU",
@@ -81,20 +85,20 @@ def check_objective(objective: object) -> str:
     return objective
 
 
-def check_support(backend: object, objective: str, mode: str) -> None:
+def check_support(backend: Backend, objective: str, mode: str) -> None:
     """Raise :class:`UnsupportedObjective` unless ``backend`` solves ``objective`` in ``mode``.
 
     The backend class declares ``objectives`` (a tuple of names) and ``direction``
     (``mode="direction"``); peak and sparse have no weighted-least-squares form.
     """
-    name = getattr(backend, "name", type(backend).__name__)
-    have = tuple(getattr(backend, "objectives", ("loss",)))
+    name = backend.name
+    have = tuple(backend.objectives)
     if objective not in have:
         raise UnsupportedObjective(
             f"objective={objective!r}: backend {name!r} cannot solve it (it solves {have}); "
             "use 'clarabel' or 'cvxpy'"
         )
-    if mode == "direction" and not getattr(backend, "direction", False):
+    if mode == "direction" and not backend.direction:
         raise UnsupportedObjective(
             f"mode='direction': backend {name!r} has no LP for the direction scale; "
             "use 'clarabel' or 'cvxpy'"
@@ -174,9 +178,8 @@ def _loss(
     gamma: float,
 ) -> tuple[FloatArray, Status, int | None, str, int]:
     """The backend's own least-loss answer (QP engine, or eq. 16 with the limits checked)."""
-    core = getattr(be, "solve_core", None)
-    if core is not None:
-        out: tuple[FloatArray, Status, int | None, str, int] = core(
+    if isinstance(be, QpBackend):
+        out: tuple[FloatArray, Status, int | None, str, int] = be.solve_core(
             gam, w, d, lo, hi, s, power, mode, gamma
         )
         return out
@@ -590,7 +593,7 @@ def solve_problem(
     n = problem.weights.shape[0]
     power: Power3 = None
     if lim is not None and lim.max_power is not None:
-        if not getattr(be, "cones", False) and getattr(be, "bounds", True):
+        if not be.cones and be.bounds:
             from ..errors import UnsupportedLimit
 
             raise UnsupportedLimit(

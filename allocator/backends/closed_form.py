@@ -14,7 +14,7 @@ warm start; limits are *checked*, never enforced: a violated limit gives status
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -105,7 +105,7 @@ def _solve3(gram: FloatArray, w: FloatArray) -> tuple[FloatArray | None, float]:
 
 
 def solve_one(
-    cols: list[tuple[float, float, float]], d: list[float], w: list[float]
+    cols: Sequence[Sequence[float]], d: Sequence[float], w: Sequence[float]
 ) -> list[float] | None:
     """Eq. 16 of one 3-component sample on Python floats: :func:`min_norm` made fast.
 

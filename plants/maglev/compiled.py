@@ -25,13 +25,14 @@ import shutil
 import subprocess
 import tempfile
 import weakref
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from allocator.arrays import FloatArray
+from allocator.commutation import CoilSchedule, EffectivenessModel
 from allocator.emit import RETURN_CODES, CSource, EmittableModel
 from allocator.errors import (
     BackendNotFound,
@@ -224,7 +225,9 @@ def _threads(threads: object) -> int:
     return int(threads)
 
 
-def _split(fn: Any, k: int, threads: int, arrays: list[tuple[np.ndarray, int]]) -> None:
+def _split(
+    fn: Callable[..., int], k: int, threads: int, arrays: list[tuple[np.ndarray, int]]
+) -> None:
     """``fn(count, *pointers)`` over ``k`` samples in ``threads`` contiguous chunks, each
     chunk one C call on a worker thread (the GIL is released during the call)."""
     if threads == 1 or k < 2 * threads:
@@ -264,10 +267,10 @@ class CompiledCommutation:
         self.dtype = np.float64 if src.real == "double" else np.float32
         self.n_active = n_active
         ptr = ctypes.c_void_p
-        self._one: Any = getattr(self._lib, src.functions[n_active])
+        self._one = self._lib[src.functions[n_active]]
         self._one.argtypes = (ptr, ptr, ptr)
         self._one.restype = ctypes.c_int
-        self._batch: Any = getattr(self._lib, src.batch_functions[n_active])
+        self._batch = self._lib[src.batch_functions[n_active]]
         self._batch.argtypes = (ctypes.c_long, ptr, ptr, ptr, ptr)
         self._batch.restype = ctypes.c_int
         self.n_coils = src.n_coils
@@ -342,7 +345,7 @@ class _EngineKernel:
         self, lib: ctypes.CDLL, name: str, n_coils: int, n_dof: int = 3, pose_size: int = 3
     ) -> None:
         ptr = ctypes.c_void_p
-        self._fn: Any = getattr(lib, name)
+        self._fn = lib[name]
         self._fn.argtypes = (ctypes.c_long, ptr, ptr, ptr, ptr, ptr)
         self._fn.restype = ctypes.c_int
         self.n_coils = n_coils
@@ -382,11 +385,15 @@ _KERNELS: dict[str, _EngineKernel | None] = {}
 #: The source of each (model, schedule) already generated: a plan's cache lookup costs a
 #: generation otherwise (0.14 s for the fitted map's 4.6·10⁴ coefficients, measured here). Weak in the
 #: model: a model's parameters are read-only, and a model that is gone is forgotten.
-_SOURCES: weakref.WeakKeyDictionary[Any, dict[Any, CSource]] = weakref.WeakKeyDictionary()
+_SOURCES: weakref.WeakKeyDictionary[EmittableModel, dict[CoilSchedule, CSource]] = (
+    weakref.WeakKeyDictionary()
+)
 _build = build  # closed_form_kernel's ``build`` flag shadows the function
 
 
-def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _EngineKernel | None:
+def closed_form_kernel(
+    model: EffectivenessModel, schedule: CoilSchedule, *, build: bool = True
+) -> _EngineKernel | None:
     """The compiled closed form of ``model`` on ``schedule`` for :meth:`allocator.Plan.run`.
 
     Any :class:`allocator.emit.EmittableModel` on a schedule :func:`allocator.emit.schedule_c`

@@ -43,7 +43,8 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import BoolArray, FloatArray, IntArray
-from allocator.emit import CTarget, ModelC
+from allocator.commutation import CoilSchedule
+from allocator.emit import ClosedFormKernel, CTarget, ModelC
 from allocator.errors import OutOfDomain, ProblemError
 
 from .first_harmonic import wave_force
@@ -332,7 +333,9 @@ class MaglevModel:
 
         return maglev_c(self, target)
 
-    def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
+    def closed_form_kernel(
+        self, schedule: CoilSchedule, *, build: bool = True
+    ) -> ClosedFormKernel | None:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None.
 
         The generated C of :mod:`plants.maglev.codegen` (the same formulas), built into

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray, IntArray
-from allocator.emit import CTarget, ModelC
+from allocator.commutation import CoilSchedule
+from allocator.emit import ClosedFormKernel, CTarget, ModelC
 from allocator.errors import ProblemError
 
 from .geometry import coil_frame, stage_wrench
@@ -100,7 +101,9 @@ class ProfileModel:
         )
         return profile_c(self, target, self._emit_profile(target), what)
 
-    def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
+    def closed_form_kernel(
+        self, schedule: CoilSchedule, *, build: bool = True
+    ) -> ClosedFormKernel | None:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None
         (:func:`plants.maglev.compiled.closed_form_kernel`: the C of :meth:`emit_c`)."""
         from .compiled import closed_form_kernel

@@ -48,7 +48,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from allocator.arrays import FloatArray, IntArray
-from allocator.emit import CTarget
+from allocator.commutation import CoilSchedule
+from allocator.emit import ClosedFormKernel, CTarget
 from allocator.errors import OutOfDomain, ProblemError
 from allocator.tables import read_npz
 
@@ -337,7 +338,9 @@ class TabulatedModel(ProfileModel):
         """The interpolated map on floats (:meth:`_lookup_one`)."""
         return self._lookup_one(k, u, gap)
 
-    def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
+    def closed_form_kernel(
+        self, schedule: CoilSchedule, *, build: bool = True
+    ) -> ClosedFormKernel | None:
         """The compiled closed form for :meth:`allocator.Plan.run`, or None; also None for
         a map of more than :data:`MAX_KERNEL_COEFFICIENTS` spline coefficients.
 

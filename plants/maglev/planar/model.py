@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import BoolArray, FloatArray, IntArray, as_float_array
+from allocator.commutation import CoilSchedule
+from allocator.emit import ClosedFormKernel, CTarget, ModelC, ScheduleC
 from allocator.errors import OutOfDomain, ProblemError
 
 from ..first_harmonic import end_torque, wave_force
@@ -377,14 +379,14 @@ class PlanarModel:
         return out
 
     # ---- generated C (allocator.emit) --------------------------------------------------------
-    def emit_c(self, target: Any) -> Any:
+    def emit_c(self, target: CTarget) -> ModelC:
         """The C of Γ and of the domain (:class:`allocator.emit.EmittableModel`):
         :func:`plants.maglev.codegen.planar_c`."""
         from ..codegen import planar_c
 
         return planar_c(self, target)
 
-    def emit_schedule_c(self, schedule: object, target: Any) -> Any:
+    def emit_schedule_c(self, schedule: CoilSchedule, target: CTarget) -> ScheduleC | None:
         """The C of a :class:`~plants.maglev.planar.schedule.PlanarSchedule` of this model
         (:func:`plants.maglev.codegen.planar_schedule_c`), None for another schedule.
 
@@ -399,7 +401,9 @@ class PlanarModel:
             return None
         return planar_schedule_c(schedule, target)
 
-    def closed_form_kernel(self, schedule: object, *, build: bool = True) -> Any:
+    def closed_form_kernel(
+        self, schedule: CoilSchedule, *, build: bool = True
+    ) -> ClosedFormKernel | None:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None
         (:func:`plants.maglev.compiled.closed_form_kernel`)."""
         from ..compiled import closed_form_kernel
