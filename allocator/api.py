@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 
@@ -97,7 +96,7 @@ class Allocator:
         mode: str = "priority",
         gamma: float = 1e6,
         objective: str = "loss",
-        **settings: Any,
+        **settings: object,
     ) -> None:
         _check_mode(mode, gamma)
         self.objective = check_objective(objective)
@@ -341,7 +340,7 @@ def allocate(
     *,
     objective: str = "loss",
     temperatures: object = None,
-    **settings: Any,
+    **settings: object,
 ) -> AllocationResult:
     """Solve one allocation problem.
 

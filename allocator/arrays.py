@@ -39,7 +39,7 @@ __all__ = [
 
 
 def as_float_array(
-    value: Any,
+    value: object,
     field: str,
     *,
     shape: tuple[int | None, ...] | None = None,
@@ -138,7 +138,7 @@ def check_weights(d: FloatArray, field: str = "weights") -> None:
             raise ProblemError(f"{field}: all weights of sample {k} are zero")
 
 
-def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:
+def as_sample_vector(value: object, field: str, k: int) -> FloatArray:
     """A finite scalar (broadcast to k samples) or a finite array of shape (k,)."""
     arr = as_float_array(value, field)
     if arr.ndim == 0:

@@ -162,7 +162,7 @@ class Plan:
         gamma: float = 1e6,
         priority_weights: object = None,
         correction: object = None,
-        settings: Mapping[str, Any] | None = None,
+        settings: Mapping[str, object] | None = None,
         objective: str = "loss",
     ) -> None:
         n, m, p = check_model(model)

@@ -110,7 +110,7 @@ class ClarabelBackend(QpBackend):
         """The public data attributes of ``clarabel.DefaultSettings()``."""
         return SettingsSpec(_settings.clarabel_names())
 
-    def __init__(self, **settings: Any) -> None:
+    def __init__(self, **settings: object) -> None:
         import clarabel
         import scipy.sparse as sp
 

@@ -144,7 +144,7 @@ class CvxpyBackend(QpBackend):
         """The keywords of ``Problem.solve`` and what the interface to ``solver`` reads."""
         return _settings._cvxpy_spec((solver or "CLARABEL").upper())
 
-    def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
+    def __init__(self, solver_name: str | None = None, **settings: object) -> None:
         import cvxpy as cp
 
         solver = (solver_name or "CLARABEL").upper()

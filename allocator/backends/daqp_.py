@@ -250,7 +250,7 @@ class DaqpBackend(QpBackend):
         """The keys of ``daqp.Model().settings`` (imports daqp)."""
         return SettingsSpec(_settings.daqp_model())
 
-    def __init__(self, **settings: Any) -> None:
+    def __init__(self, **settings: object) -> None:
         import daqp
 
         check_settings(

@@ -133,7 +133,7 @@ class OsqpBackend(QpBackend):
         """The fields of OSQP's ``OSQPSettings`` and the names ``update_settings`` handles."""
         return SettingsSpec(_settings.osqp_names())
 
-    def __init__(self, **settings: Any) -> None:
+    def __init__(self, **settings: object) -> None:
         import osqp
         import scipy.sparse as sp
 

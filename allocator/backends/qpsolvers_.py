@@ -273,7 +273,7 @@ class QpsolversBackend(QpBackend):
         """What ``qpsolvers.solve_problem`` and the wrapper of ``solver`` consume."""
         return _settings._qpsolvers_spec(solver or "", settings)
 
-    def __init__(self, solver_name: str | None = None, **settings: Any) -> None:
+    def __init__(self, solver_name: str | None = None, **settings: object) -> None:
         import qpsolvers
 
         if solver_name is None:
