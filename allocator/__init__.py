@@ -10,7 +10,14 @@ from __future__ import annotations
 from .api import Allocator, allocate
 from .backends import available_backends, register_backend
 from .backends.closed_form import allocate_batch
-from .commutation import CoilSchedule, CommutationScheme, EffectivenessModel
+from .commutation import (
+    CoilSchedule,
+    CommutationScheme,
+    DescribesMiss,
+    EffectivenessModel,
+    ScalarModel,
+    ScalarSchedule,
+)
 from .emit import ClosedFormKernel, EmittableModel, EmittableSchedule, KernelModel
 from .errors import (
     AllocatorError,
@@ -40,6 +47,7 @@ __all__ = [
     "ClosedFormKernel",
     "CoilSchedule",
     "CommutationScheme",
+    "DescribesMiss",
     "EffectivenessModel",
     "EmittableModel",
     "EmittableSchedule",
@@ -50,6 +58,8 @@ __all__ = [
     "PathResult",
     "Plan",
     "ProblemError",
+    "ScalarModel",
+    "ScalarSchedule",
     "SingularProblem",
     "SolverError",
     "UnknownSetting",

@@ -61,6 +61,7 @@ __all__ = [
     "CSource",
     "CTarget",
     "ClosedFormKernel",
+    "EmitsSchedules",
     "EmittableModel",
     "EmittableSchedule",
     "KernelModel",

@@ -342,7 +342,8 @@ def register_backend(
     install
         What to tell a user whose ``packages`` are missing (e.g. ``"pip install mysolver"``).
     replace
-        Allow replacing an entry of the same name (never a built-in one).
+        Allow replacing an entry of the same name (never a built-in one). The same
+        class registered again (its module imported anew) replaces its entry anyway.
 
     Returns
     -------
@@ -364,7 +365,11 @@ def register_backend(
             f"register_backend({name!r}): expected a class, got {type(backend_class).__name__}"
         )
     old = REGISTRY.get(name)
-    if old is not None and (old.impl is None or not replace):
+    again = old is not None and (old.module, old.cls) == (
+        backend_class.__module__,
+        backend_class.__qualname__,
+    )  # the same class, its module imported again (a reload): replaced
+    if old is not None and (old.impl is None or not (replace or again)):
         why = "a built-in backend" if old.impl is None else "registered (pass replace=True)"
         raise ProblemError(f"register_backend: {name!r} is already {why}")
     missing = _missing_members(backend_class)
