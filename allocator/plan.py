@@ -243,8 +243,12 @@ class Plan:
         if not isinstance(amp, Amplifier):
             raise ProblemError(f"amplifier: expected allocator.limits.Amplifier, got {amp!r}")
         vals = {}
-        for name in ("peak_current", "supply_voltage", "resistance", "inductance"):
-            arr = getattr(amp, name)
+        for name, arr in (
+            ("peak_current", amp.peak_current),
+            ("supply_voltage", amp.supply_voltage),
+            ("resistance", amp.resistance),
+            ("inductance", amp.inductance),
+        ):
             if arr.ndim == 1 and arr.shape != (n,):
                 raise ProblemError(
                     f"amplifier.{name}: expected a scalar or {n} entries, got shape {arr.shape}"

@@ -25,13 +25,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from allocator.arrays import FloatArray
-from allocator.emit import RETURN_CODES, CSource, CTarget, ModelC, ScheduleC
+from allocator.commutation import CoilSchedule
+from allocator.emit import RETURN_CODES, CSource, CTarget, EmittableModel, ModelC, ScheduleC
 from allocator.emit import generate as _generate
 from allocator.errors import ProblemError
 
@@ -74,7 +76,45 @@ class CDomain:
         )
 
 
-def domain(model: Any) -> CDomain:
+class _PoseDomain(Protocol):
+    """What :func:`domain` reads of a :class:`~plants.maglev.model.PoseDomain`."""
+
+    pz: tuple[float, float]
+    theta_max: float
+    px: tuple[float, float]
+
+
+@runtime_checkable
+class HasPoseDomain(Protocol):
+    """A maglev model with a pose domain (:class:`~plants.maglev.model.PoseDomain`)."""
+
+    @property
+    def domain(self) -> _PoseDomain:
+        """The poses the model is valid at."""
+        ...
+
+
+@runtime_checkable
+class HasAngleRange(Protocol):
+    """A model without a :class:`~plants.maglev.model.PoseDomain`: ``|θ| <= max_theta`` [rad]."""
+
+    @property
+    def max_theta(self) -> float:
+        """The largest ``|θ|`` [rad] it is valid at."""
+        ...
+
+
+@runtime_checkable
+class StatesMaxClearance(Protocol):
+    """Optional beside :class:`HasAngleRange`: the largest clearance [m] it is valid at."""
+
+    @property
+    def max_clearance(self) -> float:
+        """The largest ``pz`` [m]."""
+        ...
+
+
+def domain(model: object) -> CDomain:
     """The pose domain the C enforces, read from the model.
 
     The model's ``domain`` (a :class:`~plants.maglev.model.PoseDomain`: ``pz`` bounds,
@@ -83,14 +123,19 @@ def domain(model: Any) -> CDomain:
     Without one: ``pz > 0``, the model's ``max_clearance`` [m] if it states one (else no
     upper bound), and ``|θ| <= model.max_theta``.
     """
-    dom = getattr(model, "domain", None)
-    if dom is not None and hasattr(dom, "pz") and hasattr(dom, "theta_max"):
+    if isinstance(model, HasPoseDomain):
+        dom = model.domain
         lo, hi = (float(v) for v in dom.pz)
-        px = tuple(float(v) for v in getattr(dom, "px", (-math.inf, math.inf)))
+        px = tuple(float(v) for v in dom.px)
         out = CDomain(lo, hi, float(dom.theta_max), px[0], px[1])
+    elif isinstance(model, HasAngleRange):
+        zmax = model.max_clearance if isinstance(model, StatesMaxClearance) else math.inf
+        out = CDomain(0.0, float(zmax), float(model.max_theta))
     else:
-        zmax = getattr(model, "max_clearance", None)
-        out = CDomain(0.0, math.inf if zmax is None else float(zmax), float(model.max_theta))
+        raise ProblemError(
+            f"model: {type(model).__name__} has neither a domain nor max_theta, which the C "
+            "of its pose domain needs"
+        )
     if not out.ordered or math.isnan(out.min_clearance):
         raise ProblemError(
             f"model: its domain must have ordered bounds and max_theta > 0, got {out}"
@@ -326,8 +371,8 @@ def tabulated_profile_c(model: Any, t: CTarget, slack: float) -> tuple[str, str]
 
 
 def generate(
-    model: Any,
-    schemes: list[Any],
+    model: EmittableModel,
+    schemes: Sequence[CoilSchedule],
     *,
     peak: float,
     correction: tuple[FloatArray, FloatArray] | None = None,
@@ -338,10 +383,10 @@ def generate(
     ``peak`` [A] bounds every current (``CB_PEAK`` above it); ``correction`` is
     ``(gain, offset)`` per coil, commands = (i − offset) / gain.
     """
-    if not callable(getattr(model, "emit_c", None)):
+    if not isinstance(model, EmittableModel):
         raise ProblemError(f"model: expected a model with emit_c, got {type(model).__name__}")
     src = _generate(model, schemes, peak=peak, correction=correction, real=real, field="schemes")
-    dom = domain(model) if hasattr(model, "domain") or hasattr(model, "max_theta") else None
+    dom = domain(model) if isinstance(model, HasPoseDomain | HasAngleRange) else None
     return dataclasses.replace(src, domain=dom)
 
 
