@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._scalars import show
 from .arrays import FloatArray, as_float_array
 from .errors import ProblemError
+
+if TYPE_CHECKING:
+    from .commutation import CoilSchedule, EffectivenessModel
 
 __all__ = [
     "GAIN_FLOOR",
@@ -55,7 +58,7 @@ def _count(value: object, field: str, low: int) -> int:
     return int(value)
 
 
-def check_model(model: Any) -> tuple[int, int, int]:
+def check_model(model: EffectivenessModel) -> tuple[int, int, int]:
     """``(n_coils, n_dof, pose_size)`` of an effectiveness model, or a ProblemError."""
     for name in ("n_coils", "n_dof", "pose_size", "effectiveness"):
         if not hasattr(model, name):
@@ -72,7 +75,7 @@ def check_model(model: Any) -> tuple[int, int, int]:
     )
 
 
-def check_schedule(schedule: Any, n_coils: int) -> int:
+def check_schedule(schedule: CoilSchedule, n_coils: int) -> int:
     """``n_active`` of a coil schedule over ``n_coils`` coils, or a ProblemError."""
     for name in ("n_active", "stroke", "contains", "active"):
         if not hasattr(schedule, name):
