@@ -69,6 +69,27 @@ def test_a_missing_solver_package_says_how_to_install(monkeypatch: pytest.Monkey
         allocator.register_backend("slsqp", cls, packages=("scipy",), replace=True)
 
 
+def test_an_installed_package_offers_it_by_entry_point(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.metadata
+    import sys
+
+    from allocator import backends
+
+    # a fresh process: the package not imported, its entry point installed
+    monkeypatch.delitem(REGISTRY, "slsqp")
+    monkeypatch.delitem(sys.modules, "slsqp_backend")
+    monkeypatch.setattr(backends, "_plugins_loaded", False)
+    eps = [
+        importlib.metadata.EntryPoint("slsqp", "slsqp_backend", backends.ENTRY_POINTS),
+        importlib.metadata.EntryPoint("broken", "no_such_module_26", backends.ENTRY_POINTS),
+    ]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: eps)
+    with pytest.warns(RuntimeWarning, match=r"'broken' \(no_such_module_26\) failed to import"):
+        names = allocator.available_backends()
+    assert "slsqp" in names and "slsqp_backend" in sys.modules
+    assert allocator.Allocator("slsqp").backend_name == "slsqp"
+
+
 def test_reference_problems() -> None:
     for ref in reference_problems():
         res = allocate(ref.problem, backend="slsqp")

@@ -7,9 +7,11 @@ and how to install them. Everything else a backend *is* it declares on its class
 (:class:`Backend`): its capabilities (read by :meth:`BackendInfo.capabilities` without
 constructing it or importing its solver), the ``objective=`` names it solves, and the
 solver settings it accepts (:meth:`Backend.settings_spec`, which the settings check
-asks). A backend from another package joins with :func:`register_backend`, and is then
-listed by :func:`available_backends` (and run by ``coilbench solvers``) like the
-built-in ones.
+asks). A backend from another package joins with :func:`register_backend` when that
+package is imported, and is then listed by :func:`available_backends` (and run by
+``coilbench solvers``) like the built-in ones; an installed package that names its module
+in the entry-point group :data:`ENTRY_POINTS` (``coilbench.backends``) is imported by the
+first listing or lookup of an unknown name, so its backend is there in a fresh process too.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from ..result import AllocationResult
 from ._spec import SettingsSpec
 
 __all__ = [
+    "ENTRY_POINTS",
     "REGISTRY",
     "Backend",
     "BackendInfo",
@@ -37,6 +40,7 @@ __all__ = [
     "SettingsSpec",
     "available_backends",
     "backend_info",
+    "load_plugins",
     "make_backend",
     "register_backend",
     "settings_spec",
@@ -399,6 +403,39 @@ def register_backend(
     return info
 
 
+#: The entry-point group through which an installed package offers its backends: each
+#: entry names a module whose import registers them (:func:`register_backend`).
+ENTRY_POINTS = "coilbench.backends"
+_plugins_loaded = False
+
+
+def load_plugins() -> None:
+    """Import, once per process, every module of the :data:`ENTRY_POINTS` group.
+
+    Called by :func:`available_backends` and by a lookup of an unknown name, so that a
+    backend from an installed package is there in a fresh process (``coilbench solvers``)
+    without an import of its package. A module that fails to import is a warning naming
+    it, never an error of every later allocation.
+    """
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    import warnings
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINTS):
+        try:
+            ep.load()
+        except Exception as exc:
+            warnings.warn(
+                f"backend plugin {ep.name!r} ({ep.value}) failed to import: "
+                f"{type(exc).__name__}: {exc}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+
+
 def _split(name: str) -> tuple[str, str | None]:
     base, _, sub = name.partition(":")
     return base, (sub or None)
@@ -411,6 +448,8 @@ def backend_info(name: str) -> BackendInfo:
             f"backend: expected a registry name (str), got {name!r}; registered: {sorted(REGISTRY)}"
         )
     base, _ = _split(name)
+    if base not in REGISTRY:
+        load_plugins()
     try:
         return REGISTRY[base]
     except KeyError:
@@ -469,10 +508,12 @@ def available_backends() -> list[str]:
     ``"qpsolvers:<solver>"`` for every solver qpsolvers reports as available (this
     imports qpsolvers, but no other solver package). Backends
     registered by :func:`register_backend` follow the built-in ones, in the order
-    they were registered.
+    they were registered; the modules of the :data:`ENTRY_POINTS` group are imported
+    first (:func:`load_plugins`).
     """
+    load_plugins()
     names: list[str] = []
-    for info in REGISTRY.values():
+    for info in list(REGISTRY.values()):
         if not info.installed():
             continue
         cls = info.backend_class()
