@@ -255,6 +255,8 @@ def generate_constrained(plan: object) -> ConstrainedSource:
             f"plan.model: {n} coils; the constrained C sizes one DAQP workspace per problem "
             "size up to n_coils (about (n + m)² doubles each), written for n <= 32"
         )
+    if not isinstance(model, EmittableModel):  # checked by _plan_parts; narrows the type
+        raise ProblemError(f"plan.model: {type(model).__name__} cannot emit its Γ as C")
     mt = CTarget("double", "cb_model")
     mc = model.emit_c(mt)
     if not isinstance(mc, ModelC):
