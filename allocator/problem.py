@@ -23,6 +23,9 @@ from .errors import ProblemError
 __all__ = ["PRIORITY_RATIO_MIN", "AllocationProblem", "Limits", "check_priority", "priority_fault"]
 
 _min_reduce, _max_reduce = np.minimum.reduce, np.maximum.reduce
+_NDARRAY, _F64 = np.ndarray, np.dtype(np.float64)
+#: Vectors up to this length take the construction fast paths (checks on Python floats).
+_SHORT = 64
 _all = np.logical_and.reduce
 _INF, _NINF = float("inf"), float("-inf")
 
@@ -77,6 +80,10 @@ class Limits:
         resistance: object = None,
         max_power: float | None = None,
     ) -> None:
+        box = _common_box(lower, upper) if resistance is None and max_power is None else None
+        if box is not None:
+            self.__dict__.update(lower=box[0], upper=box[1], resistance=None, max_power=None)
+            return
         lo = None if lower is None else as_float_array(lower, "limits.lower", allow_inf=True)
         hi = None if upper is None else as_float_array(upper, "limits.upper", allow_inf=True)
         for name, arr in (("lower", lo), ("upper", hi)):
@@ -145,7 +152,44 @@ class Limits:
         return Limits(np.maximum(lo1, lo2), np.minimum(hi1, hi2), self.resistance, self.max_power)
 
 
+def _common_box(lower: object, upper: object) -> tuple[FloatArray, FloatArray] | None:
+    """The common box of :class:`Limits` (two float64 vectors of one short length, each
+    ``lower <= upper``, no lower +inf, no upper -inf), read-only copies checked in one
+    pass on Python floats (NaN fails ``a <= b``); ``None`` sends anything else to the
+    detailed checks, which name the fault."""
+    if type(lower) is not _NDARRAY or type(upper) is not _NDARRAY:
+        return None
+    lo: FloatArray = lower.copy()
+    hi: FloatArray = upper.copy()
+    if not (
+        lo.dtype is _F64
+        and hi.dtype is _F64
+        and lo.ndim == 1
+        and lo.shape == hi.shape
+        and 0 < lo.shape[0] <= _SHORT
+        and all(
+            a <= b and a < _INF and b > _NINF for a, b in zip(lo.tolist(), hi.tolist(), strict=True)
+        )
+    ):
+        return None
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
+
+
 _ONES: dict[int, FloatArray] = {}
+_UNBOUNDED: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+
+def _unbounded(n: int) -> tuple[FloatArray, FloatArray]:
+    """Read-only (-inf, +inf) bounds of n coils (shared: they cannot be changed)."""
+    box = _UNBOUNDED.get(n)
+    if box is None:
+        lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
+        lo.setflags(write=False)
+        hi.setflags(write=False)
+        box = _UNBOUNDED[n] = (lo, hi)
+    return box
 
 
 def _ones(m: int) -> FloatArray:
@@ -310,6 +354,15 @@ class AllocationProblem:
         limits: Limits | None = None,
         priority_weights: object = None,
     ) -> None:
+        if (
+            type(effectiveness) is _NDARRAY
+            and type(wrench) is _NDARRAY
+            and type(weights) is _NDARRAY
+            and priority_weights is None
+            and (limits is None or type(limits) is Limits)
+            and self._fast(effectiveness, wrench, weights, limits)
+        ):
+            return
         gam = as_float_array(effectiveness, "effectiveness", shape=(None, None))
         m, n = gam.shape
         if m == 0 or n == 0:
@@ -338,6 +391,57 @@ class AllocationProblem:
         object.__setattr__(self, "priority_weights", s)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
+
+    def _fast(self, gam: FloatArray, w: FloatArray, d: FloatArray, limits: Limits | None) -> bool:
+        """The common problem (float64 arrays of fitting shapes, short vectors, every
+        weight in (0, 1], a box of one entry per coil), with every check of the general
+        path fused into one pass per array on Python floats; ``False`` (nothing set)
+        sends anything else to the general path, which names the fault."""
+        if not (
+            gam.dtype is _F64
+            and w.dtype is _F64
+            and d.dtype is _F64
+            and gam.ndim == 2
+            and w.ndim == 1
+            and d.ndim == 1
+        ):
+            return False
+        m, n = gam.shape
+        if not (0 < m <= _SHORT and 0 < n <= _SHORT and w.shape[0] == m and d.shape[0] == n):
+            return False
+        gam, w, d = gam.copy(), w.copy(), d.copy()
+        vals = d.tolist()
+        # finite Γ, w and d: a sum is NaN or ±inf when an entry is (an overflowing sum
+        # of finite entries only sends the problem to the general path); 0 < d <= 1
+        total = sum(gam.ravel().tolist()) + sum(w.tolist()) + sum(vals)
+        if not (total - total == 0.0 and min(vals) > 0.0 and max(vals) <= 1.0):
+            return False
+        if limits is None:
+            lo, hi = _unbounded(n)
+        else:
+            lo_l, hi_l = limits.lower, limits.upper
+            if (
+                lo_l is None
+                or hi_l is None
+                or lo_l.shape != (n,)
+                or hi_l.shape != (n,)
+                or limits.max_power is not None
+            ):
+                return False  # (a scalar box, or a power cone needs _check_feasible)
+            lo, hi = lo_l, hi_l
+        gam.setflags(write=False)
+        w.setflags(write=False)
+        d.setflags(write=False)
+        self.__dict__.update(
+            effectiveness=gam,
+            wrench=w,
+            weights=d,
+            limits=limits,
+            priority_weights=_ones(m),
+            lower=lo,
+            upper=hi,
+        )
+        return True
 
     @property
     def shape(self) -> tuple[int, int]:

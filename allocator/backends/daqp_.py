@@ -102,6 +102,7 @@ class _Slot:
         "nb",
         "sense",
         "sq",
+        "sq_rows",
         "vshape",
         "wshape",
     )
@@ -118,6 +119,9 @@ class _Slot:
         self.bu = self.hi_ext[: nb + m]
         self.sq = self.lo_ext[nb + m :]
         self.sq[:] = 0.0
+        # √d repeated on every row of Γ: a broadcasting assignment and a product of equal
+        # shapes cost half of one broadcasting product (numpy 2's ufunc set-up)
+        self.sq_rows = np.zeros((m, nb))
         # views made once: the bound part and the equality part of each vector
         self.bl_head, self.bl_tail = self.bl[:nb], self.bl[nb:]
         self.bu_head, self.bu_tail = self.bu[:nb], self.bu[nb:]
@@ -178,7 +182,9 @@ def _solve_slot(
     _divide(hi, sq, out=slot.bu_head)
     slot.bl_tail[:] = w
     slot.bu_tail[:] = w
-    g = _multiply(gam, sq, out=slot.g)
+    rows = slot.sq_rows
+    rows[...] = sq
+    g = _multiply(gam, rows, out=slot.g)
     if check:
         slot.gbuf_w[:] = w
         gb = slot.gbuf
