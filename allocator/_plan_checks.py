@@ -235,6 +235,8 @@ def check_active(answer: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
             f"schedule.active: expected (coils, weights), two arrays ({k}, {a}), got {show(answer)}"
         )
     coils, d = answer
+    if k == 1 and type(coils) is _NDARRAY and type(d) is _NDARRAY and _one_ok(coils, d, a, n):
+        return coils, d
     c = np.asarray(coils)
     w = np.asarray(d)
     if c.shape != (k, a) or w.shape != (k, a):
@@ -267,6 +269,26 @@ def check_active(answer: Any, k: int, a: int, n: int) -> tuple[Any, Any]:
         what = f"{w.dtype}" if w.dtype.kind != "f" else f"{w.min()}..{w.max()}"
         raise ProblemError(f"schedule.active: weights must be floats in [0, 1], got {what}")
     return c, w
+
+
+def _one_ok(c: Any, w: Any, a: int, n: int) -> bool:
+    """:func:`check_active`'s checks of one pose's arrays (1, a), on Python values:
+    integer coils in 0..n-1, distinct, float weights in [0, 1] (NaN fails the sum)."""
+    if not (
+        c.shape == (1, a) and w.shape == (1, a) and c.dtype.kind in "iu" and w.dtype.kind == "f"
+    ):
+        return False
+    cl = c[0].tolist()
+    wl = w[0].tolist()
+    tot = sum(wl)
+    return (
+        min(cl) >= 0
+        and max(cl) < n
+        and len(set(cl)) == a
+        and tot == tot
+        and min(wl) >= 0.0
+        and max(wl) <= 1.0
+    )
 
 
 def check_active_one(coils: Any, d: Any, a: int, n: int) -> tuple[tuple[int, ...], list[float]]:
@@ -314,6 +336,10 @@ def check_gamma(
         raise ProblemError(f"{member}: returned shape {g.shape}, expected (k, m, a) = {shape}")
     if g.dtype != np.float64:
         g = g.astype(np.float64)
+    if shape[0] == 1:  # one pose: a dot product, exact checks only where it overflows
+        flat = g.reshape(-1)
+        if flat.dot(flat) < _INF:
+            return g
     if not np.isfinite(g).all():
         j = int(np.argmax(~np.isfinite(g).reshape(shape[0], -1).all(axis=1)))
         raise ProblemError(f"{member}: non-finite Γ at pose {j}")

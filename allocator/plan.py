@@ -55,7 +55,7 @@ from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
 from .backends._objectives import check_objective, check_support, thermal_resistance
 from .backends._objectives import solve_arrays as solve_objective_arrays
 from .backends._qp import QpBackend
-from .backends.closed_form import currents_and_error, min_norm, solve_one, verdict
+from .backends.closed_form import currents_and_error, met_unbounded, min_norm, solve_one, verdict
 from .errors import OutOfStroke, ProblemError, UnsupportedLimit, UnsupportedObjective
 from .limits import WINDOW_RTOL, Amplifier, check_window, rl_step, slew_bounds, window_of
 from .path import PathResult
@@ -70,6 +70,7 @@ __all__ = ["Plan"]
 _perf = time.perf_counter
 _build = AllocationResult.build
 _EMPTY: list[int] = []
+_INF = float("inf")
 #: Samples per block of the vectorised closed form (its working set stays in cache).
 _BLOCK = 4096
 #: Samples from which an unbounded closed-form :meth:`Plan.run` takes the model's compiled
@@ -247,6 +248,8 @@ class Plan:
                 )
             vals[name] = np.broadcast_to(arr, (n,)).astype(np.float64)
         self._peak = vals["peak_current"]
+        # every peak finite: d·peak is 0 at d = 0 without the inf·0 guard of _box
+        self._peak_finite = bool(np.isfinite(self._peak).all())
         if dt is None:
             return
         if isinstance(dt, bool) or not isinstance(dt, int | float | np.floating | np.integer):
@@ -355,8 +358,11 @@ class Plan:
         hi = None if self._hi is None else self._hi[coils]
         if self._peak is None:
             return lo, hi
-        with np.errstate(invalid="ignore"):  # inf·0 at d = 0 is 0, as peak_limits has it
-            cap = np.where(d == 0.0, 0.0, d * self._peak[coils])
+        if self._peak_finite:
+            cap = d * self._peak[coils]
+        else:
+            with np.errstate(invalid="ignore"):  # inf·0 at d = 0 is 0, as peak_limits has it
+                cap = np.where(d == 0.0, 0.0, d * self._peak[coils])
         if lo is None or hi is None:
             return -cap, cap
         return np.maximum(lo, -cap), np.minimum(hi, cap)
@@ -482,7 +488,7 @@ class Plan:
                 for k, v in zip(c_t, i, strict=True):
                     cur_l[k] = v
                 cur = np.array(cur_l)
-                self._prev = np.array(cur_l)  # its own array: the result's may be changed
+                self._prev = cur.copy()  # its own array: the result's may be changed
                 return _build(
                     lambda: self._problem(
                         np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None
@@ -556,7 +562,7 @@ class Plan:
             msg = f"{msg}; {note}" if msg else note
         if forced:
             extras["forced_coils"] = forced
-        if np.isfinite(cur).all():
+        if cur.dot(cur) < _INF or np.isfinite(cur).all():  # (a dot product: the common case)
             self._prev = cur.copy()  # the result's array may be changed by its user
         res = _build(
             lambda: self._problem(w, pv, coils, d, box),
@@ -585,6 +591,8 @@ class Plan:
         power = None if self._power is None else (self._power[0][coils], self._power[1])
         if qp is None:  # eq. 16; limits checked, not enforced
             i = min_norm(gam[None], d[None], w[None, :, None])[0, :, 0]
+            if lo is None and hi is None and power is None and met_unbounded(gam, w, d, i):
+                return i, "optimal", None, "", {}
             a = d.shape[0]
             lo_c = self._inf[0][:a] if lo is None else lo
             hi_c = self._inf[1][:a] if hi is None else hi

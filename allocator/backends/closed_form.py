@@ -29,6 +29,7 @@ __all__ = [
     "closed_form_currents",
     "currents_and_error",
     "gram_singularity",
+    "met_unbounded",
     "min_norm",
     "solve_one",
     "verdict",
@@ -44,6 +45,8 @@ SINGULARITY_RATIO = 1e-12
 WRENCH_TOL = CLOSED_FORM_WRENCH_RTOL
 
 _max = np.maximum.reduce
+_min = np.minimum.reduce
+_abs = np.abs
 _vdot = np.vdot
 _INF = float("inf")
 
@@ -168,6 +171,10 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
         sample is at most :data:`SINGULARITY_RATIO`.
     """
     k, m, _ = gam.shape
+    if k == 1 and m != 3 and rhs.shape[2] == 1:
+        one = _min_norm_one(gam[0], d[0], rhs[0, :, 0])
+        if one is not None:
+            return one[None, :, None]
     if m == 3 and (k > 1 or rhs.shape[2] > 1):
         got = _as_given3(gam, d, rhs)
         if got is not None:
@@ -205,6 +212,30 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
         )
     lam_g = np.linalg.solve(gram, re)
     return np.asarray(gd.transpose(0, 2, 1) @ lam_g, dtype=np.float64)
+
+
+def _min_norm_one(gam: FloatArray, d: FloatArray, w: FloatArray) -> FloatArray | None:
+    """:func:`min_norm` of one problem Γ (m, a), d (a,), w (m,) with m != 3: the same
+    equilibration, Gram matrix, Hadamard ratio and LAPACK solve on 2-D arrays (no
+    stacked broadcasting, whose set-up costs more than the arithmetic at this size).
+
+    ``None`` when the ratio test fails (NaN included) or a row of Γ or every weight is
+    0: :func:`min_norm` then decides and words the error.
+    """
+    c = _max(_abs(gam), axis=1)
+    dmax = float(_max(d))
+    if not (float(_min(c)) > 0.0 and dmax > 0.0):
+        return None
+    ge = gam / c[:, None]
+    gd = ge * (d / dmax)
+    gram = gd @ ge.T
+    prod = float(np.prod(np.diagonal(gram)))
+    if not prod > 0.0:
+        return None
+    ratio = float(np.linalg.det(gram)) / prod
+    if not ratio > SINGULARITY_RATIO:
+        return None
+    return np.asarray(gd.T @ np.linalg.solve(gram, w / c), dtype=np.float64)
 
 
 def _batch3(gt: FloatArray, dgt: FloatArray, rt: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -347,6 +378,25 @@ def allocate_batch(effectiveness: object, wrench: object, weights: object = None
             f"largest |Γ| {float(np.max(np.abs(gam[j]))):.3g}): not representable in float64"
         )
     return out
+
+
+def met_unbounded(gam: FloatArray, w: FloatArray, d: FloatArray, i: FloatArray) -> bool:
+    r"""True when :func:`verdict` of eq. 16's currents ``i`` without bounds or cone is
+    surely ``"optimal"``: ``i`` finite, exactly 0 on the coils with weight 0, and
+    :math:`\lVert\Gamma i - w\rVert_\infty \le` :data:`WRENCH_TOL`
+    :math:`\lVert w\rVert_\infty` (the judge's common case, on Python floats).
+
+    ``False`` means only "ask :func:`verdict`", which decides and words the status.
+    """
+    il = i.tolist()
+    r = (gam.dot(i) - w).tolist()
+    tot = sum(il) + sum(r)  # NaN or ±inf when an entry is (max() would skip a NaN)
+    if not tot - tot == 0.0:
+        return False
+    for dk, ik in zip(d.tolist(), il, strict=True):
+        if dk == 0.0 and ik != 0.0:
+            return False
+    return max(map(abs, r)) <= WRENCH_TOL * max(map(abs, w.tolist()))
 
 
 def verdict(
