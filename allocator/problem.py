@@ -167,11 +167,11 @@ def _common_box(lower: object, upper: object) -> tuple[FloatArray, FloatArray] |
         and lo.ndim == 1
         and lo.shape == hi.shape
         and 0 < lo.shape[0] <= _SHORT
-        and all(
-            a <= b and a < _INF and b > _NINF for a, b in zip(lo.tolist(), hi.tolist(), strict=True)
-        )
     ):
         return None
+    for a, b in zip(lo.tolist(), hi.tolist(), strict=True):
+        if not (a <= b and a < _INF and b > _NINF):
+            return None
     lo.setflags(write=False)
     hi.setflags(write=False)
     return lo, hi

@@ -7,7 +7,6 @@ trajectory figure is the batched throughput at 10⁵ samples per call, one threa
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -17,49 +16,15 @@ from plants.maglev.actuator import LinearMaglevActuator
 
 from ..constants import CLEARANCE, N_ACTIVE, TRAJECTORY_BATCH, WARM_BLOCK, WRENCH
 from ..timing import throughput, time_warm_and_interleaved
+from .baselines import (
+    MaglevSheet,
+    maglev_all_coils,
+    maglev_all_coils_batch,
+    raw_cvxpy,
+    raw_qpsolvers_daqp,
+)
 
-__all__ = ["closed_form_performance", "numpy_batched_commutation", "numpy_commutation"]
-
-
-def numpy_commutation(
-    act: LinearMaglevActuator, n_active: int, w: np.ndarray, px: float, pz: float
-) -> np.ndarray:
-    """Eq. 16 as a user would write it in numpy: Γ of all coils, D, a 3×3 solve."""
-    p, sch = act.params, act.scheme(n_active)
-    c = act.coil_centres
-    phi = np.pi * (px - c) / p.tau_n
-    amp = math.exp(-p.lam * pz)
-    fx = p.k_x * amp * np.sin(phi)
-    fz = p.k_z * amp * np.cos(phi)
-    gam = np.array([fx, fz, (px - c) * fz - (p.force_depth + pz + p.com_height) * fx])
-    alpha = min(max(math.floor((px - sch.r_min) / sch.pitch), sch.alphas[0]), sch.alphas[-1])
-    first = sch.first_coil(alpha)
-    cw = math.cos(math.pi * (px - alpha * sch.pitch - sch.r_min) / sch.pitch)
-    d = np.zeros(act.n_coils)
-    d[first : first + n_active] = 1.0
-    d[first] = 0.5 + 0.5 * cw
-    d[first + n_active - 1] = 0.5 - 0.5 * cw
-    gd = gam * d
-    return np.asarray(gd.T @ np.linalg.solve(gd @ gam.T, w), dtype=np.float64)
-
-
-def numpy_batched_commutation(
-    act: LinearMaglevActuator, n_active: int, w: np.ndarray, px: np.ndarray, pz: float
-) -> np.ndarray:
-    """Batched eq. 16 in plain numpy: Γ (k, 3, N), weights, einsum and a batched solve."""
-    p, sch = act.params, act.scheme(n_active)
-    c = act.coil_centres[None, :]
-    x = px[:, None]
-    phi = np.pi * (x - c) / p.tau_n
-    amp = math.exp(-p.lam * pz)
-    fx = p.k_x * amp * np.sin(phi)
-    fz = p.k_z * amp * np.cos(phi)
-    gam = np.stack([fx, fz, (x - c) * fz - (p.force_depth + pz + p.com_height) * fx], axis=1)
-    d = sch.full_weights_many(px)
-    gd = gam * d[:, None, :]
-    gram = np.einsum("kmn,kpn->kmp", gd, gam)
-    lam = np.linalg.solve(gram, w[..., None])[..., 0]
-    return np.asarray(np.einsum("kmn,km->kn", gd, lam), dtype=np.float64)
+__all__ = ["closed_form_performance", "constrained_peers"]
 
 
 def _back_to_back_us(com: Any, poses: np.ndarray) -> float:
@@ -83,6 +48,8 @@ def closed_form_performance(n_samples: int = 3000, batch: int = TRAJECTORY_BATCH
     x = np.linspace(*sch.stroke, n_samples)
     poses = np.stack([x, np.full(n_samples, CLEARANCE), np.zeros(n_samples)], axis=1)
     gams = act.effectiveness_many(x, CLEARANCE)
+    sheet = MaglevSheet(act, n)
+    xl = x.tolist()
     ds = sch.full_weights_many(x)
 
     def ours(j: int) -> object:
@@ -95,7 +62,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = TRAJECTORY_BATCH
 
     def raw_numpy(j: int) -> object:
         """Eq. 16 in numpy, Γ built."""
-        return numpy_commutation(act, n, WRENCH, float(x[j]), CLEARANCE)
+        return maglev_all_coils(sheet, WRENCH, xl[j], CLEARANCE)
 
     def raw_eq16_only(j: int) -> object:
         """The numpy solve alone, Γ given."""
@@ -116,7 +83,7 @@ def closed_form_performance(n_samples: int = 3000, batch: int = TRAJECTORY_BATCH
     xb = np.linspace(*sch.stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
     ours_tp = throughput(lambda: act.commutate_trajectory(wb, xb, CLEARANCE, n_active=n), batch)
-    raw_tp = throughput(lambda: numpy_batched_commutation(act, n, wb, xb, CLEARANCE), batch)
+    raw_tp = throughput(lambda: maglev_all_coils_batch(sheet, wb, xb, CLEARANCE), batch)
     ours_t, base = times["ours_plan_step"], times["numpy_with_gamma_build"]
     return {
         "per_sample": times,
@@ -132,39 +99,6 @@ def closed_form_performance(n_samples: int = 3000, batch: int = TRAJECTORY_BATCH
         "trajectory_batch": batch,
         "n_active": n,
     }
-
-
-def _raw_qpsolvers_daqp() -> Any:
-    """qpsolvers → DAQP as a user calls it: one ``solve_qp`` per sample (scaled QP)."""
-    import qpsolvers
-
-    def solve(gam: np.ndarray, w: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Any:
-        sq = np.sqrt(d)
-        n = d.shape[0]
-        x = qpsolvers.solve_qp(
-            np.eye(n), np.zeros(n), A=gam * sq, b=w, lb=lo / sq, ub=hi / sq, solver="daqp"
-        )
-        return x * sq
-
-    return solve
-
-
-def _raw_cvxpy(m: int, n: int) -> Any:
-    """cvxpy with Parameters (DPP) as a user writes it, solved by Clarabel."""
-    import cvxpy as cp
-
-    u = cp.Variable(n)
-    a, b = cp.Parameter((m, n)), cp.Parameter(m)
-    lb, ub = cp.Parameter(n), cp.Parameter(n)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(u)), [a @ u == b, u >= lb, u <= ub])
-
-    def solve(gam: np.ndarray, w: np.ndarray, d: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Any:
-        sq = np.sqrt(d)
-        a.value, b.value, lb.value, ub.value = gam * sq, w, lo / sq, hi / sq
-        prob.solve(solver=cp.CLARABEL)
-        return u.value * sq
-
-    return solve
 
 
 def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dict[str, Any]:
@@ -189,7 +123,7 @@ def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dic
     ours = allocator.Allocator("daqp")
     cases: dict[str, Any] = {"ours_daqp": lambda j: ours.solve_arrays(*data[j % k])}
     if "qpsolvers:daqp" in avail:
-        raw_q = _raw_qpsolvers_daqp()
+        raw_q = raw_qpsolvers_daqp()
         ours_q = allocator.Allocator("qpsolvers:daqp")
         cases["raw_qpsolvers_daqp"] = lambda j: raw_q(*data[j % k])
         cases["ours_qpsolvers_daqp"] = lambda j: ours_q.solve_arrays(*data[j % k])
@@ -201,7 +135,7 @@ def constrained_peers(samples: list[Any], n_samples: int, cvxpy_cap: int) -> dic
             ratios[f"speedup_vs_{name}"] = out[name]["median_us"] / best
     if "cvxpy" in avail:
         m, n = data[0][0].shape
-        raw_c = _raw_cvxpy(m, n)
+        raw_c = raw_cvxpy(m, n)
         ours_c = allocator.Allocator("cvxpy")
         kc = min(cvxpy_cap, k)
         tc = time_warm_and_interleaved(

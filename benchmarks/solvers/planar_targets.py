@@ -7,11 +7,11 @@ between samples):
 The closed-form step is also timed at rotated poses (``planar_plan_step_rotated``), where
 the model takes its general branch; the ratios use the zero-rotation poses of the baseline.
 
-* **the numpy sample** (:func:`planar_numpy_sample`): what a user writes from §3.2-3.3,
+* **the numpy sample** (:func:`~benchmarks.solvers.baselines.planar_sample`): what a user writes from §3.2-3.3,
   vectorised over the coils with no Python loop per coil. It computes the weights of all
   84 coils, keeps those with d > 0, builds their Γ (6 × a) and solves the 6 × 6 system of
   eq. 16. ``planar_step_ratio`` = closed-form ``plan.step`` / it (goal <= 0.5);
-* **batched numpy** (:func:`planar_numpy_batch`): the same over k samples, every coil in
+* **batched numpy** (:func:`~benchmarks.solvers.baselines.planar_batch`): the same over k samples, every coil in
   the batch (d = 0 drops the others). ``planar_run_ratio`` = ``plan.run`` samples/s /
   numpy's (goal >= 2.5): ``plan.run`` takes the planar model's compiled closed form
   (:mod:`allocator.emit`, ``PlanarModel.emit_c``), the numpy path without a C compiler;
@@ -34,7 +34,7 @@ import allocator
 from plants.maglev.planar.actuator import PlanarMaglevActuator
 
 from ..timing import throughput, time_warm_and_interleaved
-from .targets import RawDaqp
+from .baselines import PlanarSheet, RawDaqp, planar_batch, planar_sample
 
 __all__ = [
     "PLANAR_GOALS",
@@ -50,73 +50,18 @@ PLANAR_GOALS = {"planar_step_ratio": 0.5, "planar_run_ratio": 2.5, "planar_daqp_
 SAMPLE_US = 250.0
 
 
-class _Sheet:
-    """What the numpy user reads off the data sheet once: coils, sizes, constants."""
-
-    def __init__(self, act: PlanarMaglevActuator) -> None:
-        p = act.params
-        self.c = np.asarray(act.coil_positions)
-        o = np.asarray(act.coil_orientations)
-        self.o = o.astype(np.float64)
-        self.tn, self.lam, self.h = p.tau_n, p.lam, p.com_height
-        self.k, self.kt = p.k, p.k_t
-        self.hx = np.where(o == 0, 0.75 * p.tau_n, 2.25 * p.tau_n)
-        self.hy = np.where(o == 0, 2.25 * p.tau_n, 0.75 * p.tau_n)
-        self.inner, self.ramp = p.array_side / 2 - p.edge_margin, p.ramp
-
-
-def _weights(s: _Sheet, x: Any, y: Any) -> Any:
-    """§3.3 at zero rotation, elementwise over the coils (x, y broadcast against them)."""
-    dx, dy = x - s.c[:, 0], y - s.c[:, 1]
-    r = np.maximum(np.abs(dx) + s.hx, np.abs(dy) + s.hy) - s.inner
-    d = 0.5 + 0.5 * np.cos(np.pi * np.clip(r, 0.0, s.ramp) / s.ramp)
-    return np.where(r <= 0.0, 1.0, np.where(r >= s.ramp, 0.0, d)), dx, dy
-
-
-def _gamma(s: _Sheet, dx: Any, dy: Any, o: Any, pz: float) -> Any:
-    """§3.2 at zero rotation, Γ (6, ...) of coils at offsets dx, dy (translator − coil)."""
-    amp = math.exp(-s.lam * pz)
-    phx, phy = (np.pi / s.tn) * dx, (np.pi / s.tn) * dy
-    ph = phx + o * (phy - phx)  # the coil's wave: x (orientation 0) or y (1)
-    f = s.k * amp * np.sin(ph)
-    fz = s.k * amp * np.cos(ph)
-    t = s.kt * amp * np.sin(phy + o * (phx - phy))
-    fx, fy = f - o * f, o * f
-    tx, ty = -(t - o * t), o * t
-    arm = pz + s.h  # r = (−dx, −dy, −(pz + h))
-    return np.stack(
-        [fx, fy, fz, tx - dy * fz + arm * fy, ty - arm * fx + dx * fz, dy * fx - dx * fy]
-    )
-
-
-def planar_numpy_sample(
-    s: _Sheet, w: np.ndarray, x: float, y: float, pz: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. 16 at one pose, as a user writes it: (coils, Γ (6, a), d (a,), i (a,))."""
-    d_all, dx, dy = _weights(s, x, y)
-    on = np.flatnonzero(d_all > 0.0)
-    d = d_all[on]
-    gam = _gamma(s, dx[on], dy[on], s.o[on], pz)
-    gd = gam * d
-    return on, gam, d, gd.T @ np.linalg.solve(gd @ gam.T, w)
-
-
-def planar_numpy_batch(
-    s: _Sheet, w: np.ndarray, x: np.ndarray, y: np.ndarray, pz: float
-) -> np.ndarray:
-    """:func:`planar_numpy_sample` over k samples, all 84 coils: currents (k, 84)."""
-    d, dx, dy = _weights(s, x[:, None], y[:, None])
-    gam = _gamma(s, dx, dy, s.o, pz).transpose(1, 0, 2)  # (k, 6, 84)
-    gd = gam * d[:, None, :]
-    lam = np.linalg.solve(np.einsum("kmn,kpn->kmp", gd, gam), w[..., None])
-    return np.asarray(np.einsum("kmn,kmr->kn", gd, lam), dtype=np.float64)
+#: The baselines under the names this module gave them before they moved to
+#: :mod:`benchmarks.solvers.baselines`.
+_Sheet = PlanarSheet
+planar_numpy_sample = planar_sample
+planar_numpy_batch = planar_batch
 
 
 def planar_targets(quick: bool = False) -> dict[str, Any]:
     """The three planar ratios and their absolute times, measured side by side."""
     act = PlanarMaglevActuator()
     p = act.params
-    s = _Sheet(act)
+    s = PlanarSheet(act)
     k = 300 if quick else 2000
     (x0, x1), (y0, y1) = act.schedule().stroke
     t = np.linspace(0.02, 0.98, k)
@@ -130,7 +75,7 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     sched = act.schedule()
     acts = [sched.active(poses[j : j + 1])[0] for j in range(k)]
     cases: dict[str, Any] = {
-        "planar_numpy_sample": lambda j: planar_numpy_sample(s, w, xl[j], yl[j], pz),
+        "planar_numpy_sample": lambda j: planar_sample(s, w, xl[j], yl[j], pz),
         "planar_plan_step": lambda j: plan.step(w, poses[j]),
         # the same poses turned by 0.3, -0.2 and 1 mrad: the general (rotated) branch
         "planar_plan_step_rotated": lambda j: plan.step(w, turned[j]),
@@ -146,7 +91,7 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
         prev = np.zeros(act.n_coils)
 
         def numpy_then_daqp(j: int) -> object:
-            coils, gam, d, _i = planar_numpy_sample(s, w, xl[j], yl[j], pz)
+            coils, gam, d, _i = planar_sample(s, w, xl[j], yl[j], pz)
             cap = d * p.peak_current
             base = a * prev[coils]
             lo = np.maximum(-cap, base - span)
@@ -175,7 +120,7 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     run_plan = act.plan()
     run_plan.compiled = True
     ours_tp = throughput(lambda: run_plan.run(wb, pb), batch, repeat=3)
-    numpy_tp = throughput(lambda: planar_numpy_batch(s, wb, xb, yb, pz), batch, repeat=3)
+    numpy_tp = throughput(lambda: planar_batch(s, wb, xb, yb, pz), batch, repeat=3)
     out["batch"] = batch
     out["plan_run_samples_per_s"] = ours_tp
     out["numpy_run_samples_per_s"] = numpy_tp

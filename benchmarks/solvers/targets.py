@@ -1,16 +1,16 @@
 """The engine's speed targets, each measured side by side with the baseline a user writes.
 
-Two baselines, written out as a user would:
+Two baselines, written out as a user would (:mod:`benchmarks.solvers.baselines`):
 
-* **the numpy sample** (:func:`numpy_sample`): 5 active coils, w = [10, 10, 0] N,
-  pz = 2 mm, px swept over the stroke. It finds the active coils' indices from the
-  pitch, builds their Γ (3 × 5) and raised-cosine weights, and calls
-  ``np.linalg.solve`` for eq. 16; batched over k samples for ``run``
-  (:func:`numpy_batch`);
-* **the raw DAQP call** (:class:`RawDaqp`) on a bound-limited 3 × 6 problem:
-  ``daqp.solve(H, f, A, bupper, blower, sense)`` with H = 2·diag(1/d), f, the
-  constraint matrix [I; Γ] and sense prebuilt, the two bound vectors concatenated in
-  the loop.
+* **the numpy sample** (:func:`~benchmarks.solvers.baselines.maglev_sample`): 5 active
+  coils, w = [10, 10, 0] N, pz = 2 mm, px swept over the stroke. It finds the active
+  coils' indices from the pitch, builds their Γ (3 × 5) and raised-cosine weights, and
+  calls ``np.linalg.solve`` for eq. 16; batched over k samples for ``run``
+  (:func:`~benchmarks.solvers.baselines.maglev_batch`);
+* **the raw DAQP call** (:class:`~benchmarks.solvers.baselines.RawDaqp`) on a
+  bound-limited 3 × 6 problem: ``daqp.solve(H, f, A, bupper, blower, sense)`` with
+  H = 2·diag(1/d), f, the constraint matrix [I; Γ] and sense prebuilt, the two bound
+  vectors concatenated in the loop.
 
 The ratios (ours / baseline time, or baseline / ours throughput for ``run``) go into
 the ``performance`` object of ``solvers/results.json``; they are never asserted in
@@ -19,7 +19,6 @@ tests (absolute times vary 3× between machines, ratios much less).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -32,8 +31,9 @@ from plants.maglev.actuator import LinearMaglevActuator
 
 from ..constants import CLEARANCE, N_ACTIVE, TRAJECTORY_BATCH, WARM_BLOCK, WRENCH
 from ..timing import throughput, time_warm_and_interleaved
+from .baselines import MaglevSheet, RawDaqp, maglev_batch, maglev_sample
 
-__all__ = ["GOALS", "RawDaqp", "engine_targets", "numpy_batch", "numpy_sample", "targets_section"]
+__all__ = ["GOALS", "engine_targets", "targets_section"]
 
 #: The goals of the engine issue (ours / baseline; ``plan_run_ratio``: baseline / ours).
 GOALS = {
@@ -43,81 +43,6 @@ GOALS = {
     "typed_solve_ratio": 2.0,
     "plan_run_ratio": 2.5,
 }
-
-
-class _Geometry:
-    """What the numpy user reads off the actuator once: pitch, centres, constants."""
-
-    def __init__(self, act: LinearMaglevActuator, n_active: int) -> None:
-        p, sch = act.params, act.scheme(n_active)
-        self.n = n_active
-        self.c = np.asarray(act.coil_centres)
-        self.tau, self.lam, self.kx, self.kz = p.tau_n, p.lam, p.k_x, p.k_z
-        self.arm = p.force_depth + p.com_height
-        self.pitch, self.rmin = sch.pitch, sch.r_min
-        self.amin, self.amax = sch.alphas[0], sch.alphas[-1]
-        self.first0 = sch.first_coil(0)
-        self.offsets = np.arange(n_active)
-
-
-def numpy_sample(g: _Geometry, w: np.ndarray, px: float, pz: float) -> tuple[np.ndarray, ...]:
-    """Eq. 16 at one pose, as a user writes it: returns (coils, Γ (3, n), d (n,), i (n,))."""
-    alpha = min(max(math.floor((px - g.rmin) / g.pitch), g.amin), g.amax)
-    coils = alpha + g.first0 + g.offsets
-    c = g.c[coils]
-    phi = np.pi * (px - c) / g.tau
-    amp = math.exp(-g.lam * pz)
-    fx = g.kx * amp * np.sin(phi)
-    fz = g.kz * amp * np.cos(phi)
-    gam = np.array([fx, fz, (px - c) * fz - (g.arm + pz) * fx])
-    cw = math.cos(math.pi * (px - alpha * g.pitch - g.rmin) / g.pitch)
-    d = np.ones(g.n)
-    d[0] = 0.5 + 0.5 * cw
-    d[-1] = 0.5 - 0.5 * cw
-    gd = gam * d
-    return coils, gam, d, gd.T @ np.linalg.solve(gd @ gam.T, w)
-
-
-def numpy_batch(g: _Geometry, w: np.ndarray, px: np.ndarray, pz: float) -> np.ndarray:
-    """:func:`numpy_sample` batched over k samples: currents of the active coils (k, n)."""
-    alpha = np.clip(np.floor((px - g.rmin) / g.pitch), g.amin, g.amax)
-    coils = (alpha.astype(np.intp) + g.first0)[:, None] + g.offsets
-    c = g.c[coils]
-    x = px[:, None]
-    phi = np.pi * (x - c) / g.tau
-    amp = math.exp(-g.lam * pz)
-    fx = g.kx * amp * np.sin(phi)
-    fz = g.kz * amp * np.cos(phi)
-    gam = np.stack([fx, fz, (x - c) * fz - (g.arm + pz) * fx], axis=1)
-    cw = np.cos(np.pi * (px - alpha * g.pitch - g.rmin) / g.pitch)
-    d = np.ones((px.shape[0], g.n))
-    d[:, 0] = 0.5 + 0.5 * cw
-    d[:, -1] = 0.5 - 0.5 * cw
-    gd = gam * d[:, None, :]
-    lam = np.linalg.solve(np.einsum("kmn,kpn->kmp", gd, gam), w[..., None])
-    return np.asarray(np.einsum("kmn,kmr->kn", gd, lam), dtype=np.float64)
-
-
-class RawDaqp:
-    """One-shot ``daqp.solve`` of min i'D⁻¹i s.t. Γi = w, lo <= i <= hi (a user's call)."""
-
-    def __init__(self, gam: np.ndarray, d: np.ndarray) -> None:
-        import daqp
-
-        m, n = gam.shape
-        self.solve_fn = daqp.solve
-        self.h = np.ascontiguousarray(2.0 * np.diag(1.0 / d))
-        self.f = np.zeros(n)
-        self.a = np.ascontiguousarray(gam)  # DAQP: the first n bounds are simple bounds
-        self.sense = np.concatenate([np.zeros(n), np.full(m, 5)]).astype(np.int32)
-
-    def __call__(self, w: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        x, _fval, flag, _info = self.solve_fn(
-            self.h, self.f, self.a, np.concatenate([hi, w]), np.concatenate([lo, w]), self.sense
-        )
-        if flag < 1:
-            raise RuntimeError(f"raw daqp failed: exit flag {flag}")
-        return np.asarray(x)
 
 
 def _bound_limited(act: LinearMaglevActuator, k: int) -> list[tuple[np.ndarray, ...]]:
@@ -155,7 +80,7 @@ def _bound_limited(act: LinearMaglevActuator, k: int) -> list[tuple[np.ndarray, 
 def engine_targets(quick: bool = False) -> dict[str, Any]:
     """Every target of the engine issue, measured side by side (warm medians)."""
     act = LinearMaglevActuator()
-    g = _Geometry(act, N_ACTIVE)
+    g = MaglevSheet(act, N_ACTIVE)
     k = 300 if quick else 2000
     x = np.linspace(*act.scheme(N_ACTIVE).stroke, k)
     xs = x.tolist()
@@ -169,7 +94,7 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
     cols = [model.effectiveness_at(pt, c) for pt, (c, _) in zip(pts, acts, strict=True)]
     wl = w.tolist()
     cases: dict[str, Any] = {
-        "numpy_sample": lambda j: numpy_sample(g, w, xs[j], CLEARANCE),
+        "numpy_sample": lambda j: maglev_sample(g, w, xs[j], CLEARANCE),
         "commutate": lambda j: act.commutate(w, xs[j], CLEARANCE, n_active=N_ACTIVE),
         "plan_step": lambda j: plan.step(w, poses[j]),
         "part_schedule_active_at": lambda j: sched.active_at(pts[j]),
@@ -185,7 +110,7 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
         peak = float(p.peak_current)
 
         def numpy_then_daqp(j: int) -> object:
-            _, gam, d, _i = numpy_sample(g, w, xs[j], CLEARANCE)
+            _, gam, d, _i = maglev_sample(g, w, xs[j], CLEARANCE)
             # H = 2 diag(1/d) depends on the pose; a weight of 0 (a coil faded out at a
             # switch) is pinned by its box [0, 0], so a floor keeps H finite
             raw = RawDaqp(gam, np.maximum(d, 1e-9))
@@ -242,7 +167,7 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
     for _ in range(-(-(2**17) // batch) + 1):  # warm by use: past the plan's compile point
         plan.run(wb, pb)
     ours_tp = throughput(lambda: plan.run(wb, pb), batch)
-    numpy_tp = throughput(lambda: numpy_batch(g, wb, xb, CLEARANCE), batch)
+    numpy_tp = throughput(lambda: maglev_batch(g, wb, xb, CLEARANCE), batch)
     out["plan_run_samples_per_s"] = ours_tp
     out["numpy_run_samples_per_s"] = numpy_tp
     out["plan_run_ratio"] = ours_tp / numpy_tp
