@@ -380,6 +380,9 @@ def float_list(value: object, m: int) -> list[float] | None:
                 return None
     else:
         return None
+    total = sum(vals)  # NaN or ±inf when an entry is; an overflow sends it to the loop
+    if total - total == 0.0:
+        return vals
     for v in vals:
         if not _isfinite(v):
             return None

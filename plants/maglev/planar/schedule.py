@@ -143,6 +143,7 @@ class PlanarSchedule:
         self.sigma_floor = float(p.sigma_floor)
         self._scale = np.array([1.0, 1.0, 1.0] + [2.0 / p.array_side] * 3)
         self._floor2 = self.sigma_floor**2 * np.eye(6)
+        self._scale_col = self._scale[:, None]
 
     def __repr__(self) -> str:
         return f"PlanarSchedule(n_active={self.n_active}, HPPA-like)"
@@ -199,7 +200,12 @@ class PlanarSchedule:
         c = self.model.coil_positions
         dx = c[None, :, 0] - poses[:, 0:1]
         dy = c[None, :, 1] - poses[:, 1:2]
-        if poses[:, 3:6].any():
+        if poses.shape[0] == 1:  # one pose: the rotation test on floats
+            ax, ay, az = poses[0, 3:6].tolist()
+            turned = ax != 0.0 or ay != 0.0 or az != 0.0
+        else:
+            turned = bool(poses[:, 3:6].any())
+        if turned:
             r00, r01, _, r10, r11, _, r20, r21, _ = rotation_entries(poses)
             dz = -poses[:, 2:3]
             qx = r00 * dx + r10 * dy + r20 * dz  # q = Rᵀ(c − p), as in the model
@@ -209,7 +215,9 @@ class PlanarSchedule:
         s = np.maximum(np.abs(qx) + self._hx, np.abs(qy) + self._hy) - self._inner
         ramp = self.params.ramp
         # cos(0) = 1 and cos(π ± 1 ulp) = −1 exactly: d = 1 for s <= 0, d = 0 for s >= ramp
-        return np.asarray(0.5 + 0.5 * np.cos(np.clip(s, 0.0, ramp) * (np.pi / ramp)))
+        # min(max(s, 0), ramp): np.clip's result, without its Python-level dispatch
+        clipped = np.minimum(np.maximum(s, 0.0), ramp)
+        return np.asarray(0.5 + 0.5 * np.cos(clipped * (np.pi / ramp)))
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """Active coils (k, n_active) and weights, padded with weight-0 coils; checked.
@@ -222,12 +230,14 @@ class PlanarSchedule:
         poses = _poses(poses, finite=True)
         d_all = self.weights(poses)
         on = d_all > 0.0
-        if int(on.sum(axis=1).max()) > self.n_active:  # impossible by capacity(); kept honest
+        one = poses.shape[0] == 1
+        most = int(np.count_nonzero(on)) if one else int(on.sum(axis=1).max())
+        if most > self.n_active:  # impossible by capacity(); kept honest
             raise ProblemError(
-                f"schedule: {int(on.sum(axis=1).max())} coils have weight > 0, more than the "
-                f"capacity n_active = {self.n_active}"
+                f"schedule: {most} coils have weight > 0, more than the capacity n_active = "
+                f"{self.n_active}"
             )
-        if poses.shape[0] == 1:  # the coils with d > 0 in index order, then the others
+        if one:  # the coils with d > 0 in index order, then the others
             coils = np.concatenate((np.flatnonzero(on[0]), np.flatnonzero(~on[0])))
             coils = coils[: self.n_active][None, :]
             d = d_all[:, coils[0]]
@@ -247,8 +257,13 @@ class PlanarSchedule:
         return np.sqrt(np.maximum(lam, 0.0))
 
     def _check_rank(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> None:
-        gs = self.model.effectiveness(poses, coils) * self._scale[None, :, None]  # S Γ
-        gram = (gs * d[:, None, :]) @ gs.transpose(0, 2, 1)  # S Γ D Γᵀ S
+        gam = self.model.effectiveness(poses, coils)
+        if poses.shape[0] == 1:  # one pose on 2-D arrays (no stacked broadcasting)
+            gs1 = gam[0] * self._scale_col  # S Γ
+            gram = (gs1 * d[0]) @ gs1.T  # S Γ D Γᵀ S
+        else:
+            gs = gam * self._scale[None, :, None]
+            gram = (gs * d[:, None, :]) @ gs.transpose(0, 2, 1)
         gram -= self._floor2
         try:  # σ_min >= floor  <=>  S Γ D Γᵀ S − floor² I is positive definite
             np.linalg.cholesky(gram)
