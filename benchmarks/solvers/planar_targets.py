@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 import allocator
+from allocator.backends.closed_form import min_norm
 from plants.maglev.planar.actuator import PlanarMaglevActuator
 
 from ..timing import throughput, time_warm_and_interleaved
@@ -73,14 +74,18 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     xl, yl = xs.tolist(), ys.tolist()
     plan = act.plan()
     sched = act.schedule()
-    acts = [sched.active(poses[j : j + 1])[0] for j in range(k)]
+    acts = [sched.active(poses[j : j + 1]) for j in range(k)]
+    gams = [act.model._gamma(poses[j : j + 1], acts[j][0]) for j in range(k)]
+    w3 = w[None, :, None]
     cases: dict[str, Any] = {
         "planar_numpy_sample": lambda j: planar_sample(s, w, xl[j], yl[j], pz),
         "planar_plan_step": lambda j: plan.step(w, poses[j]),
         # the same poses turned by 0.3, -0.2 and 1 mrad: the general (rotated) branch
         "planar_plan_step_rotated": lambda j: plan.step(w, turned[j]),
         "part_schedule_active": lambda j: sched.active(poses[j : j + 1]),
-        "part_model_effectiveness": lambda j: act.model._gamma(poses[j : j + 1], acts[j]),
+        "part_model_effectiveness": lambda j: act.model._gamma(poses[j : j + 1], acts[j][0]),
+        # eq. 16 on the active coils' Γ and weights, as the step calls it
+        "part_min_norm": lambda j: min_norm(gams[j], acts[j][1], w3),
     }
     have_daqp = "daqp" in allocator.available_backends()
     if have_daqp:
@@ -162,17 +167,37 @@ def planar_targets_section(perf: dict[str, Any]) -> str:
         rows.append([key, ours, base, tg[key], f"{sign} {goal:g}", verdict])
     step = med["planar_plan_step"]
     parts = med["part_schedule_active"] + med["part_model_effectiveness"]
+    solve = med.get("part_min_norm", float("nan"))
+    sched_share = med["part_schedule_active"] / med["planar_numpy_sample"]
     where = (
         f"Where the closed-form `plan.step`'s {step:.1f} µs ({100 * step / SAMPLE_US:.0f} % of "
         f"a {SAMPLE_US:.0f} µs sample at 4 kHz) go: the schedule's `active` (the weights of "
         f"84 coils, the padding to {tg['n_active']} coils and the σ_min test, which "
         f"evaluates Γ) {med['part_schedule_active']:.1f} µs, the model's Γ of the "
         f"{tg['n_active']} coils {med['part_model_effectiveness']:.1f} µs (the plan reuses the "
-        f"σ_min test's), the rest ({step - parts:.1f} µs with the Γ counted once more) the "
-        "engine's checks, eq. 16 and its judge, and the result. At a rotated pose (0.3, "
+        f"σ_min test's), eq. 16 on those coils (`min_norm`: the equilibration, the 6 × 6 "
+        f"Gram matrix, its Hadamard ratio and the LAPACK solve) {solve:.1f} µs, the rest "
+        f"({step - parts - solve:.1f} µs with the Γ counted once more) the engine's checks, "
+        "the judge of the answer and the result. The schedule's part alone is "
+        f"{sched_share:.2f}× the numpy sample, which computes the same weights"
+        + (
+            f" (above the goal {PLANAR_GOALS['planar_step_ratio']:g} on its own)"
+            if sched_share > PLANAR_GOALS["planar_step_ratio"]
+            else ""
+        )
+        + ". At a rotated pose (0.3, "
         f"−0.2, 1 mrad) the step takes {med['planar_plan_step_rotated']:.1f} µs: Γ and the "
         "weights then take the general branch (the rotation, per-coil phases)."
     )
+    if "planar_plan_step_daqp" in med:
+        daqp = med["planar_plan_step_daqp"]
+        where += (
+            f" The DAQP step ({daqp:.1f} µs, against {med['planar_numpy_then_raw_daqp']:.1f} µs "
+            "for the numpy sample, the peak box and slew window and one raw `daqp.solve`) "
+            f"shares the schedule's {med['part_schedule_active']:.1f} µs and the Γ; the other "
+            f"{daqp - parts:.1f} µs are the box of the active coils (peak and slew window), "
+            "the scaled DAQP solve with its judge, and the result."
+        )
     timing_rows = [
         [n, v["median_us"], v["interleaved_median_us"]] for n, v in tg["timings"].items()
     ]

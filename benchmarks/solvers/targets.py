@@ -26,6 +26,7 @@ import numpy as np
 import allocator
 from allocator import AllocationProblem, Limits
 from allocator.backends.closed_form import solve_one
+from allocator.backends.daqp_ import DEFAULT_SETTINGS
 from allocator.limits import Amplifier
 from plants.maglev.actuator import LinearMaglevActuator
 
@@ -33,8 +34,16 @@ from ..constants import CLEARANCE, N_ACTIVE, TRAJECTORY_BATCH, WARM_BLOCK, WRENC
 from ..timing import throughput, time_warm_and_interleaved
 from .baselines import MaglevSheet, RawDaqp, maglev_batch, maglev_sample
 
-__all__ = ["GOALS", "engine_targets", "targets_section"]
+__all__ = [
+    "CONSTRUCTION_GOAL_US",
+    "GOALS",
+    "engine_targets",
+    "targets_section",
+    "where_the_time_goes",
+]
 
+#: design.md: ``AllocationProblem`` and ``Limits`` construction at most this each [µs].
+CONSTRUCTION_GOAL_US = 5.0
 #: The goals of the engine issue (ours / baseline; ``plan_run_ratio``: baseline / ours).
 GOALS = {
     "commutate_ratio": 0.5,
@@ -75,6 +84,37 @@ def _bound_limited(act: LinearMaglevActuator, k: int) -> list[tuple[np.ndarray, 
     if not out:
         raise RuntimeError("no bound-limited 3 x 6 problem found along the 6-coil stroke")
     return out
+
+
+def _daqp_workspace(probs: list[tuple[np.ndarray, ...]]) -> Any:
+    """DAQP's own share of a typed solve: one persistent ``daqp.Model`` (H = I) updated
+    with the scaled data Γ√d, [lo/√d, w], [hi/√d, w] (prepared beforehand) and solved
+    from an empty working set, as :mod:`allocator.backends.daqp_` sends it."""
+    import daqp
+
+    m, n = probs[0][0].shape
+    data = []
+    for gam, w, d, lo, hi in probs:
+        sq = np.sqrt(d)
+        data.append(
+            (
+                np.ascontiguousarray(gam * sq),
+                np.concatenate([hi / sq, w]),
+                np.concatenate([lo / sq, w]),
+            )
+        )
+    sense = np.concatenate([np.zeros(n), np.full(m, 5)]).astype(np.int32)
+    model = daqp.Model()
+    a0, bu0, bl0 = data[0]
+    model.setup(np.eye(n), np.zeros(n), a0.copy(), bu0.copy(), bl0.copy(), sense)
+    model.settings = dict(DEFAULT_SETTINGS)
+
+    def call(j: int) -> object:
+        a, bu, bl = data[j]
+        model.update(A=a, bupper=bu, blower=bl, sense=sense)
+        return model.solve()
+
+    return call
 
 
 def engine_targets(quick: bool = False) -> dict[str, Any]:
@@ -141,11 +181,21 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
             gm, ww, dd, _lo, _hi = probs[j % nprob]
             return AllocationProblem(gm, ww, dd, limits=lims[j % nprob])
 
+        # where the typed call's time goes: the solve of a ready problem, and DAQP's own
+        # share (its workspace updated with the scaled data and solved, nothing else)
+        ready = [
+            AllocationProblem(gm, ww, dd, limits=lim)
+            for (gm, ww, dd, _, _), lim in zip(probs, lims, strict=True)
+        ]
+        workspace = _daqp_workspace(probs)
+
         cases.update(
             raw_daqp=raw_daqp,
             typed_solve=typed_solve,
             limits_construction=limits_only,
             problem_construction=problem_only,
+            part_typed_solve_only=lambda j: typed.solve(ready[j % nprob]),
+            part_daqp_workspace=lambda j: workspace(j % nprob),
         )
     times = time_warm_and_interleaved(cases, k, block=WARM_BLOCK)
     med = {name: float(v["median_us"]) for name, v in times.items()}
@@ -160,6 +210,10 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
             "limits": med["limits_construction"],
             "raw": med["raw_daqp"],
         }
+        out["construction_met"] = (
+            med["problem_construction"] <= CONSTRUCTION_GOAL_US
+            and med["limits_construction"] <= CONSTRUCTION_GOAL_US
+        )
     batch = 20_000 if quick else TRAJECTORY_BATCH
     xb = np.linspace(*act.scheme(N_ACTIVE).stroke, batch)
     wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
@@ -197,6 +251,64 @@ _WHAT = {
 }
 
 
+def where_the_time_goes(tg: dict[str, Any], med: dict[str, float]) -> str:
+    """The Markdown bullets of where each per-sample target's time goes, from the parts
+    timed beside it (``med``: warm medians [µs]); a ratio that misses its goal says how
+    far the parts alone already are from it."""
+    base = med["numpy_sample"]
+    lines = []
+    step = med["plan_step"]
+    three = (
+        med["part_schedule_active_at"] + med["part_model_effectiveness_at"] + med["part_solve_one"]
+    )
+    verdict = "met" if tg["met"]["plan_step_ratio"] else "missed"
+    floor = three / base
+    lines.append(
+        f"- `plan_step_ratio` ({verdict}): `plan.step` {step:.2f} µs = the schedule's "
+        f"`active_at` {med['part_schedule_active_at']:.2f} + the model's `effectiveness_at` "
+        f"{med['part_model_effectiveness_at']:.2f} + `solve_one` {med['part_solve_one']:.2f} "
+        f"µs (together {three:.2f} µs, {floor:.2f}× the numpy sample"
+        + (
+            f", above the goal {GOALS['plan_step_ratio']:g} on their own"
+            if floor > GOALS["plan_step_ratio"]
+            else ""
+        )
+        + f") + {step - three:.2f} µs of the plan: the wrench and pose checks, the checks "
+        "of the schedule's coil set and weights, the currents array and the result."
+    )
+    if "commutate" in med:
+        verdict = "met" if tg["met"]["commutate_ratio"] else "missed"
+        lines.append(
+            f"- `commutate_ratio` ({verdict}): `act.commutate` {med['commutate']:.2f} µs = "
+            f"`plan.step` {step:.2f} µs {med['commutate'] - step:+.2f} µs (the cached plan's "
+            "lookup by its options and `reset`; the pose arrives as floats, which saves the "
+            "conversion of an array)."
+        )
+    if "plan_step_daqp" in med:
+        verdict = "met" if tg["met"]["plan_step_daqp_ratio"] else "missed"
+        lines.append(
+            f"- `plan_step_daqp_ratio` ({verdict}): the DAQP step {med['plan_step_daqp']:.2f} "
+            f"µs against {med['numpy_then_raw_daqp']:.2f} µs for the numpy sample and one raw "
+            "`daqp.solve`."
+        )
+    if "typed_solve" in med:
+        verdict = "met" if tg["met"]["typed_solve_ratio"] else "missed"
+        raw = med["raw_daqp"]
+        cons = med["problem_construction"] + med["limits_construction"]
+        solve = med["part_typed_solve_only"]
+        ws = med["part_daqp_workspace"]
+        lines.append(
+            f"- `typed_solve_ratio` ({verdict}): {med['typed_solve']:.2f} µs = `Limits` "
+            f"{med['limits_construction']:.2f} + `AllocationProblem` "
+            f"{med['problem_construction']:.2f} + the solve of a ready problem {solve:.2f} µs, "
+            f"of which DAQP's own workspace update and solve {ws:.2f} µs; the other "
+            f"{solve - ws:.2f} µs are the scaling by √d, the fused judge (residual and bounds "
+            f"of the answer) and the result. The raw call takes {raw:.2f} µs: the two "
+            f"constructions and DAQP's share alone are {(cons + ws) / raw:.2f}× it."
+        )
+    return "\n".join(lines)
+
+
 def targets_section(perf: dict[str, Any]) -> str:
     """The Markdown table of the engine's targets (measured against their baselines)."""
     from ..report import md_table
@@ -218,34 +330,20 @@ def targets_section(perf: dict[str, Any]) -> str:
     timing_rows = [[name, v["median_us"], v["interleaved_median_us"]] for name, v in times.items()]
     cons = tg.get("construction_us", {})
     med = {name: float(v["median_us"]) for name, v in times.items()}
-    parts = sum(med.get(k, 0.0) for k in med if k.startswith("part_"))
-    where = (
-        f"Where `plan.step`'s {med['plan_step']:.2f} µs go: the schedule's `active_at` "
-        f"{med.get('part_schedule_active_at', float('nan')):.2f} µs, the model's "
-        f"`effectiveness_at` {med.get('part_model_effectiveness_at', float('nan')):.2f} µs, "
-        f"`solve_one` {med.get('part_solve_one', float('nan')):.2f} µs (the three: "
-        f"{parts:.2f} µs); the rest ({med['plan_step'] - parts:.2f} µs) is the checks of the "
-        "wrench and pose, the result object and the currents array."
-    )
-    if "typed_solve" in med:
-        rest = med["typed_solve"] - med["problem_construction"] - med["limits_construction"]
-        where += (
-            f" The typed DAQP call's {med['typed_solve']:.2f} µs: `AllocationProblem` "
-            f"{med['problem_construction']:.2f} + `Limits` {med['limits_construction']:.2f} + "
-            f"the solve and its result {rest:.2f} µs (DAQP's update and solve plus our scaling "
-            f"and fused judge, on ~10 small numpy calls), against {med['raw_daqp']:.2f} µs for "
-            "the raw call."
-        )
+    where = where_the_time_goes(tg, med)
     return (
         "### The engine's targets\n\n"
         "Each ratio is ours / its baseline, measured side by side in one run (warm medians; "
         "`plan_run_ratio` is baseline time / ours, i.e. our samples per second over numpy's). "
-        "The baselines are written out in `benchmarks/solvers/targets.py` as a user would "
+        "The baselines are written out in `benchmarks/solvers/baselines.py` as a user would "
         "write them.\n\n"
         + md_table(["key", "ours", "baseline", "ratio", "goal", ""], rows, digits=3)
         + "\n\nConstruction: `AllocationProblem` "
         f"{cons.get('problem', float('nan')):.2f} µs, `Limits` {cons.get('limits', float('nan')):.2f} µs, "
-        f"against the raw DAQP call {cons.get('raw', float('nan')):.2f} µs (goal: each <= the raw call).\n\n"
+        f"against the raw DAQP call {cons.get('raw', float('nan')):.2f} µs (goal: <= "
+        f"{CONSTRUCTION_GOAL_US:g} µs each, design.md: "
+        f"{'met' if tg.get('construction_met') else 'missed'}).\n\n"
+        + "**Where the time goes** (parts timed side by side in the same run):\n\n"
         + where
         + "\n\n"
         + md_table(["case", "warm median [µs]", "interleaved median [µs]"], timing_rows, digits=3)
