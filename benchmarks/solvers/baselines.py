@@ -72,29 +72,40 @@ class MaglevSheet:
         self.offsets = np.arange(n_active)
 
 
-def _maglev_gamma(s: MaglevSheet, x: Any, c: Any, pz: float, axis: int) -> Any:
-    """Eqs. 3-6 at θ = 0: Γ rows (Fx, Fz, Ty) per ampere of coils at centres ``c``."""
+def _maglev_rows(s: MaglevSheet, x: Any, c: Any, pz: float) -> list[Any]:
+    """Eqs. 3-6 at θ = 0: the rows (Fx, Fz, Ty) of Γ per ampere of coils at centres ``c``
+    (k samples against their coils, stacked by the caller)."""
     phi = np.pi * (x - c) / s.tau
     amp = math.exp(-s.lam * pz)
     fx = s.kx * amp * np.sin(phi)
     fz = s.kz * amp * np.cos(phi)
-    return np.stack([fx, fz, (x - c) * fz - (s.arm + pz) * fx], axis=axis)
+    return [fx, fz, (x - c) * fz - (s.arm + pz) * fx]
 
 
-def _window(s: MaglevSheet, alpha: Any, px: Any, cos: Any = np.cos) -> tuple[Any, Any]:
-    """The raised-cosine weights of the window's first and last coil (``cos``:
-    :func:`math.cos` for one sample, as a user writes it for a scalar)."""
-    cw = cos(math.pi * (px - alpha * s.pitch - s.rmin) / s.pitch)
+def _window(s: MaglevSheet, alpha: Any, px: Any) -> tuple[Any, Any]:
+    """The raised-cosine weights of the window's first and last coil (k samples)."""
+    cw = np.cos(np.pi * (px - alpha * s.pitch - s.rmin) / s.pitch)
     return 0.5 + 0.5 * cw, 0.5 - 0.5 * cw
 
 
 def maglev_sample(s: MaglevSheet, w: np.ndarray, px: float, pz: float) -> tuple[np.ndarray, ...]:
-    """Eq. 16 at one pose on the active coils: (coils, Γ (3, a), d (a,), i (a,))."""
+    """Eq. 16 at one pose on the active coils: (coils, Γ (3, a), d (a,), i (a,)).
+
+    Written out inline (no helper calls): a one-sample baseline's cost is what a user's
+    loop body costs.
+    """
     alpha = min(max(math.floor((px - s.rmin) / s.pitch), s.amin), s.amax)
     coils = alpha + s.first0 + s.offsets
-    gam = _maglev_gamma(s, px, s.c[coils], pz, 0)
+    c = s.c[coils]
+    phi = np.pi * (px - c) / s.tau
+    amp = math.exp(-s.lam * pz)
+    fx = s.kx * amp * np.sin(phi)
+    fz = s.kz * amp * np.cos(phi)
+    gam = np.array([fx, fz, (px - c) * fz - (s.arm + pz) * fx])
+    cw = math.cos(math.pi * (px - alpha * s.pitch - s.rmin) / s.pitch)
     d = np.ones(s.n)
-    d[0], d[-1] = _window(s, alpha, px, math.cos)
+    d[0] = 0.5 + 0.5 * cw
+    d[-1] = 0.5 - 0.5 * cw
     gd = gam * d
     return coils, gam, d, gd.T @ np.linalg.solve(gd @ gam.T, w)
 
@@ -103,7 +114,7 @@ def maglev_batch(s: MaglevSheet, w: np.ndarray, px: np.ndarray, pz: float) -> np
     """:func:`maglev_sample` over k samples: currents of the active coils (k, a)."""
     alpha = np.clip(np.floor((px - s.rmin) / s.pitch), s.amin, s.amax)
     coils = (alpha.astype(np.intp) + s.first0)[:, None] + s.offsets
-    gam = _maglev_gamma(s, px[:, None], s.c[coils], pz, 1)
+    gam = np.stack(_maglev_rows(s, px[:, None], s.c[coils], pz), axis=1)
     d = np.ones((px.shape[0], s.n))
     d[:, 0], d[:, -1] = _window(s, alpha, px)
     gd = gam * d[:, None, :]
@@ -112,20 +123,30 @@ def maglev_batch(s: MaglevSheet, w: np.ndarray, px: np.ndarray, pz: float) -> np
 
 
 def maglev_all_coils(s: MaglevSheet, w: np.ndarray, px: float, pz: float) -> np.ndarray:
-    """Eq. 16 with Γ of all N coils and the full weights (0 outside the window): i (N,)."""
-    gam = _maglev_gamma(s, px, s.c, pz, 0)
+    """Eq. 16 with Γ of all N coils and the full weights (0 outside the window): i (N,).
+
+    Written out inline, as :func:`maglev_sample`.
+    """
+    c = s.c
+    phi = np.pi * (px - c) / s.tau
+    amp = math.exp(-s.lam * pz)
+    fx = s.kx * amp * np.sin(phi)
+    fz = s.kz * amp * np.cos(phi)
+    gam = np.array([fx, fz, (px - c) * fz - (s.arm + pz) * fx])
     alpha = min(max(math.floor((px - s.rmin) / s.pitch), s.amin), s.amax)
     first = alpha + s.first0
+    cw = math.cos(math.pi * (px - alpha * s.pitch - s.rmin) / s.pitch)
     d = np.zeros(s.n_coils)
     d[first : first + s.n] = 1.0
-    d[first], d[first + s.n - 1] = _window(s, alpha, px, math.cos)
+    d[first] = 0.5 + 0.5 * cw
+    d[first + s.n - 1] = 0.5 - 0.5 * cw
     gd = gam * d
     return np.asarray(gd.T @ np.linalg.solve(gd @ gam.T, w), dtype=np.float64)
 
 
 def maglev_all_coils_batch(s: MaglevSheet, w: np.ndarray, px: np.ndarray, pz: float) -> np.ndarray:
     """:func:`maglev_all_coils` over k samples: Γ (k, 3, N), einsum, batched solve (k, N)."""
-    gam = _maglev_gamma(s, px[:, None], s.c[None, :], pz, 1)
+    gam = np.stack(_maglev_rows(s, px[:, None], s.c[None, :], pz), axis=1)
     alpha = np.clip(np.floor((px - s.rmin) / s.pitch), s.amin, s.amax)
     cols = (alpha.astype(np.intp) + s.first0)[:, None] + s.offsets
     vals = np.ones((px.shape[0], s.n))
