@@ -182,13 +182,14 @@ _UNBOUNDED: dict[int, tuple[FloatArray, FloatArray]] = {}
 
 
 def _unbounded(n: int) -> tuple[FloatArray, FloatArray]:
-    """Read-only (-inf, +inf) bounds of n coils (shared: they cannot be changed)."""
+    """Read-only (-inf, +inf) bounds of n coils, shared: views of read-only arrays, so
+    that not even ``setflags(write=True)`` can make them writable."""
     box = _UNBOUNDED.get(n)
     if box is None:
         lo, hi = np.full(n, -np.inf), np.full(n, np.inf)
         lo.setflags(write=False)
         hi.setflags(write=False)
-        box = _UNBOUNDED[n] = (lo, hi)
+        box = _UNBOUNDED[n] = (lo[:], hi[:])
     return box
 
 
