@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from allocator._scalars import as_integer, as_real, show
-from allocator.arrays import FloatArray, as_float_array
+from allocator.arrays import FloatArray, as_float_array, as_sample_vector
 from allocator.errors import ProblemError
 
 __all__ = [
@@ -123,13 +123,3 @@ def as_real_array(
     strings, booleans, ``None`` entries), then checks shape and finiteness.
     """
     return as_float_array(value, field, shape=shape, allow_inf=allow_inf)
-
-
-def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:
-    """A finite scalar (broadcast to k samples) or a finite array of shape (k,)."""
-    arr = as_real_array(value, field)
-    if arr.ndim == 0:
-        return np.full(k, float(arr))
-    if arr.shape != (k,):
-        raise ProblemError(f"{field}: expected a scalar or shape ({k},), got {arr.shape}")
-    return arr

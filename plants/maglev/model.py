@@ -360,9 +360,5 @@ class MaglevModel:
         self.check_poses(poses)
         p = self.params
         x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
-        ct, st = np.cos(th), np.sin(th)
-        dx = self.coil_centres[None, :] - x
-        depth = z + p.force_depth
-        u = ct * dx + st * depth
-        gap = ct * depth - st * dx - p.force_depth
+        u, gap = coil_frame(x, z, np.cos(th), np.sin(th), self.coil_centres[None, :], p.force_depth)
         return -(p.tau_n / np.pi) * p.k_x * np.exp(-p.lam * gap) * np.cos(np.pi * u / p.tau_n)
