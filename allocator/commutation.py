@@ -245,11 +245,6 @@ class CommutationScheme:
         first = alpha + self._first_offset
         return alpha, tuple(range(first, first + self.n_active))
 
-    def repeating_coordinate(self, px: float) -> float:
-        """:math:`r = x - \\alpha p` [m] at ``px``."""
-        alpha, _ = self.locate(px)
-        return float(px) - alpha * self.pitch
-
     def weights(self, px: float) -> FloatArray:
         """Weights of the active coils at ``px``, in the order of :meth:`locate`."""
         alpha, _ = self.locate(px)

@@ -394,9 +394,3 @@ class Amplifier:
         return slew_window(
             previous_currents, dt, self.supply_voltage, self.resistance, self.inductance, emf
         )
-
-    def max_slew_rate(self) -> FloatArray:
-        """Largest :math:`|di/dt|`, :math:`V/L` [A/s].
-
-        From zero current and zero back-EMF."""
-        return np.asarray(self.supply_voltage / self.inductance, dtype=np.float64)

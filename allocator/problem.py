@@ -126,23 +126,11 @@ class Limits:
     def __hash__(self) -> int:
         return hash(self._key())
 
-    @property
-    def has_power_limit(self) -> bool:
-        """True when the ohmic-dissipation cone is present."""
-        return self.max_power is not None
-
     def box(self, n: int) -> tuple[FloatArray, FloatArray]:
         """Lower and upper bounds broadcast to ``n`` coils (±inf where unbounded)."""
         lo = np.full(n, -np.inf) if self.lower is None else _sized(self.lower, n, "limits.lower")
         hi = np.full(n, np.inf) if self.upper is None else _sized(self.upper, n, "limits.upper")
         return lo, hi
-
-    def intersect(self, other: Limits) -> Limits:
-        """The intersection of two boxes (power limits are not merged)."""
-        n = _common_size(self, other)
-        lo1, hi1 = self.box(n)
-        lo2, hi2 = other.box(n)
-        return Limits(np.maximum(lo1, lo2), np.minimum(hi1, hi2), self.resistance, self.max_power)
 
 
 _ONES: dict[int, FloatArray] = {}
@@ -257,13 +245,6 @@ def _sized(arr: FloatArray, n: int, name: str) -> FloatArray:
     return arr
 
 
-def _common_size(a: Limits, b: Limits) -> int:
-    for arr in (a.lower, a.upper, b.lower, b.upper):
-        if arr is not None and arr.ndim == 1:
-            return int(arr.shape[0])
-    return 1
-
-
 @dataclass(frozen=True, init=False)
 class AllocationProblem:
     """A weighted minimum-norm allocation problem, validated at construction.
@@ -344,11 +325,6 @@ class AllocationProblem:
         """(m, n): wrench components and coils."""
         m, n = self.effectiveness.shape
         return int(m), int(n)
-
-    @property
-    def has_bounds(self) -> bool:
-        """True when any finite current bound is present."""
-        return bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
 
 
 def _check_feasible(limits: Limits, lo: FloatArray, hi: FloatArray, d: FloatArray, n: int) -> None:
