@@ -37,18 +37,18 @@ from __future__ import annotations
 
 import os
 import re
-import warnings
-import zipfile
-import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import table_c, table_files
 from .arrays import FloatArray
 from .errors import ProblemError
+from .table_files import read_npz
 
 __all__ = ["MAX_TABLE_VALUES", "CommutationTable", "commutation_table", "read_npz"]
 
@@ -59,19 +59,6 @@ __all__ = ["MAX_TABLE_VALUES", "CommutationTable", "commutation_table", "read_np
 MAX_TABLE_VALUES = 2**24
 _IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,30}\Z")
 _UNIT = re.compile(r"[^,\[\]#\s]{1,16}\Z")
-#: What numpy's readers raise on content that is not what they expect: the file was
-#: opened, so each of these means corrupt, truncated or foreign content.
-_CORRUPT = (
-    ValueError,
-    EOFError,
-    KeyError,
-    OSError,
-    zipfile.BadZipFile,
-    zlib.error,
-    NotImplementedError,
-    RuntimeError,
-    UnicodeError,
-)
 
 
 def _name(value: object, field: str) -> str:
@@ -101,49 +88,6 @@ def _strings(value: object, field: str) -> tuple[Any, ...]:
     if not isinstance(value, tuple | list):
         raise ProblemError(f"{field}: expected a tuple of strings, got {value!r:.60}")
     return tuple(value)
-
-
-def read_npz(
-    path: str | os.PathLike[str], numeric: Sequence[str], text: Sequence[str] = ()
-) -> dict[str, np.ndarray]:
-    """The arrays of a ``.npz`` file, or a ProblemError naming the file and the field.
-
-    ``numeric`` names arrays that must hold real numbers (integer or floating dtype, never
-    complex, boolean, text or objects), ``text`` arrays of strings; every name is required,
-    and the other arrays of the file are returned as they are. A file that cannot be
-    opened raises the :class:`OSError`; one that opens but is not a readable ``.npz``
-    (empty, truncated, corrupt, pickled objects) a :class:`~allocator.ProblemError`.
-    """
-    p = Path(path)
-    with open(p, "rb") as fh:  # not found, a folder, no permission: the OSError as it is
-        try:
-            with np.load(fh, allow_pickle=False) as d:
-                files = list(d.files)
-                missing = [k for k in (*numeric, *text) if k not in files]
-                if missing:
-                    raise ProblemError(f"{p.name}: missing arrays {missing} (has {files})")
-                out = {k: np.asarray(d[k]) for k in files}
-        except ProblemError:
-            raise
-        except _CORRUPT as exc:
-            raise ProblemError(
-                f"{p.name}: not a readable .npz file ({type(exc).__name__}: {exc})"
-            ) from exc
-    for k in numeric:
-        if out[k].dtype.kind not in "iuf":
-            raise ProblemError(f"{p.name}: field {k!r} must hold real numbers, got {out[k].dtype}")
-    for k in text:
-        if out[k].dtype.kind != "U":
-            raise ProblemError(f"{p.name}: field {k!r} must hold text, got {out[k].dtype}")
-    return out
-
-
-def _numbers(text: str, field: str, where: str) -> FloatArray:
-    """Whitespace-separated numbers of a header line, or a ProblemError naming both."""
-    try:
-        return np.array(text.split(), dtype=np.float64)
-    except ValueError as exc:
-        raise ProblemError(f"{where}: header field {field!r} is not numbers: {text!r}") from exc
 
 
 def _axis(values: object, name: str) -> FloatArray:
@@ -320,14 +264,16 @@ class CommutationTable:
             return np.asarray(out)
         raise ProblemError(f"method: expected 'linear' or 'cubic', got {method!r}")
 
-    # ---- files --------------------------------------------------------------------------
-    def _columns(self) -> list[str]:
-        return [f"T_{c + 1}_{w}" for c in range(self.n_coils) for w in self.wrench_names]
-
+    # ---- files (allocator.table_files, allocator.table_c) --------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``.npz``, ``.csv``, ``.mat`` or ``.h`` (by the suffix), atomically."""
         p = Path(path)
-        writers = {".npz": self._npz, ".csv": self._csv, ".mat": self._mat, ".h": self._header}
+        writers: dict[str, Callable[[Path], None]] = {
+            ".npz": partial(table_files.write_npz, self),
+            ".csv": partial(table_files.write_csv, self),
+            ".mat": partial(table_files.write_mat, self),
+            ".h": self._header,
+        }
         if p.suffix not in writers:
             raise ProblemError(f"path: expected .npz, .csv, .mat or .h, got {str(path)!r}")
         tmp = p.with_name(p.name + ".tmp" + p.suffix)
@@ -339,60 +285,6 @@ class CommutationTable:
             raise
         return p
 
-    def _arrays(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            f"bp_{a}": b for a, b in zip(self.axes, self.breakpoints, strict=True)
-        }
-        out["table"] = self.table
-        if self.gain is not None and self.offset is not None:
-            out["gain"], out["offset"] = self.gain, self.offset
-        return out
-
-    def _npz(self, path: Path) -> None:
-        np.savez(
-            path,
-            **self._arrays(),
-            axes=np.array(self.axes),
-            axis_units=np.array(self.axis_units),
-            wrench_names=np.array(self.wrench_names),
-            wrench_units=np.array(self.wrench_units),
-        )
-
-    def _mat(self, path: Path) -> None:
-        from scipy.io import savemat
-
-        data = self._arrays()
-        for c in range(self.n_coils):
-            for j, w in enumerate(self.wrench_names):
-                data[f"T_c{c + 1:02d}_{w}"] = np.ascontiguousarray(self.table[..., c, j])
-        data["axes"] = np.array(self.axes, dtype=object)
-        data["wrench_names"] = np.array(self.wrench_names, dtype=object)
-        with open(path, "wb") as fh:
-            savemat(fh, data, do_compression=False, oned_as="column")
-
-    def _csv(self, path: Path) -> None:
-        def spec(names: Sequence[str], units: Sequence[str]) -> str:
-            return ", ".join(f"{a} [{u}]" for a, u in zip(names, units, strict=True))
-
-        lines = [
-            "# coilbench commutation table, version 1: currents i = T(p) w",
-            "# axes: " + spec(self.axes, self.axis_units),
-            "# wrench: " + spec(self.wrench_names, self.wrench_units),
-            "# T_<coil>_<component>: current [A] per unit of that wrench component",
-        ]
-        if self.gain is not None and self.offset is not None:
-            lines.append("# correction: commands [A] = (T w - offset) / gain, per coil")
-            lines.append("# gain: " + " ".join(f"{v:.17g}" for v in self.gain))
-            lines.append("# offset_A: " + " ".join(f"{v:.17g}" for v in self.offset))
-        heads = [f"{a}_{u}" for a, u in zip(self.axes, self.axis_units, strict=True)]
-        lines.append(",".join([*heads, *self._columns()]))
-        grid = np.meshgrid(*self.breakpoints, indexing="ij")
-        flat_axes = np.stack([g.reshape(-1) for g in grid], axis=1)
-        flat_t = self.table.reshape(flat_axes.shape[0], -1)
-        for a, t in zip(flat_axes, flat_t, strict=True):
-            lines.append(",".join(f"{v:.17g}" for v in (*a, *t)))
-        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> CommutationTable:
         """Read a table written by :meth:`save` as ``.npz`` or ``.csv``.
@@ -401,45 +293,7 @@ class CommutationTable:
         inconsistent) raises :class:`~allocator.ProblemError` naming the file and the
         field; a file that cannot be opened, the :class:`OSError`.
         """
-        p = Path(path)
-        if p.suffix == ".npz":
-            text = ("axes", "axis_units", "wrench_names", "wrench_units")
-            d = read_npz(p, ("table",), text)
-            for k in text:
-                if d[k].ndim != 1:
-                    raise ProblemError(f"{p.name}: field {k!r} must be a 1-D list of names")
-            axes = tuple(str(a) for a in d["axes"])
-            corr = [k for k in ("gain", "offset") if k in d]
-            needed = [f"bp_{a}" for a in axes] + corr
-            missing = [k for k in needed if k not in d]
-            if missing:
-                raise ProblemError(f"{p.name}: missing arrays {missing}")
-            for k in needed:
-                if d[k].dtype.kind not in "iuf":
-                    raise ProblemError(
-                        f"{p.name}: field {k!r} must hold real numbers, got {d[k].dtype}"
-                    )
-            try:
-                return cls(
-                    axes,
-                    tuple(d[f"bp_{a}"] for a in axes),
-                    d["table"],
-                    tuple(str(w) for w in d["wrench_names"]),
-                    tuple(str(w) for w in d["wrench_units"]),
-                    tuple(str(u) for u in d["axis_units"]),
-                    d.get("gain"),
-                    d.get("offset"),
-                )
-            except ProblemError as exc:
-                raise ProblemError(f"{p.name}: {exc}") from exc
-        if p.suffix == ".csv":
-            try:
-                return _read_csv(p)
-            except ProblemError as exc:
-                if str(exc).startswith(p.name):
-                    raise
-                raise ProblemError(f"{p.name}: {exc}") from exc
-        raise ProblemError(f"path: expected a .npz or .csv file, got {str(path)!r}")
+        return table_files.load(cls, path)
 
     def c_header(self, prefix: str = "cb_table") -> str:
         """A C99 header: the grid and table as ``static const double`` and a lookup routine.
@@ -453,80 +307,10 @@ class CommutationTable:
         identifier. Breakpoints may be non-uniform (a binary
         search); no allocation, no recursion, fixed loop bounds.
         """
-        return _c_header(self, _name(prefix, "prefix"))
+        return table_c.c_header(self, _name(prefix, "prefix"))
 
     def _header(self, path: Path) -> None:
         path.write_text(self.c_header(), encoding="utf-8")
-
-
-def _specs(text: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """``"Fx [N], Fz [N]"`` -> (names, units); the table checks them."""
-    names, units = [], []
-    for part in text.split(","):
-        name, _, unit = part.strip().partition(" [")
-        names.append(name)
-        units.append(unit[:-1] if unit.endswith("]") else "")
-    return tuple(names), tuple(units)
-
-
-def _read_csv(path: Path) -> CommutationTable:
-    header: list[str] = []
-    where = path.name
-    with open(path, encoding="utf-8") as fh:
-        try:
-            line = ""
-            for line in fh:
-                if not line.startswith("#"):
-                    break
-                header.append(line[1:].strip())
-            cols = line.strip().split(",")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # "no data": refused below
-                rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
-        except UnicodeError as exc:
-            raise ProblemError(f"{where}: not a text (UTF-8) file ({exc})") from exc
-        except ValueError as exc:
-            raise ProblemError(f"{where}: a data row is not numbers ({exc})") from exc
-    meta = {k.strip(): v.strip() for k, _, v in (h.partition(":") for h in header)}
-    if "axes" not in meta or "wrench" not in meta:
-        raise ProblemError(f"{where}: the header lacks the 'axes' or 'wrench' line")
-    axes, units = _specs(meta["axes"])
-    wrench_names, wrench_units = _specs(meta["wrench"])
-    na, m = len(axes), len(wrench_names)
-    if rows.size == 0:
-        raise ProblemError(f"{where}: no data rows")
-    if rows.shape[1] != len(cols) or len(cols) <= na or (len(cols) - na) % m:
-        raise ProblemError(
-            f"{where}: {rows.shape[1]} numbers a row under {len(cols)} columns do not match "
-            f"the header's {na} axes and {m} wrench components"
-        )
-    n = (len(cols) - na) // m
-    heads = [f"{a}_{u}" for a, u in zip(axes, units, strict=True)]
-    want = heads + [f"T_{c + 1}_{w}" for c in range(n) for w in wrench_names]
-    if cols != want:
-        bad = next(j for j, (a, b) in enumerate(zip(cols, want, strict=True)) if a != b)
-        raise ProblemError(
-            f"{where}: column {bad} is {cols[bad]!r}, the header's axes and wrench say {want[bad]!r}"
-        )
-    if not np.isfinite(rows[:, :na]).all():
-        raise ProblemError(f"{where}: the axis columns {heads} must be finite")
-    bps = tuple(np.unique(rows[:, j]) for j in range(na))
-    grid = tuple(b.size for b in bps)
-    mesh = np.stack([g.reshape(-1) for g in np.meshgrid(*bps, indexing="ij")], axis=1)
-    if rows.shape[0] != mesh.shape[0] or not np.array_equal(rows[:, :na], mesh):
-        raise ProblemError(f"{where}: the rows are not the {grid} grid in order")
-    table = rows[:, na:].reshape(*grid, n, m)
-    gain, offset = meta.get("gain"), meta.get("offset_A")
-    return CommutationTable(
-        axes,
-        bps,
-        table,
-        wrench_names,
-        wrench_units,
-        units,
-        None if gain is None else _numbers(gain, "gain", where),
-        None if offset is None else _numbers(offset, "offset_A", where),
-    )
 
 
 def commutation_table(
@@ -595,100 +379,3 @@ def commutation_table(
         None if corr is None else np.array(corr[0]),
         None if corr is None else np.array(corr[1]),
     )
-
-
-def _c_array(name: str, values: FloatArray) -> str:
-    """A flat ``static const double`` array, one value per line group, round-trip exact."""
-    flat = values.reshape(-1)
-    rows = [", ".join(f"{v:.17g}" for v in flat[j : j + 6]) for j in range(0, flat.size, 6)]
-    body = ",\n    ".join(rows)
-    return f"static const double {name}[{flat.size}] = {{\n    {body}\n}};"
-
-
-def _c_header(tab: CommutationTable, prefix: str) -> str:
-    p = prefix
-    n, m, na = tab.n_coils, tab.table.shape[-1], len(tab.axes)
-    guard = f"{p.upper()}_H"
-    parts = [
-        f"/* Generated by coilbench: commutation table over {', '.join(tab.axes)}. */",
-        "/* i = T(p) w, linear interpolation; see allocator/tables.py. */",
-        f"#ifndef {guard}",
-        f"#define {guard}",
-        f"#define {p.upper()}_N {n}",
-        f"#define {p.upper()}_M {m}",
-        f"#define {p.upper()}_AXES {na}",
-        "#define " + p.upper() + "_OUTSIDE 1",
-        "#define " + p.upper() + "_DOMAIN 2",
-    ]
-    for a, b in zip(tab.axes, tab.breakpoints, strict=True):
-        parts.append(f"#define {p.upper()}_K_{a.upper()} {b.size}")
-        parts.append(_c_array(f"{p}_bp_{a}", b))
-    parts.append(_c_array(f"{p}_T", tab.table.reshape(-1, n, m)))
-    if tab.gain is not None and tab.offset is not None:
-        parts.append(_c_array(f"{p}_gain", tab.gain))
-        parts.append(_c_array(f"{p}_offset", tab.offset))
-    search = f"""
-static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
-{{
-    int lo = 0, hi = k - 1, step;
-    if (!(x >= bp[0] && x <= bp[k - 1])) return {p.upper()}_OUTSIDE;
-    for (step = 0; step < 64 && hi - lo > 1; ++step) {{
-        int mid = lo + (hi - lo) / 2;
-        if (bp[mid] <= x) lo = mid; else hi = mid;
-    }}
-    *j = lo;
-    *t = (x - bp[lo]) / (bp[lo + 1] - bp[lo]);
-    return 0;
-}}
-"""
-    parts.append(search)
-    k1 = f"{p.upper()}_K_{tab.axes[0].upper()}"
-    big = "1.7976931348623157e308"
-    finite_w = " || ".join(f"!(w[{r}] >= -{big} && w[{r}] <= {big})" for r in range(m))
-    wcheck = f"    if ({finite_w}) return {p.upper()}_DOMAIN;\n"
-    if na == 1:
-        body = f"""    int j0, c, r;
-    double t0;
-    double out[{n}];
-{wcheck}    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
-    for (c = 0; c < {n}; ++c) {{
-        double s = 0.0;
-        for (r = 0; r < {m}; ++r)
-            s += ((1.0 - t0) * {p}_T[(j0 * {n} + c) * {m} + r] + t0 * {p}_T[((j0 + 1) * {n} + c) * {m} + r]) * w[r];
-        out[c] = s;
-    }}"""
-    else:
-        k2 = f"{p.upper()}_K_{tab.axes[1].upper()}"
-        body = f"""    int j0, j1, c, r;
-    double t0, t1;
-    double out[{n}];
-{wcheck}    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
-    if ({p}_locate({p}_bp_{tab.axes[1]}, {k2}, x[1], &j1, &t1)) return {p.upper()}_OUTSIDE;
-    for (c = 0; c < {n}; ++c) {{
-        double s = 0.0;
-        for (r = 0; r < {m}; ++r) {{
-            const int a = j0 * {k2} + j1, b = (j0 + 1) * {k2} + j1;
-            double v = (1.0 - t0) * ((1.0 - t1) * {p}_T[(a * {n} + c) * {m} + r] + t1 * {p}_T[((a + 1) * {n} + c) * {m} + r])
-                     + t0 * ((1.0 - t1) * {p}_T[(b * {n} + c) * {m} + r] + t1 * {p}_T[((b + 1) * {n} + c) * {m} + r]);
-            s += v * w[r];
-        }}
-        out[c] = s;
-    }}"""
-    if tab.gain is not None:
-        finish = f"    for (c = 0; c < {n}; ++c) i[c] = (out[c] - {p}_offset[c]) / {p}_gain[c];"
-    else:
-        finish = f"    for (c = 0; c < {n}; ++c) i[c] = out[c];"
-    parts.append(
-        f"""/* 0: i holds the currents (commands with the correction); {p.upper()}_OUTSIDE: a
-   coordinate is outside the grid or NaN; {p.upper()}_DOMAIN: a wrench component is not
-   finite. On either code i is untouched. */
-static int {p}_currents(const double x[{na}], const double w[{m}], double i[{n}])
-{{
-{body}
-{finish}
-    return 0;
-}}
-#endif
-"""
-    )
-    return "\n".join(parts)
