@@ -57,22 +57,29 @@ map, the coil offsets :math:`\\delta_k`) is the effectiveness model, and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import BSpline
-from scipy.sparse.linalg import splu
 
 from allocator.arrays import FloatArray
 from allocator.errors import ProblemError
 
+from ._fit_checks import (
+    MAX_BASIS,
+    MAX_ITERATIONS,
+    MAX_MAP_POINTS,
+    MIN_POSITIONS,  # noqa: F401  (one of this module's names)
+    check_readings,
+    check_sizes,
+    rms,
+)
+from ._fit_steps import coil_steps, profile_coefficients, tabulate
 from .geometry import coil_frame, stage_wrench
 from .measurement import Measurements
 from .params import MaglevParameters
 from .tabulated import TabulatedModel
-
-BoolArray = np.ndarray[tuple[int], np.dtype[np.bool_]]
 
 __all__ = [
     "MAX_BASIS",
@@ -85,18 +92,6 @@ __all__ = [
     "fit_profile",
     "grow_per_coil",
 ]
-
-#: Largest number of B-spline basis functions per clearance and component: step 1 solves
-#: sparse systems of this size, and the reported condition number is a dense one (the
-#: default 2 mm knot over a 5-coil sweep needs about 100).
-MAX_BASIS = 2000
-#: Largest number of coordinate points of the fitted map (the default 0.25 mm grid over a
-#: 5-coil sweep needs about 900; TabulatedModel keeps 12 coefficients per point and gap).
-MAX_MAP_POINTS = 100_000
-#: Largest number of alternations: each is a few ms; the default fit settles in 10-20.
-MAX_ITERATIONS = 10_000
-#: Smallest distinct positions per clearance: a cubic needs four points to be determined.
-MIN_POSITIONS = 4
 
 
 @dataclass(frozen=True)
@@ -218,113 +213,6 @@ def _predict(
     return np.asarray(gam * (gains[m.coil] * m.command + offsets[m.coil])[:, None])
 
 
-def _check(m: Measurements, params: MaglevParameters) -> FloatArray:
-    """The measured clearances (uniform, >= 2), or a ProblemError naming the field.
-
-    Refused: no readings, a non-finite value, a coil without readings, fewer than two
-    distinct commands per coil, fewer than two clearances (or unevenly spaced ones, which
-    the fitted map cannot hold), fewer than :data:`MIN_POSITIONS` distinct positions per
-    clearance or two per coil, and readings that do not respond to a coil's command
-    beyond the load cell's noise (a dead amplifier, all-zero readings).
-    """
-    if not isinstance(m, Measurements):
-        raise ProblemError(f"measurements: expected Measurements, got {type(m).__name__}")
-    if not isinstance(params, MaglevParameters):
-        raise ProblemError(f"params: expected MaglevParameters, got {type(params).__name__}")
-    if m.readings == 0:
-        raise ProblemError("measurements: no readings")
-    for name in ("command", "px", "pz", "wrench"):
-        v = getattr(m, name)
-        if not np.isfinite(v).all():
-            j = int(np.argmax(~np.isfinite(v).reshape(m.readings, -1).all(axis=1)))
-            raise ProblemError(
-                f"measurements.{name}: readings must be finite, got {v[j]} at reading {j}"
-            )
-    n = int(params.n_coils)
-    if m.coil.min() < 0 or m.coil.max() >= n or np.unique(m.coil).size != n:
-        raise ProblemError(
-            f"measurements.coil: every coil 0..{n - 1} needs readings, got {np.unique(m.coil)}"
-        )
-    gaps = np.unique(m.pz)
-    if gaps.size < 2:
-        raise ProblemError(f"measurements.pz: need >= 2 clearances, got {gaps}")
-    if not gaps[0] > 0:
-        raise ProblemError(f"measurements.pz: clearances must be > 0 m, got {gaps[0]}")
-    step = np.diff(gaps)
-    if np.abs(step - step.mean()).max() > 1e-9 * gaps[-1]:
-        raise ProblemError(
-            f"measurements.pz: the clearances must be uniformly spaced (the fitted map's "
-            f"grid), got {gaps}"
-        )
-    for g in gaps:
-        npos = np.unique(m.px[m.pz == g]).size
-        if npos < MIN_POSITIONS:
-            raise ProblemError(
-                f"measurements.px: clearance {g * 1e3:.6g} mm has {npos} distinct position(s); "
-                f"the cubic profile needs >= {MIN_POSITIONS}"
-            )
-    for k in range(n):
-        mine = m.coil == k
-        if np.unique(m.command[mine]).size < 2:
-            raise ProblemError(f"measurements.command: coil {k} needs >= 2 distinct commands")
-        if np.unique(m.px[mine]).size < 2:
-            raise ProblemError(f"measurements.px: coil {k} needs >= 2 distinct positions")
-    # the response to the command at a fixed pose: readings minus their mean per
-    # (coil, px, pz); noise alone leaves about sigma, a live coil several newtons
-    _, group = np.unique(np.stack([m.coil, m.px, m.pz], axis=1), axis=0, return_inverse=True)
-    group = group.reshape(-1)
-    count = np.bincount(group)
-    force = m.wrench[:, :2]
-    dev = force - np.stack([np.bincount(group, force[:, q]) / count for q in range(2)], 1)[group]
-    floor = max(3.0 * float(m.sigma[:2].max()), 1e-12 * float(np.abs(force).max()))
-    for k in range(n):
-        rms = float(_rms(dev[m.coil == k]))
-        if not rms > floor:
-            raise ProblemError(
-                f"measurements.wrench: coil {k}'s Fx, Fz readings do not change with its command "
-                f"beyond the load cell's noise (RMS change {rms:.3g} N <= {floor:.3g} N): a "
-                "dead coil or amplifier, or readings that carry no signal (all zero)"
-            )
-    return gaps
-
-
-def _rms(a: FloatArray, axis: int | None = None) -> FloatArray:
-    """Root mean square, scaled so that neither huge nor tiny values over- or underflow."""
-    s = float(np.abs(a).max()) if a.size else 0.0
-    if not (s > 0 and math.isfinite(s)):
-        return np.asarray(np.sqrt(np.mean(np.square(a), axis=axis)))
-    return np.asarray(s * np.sqrt(np.mean(np.square(a / s), axis=axis)))
-
-
-def _sizes(span: float, cfg: FitSettings, what: str = "the readings' span of u") -> None:
-    """Refuse settings whose basis or map would be too large, or too coarse to hold a
-    profile, before anything is allocated."""
-    nb = span / cfg.knot + 9  # knots over the span, the 3-knot margins, the cubic's 3
-    if nb > MAX_BASIS:
-        raise ProblemError(
-            f"FitSettings.knot: {cfg.knot:.6g} m over {what} ({span:.6g} m) would need "
-            f"{nb:.4g} basis functions, more than {MAX_BASIS} "
-            f"(knot >= {span / (MAX_BASIS - 9):.3g} m)"
-        )
-    if cfg.knot > span / 4:
-        raise ProblemError(
-            f"FitSettings.knot: {cfg.knot:.6g} m is coarser than a quarter of {what} "
-            f"({span:.6g} m): the profile would have no shape (knot <= {span / 4:.3g} m)"
-        )
-    points = span / cfg.grid + 3
-    if points > MAX_MAP_POINTS:
-        raise ProblemError(
-            f"FitSettings.grid: {cfg.grid:.6g} m over {what} ({span:.6g} m) would need "
-            f"{points:.4g} map points, more than {MAX_MAP_POINTS} "
-            f"(grid >= {span / (MAX_MAP_POINTS - 3):.3g} m)"
-        )
-    if points < 4 + 3:
-        raise ProblemError(
-            f"FitSettings.grid: {cfg.grid:.6g} m gives fewer than 4 map points over {what} "
-            f"({span:.6g} m) (grid <= {span / 4:.3g} m)"
-        )
-
-
 def fit_profile(
     measurements: Measurements,
     params: MaglevParameters | None = None,
@@ -345,7 +233,7 @@ def fit_profile(
     Raises
     ------
     ProblemError
-        If the readings cannot determine the model (see :func:`_check`: no readings,
+        If the readings cannot determine the model (see :func:`~plants.maglev._fit_checks.check_readings`: no readings,
         non-finite values, a coil without readings or without two commands, fewer than
         two evenly spaced clearances or four positions per clearance, readings that do
         not respond to a coil's command), or the settings' basis or map would exceed
@@ -362,7 +250,7 @@ def fit_profile(
     if not isinstance(cfg, FitSettings):
         raise ProblemError(f"settings: expected FitSettings, got {type(cfg).__name__}")
     m = measurements
-    gaps = _check(m, p)
+    gaps = check_readings(m, p)
     n = int(p.n_coils)
     nominal = (np.arange(n) - (n - 1) / 2) * p.coil_pitch
     f, h, lam = float(p.force_depth), float(p.com_height), float(p.lam)
@@ -371,7 +259,7 @@ def fit_profile(
     y[:, 2] += (f + m.pz + h) * y[:, 0]
     y *= np.exp(lam * m.pz)[:, None]
     u_nom = nominal[m.coil] - m.px
-    _sizes(float(u_nom.max() - u_nom.min()), cfg)
+    check_sizes(float(u_nom.max() - u_nom.min()), cfg)
     margin = 3.0 * cfg.knot
     lo = math.floor((u_nom.min() - margin) / cfg.knot) * cfg.knot
     hi = math.ceil((u_nom.max() + margin) / cfg.knot) * cfg.knot
@@ -387,18 +275,10 @@ def fit_profile(
     def profile(
         delta: FloatArray, gain: FloatArray, off: FloatArray, conditioning: bool = False
     ) -> tuple[list[FloatArray], float]:
-        u = u_nom + delta[m.coil]
-        scale = gain[m.coil] * m.command + off[m.coil]
-        coefs, cond = [], 0.0
-        for rows in at_gap:
-            a = BSpline.design_matrix(u[rows], knots, 3).multiply(scale[rows, None]).tocsr()
-            ata = (a.T @ a).tocsc()
-            weight = cfg.regularisation * ata.diagonal().sum() / penalty.diagonal().sum()
-            normal = (ata + weight * penalty).tocsc()
-            coefs.append(splu(normal).solve(np.asarray(a.T @ y[rows])))
-            if conditioning:
-                cond = max(cond, float(np.linalg.cond(normal.toarray())))
-        return coefs, cond
+        return profile_coefficients(
+            m, y, u_nom + delta[m.coil], gain[m.coil] * m.command + off[m.coil],
+            at_gap, knots, penalty, cfg.regularisation, conditioning,
+        )  # fmt: skip
 
     converged, it, coil_cond, reason = False, 0, 0.0, ""
     reach = min(float(p.coil_pitch) / 2, margin)  # |δ| beyond it: not identified
@@ -407,30 +287,13 @@ def fit_profile(
         coefs, _ = profile(delta, gain, off)
         splines = [BSpline(knots, c[:, :2], 3) for c in coefs]
         slopes = [s.derivative() for s in splines]
-        step = np.zeros((n, 3))
-        short: list[int] = []
-        for k, rows in enumerate(by_coil):
-            jac, res = [], []
-            u = nominal[k] + delta[k] - m.px[rows]
-            scale = gain[k] * m.command[rows] + off[k]
-            for j, g in enumerate(gaps):
-                sel = m.pz[rows] == g
-                pr, dp = splines[j](u[sel]), slopes[j](u[sel])  # (s, 2): Fx, Fz
-                c = m.command[rows][sel]
-                for q in range(2):
-                    jac.append(np.stack([c * pr[:, q], pr[:, q], scale[sel] * dp[:, q]], axis=1))
-                    res.append(y[rows][sel, q] - scale[sel] * pr[:, q])
-            jk, rk = np.vstack(jac), np.concatenate(res)
-            if not (np.isfinite(jk).all() and np.isfinite(rk).all()):
-                short.append(k)
-                continue
-            sol, _, rank, _ = np.linalg.lstsq(jk, rk, rcond=None)
-            step[k] = sol
-            if rank < 3:
-                short.append(k)
-            coil_cond = (
-                float(np.linalg.cond(jk)) if it == 1 else max(coil_cond, float(np.linalg.cond(jk)))
-            )
+        step, short, conds = coil_steps(
+            m, y, nominal, delta, gain, off, gaps, by_coil, splines, slopes
+        )
+        if it == 1:  # the first iteration's last coil, then the running maximum (reported so)
+            coil_cond = conds[-1] if conds else coil_cond
+        else:
+            coil_cond = max([coil_cond, *conds])
         if short:
             reason = (
                 f"iteration {it}: the readings do not determine coil(s) {short}'s scale, "
@@ -467,17 +330,7 @@ def fit_profile(
             f"{cfg.tolerance / cfg.knot:.3g})"
         )
     coefs, cond = profile(delta, gain, off, conditioning=True)
-    grid = cfg.grid
-    span = float(u_nom.max() + delta.max() - u_nom.min() - delta.min())
-    _sizes(span, cfg, "the span of u with the fitted coil offsets")
-    u_lo = math.ceil((u_nom.min() + delta.min() - grid) / grid) * grid
-    u_hi = math.floor((u_nom.max() + delta.max() + grid) / grid) * grid
-    ug = np.linspace(u_lo, u_hi, round((u_hi - u_lo) / grid) + 1)
-    values = np.empty((1, 3, gaps.size, ug.size))
-    for j, g in enumerate(gaps):
-        fx, fz, q = BSpline(knots, coefs[j], 3)(ug).T * math.exp(-lam * g)
-        values[0, :, j] = (fx, fz, q + ug * fz)  # M = Q + u Fz
-    model = TabulatedModel(p, ug, gaps, values, delta, outside="error")
+    model = tabulate(p, cfg, u_nom, delta, gaps, knots, coefs)
     resid = m.wrench - _predict(model, gain, off, m)
     return FitResult(
         model=model,
@@ -487,225 +340,12 @@ def fit_profile(
         converged=converged,
         condition=cond,
         coil_condition=coil_cond,
-        residual_rms=np.array([_rms(resid[:, q]) for q in range(3)], dtype=np.float64),
+        residual_rms=np.array([rms(resid[:, q]) for q in range(3)], dtype=np.float64),
         sigma=m.sigma,
         readings=m.readings,
         reason=reason,
     )
 
 
-# ---- the family grown where held-out readings support it (issue 24) ----------------------
-
-
-@dataclass(frozen=True)
-class GrowthSettings:
-    """Settings of :func:`grow_per_coil`.
-
-    Parameters
-    ----------
-    knot
-        Knot spacing of the per-coil correction profiles [m] (default 4 mm: a coil's
-        shape error changes its profile smoothly, the 3rd and 5th harmonics included).
-    regularisation
-        Relative weight of the curvature penalty (as :attr:`FitSettings.regularisation`).
-    ridge
-        Relative weight of a penalty on the coefficients themselves: where a coil has no
-        readings its correction is pulled to zero instead of extrapolated.
-    folds
-        Cross-validation folds (positions interleaved: position index mod ``folds``).
-    max_rank
-        Largest rank tried (None: the number of coils, a free profile per coil).
-    """
-
-    knot: float = 4e-3
-    regularisation: float = 1e-3
-    ridge: float = 1e-6
-    folds: int = 5
-    max_rank: int | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("knot", "regularisation", "ridge"):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, int | float)
-                or not (math.isfinite(v) and v > 0)
-            ):
-                raise ProblemError(f"GrowthSettings.{name}: must be finite and > 0, got {v!r}")
-        if isinstance(self.folds, bool) or not isinstance(self.folds, int) or self.folds < 2:
-            raise ProblemError(
-                f"GrowthSettings.folds: expected an integer >= 2, got {self.folds!r}"
-            )
-        r = self.max_rank
-        if r is not None and (isinstance(r, bool) or not isinstance(r, int) or r < 0):
-            raise ProblemError(f"GrowthSettings.max_rank: expected an integer >= 0, got {r!r}")
-
-
-@dataclass(frozen=True)
-class GrowthResult:
-    """The per-coil growth of a shared-profile fit, its order chosen by held-out error.
-
-    Parameters
-    ----------
-    fit
-        The grown fit (its model has one map per coil when ``rank`` > 0; else the input).
-    rank
-        The chosen rank of the per-coil corrections (0: the shared profile stays).
-    cv_error
-        Held-out RMS of the whitened residual (1.0 = the load cell's noise) per rank
-        tried, index = rank.
-    base
-        The shared-profile fit it grew from (its residual is what the readings show
-        beyond the shared family).
-    """
-
-    fit: FitResult
-    rank: int
-    cv_error: tuple[float, ...]
-    base: FitResult
-
-
-def grow_per_coil(
-    fit: FitResult,
-    measurements: Measurements,
-    params: MaglevParameters | None = None,
-    settings: GrowthSettings | None = None,
-) -> GrowthResult:
-    """Grow the shared profile by per-coil low-rank corrections where the readings support it.
-
-    The model. Coil :math:`k`'s profile becomes
-    :math:`P_k(u, g) = P(u, g) + \\sum_{j \\le r} \\alpha_{kj} Q_j(u, g)`, the rank-:math:`r`
-    part of free per-coil corrections: a coil's bundle width, height or winding pitch
-    changes its profile along a few shared directions (their derivative profiles), which
-    no shared profile can hold.
-
-    The estimate. In the profile space of :func:`fit_profile` (Fx, Fz, Q, times
-    :math:`e^{\\lambda g}`), the readings' residual of ``fit`` for coil :math:`k` at
-    clearance :math:`g_j` is :math:`(a_k c + b_k) C_{kj}(u)`; :math:`C_{kj}` is a cubic
-    B-spline (knot ``settings.knot``) fitted by regularised least squares (curvature and
-    ridge penalties), each component whitened by the load cell's noise. The coefficients
-    of all coils, stacked, are truncated to rank :math:`r` by an SVD.
-
-    The order. For every :math:`r = 0 \\ldots` ``max_rank``, ``folds``-fold cross-validation
-    over the positions (each fold holds out every ``folds``-th position of every coil
-    and clearance): fitted on the rest, truncated to :math:`r`, the held-out whitened
-    residual's RMS. The rank with the least held-out error is chosen: the truth is never
-    consulted. (The shared profile and the coil parameters stay those of ``fit``, fitted
-    on all readings; the corrections are cross-validated given them.)
-    """
-    p = params if params is not None else MaglevParameters()
-    cfg = settings if settings is not None else GrowthSettings()
-    m = measurements
-    model = fit.model
-    n = int(p.n_coils)
-    f, h, lam = float(p.force_depth), float(p.com_height), float(p.lam)
-    gaps = np.asarray(model.gaps)
-
-    def to_profile(w: FloatArray) -> FloatArray:
-        y = np.array(w, dtype=np.float64)
-        y[:, 2] += (f + m.pz + h) * y[:, 0]
-        return np.asarray(y * np.exp(lam * m.pz)[:, None])
-
-    resid = to_profile(m.wrench) - to_profile(fit.predict(m))
-    sig = np.array(
-        [m.sigma[0], m.sigma[1], math.hypot(m.sigma[2], (f + float(gaps.mean()) + h) * m.sigma[0])]
-    ) * math.exp(lam * float(gaps.mean()))
-    white = resid / sig
-    u = model.coil_centres[m.coil] - m.px
-    scale = fit.gains[m.coil] * m.command + fit.offsets[m.coil]
-    lo = math.floor((u.min() - 3 * cfg.knot) / cfg.knot) * cfg.knot
-    hi = math.ceil((u.max() + 3 * cfg.knot) / cfg.knot) * cfg.knot
-    inner = np.linspace(lo, hi, round((hi - lo) / cfg.knot) + 1)
-    knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
-    nb = knots.size - 4
-    curv = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(nb - 2, nb), dtype=np.float64)
-    pen = (curv.T @ curv).tocsc()
-    eye = sp.identity(nb, format="csc", dtype=np.float64)
-    pos_index = np.searchsorted(np.unique(m.px), m.px)
-    groups = [[np.flatnonzero((m.coil == k) & (m.pz == g)) for g in gaps] for k in range(n)]
-    # per (coil, clearance): the basis at its rows (sparse), once. Sparse products, SuperLU
-    # and einsum only: no threaded BLAS, so a draw's result is the same to the last bit on
-    # any number of threads (the sweep compares rows exactly)
-    basis_of = [
-        [BSpline.design_matrix(u[rows], knots, 3).tocsr() for rows in per] for per in groups
-    ]
-
-    def solve(train: BoolArray) -> FloatArray:
-        """Per-coil coefficients (n, gaps·nb·3) from the readings where ``train``."""
-        out = np.zeros((n, gaps.size, nb, 3))
-        for k in range(n):
-            for j, rows in enumerate(groups[k]):
-                keep = train[rows]
-                if not keep.any():
-                    continue
-                r = rows[keep]
-                a = basis_of[k][j][np.flatnonzero(keep)].multiply(scale[r, None]).tocsr()
-                ata = (a.T @ a).tocsc()
-                tr = float(ata.diagonal().sum())
-                normal = (
-                    ata
-                    + (cfg.regularisation * tr / float(pen.diagonal().sum())) * pen
-                    + (cfg.ridge * tr / nb) * eye
-                ).tocsc()
-                sol = splu(normal).solve(np.asarray(a.T @ white[r]))
-                seen = np.asarray(abs(a).sum(axis=0)).reshape(-1) > 0
-                sol[~seen] = 0.0  # no readings under it: no correction
-                out[k, j] = sol
-        return out.reshape(n, -1)
-
-    def truncations(coef: FloatArray, top: int) -> list[FloatArray]:
-        """``coef`` projected on its top 0..top left singular vectors (Gram eigenvectors)."""
-        gram = np.einsum("ik,jk->ij", coef, coef)
-        _, vec = np.linalg.eigh(gram)  # ascending; n x n, n = coils
-        vec = vec[:, ::-1]
-        out = [np.zeros_like(coef)]
-        for rank in range(1, top + 1):
-            if rank >= n:
-                out.append(coef)
-                continue
-            v = vec[:, :rank]
-            proj = np.einsum("ir,jr->ij", v, v)
-            out.append(np.einsum("ij,jk->ik", proj, coef))
-        return out
-
-    def held_sse(coef: FloatArray, held: BoolArray) -> float:
-        c = coef.reshape(n, gaps.size, nb, 3)
-        total = 0.0
-        for k in range(n):
-            for j, rows in enumerate(groups[k]):
-                keep = held[rows]
-                r = rows[keep]
-                pred = np.asarray(basis_of[k][j][np.flatnonzero(keep)] @ c[k, j]) * scale[r, None]
-                total += float(np.einsum("ij,ij->", white[r] - pred, white[r] - pred))
-        return total
-
-    top = n if cfg.max_rank is None else min(cfg.max_rank, n)
-    sse = np.zeros(top + 1)
-    for fold in range(cfg.folds):
-        held = pos_index % cfg.folds == fold
-        for rank, c in enumerate(truncations(solve(~held), top)):
-            sse[rank] += held_sse(c, held)
-    cv = np.sqrt(sse / (3 * m.readings))
-    rank = int(np.argmin(cv))
-    if rank == 0:
-        return GrowthResult(fit, 0, tuple(float(v) for v in cv), fit)
-    coef = truncations(solve(np.ones(m.readings, dtype=bool)), rank)[rank]
-    coef = coef.reshape(n, gaps.size, nb, 3)
-    ug = np.asarray(model.u)
-    shared = np.asarray(model.values)[0]
-    values = np.repeat(shared[None], n, axis=0)
-    basis = BSpline.design_matrix(np.clip(ug, lo, hi), knots, 3).tocsr()
-    for k in range(n):
-        for j, g in enumerate(gaps):
-            dfx, dfz, dq = (np.asarray(basis @ coef[k, j]) * sig).T * math.exp(-lam * g)
-            values[k, 0, j] += dfx
-            values[k, 1, j] += dfz
-            values[k, 2, j] += dq + ug * dfz  # M = Q + u Fz
-    grown = TabulatedModel(p, ug, gaps, values, model.coil_offsets, outside=model.outside)
-    res = m.wrench - _predict(grown, fit.gains, fit.offsets, m)
-    out = replace(
-        fit,
-        model=grown,
-        residual_rms=np.array([_rms(res[:, q]) for q in range(3)], dtype=np.float64),
-    )
-    return GrowthResult(out, rank, tuple(float(v) for v in cv), fit)
+# the per-coil growth lives in its own module; its names stay importable from here
+from .growth import GrowthResult, GrowthSettings, grow_per_coil  # noqa: E402
