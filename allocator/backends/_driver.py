@@ -24,15 +24,8 @@ import numpy as np
 from ..arrays import FloatArray
 from ..errors import ProblemError, UnsupportedLimit
 from ..result import Status
-from ._polish import (
-    Power,
-    into_ball,
-    refine_ball_eq,
-    refine_ball_ls,
-    refine_eq,
-    refine_ls,
-    refine_wls,
-)
+from ._polish import Power, refine_eq, refine_ls, refine_wls
+from ._polish_ball import into_ball, refine_ball_eq, refine_ball_ls
 from ._scale import equality_rows, near_singular
 
 
