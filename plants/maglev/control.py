@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from allocator import Plan
+from allocator import CommutationScheme, Plan
 from allocator.arrays import FloatArray
 from allocator.errors import OutOfStroke, ProblemError
 
@@ -181,35 +181,12 @@ def simulate(
             f"setpoint.t: sample time must be 1/sample_rate = {dt} s, "
             f"got {float(setpoint.t[1] - setpoint.t[0]) if setpoint.t.size > 1 else None}"
         )
-    nc_model = model.n_coils
-    oc = (
-        np.zeros(nc_model)
-        if offset_correction is None
-        else as_real_array(offset_correction, "offset_correction", shape=(nc_model,))
-    )
-    scheme = model.scheme(n_active)
-    if plan is None:
-        # section V's amplifier-offset correction: commands i - offset/gain (gain 1)
-        plan = model.plan(n_active, correction=(np.ones(nc_model), oc))
-    else:
-        check_instance(plan, Plan, "plan")
-        if offset_correction is not None:
-            raise ProblemError(
-                "offset_correction: give the correction to the plan (Plan(correction=...)), "
-                "not both"
-            )
-        if plan.schedule.n_active != scheme.n_active or plan.schedule.stroke != scheme.stroke:
-            raise ProblemError(
-                f"plan: its schedule ({plan.schedule.n_active} coils, stroke "
-                f"{plan.schedule.stroke}) is not the model's {n_active}-coil scheme"
-            )
+    plan, scheme = _plan_for(model, n_active, plan, offset_correction)
     setpoint.check_stroke(scheme)
     loops = CurrentLoops(p, dt)
     body = RigidTranslator(p, cfg.gravity)
     m_diag = body.m_diag
-    gains = [pid_gains(m_diag[0], cfg.bandwidth_hz), pid_gains(m_diag[1], cfg.bandwidth_hz)]
-    gains.append(pid_gains(m_diag[2], cfg.bandwidth_theta_hz))
-    kp, ki, kd = (np.array(g) for g in zip(*gains, strict=True))
+    kp, ki, kd = _gains(m_diag, cfg)
     lead = cfg.delay_samples * dt + 0.5 * dt + 1.0 / (2.0 * math.pi * p.current_bandwidth)
     if not (math.isfinite(settle) and settle >= 0):
         raise ProblemError(f"settle: must be finite and >= 0, got {settle}")
@@ -271,6 +248,46 @@ def simulate(
         supply_voltage=p.supply_voltage,
         settings=cfg,
     )
+
+
+def _plan_for(
+    model: LinearMaglevActuator,
+    n_active: int,
+    plan: Plan | None,
+    offset_correction: FloatArray | None,
+) -> tuple[Plan, CommutationScheme]:
+    """The plan the controller commutates with, checked against ``model``'s scheme.
+
+    The default is section V's amplifier-offset correction: commands
+    :math:`i - o/g` with gain 1.
+    """
+    nc_model = model.n_coils
+    oc = (
+        np.zeros(nc_model)
+        if offset_correction is None
+        else as_real_array(offset_correction, "offset_correction", shape=(nc_model,))
+    )
+    scheme = model.scheme(n_active)
+    if plan is None:
+        return model.plan(n_active, correction=(np.ones(nc_model), oc)), scheme
+    check_instance(plan, Plan, "plan")
+    if offset_correction is not None:
+        raise ProblemError(
+            "offset_correction: give the correction to the plan (Plan(correction=...)), not both"
+        )
+    if plan.schedule.n_active != scheme.n_active or plan.schedule.stroke != scheme.stroke:
+        raise ProblemError(
+            f"plan: its schedule ({plan.schedule.n_active} coils, stroke "
+            f"{plan.schedule.stroke}) is not the model's {n_active}-coil scheme"
+        )
+    return plan, scheme
+
+
+def _gains(m_diag: FloatArray, cfg: ControllerSettings) -> tuple[FloatArray, ...]:
+    """``(K_p, K_i, K_d)`` per DOF (px, pz, θ), each (3,), by :func:`pid_gains`."""
+    gains = [pid_gains(m_diag[0], cfg.bandwidth_hz), pid_gains(m_diag[1], cfg.bandwidth_hz)]
+    gains.append(pid_gains(m_diag[2], cfg.bandwidth_theta_hz))
+    return tuple(np.array(g) for g in zip(*gains, strict=True))
 
 
 def _commanded(plan: Plan, wrench: FloatArray, pose: FloatArray) -> FloatArray:
