@@ -144,10 +144,18 @@ class Allocator:
             :math:`\\alpha` = 0.00393 /K (copper); ``None`` = 20 °C. Another objective
             refuses them (:class:`~allocator.ProblemError`).
 
+        Returns
+        -------
+        AllocationResult
+            The currents and the judge's status (never quietly clipped).
+
         Raises
         ------
         UnsupportedObjective
             The backend cannot solve the objective in this mode.
+        ProblemError
+            ``problem`` is not an :class:`~allocator.AllocationProblem`, or ``temperatures``
+            with another objective than ``"thermal"``.
         """
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise ProblemError(f"problem: expected AllocationProblem, got {type(problem).__name__}")
@@ -234,6 +242,11 @@ class Allocator:
         builds and validates the full :class:`~allocator.AllocationProblem` here and takes
         :meth:`solve` (no per-sample shortcut; ``"thermal"`` needs
         ``limits.resistance``, so use :meth:`solve` for it).
+
+        Returns
+        -------
+        AllocationResult
+            The currents and the judge's status.
 
         Raises
         ------

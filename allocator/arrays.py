@@ -49,6 +49,28 @@ def as_float_array(
 
     ``shape`` entries of ``None`` accept any length on that axis. The returned array is
     a private copy, so later changes to the caller's array do not alter a problem.
+
+    Parameters
+    ----------
+    value : array_like
+        Real numbers (Python or numpy); complex values, text, booleans, ``None`` and
+        objects are refused.
+    field : str
+        The name the error message gives the value.
+    shape : tuple of (int or None), optional
+        The required shape (``None``: any).
+    allow_inf : bool, optional
+        Accept ±inf (NaN never).
+
+    Returns
+    -------
+    ndarray of float64
+        A private copy.
+
+    Raises
+    ------
+    ProblemError
+        Naming ``field`` and the offending value or shape.
     """
     if type(value) is _NDARRAY and value.dtype is _F64:
         arr = value.copy()
@@ -117,7 +139,20 @@ def _convert(value: Any, field: str) -> FloatArray:
 
 
 def check_weights(d: FloatArray, field: str = "weights") -> None:
-    """Weights must lie in [0, 1] and not all be zero (last axis = coils)."""
+    """Weights must lie in [0, 1] and not all be zero (last axis = coils).
+
+    Parameters
+    ----------
+    d : ndarray
+        Weights :math:`d`, shape (n,) or (k, n).
+    field : str, optional
+        The name the error message gives them.
+
+    Raises
+    ------
+    ProblemError
+        An entry outside [0, 1] (named with its index), or all weights of a sample zero.
+    """
     if d.ndim == 1 and 0 < d.shape[0] <= _SHORT:
         vals = d.tolist()
         if min(vals) >= 0.0 and 0.0 < max(vals) <= 1.0:  # the common case
@@ -139,7 +174,26 @@ def check_weights(d: FloatArray, field: str = "weights") -> None:
 
 
 def as_sample_vector(value: Any, field: str, k: int) -> FloatArray:
-    """A finite scalar (broadcast to k samples) or a finite array of shape (k,)."""
+    """A finite scalar (broadcast to k samples) or a finite array of shape (k,).
+
+    Parameters
+    ----------
+    value : float or array_like
+        A scalar or one value per sample.
+    field : str
+        The name the error message gives the value.
+    k : int
+        Number of samples.
+
+    Returns
+    -------
+    ndarray, shape (k,)
+
+    Raises
+    ------
+    ProblemError
+        Not real and finite, or another shape than () or (k,).
+    """
     arr = as_float_array(value, field)
     if arr.ndim == 0:
         return np.full(k, float(arr))

@@ -80,7 +80,20 @@ class EffectivenessModel(Protocol):
     pose_size: int
 
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p)."""
+        """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            Poses, one row per sample (``p = pose_size``).
+        coils : ndarray of int, shape (k, a)
+            The coils (0-based) whose columns are wanted at each pose.
+
+        Returns
+        -------
+        ndarray, shape (k, m, a)
+            :math:`\\Gamma_{:, c}(p_j)` per sample ``j`` and coil ``c`` (wrench per ampere).
+        """
         ...
 
 
@@ -112,11 +125,35 @@ class CoilSchedule(Protocol):
         ...
 
     def contains(self, poses: FloatArray) -> BoolArray:
-        """True (k,) where a pose (k, p) is covered (False for NaN)."""
+        """True (k,) where a pose (k, p) is covered (False for NaN).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            Poses, one row per sample.
+
+        Returns
+        -------
+        ndarray of bool, shape (k,)
+            Whether each pose is covered.
+        """
         ...
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
-        """The active coils (k, a) int and their weights (k, a) in [0, 1] at covered poses."""
+        """The active coils (k, a) int and their weights (k, a) in [0, 1] at covered poses.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            Covered poses (see :meth:`contains`).
+
+        Returns
+        -------
+        coils : ndarray of int, shape (k, a)
+            The active coils (0-based) per pose.
+        weights : ndarray, shape (k, a)
+            Their weights :math:`d_k \\in [0, 1]`.
+        """
         ...
 
 
@@ -220,16 +257,54 @@ class CommutationScheme:
         )
 
     def first_coil(self, alpha: int) -> int:
-        """Index (0-based) of the first active coil in window ``alpha``."""
+        """Index (0-based) of the first active coil in window ``alpha``.
+
+        Parameters
+        ----------
+        alpha : int
+            The window index :math:`\\alpha` (eq. 8).
+
+        Returns
+        -------
+        int
+            :math:`\\alpha` plus the scheme's first-coil offset.
+        """
         return int(alpha) + self._first_offset
 
     def alpha_start(self, alpha: int) -> float:
-        """Start of window ``alpha`` [m] (it owns ``[start, start + p)``)."""
+        """Start of window ``alpha`` [m] (it owns ``[start, start + p)``).
+
+        Parameters
+        ----------
+        alpha : int
+            The window index :math:`\\alpha`.
+
+        Returns
+        -------
+        float
+            :math:`\\alpha p + r_{min}` [m].
+        """
         return alpha * self.pitch + self.r_min
 
     # ---- scalar queries --------------------------------------------------------------
     def check_position(self, px: float) -> float:
-        """Return ``px`` as float, or raise :class:`OutOfStroke` naming the stroke."""
+        """Return ``px`` as float, or raise :class:`OutOfStroke` naming the stroke.
+
+        Parameters
+        ----------
+        px : float
+            Position [m].
+
+        Returns
+        -------
+        float
+            ``px`` as a float.
+
+        Raises
+        ------
+        OutOfStroke
+            ``px`` is outside the closed stroke (NaN included).
+        """
         x = float(px)
         lo, hi = self.stroke
         if not (lo <= x <= hi):
@@ -240,23 +315,74 @@ class CommutationScheme:
         return x
 
     def locate(self, px: float) -> tuple[int, tuple[int, ...]]:
-        """Alpha and the active coil indices (0-based) at position ``px``."""
+        """Alpha and the active coil indices (0-based) at position ``px``.
+
+        Parameters
+        ----------
+        px : float
+            Position [m] on the stroke.
+
+        Returns
+        -------
+        alpha : int
+            The window :math:`\\alpha` (eq. 8; the last window owns ``x_max``).
+        coils : tuple of int
+            The ``n_active`` adjacent active coils, increasing.
+        """
         alpha = int(self.alpha_of(np.array([self.check_position(px)]))[0])
         first = alpha + self._first_offset
         return alpha, tuple(range(first, first + self.n_active))
 
     def weights(self, px: float) -> FloatArray:
-        """Weights of the active coils at ``px``, in the order of :meth:`locate`."""
+        """Weights of the active coils at ``px``, in the order of :meth:`locate`.
+
+        Parameters
+        ----------
+        px : float
+            Position [m] on the stroke.
+
+        Returns
+        -------
+        ndarray, shape (n_active,)
+            Eq. 13's weights: 1 inside, the raised cosines of eqs. 14-15 on the two edges.
+        """
         alpha, _ = self.locate(px)
         return self._window_weights(np.array([float(px) - alpha * self.pitch]))[0]
 
     def full_weights(self, px: float) -> FloatArray:
-        """Weights of all ``N`` coils at ``px`` (0 outside the active set)."""
+        """Weights of all ``N`` coils at ``px`` (0 outside the active set).
+
+        Parameters
+        ----------
+        px : float
+            Position [m] on the stroke.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            The weights of every coil.
+        """
         return self.full_weights_many(np.array([self.check_position(px)]))[0]
 
     # ---- vectorised queries ----------------------------------------------------------
     def check_positions(self, px: FloatArray) -> FloatArray:
-        """Validate an array of positions against the stroke (raises on the first miss)."""
+        """Validate an array of positions against the stroke (raises on the first miss).
+
+        Parameters
+        ----------
+        px : array_like of float
+            Positions [m].
+
+        Returns
+        -------
+        ndarray
+            ``px`` as float64, same shape.
+
+        Raises
+        ------
+        OutOfStroke
+            Naming the first position outside the stroke (NaN included).
+        """
         x = np.asarray(px, dtype=np.float64)
         lo, hi = self.stroke
         bad = ~((x >= lo) & (x <= hi))
@@ -269,7 +395,20 @@ class CommutationScheme:
         return x
 
     def alpha_of(self, px: FloatArray) -> FloatArray:
-        """Alpha for each (already validated) position; the last window owns x_max."""
+        """Alpha for each (already validated) position; the last window owns x_max.
+
+        .. math:: \\alpha = \\mathrm{clip}(\\lfloor (x - r_{min})/p \\rfloor, \\alpha_0, \\alpha_{last})
+
+        Parameters
+        ----------
+        px : ndarray
+            Positions [m] on the stroke.
+
+        Returns
+        -------
+        ndarray
+            :math:`\\alpha` per position, as floats, same shape.
+        """
         a = self.alphas
         alpha = np.floor((np.asarray(px) - self.r_min) / self.pitch)
         return np.clip(alpha, a[0], a[-1])
@@ -287,7 +426,18 @@ class CommutationScheme:
         return w
 
     def full_weights_many(self, px: FloatArray) -> FloatArray:
-        """Weights of all ``N`` coils for each position, shape (k, N)."""
+        """Weights of all ``N`` coils for each position, shape (k, N).
+
+        Parameters
+        ----------
+        px : array_like of float
+            Positions [m] on the stroke.
+
+        Returns
+        -------
+        ndarray, shape (k, N)
+            The weights of every coil per position (0 outside the active set).
+        """
         x = self.check_positions(px).reshape(-1)
         alpha = self.alpha_of(x)
         first = (alpha + self._first_offset).astype(np.intp)
@@ -299,13 +449,36 @@ class CommutationScheme:
 
     # ---- the CoilSchedule protocol ---------------------------------------------------
     def contains(self, poses: FloatArray) -> BoolArray:
-        """True (k,) where ``poses[:, axis]`` lies on the closed stroke (NaN: False)."""
+        """True (k,) where ``poses[:, axis]`` lies on the closed stroke (NaN: False).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            Poses; column ``axis`` is the position along the array.
+
+        Returns
+        -------
+        ndarray of bool, shape (k,)
+        """
         x = poses[:, self.axis]
         lo, hi = self.stroke
         return np.asarray((x >= lo) & (x <= hi))
 
     def describe_miss(self, poses: FloatArray, j: int) -> str:
-        """The message of pose ``j``, outside the stroke (used by :class:`allocator.Plan`)."""
+        """The message of pose ``j``, outside the stroke (used by :class:`allocator.Plan`).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            The poses of the call.
+        j : int
+            The uncovered pose's row.
+
+        Returns
+        -------
+        str
+            The message, naming the position [mm] and the stroke.
+        """
         x = float(poses[j, self.axis])
         lo, hi = self.stroke
         where = "px" if poses.shape[0] == 1 else f"px[{j}]"
@@ -323,7 +496,17 @@ class CommutationScheme:
         return lo, hi, self.r_min, self.pitch, a[0], a[-1], self._first_offset
 
     def contains_at(self, pose: tuple[float, ...]) -> bool:
-        """:meth:`contains` of one pose given as floats (False for NaN)."""
+        """:meth:`contains` of one pose given as floats (False for NaN).
+
+        Parameters
+        ----------
+        pose : tuple of float
+            One pose.
+
+        Returns
+        -------
+        bool
+        """
         lo, hi = self._scalar[:2]
         return bool(lo <= pose[self.axis] <= hi)
 
@@ -332,6 +515,18 @@ class CommutationScheme:
 
         The same law (:meth:`_edges`, the clamped alpha); :class:`allocator.Plan` uses it
         for one sample, where numpy's per-call overhead would dominate.
+
+        Parameters
+        ----------
+        pose : tuple of float
+            One covered pose.
+
+        Returns
+        -------
+        coils : tuple of int
+            The active coils, increasing.
+        weights : list of float
+            Their weights (eqs. 13-15).
         """
         _, _, rmin, pitch, amin, amax, off = self._scalar
         x = pose[self.axis]
@@ -348,6 +543,17 @@ class CommutationScheme:
         """Active coils (k, n_active) and their raised-cosine weights, for covered poses.
 
         Coils are adjacent, in increasing order; the last window owns ``x_max``.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            Covered poses.
+
+        Returns
+        -------
+        coils : ndarray of int, shape (k, n_active)
+        weights : ndarray, shape (k, n_active)
+            Eq. 13's weights, the raised cosines of eqs. 14-15 on the edges.
         """
         x = poses[:, self.axis]
         alpha = self.alpha_of(x)

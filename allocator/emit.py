@@ -97,7 +97,22 @@ class CTarget:
             raise ProblemError(f"real: expected 'double' or 'float', got {self.real!r}")
 
     def lit(self, v: float) -> str:
-        """A C literal of ``v`` that round-trips (``%.17g``; ``f``-suffixed in float)."""
+        """A C literal of ``v`` that round-trips (``%.17g``; ``f``-suffixed in float).
+
+        Parameters
+        ----------
+        v : float
+            A finite value.
+
+        Returns
+        -------
+        str
+
+        Raises
+        ------
+        ProblemError
+            ``v`` is not finite.
+        """
         s = f"{float(v):.17g}"
         if not math.isfinite(float(v)):
             raise ProblemError(f"C literal: {v!r} is not finite")
@@ -107,7 +122,24 @@ class CTarget:
 
     def array(self, name: str, values: object) -> str:
         """``static const real name[size] = {...};`` of ``values`` (flattened), each the
-        shortest literal that round-trips (Python's ``repr``; ``f``-suffixed in float)."""
+        shortest literal that round-trips (Python's ``repr``; ``f``-suffixed in float).
+
+        Parameters
+        ----------
+        name : str
+            The C identifier.
+        values : array_like
+            Finite real values.
+
+        Returns
+        -------
+        str
+
+        Raises
+        ------
+        ProblemError
+            A value is not finite.
+        """
         a = np.asarray(values, dtype=np.float64).reshape(-1)
         if not np.isfinite(a).all():
             raise ProblemError(f"C array {name}: its values must be finite")
@@ -119,12 +151,39 @@ class CTarget:
         return f"static const {self.real} {name}[{a.size}] = {{\n    {body}}};"
 
     def int_array(self, name: str, values: object) -> str:
-        """``static const int name[size] = {...};``."""
+        """``static const int name[size] = {...};``.
+
+        Parameters
+        ----------
+        name : str
+            The C identifier.
+        values : array_like of int
+
+        Returns
+        -------
+        str
+        """
         a = np.asarray(values, dtype=np.int64).reshape(-1)
         return f"static const int {name}[{max(a.size, 1)}] = {{{', '.join(map(str, a)) or '0'}}};"
 
     def fn(self, name: str) -> str:
-        """The C99 math function ``name`` (``sin``, ``exp``, ...) of this real type."""
+        """The C99 math function ``name`` (``sin``, ``exp``, ...) of this real type.
+
+        Parameters
+        ----------
+        name : str
+            A C99 math function of :data:`_MATH`.
+
+        Returns
+        -------
+        str
+            ``name``, ``f``-suffixed for ``float``.
+
+        Raises
+        ------
+        ProblemError
+            An unknown function.
+        """
         if name not in _MATH:
             raise ProblemError(f"fn: {name!r} is not one of {_MATH}")
         return name + ("f" if self.real == "float" else "")
@@ -223,11 +282,31 @@ class EmittableModel(Protocol):
     pose_size: int
 
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p)."""
+        """:math:`\\Gamma` (k, m, a) of coils (k, a) at poses (k, p).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+        coils : ndarray of int, shape (k, a)
+
+        Returns
+        -------
+        ndarray, shape (k, m, a)
+        """
         ...
 
     def emit_c(self, target: CTarget) -> ModelC:
-        """The C of Γ and of the domain test for ``target`` (see :class:`ModelC`)."""
+        """The C of Γ and of the domain test for ``target`` (see :class:`ModelC`).
+
+        Parameters
+        ----------
+        target : CTarget
+            The real type and the literal rules of the C.
+
+        Returns
+        -------
+        ModelC
+        """
         ...
 
 
@@ -244,7 +323,24 @@ class ClosedFormKernel(Protocol):
     def __call__(
         self, wrenches: FloatArray, poses: FloatArray
     ) -> tuple[FloatArray, FloatArray, IntArray]:
-        """Currents, wrench errors and return codes of k samples."""
+        """Currents, wrench errors and return codes of k samples.
+
+        Parameters
+        ----------
+        wrenches : ndarray, shape (k, m)
+            The demanded wrenches.
+        poses : ndarray, shape (k, p)
+            The poses.
+
+        Returns
+        -------
+        currents : ndarray, shape (k, n_coils)
+            The commands (after the correction, if any) [A].
+        errors : ndarray, shape (k, m)
+            :math:`\\Gamma i - w` per sample.
+        codes : ndarray of int, shape (k,)
+            The C return codes (:data:`RETURN_CODES`; 0 = solved).
+        """
         ...
 
 
@@ -261,7 +357,21 @@ class KernelModel(Protocol):
     def closed_form_kernel(
         self, schedule: object, *, build: bool = True
     ) -> ClosedFormKernel | None:
-        """The compiled closed form on ``schedule``, or None."""
+        """The compiled closed form on ``schedule``, or None.
+
+        Parameters
+        ----------
+        schedule : object
+            The plan's schedule.
+        build : bool, optional
+            Compile when no cached kernel exists (``False``: only a cached one).
+
+        Returns
+        -------
+        ClosedFormKernel or None
+            ``None`` when the model cannot compile for ``schedule`` (no C compiler, an
+            unknown schedule, ``build=False`` and nothing cached).
+        """
         ...
 
 
@@ -272,7 +382,17 @@ class EmittableSchedule(Protocol):
     n_active: int
 
     def emit_c(self, target: CTarget) -> ScheduleC:
-        """The C of the active set and weights for ``target`` (see :class:`ScheduleC`)."""
+        """The C of the active set and weights for ``target`` (see :class:`ScheduleC`).
+
+        Parameters
+        ----------
+        target : CTarget
+            The real type and the literal rules of the C.
+
+        Returns
+        -------
+        ScheduleC
+        """
         ...
 
 
@@ -283,6 +403,23 @@ def schedule_c(model: object, schedule: object, target: CTarget) -> ScheduleC | 
     (:func:`emit_scheme`); an :class:`EmittableSchedule` emits itself; otherwise a model
     may emit the schedules made for it, ``model.emit_schedule_c(schedule, target)``
     (a :class:`ScheduleC`, or None for a schedule it does not know).
+
+    Parameters
+    ----------
+    model : object
+        The model whose coils the schedule drives.
+    schedule : object
+        A schedule.
+    target : CTarget
+
+    Returns
+    -------
+    ScheduleC or None
+
+    Raises
+    ------
+    ProblemError
+        An emitter returned something else than a :class:`ScheduleC`.
     """
     if isinstance(schedule, CommutationScheme):
         n, p = getattr(model, "n_coils", None), getattr(model, "pose_size", None)
@@ -308,6 +445,15 @@ def emit_scheme(scheme: CommutationScheme, target: CTarget) -> ScheduleC:
     The same law as :meth:`~allocator.CommutationScheme.active`: the closed stroke, the
     window counter α clamped so that the last window owns the stroke's end, the adjacent
     active coils and the raised-cosine weights of the two outer ones.
+
+    Parameters
+    ----------
+    scheme : CommutationScheme
+    target : CTarget
+
+    Returns
+    -------
+    ScheduleC
     """
     lit, real, ax = target.lit, target.real, scheme.axis
     lo, hi = scheme.stroke
@@ -349,6 +495,24 @@ class CSource:
     the names of ``<p>_commutate``, ``<p>_commutate_batch`` and ``<p>_run``;
     ``n_coils``, ``n_dof`` (m), ``pose_size`` (p): the sizes of the arrays;
     ``domain``: what the emitter of the model says of its domain (informative).
+
+    Attributes
+    ----------
+    header, source : str
+        The C text of ``<header_name>`` and of the source.
+    functions, batch_functions, run_functions : dict of int to str
+        Per scheme (its ``n_active``): the names of ``<p>_commutate``,
+        ``<p>_commutate_batch`` and ``<p>_run``.
+    real : str
+        ``"double"`` or ``"float"``.
+    digest : str
+        The hash of the parameters baked into the C.
+    domain : object
+        What the model's emitter says of its domain (informative).
+    n_coils, n_dof, pose_size : int
+        The sizes of the arrays (n, m, p).
+    header_name : str
+        The file name of the header (the source includes it by this name).
     """
 
     header: str
@@ -614,6 +778,17 @@ def generate(
         The file stem: the source includes ``<name><_f>.h``.
     field
         What the messages call ``schedules`` (the caller's name for the argument).
+
+    Returns
+    -------
+    CSource
+
+    Raises
+    ------
+    ProblemError
+        A model that is not an :class:`EmittableModel`, an unknown ``real``, a ``peak``
+        that is not finite and > 0, a malformed ``correction``, schedules that are not a
+        list of distinct ``n_active`` or that cannot be emitted.
     """
     if not isinstance(model, EmittableModel):
         raise ProblemError(

@@ -111,6 +111,17 @@ def peak_limits(peak_current: object, n: int, weights: object = None) -> Limits:
         Optional fading weights :math:`d_k \\in [0, 1]` that scale the bound (the
         commutation layer's rule, so the attainable wrench set shrinks continuously
         at a switch); ``None`` means no scaling.
+
+    Returns
+    -------
+    Limits
+        The box :math:`-d_k i_{peak,k} \\le i_k \\le d_k i_{peak,k}`.
+
+    Raises
+    ------
+    ProblemError
+        A peak current that is not > 0, of the wrong shape or not a number, a count
+        below 1, or weights outside [0, 1].
     """
     n = _count(n)
     peak = _positive(peak_current, "peak_current", n)
@@ -197,6 +208,17 @@ def check_window(
     ProblemError
         Naming ``previous_currents`` or ``emf`` (whichever is the larger term) and the
         coil.
+
+    Parameters
+    ----------
+    lower, upper : ndarray
+        The computed window [A].
+    gv : ndarray
+        Its half-width :math:`gV` [A].
+    previous : ndarray
+        The previous currents [A].
+    emf : ndarray
+        The back-EMF [V] times :math:`g` as it entered the centre.
     """
     with np.errstate(over="ignore", invalid="ignore"):
         width = upper - lower
@@ -221,7 +243,27 @@ def check_window(
 def rl_step(
     resistance: FloatArray, inductance: FloatArray, dt: float
 ) -> tuple[FloatArray, FloatArray]:
-    """:math:`a = e^{-R\\Delta t/L}` and :math:`g = (1 - a)/R` of the exact R-L step."""
+    """:math:`a = e^{-R\\Delta t/L}` and :math:`g = (1 - a)/R` of the exact R-L step.
+
+    The coil :math:`L\\,di/dt + R i = v - e` driven by a constant voltage over
+    :math:`\\Delta t` gives :math:`i_{+} = a\\,i + g\\,(v - e)`.
+
+    Parameters
+    ----------
+    resistance : ndarray
+        :math:`R` [Ω], > 0.
+    inductance : ndarray
+        :math:`L` [H], > 0.
+    dt : float
+        :math:`\\Delta t` [s].
+
+    Returns
+    -------
+    a : ndarray
+        :math:`e^{-R\\Delta t/L}` [-].
+    g : ndarray
+        :math:`(1 - a)/R` [A/V].
+    """
     a = np.exp(-resistance * dt / inductance)
     return a, (1.0 - a) / resistance
 
@@ -231,7 +273,24 @@ def window_of(
 ) -> tuple[FloatArray, FloatArray]:
     """The slew window :math:`a\\,i_{prev} - g\\,e \\pm g V` from the step constants
     (:func:`rl_step`, ``gv`` = :math:`gV`): the one copy of its arithmetic, which
-    :func:`slew_window` and :class:`allocator.Plan` share."""
+    :func:`slew_window` and :class:`allocator.Plan` share.
+
+    Parameters
+    ----------
+    a, g : ndarray
+        The step constants of :func:`rl_step`.
+    gv : ndarray
+        :math:`gV` [A], :math:`V` the supply voltage.
+    previous : ndarray
+        The previous currents [A].
+    emf : ndarray or float
+        The back-EMF [V].
+
+    Returns
+    -------
+    lower, upper : ndarray
+        :math:`a\\,i_{prev} - g\\,e - gV` and :math:`a\\,i_{prev} - g\\,e + gV` [A].
+    """
     base = a * previous - g * emf
     return np.asarray(base - gv, dtype=np.float64), np.asarray(base + gv, dtype=np.float64)
 
@@ -256,6 +315,15 @@ def slew_bounds(
     lo, hi, d, overrides, forced
         The box, the weights (a copy when a coil is forced), and the coil indices (into
         the given arrays).
+
+    Parameters
+    ----------
+    lo, hi : ndarray
+        The other bounds of the sample (peak box, user limits) [A].
+    slo, shi : ndarray
+        The slew window [A].
+    d : ndarray
+        The coils' weights :math:`d_k`.
     """
     new_lo = _minimum(_maximum(lo, slo), shi)
     new_hi = _maximum(_minimum(hi, shi), slo)
@@ -375,13 +443,32 @@ class Amplifier:
         return hash(self._key())
 
     def time_constant(self) -> FloatArray:
-        """Coil time constants :math:`L/R` [s]."""
+        """Coil time constants :math:`L/R` [s].
+
+        Returns
+        -------
+        ndarray
+            :math:`\\tau_k = L_k/R_k` [s], per coil (or a scalar for shared values).
+        """
         return np.asarray(self.inductance / self.resistance, dtype=np.float64)
 
     def peak_box(self, n: int, weights: object = None) -> tuple[FloatArray, FloatArray]:
         """The peak box of ``n`` coils, scaled by ``weights``.
 
-        See :func:`peak_limits`."""
+        See :func:`peak_limits`.
+
+        Parameters
+        ----------
+        n : int
+            Number of coils.
+        weights : array_like, optional
+            Fading weights :math:`d_k \\in [0, 1]` scaling the bound (``None``: 1).
+
+        Returns
+        -------
+        lower, upper : ndarray, shape (n,)
+            :math:`\\mp d_k\\, i_{peak,k}` [A].
+        """
         lim = peak_limits(self.peak_current, n, weights)
         return lim.box(n)
 
@@ -390,7 +477,23 @@ class Amplifier:
     ) -> tuple[FloatArray, FloatArray]:
         """The slew window from ``previous_currents``.
 
-        See :func:`slew_window`."""
+        See :func:`slew_window`.
+
+        Parameters
+        ----------
+        previous_currents : array_like
+            The currents :math:`i_{prev}` [A] at the start of the sample.
+        dt : float
+            The sample time :math:`\\Delta t` [s], > 0.
+        emf : array_like or float, optional
+            Back-EMF per coil :math:`e_k` [V] (default 0).
+
+        Returns
+        -------
+        lower, upper : ndarray
+            The window :math:`a\\,i_{prev} - g\\,e \\pm gV` [A] of the exact R-L step
+            (:func:`rl_step`).
+        """
         return slew_window(
             previous_currents, dt, self.supply_voltage, self.resistance, self.inductance, emf
         )

@@ -57,7 +57,29 @@ class PathResult:
         messages: list[str],
         solve_time_s: float,
     ) -> PathResult:
-        """Build from the arrays of a run (``ok`` derived from ``status``)."""
+        """Build from the arrays of a run (``ok`` derived from ``status``).
+
+        Parameters
+        ----------
+        currents : ndarray, shape (k, n)
+            Currents [A] per sample.
+        status : ndarray of str, shape (k,)
+            The judge's status per sample.
+        wrench_error : ndarray, shape (k, m)
+            :math:`\\Gamma i - w` per sample.
+        iterations : ndarray of int, shape (k,)
+            Solver iterations per sample (-1 where not reported).
+        commanded : ndarray or None
+            Amplifier commands (k, n) of a corrected plan.
+        messages : list of str
+            One message per sample.
+        solve_time_s : float
+            Wall time of the run [s].
+
+        Returns
+        -------
+        PathResult
+        """
         ok = np.isin(status, ("optimal", "wrench_limited"))
         return cls(
             currents, status, wrench_error, ok, iterations, commanded, tuple(messages), solve_time_s

@@ -268,7 +268,18 @@ class Plan:
 
     def reset(self, currents: object = None) -> None:
         """Forget the previous currents (``None``: no slew window at the next step), or set
-        them (all ``n_coils``, finite)."""
+        them (all ``n_coils``, finite).
+
+        Parameters
+        ----------
+        currents : array_like, optional
+            The currents [A] of all ``n_coils`` to take as the previous sample's.
+
+        Raises
+        ------
+        ProblemError
+            ``currents`` of another shape or not finite.
+        """
         self._prev = None if currents is None else vector(currents, "currents", self.n_coils)
 
     @property
@@ -413,6 +424,14 @@ class Plan:
             the slew window forbids it: ``extras["forced_coils"]``); its ``problem``
             (the full problem) is built when first read. A result whose currents are
             not finite does not become the previous currents.
+
+        Raises
+        ------
+        ProblemError
+            A malformed wrench, pose, velocity or temperatures (named), or an objective the
+            backend does not offer.
+        OutOfStroke
+            The pose is outside the schedule.
 
         Notes
         -----
@@ -713,6 +732,11 @@ class Plan:
             (k, m) twists for the back-EMF, or ``None`` (0).
         objective, temperatures
             As in :meth:`step` (the temperatures held for the whole run).
+
+        Returns
+        -------
+        PathResult
+            Currents (k, n_coils), status, wrench error, iterations and commands per sample.
         """
         t0 = _perf()
         w = samples(wrenches, "wrenches", None, self.n_dof)
@@ -863,6 +887,22 @@ class Plan:
 
         on the active coils, 0 on the others (no limits, no correction: the commands
         of a corrected plan are :math:`(T w - \\text{offset}) / \\text{gain}`).
+
+        Parameters
+        ----------
+        poses : array_like, shape (k, p)
+            Poses in the schedule.
+
+        Returns
+        -------
+        ndarray, shape (k, n_coils, m)
+            :math:`T(p)` per pose.
+
+        Raises
+        ------
+        UnsupportedObjective
+            A plan with limits or another objective than the loss (its currents are not
+            linear in the wrench).
         """
         if self.allocator._special:
             raise UnsupportedObjective(

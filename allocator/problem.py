@@ -127,7 +127,23 @@ class Limits:
         return hash(self._key())
 
     def box(self, n: int) -> tuple[FloatArray, FloatArray]:
-        """Lower and upper bounds broadcast to ``n`` coils (±inf where unbounded)."""
+        """Lower and upper bounds broadcast to ``n`` coils (±inf where unbounded).
+
+        Parameters
+        ----------
+        n : int
+            Number of coils.
+
+        Returns
+        -------
+        lower, upper : ndarray, shape (n,)
+            The bounds [A]; a scalar bound is broadcast.
+
+        Raises
+        ------
+        ProblemError
+            A bound with one axis whose length is not ``n``.
+        """
         lo = np.full(n, -np.inf) if self.lower is None else _sized(self.lower, n, "limits.lower")
         hi = np.full(n, np.inf) if self.upper is None else _sized(self.upper, n, "limits.upper")
         return lo, hi
@@ -156,6 +172,18 @@ def priority_fault(s: FloatArray, m: int) -> str | None:
 
     Shape (m,), every entry finite and > 0, and min/max >= :data:`PRIORITY_RATIO_MIN`
     (checked on Python floats: NaN fails every comparison).
+
+    Parameters
+    ----------
+    s : ndarray
+        Candidate priority weights.
+    m : int
+        Number of wrench components.
+
+    Returns
+    -------
+    str or None
+        The reason, naming the entry, or ``None`` when ``s`` is valid.
     """
     if s.shape != (m,):
         return f"expected shape ({m},), got {s.shape}"
@@ -180,6 +208,24 @@ def check_priority(priority_weights: object, m: int) -> FloatArray:
     Raises :class:`ProblemError` naming ``priority_weights`` for a wrong shape, a NaN,
     an infinite, zero or negative entry, or a ratio min/max below
     :data:`PRIORITY_RATIO_MIN` (see :func:`priority_fault`).
+
+    Parameters
+    ----------
+    priority_weights : array_like or None
+        The priority weights :math:`s` of stage 1, :math:`\\min \\lVert S(\\Gamma i - w)\\rVert`
+        with :math:`S = \\mathrm{diag}(s)`.
+    m : int
+        Number of wrench components.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        :math:`s`, read-only.
+
+    Raises
+    ------
+    ProblemError
+        See above.
     """
     if priority_weights is None:
         return _ones(m)

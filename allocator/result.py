@@ -109,6 +109,31 @@ class AllocationResult:
         and :meth:`allocator.Allocator.solve_arrays` use that: the full problem costs
         about as much as the solve, and most loops never read it). The arrays are
         referenced, not copied.
+
+        Parameters
+        ----------
+        problem : AllocationProblem or callable
+            The problem, or a function of no arguments that builds it.
+        currents : ndarray, shape (n,)
+            The currents [A].
+        status : str
+            The judge's status.
+        backend : str
+            The backend's name.
+        solve_time_s : float, optional
+            Wall time of the solve [s].
+        iterations : int, optional
+            The solver's iterations, if it reports them.
+        message : str, optional
+            The judge's or the solver's message.
+        extras : dict, optional
+            Backend-specific details.
+        commanded : ndarray, optional
+            The amplifier commands after a correction, if any.
+
+        Returns
+        -------
+        AllocationResult
         """
         res = object.__new__(cls)
         d: dict[str, Any] = {

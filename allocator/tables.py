@@ -227,6 +227,22 @@ class CommutationTable:
         block interpolates between breakpoints; ``"cubic"``: a not-a-knot cubic spline per
         axis. A point outside the grid raises :class:`~allocator.ProblemError` (never
         clipped).
+
+        Parameters
+        ----------
+        points : array_like, shape (k, n_axes)
+            Points inside the grid.
+        method : {"linear", "cubic"}, optional
+
+        Returns
+        -------
+        ndarray, shape (k, n_coils, m)
+
+        Raises
+        ------
+        ProblemError
+            Points of another shape or not real, a point outside the grid, or an unknown
+            method.
         """
         raw = np.asarray(points) if not isinstance(points, str) else np.array([])
         if raw.dtype.kind not in "iuf":
@@ -266,7 +282,23 @@ class CommutationTable:
 
     # ---- files (allocator.table_files, allocator.table_c) --------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``.npz``, ``.csv``, ``.mat`` or ``.h`` (by the suffix), atomically."""
+        """Write ``.npz``, ``.csv``, ``.mat`` or ``.h`` (by the suffix), atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; its suffix picks the format.
+
+        Returns
+        -------
+        Path
+            ``path``.
+
+        Raises
+        ------
+        ProblemError
+            An unknown suffix.
+        """
         p = Path(path)
         writers: dict[str, Callable[[Path], None]] = {
             ".npz": partial(table_files.write_npz, self),
@@ -292,6 +324,22 @@ class CommutationTable:
         Content that is not such a table (empty, truncated, corrupt, fields missing or
         inconsistent) raises :class:`~allocator.ProblemError` naming the file and the
         field; a file that cannot be opened, the :class:`OSError`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A ``.npz`` or ``.csv`` file.
+
+        Returns
+        -------
+        CommutationTable
+
+        Raises
+        ------
+        ProblemError
+            See above.
+        OSError
+            The file cannot be opened.
         """
         return table_files.load(cls, path)
 
@@ -306,6 +354,21 @@ class CommutationTable:
         (``i`` is then left untouched: nothing is clipped). ``prefix`` must be a C
         identifier. Breakpoints may be non-uniform (a binary
         search); no allocation, no recursion, fixed loop bounds.
+
+        Parameters
+        ----------
+        prefix : str, optional
+            The C identifier that prefixes every name.
+
+        Returns
+        -------
+        str
+            The header text.
+
+        Raises
+        ------
+        ProblemError
+            ``prefix`` is not a C identifier.
         """
         return table_c.c_header(self, _name(prefix, "prefix"))
 
@@ -326,6 +389,29 @@ def commutation_table(
 
     The other pose coordinates are those of ``pose``. The plan's correction, if any, goes
     with the table.
+
+    Parameters
+    ----------
+    plan : Plan
+        A closed-form plan without limits (:meth:`allocator.Plan.table`).
+    pose : sequence of float
+        The pose whose other coordinates are held.
+    axes : sequence of (str, int, array_like)
+        One or two ``(name, pose index, breakpoints)``.
+    wrench_names, wrench_units : sequence of str
+        Names and units of the m wrench components.
+    axis_units : sequence of str
+        Units of the axes.
+
+    Returns
+    -------
+    CommutationTable
+
+    Raises
+    ------
+    ProblemError
+        A pose of the wrong size or not finite, malformed axes, a pose coordinate given
+        twice, or a grid of more than :data:`MAX_TABLE_VALUES` values.
     """
     raw = np.asarray(pose) if not isinstance(pose, str) else np.array([])
     base = np.array(raw, dtype=np.float64) if raw.dtype.kind in "iuf" else np.array([])

@@ -210,6 +210,7 @@ def public_items() -> list[Item]:
 
 
 def _parse(doc: str) -> NumpyDocString:
+    """The parsed docstring; numpydoc's ValueError (a section twice) propagates."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return NumpyDocString(textwrap.dedent(doc))
@@ -310,7 +311,10 @@ def problems(item: Item) -> list[str]:
         return [f"constructor parameters not documented: {missing}"] if missing else []
     if not doc:
         return ["no docstring"]
-    parsed = _parse(doc)
+    try:
+        parsed = _parse(doc)
+    except ValueError as exc:  # numpydoc refuses the layout (a section twice, ...)
+        return [f"not numpydoc: {exc}".split("\n")[0]]
     out: list[str] = []
     node = item.node
     if not item.is_property and node.name != "__init__":

@@ -38,7 +38,22 @@ class Backend(Protocol):
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
     ) -> AllocationResult:
-        """Solve one problem (persistent backends reuse their set-up)."""
+        """Solve one problem (persistent backends reuse their set-up).
+
+        Parameters
+        ----------
+        problem : AllocationProblem
+            The validated problem.
+        mode : {"priority", "weighted"}, optional
+            ``"priority"``: the wrench first, then the least loss; ``"weighted"``: one
+            objective :math:`\\gamma \\lVert S(\\Gamma i - w)\\rVert^2 + i^\\top D^{-1} i`.
+        gamma : float, optional
+            The weight :math:`\\gamma` of ``"weighted"`` mode.
+
+        Returns
+        -------
+        AllocationResult
+        """
         ...
 
 
@@ -109,11 +124,21 @@ class BackendInfo:
     extra: str | None = None
 
     def installed(self) -> bool:
-        """True when every package it needs can be imported."""
+        """True when every package it needs can be imported.
+
+        Returns
+        -------
+        bool
+        """
         return all(importlib.util.find_spec(p) is not None for p in self.packages)
 
     def backend_class(self) -> type:
         """The backend's class (imports its module, not its solver package).
+
+        Returns
+        -------
+        type
+            The class, constructed by :func:`make_backend`.
 
         Raises
         ------
@@ -128,6 +153,15 @@ class BackendInfo:
         ``solver`` (the part after ``":"``, qpsolvers only) applies that solver's
         differences (``QpsolversBackend.solver_capabilities``: the exact active-set
         solvers need no polish).
+
+        Parameters
+        ----------
+        solver : str, optional
+            The qpsolvers solver name.
+
+        Returns
+        -------
+        Capabilities
         """
         cls = self.backend_class()
         caps: dict[str, Any] = {
@@ -174,7 +208,22 @@ def _split(name: str) -> tuple[str, str | None]:
 
 
 def backend_info(name: str) -> BackendInfo:
-    """The registry entry of ``name`` (``"qpsolvers:quadprog"`` -> ``"qpsolvers"``)."""
+    """The registry entry of ``name`` (``"qpsolvers:quadprog"`` -> ``"qpsolvers"``).
+
+    Parameters
+    ----------
+    name : str
+        A backend name, e.g. ``"daqp"`` or ``"qpsolvers:quadprog"``.
+
+    Returns
+    -------
+    BackendInfo
+
+    Raises
+    ------
+    BackendNotFound
+        No backend of that name (the message lists the known ones).
+    """
     if not isinstance(name, str):
         raise BackendNotFound(
             f"backend: expected a registry name (str), got {name!r}; registered: {sorted(REGISTRY)}"
@@ -191,6 +240,17 @@ def backend_info(name: str) -> BackendInfo:
 
 def make_backend(name: str, **settings: Any) -> Backend:
     """Import and construct the backend ``name`` with solver ``settings``.
+
+    Parameters
+    ----------
+    name : str
+        A name of :func:`available_backends` (or any registered one).
+    **settings
+        Solver settings, passed to the backend's constructor.
+
+    Returns
+    -------
+    Backend
 
     Raises
     ------
@@ -222,6 +282,11 @@ def available_backends() -> list[str]:
 
     ``"qpsolvers:<solver>"`` is listed for every solver qpsolvers reports as
     available (this imports qpsolvers, but no other solver package).
+
+    Returns
+    -------
+    list of str
+        Backend names, for :class:`~allocator.Allocator` and :func:`make_backend`.
     """
     names: list[str] = []
     for info in REGISTRY.values():

@@ -238,6 +238,24 @@ class QpBackend(ABC):
         is solved (status ``"optimal"``) with every value check of ``check`` done, else
         ``None``, and the generic :meth:`solve_core` runs (and validates). Backends
         without a leaner path than :meth:`solve_core` do not override this.
+
+        Parameters
+        ----------
+        gam : ndarray, shape (m, n)
+            :math:`\\Gamma`.
+        w : ndarray, shape (m,)
+            The wrench.
+        d : ndarray, shape (n,)
+            The weights :math:`d`.
+        lo, hi : ndarray or None
+            Current bounds (n,) [A]; ``None``: unbounded.
+        check : bool, optional
+            Run the value checks (finite Γ and w, :math:`0 \\le d \\le 1`).
+
+        Returns
+        -------
+        tuple of (ndarray, int or None), or None
+            The currents (n,) [A] and the iterations, or ``None`` to take the generic path.
         """
         return None
 
@@ -245,7 +263,26 @@ class QpBackend(ABC):
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
     ) -> AllocationResult:
-        """Solve ``problem`` (``mode`` ``"priority"`` or ``"wls"``)."""
+        """Solve ``problem`` (``mode`` ``"priority"`` or ``"wls"``).
+
+        Parameters
+        ----------
+        problem : AllocationProblem
+            The validated problem.
+        mode : {"priority", "wls"}, optional
+            Priority (wrench, then loss) or the weighted sum of the two.
+        gamma : float, optional
+            The wrench weight :math:`\\gamma` of ``"wls"``.
+
+        Returns
+        -------
+        AllocationResult
+
+        Raises
+        ------
+        UnsupportedLimit
+            A power limit on a backend without the cone.
+        """
         t0 = time.perf_counter()
         lim = problem.limits
         if lim is not None and lim.max_power is not None:
@@ -302,6 +339,37 @@ class QpBackend(ABC):
         ``s`` ``None`` means :math:`S = I`. ``check`` runs
         :func:`check_sample_values` first. The status is the judge's
         (:func:`~allocator.backends._judge.judge`), whatever the solver reported.
+
+        Parameters
+        ----------
+        gam : ndarray, shape (m, n)
+            :math:`\\Gamma`.
+        w : ndarray, shape (m,)
+            The wrench.
+        d : ndarray, shape (n,)
+            The weights :math:`d`.
+        lo, hi : ndarray, shape (n,)
+            Current bounds [A] (±inf where unbounded).
+        s : ndarray or None
+            Priority weights (m,); ``None``: :math:`S = I`.
+        power : tuple of (ndarray, float) or None
+            The ohmic cone :math:`(R, P_{max})`, or ``None``.
+        mode : {"priority", "wls"}
+            Priority (wrench, then loss) or the weighted sum of the two.
+        gamma : float
+            The wrench weight :math:`\\gamma` of ``"wls"``.
+        check : bool, optional
+            Run :func:`~allocator.backends._polish.check_sample_values` first.
+
+        Returns
+        -------
+        currents : ndarray, shape (n,)
+        status : str
+            The judge's.
+        iterations : int or None
+        message : str
+        qps : int
+            The number of QPs solved.
         """
         if check:
             check_sample_values(gam, w, d, lo, hi)

@@ -52,6 +52,20 @@ def gram_singularity(gram: FloatArray) -> FloatArray:
     """Hadamard ratio det(M)/prod(diag(M)) of one or a stack of Gram matrices.
 
     Returns 0 where a diagonal entry is 0 (a wrench component no active coil reaches).
+
+    .. math:: h(M) = \\det M / \\textstyle\\prod_j M_{jj} \\in [0, 1]
+
+    (1 for a diagonal :math:`M`, 0 for a singular one; Hadamard's inequality).
+
+    Parameters
+    ----------
+    gram : ndarray, shape (m, m) or (k, m, m)
+        Symmetric positive semi-definite matrices :math:`\\Gamma D \\Gamma^\\top`.
+
+    Returns
+    -------
+    ndarray
+        :math:`h` per matrix, shape () or (k,).
     """
     diag = np.diagonal(gram, axis1=-2, axis2=-1)
     prod = np.prod(diag, axis=-1)
@@ -113,6 +127,20 @@ def solve_one(
     ratio is invariant under row and weight scaling, so both tests agree wherever no
     value overflows). Per-sample paths use it where numpy's per-call overhead would
     dominate the arithmetic.
+
+    Parameters
+    ----------
+    cols : list of tuple of float
+        The a columns :math:`(F_x, F_z, T_y)` of Γ.
+    d : list of float
+        Their weights.
+    w : list of float
+        The wrench (3 components).
+
+    Returns
+    -------
+    list of float or None
+        The a currents [A], or ``None`` (see above).
     """
     m00 = m01 = m02 = m11 = m12 = m22 = 0.0
     for (gx, gz, gt), dk in zip(cols, d, strict=True):
@@ -160,6 +188,20 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
     or Γ of 1e200 are not called singular, and no Gram entry overflows. For m = 3 the
     Gram matrices are inverted by cofactors (:func:`_cofactor3`, vectorised over k in
     :func:`_inverse3`), otherwise by LAPACK.
+
+    Parameters
+    ----------
+    gam : ndarray, shape (k, m, a)
+        :math:`\\Gamma_j`.
+    d : ndarray, shape (k, a)
+        The weights :math:`d_j`.
+    rhs : ndarray, shape (k, m, r)
+        The right-hand sides :math:`R_j`.
+
+    Returns
+    -------
+    ndarray, shape (k, a, r)
+        :math:`X_j`.
 
     Raises
     ------
@@ -264,6 +306,21 @@ def currents_and_error(
 
     :func:`min_norm` with one right-hand side; for m = 3 the error is formed in the
     same (·, k) layout as the solve.
+
+    Parameters
+    ----------
+    gam : ndarray, shape (k, m, a)
+        :math:`\\Gamma` of the active coils.
+    d : ndarray, shape (k, a)
+        Their weights.
+    w : ndarray, shape (k, m)
+        The wrenches.
+
+    Returns
+    -------
+    currents : ndarray, shape (k, a)
+    error : ndarray, shape (k, m)
+        :math:`\\Gamma i - w`.
     """
     if gam.shape[1] == 3:
         got = _as_given3(gam, d, w[:, :, None])
@@ -277,12 +334,42 @@ def currents_and_error(
 
 
 def closed_form_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
-    """Eq. 16 for one problem (:func:`min_norm` with k = 1)."""
+    """Eq. 16 for one problem (:func:`min_norm` with k = 1).
+
+    Parameters
+    ----------
+    gam : ndarray
+        :math:`\\Gamma`, shape (m, n) or (k, m, n).
+    w : ndarray
+        The wrench (m,) or wrenches (k, m).
+    d : ndarray
+        The weights (n,) or (k, n).
+
+    Returns
+    -------
+    ndarray
+        :math:`i = D\\Gamma^\\top(\\Gamma D\\Gamma^\\top)^{-1} w`, (n,) or (k, n) [A].
+    """
     return min_norm(gam[None], d[None], w[None, :, None])[0, :, 0]
 
 
 def batch_currents(gam: FloatArray, w: FloatArray, d: FloatArray) -> FloatArray:
-    """Eq. 16 for k problems at once: Γ (k, m, n), w (k, m), d (k, n) -> i (k, n)."""
+    """Eq. 16 for k problems at once: Γ (k, m, n), w (k, m), d (k, n) -> i (k, n).
+
+    Parameters
+    ----------
+    gam : ndarray
+        :math:`\\Gamma`, shape (m, n) or (k, m, n).
+    w : ndarray
+        The wrench (m,) or wrenches (k, m).
+    d : ndarray
+        The weights (n,) or (k, n).
+
+    Returns
+    -------
+    ndarray
+        :math:`i = D\\Gamma^\\top(\\Gamma D\\Gamma^\\top)^{-1} w`, (n,) or (k, n) [A].
+    """
     return min_norm(gam, d, w[..., None])[..., 0]
 
 
@@ -362,7 +449,33 @@ def verdict(
     :data:`WRENCH_TOL`): ``"limits_violated"`` when they break a limit (checked, never
     enforced), ``"solver_failed"`` when they miss the demand (Γ D Γᵀ ill-conditioned),
     else ``"optimal"``; :class:`~allocator.ProblemError` naming ``wrench`` when they
-    overflow."""
+    overflow.
+
+    Parameters
+    ----------
+    gam : ndarray, shape (m, n)
+        :math:`\\Gamma`.
+    w : ndarray, shape (m,)
+        The wrench.
+    d : ndarray, shape (n,)
+        The weights.
+    lo, hi : ndarray, shape (n,)
+        Current bounds [A].
+    i : ndarray, shape (n,)
+        Eq. 16's currents.
+    power : tuple of (ndarray, float) or None
+        The ohmic cone :math:`(R, P_{max})`.
+
+    Returns
+    -------
+    status : str
+    message : str
+
+    Raises
+    ------
+    ProblemError
+        Naming ``wrench`` when the currents overflow.
+    """
     if not bool(np.isfinite(i).all()):
         # (the judge would call these "limits broken"; the inputs are finite and Γ D Γᵀ
         # regular, so the demand overflows: the constrained backends raise the same)
@@ -444,6 +557,24 @@ class ClosedFormBackend:
         ∞-norm test of :meth:`solve`), and every given bound holds exactly
         (a NaN or crossed bound fails it). The currents are then
         those of :meth:`solve` with status ``"optimal"``.
+
+        Parameters
+        ----------
+        gam : ndarray, shape (m, n)
+            :math:`\Gamma`.
+        w : ndarray, shape (m,)
+            The wrench.
+        d : ndarray, shape (n,)
+            The weights :math:`d`.
+        lo, hi : ndarray or None
+            Current bounds (n,) [A]; ``None``: unbounded.
+        check : bool, optional
+            Run the value checks (finite Γ and w, :math:`0 \le d \le 1`).
+
+        Returns
+        -------
+        tuple of (ndarray, int or None), or None
+            The currents (n,) [A] and the iterations, or ``None`` to take the generic path.
         """
         shape = gam.shape
         if (
@@ -484,6 +615,19 @@ class ClosedFormBackend:
         tolerance :data:`WRENCH_TOL` relative): ``"limits_violated"`` when eq. 16 breaks
         a limit, ``"solver_failed"`` when its residual is too large (an ill-conditioned
         Γ D Γᵀ), else ``"optimal"``.
+
+        Parameters
+        ----------
+        problem : AllocationProblem
+            The validated problem.
+        mode : {"priority", "wls"}, optional
+            Priority (wrench, then loss) or the weighted sum of the two.
+        gamma : float, optional
+            The wrench weight :math:`\\gamma` of ``"wls"``.
+
+        Returns
+        -------
+        AllocationResult
         """
         t0 = time.perf_counter()
         i = closed_form_currents(problem.effectiveness, problem.wrench, problem.weights)

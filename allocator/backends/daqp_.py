@@ -286,6 +286,24 @@ class DaqpBackend(QpBackend):
         dead coil, a coil faded out) or another shape go through
         :meth:`_sample_reduced`. ``None`` when a bound is missing, no workspace of the
         shape exists yet, or the equality QP was not solved (infeasible demand).
+
+        Parameters
+        ----------
+        gam : ndarray, shape (m, n)
+            :math:`\Gamma`.
+        w : ndarray, shape (m,)
+            The wrench.
+        d : ndarray, shape (n,)
+            The weights :math:`d`.
+        lo, hi : ndarray or None
+            Current bounds (n,) [A]; ``None``: unbounded.
+        check : bool, optional
+            Run the value checks (finite Γ and w, :math:`0 \le d \le 1`).
+
+        Returns
+        -------
+        tuple of (ndarray, int or None), or None
+            The currents (n,) [A] and the iterations, or ``None`` to take the generic path.
         """
         if lo is None or hi is None:
             return None
@@ -372,6 +390,37 @@ class DaqpBackend(QpBackend):
 
         Anything else (a coil with weight 0, WLS, an infeasible demand) goes through
         the generic driver of :class:`~allocator.backends._qp.QpBackend`.
+
+        Parameters
+        ----------
+        gam : ndarray, shape (m, n)
+            :math:`\\Gamma`.
+        w : ndarray, shape (m,)
+            The wrench.
+        d : ndarray, shape (n,)
+            The weights :math:`d`.
+        lo, hi : ndarray, shape (n,)
+            Current bounds [A] (±inf where unbounded).
+        s : ndarray or None
+            Priority weights (m,); ``None``: :math:`S = I`.
+        power : tuple of (ndarray, float) or None
+            The ohmic cone :math:`(R, P_{max})`, or ``None``.
+        mode : {"priority", "wls"}
+            Priority (wrench, then loss) or the weighted sum of the two.
+        gamma : float
+            The wrench weight :math:`\\gamma` of ``"wls"``.
+        check : bool, optional
+            Run :func:`~allocator.backends._polish.check_sample_values` first.
+
+        Returns
+        -------
+        currents : ndarray, shape (n,)
+        status : str
+            The judge's.
+        iterations : int or None
+        message : str
+        qps : int
+            The number of QPs solved.
         """
         if mode == "priority" and power is None:
             slot = self._slots.get(("E", w.shape[0], d.shape[0]))

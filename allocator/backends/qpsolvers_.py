@@ -253,7 +253,18 @@ class QpsolversBackend(QpBackend):
 
     @staticmethod
     def solver_capabilities(solver_name: str) -> dict[str, bool]:
-        """The capabilities that ``solver_name`` sets differently from the class's."""
+        """The capabilities that ``solver_name`` sets differently from the class's.
+
+        Parameters
+        ----------
+        solver_name : str
+            The qpsolvers solver, e.g. ``"quadprog"``.
+
+        Returns
+        -------
+        dict of str to bool
+            Capability name to value.
+        """
         if solver_name in EXACT_SOLVERS:
             return {"refine_wls": False, "polish_eq": False}
         return {}
