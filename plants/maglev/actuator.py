@@ -87,11 +87,38 @@ class LinearMaglevActuator:
         return int(self.params.n_coils)
 
     def torque_arm(self, pz: float) -> float:
-        """Distance from the coil force plane to the centre of mass at θ = 0 [m]."""
+        """Distance from the coil force plane to the centre of mass at θ = 0 [m].
+
+        Parameters
+        ----------
+        pz : float
+            Mechanical clearance [m].
+
+        Returns
+        -------
+        float
+            :math:`f + p_z + h` [m] (force depth, clearance, centre-of-mass height).
+        """
         return self.params.force_depth + as_scalar(pz, "pz") + self.params.com_height
 
     def poses(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
-        """Poses (k, 3) from broadcastable px, pz, theta (finite, real; checked)."""
+        """Poses (k, 3) from broadcastable px, pz, theta (finite, real; checked).
+
+        Parameters
+        ----------
+        px, pz, theta : float or array_like
+            Position along the stroke [m], mechanical clearance [m] and angle [rad]; arrays
+            broadcast together.
+
+        Returns
+        -------
+        ndarray, shape (k, 3)
+
+        Raises
+        ------
+        ProblemError
+            A value that is not real and finite, or shapes that do not broadcast.
+        """
         x = as_real_array(px, "px")
         z = as_real_array(pz, "pz")
         th = as_real_array(theta, "theta")
@@ -104,22 +131,70 @@ class LinearMaglevActuator:
         return np.stack([np.broadcast_to(a, shape).reshape(-1) for a in (x, z, th)], axis=1)
 
     def flux_linkage_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
-        """Flux linkage per coil [Wb], shape (k, N) (see :meth:`MaglevModel.flux_linkage`)."""
+        """Flux linkage per coil [Wb], shape (k, N) (see :meth:`MaglevModel.flux_linkage`).
+
+        Parameters
+        ----------
+        px, pz, theta : float or array_like
+            Position along the stroke [m], mechanical clearance [m] and angle [rad]; arrays
+            broadcast together.
+
+        Returns
+        -------
+        ndarray, shape (k, N)
+        """
         return self.model.flux_linkage(self.poses(px, pz, theta))
 
     def effectiveness_many(self, px: object, pz: object, theta: object = 0.0) -> FloatArray:
-        """Γ for k poses at once, shape (k, 3, N) (arrays broadcast together)."""
+        """Γ for k poses at once, shape (k, 3, N) (arrays broadcast together).
+
+        Parameters
+        ----------
+        px, pz, theta : float or array_like
+            Position along the stroke [m], mechanical clearance [m] and angle [rad]; arrays
+            broadcast together.
+
+        Returns
+        -------
+        ndarray, shape (k, 3, N)
+        """
         poses = self.poses(px, pz, theta)
         coils = np.broadcast_to(self._all, (poses.shape[0], self.n_coils))
         return self.model.effectiveness(poses, coils)
 
     def effectiveness(self, px: float, pz: float, theta: float = 0.0) -> FloatArray:
-        """Model Γ(p), shape (3, N): wrench [N, N, N·m] per ampere of each coil (eq. 6)."""
+        """Model Γ(p), shape (3, N): wrench [N, N, N·m] per ampere of each coil (eq. 6).
+
+        Parameters
+        ----------
+        px, pz, theta : float
+            Position along the stroke [m], mechanical clearance [m] and angle [rad].
+
+        Returns
+        -------
+        ndarray, shape (3, N)
+        """
         pose = np.array([_finite(*as_pose(px, pz, theta))])
         return self.model.effectiveness(pose, self._all[None, :])[0]
 
     def loss_W(self, currents: object) -> FloatArray:
-        """Ohmic loss :math:`\\sum_k R_k i_k^2` [W] of currents (..., N)."""
+        """Ohmic loss :math:`\\sum_k R_k i_k^2` [W] of currents (..., N).
+
+        Parameters
+        ----------
+        currents : array_like, shape (..., N)
+            Coil currents [A].
+
+        Returns
+        -------
+        ndarray, shape (...)
+            The loss [W].
+
+        Raises
+        ------
+        ProblemError
+            Currents whose last axis is not N, or not real.
+        """
         i = as_real_array(currents, "currents")
         if i.ndim == 0 or i.shape[-1] != self.n_coils:
             raise ProblemError(
@@ -130,7 +205,17 @@ class LinearMaglevActuator:
     # ---- commutation ---------------------------------------------------------------------
     def scheme(self, n_active: int) -> CommutationScheme:
         """The commutation scheme with ``n_active`` coils (5..N; 5 is the minimum for
-        decoupling three DOFs through the switches, paper ref. [5])."""
+        decoupling three DOFs through the switches, paper ref. [5]).
+
+        Parameters
+        ----------
+        n_active : int
+            Active coils, 5..N.
+
+        Returns
+        -------
+        CommutationScheme
+        """
         n = as_count(n_active, "n_active", 5, self.n_coils)
         sch = self._schemes.get(n)
         if sch is None:
@@ -174,6 +259,15 @@ class LinearMaglevActuator:
         priority_weights
             :math:`s` of the wrench error; default :attr:`priority_weights`, so that
             N and N·m errors are weighed alike.
+
+        Returns
+        -------
+        Plan
+
+        Raises
+        ------
+        ProblemError
+            ``n_active`` outside 5..N, or a model of other coils.
         """
         mdl = self.model if model is None else model
         if model is not None:
@@ -273,6 +367,18 @@ class LinearMaglevActuator:
             Sample time [s] of the slew window (default ``1/params.sample_rate``).
         priority_weights
             :math:`s` of the wrench error (default :attr:`priority_weights`).
+
+        Returns
+        -------
+        AllocationResult
+            Currents of all N coils and the judge's status.
+
+        Raises
+        ------
+        ProblemError
+            A malformed argument (named), or ``previous_currents`` without ``amplifier``.
+        OutOfStroke
+            ``px`` outside the scheme's stroke.
         """
         if previous_currents is not None and amplifier is None:
             raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")
@@ -336,6 +442,31 @@ class LinearMaglevActuator:
         Eq. 16 with the ``n_active`` scheme's weights at each ``px``; ``pz`` and ``theta``
         are scalars or arrays of shape (k,): the currents of a closed-form
         :meth:`plan`'s :meth:`~allocator.Plan.run`.
+
+        Parameters
+        ----------
+        wrenches : array_like, shape (k, 3)
+            ``[Fx, Fz, Ty]`` per sample [N, N, N·m].
+        px : array_like, shape (k,)
+            Positions [m].
+        pz : float or array_like
+            Clearances [m], a scalar or (k,).
+        theta : float or array_like, optional
+            Angles [rad] (default 0).
+        n_active : int, optional
+            Active coils (5..N).
+
+        Returns
+        -------
+        ndarray, shape (k, N)
+            Currents [A].
+
+        Raises
+        ------
+        ProblemError
+            Malformed or mismatched arrays.
+        OutOfStroke
+            A position outside the stroke.
         """
         x = as_real_array(px, "px", shape=(None,))
         k = x.shape[0]

@@ -50,7 +50,21 @@ def force_constants(
     turns: float, b_z: float, b_xy: float, tau_n: float
 ) -> tuple[float, float, float]:
     """``(K, K_z, K_t)`` at zero gap: :math:`4NB_z\\tau_n` [N/A], :math:`4\\sqrt2 NB_{xy}
-    \\tau_n` [N/A] and :math:`2\\sqrt2 NB_{xy}\\tau_n^2` [N·m/A] (seed 000, eqs. 3-4)."""
+    \\tau_n` [N/A] and :math:`2\\sqrt2 NB_{xy}\\tau_n^2` [N·m/A] (seed 000, eqs. 3-4).
+
+    Parameters
+    ----------
+    turns : float
+        :math:`N`, turns per coil.
+    b_z, b_xy : float
+        First-harmonic flux densities [T].
+    tau_n : float
+        Magnet pole pitch :math:`\\tau_n` [m].
+
+    Returns
+    -------
+    K, K_z, K_t : float
+    """
     return (
         4.0 * turns * b_z * tau_n,
         4.0 * math.sqrt(2.0) * turns * b_xy * tau_n,
@@ -74,6 +88,27 @@ def wave_force(
     :math:`F_\\parallel = -K e^{-\\lambda g}\\sin(k_\\varphi u)`,
     :math:`F_z = K_z e^{-\\lambda g}\\cos(k_\\varphi u)`, :math:`k_\\varphi = \\pi/\\tau_n`;
     ``sin, cos, exp`` from :mod:`math` (floats) or numpy (arrays).
+
+    Parameters
+    ----------
+    u : float or ndarray
+        Offset along the array [m].
+    gap : float or ndarray
+        Clearance [m].
+    k, k_z : float
+        :math:`K, K_z` [N/A].
+    lam : float
+        :math:`\\lambda` [1/m].
+    k_phase : float
+        :math:`k_\\varphi` [1/m].
+
+    sin, cos, exp : callable
+        From :mod:`math` (floats) or numpy (arrays).
+
+    Returns
+    -------
+    f_par, f_z : float or ndarray
+        [N/A].
     """
     decay = exp(-lam * gap)
     phase = k_phase * u
@@ -86,5 +121,25 @@ def end_torque(v: Any, gap: Any, k_t: float, lam: float, k_phase: float, sin: An
     :math:`T = K_t e^{-\\lambda g}\\sin(k_\\varphi v)` with ``v`` the coil's offset from
     the reference point along its long sides (coil minus translator): the couple of the
     end bundles' vertical forces, :math:`\\pm 2\\tau_n` from the coil centre.
+
+    Parameters
+    ----------
+    v : float or ndarray
+        Offset along the coil's long sides [m].
+    gap : float or ndarray
+        Clearance [m].
+    k_t : float
+        :math:`K_t` [N·m/A].
+    lam : float
+        :math:`\\lambda` [1/m].
+    k_phase : float
+        :math:`k_\\varphi = \\pi/\\tau_n` [1/m].
+    sin, exp : callable
+        From :mod:`math` (floats) or numpy (arrays).
+
+    Returns
+    -------
+    float or ndarray
+        :math:`T` [N·m/A].
     """
     return k_t * exp(-lam * gap) * sin(k_phase * v)

@@ -189,7 +189,17 @@ class FitResult:
         return self.gains, self.offsets
 
     def predict(self, m: Measurements) -> FloatArray:
-        """The predicted readings (r, 3) of the sweeps ``m``."""
+        """The predicted readings (r, 3) of the sweeps ``m``.
+
+        Parameters
+        ----------
+        m : Measurements
+
+        Returns
+        -------
+        ndarray, shape (r, 3)
+            :math:`(F_x, F_z, T_y)` per reading.
+        """
         return _predict(self.model, self.gains, self.offsets, m)
 
 
@@ -230,11 +240,15 @@ def fit_profile(
     settings
         Basis and iteration settings.
 
+    Returns
+    -------
+    FitResult
+
     Raises
     ------
     ProblemError
-        If the readings cannot determine the model (see :func:`~plants.maglev._fit_checks.check_readings`: no readings,
-        non-finite values, a coil without readings or without two commands, fewer than
+        If the readings cannot determine the model
+        (:func:`~plants.maglev._fit_checks.check_readings`: no readings, non-finite values, a coil without readings or without two commands, fewer than
         two evenly spaced clearances or four positions per clearance, readings that do
         not respond to a coil's command), or the settings' basis or map would exceed
         :data:`MAX_BASIS` or :data:`MAX_MAP_POINTS` (checked before anything is
@@ -272,7 +286,7 @@ def fit_profile(
     by_coil = [np.flatnonzero(m.coil == k) for k in range(n)]
     gain, off, delta = np.ones(n), np.zeros(n), np.zeros(n)
 
-    def profile(
+    def _profile(
         delta: FloatArray, gain: FloatArray, off: FloatArray, conditioning: bool = False
     ) -> tuple[list[FloatArray], float]:
         return profile_coefficients(
@@ -284,7 +298,7 @@ def fit_profile(
     reach = min(float(p.coil_pitch) / 2, margin)  # |δ| beyond it: not identified
     moved = (math.inf, math.inf)
     for it in range(1, cfg.iterations + 1):
-        coefs, _ = profile(delta, gain, off)
+        coefs, _ = _profile(delta, gain, off)
         splines = [BSpline(knots, c[:, :2], 3) for c in coefs]
         slopes = [s.derivative() for s in splines]
         step, short, conds = coil_steps(
@@ -329,7 +343,7 @@ def fit_profile(
             f"the scales {moved[1]:.3g} in the last (tolerance {cfg.tolerance:.3g} m, "
             f"{cfg.tolerance / cfg.knot:.3g})"
         )
-    coefs, cond = profile(delta, gain, off, conditioning=True)
+    coefs, cond = _profile(delta, gain, off, conditioning=True)
     model = tabulate(p, cfg, u_nom, delta, gaps, knots, coefs)
     resid = m.wrench - _predict(model, gain, off, m)
     return FitResult(

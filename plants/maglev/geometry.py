@@ -41,6 +41,27 @@ def coil_frame(x: Any, z: Any, ct: Any, st: Any, c: Any, f: float) -> tuple[Any,
 
     ``x, z`` are the pose's :math:`p_x, p_z` [m], ``ct, st`` :math:`\\cos\\theta,
     \\sin\\theta`, ``f`` the force depth [m].
+
+    .. math::
+
+        u = \\cos\\theta\\,(c - p_x) + \\sin\\theta\\,(p_z + f), \\qquad
+        g = \\cos\\theta\\,(p_z + f) - \\sin\\theta\\,(c - p_x) - f
+
+    Parameters
+    ----------
+    x, z : float or ndarray
+        :math:`p_x, p_z` [m].
+    ct, st : float or ndarray
+        :math:`\\cos\\theta, \\sin\\theta`.
+    c : float or ndarray
+        Coil centres [m].
+    f : float
+        Force depth [m].
+
+    Returns
+    -------
+    u, gap : float or ndarray
+        The coil-local coordinate and the clearance [m], elementwise.
     """
     dx = c - x
     depth = z + f
@@ -54,6 +75,33 @@ def stage_wrench(
 
     From the translator-frame force ``(ftx, ftz)`` [N] and the moment ``mom`` [N·m] about
     the force point (``0`` for a point force); ``h`` is the centre-of-mass height [m].
+
+    .. math::
+
+        F = R(\\theta) F^t, \\qquad T_y = M + r_z F_x - r_x F_z, \\qquad
+        r_x = c - (p_x + \\sin\\theta\\,h), \\quad r_z = -f - (p_z + \\cos\\theta\\,h)
+
+    Parameters
+    ----------
+    ftx, ftz : float or ndarray
+        Translator-frame force per ampere [N/A].
+    mom : float or ndarray
+        Moment about the force point per ampere [N·m/A].
+    x, z : float or ndarray
+        :math:`p_x, p_z` [m].
+    ct, st : float or ndarray
+        :math:`\\cos\\theta, \\sin\\theta`.
+    c : float or ndarray
+        Coil centres [m].
+    f : float
+        Force depth [m].
+    h : float
+        Centre-of-mass height above O [m].
+
+    Returns
+    -------
+    fx, fz, ty : float or ndarray
+        The stage-frame wrench per ampere [N/A, N/A, N·m/A].
     """
     gx = ct * ftx + st * ftz
     gz = ct * ftz - st * ftx

@@ -122,7 +122,16 @@ class HarmonicModel(ProfileModel):
 
     @classmethod
     def nominal(cls, params: MaglevParameters | None = None) -> HarmonicModel:
-        """The first harmonic of seed 000 (eqs. 3-5): :class:`MaglevModel` as a harmonic model."""
+        """The first harmonic of seed 000 (eqs. 3-5): :class:`MaglevModel` as a harmonic model.
+
+        Parameters
+        ----------
+        params : MaglevParameters, optional
+
+        Returns
+        -------
+        HarmonicModel
+        """
         p = params if params is not None else MaglevParameters()
         amp = np.zeros((p.n_coils, 1, 2))
         amp[:, 0, 0], amp[:, 0, 1] = p.k_x, p.k_z

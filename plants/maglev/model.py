@@ -112,14 +112,35 @@ class PoseDomain:
     def contains(self, poses: FloatArray) -> BoolArray:
         """True (k,) where a pose (k, 3) is in the domain's bounds (NaN: False).
 
-        The floor on the field is a property of Γ, checked where Γ is evaluated."""
+        The floor on the field is a property of Γ, checked where Γ is evaluated.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \\theta)` [m, m, rad].
+
+        Returns
+        -------
+        ndarray of bool, shape (k,)
+        """
         x, z, th = poses[:, 0], poses[:, 1], poses[:, 2]
         lo, hi = self.pz
         ok = (z > lo) & (z <= hi) & (np.abs(th) <= self.theta_max)
         return np.asarray(ok & (x >= self.px[0]) & (x <= self.px[1]) & np.isfinite(x))
 
     def check(self, poses: FloatArray) -> None:
-        """Raise :class:`~allocator.OutOfDomain` naming the first pose (k, 3) outside."""
+        """Raise :class:`~allocator.OutOfDomain` naming the first pose (k, 3) outside.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \\theta)` [m, m, rad].
+
+        Raises
+        ------
+        OutOfDomain
+            Naming the pose, the bound it breaks and its index.
+        """
         x, z, th = poses[:, 0], poses[:, 1], poses[:, 2]
         lo, hi = self.pz
         ok = (z > lo) & (z <= hi) & (np.abs(th) <= self.theta_max)
@@ -133,7 +154,20 @@ class PoseDomain:
                 )
 
     def check_one(self, x: float, z: float, th: float, j: int | None = None) -> None:
-        """:meth:`check` of one pose given as floats (``j``: its index in a batch)."""
+        """:meth:`check` of one pose given as floats (``j``: its index in a batch).
+
+        Parameters
+        ----------
+        x, z, th : float
+            :math:`p_x, p_z, \\theta` [m, m, rad].
+        j : int, optional
+            Its index in a batch (for the message).
+
+        Raises
+        ------
+        OutOfDomain
+            The pose is outside (NaN included).
+        """
         idx = "" if j is None else f"[{j}]"
         lo, hi = self.pz
         if not lo < z <= hi:
@@ -159,7 +193,23 @@ class PoseDomain:
     def check_floor(self, field: Any, poses: Any, coils: Any) -> None:
         """Raise :class:`~allocator.OutOfDomain` where ``field`` (k,), the field of the coils
         evaluated at each pose (the norm of their forces per ampere), is below
-        :attr:`gamma_floor`."""
+        :attr:`gamma_floor`.
+
+        Parameters
+        ----------
+        field : ndarray, shape (k,)
+            The field of the active coils at each pose (the norm of their forces per ampere)
+            [N/A].
+        poses : ndarray, shape (k, 3)
+            The poses (for the message).
+        coils : ndarray of int
+            The active coils (for the message).
+
+        Raises
+        ------
+        OutOfDomain
+            Naming the first pose where the field is below the floor.
+        """
         low = ~(np.asarray(field) >= self.gamma_floor)
         if low.any():
             j = int(np.argmax(low))
@@ -176,7 +226,24 @@ class PoseDomain:
 
 def maglev_domain(amplitude: float, decay: float) -> PoseDomain:
     r"""The domain of a field :math:`A e^{-\kappa p_z}` (``amplitude`` A [N/A], ``decay``
-    κ [1/m]): it reaches the floor at :math:`p_{z,max} = \ln(A / \text{floor}) / \kappa`."""
+    κ [1/m]): it reaches the floor at :math:`p_{z,max} = \ln(A / \text{floor}) / \kappa`.
+
+    Parameters
+    ----------
+    amplitude : float
+        :math:`A` [N/A], > 0.
+    decay : float
+        :math:`\kappa` [1/m], > 0.
+
+    Returns
+    -------
+    PoseDomain
+
+    Raises
+    ------
+    ProblemError
+        ``amplitude`` or ``decay`` not finite and > 0.
+    """
     if not amplitude > GAMMA_FLOOR:
         raise ProblemError(
             f"amplitudes: the largest field constant {amplitude} N/A is below the floor "
@@ -260,7 +327,18 @@ class MaglevModel:
     # ---- the pose domain (the one copy of the maglev pose checks) -----------------------
     def check_poses(self, poses: FloatArray) -> None:
         """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 3) is in
-        :attr:`domain`."""
+        :attr:`domain`.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \\theta)` [m, m, rad].
+
+        Raises
+        ------
+        OutOfDomain
+            Naming the first pose outside (:meth:`PoseDomain.check`).
+        """
         self.domain.check(poses)
 
     # ---- Γ ------------------------------------------------------------------------------
@@ -269,6 +347,24 @@ class MaglevModel:
 
         Evaluated in the layout (3, a, k), where every operation is a contiguous vector
         over the poses, and returned as a (k, 3, a) view of it.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \\theta)` [m, m, rad].
+
+        coils : ndarray of int, shape (k, a)
+            The coils (0-based) per pose.
+
+        Returns
+        -------
+        ndarray, shape (k, 3, a)
+            :math:`(F_x, F_z, T_y)` per ampere [N/A, N/A, N·m/A] of each coil.
+
+        Raises
+        ------
+        OutOfDomain
+            A pose outside :attr:`domain`.
         """
         self.check_poses(poses)
         p = self.params
@@ -302,6 +398,23 @@ class MaglevModel:
         The same formula as :meth:`effectiveness` (:meth:`_columns`, evaluated on floats
         with :mod:`math`); :class:`allocator.Plan` uses it for one sample, where numpy's
         per-call overhead would dominate. ``pose`` is finite.
+
+        Parameters
+        ----------
+        pose : tuple of float
+            :math:`(p_x, p_z, \\theta)` [m, m, rad].
+        coils : tuple of int
+            The coils (0-based).
+
+        Returns
+        -------
+        list of tuple of float
+            :math:`(F_x, F_z, T_y)` per ampere of each coil.
+
+        Raises
+        ------
+        OutOfDomain
+            The pose is outside :attr:`domain`.
         """
         x, z, th = pose
         if not (0.0 < z <= self._zmax and -MAX_THETA <= th <= MAX_THETA and x - x == 0.0):
@@ -327,7 +440,17 @@ class MaglevModel:
 
     def emit_c(self, target: CTarget) -> ModelC:
         """The C of Γ and of the domain test (:class:`allocator.emit.EmittableModel`):
-        :func:`plants.maglev.codegen.maglev_c`, the same formulas as :meth:`effectiveness`."""
+        :func:`plants.maglev.codegen.maglev_c`, the same formulas as :meth:`effectiveness`.
+
+        Parameters
+        ----------
+        target : CTarget
+            The real type of the C.
+
+        Returns
+        -------
+        ModelC
+        """
         from .codegen import maglev_c
 
         return maglev_c(self, target)
@@ -343,6 +466,17 @@ class MaglevModel:
         The C checks the model's :attr:`domain` itself (:func:`plants.maglev.codegen.domain`)
         and answers ``CB_DOMAIN`` (4) outside it, so that the plan's numpy path raises the
         domain's :class:`~allocator.OutOfDomain` there, as every other path does.
+
+        Parameters
+        ----------
+        schedule : object
+            The plan's schedule (a :class:`~allocator.CommutationScheme` of this model).
+        build : bool, optional
+            Compile when no cached kernel exists.
+
+        Returns
+        -------
+        ClosedFormKernel or None
         """
         from .compiled import closed_form_kernel
 
@@ -356,6 +490,21 @@ class MaglevModel:
         Its gradient with respect to (px, pz, θ) is the force and torque (about the
         reference point O) per ampere, and its time derivative the back-EMF
         (reciprocity). Requires :math:`K_x = K_z` (a pure first harmonic).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \theta)` [m, m, rad].
+
+        Returns
+        -------
+        ndarray, shape (k, n_coils)
+            :math:`\Lambda_k` [Wb] of every coil.
+
+        Raises
+        ------
+        OutOfDomain
+            A pose outside :attr:`domain`.
         """
         self.check_poses(poses)
         p = self.params

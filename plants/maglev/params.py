@@ -165,7 +165,12 @@ class MaglevParameters:
         return 4.0 * math.sqrt(2.0) * self.turns * self.b_xy * self.tau_n
 
     def table(self) -> tuple[Param, ...]:
-        """Every parameter with its unit and source."""
+        """Every parameter with its unit and source.
+
+        Returns
+        -------
+        tuple of Param
+        """
         out = []
         for f in fields(self):
             unit, src = _SOURCES[f.name]

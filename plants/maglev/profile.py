@@ -71,7 +71,12 @@ class ProfileModel:
         self.set_domain(PoseDomain((0.0, math.inf)))
 
     def set_domain(self, domain: PoseDomain) -> None:
-        """Set :attr:`domain` (a subclass's clearance bounds; the floor is checked here)."""
+        """Set :attr:`domain` (a subclass's clearance bounds; the floor is checked here).
+
+        Parameters
+        ----------
+        domain : PoseDomain
+        """
         self.domain = domain
         self._bounds = (domain.pz[0], domain.pz[1], domain.theta_max, domain.gamma_floor)
 
@@ -91,7 +96,16 @@ class ProfileModel:
     def emit_c(self, target: CTarget) -> ModelC:
         """The C of Γ and of the domain test (:class:`allocator.emit.EmittableModel`): the
         geometry and the floor here (:func:`plants.maglev.codegen.profile_c`), the profile
-        from the subclass (:meth:`_emit_profile`)."""
+        from the subclass (:meth:`_emit_profile`).
+
+        Parameters
+        ----------
+        target : CTarget
+
+        Returns
+        -------
+        ModelC
+        """
         from .codegen import profile_c
 
         what = (
@@ -102,18 +116,53 @@ class ProfileModel:
 
     def closed_form_kernel(self, schedule: Any, *, build: bool = True) -> Any:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None
-        (:func:`plants.maglev.compiled.closed_form_kernel`: the C of :meth:`emit_c`)."""
+        (:func:`plants.maglev.compiled.closed_form_kernel`: the C of :meth:`emit_c`).
+
+        Parameters
+        ----------
+        schedule : object
+            The plan's schedule.
+        build : bool, optional
+            Compile when no cached kernel exists.
+
+        Returns
+        -------
+        ClosedFormKernel or None
+        """
         from .compiled import closed_form_kernel
 
         return closed_form_kernel(self, schedule, build=build)
 
     def check_poses(self, poses: FloatArray) -> None:
         """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 3) is within the
-        bounds of :attr:`domain`."""
+        bounds of :attr:`domain`.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \\theta)` [m, m, rad].
+
+        Raises
+        ------
+        OutOfDomain
+            Naming the first pose outside.
+        """
         self.domain.check(poses)
 
     def effectiveness(self, poses: FloatArray, coils: IntArray) -> FloatArray:
-        """Γ (k, 3, a) of coils (k, a) at poses (k, 3)."""
+        """Γ (k, 3, a) of coils (k, a) at poses (k, 3).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 3)
+            Poses :math:`(p_x, p_z, \\theta)` [m, m, rad].
+
+        coils : ndarray of int, shape (k, a)
+
+        Returns
+        -------
+        ndarray, shape (k, 3, a)
+        """
         self.check_poses(poses)
         x, z, th = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
         ct, st = np.cos(th), np.sin(th)
@@ -131,7 +180,18 @@ class ProfileModel:
     def effectiveness_at(
         self, pose: tuple[float, ...], coils: tuple[int, ...]
     ) -> list[tuple[float, float, float]]:
-        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula)."""
+        """Γ of one pose as Python floats: one ``(Fx, Fz, Ty)`` per coil (the same formula).
+
+        Parameters
+        ----------
+        pose : tuple of float
+            :math:`(p_x, p_z, \\theta)`.
+        coils : tuple of int
+
+        Returns
+        -------
+        list of tuple of float
+        """
         x, z, th = pose
         zlo, zhi, tmax, floor = self._bounds
         if not (zlo < z <= zhi and -tmax <= th <= tmax and x - x == 0.0):

@@ -217,6 +217,24 @@ class TabulatedModel(ProfileModel):
         """Interpolated :math:`(F^t_x, F^t_z, M)` per ampere, shape (3, *u.shape).
 
         ``u``, ``gap`` [m] and ``coils`` broadcast to one shape.
+
+        Parameters
+        ----------
+        u : ndarray
+            Coil-local coordinates [m].
+        gap : ndarray
+            Clearances [m].
+        coils : ndarray of int
+            The coils (their maps; all 0 for a shared map).
+
+        Returns
+        -------
+        ndarray, shape (3, *u.shape)
+
+        Raises
+        ------
+        OutOfDomain
+            With ``outside="error"``, a point beyond the map.
         """
         u, gap, coils = np.broadcast_arrays(u, gap, coils)
         g0, dg, ng = float(self.gaps[0]), self._dg, self.gaps.size
@@ -345,6 +363,17 @@ class TabulatedModel(ProfileModel):
         and 7.2 s to compile here, against 0.14 s and 0.54 s for the fitted map's 4.6·10⁴),
         so its plans keep the numpy path. Such a map still
         exports as C (:func:`allocator.emit.generate`).
+
+        Parameters
+        ----------
+        schedule : object
+            The plan's schedule.
+        build : bool, optional
+            Compile when no cached kernel exists.
+
+        Returns
+        -------
+        ClosedFormKernel or None
         """
         if self._coef.size > MAX_KERNEL_COEFFICIENTS:
             return None
@@ -374,6 +403,28 @@ class TabulatedModel(ProfileModel):
         map of ``coil`` (default: one map per coil) is read from its Γ at the poses that
         put the coil's force point at each ``(u, gap)``; the coil offsets are the model's
         (a shared map sits at every coil's centre).
+
+        Parameters
+        ----------
+        model : object
+            A maglev effectiveness model.
+        u : array_like
+            Uniform coil-local coordinates [m].
+        gaps : array_like
+            Uniform clearances [m].
+        coil : int, optional
+            Tabulate this coil only, as a shared map.
+        outside : {"zero", "error"}, optional
+            Beyond the map: zero force, or :class:`~allocator.OutOfDomain`.
+
+        Returns
+        -------
+        TabulatedModel
+
+        Raises
+        ------
+        ProblemError
+            A grid that is not uniform or too large, or an unknown coil.
         """
         params = getattr(model, "params", None)
         if not isinstance(params, MaglevParameters) or not hasattr(model, "coil_centres"):
@@ -410,6 +461,23 @@ class TabulatedModel(ProfileModel):
         :math:`(F^t_x, F^t_z, M)` per ampere of coil current from the plant's coil table
         at each ``(u, gap)``, zero beyond its ``u`` range. The plant's amplifier errors are
         not in the map; correct them with ``correction=(g, o)``.
+
+        Parameters
+        ----------
+        plant : TrueMaglevActuator
+        u : array_like
+            Uniform coil-local coordinates [m].
+        gaps : array_like
+            Uniform clearances [m].
+
+        Returns
+        -------
+        TabulatedModel
+
+        Raises
+        ------
+        ProblemError
+            A grid that is not uniform or too large.
         """
         if not isinstance(plant, TrueMaglevActuator):
             raise ProblemError(f"plant: expected TrueMaglevActuator, got {type(plant).__name__}")
@@ -422,7 +490,21 @@ class TabulatedModel(ProfileModel):
 
     # ---- files (plants.maglev.tabulated_files) -------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the map as ``.npz`` or ``.csv`` (by the suffix), atomically."""
+        """Write the map as ``.npz`` or ``.csv`` (by the suffix), atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+
+        Returns
+        -------
+        Path
+
+        Raises
+        ------
+        ProblemError
+            A suffix other than ``.npz`` or ``.csv``.
+        """
         return tabulated_files.save(self, path)
 
     @classmethod
@@ -433,5 +515,22 @@ class TabulatedModel(ProfileModel):
         wrong type or inconsistent with the others or with ``params``) raises
         :class:`~allocator.ProblemError` naming the file and the field; a file that
         cannot be opened, the :class:`OSError`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        params : MaglevParameters
+            The device the map belongs to.
+
+        Returns
+        -------
+        TabulatedModel
+
+        Raises
+        ------
+        ProblemError
+            See above.
+        OSError
+            The file cannot be opened.
         """
         return tabulated_files.load(cls, path, params)

@@ -93,7 +93,17 @@ def _harmonics(tp: TrueMaglevParameters) -> list[tuple[int, float]]:
 
 
 def underside_amplitude(tp: TrueMaglevParameters) -> float:
-    """First-harmonic underside :math:`B_z` of the infinite array [T]."""
+    """First-harmonic underside :math:`B_z` of the infinite array [T].
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+
+    Returns
+    -------
+    float
+        [T].
+    """
     k0 = math.pi / tp.base.tau_n
     n, a1 = _harmonics(tp)[0]
     return float(MU0 * a1 * (1.0 - math.exp(-n * k0 * tp.magnet_height)))
@@ -115,6 +125,15 @@ def effective_force_depth(tp: TrueMaglevParameters) -> float:
 
     With the estimated 10.6 mm bundle the couple adds 1.45 mm to the 3.81 mm centroid; the
     commutation model's ``force_depth`` (5.26 mm) is this value.
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+
+    Returns
+    -------
+    float
+        :math:`f_{eff}` [m].
     """
     k0 = math.pi / tp.base.tau_n
     hc, cw = tp.coil_height, tp.bundle_width
@@ -140,6 +159,22 @@ def field_on_grid(tp: TrueMaglevParameters, z: float) -> tuple[FloatArray, Float
     """Field (x, Bx, Bz) at height ``z`` < 0 on the FFT grid.
 
     Units m, T, T.
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+    z : float
+        Height [m], < 0 (below the magnet underside).
+
+    Returns
+    -------
+    x, bx, bz : ndarray
+        Grid positions [m] and flux densities [T].
+
+    Raises
+    ------
+    ProblemError
+        ``z >= 0``.
     """
     if not z < 0:
         raise ProblemError(f"z: the field is evaluated below the array (z < 0), got {z}")
@@ -160,6 +195,14 @@ class CoilTable:
     array centre) and ``gap`` the clearance of the coil top below the magnet underside.
     Values are the translator-frame :math:`F_x, F_z` [N/A] and the moment about the force
     point [N·m/A], stored multiplied by :math:`e^{k_0 g}`.
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+        The device (magnet array, coil geometry, table grid).
+    coil : tuple of 4 float, optional
+        Relative bundle width, relative coil height, relative effective length and pitch
+        error [m] of this coil (default: the nominal coil).
     """
 
     def __init__(
@@ -221,6 +264,22 @@ class CoilTable:
         """Bilinear lookup of Fx, Fz [N/A] and moment [N·m/A].
 
         Returns shape (3, *u.shape).
+
+        Parameters
+        ----------
+        u : ndarray
+            Force-point abscissae [m].
+        gap : ndarray
+            Clearances [m], same shape.
+
+        Returns
+        -------
+        ndarray, shape (3, *u.shape)
+
+        Raises
+        ------
+        ProblemError
+            A clearance outside the table's range (naming it).
         """
         lo, hi = self.gaps[0], self.gaps[-1]
         if not (gap.min() >= lo - 1e-12 and gap.max() <= hi + 1e-12):
@@ -248,7 +307,17 @@ class CoilTable:
         return np.asarray(out, dtype=np.float64)
 
     def lookup_one(self, u: float, gap: float) -> tuple[float, float, float]:
-        """:meth:`lookup` of one coil on Python floats (the same bilinear formula)."""
+        """:meth:`lookup` of one coil on Python floats (the same bilinear formula).
+
+        Parameters
+        ----------
+        u, gap : float
+            Abscissa and clearance [m] (inside the table).
+
+        Returns
+        -------
+        fx, fz, moment : float
+        """
         cols = self._columns
         if cols is None:
             cols = self._columns = tuple(array.array("d", row) for row in self.flat)
@@ -322,6 +391,16 @@ def shaped_tables(tp: TrueMaglevParameters, shape: FloatArray) -> list[CoilTable
     Columns: relative bundle width, relative coil height, relative effective length,
     pitch error [m] (:attr:`~plants.maglev.true_params.ImperfectionDraw.shape`); the
     tables are :func:`shape_basis`'s linear combinations.
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+    shape : ndarray, shape (N, 4)
+        The per-coil shape errors.
+
+    Returns
+    -------
+    list of CoilTable
     """
     t0, dw, dh, db = shape_basis(tp)
     base = coil_table(tp)
@@ -414,6 +493,15 @@ class TrueMaglevActuator:
         """True Γ for k poses, shape (k, 3, N).
 
         Per ampere of actual coil current.
+
+        Parameters
+        ----------
+        px, pz, theta : float or array_like
+            Position [m], mechanical clearance [m] and angle [rad] (arrays broadcast).
+
+        Returns
+        -------
+        ndarray, shape (k, 3, N)
         """
         x, z, th = np.broadcast_arrays(
             np.asarray(px, dtype=np.float64).reshape(-1),
@@ -437,6 +525,15 @@ class TrueMaglevActuator:
         """True Γ (3, N) at one pose.
 
         The same as :meth:`effectiveness_many`, with less overhead.
+
+        Parameters
+        ----------
+        px, pz, theta : float
+            Position [m], mechanical clearance [m] and angle [rad].
+
+        Returns
+        -------
+        ndarray, shape (3, N)
         """
         f, h = self._geometry
         cth, sth = math.cos(theta), math.sin(theta)
@@ -456,6 +553,16 @@ class TrueMaglevActuator:
         """Actual coil currents for commands (..., N) [A].
 
         :math:`i_k = g_k i_{k,cmd} + o_k`.
+
+        Parameters
+        ----------
+        commanded : array_like, shape (..., N)
+            Commanded currents [A].
+
+        Returns
+        -------
+        ndarray, shape (..., N)
+            Actual currents [A].
         """
         i = np.asarray(commanded, dtype=np.float64)
         tol = self.tolerances
@@ -472,6 +579,15 @@ class TrueMaglevActuator:
         :math:`i_k = g_k i_{k,cmd} + o_k`: :meth:`amplifier` without the drift of
         :attr:`lab`; what :mod:`~plants.maglev.measurement` and
         :mod:`~plants.maglev.calibration` see.
+
+        Parameters
+        ----------
+        commanded : array_like, shape (..., N)
+            Commanded currents [A].
+
+        Returns
+        -------
+        ndarray, shape (..., N)
         """
         i = np.asarray(commanded, dtype=np.float64)
         tol = self.tolerances
@@ -483,6 +599,18 @@ class TrueMaglevActuator:
         """True wrench (k, 3) for commanded currents (k, N).
 
         Through the static amplifier model.
+
+        Parameters
+        ----------
+        commanded : array_like, shape (k, N)
+            Commanded currents [A].
+        px, pz, theta : float or array_like
+            The poses (arrays broadcast to k).
+
+        Returns
+        -------
+        ndarray, shape (k, 3)
+            :math:`\\Gamma_{true}(p)\\,(g\\,i_{cmd} + o)` [N, N, N·m].
         """
         i = as_float_array(commanded, "commanded", shape=(None, self.n_coils))
         gam = self.effectiveness_many(px, pz, theta)
@@ -492,5 +620,17 @@ class TrueMaglevActuator:
         """Back-EMF per coil [V] (reciprocity).
 
         :math:`e = \\Gamma^T [v_x, v_z, \\omega_y]`.
+
+        Parameters
+        ----------
+        gamma : ndarray, shape (3, N)
+            The true Γ at the pose [N/A, N/A, N·m/A].
+        twist : ndarray, shape (3,)
+            :math:`[v_x, v_z, \\omega_y]` [m/s, m/s, rad/s].
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            [V].
         """
         return np.asarray(np.einsum("...mn,...m->...n", gamma, twist), dtype=np.float64)

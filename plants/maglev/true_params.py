@@ -164,7 +164,12 @@ class TrueMaglevParameters:
             )
 
     def ideal(self) -> TrueMaglevParameters:
-        """The same device with no harmonics and no tolerances."""
+        """The same device with no harmonics and no tolerances.
+
+        Returns
+        -------
+        TrueMaglevParameters
+        """
         from dataclasses import replace
 
         return replace(
@@ -180,6 +185,10 @@ class TrueMaglevParameters:
         """Every own parameter with its unit and source.
 
         ``base`` has its own table.
+
+        Returns
+        -------
+        tuple of Param
         """
         out = []
         for f in fields(self):
@@ -222,6 +231,16 @@ class Tolerances:
         """Normal draws with the spreads of ``params``.
 
         Deterministic in ``seed``.
+
+        Parameters
+        ----------
+        params : TrueMaglevParameters
+            Its spreads (coil offsets, amplifier gains and offsets).
+        seed : int
+
+        Returns
+        -------
+        Tolerances
         """
         n = params.base.n_coils
         rng = np.random.default_rng(seed)
@@ -232,7 +251,16 @@ class Tolerances:
 
     @classmethod
     def none(cls, n_coils: int = 10) -> Tolerances:
-        """An ideal actuator: no offsets, unit gains."""
+        """An ideal actuator: no offsets, unit gains.
+
+        Parameters
+        ----------
+        n_coils : int, optional
+
+        Returns
+        -------
+        Tolerances
+        """
         return cls(np.zeros(n_coils), np.zeros(n_coils), np.ones(n_coils), None)
 
     def __post_init__(self) -> None:
@@ -395,12 +423,34 @@ class Imperfections:
 
     @classmethod
     def none(cls) -> Imperfections:
-        """Every imperfection switched off."""
+        """Every imperfection switched off.
+
+        Returns
+        -------
+        Imperfections
+        """
         return cls(**{f.name: 0.0 for f in fields(cls)})
 
     @classmethod
     def only(cls, name: str, base: Imperfections | None = None) -> Imperfections:
-        """Only imperfection ``name`` (a key of :data:`IMPERFECTIONS`) at ``base``'s σ."""
+        """Only imperfection ``name`` (a key of :data:`IMPERFECTIONS`) at ``base``'s σ.
+
+        Parameters
+        ----------
+        name : str
+            A key of :data:`IMPERFECTIONS`.
+        base : Imperfections, optional
+            Where the σ comes from (default: the defaults).
+
+        Returns
+        -------
+        Imperfections
+
+        Raises
+        ------
+        ProblemError
+            An unknown name.
+        """
         if name not in IMPERFECTIONS:
             raise ProblemError(
                 f"imperfection: expected one of {tuple(IMPERFECTIONS)}, got {name!r}"
@@ -410,19 +460,44 @@ class Imperfections:
         return cls(**{f.name: getattr(src, f.name) if f.name in keep else 0.0 for f in fields(cls)})
 
     def scaled(self, level: float) -> Imperfections:
-        """Every σ times ``level`` (>= 0)."""
+        """Every σ times ``level`` (>= 0).
+
+        Parameters
+        ----------
+        level : float
+            >= 0.
+
+        Returns
+        -------
+        Imperfections
+
+        Raises
+        ------
+        ProblemError
+            ``level`` not finite and >= 0.
+        """
         if not (math.isfinite(level) and level >= 0):
             raise ProblemError(f"level: must be finite and >= 0, got {level!r}")
         return Imperfections(**{f.name: getattr(self, f.name) * level for f in fields(self)})
 
     def active(self) -> tuple[str, ...]:
-        """The imperfections with a nonzero σ."""
+        """The imperfections with a nonzero σ.
+
+        Returns
+        -------
+        tuple of str
+        """
         return tuple(
             k for k, names in IMPERFECTIONS.items() if any(getattr(self, n) for n in names)
         )
 
     def table(self) -> tuple[Param, ...]:
-        """Every σ with its unit and source."""
+        """Every σ with its unit and source.
+
+        Returns
+        -------
+        tuple of Param
+        """
         return tuple(
             Param(f.name, float(getattr(self, f.name)), *_IMPERFECTION_SOURCES[f.name])
             for f in fields(self)
@@ -477,7 +552,19 @@ class ImperfectionDraw:
 
     @classmethod
     def draw(cls, spreads: Imperfections, n_coils: int, seed: int) -> ImperfectionDraw:
-        """Normal draws, one independent stream per imperfection (deterministic in seed)."""
+        """Normal draws, one independent stream per imperfection (deterministic in seed).
+
+        Parameters
+        ----------
+        spreads : Imperfections
+            The 1σ of each imperfection.
+        n_coils : int
+        seed : int
+
+        Returns
+        -------
+        ImperfectionDraw
+        """
         s = spreads
         r = _stream(seed, "coil_shape")
         shape = r.normal(0.0, 1.0, (n_coils, 4)) * np.array(
@@ -503,7 +590,18 @@ class ImperfectionDraw:
         return cls(s, shape, c, d, clr, scale, noise_seed, tilt, gd, od)
 
     def position(self, px: FloatArray) -> FloatArray:
-        """True sweep-axis positions for indicated ``px`` [m] (scale and random error)."""
+        """True sweep-axis positions for indicated ``px`` [m] (scale and random error).
+
+        Parameters
+        ----------
+        px : ndarray
+            Indicated positions [m].
+
+        Returns
+        -------
+        ndarray
+            True positions [m].
+        """
         x = np.asarray(px, dtype=np.float64)
         out = x * (1.0 + self.position_scale)
         if self.spreads.position_noise_std:
@@ -513,7 +611,20 @@ class ImperfectionDraw:
 
     def read(self, wrench: FloatArray, fraction: FloatArray) -> FloatArray:
         """What the load cell indicates for true wrenches (k, 3) read at campaign
-        ``fraction`` in [0, 1] (k,): ``C w + fraction · drift``."""
+        ``fraction`` in [0, 1] (k,): ``C w + fraction · drift``.
+
+        Parameters
+        ----------
+        wrench : ndarray, shape (k, 3)
+            True wrenches [N, N, N·m].
+        fraction : ndarray, shape (k,)
+            Where in the campaign each reading is taken, in [0, 1].
+
+        Returns
+        -------
+        ndarray, shape (k, 3)
+            The indicated wrenches.
+        """
         w = np.asarray(wrench, dtype=np.float64)
         indicated = np.einsum("ij,kj->ki", self.cell_matrix, w)  # einsum: no threaded BLAS
         return np.asarray(indicated + np.outer(fraction, self.cell_drift))

@@ -56,6 +56,17 @@ class Setpoint:
         """Raise if x leaves the stroke less ``margin``.
 
         Raises :class:`~allocator.errors.OutOfStroke`.
+
+        Parameters
+        ----------
+        scheme : CommutationScheme
+        margin : float, optional
+            [m], kept clear at both ends.
+
+        Raises
+        ------
+        OutOfStroke
+            Naming the first sample outside.
         """
         lo, hi = scheme.stroke
         bad = (self.x < lo + margin) | (self.x > hi - margin)
@@ -72,6 +83,27 @@ def top_speed(distance: float, v_max: float, accel: float, jerk_time: float) -> 
     """Cruise speed of a move of ``distance`` [m].
 
     See the module docstring.
+
+    Parameters
+    ----------
+    distance : float
+        Length of the move [m] (its sign is ignored).
+    v_max : float
+        Speed limit [m/s].
+    accel : float
+        Acceleration [m/s²].
+    jerk_time : float
+        Duration of each jerk ramp [s].
+
+    Returns
+    -------
+    float
+        [m/s].
+
+    Raises
+    ------
+    ProblemError
+        A parameter that is not finite and positive.
     """
     for name, val in (("distance", distance), ("v_max", v_max), ("accel", accel)):
         if not (math.isfinite(val) and val > 0):
@@ -111,6 +143,15 @@ def move(
         Standstill before and after the move [s].
     pz
         Constant clearance reference [m].
+
+    Returns
+    -------
+    Setpoint
+
+    Raises
+    ------
+    ProblemError
+        A parameter that is not finite and positive (``distance`` nonzero, dwell >= 0).
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ProblemError(f"dt: must be finite and > 0, got {dt}")
