@@ -112,7 +112,17 @@ class CalibrationResult:
     orders: tuple[int, ...]
 
     def model(self, params: MaglevParameters | None = None) -> LinearMaglevActuator:
-        """The commutation model with the calibrated coil positions."""
+        """The commutation model with the calibrated coil positions.
+
+        Parameters
+        ----------
+        params : MaglevParameters, optional
+            The nominal parameters (default: the defaults).
+
+        Returns
+        -------
+        LinearMaglevActuator
+        """
         return LinearMaglevActuator(params, coil_offsets=self.coil_offsets)
 
 
@@ -160,6 +170,10 @@ def calibrate(
         Sweep settings.
     seed
         Seed of the load-cell noise.
+
+    Returns
+    -------
+    CalibrationResult
 
     Raises
     ------
@@ -282,7 +296,16 @@ class LabCalibration:
     clearance_error: float
 
     def correct(self, readings: FloatArray) -> FloatArray:
-        """Readings (k, 3) corrected by :math:`\\hat C^{-1}`."""
+        """Readings (k, 3) corrected by :math:`\\hat C^{-1}`.
+
+        Parameters
+        ----------
+        readings : ndarray, shape (k, 3)
+
+        Returns
+        -------
+        ndarray, shape (k, 3)
+        """
         w = np.asarray(readings, dtype=np.float64)
         inv = np.linalg.inv(self.cell_matrix)
         return np.asarray(np.einsum("ij,kj->ki", inv, w))  # einsum: no threaded BLAS
@@ -311,6 +334,16 @@ def calibrate_load_cell(
         1σ reading noise of ``[Fx, Fz, Ty]``.
     settings, seed
         The lab's references, and the seed of their errors and of the noise.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        :math:`\\hat C`.
+
+    Raises
+    ------
+    ProblemError
+        A malformed matrix, noise or settings.
     """
     cfg = settings if settings is not None else LabSettings()
     c = np.asarray(cell_matrix, dtype=np.float64)
@@ -359,6 +392,18 @@ def calibrate_lab(
     clearance reference by a touch-down against a gauge block (its error
     ``touchdown_std``). A plant without imperfections (``plant.lab`` None) has an ideal
     chain, which the procedure still estimates from its (noisy) references.
+
+    Parameters
+    ----------
+    plant : TrueMaglevActuator
+    noise : ndarray, shape (3,)
+        1σ reading noise of ``[Fx, Fz, Ty]``.
+    settings : LabSettings, optional
+    seed : int, optional
+
+    Returns
+    -------
+    LabCalibration
     """
     cfg = settings if settings is not None else LabSettings()
     lab = plant.lab

@@ -58,6 +58,15 @@ class CDomain:
 
     ``min_clearance < pz <= max_clearance`` [m], ``|theta| <= max_theta`` [rad],
     ``px_min <= px <= px_max`` [m], every input finite. Infinite bounds are not emitted.
+
+    Attributes
+    ----------
+    min_clearance, max_clearance : float
+        [m].
+    max_theta : float
+        [rad].
+    px_min, px_max : float
+        [m] (±inf: not emitted).
     """
 
     min_clearance: float = 0.0
@@ -84,6 +93,20 @@ def domain(model: Any) -> CDomain:
     a pose the Python path refuses with :class:`~allocator.OutOfDomain` is ``CB_DOMAIN``.
     Without one: ``pz > 0``, the model's ``max_clearance`` [m] if it states one (else no
     upper bound), and ``|θ| <= model.max_theta``.
+
+    Parameters
+    ----------
+    model : object
+        A maglev effectiveness model.
+
+    Returns
+    -------
+    CDomain
+
+    Raises
+    ------
+    ProblemError
+        Bounds that are not ordered, or ``max_theta <= 0``.
     """
     dom = getattr(model, "domain", None)
     if dom is not None and hasattr(dom, "pz") and hasattr(dom, "theta_max"):
@@ -125,7 +148,19 @@ def domain_c(model: Any, t: CTarget) -> str:
 
 
 def maglev_c(model: Any, t: CTarget) -> ModelC:
-    """The C of :class:`~plants.maglev.model.MaglevModel`'s Γ (its ``emit_c``)."""
+    """The C of :class:`~plants.maglev.model.MaglevModel`'s Γ (its ``emit_c``).
+
+    Parameters
+    ----------
+    model : MaglevModel
+
+    t : CTarget
+        The real type of the C.
+
+    Returns
+    -------
+    ModelC
+    """
     p = model.params
     real, lit = t.real, t.lit
     sin, cos, exp = t.fn("sin"), t.fn("cos"), t.fn("exp")
@@ -186,6 +221,22 @@ def profile_c(model: Any, t: CTarget, profile: tuple[str, str], what: str) -> Mo
     real gap, real out[3])``: ``(F^t_x, F^t_z, M)`` per ampere of coil ``k``, ``CB_OK`` or
     ``CB_DOMAIN``). The geometry (:func:`~plants.maglev.geometry.coil_frame`,
     :func:`~plants.maglev.geometry.stage_wrench`) and the floor on the field are here.
+
+    Parameters
+    ----------
+    model : ProfileModel
+
+    t : CTarget
+        The real type of the C.
+
+    profile : tuple of str
+        (declarations, body), see above.
+    what : str
+        The model's description for the header comment.
+
+    Returns
+    -------
+    ModelC
     """
     real, lit, pre = t.real, t.lit, t.prefix
     f, h = (float(v) for v in model._consts)
@@ -223,7 +274,19 @@ def profile_c(model: Any, t: CTarget, profile: tuple[str, str], what: str) -> Mo
 
 
 def harmonic_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
-    """The harmonic series of :class:`~plants.maglev.harmonic.HarmonicModel` in C."""
+    """The harmonic series of :class:`~plants.maglev.harmonic.HarmonicModel` in C.
+
+    Parameters
+    ----------
+    model : HarmonicModel
+
+    t : CTarget
+        The real type of the C.
+
+    Returns
+    -------
+    declarations, body : str
+    """
     real, pre = t.real, t.prefix
     sin, cos, exp = t.fn("sin"), t.fn("cos"), t.fn("exp")
     nl = np.array([o * model._lam for o in model.orders])
@@ -256,7 +319,22 @@ def harmonic_profile_c(model: Any, t: CTarget) -> tuple[str, str]:
 def tabulated_profile_c(model: Any, t: CTarget, slack: float) -> tuple[str, str]:
     """The map of :class:`~plants.maglev.tabulated.TabulatedModel` in C: its spline
     coefficients as one ``static const`` array, the same interpolation as ``lookup``
-    (``slack`` [m]: the round-off the map allows at its grid's ends)."""
+    (``slack`` [m]: the round-off the map allows at its grid's ends).
+
+    Parameters
+    ----------
+    model : TabulatedModel
+
+    t : CTarget
+        The real type of the C.
+
+    slack : float
+        [m].
+
+    Returns
+    -------
+    declarations, body : str
+    """
     _SLACK = slack
     real, lit, pre = t.real, t.lit, t.prefix
     g0, dg, ng, u0, du, nu, lam = model._scalars
@@ -339,6 +417,27 @@ def generate(
 
     ``peak`` [A] bounds every current (``CB_PEAK`` above it); ``correction`` is
     ``(gain, offset)`` per coil, commands = (i − offset) / gain.
+
+    Parameters
+    ----------
+    model : object
+        A maglev model (:class:`allocator.emit.EmittableModel`).
+    schemes : list
+        Schedules, each of a distinct ``n_active``.
+    peak : float
+        [A].
+    correction : tuple of ndarray, optional
+        ``(gain, offset)`` per coil.
+    real : {"double", "float"}, optional
+
+    Returns
+    -------
+    CSource
+
+    Raises
+    ------
+    ProblemError
+        As :func:`allocator.emit.generate`, or a model whose domain cannot be read.
     """
     if not callable(getattr(model, "emit_c", None)):
         raise ProblemError(f"model: expected a model with emit_c, got {type(model).__name__}")

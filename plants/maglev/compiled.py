@@ -59,7 +59,12 @@ FLAGS = ("-std=c99", "-O3", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC",
 
 
 def compiler() -> str | None:
-    """The system C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``), or None."""
+    """The system C compiler (``$CC``, ``cc``, ``gcc`` or ``clang``), or None.
+
+    Returns
+    -------
+    str or None
+    """
     for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
         if name and shutil.which(name):
             return shutil.which(name)
@@ -67,7 +72,13 @@ def compiler() -> str | None:
 
 
 def cache_dir() -> Path:
-    """The user cache folder of compiled kernels."""
+    """The user cache folder of compiled kernels.
+
+    Returns
+    -------
+    Path
+        ``$COILBENCH_CACHE`` or the platform's user cache folder.
+    """
     env = os.environ.get("COILBENCH_CACHE")
     if env:
         return Path(env)
@@ -91,7 +102,16 @@ def _compiler() -> str:
 
 
 def library_path(src: CSource) -> Path:
-    """Where :func:`build` puts ``src``'s library (it may not exist yet)."""
+    """Where :func:`build` puts ``src``'s library (it may not exist yet).
+
+    Parameters
+    ----------
+    src : CSource
+
+    Returns
+    -------
+    Path
+    """
     cc = _compiler()
     key = hashlib.sha256(
         "\0".join((src.header, src.source, " ".join(FLAGS), cc, _version(cc))).encode()
@@ -100,7 +120,22 @@ def library_path(src: CSource) -> Path:
 
 
 def build(src: CSource) -> Path:
-    """Compile ``src`` into the cache (once per hash) and return the shared library."""
+    """Compile ``src`` into the cache (once per hash) and return the shared library.
+
+    Parameters
+    ----------
+    src : CSource
+
+    Returns
+    -------
+    Path
+        The shared library.
+
+    Raises
+    ------
+    ProblemError
+        The compiler failed (its last output in the message) or none is found.
+    """
     cc = _compiler()
     lib = library_path(src)
     folder = lib.parent
@@ -174,6 +209,28 @@ def raise_for(code: int, n_active: int, inputs: object = None, src: CSource | No
     Ty] (and the source, for its domain) the message names the offending field and value
     as the Python path does: ``pose`` or ``wrench`` for a non-finite entry, ``pz``,
     ``theta`` or ``px`` outside the domain or the stroke.
+
+    Parameters
+    ----------
+    code : int
+        The C return code (nonzero).
+    n_active : int
+        The scheme's active coils (for the message).
+    inputs : array_like, optional
+        The sample's ``[pose, wrench]``.
+    src : CSource, optional
+        The source (its domain).
+
+    Raises
+    ------
+    OutOfStroke
+        ``CB_OUTSIDE``.
+    SingularProblem
+        ``CB_SINGULAR``.
+    OutOfDomain
+        ``CB_DOMAIN`` for a pose outside the model's domain.
+    ProblemError
+        ``CB_DOMAIN`` for a non-finite input, ``CB_PEAK``, or an unknown code.
     """
     if isinstance(code, bool) or not isinstance(code, int | np.integer):
         raise ProblemError(f"code: expected an integer return code, got {code!r}")
@@ -282,6 +339,28 @@ class CompiledCommutation:
         Rows whose code is not 0 are NaN; with ``check`` the first such row raises its
         typed error instead (:func:`raise_for`, naming the sample). ``threads`` splits
         the batch into that many contiguous chunks, each one C call on its own thread.
+
+        Parameters
+        ----------
+        wrenches : ndarray, shape (k, m)
+        poses : ndarray, shape (k, p)
+        check : bool, optional
+            Raise the first failed sample's typed error.
+        threads : int, optional
+            Threads, each with one contiguous chunk.
+
+        Returns
+        -------
+        commands : ndarray, shape (k, n_coils)
+            [A]; NaN rows where the code is not 0.
+        codes : ndarray of int, shape (k,)
+
+        Raises
+        ------
+        ProblemError
+            Arrays of the wrong shapes, or (``check``) the first failed sample's error
+            (:func:`raise_for`: also :class:`~allocator.OutOfStroke`,
+            :class:`~allocator.OutOfDomain`, :class:`~allocator.SingularProblem`).
         """
         nt = _threads(threads)
         p_, m_ = self.pose_size, self.n_dof
@@ -311,6 +390,21 @@ class CompiledCommutation:
 
         ``pose`` (p,), ``wrench`` (m,); a code other than ``CB_OK`` raises what
         :func:`raise_for` says (the Python path's error for the same input).
+
+        Parameters
+        ----------
+        wrench : array_like, shape (m,)
+        pose : array_like, shape (p,)
+
+        Returns
+        -------
+        ndarray, shape (n_coils,)
+            The commands [A].
+
+        Raises
+        ------
+        ProblemError
+            Malformed input, or the sample's code (:func:`raise_for`).
         """
         w = np.asarray(_real(wrench, "wrench"), dtype=np.float64).reshape(-1)
         p = np.asarray(_real(pose, "pose"), dtype=np.float64).reshape(-1)
@@ -330,6 +424,16 @@ class CompiledCommutation:
         Both are preallocated contiguous arrays of this kernel's dtype; returns the C
         return code (``out`` is untouched unless 0). No checks, no result object: the
         low-level call of a real-time loop.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (p + m,)
+        out : ndarray, shape (n,)
+
+        Returns
+        -------
+        int
+            The C return code.
         """
         addr = inputs.ctypes.data
         return int(self._one(addr, addr + self.pose_size * inputs.itemsize, out.ctypes.data))
@@ -396,6 +500,18 @@ def closed_form_kernel(model: Any, schedule: Any, *, build: bool = True) -> _Eng
     ``COILBENCH_NO_COMPILE`` set (the numpy path then runs), or, with ``build=False``, a
     library not in the cache yet. Built once per parameter set (the source's hash) and
     kept for the process.
+
+    Parameters
+    ----------
+    model : object
+        An :class:`allocator.emit.EmittableModel`.
+    schedule : object
+    build : bool, optional
+        Compile when the library is not in the cache.
+
+    Returns
+    -------
+    ClosedFormKernel or None
     """
     from allocator.emit import CTarget, generate, schedule_c
 

@@ -76,7 +76,28 @@ class ControllerSettings:
 
 @dataclass
 class ClosedLoopResult:
-    """Time series of one closed-loop run, one row per sample."""
+    """Time series of one closed-loop run, one row per sample.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Sample times [s].
+    reference, pose : ndarray, shape (n, 3)
+        Reference and true pose [m, m, rad].
+    commanded, currents : ndarray, shape (n, N)
+        Amplifier commands and coil currents [A].
+    v_peak : ndarray, shape (n, N)
+        Peak coil voltage per sample [V].
+    wrench_demand, wrench_true : ndarray, shape (n, 3)
+        The controller's wrench and the one produced [N, N, N·m].
+    saturated_samples : int
+        Samples where a coil hit its supply.
+    top_speed : float
+        The setpoint's cruise speed [m/s].
+    supply_voltage : float
+        [V].
+    settings : ControllerSettings
+    """
 
     t: FloatArray
     reference: FloatArray
@@ -97,7 +118,12 @@ class ClosedLoopResult:
         return np.asarray(self.reference - self.pose, dtype=np.float64)
 
     def metrics(self) -> dict[str, float]:
-        """RMS and peak errors [µm, µrad], slew and voltage used."""
+        """RMS and peak errors [µm, µrad], slew and voltage used.
+
+        Returns
+        -------
+        dict of str to float
+        """
         e = self.error
         dt = float(self.t[1] - self.t[0])
         slew = np.abs(np.diff(self.currents, axis=0)) / dt
@@ -118,7 +144,21 @@ class ClosedLoopResult:
 
 def pid_gains(j: float, bandwidth_hz: float) -> tuple[float, float, float]:
     """``(K_p, K_i, K_d)`` of one DOF of inertia ``j`` for crossover ``bandwidth_hz`` (the
-    module docstring's rule; the planar loop uses the same)."""
+    module docstring's rule; the planar loop uses the same).
+
+    Parameters
+    ----------
+    j : float
+        Mass [kg] or inertia [kg·m²].
+    bandwidth_hz : float
+        Crossover :math:`\\omega_b / 2\\pi` [Hz].
+
+    Returns
+    -------
+    kp, ki, kd : float
+        :math:`K_p = J\\omega_b^2/\\sqrt{10}`, :math:`K_i = K_p\\omega_b/10`,
+        :math:`K_d = 3K_p/\\omega_b`.
+    """
     wb = 2.0 * math.pi * bandwidth_hz
     kp = j * wb * wb / math.sqrt(10.0)
     return kp, kp * wb / 10.0, 3.0 * kp / wb
@@ -162,10 +202,17 @@ def simulate(
         Time [s] the translator first levitates at the start of the setpoint, not recorded
         (the integrators absorb the static model error before the move starts).
 
+    Returns
+    -------
+    ClosedLoopResult
+
     Raises
     ------
     OutOfStroke
         If the setpoint, or the translator during the run, leaves the stroke.
+    ProblemError
+        A setpoint sampled at another rate, a negative ``settle``, or a plan that does not
+        match the scheme.
     """
     check_instance(plant, TrueMaglevActuator, "plant")
     check_instance(model, LinearMaglevActuator, "model")

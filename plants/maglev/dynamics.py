@@ -52,15 +52,29 @@ class CoilDrive(Protocol):
     parameter sets)."""
 
     @property
-    def resistance(self) -> float: ...
+    def resistance(self) -> float:
+        """Coil resistance :math:`R` [Ω]."""
+        ...
+
     @property
-    def inductance(self) -> float: ...
+    def inductance(self) -> float:
+        """Coil inductance :math:`L` [H]."""
+        ...
+
     @property
-    def supply_voltage(self) -> float: ...
+    def supply_voltage(self) -> float:
+        """Amplifier supply :math:`V` [V]."""
+        ...
+
     @property
-    def current_bandwidth(self) -> float: ...
+    def current_bandwidth(self) -> float:
+        """Closed-loop bandwidth of the current loops [Hz]."""
+        ...
+
     @property
-    def n_coils(self) -> int: ...
+    def n_coils(self) -> int:
+        """Number of coils."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -132,6 +146,20 @@ class CurrentLoops:
         """Unsaturated output-stage voltage [V].
 
         :math:`K_p(r - i) + K_i\\xi`.
+
+        Parameters
+        ----------
+        r : ndarray
+            Current references [A].
+        i : ndarray
+            Coil currents [A].
+        xi : ndarray
+            Integrator states :math:`\\xi = \\int (r - i)\\,dt` [A·s].
+
+        Returns
+        -------
+        ndarray
+            [V], before the supply's saturation.
         """
         return np.asarray(self.kp * (r - i) + self.ki * xi, dtype=np.float64)
 
@@ -139,6 +167,13 @@ class CurrentLoops:
         """Start at the steady state for a constant reference ``r``.
 
         With a constant back-EMF ``e`` (default 0).
+
+        Parameters
+        ----------
+        r : ndarray
+            Current references [A].
+        e : ndarray, optional
+            Back-EMF [V].
         """
         r = np.asarray(r, dtype=np.float64)
         emf = np.zeros_like(r) if e is None else np.asarray(e, dtype=np.float64)
@@ -146,7 +181,20 @@ class CurrentLoops:
         self.xi = (self.R * r + emf) / self.ki
 
     def step(self, r: FloatArray, e: FloatArray) -> StepResult:
-        """Advance one sample with ``r`` [A] and back-EMF ``e`` [V] held."""
+        """Advance one sample with ``r`` [A] and back-EMF ``e`` [V] held.
+
+        Parameters
+        ----------
+        r : ndarray
+            Current references [A].
+        e : ndarray
+            Back-EMF [V].
+
+        Returns
+        -------
+        StepResult
+            The current's integrals over the sample, the peak voltage and saturation.
+        """
         ph, gm = self._phi, self._gam
         i0, xi0 = self.i, self.xi
         v0 = self.kp * (r - i0) + self.ki * xi0
@@ -205,22 +253,67 @@ class RigidTranslator:
         self.v: FloatArray = np.zeros(3)
 
     def set_pose(self, px: float, pz: float, theta: float) -> None:
-        """Place the reference point O at (px, pz) with angle θ, at rest."""
+        """Place the reference point O at (px, pz) with angle θ, at rest.
+
+        Parameters
+        ----------
+        px, pz, theta : float
+            [m, m, rad].
+        """
         self.p = np.array([px + math.sin(theta) * self.h, pz + math.cos(theta) * self.h, theta])
         self.v = np.zeros(3)
 
     def pose(self, p: FloatArray | None = None) -> FloatArray:
-        """Pose (px, pz, θ) of O for a centre-of-mass state ``p``."""
+        """Pose (px, pz, θ) of O for a centre-of-mass state ``p``.
+
+        Parameters
+        ----------
+        p : ndarray, optional
+            A centre-of-mass position state (default: the current one).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            :math:`(p_x, p_z, \\theta)` of O [m, m, rad].
+        """
         q = self.p if p is None else p
         th = float(q[2])
         return np.array([q[0] - math.sin(th) * self.h, q[1] - math.cos(th) * self.h, th])
 
     def mid_pose(self, dt: float) -> FloatArray:
-        """Pose half a sample ahead, where Γ is frozen for the step."""
+        """Pose half a sample ahead, where Γ is frozen for the step.
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s].
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
         return self.pose(self.p + 0.5 * dt * self.v)
 
     def step(self, gamma: FloatArray, q1: FloatArray, q2: FloatArray, dt: float) -> FloatArray:
-        """Advance one sample; returns the mean wrench over it [N, N, N·m]."""
+        """Advance one sample; returns the mean wrench over it [N, N, N·m].
+
+        With Γ frozen, the wrench over the sample is :math:`\\Gamma q_1 / \\Delta t` on
+        average (and :math:`\\Gamma q_2` its second integral), which advances
+        :math:`M\\ddot p = w - [0, m g, 0]^T` exactly.
+
+        Parameters
+        ----------
+        gamma : ndarray, shape (3, N)
+            Γ at the mid pose.
+        q1, q2 : ndarray, shape (N,)
+            :math:`\\int i\\,dt` [A·s] and :math:`\\iint i\\,dt^2` [A·s²] (:class:`StepResult`).
+        dt : float
+            Sample time [s].
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
         impulse = gamma @ q1
         self.p = self.p + self.v * dt + (gamma @ q2 + self.f_g * dt * dt / 2) / self.m_diag
         self.v = self.v + (impulse + self.f_g * dt) / self.m_diag

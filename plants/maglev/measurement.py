@@ -58,7 +58,16 @@ class LabCorrection(Protocol):
         ...
 
     def correct(self, readings: FloatArray) -> FloatArray:
-        """Readings (k, 3) corrected for the load cell's matrix."""
+        """Readings (k, 3) corrected for the load cell's matrix.
+
+        Parameters
+        ----------
+        readings : ndarray, shape (k, 3)
+
+        Returns
+        -------
+        ndarray, shape (k, 3)
+        """
         ...
 
 
@@ -105,6 +114,21 @@ class LoadCell:
 
         The noise of component j is ``rng.normal(0, sigma[j])``, drawn for the whole
         (k, m) block at once.
+
+        Parameters
+        ----------
+        wrench : ndarray, shape (k, m)
+            True wrenches [N, N, N·m].
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        ndarray, shape (k, m)
+
+        Raises
+        ------
+        ProblemError
+            ``wrench`` not of shape (k, 1..3).
         """
         w = np.asarray(wrench, dtype=np.float64)
         if w.ndim != 2 or not 1 <= w.shape[1] <= 3:
@@ -171,7 +195,22 @@ class SweepProtocol:
         object.__setattr__(self, "max_readings", int(mr))
 
     def positions(self, stroke: tuple[float, float]) -> FloatArray:
-        """Sweep positions [m]: both ends of ``stroke``, at most :attr:`step` apart."""
+        """Sweep positions [m]: both ends of ``stroke``, at most :attr:`step` apart.
+
+        Parameters
+        ----------
+        stroke : tuple of float
+            ``(lo, hi)`` [m].
+
+        Returns
+        -------
+        ndarray
+
+        Raises
+        ------
+        ProblemError
+            A stroke that is not two finite increasing values.
+        """
         raw = np.asarray(stroke) if not isinstance(stroke, str) else np.array([])
         if raw.shape != (2,) or raw.dtype.kind not in "iuf":
             raise ProblemError(f"stroke: expected two numbers (lo, hi) [m], got {stroke!r}")
@@ -181,7 +220,18 @@ class SweepProtocol:
         return np.linspace(lo, hi, math.ceil((hi - lo) / self.step - 1e-9) + 1)
 
     def readings(self, n_coils: int, stroke: tuple[float, float]) -> int:
-        """Load-cell readings the protocol takes."""
+        """Load-cell readings the protocol takes.
+
+        Parameters
+        ----------
+        n_coils : int
+        stroke : tuple of float
+            ``(lo, hi)`` [m].
+
+        Returns
+        -------
+        int
+        """
         n_pos = self.positions(stroke).size
         return n_coils * len(self.currents) * len(self.clearances) * n_pos
 
@@ -245,7 +295,16 @@ class Measurements:
         return int(self.coil.size)
 
     def select(self, keep: object) -> Measurements:
-        """The readings where ``keep`` (a boolean mask or index array) holds."""
+        """The readings where ``keep`` (a boolean mask or index array) holds.
+
+        Parameters
+        ----------
+        keep : array_like of bool or int
+
+        Returns
+        -------
+        Measurements
+        """
         k = np.asarray(keep)
         return Measurements(
             self.coil[k], self.command[k], self.px[k], self.pz[k], self.wrench[k], self.sigma
@@ -286,6 +345,10 @@ def measure(
         (:class:`~plants.maglev.calibration.LabCalibration`, duck-typed: ``correct(w)``
         and ``clearance_error``): readings corrected by :math:`\hat C^{-1}` and the
         clearances set against the touch-down reference.
+
+    Returns
+    -------
+    Measurements
 
     Raises
     ------
@@ -351,6 +414,15 @@ def save_csv(m: Measurements, path: str | os.PathLike[str]) -> Path:
     [A], ``px_m``/``pz_m`` the indicated position and clearance [m], ``fx_N``, ``fz_N``,
     ``ty_Nm`` the load cell's reading about the translator's centre of mass [N, N, N·m].
     The first line, ``# sigma: σFx,σFz,σTy``, is the cell's 1σ noise [N, N, N·m].
+
+    Parameters
+    ----------
+    m : Measurements
+    path : str or os.PathLike
+
+    Returns
+    -------
+    Path
     """
     out = Path(path)
     sig = ",".join(repr(float(v)) for v in m.sigma)
@@ -368,6 +440,15 @@ def load_csv(path: str | os.PathLike[str], correction: LabCorrection | None = No
     With ``correction`` (the lab's :class:`~plants.maglev.calibration.LabCalibration`),
     the readings are corrected by its :math:`\\hat C^{-1}`; the clearances are taken as
     already referenced (the lab measured them against its touch-down).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    correction : LabCorrection, optional
+
+    Returns
+    -------
+    Measurements
 
     Raises
     ------

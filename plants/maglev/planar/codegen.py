@@ -28,6 +28,17 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
     sin/cos pairs per pose); otherwise steps 1-4 of the model's docstring per coil (R, q,
     the wave force, the end torque, F = R Fᵗ, T = R Tᵗ + r × F). Its domain: the gap in
     (0, pz_max], |r| <= max_rotation, the magnet face's lowest corner above the coils.
+
+    Parameters
+    ----------
+    model : PlanarModel
+
+    t : CTarget
+        The real type of the C.
+
+    Returns
+    -------
+    ModelC
     """
     real, lit, pre = t.real, t.lit, t.prefix
     sin, cos, exp, fabs = t.fn("sin"), t.fn("cos"), t.fn("exp"), t.fn("fabs")
@@ -145,7 +156,19 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
     the coils with d > 0 in index order padded with the lowest-numbered others, the stroke,
     and its rank test σ_min(S Γ D^½) >= sigma_floor as the Cholesky factorisation of
     S Γ D Γᵀ S − floor² I (CB_SINGULAR where it fails: the Python test's first step; at
-    σ_min within rounding of the floor the Python path's eigenvalue decides)."""
+    σ_min within rounding of the floor the Python path's eigenvalue decides).
+
+    Parameters
+    ----------
+    schedule : PlanarSchedule
+
+    t : CTarget
+        The real type of the C.
+
+    Returns
+    -------
+    ScheduleC
+    """
     real, lit, pre = t.real, t.lit, t.prefix
     MAX_GAP = _largest_gap(schedule)
     cos, fabs, sqrt = t.fn("cos"), t.fn("fabs"), t.fn("sqrt")
