@@ -88,22 +88,63 @@ class PlanarMaglevActuator:
         return self.model.coil_orientations
 
     def effectiveness(self, pose: object) -> FloatArray:
-        """Model Γ(p), shape (6, 84): wrench [N, N·m] per ampere of each coil."""
+        """Model Γ(p), shape (6, 84): wrench [N, N·m] per ampere of each coil.
+
+        Parameters
+        ----------
+        pose : sequence of float
+            One pose (6,).
+
+        Returns
+        -------
+        ndarray, shape (6, 84)
+        """
         p = as_float_array(pose, "pose", shape=(6,))
         return np.array(self.model.full(p[None, :])[0])  # the caller's own copy
 
     def effectiveness_many(self, poses: object) -> FloatArray:
-        """Γ for k poses (k, 6) at once, shape (k, 6, 84)."""
+        """Γ for k poses (k, 6) at once, shape (k, 6, 84).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        Returns
+        -------
+        ndarray, shape (k, 6, 84)
+        """
         p = as_float_array(poses, "poses", shape=(None, 6))
         return self.model.full(p)
 
     def amplifier(self) -> Amplifier:
-        """The data sheet's amplifier of every coil (peak current, supply, R, L)."""
+        """The data sheet's amplifier of every coil (peak current, supply, R, L).
+
+        Returns
+        -------
+        Amplifier
+        """
         p = self.params
         return Amplifier(p.peak_current, p.supply_voltage, p.resistance, p.inductance)
 
     def loss_W(self, currents: object) -> FloatArray:
-        """Ohmic loss :math:`\\sum_k R i_k^2` [W] of currents (..., 84)."""
+        """Ohmic loss :math:`\\sum_k R i_k^2` [W] of currents (..., 84).
+
+        Parameters
+        ----------
+        currents : array_like, shape (..., 84)
+            [A].
+
+        Returns
+        -------
+        ndarray, shape (...)
+            [W].
+
+        Raises
+        ------
+        ProblemError
+            Currents whose last axis is not 84, or not real.
+        """
         i = as_float_array(currents, "currents")
         if i.ndim == 0 or i.shape[-1] != self.n_coils:
             raise ProblemError(
@@ -113,7 +154,12 @@ class PlanarMaglevActuator:
 
     # ---- commutation -----------------------------------------------------------------------
     def schedule(self) -> PlanarSchedule:
-        """The 2-D coil schedule (``contains``, ``active``, ``stroke``, ``weights``)."""
+        """The 2-D coil schedule (``contains``, ``active``, ``stroke``, ``weights``).
+
+        Returns
+        -------
+        PlanarSchedule
+        """
         return self._schedule
 
     def plan(
@@ -145,6 +191,10 @@ class PlanarMaglevActuator:
             ``1/params.sample_rate``.
         priority_weights
             :math:`s` of the wrench error (6,); default :attr:`priority_weights`.
+
+        Returns
+        -------
+        Plan
         """
         if amplifier is not None and dt is None:
             dt = 1.0 / self.params.sample_rate
@@ -202,6 +252,17 @@ class PlanarMaglevActuator:
         velocity
             Twist ``[vx, vy, vz, wx, wy, wz]`` of the centre of mass, world axes, for the
             back-EMF :math:`\\Gamma^\\top\\nu` (default 0).
+
+        Returns
+        -------
+        AllocationResult
+
+        Raises
+        ------
+        ProblemError
+            A malformed argument (named), or ``previous_currents`` without ``amplifier``.
+        OutOfStroke
+            A pose outside the schedule.
         """
         if previous_currents is not None and amplifier is None:
             raise ProblemError("previous_currents: the slew window needs amplifier=Amplifier(...)")

@@ -39,7 +39,20 @@ __all__ = ["RigidBody6", "angles", "expm_so3"]
 
 
 def expm_so3(w: FloatArray) -> FloatArray:
-    """Rodrigues' formula: :math:`\\exp([w]_\\times)` (3, 3) for a rotation vector ``w``."""
+    """Rodrigues' formula: :math:`\\exp([w]_\\times)` (3, 3) for a rotation vector ``w``.
+
+    .. math:: e^{[w]_\\times} = I + \\frac{\\sin\\phi}{\\phi}[w]_\\times
+              + \\frac{1 - \\cos\\phi}{\\phi^2}[w]_\\times^2, \\qquad \\phi = \\lVert w \\rVert
+
+    Parameters
+    ----------
+    w : ndarray, shape (3,)
+        [rad].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
     th = float(math.sqrt(float(w @ w)))
     k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     if th < 1e-8:  # series to second order; the error is below rounding here
@@ -48,7 +61,16 @@ def expm_so3(w: FloatArray) -> FloatArray:
 
 
 def angles(rot: FloatArray) -> tuple[float, float, float]:
-    """``(rx, ry, rz)`` of :math:`R = R_z(r_z) R_y(r_y) R_x(r_x)`."""
+    """``(rx, ry, rz)`` of :math:`R = R_z(r_z) R_y(r_y) R_x(r_x)`.
+
+    Parameters
+    ----------
+    rot : ndarray, shape (3, 3)
+
+    Returns
+    -------
+    rx, ry, rz : float
+    """
     ry = -math.asin(max(-1.0, min(1.0, float(rot[2, 0]))))
     rx = math.atan2(float(rot[2, 1]), float(rot[2, 2]))
     rz = math.atan2(float(rot[1, 0]), float(rot[0, 0]))
@@ -81,37 +103,84 @@ class RigidBody6:
 
     # ---- state ----------------------------------------------------------------------------
     def set_pose(self, pose: FloatArray) -> None:
-        """Place the reference point at ``pose`` (6,), at rest."""
+        """Place the reference point at ``pose`` (6,), at rest.
+
+        Parameters
+        ----------
+        pose : ndarray, shape (6,)
+        """
         self.R = rotation(float(pose[3]), float(pose[4]), float(pose[5]))
         self.p = np.asarray(pose[:3], dtype=np.float64) + self.R[:, 2] * self.h
         self.v = np.zeros(3)
         self.L = np.zeros(3)
 
     def omega(self, rot: FloatArray | None = None, mom: FloatArray | None = None) -> FloatArray:
-        """Angular velocity in world axes, :math:`R J^{-1} R^\\top L` [rad/s]."""
+        """Angular velocity in world axes, :math:`R J^{-1} R^\\top L` [rad/s].
+
+        Parameters
+        ----------
+        rot : ndarray, shape (3, 3), optional
+            :math:`R` (default: the body's).
+        mom : ndarray, shape (3,), optional
+            :math:`L` (default: the body's).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
         r = self.R if rot is None else rot
         lm = self.L if mom is None else mom
         return np.asarray(r @ ((r.T @ lm) / self.inertia), dtype=np.float64)
 
     def twist(self) -> FloatArray:
-        """``[v, ω]`` (6,) of the centre of mass, world axes."""
+        """``[v, ω]`` (6,) of the centre of mass, world axes.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
         return np.concatenate([self.v, self.omega()])
 
     def pose(self) -> FloatArray:
-        """Pose (6,) of the reference point."""
+        """Pose (6,) of the reference point.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
         p = self.p - self.R[:, 2] * self.h
         return np.array([p[0], p[1], p[2], *angles(self.R)])
 
     def com_pose(self) -> FloatArray:
-        """``(x, y, z, rx, ry, rz)`` of the centre of mass."""
+        """``(x, y, z, rx, ry, rz)`` of the centre of mass.
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
         return np.array([*self.p, *angles(self.R)])
 
     def kinetic_energy(self) -> float:
-        """:math:`\\tfrac12 m v^2 + \\tfrac12 L\\cdot\\omega` [J]."""
+        """:math:`\\tfrac12 m v^2 + \\tfrac12 L\\cdot\\omega` [J].
+
+        Returns
+        -------
+        float
+        """
         return float(0.5 * self.mass * (self.v @ self.v) + 0.5 * (self.L @ self.omega()))
 
     def mid_pose(self, dt: float) -> FloatArray:
-        """The reference point's pose half a sample ahead (where Γ is held)."""
+        """The reference point's pose half a sample ahead (where Γ is held).
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
         rot = expm_so3(0.5 * dt * self.omega()) @ self.R
         p = self.p + 0.5 * dt * self.v - rot[:, 2] * self.h
         return np.array([p[0], p[1], p[2], *angles(rot)])

@@ -120,7 +120,12 @@ class LoopSettings:
         object.__setattr__(self, "seed", as_count(self.seed, "LoopSettings.seed", 0))
 
     def bandwidths(self) -> FloatArray:
-        """Crossover per DOF (x, y, z, rx, ry, rz) [Hz]."""
+        """Crossover per DOF (x, y, z, rx, ry, rz) [Hz].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
         b = (self.bandwidth_xy_hz, self.bandwidth_z_hz, self.bandwidth_tilt_hz)
         return np.array([b[0], b[0], b[1], b[2], b[2], self.bandwidth_rz_hz])
 
@@ -128,7 +133,21 @@ class LoopSettings:
 @dataclass(frozen=True)
 class PlanarReference:
     """A sampled reference of the reference point: pose (n, 6), and the centre of mass's
-    velocity and acceleration (n, 6) in world axes (rx = ry = 0 throughout)."""
+    velocity and acceleration (n, 6) in world axes (rx = ry = 0 throughout).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        [s].
+    pose : ndarray, shape (n, 6)
+        [m, rad].
+    vel, acc : ndarray, shape (n, 6)
+        [m/s, rad/s] and [m/s², rad/s²].
+    top_speed : float
+        [m/s].
+    move_end : float
+        When the move ends [s].
+    """
 
     t: FloatArray
     pose: FloatArray
@@ -152,7 +171,26 @@ def planar_move(
 ) -> PlanarReference:
     """A jerk-limited move of the pose ``start`` (6,) by ``distance`` along the unit
     ``direction`` (6,) of pose space (e.g. (1, 0, 0, 0, 0, 0) for x, (0, …, 1) for rz),
-    the linear actuator's profile (:func:`plants.maglev.true_setpoints.move`)."""
+    the linear actuator's profile (:func:`plants.maglev.true_setpoints.move`).
+
+    Parameters
+    ----------
+    start : ndarray, shape (6,)
+    direction : ndarray, shape (6,)
+        A unit vector of pose space.
+    distance : float
+        [m] or [rad].
+    v_max, accel, jerk_time : float
+        As :func:`plants.maglev.true_setpoints.move`.
+    dt : float
+        Sample time [s].
+    dwell_before, dwell_after : float, optional
+        [s].
+
+    Returns
+    -------
+    PlanarReference
+    """
     sp = move(
         0.0,
         distance,
@@ -185,24 +223,73 @@ class MaskedSchedule:
         self.mask = np.ones(base.model.n_coils)
 
     def contains(self, poses: FloatArray) -> BoolArray:
-        """As the base schedule."""
+        """As the base schedule.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+
+        Returns
+        -------
+        ndarray of bool, shape (k,)
+        """
         return np.asarray(self.base.contains(poses), dtype=bool)
 
     def contains_at(self, pose: object) -> bool:
-        """As the base schedule."""
+        """As the base schedule.
+
+        Parameters
+        ----------
+        pose : sequence of float
+
+        Returns
+        -------
+        bool
+        """
         return bool(self.base.contains_at(pose))
 
     def describe_miss(self, poses: FloatArray, j: int) -> str:
-        """As the base schedule."""
+        """As the base schedule.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+
+        j : int
+
+        Returns
+        -------
+        str
+        """
         return str(self.base.describe_miss(poses, j))
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
-        """The base schedule's coils, their weights times the mask."""
+        """The base schedule's coils, their weights times the mask.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+
+        Returns
+        -------
+        coils : ndarray of int, shape (k, a)
+        weights : ndarray, shape (k, a)
+        """
         coils, d = self.base.active(poses)
         return coils, d * self.mask[coils]
 
     def active_at(self, pose: object) -> tuple[tuple[int, ...], list[float]]:
-        """:meth:`active` of one pose."""
+        """:meth:`active` of one pose.
+
+        Parameters
+        ----------
+        pose : sequence of float
+
+        Returns
+        -------
+        coils : tuple of int
+        weights : list of float
+        """
         coils, d = self.base.active_at(pose)
         m = self.mask
         return coils, [w * m[c] for c, w in zip(coils, d, strict=True)]
@@ -211,7 +298,15 @@ class MaskedSchedule:
 @dataclass(frozen=True)
 class CoilFailure:
     """Coil ``coil``'s amplifier switched off at ``time`` [s]: the coil is open from that
-    sample on (no current), and the schedule sets its weight to 0 at the same sample."""
+    sample on (no current), and the schedule sets its weight to 0 at the same sample.
+
+    Attributes
+    ----------
+    coil : int
+        The coil (0-based).
+    time : float
+        [s] from the start of the recorded run.
+    """
 
     coil: int
     time: float
@@ -219,7 +314,29 @@ class CoilFailure:
 
 @dataclass
 class PlanarRun:
-    """Time series of one planar closed-loop run, one row per sample."""
+    """Time series of one planar closed-loop run, one row per sample.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        [s].
+    reference, com : ndarray, shape (n, 6)
+        Reference and true centre of mass [m, rad].
+    pose : ndarray, shape (n, 6)
+        True reference point.
+    commanded, computed, currents : ndarray, shape (n, N)
+        Commands applied, the plan's commands of each sample (applied one sample later),
+        coil currents [A].
+    v_peak : ndarray, shape (n, N)
+        [V].
+    wrench_demand, wrench_true : ndarray, shape (n, 6)
+        [N, N·m].
+    measured : ndarray, shape (n, 6)
+        The sensors' pose.
+    saturated_samples : int
+    top_speed, move_end, supply_voltage, resistance : float
+        [m/s], [s], [V], [Ω].
+    """
 
     t: FloatArray
     reference: FloatArray  # centre of mass (n, 6)
@@ -245,7 +362,12 @@ class PlanarRun:
 
     def metrics(self) -> dict[str, float]:
         """Peak and RMS error per DOF [µm, µrad] over the whole run (the move and 0.1 s
-        after it), peak current, voltage and copper loss."""
+        after it), peak current, voltage and copper loss.
+
+        Returns
+        -------
+        dict of str to float
+        """
         e = self.error
         out: dict[str, float] = {}
         for j, name in enumerate(_DOF):
@@ -299,6 +421,10 @@ def simulate_planar(
     failure
         An amplifier switched off during the run, or None.
 
+    Returns
+    -------
+    PlanarRun
+
     Raises
     ------
     OutOfStroke
@@ -344,6 +470,18 @@ def simulate_planar(
     enabled = np.ones(nc)
 
     def measure(q: FloatArray) -> FloatArray:
+        """The sensors' reading of the true pose ``q`` (6,): noise, then quantisation.
+
+        Parameters
+        ----------
+        q : ndarray, shape (6,)
+            The true pose [m, rad].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            :math:`q + \\sigma\\varepsilon` rounded to each sensor's resolution (where > 0).
+        """
         m = q + noise * rng.standard_normal(6)
         return np.where(quant > 0, np.round(m / np.where(quant > 0, quant, 1.0)) * quant, m)
 

@@ -60,6 +60,17 @@ def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
     outer, ``I`` inner), the corner blocks (0, 0) and (blocks_x − 1, blocks_y − 1)
     removed; in each block three parallel coils at offsets :math:`-1.5\\tau_n, 0,
     1.5\\tau_n` across their long sides; orientation 0 where ``I + J`` is even.
+
+    Parameters
+    ----------
+    params : PlanarParameters
+
+    Returns
+    -------
+    centres : ndarray, shape (n, 2)
+        [m].
+    orientations : ndarray of int, shape (n,)
+        0 or 1.
     """
     b, tn = params.block_size, params.tau_n
     nx, ny = params.blocks_x, params.blocks_y
@@ -84,7 +95,17 @@ def coil_layout(params: PlanarParameters) -> tuple[FloatArray, IntArray]:
 def rotation_entries(poses: FloatArray) -> tuple[Any, ...]:
     """The nine entries :math:`R_{00}, R_{01}, \\dots, R_{22}` of
     :math:`R = R_z(r_z) R_y(r_y) R_x(r_x)` at poses (k, 6): Python floats for one pose,
-    (k, 1) arrays otherwise (the one copy of the rotation formula)."""
+    (k, 1) arrays otherwise (the one copy of the rotation formula).
+
+    Parameters
+    ----------
+    poses : ndarray, shape (k, 6)
+        :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+    Returns
+    -------
+    tuple of 9 float or ndarray
+    """
     ax: Any
     ay: Any
     az: Any
@@ -246,7 +267,18 @@ class PlanarModel:
 
     # ---- the pose domain --------------------------------------------------------------
     def check_poses(self, poses: FloatArray) -> None:
-        """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 6) is in the domain."""
+        """Raise :class:`~allocator.OutOfDomain` unless every pose (k, 6) is in the domain.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        Raises
+        ------
+        OutOfDomain
+            Naming the first pose outside.
+        """
         z, rot = poses[:, 2], poses[:, 3:6]
         lim = self.params.max_rotation
         half = 0.5 * self.params.array_side
@@ -292,6 +324,17 @@ class PlanarModel:
 
         The last one-pose answer is kept (read-only) and returned again for the same pose
         and coils: the schedule's σ_min test and the plan ask for the same Γ in a step.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        coils : ndarray of int, shape (k, a)
+
+        Returns
+        -------
+        ndarray, shape (k, 6, a)
         """
         memo = self._memo
         if poses.shape[0] == 1:
@@ -379,7 +422,16 @@ class PlanarModel:
     # ---- generated C (allocator.emit) --------------------------------------------------------
     def emit_c(self, target: Any) -> Any:
         """The C of Γ and of the domain (:class:`allocator.emit.EmittableModel`):
-        :func:`plants.maglev.codegen.planar_c`."""
+        :func:`plants.maglev.codegen.planar_c`.
+
+        Parameters
+        ----------
+        target : CTarget
+
+        Returns
+        -------
+        ModelC
+        """
         from ..codegen import planar_c
 
         return planar_c(self, target)
@@ -389,7 +441,17 @@ class PlanarModel:
         (:func:`plants.maglev.codegen.planar_schedule_c`), None for another schedule.
 
         Recognised by what it is built on (this model, the attributes of its rule), not by
-        its class: the schedule's module imports this one."""
+        its class: the schedule's module imports this one.
+
+        Parameters
+        ----------
+        schedule : object
+        target : CTarget
+
+        Returns
+        -------
+        ScheduleC or None
+        """
         from ..codegen import planar_schedule_c
 
         need = ("_hx", "_hy", "_inner", "_scale", "sigma_floor", "stroke", "n_active")
@@ -401,12 +463,33 @@ class PlanarModel:
 
     def closed_form_kernel(self, schedule: object, *, build: bool = True) -> Any:
         """The compiled closed form on ``schedule`` for :meth:`allocator.Plan.run`, or None
-        (:func:`plants.maglev.compiled.closed_form_kernel`)."""
+        (:func:`plants.maglev.compiled.closed_form_kernel`).
+
+        Parameters
+        ----------
+        schedule : object
+        build : bool, optional
+            Compile when the library is not in the cache.
+
+        Returns
+        -------
+        ClosedFormKernel or None
+        """
         from ..compiled import closed_form_kernel
 
         return closed_form_kernel(self, schedule, build=build)
 
     def full(self, poses: FloatArray) -> FloatArray:
-        """Γ (k, 6, n_coils) of every coil at poses (k, 6)."""
+        """Γ (k, 6, n_coils) of every coil at poses (k, 6).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        Returns
+        -------
+        ndarray, shape (k, 6, n_coils)
+        """
         coils = np.broadcast_to(np.arange(self.n_coils), (poses.shape[0], self.n_coils))
         return self.effectiveness(poses, coils)

@@ -213,7 +213,12 @@ class PlanarParameters:
         return 3 * (self.blocks_x * self.blocks_y - 2)
 
     def table(self) -> tuple[Param, ...]:
-        """Every parameter with its unit and source."""
+        """Every parameter with its unit and source.
+
+        Returns
+        -------
+        tuple of Param
+        """
         out = []
         for f in fields(self):
             unit, src = _SOURCES[f.name]

@@ -69,6 +69,14 @@ def capacity(model: PlanarModel) -> int:
     set inside a sliding closed box is reached with a box edge on a point in x and one
     in y, so the candidates are finite and the count is their maximum (the open box of
     the strict inequality is that closed box shrunk by 0.1 µm).
+
+    Parameters
+    ----------
+    model : PlanarModel
+
+    Returns
+    -------
+    int
     """
     p = model.params
     hx, hy = _half_sizes(model)
@@ -149,7 +157,17 @@ class PlanarSchedule:
 
     # ---- coverage ------------------------------------------------------------------------
     def contains(self, poses: FloatArray) -> BoolArray:
-        """True (k,) where a pose (k, 6) lies in the stroke (False for NaN)."""
+        """True (k,) where a pose (k, 6) lies in the stroke (False for NaN).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        Returns
+        -------
+        ndarray of bool, shape (k,)
+        """
         poses = _poses(poses, finite=False)
         (x0, x1), (y0, y1) = self.stroke
         lim = self.params.max_rotation
@@ -171,16 +189,50 @@ class PlanarSchedule:
         )
 
     def contains_at(self, pose: object) -> bool:
-        """:meth:`contains` of one pose (6,)."""
+        """:meth:`contains` of one pose (6,).
+
+        Parameters
+        ----------
+        pose : sequence of float
+            One pose (6,).
+
+        Returns
+        -------
+        bool
+        """
         return bool(self.contains(_one(pose))[0])
 
     def active_at(self, pose: object) -> tuple[tuple[int, ...], list[float]]:
-        """:meth:`active` of one covered pose (6,): coils and weights as Python values."""
+        """:meth:`active` of one covered pose (6,): coils and weights as Python values.
+
+        Parameters
+        ----------
+        pose : sequence of float
+            One pose (6,).
+
+        Returns
+        -------
+        coils : tuple of int
+        weights : list of float
+        """
         coils, d = self.active(_one(pose))
         return tuple(coils[0].tolist()), d[0].tolist()
 
     def describe_miss(self, poses: FloatArray, j: int) -> str:
-        """The message of an uncovered pose ``j``, in mm and mrad."""
+        """The message of an uncovered pose ``j``, in mm and mrad.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        j : int
+            The uncovered pose's row.
+
+        Returns
+        -------
+        str
+        """
         where = "pose" if poses.shape[0] == 1 else f"poses[{j}]"
         (x0, x1), (y0, y1) = self.stroke
         v = poses[j]
@@ -194,7 +246,17 @@ class PlanarSchedule:
 
     # ---- weights -------------------------------------------------------------------------
     def weights(self, poses: FloatArray) -> FloatArray:
-        """The raised-cosine weight of every coil (k, n_coils) at poses (k, 6)."""
+        """The raised-cosine weight of every coil (k, n_coils) at poses (k, 6).
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        Returns
+        -------
+        ndarray, shape (k, n_coils)
+        """
         poses = _poses(poses, finite=True)
         c = self.model.coil_positions
         dx = c[None, :, 0] - poses[:, 0:1]
@@ -214,10 +276,22 @@ class PlanarSchedule:
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """Active coils (k, n_active) and weights, padded with weight-0 coils; checked.
 
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        Returns
+        -------
+        coils : ndarray of int, shape (k, n_active)
+        weights : ndarray, shape (k, n_active)
+
         Raises
         ------
         SingularProblem
             Where :math:`\\sigma_{min}(S\\Gamma D^{1/2})` is below ``sigma_floor``.
+        ProblemError
+            More coils with weight > 0 at a pose than ``n_active``.
         """
         poses = _poses(poses, finite=True)
         d_all = self.weights(poses)
@@ -239,7 +313,21 @@ class PlanarSchedule:
         return coils, d
 
     def sigma_min(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> FloatArray:
-        """:math:`\\sigma_{min}(S\\Gamma_A D_A^{1/2})` (k,) [N/A] of the active coils."""
+        """:math:`\\sigma_{min}(S\\Gamma_A D_A^{1/2})` (k,) [N/A] of the active coils.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, 6)
+            :math:`(p_x, p_y, p_z, r_x, r_y, r_z)` [m, rad].
+
+        coils : ndarray of int, shape (k, a)
+        d : ndarray, shape (k, a)
+            Their weights.
+
+        Returns
+        -------
+        ndarray, shape (k,)
+        """
         gam = self.model.effectiveness(poses, coils) * np.sqrt(d)[:, None, :]
         gam *= self._scale[None, :, None]
         gram = gam @ gam.transpose(0, 2, 1)

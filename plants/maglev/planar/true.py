@@ -161,7 +161,12 @@ class TruePlanarParameters:
             object.__setattr__(self, f.name, x)
 
     def ideal(self) -> TruePlanarParameters:
-        """The first harmonic of the infinite array, no tolerances: the model's physics."""
+        """The first harmonic of the infinite array, no tolerances: the model's physics.
+
+        Returns
+        -------
+        TruePlanarParameters
+        """
         from dataclasses import replace
 
         return replace(
@@ -199,7 +204,12 @@ class TruePlanarParameters:
         return p.b_z / (f_b * f_h)
 
     def table(self) -> list[tuple[str, float, str, str]]:
-        """(name, value, unit, source) of every own parameter."""
+        """(name, value, unit, source) of every own parameter.
+
+        Returns
+        -------
+        list of tuple
+        """
         out = []
         for f in fields(self):
             if f.name in ("base", "infinite_array"):
@@ -236,7 +246,17 @@ class PlanarTolerances:
     @classmethod
     def draw(cls, params: TruePlanarParameters, seed: int) -> PlanarTolerances:
         """Seeded draws: the amplifiers by :meth:`Tolerances.draw` (the linear plant's
-        mechanism, for 84 coils), the rest from a second stream of the same seed."""
+        mechanism, for 84 coils), the rest from a second stream of the same seed.
+
+        Parameters
+        ----------
+        params : TruePlanarParameters
+        seed : int
+
+        Returns
+        -------
+        PlanarTolerances
+        """
         n = params.base.n_coils
         lin = TrueMaglevParameters(
             base=MaglevParameters(n_coils=n),
@@ -256,7 +276,17 @@ class PlanarTolerances:
 
     @classmethod
     def none(cls, n: int) -> PlanarTolerances:
-        """No tolerances."""
+        """No tolerances.
+
+        Parameters
+        ----------
+        n : int
+            Coils.
+
+        Returns
+        -------
+        PlanarTolerances
+        """
         z = np.zeros(n)
         return cls(Tolerances.none(n), z, np.ones(n), np.ones(n), z.copy())
 
@@ -275,7 +305,17 @@ class PlanarTolerances:
 
 
 def rotation(rx: float, ry: float, rz: float) -> FloatArray:
-    """:math:`R = R_z(r_z) R_y(r_y) R_x(r_x)` (3, 3), the model's convention."""
+    """:math:`R = R_z(r_z) R_y(r_y) R_x(r_x)` (3, 3), the model's convention.
+
+    Parameters
+    ----------
+    rx, ry, rz : float
+        [rad].
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+    """
     pose = np.array([[0.0, 0.0, 0.0, rx, ry, rz]])
     return np.array(rotation_entries(pose), dtype=np.float64).reshape(3, 3)
 
@@ -389,7 +429,17 @@ class TruePlanarActuator:
 
     # ---- the field ------------------------------------------------------------------------
     def field(self, xi: FloatArray) -> FloatArray:
-        """B (..., 3) [T] at translator-frame points xi (..., 3), ζ < 0 below the face."""
+        """B (..., 3) [T] at translator-frame points xi (..., 3), ζ < 0 below the face.
+
+        Parameters
+        ----------
+        xi : ndarray, shape (..., 3)
+            Translator-frame points [m].
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+        """
         tp, p = self.params, self.params.base
         lam = p.lam
         x, y, z = xi[..., 0], xi[..., 1], xi[..., 2]
@@ -426,7 +476,17 @@ class TruePlanarActuator:
 
     def vector_potential(self, xi: FloatArray) -> FloatArray:
         """A (..., 3) [T·m] at translator-frame points, :math:`B = \\nabla\\times A`
-        (the module docstring's :math:`(A_\\xi, A_\\eta, 0)`)."""
+        (the module docstring's :math:`(A_\\xi, A_\\eta, 0)`).
+
+        Parameters
+        ----------
+        xi : ndarray, shape (..., 3)
+            Translator-frame points [m].
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+        """
         tp, p = self.params, self.params.base
         lam = p.lam
         x, y, z = xi[..., 0], xi[..., 1], xi[..., 2]
@@ -450,6 +510,14 @@ class TruePlanarActuator:
 
         Reciprocity: moving the translator rigidly along a twist :math:`\\nu` (about the
         centre of mass, world axes) changes it at the rate :math:`\\Gamma^\\top\\nu`.
+
+        Parameters
+        ----------
+        pose : array_like, shape (6,)
+
+        Returns
+        -------
+        ndarray, shape (n,)
         """
         q = as_float_array(pose, "pose", shape=(6,))
         rot = rotation(float(q[3]), float(q[4]), float(q[5]))
@@ -460,7 +528,21 @@ class TruePlanarActuator:
 
     # ---- Γ --------------------------------------------------------------------------------
     def effectiveness(self, pose: object) -> FloatArray:
-        """True Γ (6, n) [N/A, N·m/A] at one pose (6,) (see the module docstring)."""
+        """True Γ (6, n) [N/A, N·m/A] at one pose (6,) (see the module docstring).
+
+        Parameters
+        ----------
+        pose : array_like, shape (6,)
+
+        Returns
+        -------
+        ndarray, shape (6, n)
+
+        Raises
+        ------
+        ProblemError
+            A pose that is not 6 finite values, or a gap ``pz <= 0``.
+        """
         q = as_float_array(pose, "pose", shape=(6,))
         if not q[2] > 0:
             raise ProblemError(f"pose[2]: the gap pz must be > 0, got {q[2]}")
@@ -495,7 +577,16 @@ class TruePlanarActuator:
         return out
 
     def effectiveness_many(self, poses: object) -> FloatArray:
-        """True Γ (k, 6, n) at poses (k, 6)."""
+        """True Γ (k, 6, n) at poses (k, 6).
+
+        Parameters
+        ----------
+        poses : array_like, shape (k, 6)
+
+        Returns
+        -------
+        ndarray, shape (k, 6, n)
+        """
         q = as_float_array(poses, "poses", shape=(None, 6))
         return (
             np.stack([self.effectiveness(row) for row in q])
@@ -504,12 +595,34 @@ class TruePlanarActuator:
         )
 
     def amplifier(self, commanded: object) -> FloatArray:
-        """Actual currents (..., n) [A] for commands: :math:`i = g\\,i_{cmd} + o`."""
+        """Actual currents (..., n) [A] for commands: :math:`i = g\\,i_{cmd} + o`.
+
+        Parameters
+        ----------
+        commanded : array_like, shape (..., n)
+            [A].
+
+        Returns
+        -------
+        ndarray, shape (..., n)
+        """
         i = np.asarray(commanded, dtype=np.float64)
         tol = self.tolerances.amplifiers
         return np.asarray(tol.amp_gains * i + tol.amp_offsets, dtype=np.float64)
 
     def wrench(self, commanded: object, pose: object) -> FloatArray:
-        """True wrench (6,) of commanded currents (n,) at ``pose``, through the amplifiers."""
+        """True wrench (6,) of commanded currents (n,) at ``pose``, through the amplifiers.
+
+        Parameters
+        ----------
+        commanded : array_like, shape (n,)
+            [A].
+        pose : array_like, shape (6,)
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            [N, N·m].
+        """
         i = as_float_array(commanded, "commanded", shape=(self.n_coils,))
         return np.asarray(self.effectiveness(pose) @ self.amplifier(i), dtype=np.float64)
