@@ -64,7 +64,17 @@ _IDEAL_DRIVES = {"g_macro": 0.4, "i0_macro": 0.0, "g_micro": 0.2, "i0_micro": 0.
 
 @dataclass(frozen=True)
 class Ablation:
-    """Error sources to switch off (``True`` removes the source); see the module table."""
+    """Error sources to switch off (``True`` removes the source); see the module table.
+
+    Attributes
+    ----------
+    k_offset, k_position_mismatch, k_curvature, k_asymmetry, k_saturation : bool
+        Force-constant error sources (the module's table).
+    drive_nonlinearity, noise_macro, noise_micro, noise_force : bool
+        Drive and noise sources.
+    drive_lag, voltage_limit, dac_macro, dac_micro, encoder, p_inv_delay : bool
+        Signal-chain sources, switched in :func:`plants.dual_coil.sim.simulate`.
+    """
 
     k_offset: bool = False
     k_position_mismatch: bool = False
@@ -91,7 +101,22 @@ class Ablation:
 
     @classmethod
     def only(cls, *names: str) -> Ablation:
-        """An ablation with the named switches on; unknown names raise ProblemError."""
+        """An ablation with the named switches on; unknown names raise ProblemError.
+
+        Parameters
+        ----------
+        *names : str
+            Switch names (:data:`SWITCHES`).
+
+        Returns
+        -------
+        Ablation
+
+        Raises
+        ------
+        ProblemError
+            An unknown name.
+        """
         for name in names:
             if name not in SWITCHES:
                 raise ProblemError(
@@ -110,6 +135,20 @@ def ablated_stage(stage: DualCoilStage, ablation: Ablation) -> DualCoilStage:
 
     The seeded mismatch of the stand-in family is kept, except its offset (``k_offset``)
     or its ripple (``k_position_mismatch``).
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+    ablation : Ablation
+
+    Returns
+    -------
+    DualCoilStage
+
+    Raises
+    ------
+    ProblemError
+        ``stage`` or ``ablation`` of the wrong type.
     """
     if not isinstance(stage, DualCoilStage):
         raise ProblemError(f"stage: expected DualCoilStage, got {type(stage).__name__}")

@@ -97,7 +97,17 @@ class ControllerGains:
                 raise ProblemError(f"ControllerGains.{name}: must be >= 0, got {value}")
 
     def with_(self, **changes: float) -> ControllerGains:
-        """A copy with some gains changed (validated again)."""
+        """A copy with some gains changed (validated again).
+
+        Parameters
+        ----------
+        **changes : float
+            Gain names and values.
+
+        Returns
+        -------
+        ControllerGains
+        """
         return replace(self, **changes)
 
 
@@ -112,6 +122,14 @@ def plant_polynomials(stage: DualCoilStage) -> tuple[Poly, Poly]:
 
         G(s) = \\frac{\\omega_d}{s + \\omega_d}\\,\\frac{1}{m s^2 + c s + k_s},
         \\qquad \\omega_d = 2\\pi f_{drive}
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+
+    Returns
+    -------
+    numerator, denominator : Poly
     """
     from scipy.signal import cont2discrete
 
@@ -164,6 +182,10 @@ def closed_loop_poles(
         ``"macro"`` (PID alone: :math:`1 + GC = 0`), ``"macro_micro"`` (both loops, also the
         loop of the allocation split) or ``"micro"`` (the micro PI loop alone:
         :math:`1 + C_\\mu P^{-1} G = 0`).
+
+    Returns
+    -------
+    ndarray of complex
     """
     as_name(mode, "mode", _MODES)
     check_instance(gains, ControllerGains, "gains")
@@ -187,7 +209,18 @@ def closed_loop_poles(
 
 
 def spectral_radius(stage: DualCoilStage, gains: ControllerGains, mode: LoopMode) -> float:
-    """Largest pole magnitude of the closed loop (stable when < 1)."""
+    """Largest pole magnitude of the closed loop (stable when < 1).
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+    gains : ControllerGains
+    mode : {"macro", "macro_micro", "micro"}
+
+    Returns
+    -------
+    float
+    """
     return float(np.max(np.abs(closed_loop_poles(stage, gains, mode))))
 
 
@@ -196,6 +229,22 @@ def check_stable(stage: DualCoilStage, gains: ControllerGains, mode: LoopMode) -
 
     Also checks the derivative filter itself (:math:`0 < N T_s < 2`). Returns the
     spectral radius.
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+    gains : ControllerGains
+    mode : {"macro", "macro_micro", "micro"}
+
+    Returns
+    -------
+    float
+        The spectral radius.
+
+    Raises
+    ------
+    UnstableLoop
+        A pole with :math:`|z| \\ge 1`, or :math:`N T_s` outside (0, 2).
     """
     check_instance(stage, DualCoilStage, "stage")
     check_instance(gains, ControllerGains, "gains")
@@ -222,6 +271,17 @@ def loop_margins(stage: DualCoilStage, gains: ControllerGains) -> dict[str, Any]
     Computed with python-control.
 
     Returns gain margin [dB], phase margin [deg] and their crossover frequencies [Hz].
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+    gains : ControllerGains
+
+    Returns
+    -------
+    dict
+        ``gain_margin_dB``, ``phase_margin_deg``, ``phase_crossover_Hz`` and
+        ``gain_crossover_Hz`` (``None`` where python-control finds none).
     """
     import control
 
@@ -261,6 +321,27 @@ def micro_loop_gain_margin(
     whose phase reaches −180° at :math:`\\theta = 2\\pi/3` (:math:`f_s/3`) with modulus 1/2:
     a proportional gain of exactly 2 N/N is marginal. The spring, the damper, the drive lag and
     the integrator each lower the margin. Returns (margin, frequency of the phase crossover).
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+    ki_micro : float, optional
+        :math:`K_{i\\mu}` [1/s], >= 0.
+    mass_only : bool, optional
+        The plant :math:`1/(m s^2)` alone.
+    drive_lag : bool, optional
+        Include the drive's first-order lag.
+
+    Returns
+    -------
+    margin : float
+    frequency : float
+        [Hz].
+
+    Raises
+    ------
+    ProblemError
+        ``ki_micro`` not finite and >= 0.
     """
     from scipy.signal import cont2discrete
 
@@ -295,10 +376,36 @@ def max_stable_micro_gain(
     Scans :math:`K_{p\\mu}` = step, 2·step, … ≤ ``top`` with the other gains of ``gains``
     until the first unstable value, then bisects between it and the last stable one to
     1e-4 N/N. Returns 0 if the first is unstable, ``top`` if none is.
+
+    Parameters
+    ----------
+    stage : DualCoilStage
+    gains : ControllerGains
+    step : float, optional
+        Scan step [N/N].
+    top : float, optional
+        Largest gain scanned [N/N].
+
+    Returns
+    -------
+    float
+        [N/N].
     """
     check_instance(gains, ControllerGains, "gains")
 
     def stable(kpm: float) -> bool:
+        """Whether the loop is stable with micro gain ``kpm``.
+
+        Parameters
+        ----------
+        kpm : float
+            :math:`K_{p\\mu}` [N/N].
+
+        Returns
+        -------
+        bool
+            Its spectral radius is below 1.
+        """
         return spectral_radius(stage, gains.with_(kp_micro=kpm), "macro_micro") < 1.0
 
     last = 0.0

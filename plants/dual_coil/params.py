@@ -163,6 +163,11 @@ def flexure_stiffness(
     -------
     float
         Stiffness [N/m]: 612 N/m for one flexure, 1836 N/m for three (§2.1).
+
+    Raises
+    ------
+    ProblemError
+        A dimension, modulus or count that is not finite and > 0.
     """
     values = {
         "young": young,
@@ -338,11 +343,40 @@ class StageParameters:
             )
 
     def with_(self, **changes: float) -> StageParameters:
-        """A copy with some real-valued fields changed (validated again)."""
+        """A copy with some real-valued fields changed (validated again).
+
+        Parameters
+        ----------
+        **changes : float
+            Field names and values.
+
+        Returns
+        -------
+        StageParameters
+
+        Raises
+        ------
+        ProblemError
+            A changed value the fields' checks refuse.
+        """
         return replace(self, **changes)  # type: ignore[arg-type]  # dac_bits is the one int
 
     def with_family(self, name: str) -> StageParameters:
-        """A copy with the force-constant family ``name`` (``"fitted"`` or ``"stand_in_x5"``)."""
+        """A copy with the force-constant family ``name`` (``"fitted"`` or ``"stand_in_x5"``).
+
+        Parameters
+        ----------
+        name : {"fitted", "stand_in_x5"}
+
+        Returns
+        -------
+        StageParameters
+
+        Raises
+        ------
+        ProblemError
+            An unknown family.
+        """
         if name == "fitted":
             defaults = StageParameters()
             keys = FORCE_CONSTANT_FAMILIES["stand_in_x5"]
@@ -374,6 +408,20 @@ class StageParameters:
         .. math::
 
             X_{min} = V_{min}\\, g\\, \\bar K / k_s
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        Returns
+        -------
+        float
+            [m].
+
+        Raises
+        ------
+        ProblemError
+            An unknown coil.
         """
         if coil not in ("macro", "micro"):
             raise ProblemError(f"coil: expected 'macro' or 'micro', got {coil!r}")
@@ -388,6 +436,20 @@ class StageParameters:
             I_{max} = \\min\\left(g V_{DAC} + i_0,\\; (V_s - V_i)/R\\right)
 
         (eq. 13 with :math:`V_{drop} \\ge 0`; the smaller of the two polarities of the DAC).
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        Returns
+        -------
+        float
+            [A].
+
+        Raises
+        ------
+        ProblemError
+            An unknown coil.
         """
         if coil == "macro":
             g, i0, vs, r = self.g_macro, self.i0_macro, self.supply_macro, self.r_macro
@@ -398,7 +460,22 @@ class StageParameters:
         return min(g * self.dac_range - abs(i0), (vs - self.drive_drop) / r)
 
     def coil_cutoff(self, coil: str) -> float:
-        """Electrical cutoff :math:`F_c = R/(2\\pi L)` [Hz] (eq. 14)."""
+        """Electrical cutoff :math:`F_c = R/(2\\pi L)` [Hz] (eq. 14).
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        Returns
+        -------
+        float
+            [Hz].
+
+        Raises
+        ------
+        ProblemError
+            An unknown coil.
+        """
         if coil == "macro":
             return self.r_macro / (2.0 * math.pi * self.l_macro)
         if coil == "micro":
@@ -406,7 +483,12 @@ class StageParameters:
         raise ProblemError(f"coil: expected 'macro' or 'micro', got {coil!r}")
 
     def table(self) -> tuple[Param, ...]:
-        """Every parameter with its unit and source, plus derived figures."""
+        """Every parameter with its unit and source, plus derived figures.
+
+        Returns
+        -------
+        tuple of Param
+        """
         out = [Param(f.name, float(getattr(self, f.name)), *_SOURCES[f.name]) for f in fields(self)]
         out += [
             Param(

@@ -83,7 +83,18 @@ class SimResult:
     failure: str | None = None
 
     def error(self, encoder: bool = False) -> FloatArray:
-        """Tracking error :math:`r - x` [m] (true or encoder position)."""
+        """Tracking error :math:`r - x` [m] (true or encoder position).
+
+        Parameters
+        ----------
+        encoder : bool, optional
+            Against the encoder reading instead of the true position.
+
+        Returns
+        -------
+        ndarray
+            [m].
+        """
         y = self.measured if encoder else self.position
         return np.asarray(self.reference - y, dtype=np.float64)
 
@@ -93,6 +104,20 @@ class SimResult:
         """RMSE (eq. 22) and MAXE (eq. 23) in µm over a window.
 
         The window is ``start <= t < stop``; NaN for a failed run.
+
+        Parameters
+        ----------
+        start : float, optional
+            [s].
+        stop : float, optional
+            [s] (default: the end).
+        encoder : bool, optional
+            Against the encoder reading.
+
+        Returns
+        -------
+        dict of str to float
+            ``rmse_um`` and ``maxe_um``.
         """
         sel = self.t >= start - 1e-12
         if stop is not None:

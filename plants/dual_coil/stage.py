@@ -140,6 +140,20 @@ class DualCoilStage:
 
         :math:`K(x, \\mathrm{sign}\\, i)`, push for ``current >= 0``. ``x`` and
         ``current`` are finite floats (a type test each in the simulation loop).
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        x : float
+            Position [m].
+        current : float
+            [A] (its sign picks push or pull).
+
+        Returns
+        -------
+        float
+            [N/A].
         """
         kbar, a, s = self._shape(coil)
         if type(x) is not float or not _isfinite(x):
@@ -165,6 +179,20 @@ class DualCoilStage:
 
         (:math:`\\delta_0', \\delta_1', \\varphi` the seeded part, zero unless
         ``k_uncertainty`` > 0).
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        x : float
+            Position [m].
+        current : float
+            [A].
+
+        Returns
+        -------
+        float
+            [N/A].
         """
         k = self.k_model(coil, x, current)  # validates coil, x and current
         mm = self._mismatch[coil]
@@ -179,7 +207,16 @@ class DualCoilStage:
         return k * (1.0 + rel) * (1.0 - sigma * current * current)
 
     def mismatch(self, coil: str) -> tuple[float, float, float]:
-        """The seeded :math:`(\\delta_0, \\delta_1, \\varphi)` of one coil."""
+        """The seeded :math:`(\\delta_0, \\delta_1, \\varphi)` of one coil.
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        Returns
+        -------
+        delta0, delta1, phi : float
+        """
         self._shape(coil)  # validates coil
         mm = self._mismatch[coil]
         return mm.offset, mm.ripple, mm.phase
@@ -189,6 +226,20 @@ class DualCoilStage:
 
         ``push`` selects push (``True``) or pull; ``true`` the true plant at small
         current (the saturation factor :math:`1 - \\sigma i^2` left out).
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        x : ndarray
+            Positions [m].
+        push : bool
+        true : bool, optional
+
+        Returns
+        -------
+        ndarray
+            [N/A], same shape as ``x``.
         """
         kbar, a, s = self._shape(coil)
         xa = as_real_array(x, "x")
@@ -217,6 +268,20 @@ class DualCoilStage:
         """Transconductance [A/V] and offset [A] of a drive.
 
         :math:`I = gV + i_0` (eqs. 15-16).
+
+        Parameters
+        ----------
+        coil : {"macro", "micro"}
+
+        Returns
+        -------
+        g, i0 : float
+            [A/V], [A].
+
+        Raises
+        ------
+        ProblemError
+            An unknown coil.
         """
         p = self.params
         if coil == "macro":
@@ -229,6 +294,16 @@ class DualCoilStage:
         """Quantise a voltage to the DAC grid; returns (volts, saturated).
 
         Codes :math:`-2^{N-1} \\ldots 2^{N-1}-1` times :math:`V_{min}` (eq. 10).
+
+        Parameters
+        ----------
+        volts : float
+
+        Returns
+        -------
+        volts : float
+            The quantised voltage [V].
+        saturated : bool
         """
         if type(volts) is not float or not _isfinite(volts):
             volts = as_scalar(volts, "volts")
@@ -243,7 +318,18 @@ class DualCoilStage:
         return code * lsb, False
 
     def encoder(self, x: float) -> float:
-        """Encoder reading of a true position [m] (nearest count)."""
+        """Encoder reading of a true position [m] (nearest count).
+
+        Parameters
+        ----------
+        x : float
+            True position [m].
+
+        Returns
+        -------
+        float
+            [m].
+        """
         if type(x) is not float or not _isfinite(x):
             x = as_scalar(x, "x")
         res = self.params.encoder_resolution
@@ -254,6 +340,20 @@ class DualCoilStage:
 
         :class:`~allocator.ProblemError` for anything but a non-empty 1-D array of
         finite reals.
+
+        Parameters
+        ----------
+        reference : ndarray
+            Positions [m].
+        name : str, optional
+            What the message calls it.
+
+        Raises
+        ------
+        ReferenceOutOfRange
+            A sample beyond the stroke.
+        ProblemError
+            Anything but a non-empty 1-D array of finite reals.
         """
         name = as_name(name, "name")
         r = as_real_array(reference, name)
@@ -271,6 +371,16 @@ class DualCoilStage:
         The current loop must follow a new set-point within one sample: ``fs`` may not
         exceed the drive bandwidth nor the electrical cutoff :math:`R/(2\\pi L)` of either
         coil (eq. 14; 1.787 kHz for the macro coil, the reason of the paper's 1 kHz).
+
+        Parameters
+        ----------
+        sample_rate : float, optional
+            [Hz] (default: the parameters').
+
+        Raises
+        ------
+        SampleRateError
+            See above.
         """
         p = self.params
         fs = (
@@ -293,7 +403,12 @@ class DualCoilStage:
                 )
 
     def table(self) -> tuple[Param, ...]:
-        """Parameters with units and sources, plus the seeded mismatch."""
+        """Parameters with units and sources, plus the seeded mismatch.
+
+        Returns
+        -------
+        tuple of Param
+        """
         out = list(self.params.table())
         for coil in COILS:
             d0, d1, ph = self.mismatch(coil)
