@@ -27,7 +27,7 @@ literals) and the header carries a hash of them. Functions per scheme (``<p>`` i
   the commands after the peak check and the correction; ``cmd`` untouched unless CB_OK;
 * ``int <p>_commutate_batch(long count, poses, w, cmd, status)``: ``count`` samples,
   a code each; a failed sample's row is untouched; returns the number that failed;
-* ``int <p>_run(long count, poses, w, cur, err, status)``: the engine's batch
+* ``int <p>_run(long count, poses, w, cur, err, status)``: the plan's batch
   (:meth:`allocator.Plan.run`): currents before any correction, no peak check, the
   wrench error; a failed sample's rows are untouched.
 

@@ -16,7 +16,7 @@ make and the limits :math:`i_{lo} \\le i \\le i_{hi}` (and the ohmic cone, if an
   :math:`\\sum_k \\tau_k / d_k \\le L^*(1 + 10^{-9})` (a QP with linear constraints).
 
 In ``mode="priority"`` :math:`z = w` when the limits admit it; otherwise :math:`z` is the
-attainable wrench of the engine's stage 1 (least :math:`\\lVert S(\\Gamma i - w)\\rVert`,
+attainable wrench of the priority mode's stage 1 (least :math:`\\lVert S(\\Gamma i - w)\\rVert`,
 unique however many currents make it). ``mode="direction"`` (QCAT's ``dir_alloc``)
 first solves the LP :math:`\\max \\lambda` s.t. :math:`\\Gamma i = \\lambda w`,
 :math:`0 \\le \\lambda \\le 1`, within the limits, then the objective at
@@ -264,7 +264,7 @@ def solve_arrays(
 
     ``r_t`` is :math:`R_k(T_k)` [Ω] of the coils (``"thermal"`` only). The caller has run
     :func:`check_support`. Statuses: ``"optimal"`` (the demand met, the objective's
-    optimum); ``"wrench_limited"`` (priority: the engine's certified least wrench error,
+    optimum); ``"wrench_limited"`` (priority: stage 1's certified least wrench error,
     then the objective; direction: :math:`\\lambda < 1`, ``extras["direction_scale"]``);
     ``"limits_violated"`` (the closed form only); ``"solver_failed"``.
     """
@@ -294,7 +294,7 @@ def solve_arrays(
     if objective in ("loss", "thermal"):
         i, st, it, msg, stages = _loss(be, gam, w, d, lo, hi, s, power, mode, gamma)
         return i, st, it, msg, ({"stages": stages} if stages != 1 else {})
-    # peak or sparse, priority: the attainable wrench first (the engine's stage 1)
+    # peak or sparse, priority: the attainable wrench first (the priority mode's stage 1)
     i0, st0, it0, msg0, _ = _loss(be, gam, w, d, lo, hi, s, power, "priority", gamma)
     if st0 == "solver_failed":
         return i0, st0, it0, f"attainable wrench (least-loss engine): {msg0}", {}

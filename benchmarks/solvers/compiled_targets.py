@@ -1,4 +1,4 @@
-"""The export issue's speed targets: the compiled closed form against the numpy plan.
+"""The compiled kernels' speed targets (docs/export.md): the compiled closed form against the numpy plan.
 
 Measured side by side in one run on the 5-coil scheme (``benchmarks.export.generated``):
 

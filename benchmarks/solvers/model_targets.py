@@ -1,4 +1,4 @@
-"""The measured-Γ issue's speed targets: a fitted model against the analytic one.
+"""Speed targets of a fitted model against the analytic one (design.md's ``model_*`` keys).
 
 ``coilbench solvers`` fits draw 1 of the true plant itself (load-cell sweeps of the
 default protocol, :func:`plants.maglev.fit.fit_profile`, about a second) and times,
@@ -9,7 +9,7 @@ side by side in one run, closed-form plans of the 5-coil scheme on the analytic 
   ``plan_step_ratio`` (goal <= 2);
 * ``model_run_ratio``: ``plan.run`` samples per second fitted / analytic, 10⁵ samples
   per call, best of 5 (goal >= 0.3). Both plans are timed on their numpy paths, as the
-  goal was set; since the export issues their ``run`` takes a compiled kernel, and those
+  goal was set; their ``run`` also takes a compiled kernel (docs/export.md), and those
   rates are reported beside them (``analytic_compiled``, ``fitted_compiled``).
 
 Both go into the ``performance`` object of ``solvers/results.json``; tests never assert
@@ -50,7 +50,7 @@ def model_targets(quick: bool = False) -> dict[str, Any]:
     plans = {
         "analytic": numpy_plan(act, N_ACTIVE),  # the numpy path, as the goal was set
         # the numpy path too: whether a plan finds its kernel in the user cache must not
-        # decide the ratio (the fitted model has a compiled kernel since issue 22)
+        # decide the ratio (the fitted model has a compiled kernel too, docs/export.md)
         "fitted": numpy_plan(act, N_ACTIVE, model=fit.model, correction=fit.correction),
         "analytic_compiled": act.plan(N_ACTIVE),  # what the analytic plan takes now
         "fitted_compiled": act.plan(N_ACTIVE, model=fit.model, correction=fit.correction),

@@ -1,4 +1,4 @@
-"""The engine's speed targets, each measured side by side with the baseline a user writes.
+"""The speed targets of design.md's performance budget, each measured side by side with the baseline a user writes.
 
 Two baselines, written out as a user would:
 
@@ -35,7 +35,7 @@ from ..timing import throughput, time_warm_and_interleaved
 
 __all__ = ["GOALS", "RawDaqp", "engine_targets", "numpy_batch", "numpy_sample", "targets_section"]
 
-#: The goals of the engine issue (ours / baseline; ``plan_run_ratio``: baseline / ours).
+#: The goals of design.md's performance budget (ours / baseline; ``plan_run_ratio``: baseline / ours).
 GOALS = {
     "commutate_ratio": 0.5,
     "plan_step_ratio": 0.4,
@@ -153,7 +153,7 @@ def _bound_limited(act: LinearMaglevActuator, k: int) -> list[tuple[np.ndarray, 
 
 
 def engine_targets(quick: bool = False) -> dict[str, Any]:
-    """Every target of the engine issue, measured side by side (warm medians)."""
+    """Every target of design.md's performance budget, measured side by side (warm medians)."""
     act = LinearMaglevActuator()
     g = _Geometry(act, N_ACTIVE)
     k = 300 if quick else 2000

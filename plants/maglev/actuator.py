@@ -1,4 +1,4 @@
-"""The 3-DOF moving-magnet maglev linear actuator of seed 000: a thin face over the engine.
+"""The 3-DOF moving-magnet maglev linear actuator of seed 000: a thin face over allocator.Plan.
 
 The actuator holds the device parameters, its commutation model
 (:class:`~plants.maglev.model.MaglevModel`, Γ of eqs. 3-6) and its raised-cosine

@@ -321,7 +321,7 @@ def measure(
 ) -> Measurements:
     r"""Run the single-coil sweeps of ``protocol`` on the plant.
 
-    With imperfections (``plant.lab``, issue 24) the readings pass through the real lab:
+    With imperfections (``plant.lab``, docs/true_plant.md) the readings pass through the real lab:
     the sweep axis puts the translator at ``lab.position(px)`` (a repeatable per-position
     error and a scale error), the true clearance is the indicated one plus the reference
     error, θ is the fixture's tilt, the amplifier is the one before its drift

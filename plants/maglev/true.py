@@ -426,7 +426,7 @@ class TrueMaglevActuator:
         Seed for :meth:`Tolerances.draw` when ``tolerances`` is None (default 0), and
         for :meth:`ImperfectionDraw.draw` when ``imperfections`` are spreads.
     imperfections
-        What no model contains (issue 24): ``None`` (default) for none, the in-family
+        What no model contains (docs/true_plant.md): ``None`` (default) for none, the in-family
         plant; :class:`~plants.maglev.true_params.Imperfections` spreads drawn with
         ``seed``; or a given :class:`~plants.maglev.true_params.ImperfectionDraw`. The
         coil shapes and the amplifier drift act on the actuator; the load cell, the

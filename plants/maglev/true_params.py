@@ -367,8 +367,8 @@ class Imperfections:
     """Spreads of the imperfections no commutation model contains, each switchable.
 
     Every σ has a unit and an estimate (:meth:`table`). ``Imperfections()`` is the
-    default magnitude of each; :meth:`none` switches all off (the in-family plant of
-    the measured-Γ issue), :meth:`only` keeps one, :meth:`scaled` multiplies every σ
+    default magnitude of each; :meth:`none` switches all off (the in-family plant:
+    the model's own family, docs/true_plant.md), :meth:`only` keeps one, :meth:`scaled` multiplies every σ
     (the sweep's level).
 
     Parameters

@@ -1,4 +1,4 @@
-"""The HPPA-like 6-DOF planar actuator: a thin face over the engine.
+"""The HPPA-like 6-DOF planar actuator: a thin face over allocator.Plan.
 
 The actuator holds the data sheet (:class:`~plants.maglev.planar.params.PlanarParameters`),
 the pose-aware model (:class:`~plants.maglev.planar.model.PlanarModel`) and the 2-D
