@@ -227,20 +227,13 @@ def simulate(
         fin = _open_loop_input(force_input, ref, open_loop_coil)
     elif check_gains:
         check_stable(stage, g, "macro" if mode == "macro" else "macro_micro")
-    imax_u = (
-        p.current_limit("micro")
-        if micro_limit is None
-        else as_scalar(micro_limit, "micro_limit", finite=False)
-    )
-    if not (math.isfinite(imax_u) and imax_u > 0.0):
-        raise ProblemError(f"micro_limit: must be finite and > 0, got {micro_limit}")
+    imax_u = _micro_limit(stage, micro_limit)
 
     alloc, alloc_name = make_allocator(backend) if mode == "allocation" else (None, "none")
     rng = np.random.default_rng(seed)
     noise = rng.standard_normal((n, 3)) * np.array(
         [p.current_noise_macro, p.current_noise_micro, p.force_noise]
     )
-    n_im, n_iu, n_f = (noise[:, j].tolist() for j in range(3))
     micro_on = mode in ("macro_micro", "allocation") or (
         mode == "open_loop" and open_loop_coil == "micro"
     )
@@ -256,10 +249,48 @@ def simulate(
         imax_u=imax_u,
     )
     plant = Plant(stage, substeps, lag=not abl.drive_lag, vlimit=not abl.voltage_limit)
+    out, ev, failure, last = _run(
+        stage, ctrl, drives, plant, ref.tolist(), fin, noise, (macro_on, micro_on), abl.encoder
+    )
+    ev["allocator_backend"] = alloc_name
+    return _result(ref, out, ev, failure, last, p.ts, mode)
+
+
+def _micro_limit(stage: DualCoilStage, micro_limit: object) -> float:
+    """The micro current limit [A] of the allocation split, checked finite and > 0."""
+    imax_u = (
+        stage.params.current_limit("micro")
+        if micro_limit is None
+        else as_scalar(micro_limit, "micro_limit", finite=False)
+    )
+    if not (math.isfinite(imax_u) and imax_u > 0.0):
+        raise ProblemError(f"micro_limit: must be finite and > 0, got {micro_limit}")
+    return imax_u
+
+
+def _run(
+    stage: DualCoilStage,
+    ctrl: Controller,
+    drives: Drives,
+    plant: Plant,
+    refl: list[float],
+    fin: list[float],
+    noise: FloatArray,
+    on: tuple[bool, bool],
+    no_encoder: bool,
+) -> tuple[dict[str, list[float]], dict[str, Any], str | None, int]:
+    """The sample loop: encoder, controller, drives, plant, until the end or a divergence.
+
+    Returns the recorded signals, the event counts, the failure (or None) and the
+    number of samples run.
+    """
+    p = stage.params
+    n = len(refl)
+    macro_on, micro_on = on
+    n_im, n_iu, n_f = (noise[:, j].tolist() for j in range(3))
     gm, i0m = drives.gm, drives.i0m
     gu, i0u = drives.gu, drives.i0u
-    quant_y, res, ts = not abl.encoder, p.encoder_resolution, p.ts
-    refl = ref.tolist()
+    quant_y, res, ts = not no_encoder, p.encoder_resolution, p.ts
     out = {k: [0.0] * n for k in ("x", "y", "f", "im", "iu", "vm", "vu")}
     ev: dict[str, Any] = dict.fromkeys(
         ("dac_macro", "dac_micro", "volt_macro", "volt_micro", "micro_limited"), 0
@@ -283,8 +314,7 @@ def simulate(
             )
             last = k + 1
             break
-    ev["allocator_backend"] = alloc_name
-    return _result(ref, out, ev, failure, last, ts, mode)
+    return out, ev, failure, last
 
 
 def _open_loop_input(force_input: Any, ref: FloatArray, coil: str) -> list[float]:
