@@ -57,6 +57,7 @@ map, the coil offsets :math:`\\delta_k`) is the effectiveness model, and
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -284,7 +285,6 @@ def fit_profile(
     penalty = (curv.T @ curv).tocsc()
     at_gap = [np.flatnonzero(m.pz == g) for g in gaps]
     by_coil = [np.flatnonzero(m.coil == k) for k in range(n)]
-    gain, off, delta = np.ones(n), np.zeros(n), np.zeros(n)
 
     def _profile(
         delta: FloatArray, gain: FloatArray, off: FloatArray, conditioning: bool = False
@@ -294,11 +294,64 @@ def fit_profile(
             at_gap, knots, penalty, cfg.regularisation, conditioning,
         )  # fmt: skip
 
-    converged, it, coil_cond, reason = False, 0, 0.0, ""
     reach = min(float(p.coil_pitch) / 2, margin)  # |δ| beyond it: not identified
+    gain, off, delta, it, converged, coil_cond, reason = _alternate(
+        _profile, m, y, nominal, gaps, by_coil, knots, cfg, reach
+    )
+    coefs, cond = _profile(delta, gain, off, conditioning=True)
+    model = tabulate(p, cfg, u_nom, delta, gaps, knots, coefs)
+    resid = m.wrench - _predict(model, gain, off, m)
+    return FitResult(
+        model=model,
+        gains=gain,
+        offsets=off,
+        iterations=it,
+        converged=converged,
+        condition=cond,
+        coil_condition=coil_cond,
+        residual_rms=np.array([rms(resid[:, q]) for q in range(3)], dtype=np.float64),
+        sigma=m.sigma,
+        readings=m.readings,
+        reason=reason,
+    )
+
+
+def _alternate(
+    profile: Callable[..., tuple[list[FloatArray], float]],
+    m: Measurements,
+    y: FloatArray,
+    nominal: np.ndarray,
+    gaps: FloatArray,
+    by_coil: list[np.ndarray],
+    knots: FloatArray,
+    cfg: FitSettings,
+    reach: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, int, bool, float, str]:
+    """The alternation of steps 1 and 2 until the coil parameters settle.
+
+    From :math:`a = 1, b = 0, \\delta = 0`: step 1 (``profile``) and step 2
+    (:func:`~plants.maglev._fit_steps.coil_steps`), then the gauge
+    (:math:`\\mathrm{mean}\\,\\delta = 0`, :math:`\\mathrm{mean}\\,a = 1`). Stops when no
+    offset moves more than ``cfg.tolerance`` (nor a scale more than
+    ``tolerance / knot``), or says why it could not: a rank-deficient coil, a degenerate
+    gauge, non-finite parameters, an offset beyond ``reach``, the iterations spent.
+
+    Returns
+    -------
+    gain, off, delta : ndarray
+        The last finite coil parameters.
+    iterations : int
+    converged : bool
+    coil_condition : float
+    reason : str
+        Empty when converged.
+    """
+    n = len(by_coil)
+    gain, off, delta = np.ones(n), np.zeros(n), np.zeros(n)
+    converged, it, coil_cond, reason = False, 0, 0.0, ""
     moved = (math.inf, math.inf)
     for it in range(1, cfg.iterations + 1):
-        coefs, _ = _profile(delta, gain, off)
+        coefs, _ = profile(delta, gain, off)
         splines = [BSpline(knots, c[:, :2], 3) for c in coefs]
         slopes = [s.derivative() for s in splines]
         step, short, conds = coil_steps(
@@ -343,22 +396,7 @@ def fit_profile(
             f"the scales {moved[1]:.3g} in the last (tolerance {cfg.tolerance:.3g} m, "
             f"{cfg.tolerance / cfg.knot:.3g})"
         )
-    coefs, cond = _profile(delta, gain, off, conditioning=True)
-    model = tabulate(p, cfg, u_nom, delta, gaps, knots, coefs)
-    resid = m.wrench - _predict(model, gain, off, m)
-    return FitResult(
-        model=model,
-        gains=gain,
-        offsets=off,
-        iterations=it,
-        converged=converged,
-        condition=cond,
-        coil_condition=coil_cond,
-        residual_rms=np.array([rms(resid[:, q]) for q in range(3)], dtype=np.float64),
-        sigma=m.sigma,
-        readings=m.readings,
-        reason=reason,
-    )
+    return gain, off, delta, it, converged, coil_cond, reason
 
 
 # the per-coil growth lives in its own module; its names stay importable from here
