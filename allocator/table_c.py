@@ -27,7 +27,14 @@ def _c_array(name: str, values: FloatArray) -> str:
 
 
 def c_header(tab: CommutationTable, prefix: str) -> str:
-    """The header text of ``tab`` with the C identifier ``prefix`` (already checked)."""
+    """The header text of ``tab`` with the C identifier ``prefix`` (already checked).
+
+    Notes
+    -----
+    Longer than 80 lines because it is one C template: the emitted function reads top to
+    bottom as the C it writes, and splitting the f-string would scatter one C function
+    over several Python ones.
+    """
     p = prefix
     n, m, na = tab.n_coils, tab.table.shape[-1], len(tab.axes)
     guard = f"{p.upper()}_H"

@@ -39,6 +39,12 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
     Returns
     -------
     ModelC
+
+    Notes
+    -----
+    Longer than 80 lines because it is one C template: the emitted function reads top to
+    bottom as the C it writes, and splitting the f-string would scatter one C function
+    over several Python ones.
     """
     real, lit, pre = t.real, t.lit, t.prefix
     sin, cos, exp, fabs = t.fn("sin"), t.fn("cos"), t.fn("exp"), t.fn("fabs")
@@ -168,6 +174,12 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
     Returns
     -------
     ScheduleC
+
+    Notes
+    -----
+    Longer than 80 lines because it is one C template: the emitted function reads top to
+    bottom as the C it writes, and splitting the f-string would scatter one C function
+    over several Python ones.
     """
     real, lit, pre = t.real, t.lit, t.prefix
     MAX_GAP = _largest_gap(schedule)
