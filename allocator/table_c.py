@@ -8,12 +8,8 @@ commands :math:`(i - o)/g` when a correction is set; status codes instead of cli
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from .arrays import FloatArray
-
-if TYPE_CHECKING:
-    from .tables import CommutationTable
+from .table_files import TableData
 
 __all__: list[str] = []
 
@@ -26,7 +22,7 @@ def _c_array(name: str, values: FloatArray) -> str:
     return f"static const double {name}[{flat.size}] = {{\n    {body}\n}};"
 
 
-def c_header(tab: CommutationTable, prefix: str) -> str:
+def c_header(tab: TableData, prefix: str) -> str:
     """The header text of ``tab`` with the C identifier ``prefix`` (already checked).
 
     Notes

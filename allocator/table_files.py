@@ -13,19 +13,68 @@ import os
 import warnings
 import zipfile
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
 from .arrays import FloatArray
 from .errors import ProblemError
 
-if TYPE_CHECKING:
-    from .tables import CommutationTable
+__all__ = ["TableData", "read_npz"]
 
-__all__ = ["read_npz"]
+T = TypeVar("T")
+
+
+class TableData(Protocol):
+    """What the writers read of a table (:class:`~allocator.tables.CommutationTable`)."""
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        """Names of the axes."""
+        ...
+
+    @property
+    def breakpoints(self) -> tuple[FloatArray, ...]:
+        """One breakpoint vector per axis."""
+        ...
+
+    @property
+    def table(self) -> FloatArray:
+        """:math:`T` on the grid, (k_1[, k_2], n_coils, m)."""
+        ...
+
+    @property
+    def wrench_names(self) -> tuple[str, ...]:
+        """Names of the wrench components."""
+        ...
+
+    @property
+    def wrench_units(self) -> tuple[str, ...]:
+        """Units of the wrench components."""
+        ...
+
+    @property
+    def axis_units(self) -> tuple[str, ...]:
+        """Units of the axes."""
+        ...
+
+    @property
+    def gain(self) -> FloatArray | None:
+        """The correction's gain (n_coils,), or None."""
+        ...
+
+    @property
+    def offset(self) -> FloatArray | None:
+        """The correction's offset (n_coils,), or None."""
+        ...
+
+    @property
+    def n_coils(self) -> int:
+        """Coils of the table."""
+        ...
+
 
 #: What numpy's readers raise on content that is not what they expect: the file was
 #: opened, so each of these means corrupt, truncated or foreign content.
@@ -102,7 +151,7 @@ def _numbers(text: str, field: str, where: str) -> FloatArray:
         raise ProblemError(f"{where}: header field {field!r} is not numbers: {text!r}") from exc
 
 
-def _arrays(self: CommutationTable) -> dict[str, Any]:
+def _arrays(self: TableData) -> dict[str, Any]:
     """The numeric arrays every format holds: ``bp_<axis>``, ``table``, ``gain``, ``offset``."""
     out: dict[str, Any] = {f"bp_{a}": b for a, b in zip(self.axes, self.breakpoints, strict=True)}
     out["table"] = self.table
@@ -111,7 +160,7 @@ def _arrays(self: CommutationTable) -> dict[str, Any]:
     return out
 
 
-def write_npz(self: CommutationTable, path: Path) -> None:
+def write_npz(self: TableData, path: Path) -> None:
     """Write ``self`` as ``.npz`` to ``path``."""
     np.savez(
         path,
@@ -123,7 +172,7 @@ def write_npz(self: CommutationTable, path: Path) -> None:
     )
 
 
-def write_mat(self: CommutationTable, path: Path) -> None:
+def write_mat(self: TableData, path: Path) -> None:
     """Write ``self`` as ``.mat`` (Simulink's n-D Lookup Table layout) to ``path``."""
     from scipy.io import savemat
 
@@ -137,7 +186,7 @@ def write_mat(self: CommutationTable, path: Path) -> None:
         savemat(fh, data, do_compression=False, oned_as="column")
 
 
-def write_csv(self: CommutationTable, path: Path) -> None:
+def write_csv(self: TableData, path: Path) -> None:
     """Write ``self`` as CSV (``#`` header lines, ``%.17g`` rows) to ``path``."""
 
     def spec(names: Sequence[str], units: Sequence[str]) -> str:
@@ -167,7 +216,7 @@ def write_csv(self: CommutationTable, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def load(cls: type[CommutationTable], path: str | os.PathLike[str]) -> CommutationTable:
+def load(cls: Callable[..., T], path: str | os.PathLike[str]) -> T:
     """Read a table written by :meth:`save` as ``.npz`` or ``.csv``.
 
     Content that is not such a table (empty, truncated, corrupt, fields missing or
@@ -225,7 +274,7 @@ def _specs(text: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     return tuple(names), tuple(units)
 
 
-def _read_csv(cls: type[CommutationTable], path: Path) -> CommutationTable:
+def _read_csv(cls: Callable[..., T], path: Path) -> T:
     """The table of a CSV file written by :func:`write_csv`."""
     header: list[str] = []
     where = path.name

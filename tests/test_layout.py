@@ -124,10 +124,9 @@ def test_the_model_does_not_know_its_commutators() -> None:
         "plants.maglev.compiled",  # closed_form_kernel: the generated C of this very Γ
         "plants.maglev.codegen",  # emit_c: the C text of this very Γ (allocator.emit)
     }
-    for gen in ("plants.maglev.compiled", "plants.maglev.codegen"):
-        assert not {d for d in graph[gen] if d.startswith("plants.maglev.")} - {
-            "plants.maglev.codegen",
-        }, gen
+    gens = ("plants.maglev.compiled", "plants.maglev.codegen", "plants.maglev.planar.codegen")
+    for gen in gens:  # the generators know each other only (codegen re-exports planar's)
+        assert not {d for d in graph[gen] if d.startswith("plants.maglev.")} - set(gens), gen
 
 
 def test_every_maglev_model_shares_one_geometry() -> None:

@@ -8,7 +8,6 @@ and map must fit in memory and hold a profile (:func:`check_sizes`); each refusa
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,9 +16,6 @@ from allocator.errors import ProblemError
 
 from .measurement import Measurements
 from .params import MaglevParameters
-
-if TYPE_CHECKING:
-    from .fit import FitSettings
 
 __all__ = ["MAX_BASIS", "MAX_ITERATIONS", "MAX_MAP_POINTS", "MIN_POSITIONS"]
 
@@ -114,30 +110,32 @@ def rms(a: FloatArray, axis: int | None = None) -> FloatArray:
     return np.asarray(s * np.sqrt(np.mean(np.square(a / s), axis=axis)))
 
 
-def check_sizes(span: float, cfg: FitSettings, what: str = "the readings' span of u") -> None:
+def check_sizes(
+    span: float, knot: float, grid: float, what: str = "the readings' span of u"
+) -> None:
     """Refuse settings whose basis or map would be too large, or too coarse to hold a
     profile, before anything is allocated."""
-    nb = span / cfg.knot + 9  # knots over the span, the 3-knot margins, the cubic's 3
+    nb = span / knot + 9  # knots over the span, the 3-knot margins, the cubic's 3
     if nb > MAX_BASIS:
         raise ProblemError(
-            f"FitSettings.knot: {cfg.knot:.6g} m over {what} ({span:.6g} m) would need "
+            f"FitSettings.knot: {knot:.6g} m over {what} ({span:.6g} m) would need "
             f"{nb:.4g} basis functions, more than {MAX_BASIS} "
             f"(knot >= {span / (MAX_BASIS - 9):.3g} m)"
         )
-    if cfg.knot > span / 4:
+    if knot > span / 4:
         raise ProblemError(
-            f"FitSettings.knot: {cfg.knot:.6g} m is coarser than a quarter of {what} "
+            f"FitSettings.knot: {knot:.6g} m is coarser than a quarter of {what} "
             f"({span:.6g} m): the profile would have no shape (knot <= {span / 4:.3g} m)"
         )
-    points = span / cfg.grid + 3
+    points = span / grid + 3
     if points > MAX_MAP_POINTS:
         raise ProblemError(
-            f"FitSettings.grid: {cfg.grid:.6g} m over {what} ({span:.6g} m) would need "
+            f"FitSettings.grid: {grid:.6g} m over {what} ({span:.6g} m) would need "
             f"{points:.4g} map points, more than {MAX_MAP_POINTS} "
             f"(grid >= {span / (MAX_MAP_POINTS - 3):.3g} m)"
         )
     if points < 4 + 3:
         raise ProblemError(
-            f"FitSettings.grid: {cfg.grid:.6g} m gives fewer than 4 map points over {what} "
+            f"FitSettings.grid: {grid:.6g} m gives fewer than 4 map points over {what} "
             f"({span:.6g} m) (grid <= {span / 4:.3g} m)"
         )

@@ -9,7 +9,6 @@ parameters, step 2 (:func:`coil_steps`) moves every coil's parameters given the 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,9 +21,6 @@ from ._fit_checks import check_sizes
 from .measurement import Measurements
 from .params import MaglevParameters
 from .tabulated import TabulatedModel
-
-if TYPE_CHECKING:
-    from .fit import FitSettings
 
 __all__: list[str] = []
 
@@ -113,21 +109,22 @@ def coil_steps(
 
 def tabulate(
     p: MaglevParameters,
-    cfg: FitSettings,
+    knot: float,
+    grid: float,
     u_nom: FloatArray,
     delta: FloatArray,
     gaps: FloatArray,
     knots: FloatArray,
     coefs: list[FloatArray],
 ) -> TabulatedModel:
-    """The fitted profile as a :class:`TabulatedModel` map on the ``cfg.grid`` step.
+    """The fitted profile as a :class:`TabulatedModel` map on the ``grid`` step [m].
 
     :math:`P(u, g_j) = B(u)\beta_j\\,e^{-\\lambda g_j}` for Fx and Fz, and the moment
     :math:`M = Q + u F^t_z`, over the span of :math:`u` the fitted coil offsets reach.
     """
-    grid, lam = cfg.grid, float(p.lam)
+    lam = float(p.lam)
     span = float(u_nom.max() + delta.max() - u_nom.min() - delta.min())
-    check_sizes(span, cfg, "the span of u with the fitted coil offsets")
+    check_sizes(span, knot, grid, "the span of u with the fitted coil offsets")
     u_lo = math.ceil((u_nom.min() + delta.min() - grid) / grid) * grid
     u_hi = math.floor((u_nom.max() + delta.max() + grid) / grid) * grid
     ug = np.linspace(u_lo, u_hi, round((u_hi - u_lo) / grid) + 1)

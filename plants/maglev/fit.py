@@ -76,11 +76,12 @@ from ._fit_checks import (
     check_sizes,
     rms,
 )
+from ._fit_result import FitResult
+from ._fit_result import predict_readings as _predict
 from ._fit_steps import coil_steps, profile_coefficients, tabulate
-from .geometry import coil_frame, stage_wrench
+from .growth import GrowthResult, GrowthSettings, grow_per_coil
 from .measurement import Measurements
 from .params import MaglevParameters
-from .tabulated import TabulatedModel
 
 __all__ = [
     "MAX_BASIS",
@@ -140,90 +141,6 @@ class FitSettings:
         object.__setattr__(self, "iterations", int(it))
 
 
-@dataclass(frozen=True)
-class FitResult:
-    """The identified commutation model and what the fit reports.
-
-    Parameters
-    ----------
-    model
-        The fitted effectiveness model: one shared map, coil offsets :math:`\\delta_k`.
-    gains, offsets
-        Per-coil amplifier scale :math:`a_k` [-] and offset :math:`b_k` [A, profile units]
-        relative to the profile: ``correction = (gains, offsets)``.
-    iterations
-        Alternations run.
-    converged
-        Whether the coil parameters settled within the tolerance.
-    condition
-        Largest condition number of the regularised normal matrices of step 1.
-    coil_condition
-        Largest condition number of the per-coil Gauss-Newton Jacobians of step 2.
-    residual_rms
-        RMS of reading minus prediction, ``[Fx, Fz, Ty]`` [N, N, N·m]; near the load
-        cell's noise when the basis holds.
-    sigma
-        The load cell's 1σ noise (from the measurements).
-    readings
-        Load-cell readings used.
-    reason
-        Why the fit did not converge (empty when it did): the iterations ran out, an
-        update became non-finite or the gauge degenerate, or a coil's parameters were
-        not determined by its readings.
-    """
-
-    model: TabulatedModel
-    gains: FloatArray
-    offsets: FloatArray
-    iterations: int
-    converged: bool
-    condition: float
-    coil_condition: float
-    residual_rms: FloatArray
-    sigma: FloatArray
-    readings: int
-    reason: str = ""
-
-    @property
-    def correction(self) -> tuple[FloatArray, FloatArray]:
-        """``(gain, offset)`` for :class:`allocator.Plan`'s ``correction``."""
-        return self.gains, self.offsets
-
-    def predict(self, m: Measurements) -> FloatArray:
-        """The predicted readings (r, 3) of the sweeps ``m``.
-
-        Parameters
-        ----------
-        m : Measurements
-
-        Returns
-        -------
-        ndarray, shape (r, 3)
-            :math:`(F_x, F_z, T_y)` per reading.
-        """
-        return _predict(self.model, self.gains, self.offsets, m)
-
-
-def _predict(
-    model: TabulatedModel, gains: FloatArray, offsets: FloatArray, m: Measurements
-) -> FloatArray:
-    """The readings the fitted model predicts: its map through the θ = 0 geometry.
-
-    :func:`~plants.maglev.geometry.coil_frame` and :func:`~plants.maglev.geometry.
-    stage_wrench` as the model's ``effectiveness`` applies them, without its domain check:
-    a reading where a coil's field is nil (far from the magnets) is predicted as nil,
-    not refused.
-    """
-    p = model.params
-    f, h = float(p.force_depth), float(p.com_height)
-    c = model.coil_centres[m.coil]
-    one, zero = np.ones_like(m.px), np.zeros_like(m.px)
-    u, gap = coil_frame(m.px, m.pz, one, zero, c, f)
-    ftx, ftz, mom = model.lookup(u, gap, m.coil)
-    gam = np.stack(stage_wrench(ftx, ftz, mom, m.px, m.pz, one, zero, c, f, h), axis=1)
-    return np.asarray(gam * (gains[m.coil] * m.command + offsets[m.coil])[:, None])
-
-
 def fit_profile(
     measurements: Measurements,
     params: MaglevParameters | None = None,
@@ -274,7 +191,7 @@ def fit_profile(
     y[:, 2] += (f + m.pz + h) * y[:, 0]
     y *= np.exp(lam * m.pz)[:, None]
     u_nom = nominal[m.coil] - m.px
-    check_sizes(float(u_nom.max() - u_nom.min()), cfg)
+    check_sizes(float(u_nom.max() - u_nom.min()), cfg.knot, cfg.grid)
     margin = 3.0 * cfg.knot
     lo = math.floor((u_nom.min() - margin) / cfg.knot) * cfg.knot
     hi = math.ceil((u_nom.max() + margin) / cfg.knot) * cfg.knot
@@ -299,7 +216,7 @@ def fit_profile(
         _profile, m, y, nominal, gaps, by_coil, knots, cfg, reach
     )
     coefs, cond = _profile(delta, gain, off, conditioning=True)
-    model = tabulate(p, cfg, u_nom, delta, gaps, knots, coefs)
+    model = tabulate(p, cfg.knot, cfg.grid, u_nom, delta, gaps, knots, coefs)
     resid = m.wrench - _predict(model, gain, off, m)
     return FitResult(
         model=model,
@@ -397,7 +314,3 @@ def _alternate(
             f"{cfg.tolerance / cfg.knot:.3g})"
         )
     return gain, off, delta, it, converged, coil_cond, reason
-
-
-# the per-coil growth lives in its own module; its names stay importable from here
-from .growth import GrowthResult, GrowthSettings, grow_per_coil  # noqa: E402

@@ -19,6 +19,9 @@ from scipy.sparse.linalg import splu
 
 from allocator.errors import ProblemError
 
+from ._fit_checks import rms as _rms
+from ._fit_result import FitResult
+from ._fit_result import predict_readings as _predict
 from .measurement import Measurements
 from .params import MaglevParameters
 from .tabulated import TabulatedModel
@@ -26,7 +29,6 @@ from .tabulated import TabulatedModel
 if TYPE_CHECKING:
     from allocator.arrays import FloatArray
 
-    from .fit import FitResult
 
 BoolArray = np.ndarray[tuple[int], np.dtype[np.bool_]]
 
@@ -189,9 +191,6 @@ def grow_per_coil(
             values[k, 1, j] += dfz
             values[k, 2, j] += dq + ug * dfz  # M = Q + u Fz
     grown = TabulatedModel(p, ug, gaps, values, model.coil_offsets, outside=model.outside)
-    from ._fit_checks import rms as _rms
-    from .fit import _predict
-
     res = m.wrench - _predict(grown, fit.gains, fit.offsets, m)
     out = replace(
         fit,

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -21,16 +22,55 @@ from allocator.tables import read_npz
 
 from .params import MaglevParameters
 
-if TYPE_CHECKING:
-    from .tabulated import TabulatedModel
+__all__ = ["CSV_COLUMNS", "MapData"]
 
-__all__ = ["CSV_COLUMNS"]
+T = TypeVar("T")
+
+
+class MapData(Protocol):
+    """What the writers read of a map (:class:`~plants.maglev.tabulated.TabulatedModel`)."""
+
+    @property
+    def u(self) -> FloatArray:
+        """Coil-local coordinates [m]."""
+        ...
+
+    @property
+    def gaps(self) -> FloatArray:
+        """Clearances [m]."""
+        ...
+
+    @property
+    def values(self) -> FloatArray:
+        """The map (maps, 3, gaps, u)."""
+        ...
+
+    @property
+    def coil_offsets(self) -> FloatArray:
+        """Coil offsets [m]."""
+        ...
+
+    @property
+    def outside(self) -> str:
+        """``"zero"`` or ``"error"``."""
+        ...
+
+    @property
+    def shared(self) -> bool:
+        """One map for every coil."""
+        ...
+
+    @property
+    def n_coils(self) -> int:
+        """Number of coils."""
+        ...
+
 
 #: The columns of the CSV format.
 CSV_COLUMNS = ("map", "gap_m", "u_m", "fx_N_per_A", "fz_N_per_A", "moment_Nm_per_A")
 
 
-def save(self: TabulatedModel, path: str | os.PathLike[str]) -> Path:
+def save(self: MapData, path: str | os.PathLike[str]) -> Path:
     """Write the map ``self`` as ``.npz`` or ``.csv`` (by the suffix), atomically."""
     p = Path(path)
     if p.suffix not in (".npz", ".csv"):
@@ -56,9 +96,7 @@ def save(self: TabulatedModel, path: str | os.PathLike[str]) -> Path:
     return p
 
 
-def load(
-    cls: type[TabulatedModel], path: str | os.PathLike[str], params: MaglevParameters
-) -> TabulatedModel:
+def load(cls: Callable[..., T], path: str | os.PathLike[str], params: MaglevParameters) -> T:
     """Read a map written by :meth:`save` (``.npz`` or ``.csv``).
 
     Content that is not such a map (empty, truncated, corrupt, a field missing, of the
@@ -88,7 +126,7 @@ def load(
     raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
 
 
-def _csv_text(model: TabulatedModel) -> str:
+def _csv_text(model: MapData) -> str:
     """The CSV form of a map (see the module docstring)."""
     lines = [
         "# coilbench tabulated maglev effectiveness map, version 1",
@@ -110,7 +148,7 @@ def _csv_text(model: TabulatedModel) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _read_csv(cls: type[TabulatedModel], path: Path, params: MaglevParameters) -> TabulatedModel:
+def _read_csv(cls: Callable[..., T], path: Path, params: MaglevParameters) -> T:
     """Parse the CSV form (see the module docstring)."""
     outside: str = "error"
     offsets: FloatArray | None = None
