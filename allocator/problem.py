@@ -133,23 +133,27 @@ class Limits:
     def __hash__(self) -> int:
         return hash(self._key())
 
-    @property
-    def has_power_limit(self) -> bool:
-        """True when the ohmic-dissipation cone is present."""
-        return self.max_power is not None
-
     def box(self, n: int) -> tuple[FloatArray, FloatArray]:
-        """Lower and upper bounds broadcast to ``n`` coils (±inf where unbounded)."""
+        """Lower and upper bounds broadcast to ``n`` coils (±inf where unbounded).
+
+        Parameters
+        ----------
+        n : int
+            Number of coils.
+
+        Returns
+        -------
+        lower, upper : ndarray, shape (n,)
+            The bounds [A]; a scalar bound is broadcast.
+
+        Raises
+        ------
+        ProblemError
+            A bound with one axis whose length is not ``n``.
+        """
         lo = np.full(n, -np.inf) if self.lower is None else _sized(self.lower, n, "limits.lower")
         hi = np.full(n, np.inf) if self.upper is None else _sized(self.upper, n, "limits.upper")
         return lo, hi
-
-    def intersect(self, other: Limits) -> Limits:
-        """The intersection of two boxes (power limits are not merged)."""
-        n = _common_size(self, other)
-        lo1, hi1 = self.box(n)
-        lo2, hi2 = other.box(n)
-        return Limits(np.maximum(lo1, lo2), np.minimum(hi1, hi2), self.resistance, self.max_power)
 
 
 def _common_box(lower: object, upper: object) -> tuple[FloatArray, FloatArray] | None:
@@ -213,6 +217,18 @@ def priority_fault(s: FloatArray, m: int) -> str | None:
 
     Shape (m,), every entry finite and > 0, and min/max >= :data:`PRIORITY_RATIO_MIN`
     (checked on Python floats: NaN fails every comparison).
+
+    Parameters
+    ----------
+    s : ndarray
+        Candidate priority weights.
+    m : int
+        Number of wrench components.
+
+    Returns
+    -------
+    str or None
+        The reason, naming the entry, or ``None`` when ``s`` is valid.
     """
     if s.shape != (m,):
         return f"expected shape ({m},), got {s.shape}"
@@ -237,6 +253,24 @@ def check_priority(priority_weights: object, m: int) -> FloatArray:
     Raises :class:`ProblemError` naming ``priority_weights`` for a wrong shape, a NaN,
     an infinite, zero or negative entry, or a ratio min/max below
     :data:`PRIORITY_RATIO_MIN` (see :func:`priority_fault`).
+
+    Parameters
+    ----------
+    priority_weights : array_like or None
+        The priority weights :math:`s` of stage 1, :math:`\\min \\lVert S(\\Gamma i - w)\\rVert`
+        with :math:`S = \\mathrm{diag}(s)`.
+    m : int
+        Number of wrench components.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        :math:`s`, read-only.
+
+    Raises
+    ------
+    ProblemError
+        See above.
     """
     if priority_weights is None:
         return _ones(m)
@@ -300,13 +334,6 @@ def _sized(arr: FloatArray, n: int, name: str) -> FloatArray:
     if arr.shape != (n,):
         raise ProblemError(f"{name}: expected {n} entries (one per coil), got shape {arr.shape}")
     return arr
-
-
-def _common_size(a: Limits, b: Limits) -> int:
-    for arr in (a.lower, a.upper, b.lower, b.upper):
-        if arr is not None and arr.ndim == 1:
-            return int(arr.shape[0])
-    return 1
 
 
 @dataclass(frozen=True, init=False)
@@ -449,11 +476,6 @@ class AllocationProblem:
         """(m, n): wrench components and coils."""
         m, n = self.effectiveness.shape
         return int(m), int(n)
-
-    @property
-    def has_bounds(self) -> bool:
-        """True when any finite current bound is present."""
-        return bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
 
 
 def _check_feasible(limits: Limits, lo: FloatArray, hi: FloatArray, d: FloatArray, n: int) -> None:

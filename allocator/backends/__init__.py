@@ -102,7 +102,22 @@ class Backend(Protocol):
     def solve(
         self, problem: AllocationProblem, *, mode: str = "priority", gamma: float = 1e6
     ) -> AllocationResult:
-        """Solve one problem (persistent backends reuse their set-up)."""
+        """Solve one problem (persistent backends reuse their set-up).
+
+        Parameters
+        ----------
+        problem : AllocationProblem
+            The validated problem.
+        mode : {"priority", "weighted"}, optional
+            ``"priority"``: the wrench first, then the least loss; ``"weighted"``: one
+            objective :math:`\\gamma \\lVert S(\\Gamma i - w)\\rVert^2 + i^\\top D^{-1} i`.
+        gamma : float, optional
+            The weight :math:`\\gamma` of ``"weighted"`` mode.
+
+        Returns
+        -------
+        AllocationResult
+        """
         ...
 
 
@@ -234,7 +249,12 @@ class BackendInfo:
     impl: type[Backend] | None = None
 
     def installed(self) -> bool:
-        """True when every package it needs can be imported."""
+        """True when every package it needs can be imported.
+
+        Returns
+        -------
+        bool
+        """
         return all(importlib.util.find_spec(p) is not None for p in self.packages)
 
     def install_hint(self) -> str:
@@ -245,6 +265,11 @@ class BackendInfo:
 
     def backend_class(self) -> type[Backend]:
         """The backend's class (imports its module, not its solver package).
+
+        Returns
+        -------
+        type
+            The class, constructed by :func:`make_backend`.
 
         Raises
         ------
@@ -261,6 +286,15 @@ class BackendInfo:
         ``solver`` (the part after ``":"``) applies that solver's differences, for a
         class that has them (:class:`PerSolverCapabilities`; qpsolvers: the exact
         active-set solvers need no polish).
+
+        Parameters
+        ----------
+        solver : str, optional
+            The qpsolvers solver name.
+
+        Returns
+        -------
+        Capabilities
         """
         cls = self.backend_class()
         flags = {
@@ -442,7 +476,22 @@ def _split(name: str) -> tuple[str, str | None]:
 
 
 def backend_info(name: str) -> BackendInfo:
-    """The registry entry of ``name`` (``"qpsolvers:quadprog"`` -> ``"qpsolvers"``)."""
+    """The registry entry of ``name`` (``"qpsolvers:quadprog"`` -> ``"qpsolvers"``).
+
+    Parameters
+    ----------
+    name : str
+        A backend name, e.g. ``"daqp"`` or ``"qpsolvers:quadprog"``.
+
+    Returns
+    -------
+    BackendInfo
+
+    Raises
+    ------
+    BackendNotFound
+        No backend of that name (the message lists the known ones).
+    """
     if not isinstance(name, str):
         raise BackendNotFound(
             f"backend: expected a registry name (str), got {name!r}; registered: {sorted(REGISTRY)}"
@@ -473,6 +522,17 @@ def settings_spec(name: str, settings: Mapping[str, object]) -> SettingsSpec:
 
 def make_backend(name: str, **settings: object) -> Backend:
     """Import and construct the backend ``name`` with solver ``settings``.
+
+    Parameters
+    ----------
+    name : str
+        A name of :func:`available_backends` (or any registered one).
+    **settings
+        Solver settings, passed to the backend's constructor.
+
+    Returns
+    -------
+    Backend
 
     Raises
     ------
@@ -510,6 +570,11 @@ def available_backends() -> list[str]:
     registered by :func:`register_backend` follow the built-in ones, in the order
     they were registered; the modules of the :data:`ENTRY_POINTS` group are imported
     first (:func:`load_plugins`).
+
+    Returns
+    -------
+    list of str
+        Backend names, for :class:`~allocator.Allocator` and :func:`make_backend`.
     """
     load_plugins()
     names: list[str] = []

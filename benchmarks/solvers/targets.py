@@ -1,4 +1,4 @@
-"""The engine's speed targets, each measured side by side with the baseline a user writes.
+"""The speed targets of design.md's performance budget, each measured side by side with the baseline a user writes.
 
 Two baselines, written out as a user would (:mod:`benchmarks.solvers.baselines`):
 
@@ -44,7 +44,8 @@ __all__ = [
 
 #: design.md: ``AllocationProblem`` and ``Limits`` construction at most this each [µs].
 CONSTRUCTION_GOAL_US = 5.0
-#: The goals of the engine issue (ours / baseline; ``plan_run_ratio``: baseline / ours).
+#: The goals of design.md's performance budget (ours / baseline; ``plan_run_ratio``:
+#: baseline / ours).
 GOALS = {
     "commutate_ratio": 0.5,
     "plan_step_ratio": 0.4,
@@ -118,7 +119,7 @@ def _daqp_workspace(probs: list[tuple[np.ndarray, ...]]) -> Any:
 
 
 def engine_targets(quick: bool = False) -> dict[str, Any]:
-    """Every target of the engine issue, measured side by side (warm medians)."""
+    """Every target of design.md's performance budget, measured side by side (warm medians)."""
     act = LinearMaglevActuator()
     g = MaglevSheet(act, N_ACTIVE)
     k = 300 if quick else 2000

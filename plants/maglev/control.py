@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from allocator import Plan
+from allocator import CommutationScheme, Plan
 from allocator.arrays import FloatArray
 from allocator.errors import OutOfStroke, ProblemError
 
@@ -76,7 +76,28 @@ class ControllerSettings:
 
 @dataclass
 class ClosedLoopResult:
-    """Time series of one closed-loop run, one row per sample."""
+    """Time series of one closed-loop run, one row per sample.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Sample times [s].
+    reference, pose : ndarray, shape (n, 3)
+        Reference and true pose [m, m, rad].
+    commanded, currents : ndarray, shape (n, N)
+        Amplifier commands and coil currents [A].
+    v_peak : ndarray, shape (n, N)
+        Peak coil voltage per sample [V].
+    wrench_demand, wrench_true : ndarray, shape (n, 3)
+        The controller's wrench and the one produced [N, N, N·m].
+    saturated_samples : int
+        Samples where a coil hit its supply.
+    top_speed : float
+        The setpoint's cruise speed [m/s].
+    supply_voltage : float
+        [V].
+    settings : ControllerSettings
+    """
 
     t: FloatArray
     reference: FloatArray
@@ -97,7 +118,12 @@ class ClosedLoopResult:
         return np.asarray(self.reference - self.pose, dtype=np.float64)
 
     def metrics(self) -> dict[str, float]:
-        """RMS and peak errors [µm, µrad], slew and voltage used."""
+        """RMS and peak errors [µm, µrad], slew and voltage used.
+
+        Returns
+        -------
+        dict of str to float
+        """
         e = self.error
         dt = float(self.t[1] - self.t[0])
         slew = np.abs(np.diff(self.currents, axis=0)) / dt
@@ -118,7 +144,21 @@ class ClosedLoopResult:
 
 def pid_gains(j: float, bandwidth_hz: float) -> tuple[float, float, float]:
     """``(K_p, K_i, K_d)`` of one DOF of inertia ``j`` for crossover ``bandwidth_hz`` (the
-    module docstring's rule; the planar loop uses the same)."""
+    module docstring's rule; the planar loop uses the same).
+
+    Parameters
+    ----------
+    j : float
+        Mass [kg] or inertia [kg·m²].
+    bandwidth_hz : float
+        Crossover :math:`\\omega_b / 2\\pi` [Hz].
+
+    Returns
+    -------
+    kp, ki, kd : float
+        :math:`K_p = J\\omega_b^2/\\sqrt{10}`, :math:`K_i = K_p\\omega_b/10`,
+        :math:`K_d = 3K_p/\\omega_b`.
+    """
     wb = 2.0 * math.pi * bandwidth_hz
     kp = j * wb * wb / math.sqrt(10.0)
     return kp, kp * wb / 10.0, 3.0 * kp / wb
@@ -162,10 +202,17 @@ def simulate(
         Time [s] the translator first levitates at the start of the setpoint, not recorded
         (the integrators absorb the static model error before the move starts).
 
+    Returns
+    -------
+    ClosedLoopResult
+
     Raises
     ------
     OutOfStroke
         If the setpoint, or the translator during the run, leaves the stroke.
+    ProblemError
+        A setpoint sampled at another rate, a negative ``settle``, or a plan that does not
+        match the scheme.
     """
     check_instance(plant, TrueMaglevActuator, "plant")
     check_instance(model, LinearMaglevActuator, "model")
@@ -181,35 +228,12 @@ def simulate(
             f"setpoint.t: sample time must be 1/sample_rate = {dt} s, "
             f"got {float(setpoint.t[1] - setpoint.t[0]) if setpoint.t.size > 1 else None}"
         )
-    nc_model = model.n_coils
-    oc = (
-        np.zeros(nc_model)
-        if offset_correction is None
-        else as_real_array(offset_correction, "offset_correction", shape=(nc_model,))
-    )
-    scheme = model.scheme(n_active)
-    if plan is None:
-        # section V's amplifier-offset correction: commands i - offset/gain (gain 1)
-        plan = model.plan(n_active, correction=(np.ones(nc_model), oc))
-    else:
-        check_instance(plan, Plan, "plan")
-        if offset_correction is not None:
-            raise ProblemError(
-                "offset_correction: give the correction to the plan (Plan(correction=...)), "
-                "not both"
-            )
-        if plan.schedule.n_active != scheme.n_active or plan.schedule.stroke != scheme.stroke:
-            raise ProblemError(
-                f"plan: its schedule ({plan.schedule.n_active} coils, stroke "
-                f"{plan.schedule.stroke}) is not the model's {n_active}-coil scheme"
-            )
+    plan, scheme = _plan_for(model, n_active, plan, offset_correction)
     setpoint.check_stroke(scheme)
     loops = CurrentLoops(p, dt)
     body = RigidTranslator(p, cfg.gravity)
     m_diag = body.m_diag
-    gains = [pid_gains(m_diag[0], cfg.bandwidth_hz), pid_gains(m_diag[1], cfg.bandwidth_hz)]
-    gains.append(pid_gains(m_diag[2], cfg.bandwidth_theta_hz))
-    kp, ki, kd = (np.array(g) for g in zip(*gains, strict=True))
+    kp, ki, kd = _gains(m_diag, cfg)
     lead = cfg.delay_samples * dt + 0.5 * dt + 1.0 / (2.0 * math.pi * p.current_bandwidth)
     if not (math.isfinite(settle) and settle >= 0):
         raise ProblemError(f"settle: must be finite and >= 0, got {settle}")
@@ -271,6 +295,46 @@ def simulate(
         supply_voltage=p.supply_voltage,
         settings=cfg,
     )
+
+
+def _plan_for(
+    model: LinearMaglevActuator,
+    n_active: int,
+    plan: Plan | None,
+    offset_correction: FloatArray | None,
+) -> tuple[Plan, CommutationScheme]:
+    """The plan the controller commutates with, checked against ``model``'s scheme.
+
+    The default is section V's amplifier-offset correction: commands
+    :math:`i - o/g` with gain 1.
+    """
+    nc_model = model.n_coils
+    oc = (
+        np.zeros(nc_model)
+        if offset_correction is None
+        else as_real_array(offset_correction, "offset_correction", shape=(nc_model,))
+    )
+    scheme = model.scheme(n_active)
+    if plan is None:
+        return model.plan(n_active, correction=(np.ones(nc_model), oc)), scheme
+    check_instance(plan, Plan, "plan")
+    if offset_correction is not None:
+        raise ProblemError(
+            "offset_correction: give the correction to the plan (Plan(correction=...)), not both"
+        )
+    if plan.schedule.n_active != scheme.n_active or plan.schedule.stroke != scheme.stroke:
+        raise ProblemError(
+            f"plan: its schedule ({plan.schedule.n_active} coils, stroke "
+            f"{plan.schedule.stroke}) is not the model's {n_active}-coil scheme"
+        )
+    return plan, scheme
+
+
+def _gains(m_diag: FloatArray, cfg: ControllerSettings) -> tuple[FloatArray, ...]:
+    """``(K_p, K_i, K_d)`` per DOF (px, pz, θ), each (3,), by :func:`pid_gains`."""
+    gains = [pid_gains(m_diag[0], cfg.bandwidth_hz), pid_gains(m_diag[1], cfg.bandwidth_hz)]
+    gains.append(pid_gains(m_diag[2], cfg.bandwidth_theta_hz))
+    return tuple(np.array(g) for g in zip(*gains, strict=True))
 
 
 def _commanded(plan: Plan, wrench: FloatArray, pose: FloatArray) -> FloatArray:

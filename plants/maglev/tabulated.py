@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -51,16 +50,15 @@ from allocator.arrays import FloatArray, IntArray
 from allocator.commutation import CoilSchedule
 from allocator.emit import ClosedFormKernel, CTarget
 from allocator.errors import OutOfDomain, ProblemError
-from allocator.tables import read_npz
 
+from . import tabulated_files
 from .params import MaglevParameters
 from .profile import ProfileModel
+from .tabulated_files import CSV_COLUMNS
 from .true import TrueMaglevActuator
 
 __all__ = ["CSV_COLUMNS", "MAX_KERNEL_COEFFICIENTS", "MAX_MAP_VALUES", "TabulatedModel"]
 
-#: The columns of the CSV format.
-CSV_COLUMNS = ("map", "gap_m", "u_m", "fx_N_per_A", "fz_N_per_A", "moment_Nm_per_A")
 _OUTSIDE = ("zero", "error")
 #: The largest map (in spline coefficients) whose plans take a compiled kernel
 #: (:meth:`TabulatedModel.closed_form_kernel`): 2¹⁸; the fitted map holds 4.6·10⁴.
@@ -220,6 +218,24 @@ class TabulatedModel(ProfileModel):
         """Interpolated :math:`(F^t_x, F^t_z, M)` per ampere, shape (3, *u.shape).
 
         ``u``, ``gap`` [m] and ``coils`` broadcast to one shape.
+
+        Parameters
+        ----------
+        u : ndarray
+            Coil-local coordinates [m].
+        gap : ndarray
+            Clearances [m].
+        coils : ndarray of int
+            The coils (their maps; all 0 for a shared map).
+
+        Returns
+        -------
+        ndarray, shape (3, *u.shape)
+
+        Raises
+        ------
+        OutOfDomain
+            With ``outside="error"``, a point beyond the map.
         """
         u, gap, coils = np.broadcast_arrays(u, gap, coils)
         g0, dg, ng = float(self.gaps[0]), self._dg, self.gaps.size
@@ -350,6 +366,17 @@ class TabulatedModel(ProfileModel):
         and 7.2 s to compile here, against 0.14 s and 0.54 s for the fitted map's 4.6·10⁴),
         so its plans keep the numpy path. Such a map still
         exports as C (:func:`allocator.emit.generate`).
+
+        Parameters
+        ----------
+        schedule : object
+            The plan's schedule.
+        build : bool, optional
+            Compile when no cached kernel exists.
+
+        Returns
+        -------
+        ClosedFormKernel or None
         """
         if self._coef.size > MAX_KERNEL_COEFFICIENTS:
             return None
@@ -379,6 +406,28 @@ class TabulatedModel(ProfileModel):
         map of ``coil`` (default: one map per coil) is read from its Γ at the poses that
         put the coil's force point at each ``(u, gap)``; the coil offsets are the model's
         (a shared map sits at every coil's centre).
+
+        Parameters
+        ----------
+        model : object
+            A maglev effectiveness model.
+        u : array_like
+            Uniform coil-local coordinates [m].
+        gaps : array_like
+            Uniform clearances [m].
+        coil : int, optional
+            Tabulate this coil only, as a shared map.
+        outside : {"zero", "error"}, optional
+            Beyond the map: zero force, or :class:`~allocator.OutOfDomain`.
+
+        Returns
+        -------
+        TabulatedModel
+
+        Raises
+        ------
+        ProblemError
+            A grid that is not uniform or too large, or an unknown coil.
         """
         params = getattr(model, "params", None)
         if not isinstance(params, MaglevParameters) or not hasattr(model, "coil_centres"):
@@ -415,6 +464,23 @@ class TabulatedModel(ProfileModel):
         :math:`(F^t_x, F^t_z, M)` per ampere of coil current from the plant's coil table
         at each ``(u, gap)``, zero beyond its ``u`` range. The plant's amplifier errors are
         not in the map; correct them with ``correction=(g, o)``.
+
+        Parameters
+        ----------
+        plant : TrueMaglevActuator
+        u : array_like
+            Uniform coil-local coordinates [m].
+        gaps : array_like
+            Uniform clearances [m].
+
+        Returns
+        -------
+        TabulatedModel
+
+        Raises
+        ------
+        ProblemError
+            A grid that is not uniform or too large.
         """
         if not isinstance(plant, TrueMaglevActuator):
             raise ProblemError(f"plant: expected TrueMaglevActuator, got {type(plant).__name__}")
@@ -425,31 +491,24 @@ class TabulatedModel(ProfileModel):
         values = plant.table.lookup(grid_u, grid_g)[None]  # (1, 3, gaps, u)
         return cls(plant.params.base, uu, gg, values, plant.tolerances.coil_offsets, "zero")
 
-    # ---- files ---------------------------------------------------------------------------
+    # ---- files (plants.maglev.tabulated_files) -------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the map as ``.npz`` or ``.csv`` (by the suffix), atomically."""
-        p = Path(path)
-        if p.suffix not in (".npz", ".csv"):
-            raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
-        tmp = p.with_name(p.name + ".tmp" + p.suffix)
-        try:
-            if p.suffix == ".npz":
-                np.savez(
-                    tmp,
-                    u=self.u,
-                    gaps=self.gaps,
-                    values=self.values,
-                    coil_offsets=self.coil_offsets,
-                    outside=np.array(self.outside),
-                )
-            else:
-                with open(tmp, "w", encoding="utf-8") as fh:
-                    fh.write(_csv_text(self))
-            os.replace(tmp, p)
-        except BaseException:
-            tmp.unlink(missing_ok=True)  # no half-written file left beside the target
-            raise
-        return p
+        """Write the map as ``.npz`` or ``.csv`` (by the suffix), atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+
+        Returns
+        -------
+        Path
+
+        Raises
+        ------
+        ProblemError
+            A suffix other than ``.npz`` or ``.csv``.
+        """
+        return tabulated_files.save(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], params: MaglevParameters) -> TabulatedModel:
@@ -459,117 +518,22 @@ class TabulatedModel(ProfileModel):
         wrong type or inconsistent with the others or with ``params``) raises
         :class:`~allocator.ProblemError` naming the file and the field; a file that
         cannot be opened, the :class:`OSError`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        params : MaglevParameters
+            The device the map belongs to.
+
+        Returns
+        -------
+        TabulatedModel
+
+        Raises
+        ------
+        ProblemError
+            See above.
+        OSError
+            The file cannot be opened.
         """
-        p = Path(path)
-        if p.suffix == ".npz":
-            d = read_npz(p, ("u", "gaps", "values", "coil_offsets"), ("outside",))
-            if d["outside"].ndim != 0:
-                raise ProblemError(
-                    f"{p.name}: field 'outside' must be one word, got {d['outside'].tolist()!r}"
-                )
-            args = (d["u"], d["gaps"], d["values"], d["coil_offsets"], str(d["outside"]))
-            try:
-                return cls(params, *args)
-            except ProblemError as exc:
-                raise ProblemError(f"{p.name}: {exc}") from exc
-        if p.suffix == ".csv":
-            try:
-                return _read_csv(p, params)
-            except ProblemError as exc:
-                if str(exc).startswith(p.name):
-                    raise
-                raise ProblemError(f"{p.name}: {exc}") from exc
-        raise ProblemError(f"path: expected a .npz or .csv file name, got {str(path)!r}")
-
-
-def _csv_text(model: TabulatedModel) -> str:
-    """The CSV form of a map (see the module docstring)."""
-    lines = [
-        "# coilbench tabulated maglev effectiveness map, version 1",
-        "# u_m: coil-local coordinate u = c_k - px of the coil's force point [m]",
-        "# gap_m: clearance of the force point below the magnets, minus force_depth [m]",
-        "# fx_N_per_A, fz_N_per_A: force on the translator per ampere, translator frame [N/A]",
-        "# moment_Nm_per_A: moment about the coil's force point per ampere [N*m/A]",
-        "# map: coil index (0-based), or -1 for one map shared by all coils",
-        f"# outside: {model.outside}",
-        "# coil_offsets_m: " + " ".join(f"{v:.17g}" for v in model.coil_offsets),
-        ",".join(CSV_COLUMNS),
-    ]
-    maps = [-1] if model.shared else list(range(model.n_coils))
-    for m, vm in zip(maps, model.values, strict=True):
-        for j, g in enumerate(model.gaps):
-            for i, u in enumerate(model.u):
-                fx, fz, mo = vm[:, j, i]
-                lines.append(f"{m},{g:.17g},{u:.17g},{fx:.17g},{fz:.17g},{mo:.17g}")
-    return "\n".join(lines) + "\n"
-
-
-def _read_csv(path: Path, params: MaglevParameters) -> TabulatedModel:
-    """Parse the CSV form (see the module docstring)."""
-    outside: str = "error"
-    offsets: FloatArray | None = None
-    where = path.name
-    with open(path, encoding="utf-8") as fh:
-        header = []
-        line = ""
-        try:
-            for line in fh:
-                if not line.startswith("#"):
-                    break
-                header.append(line[1:].strip())
-            if line.strip() != ",".join(CSV_COLUMNS):
-                raise ProblemError(
-                    f"{where}: expected the column header {','.join(CSV_COLUMNS)!r}, got "
-                    f"{line.strip()!r}"
-                )
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # "no data": refused below
-                rows = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
-        except ProblemError:
-            raise
-        except UnicodeError as exc:
-            raise ProblemError(f"{where}: not a text (UTF-8) file ({exc})") from exc
-        except ValueError as exc:
-            raise ProblemError(
-                f"{where}: a data row is not {len(CSV_COLUMNS)} numbers ({exc})"
-            ) from exc
-    if rows.size == 0:
-        raise ProblemError(f"{where}: no data rows")
-    for h in header:
-        if h.startswith("outside:"):
-            outside = h.split(":", 1)[1].strip()
-        elif h.startswith("coil_offsets_m:"):
-            text = h.split(":", 1)[1]
-            try:
-                offsets = np.array(text.split(), dtype=np.float64)
-            except ValueError as exc:
-                raise ProblemError(
-                    f"{where}: header field 'coil_offsets_m' is not numbers: {text.strip()!r}"
-                ) from exc
-    if rows.shape[1] != len(CSV_COLUMNS):
-        raise ProblemError(f"{where}: expected {len(CSV_COLUMNS)} columns, got {rows.shape[1]}")
-    if not np.isfinite(rows[:, :3]).all():
-        j = int(np.argmax(~np.isfinite(rows[:, :3]).all(axis=1)))
-        raise ProblemError(f"{where}: data row {j + 1}: map, gap_m and u_m must be finite")
-    maps = np.unique(rows[:, 0])
-    n = int(params.n_coils)
-    if not (np.array_equal(maps, [-1.0]) or np.array_equal(maps, np.arange(n))):
-        raise ProblemError(
-            f"{where}: column 'map' must be -1 on every row (one shared map) or the coil "
-            f"indices 0..{n - 1} (one map each), got {maps.tolist()[:12]}"
-        )
-    gaps, u = np.unique(rows[:, 1]), np.unique(rows[:, 2])
-    want = maps.size * gaps.size * u.size
-    if rows.shape[0] != want:
-        raise ProblemError(
-            f"{where}: {rows.shape[0]} rows do not fill a grid of {maps.size} map(s) × "
-            f"{gaps.size} gaps × {u.size} coordinates"
-        )
-    order = np.lexsort((rows[:, 2], rows[:, 1], rows[:, 0]))
-    grid = np.stack([a.ravel() for a in np.meshgrid(maps, gaps, u, indexing="ij")], axis=1)
-    if not np.array_equal(rows[order, :3], grid):
-        raise ProblemError(
-            f"{where}: the rows do not cover each (map, gap_m, u_m) grid point exactly once"
-        )
-    values = rows[order, 3:].reshape(maps.size, gaps.size, u.size, 3).transpose(0, 3, 1, 2)
-    return TabulatedModel(params, u, gaps, values, offsets, outside)
+        return tabulated_files.load(cls, path, params)
