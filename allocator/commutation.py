@@ -202,7 +202,22 @@ class ScalarModel(Protocol):
     def effectiveness_at(
         self, pose: tuple[float, ...], coils: tuple[int, ...]
     ) -> Sequence[Sequence[float]]:
-        """Γ's columns (one m-sequence of floats per coil) at one pose."""
+        """Γ's columns (one m-sequence of floats per coil) at one pose.
+
+        Parameters
+        ----------
+        pose : tuple of float
+            One pose, ``p`` finite floats (SI: m, rad), as a row of ``effectiveness``'s
+            ``poses``.
+        coils : tuple of int
+            Distinct coil indices in ``0..n-1``.
+
+        Returns
+        -------
+        Sequence of Sequence of float
+            One column of ``m`` floats [N/A, N·m/A] per coil of ``coils``, in their
+            order: the same values as ``effectiveness(pose)[:, coils]``.
+        """
         ...
 
 
@@ -216,11 +231,35 @@ class ScalarSchedule(Protocol):
     """
 
     def contains_at(self, pose: tuple[float, ...]) -> bool:
-        """True when the pose (``p`` finite floats) is covered."""
+        """True when the pose (``p`` finite floats) is covered.
+
+        Parameters
+        ----------
+        pose : tuple of float
+            One pose, ``p`` finite floats (SI: m, rad).
+
+        Returns
+        -------
+        bool
+            ``contains`` of that one pose.
+        """
         ...
 
     def active_at(self, pose: tuple[float, ...]) -> tuple[tuple[int, ...], Sequence[float]]:
-        """The active coils (``a`` ints) and their weights (``a`` floats in [0, 1])."""
+        """The active coils (``a`` ints) and their weights (``a`` floats in [0, 1]).
+
+        Parameters
+        ----------
+        pose : tuple of float
+            One covered pose, ``p`` finite floats (SI: m, rad).
+
+        Returns
+        -------
+        coils : tuple of int
+            The ``a`` active coils (0-based), as a row of ``active``'s ``coils``.
+        weights : Sequence of float
+            Their weights :math:`d_k \\in [0, 1]`, as a row of ``active``'s ``weights``.
+        """
         ...
 
 
@@ -235,7 +274,21 @@ class DescribesMiss(Protocol):
     """
 
     def describe_miss(self, poses: FloatArray, j: int) -> str:
-        """The message for uncovered pose ``j``."""
+        """The message for uncovered pose ``j``.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (k, p)
+            The poses of the call (SI: m, rad).
+        j : int
+            The row of ``poses`` that is not covered.
+
+        Returns
+        -------
+        str
+            The whole :class:`~allocator.OutOfStroke` message (the plan raises it as
+            is; anything but a str is a :class:`~allocator.ProblemError`).
+        """
         ...
 
 

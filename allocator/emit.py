@@ -421,7 +421,21 @@ class EmitsSchedules(Protocol):
     """
 
     def emit_schedule_c(self, schedule: CoilSchedule, target: CTarget) -> ScheduleC | None:
-        """The C of ``schedule``'s active set and weights, or None."""
+        """The C of ``schedule``'s active set and weights, or None.
+
+        Parameters
+        ----------
+        schedule : CoilSchedule
+            The schedule the plan uses with this model.
+        target : CTarget
+            The real type and the literal rules of the C.
+
+        Returns
+        -------
+        ScheduleC or None
+            The C (see :class:`ScheduleC`); None for a schedule the model does not
+            know, which :func:`schedule_c` then reports as not emittable.
+        """
         ...
 
 

@@ -118,6 +118,17 @@ class DaqpSourcesMissing(BackendNotFound):
 def daqp_sources(folder: Path | str | None = None) -> Path:
     """The folder holding DAQP's ``include/`` and ``src/`` (default: the vendored copy).
 
+    Parameters
+    ----------
+    folder : Path or str or None, optional
+        A folder laid out as an unpacked daqp-0.11.0 source distribution's ``csrc/``
+        (``include/``, ``src/``, ``LICENSE``); None: ``allocator/_vendor/daqp``.
+
+    Returns
+    -------
+    Path
+        That folder, every file the constrained C compiles checked present.
+
     Raises
     ------
     DaqpSourcesMissing
@@ -140,8 +151,30 @@ def daqp_sources(folder: Path | str | None = None) -> Path:
 class ConstrainedSource:
     """The header and source of a constrained commutation (:func:`generate_constrained`).
 
-    ``n_coils``, ``n_dof``, ``pose_size``, ``n_active``: the sizes; ``digest``: the hash
-    of the parameters; ``slew``: whether the slew window is compiled in.
+    Attributes
+    ----------
+    header : str
+        The C header (``cbl_workspace``, ``cbl_init``, ``cbl_step``, ``cbl_run``, the
+        return codes and the sizes ``CBL_N``, ``CBL_M``, ``CBL_P``).
+    source : str
+        The C source: the model's Γ and domain, the schedule, the amplifier's constants
+        and the constrained core.
+    digest : str
+        The first 16 hex digits of the SHA-256 of the source's body (the parameters).
+    n_coils : int
+        :math:`n`, the coils.
+    n_dof : int
+        :math:`m`, the wrench components.
+    pose_size : int
+        :math:`p`, the pose coordinates.
+    n_active : int
+        :math:`a`, the coils of the active set.
+    slew : bool
+        Whether the R-L slew window is compiled in (the plan has a ``dt``).
+    header_name : str, optional
+        The header's file name (:func:`write_sources`).
+    source_name : str, optional
+        The source's file name; it includes ``header_name``.
     """
 
     header: str
@@ -238,6 +271,14 @@ def generate_constrained(plan: object) -> ConstrainedSource:
         its slew window), no :class:`~allocator.Limits` box, DAQP's default settings, an
         :class:`~allocator.emit.EmittableModel` and a schedule :mod:`allocator.emit` can
         emit.
+
+    Returns
+    -------
+    ConstrainedSource
+        The header and source (constants: the peak box :math:`d_k i_{peak,k}` [A], and
+        with ``dt`` the R-L step :math:`a = e^{-R\\Delta t/L}`, :math:`g = (1 - a)/R`
+        [A/V], :math:`gV` and :math:`2gV` [A] of the window
+        :math:`a\\,i_{prev} - g\\,\\Gamma^\\top\\nu \\pm gV`; the priority weights).
 
     Raises
     ------
@@ -420,7 +461,21 @@ def _cache() -> Path:
 
 
 def write_sources(src: ConstrainedSource, folder: Path) -> list[Path]:
-    """Write the header and source into ``folder``; returns their paths."""
+    """Write the header and source into ``folder``; returns their paths.
+
+    Parameters
+    ----------
+    src : ConstrainedSource
+        What :func:`generate_constrained` made.
+    folder : Path
+        Where to write them (created with its parents if missing; files of the same
+        names are overwritten).
+
+    Returns
+    -------
+    list of Path
+        The header's path and the source's, in that order.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     h, c = folder / src.header_name, folder / src.source_name
     h.write_text(src.header, encoding="utf-8")
@@ -434,6 +489,20 @@ def build_constrained(src: ConstrainedSource, *, daqp_dir: Path | str | None = N
     The generated file is compiled with :data:`FLAGS` (warnings are errors), DAQP's
     files with :data:`DAQP_FLAGS`, each with only its folder and DAQP's ``include/`` on
     the include path. Once per hash of the sources, flags and compiler.
+
+    Parameters
+    ----------
+    src : ConstrainedSource
+        What :func:`generate_constrained` made.
+    daqp_dir : Path or str or None, optional
+        DAQP's sources (:func:`daqp_sources`; None: the vendored copy).
+
+    Returns
+    -------
+    Path
+        The shared library, ``constrained_<hash>.so`` in the user cache
+        (``$COILBENCH_CACHE``, else ``$XDG_CACHE_HOME/coilbench`` or
+        ``~/.cache/coilbench``).
 
     Raises
     ------
@@ -589,8 +658,39 @@ def count_allocations(
 
     Links a small program whose ``malloc``/``calloc``/``realloc``/``free`` are wrapped
     by the GNU linker (``-Wl,--wrap=...``, no LD_PRELOAD): every call from DAQP or the
-    generated code is counted. Returns ``{"init": ..., "run": ..., "max_iterations":
-    ...}``, or None where the linker has no ``--wrap`` (not GNU ld).
+    generated code is counted.
+
+    Parameters
+    ----------
+    src : ConstrainedSource
+        What :func:`generate_constrained` made.
+    wrenches : ndarray, shape (k, m)
+        The demanded wrenches [N, N·m].
+    poses : ndarray, shape (k, p)
+        The poses (SI: m, rad).
+    velocities : ndarray, shape (k, m)
+        The twists for the back-EMF :math:`\\Gamma^\\top\\nu` [m/s, rad/s].
+    previous : ndarray, shape (n,)
+        The currents before the first sample [A].
+    daqp_dir : Path or str or None, optional
+        DAQP's sources (:func:`daqp_sources`; None: the vendored copy).
+
+    Returns
+    -------
+    dict of str to int, or None
+        ``{"init": ..., "run": ..., "max_iterations": ...}``: the allocator calls of
+        ``cbl_init``, those of the ``cbl_run`` over the k samples, and the most DAQP
+        iterations of one sample; None where the program does not link (a linker
+        without ``--wrap``: not GNU ld).
+
+    Raises
+    ------
+    DaqpSourcesMissing
+        DAQP's sources are missing.
+    BackendNotFound
+        No C compiler.
+    ProblemError
+        A compile step failed, or the counting program exited with an error.
     """
     root = daqp_sources(daqp_dir)
     cc = _compiler()
@@ -654,6 +754,21 @@ class CompiledConstrained:
     For tests and timing: one workspace (set up at construction) per object, so one
     object per thread. ``run`` carries the previous currents from sample to sample as
     :meth:`allocator.Plan.step` does (a sample with code 0 or 5 becomes the previous one).
+
+    Parameters
+    ----------
+    plan : Plan
+        A plan :func:`generate_constrained` accepts.
+    daqp_dir : Path or str or None, optional
+        DAQP's sources (:func:`daqp_sources`; None: the vendored copy).
+
+    Raises
+    ------
+    ProblemError, UnsupportedLimit
+        The plan has an option the C does not carry, the compiler failed, or
+        ``cbl_init`` refused a workspace.
+    DaqpSourcesMissing, BackendNotFound
+        DAQP's sources are missing, or there is no C compiler.
     """
 
     def __init__(self, plan: object, *, daqp_dir: Path | str | None = None) -> None:
@@ -695,7 +810,35 @@ class CompiledConstrained:
     ) -> tuple[int, FloatArray, FloatArray, int]:
         """One ``cbl_step``: (code, currents (n,), shortfall Γi − w (m,), DAQP iterations).
 
-        Currents and shortfall are NaN unless the code is 0 or 5."""
+        Currents and shortfall are NaN unless the code is 0 or 5.
+
+        Parameters
+        ----------
+        wrench : array_like, shape (m,)
+            The demanded wrench [N, N·m].
+        pose : array_like, shape (p,)
+            The pose (SI: m, rad).
+        velocity : array_like, shape (m,), optional
+            The twist for the back-EMF :math:`\\Gamma^\\top\\nu` [m/s, rad/s]; None: 0.
+        previous : array_like, shape (n,), optional
+            The previous currents [A] of the slew window; None: no window this sample.
+
+        Returns
+        -------
+        code : int
+            The return code (:data:`CONSTRAINED_CODES`).
+        currents : ndarray, shape (n,)
+            The currents [A].
+        shortfall : ndarray, shape (m,)
+            :math:`\\Gamma i - w` [N, N·m].
+        iterations : int
+            DAQP's iterations.
+
+        Raises
+        ------
+        ProblemError
+            An argument of the wrong size, named.
+        """
         n, m, p = self.n_coils, self.n_dof, self.pose_size
         w = self._rows(_flat(wrench), 1, m, "wrench")[0]
         pv = self._rows(_flat(pose), 1, p, "pose")[0]
@@ -728,7 +871,41 @@ class CompiledConstrained:
         """``cbl_run`` over k samples: currents (k, n), shortfalls (k, m), codes (k,),
         DAQP iterations (k,) and, with ``timed``, each step's time [ns] (else None):
         wall time (``CLOCK_MONOTONIC``), or with ``cpu`` the thread's CPU time
-        (``CLOCK_THREAD_CPUTIME_ID``: preemption excluded, each read a system call)."""
+        (``CLOCK_THREAD_CPUTIME_ID``: preemption excluded, each read a system call).
+
+        Parameters
+        ----------
+        wrenches : array_like, shape (k, m)
+            The demanded wrenches [N, N·m].
+        poses : array_like, shape (k, p)
+            The poses (SI: m, rad).
+        velocities : array_like, shape (k, m), optional
+            The twists for the back-EMF [m/s, rad/s]; None: 0.
+        previous : array_like, shape (n,), optional
+            The currents before the first sample [A]; None: no window on it.
+        timed : bool, optional
+            Time each step (``cbl_time_run``).
+        cpu : bool, optional
+            With ``timed``: thread CPU time instead of wall time.
+
+        Returns
+        -------
+        currents : ndarray, shape (k, n)
+            The currents [A] (NaN where the code is not 0 or 5).
+        shortfalls : ndarray, shape (k, m)
+            :math:`\\Gamma i - w` [N, N·m] (NaN where the code is not 0 or 5).
+        codes : ndarray of int, shape (k,)
+            The return codes (:data:`CONSTRAINED_CODES`).
+        iterations : ndarray of int, shape (k,)
+            DAQP's iterations per sample.
+        times : ndarray, shape (k,), or None
+            Each step's time [ns] with ``timed``, else None.
+
+        Raises
+        ------
+        ProblemError
+            An argument of the wrong shape, named.
+        """
         w = np.ascontiguousarray(np.asarray(wrenches, dtype=np.float64))
         if w.ndim != 2 or w.shape[1] != self.n_dof:
             raise ProblemError(f"wrenches: expected shape (k, {self.n_dof}), got {w.shape}")

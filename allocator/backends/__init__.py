@@ -93,9 +93,22 @@ class Backend(Protocol):
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
         """The setting names it accepts (for ``solver``, the part after ``":"``).
 
-        ``settings`` are the ones given (a solver's table may depend on one, as
-        proxqp's on ``backend``). May import the solver package: it is called when the
-        backend is constructed.
+        May import the solver package: it is called when the backend is constructed.
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            The accepted names (and, where the solver lists none, how to check a
+            name otherwise); :func:`~allocator.backends._settings.check_settings` reads it.
         """
         ...
 
@@ -132,7 +145,19 @@ class PerSolverCapabilities(Protocol):
 
     @staticmethod
     def solver_capabilities(solver: str) -> dict[str, bool]:
-        """The flags that differ from the class's for ``solver``."""
+        """The flags that differ from the class's for ``solver``.
+
+        Parameters
+        ----------
+        solver : str
+            The solver: the part of the registry name after ``":"``.
+
+        Returns
+        -------
+        dict[str, bool]
+            :class:`Capabilities` field name -> value, for the fields that differ from
+            the class attributes (empty when none do).
+        """
         ...
 
 
@@ -146,7 +171,13 @@ class ListsSolvers(Protocol):
 
     @classmethod
     def registry_names(cls) -> list[str]:
-        """The registry names of its installed solvers."""
+        """The registry names of its installed solvers.
+
+        Returns
+        -------
+        list[str]
+            ``"<name>:<solver>"`` for every installed solver.
+        """
         ...
 
 
@@ -169,7 +200,30 @@ class SampleBackend(Protocol):
         hi: FloatArray | None,
         check: bool = True,
     ) -> tuple[FloatArray, int | None] | None:
-        """Currents and iterations of one common sample, or None."""
+        """Currents and iterations of one common sample, or None.
+
+        Parameters
+        ----------
+        gam : ndarray, shape (m, n)
+            The effectiveness matrix Γ at the sample's pose [N/A, N·m/A].
+        w : ndarray, shape (m,)
+            The demanded wrench [N, N·m].
+        d : ndarray, shape (n,)
+            The commutation weights :math:`d_k \\in [0, 1]` (:math:`D = \\mathrm{diag}(d)`).
+        lo, hi : ndarray, shape (n,), or None
+            The current bounds [A] (None: unbounded).
+        check : bool, optional
+            Run the value checks of the inputs (finite Γ and w); False when the caller
+            has made them.
+
+        Returns
+        -------
+        tuple of (ndarray, int or None), or None
+            The currents :math:`i` [A], shape (n,), and the solver's iteration count
+            (None: not an iterative method), when the sample is the common case (the
+            wrench met within every bound); None otherwise, and the generic driver
+            solves it with its statuses and messages.
+        """
         ...
 
 
@@ -258,7 +312,13 @@ class BackendInfo:
         return all(importlib.util.find_spec(p) is not None for p in self.packages)
 
     def install_hint(self) -> str:
-        """How to install what it needs (``pip install ...``)."""
+        """How to install what it needs (``pip install ...``).
+
+        Returns
+        -------
+        str
+            :attr:`install` when given, else ``pip install 'coilbench[<extra>]'``.
+        """
         if self.install is not None:
             return self.install
         return f"pip install 'coilbench[{self.extra}]'"
@@ -510,6 +570,20 @@ def backend_info(name: str) -> BackendInfo:
 
 def settings_spec(name: str, settings: Mapping[str, object]) -> SettingsSpec:
     """The setting names backend ``name`` accepts, as its class declares them.
+
+    Parameters
+    ----------
+    name : str
+        A registry name, with its solver after ``":"`` where it takes one
+        (``"qpsolvers:proxqp"``).
+    settings : Mapping[str, object]
+        The settings given (a solver's table may depend on one, as proxqp's on
+        ``backend``).
+
+    Returns
+    -------
+    SettingsSpec
+        What the backend's class returns from its ``settings_spec`` classmethod.
 
     Raises
     ------

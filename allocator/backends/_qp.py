@@ -126,7 +126,22 @@ class QpBackend(ABC):
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """The setting names accepted: :attr:`accepted_settings` (see :class:`~allocator.backends.Backend`)."""
+        """The setting names accepted: :attr:`accepted_settings` (see :class:`~allocator.backends.Backend`).
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            :attr:`accepted_settings`.
+        """
         return SettingsSpec(cls.accepted_settings)
 
     @staticmethod

@@ -107,7 +107,22 @@ class ClarabelBackend(QpBackend):
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """The public data attributes of ``clarabel.DefaultSettings()``."""
+        """The public data attributes of ``clarabel.DefaultSettings()`` (imports clarabel).
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            Those names.
+        """
         return SettingsSpec(_settings.clarabel_names())
 
     def __init__(self, **settings: object) -> None:

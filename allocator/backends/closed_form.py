@@ -476,6 +476,23 @@ def met_unbounded(gam: FloatArray, w: FloatArray, d: FloatArray, i: FloatArray) 
     :math:`\lVert w\rVert_\infty` (the judge's common case, on Python floats).
 
     ``False`` means only "ask :func:`verdict`", which decides and words the status.
+
+    Parameters
+    ----------
+    gam : ndarray, shape (m, n)
+        :math:`\Gamma` [N/A, N·m/A].
+    w : ndarray, shape (m,)
+        The wrench [N, N·m].
+    d : ndarray, shape (n,)
+        The weights :math:`d_k \in [0, 1]`.
+    i : ndarray, shape (n,)
+        Eq. 16's currents [A].
+
+    Returns
+    -------
+    bool
+        True when all three tests pass; False when any fails (a NaN or ±inf entry of
+        ``i`` or of the residual included).
     """
     il = i.tolist()
     r = (gam.dot(i) - w).tolist()
@@ -585,7 +602,22 @@ class ClosedFormBackend:
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """None: eq. 16 has no settings."""
+        """None: eq. 16 has no settings.
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            The empty set of names (every setting is unknown).
+        """
         return SettingsSpec(frozenset())
 
     def __init__(self, **settings: object) -> None:

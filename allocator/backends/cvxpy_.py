@@ -141,7 +141,23 @@ class CvxpyBackend(QpBackend):
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """The keywords of ``Problem.solve`` and what the interface to ``solver`` reads."""
+        """The keywords of ``Problem.solve`` and what the interface to ``solver`` reads.
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            Those names, for ``solver`` upper-cased (None: CLARABEL); for a solver
+            without a table, cvxpy's own keywords and a probe that tries the settings.
+        """
         return _settings._cvxpy_spec((solver or "CLARABEL").upper())
 
     def __init__(self, solver_name: str | None = None, **settings: object) -> None:

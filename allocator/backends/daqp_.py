@@ -253,7 +253,22 @@ class DaqpBackend(QpBackend):
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """The keys of ``daqp.Model().settings`` (imports daqp)."""
+        """The keys of ``daqp.Model().settings`` (imports daqp).
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            Those names.
+        """
         return SettingsSpec(_settings.daqp_model())
 
     def __init__(self, **settings: object) -> None:

@@ -130,7 +130,22 @@ class OsqpBackend(QpBackend):
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """The fields of OSQP's ``OSQPSettings`` and the names ``update_settings`` handles."""
+        """The fields of OSQP's ``OSQPSettings`` and the names ``update_settings`` handles.
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            Those names (imports osqp).
+        """
         return SettingsSpec(_settings.osqp_names())
 
     def __init__(self, **settings: object) -> None:

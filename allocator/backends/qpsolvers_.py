@@ -274,14 +274,36 @@ class QpsolversBackend(QpBackend):
 
     @classmethod
     def registry_names(cls) -> list[str]:
-        """``"qpsolvers:<solver>"`` for every solver qpsolvers finds (imports qpsolvers)."""
+        """``"qpsolvers:<solver>"`` for every solver qpsolvers finds (imports qpsolvers).
+
+        Returns
+        -------
+        list[str]
+            Those names, sorted by solver.
+        """
         import qpsolvers
 
         return [f"qpsolvers:{s}" for s in sorted(qpsolvers.available_solvers)]
 
     @classmethod
     def settings_spec(cls, solver: str | None, settings: Mapping[str, object]) -> SettingsSpec:
-        """What ``qpsolvers.solve_problem`` and the wrapper of ``solver`` consume."""
+        """What ``qpsolvers.solve_problem`` and the wrapper of ``solver`` consume.
+
+        Parameters
+        ----------
+        solver : str or None
+            The solver: the part of the registry name after ``":"`` (None for a bare
+            name). Only the backends over several solvers (cvxpy, qpsolvers) read it.
+        settings : Mapping[str, object]
+            The settings given. Only qpsolvers reads them (a solver's table may depend
+            on one, as proxqp's on ``backend``).
+
+        Returns
+        -------
+        SettingsSpec
+            qpsolvers' own keywords and the names of ``solver``'s table; for a solver
+            without a table, a probe that tries the settings.
+        """
         return _settings._qpsolvers_spec(solver or "", settings)
 
     def __init__(self, solver_name: str | None = None, **settings: object) -> None:

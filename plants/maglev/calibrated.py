@@ -166,6 +166,39 @@ class CalibratedModels:
         (:func:`~plants.maglev.calibration.trim_amplifiers`), and with
         ``lab.thermal_compensation`` the fitted model follows the magnets' estimated
         temperature (:func:`~plants.maglev.calibration.compensate_temperature`).
+
+        Parameters
+        ----------
+        act : LinearMaglevActuator
+            The nominal commutation model (its schemes serve every model).
+        plant : TrueMaglevActuator
+            The true actuator of this draw.
+        calibration_seed : int
+            Seed of the section V calibration's noise (unused when ``calibration`` is
+            given).
+        fit_seed : int
+            Seed of the sweeps' readings, and of the lab's chain calibration, warm trim
+            and temperature estimate.
+        protocol : SweepProtocol or None, optional
+            The sweeps; None: :func:`~plants.maglev.measurement.measure`'s default, or
+            :data:`LAB_PROTOCOL` with ``lab``.
+        settings : FitSettings or None, optional
+            The fit's settings; None: :func:`~plants.maglev.fit.fit_profile`'s default.
+        calibration : CalibrationResult or None, optional
+            Section V's estimates if already made (the sweep shares one); None: run
+            :func:`~plants.maglev.calibration.calibrate` over the sweeps' stroke.
+        oracle : bool, optional
+            Tabulate the oracle (:func:`oracle_map`); False leaves ``oracle_model`` None.
+        lab : LabSettings or None, optional
+            The lab-grade chain calibration, growth, trim and thermal compensation;
+            None: the plain sweeps.
+        sweep_coils : int, optional
+            The scheme (active coils) whose stroke [m] the calibration and sweeps cover.
+
+        Returns
+        -------
+        CalibratedModels
+            The four models' data (``compiled`` left at None).
         """
         stroke = act.scheme(sweep_coils).stroke
         cal = (
@@ -194,7 +227,28 @@ class CalibratedModels:
         return cls(act, plant, cal, m, fit, table, growth=growth, trim=trim, thermal_scale=thermal)
 
     def plan(self, name: str, n: int) -> Plan:
-        """The closed-form plan of model ``name`` for the ``n``-coil scheme."""
+        """The closed-form plan of model ``name`` for the ``n``-coil scheme.
+
+        Parameters
+        ----------
+        name : {"nominal", "section_v", "fitted", "oracle"}
+            The model (:data:`MODELS`).
+        n : int
+            The scheme's number of active coils.
+
+        Returns
+        -------
+        Plan
+            The plan of ``act.plan(n)`` with that model and its amplifier correction
+            (none for ``"nominal"``; :math:`(1, \\hat o/\\hat g)` for ``"section_v"``;
+            :attr:`fitted_correction`; the true operating gains and offsets for
+            ``"oracle"``), with :attr:`compiled` when set.
+
+        Raises
+        ------
+        KeyError
+            An unknown ``name``, or ``"oracle"`` when it was not built.
+        """
         plan = self._plan(name, n)
         if self.compiled is not None:
             plan.compiled = self.compiled
@@ -222,7 +276,28 @@ class CalibratedModels:
     def true_wrench(
         self, name: str, n: int, x: FloatArray, clearance: float, wrench: FloatArray
     ) -> FloatArray:
-        """The true wrench (k, 3) of model ``name``'s commands for ``wrench`` along ``x``."""
+        """The true wrench (k, 3) of model ``name``'s commands for ``wrench`` along ``x``.
+
+        Parameters
+        ----------
+        name : {"nominal", "section_v", "fitted", "oracle"}
+            The model (:data:`MODELS`).
+        n : int
+            The scheme's number of active coils.
+        x : ndarray, shape (k,)
+            Positions along the array :math:`p_x` [m] (all within the scheme's stroke).
+        clearance : float
+            The clearance :math:`p_z` [m], at :math:`\\theta = 0`.
+        wrench : ndarray, shape (3,)
+            The demanded wrench :math:`(F_x, F_z, \\tau_y)` [N, N, N·m], at every
+            position.
+
+        Returns
+        -------
+        ndarray, shape (k, 3)
+            :math:`\\Gamma_{true}(p)\\,(g\\,i_{cmd} + o)` [N, N, N·m] of the plan's
+            commanded currents, through the plant's amplifiers.
+        """
         poses = np.stack([x, np.full_like(x, clearance), np.zeros_like(x)], axis=1)
         res = self.plan(name, n).run(np.broadcast_to(wrench, (x.size, 3)), poses)
         cmd = res.currents if res.commanded is None else res.commanded
@@ -230,7 +305,21 @@ class CalibratedModels:
 
 
 def operating_amplifier(plant: TrueMaglevActuator) -> tuple[FloatArray, FloatArray]:
-    """The amplifiers' true gains and offsets in operation (after any drift, issue 24)."""
+    """The amplifiers' true gains and offsets in operation (after any drift, issue 24).
+
+    Parameters
+    ----------
+    plant : TrueMaglevActuator
+        The true actuator.
+
+    Returns
+    -------
+    gains : ndarray, shape (N,)
+        :math:`g_k` [-]: the drawn gains, plus ``plant.lab.amp_gain_drift`` when the
+        plant has lab settings.
+    offsets : ndarray, shape (N,)
+        :math:`o_k` [A]: the drawn offsets, plus ``plant.lab.amp_offset_drift``.
+    """
     tol = plant.tolerances
     if plant.lab is None:
         return tol.amp_gains, tol.amp_offsets
@@ -243,6 +332,17 @@ def oracle_map(plant: TrueMaglevActuator) -> TabulatedModel:
     One map per coil when the coil shapes or the magnets differ (issue 24), else
     :meth:`TabulatedModel.from_field`'s shared one; times the plant's
     ``remanence_scale`` (the magnets' temperature in operation) when it is not 1.
+
+    Parameters
+    ----------
+    plant : TrueMaglevActuator
+        The true actuator.
+
+    Returns
+    -------
+    TabulatedModel
+        Γ on :data:`ORACLE_U` × :data:`ORACLE_GAPS` [m] at the true coil offsets
+        :math:`\\delta_k` [m], zero outside the table.
     """
     if plant.tables is None and plant.remanence_scale == 1.0:
         return TabulatedModel.from_field(plant, ORACLE_U, ORACLE_GAPS)

@@ -502,6 +502,21 @@ class AmplifierTrim:
 
             a_k' = a_k\,\widehat{g'_k/g_k}, \qquad
             b_k' = b_k + \frac{a_k}{\hat g_k}\,\widehat{\Delta o_k} .
+
+        Parameters
+        ----------
+        gains : ndarray, shape (N,)
+            :math:`a_k`, the fit's per-coil scale (profile units per ampere).
+        offsets : ndarray, shape (N,)
+            :math:`b_k`, the fit's per-coil offset (profile units).
+
+        Returns
+        -------
+        gains, offsets : ndarray, shape (N,)
+            :math:`a_k'` and :math:`b_k'`, in the same units, with
+            :math:`\widehat{g'_k/g_k}` = :attr:`gain_ratio`,
+            :math:`\widehat{\Delta o_k}` = :attr:`offset_shift` [A] and
+            :math:`\hat g_k` = :attr:`gain_at_sweeps`.
         """
         a = np.asarray(gains, dtype=np.float64)
         b = np.asarray(offsets, dtype=np.float64)
@@ -511,7 +526,7 @@ class AmplifierTrim:
 def trim_amplifiers(
     plant: TrueMaglevActuator, settings: LabSettings | None = None, seed: int = 0
 ) -> AmplifierTrim:
-    """Re-measure every amplifier's offset and gain when warm (a lab's pre-operation trim).
+    r"""Re-measure every amplifier's offset and gain when warm (a lab's pre-operation trim).
 
     Each amplifier drives a reference shunt (four-wire, read by a DMM) at zero command and
     at a test current, once during the sweeps and once after warm-up at the operating
@@ -520,6 +535,34 @@ def trim_amplifiers(
     (``shunt_rel_std``, common to both) cancels in the ratio. What it sees is the amplifier drift of
     ``plant.lab`` (:class:`~plants.maglev.true_params.ImperfectionDraw`), nothing else:
     the magnets' temperature is not in the current.
+
+    With the true gain :math:`g_k`, its drift :math:`\Delta g_k`, the shunt's factor
+    :math:`1 + \sigma_s\eta` and independent :math:`\eta_{k,\cdot}`:
+
+    .. math::
+
+        \hat g_k = g_k(1 + \sigma_s\eta)(1 + \sigma_g\eta_{k,1}), \quad
+        \hat g'_k = (g_k + \Delta g_k)(1 + \sigma_s\eta)(1 + \sigma_g\eta_{k,2}),
+
+    and the offsets :math:`o_k + \sigma_o\eta_{k,3}`, :math:`o_k + \Delta o_k +
+    \sigma_o\eta_{k,4}`.
+
+    Parameters
+    ----------
+    plant : TrueMaglevActuator
+        The true actuator (its gains and offsets, and ``plant.lab``'s drifts; none when
+        ``plant.lab`` is None).
+    settings : LabSettings or None, optional
+        The lab: ``trim_gain_std`` :math:`\sigma_g` [-], ``trim_offset_std``
+        :math:`\sigma_o` [A], ``shunt_rel_std`` :math:`\sigma_s` [-]; None: the default.
+    seed : int, optional
+        Seed of the measurement errors (its own stream: ``[seed, 2026]``).
+
+    Returns
+    -------
+    AmplifierTrim
+        ``gain_ratio`` :math:`\hat g'_k/\hat g_k` [-], ``offset_shift`` the warm minus
+        the cold offset [A], ``gain_at_sweeps`` :math:`\hat g_k` [-].
     """
     cfg = settings if settings is not None else LabSettings()
     tol = plant.tolerances
@@ -547,9 +590,28 @@ def compensate_temperature(
     :math:`\Delta T_c` from their resistance (copper's +0.39 %/K, read to about 0.1 K:
     negligible beside the rest) times the lab's :math:`\hat\kappa` (relative error
     ``coupling_rel_std``), and the scale is :math:`1 + \hat\alpha_{Br}\widehat{\Delta T_m}`
-    with :math:`\hat\alpha_{Br}` known to ``remanence_coefficient_rel_std``. Returns 1.0
-    for a plant without imperfections (the lab still reads its thermometer: its error
-    stays in the estimate).
+    with :math:`\hat\alpha_{Br}` known to ``remanence_coefficient_rel_std``. For a plant
+    without imperfections (``plant.lab`` None) the true change is 0 and the default
+    :class:`~plants.maglev.true_params.ThermalModel` is taken; the lab still reads its
+    thermometer, so the estimate is :math:`1 + \hat\alpha_{Br}\,\sigma_{th}\,\eta`, not
+    exactly 1.
+
+    Parameters
+    ----------
+    plant : TrueMaglevActuator
+        The true actuator (``plant.lab``: its magnets' temperature change [K], thermal
+        model and coil heating).
+    settings : LabSettings or None, optional
+        The lab: ``thermometer_std`` :math:`\sigma_{th}` [K], ``coupling_rel_std`` [-],
+        ``remanence_coefficient_rel_std`` [-]; None: the default.
+    seed : int, optional
+        Seed of the three estimation errors (its own stream: ``[seed, 2027]``).
+
+    Returns
+    -------
+    float
+        :math:`1 + \hat\alpha_{Br}\widehat{\Delta T_m}` [-], the estimated scale of Γ in
+        operation over Γ during the sweeps.
     """
     cfg = settings if settings is not None else LabSettings()
     lab = plant.lab

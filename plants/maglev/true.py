@@ -209,8 +209,15 @@ class CoilTable:
     tp : TrueMaglevParameters
         The device (magnet array, coil geometry, table grid).
     coil : tuple of 4 float, optional
-        Relative bundle width, relative coil height, relative effective length and pitch
-        error [m] of this coil (default: the nominal coil).
+        This coil's geometry, absolute, all [m]: coil height :math:`h_c`, bundle width
+        :math:`c_w`, span :math:`b` of the current distribution (nominally
+        :math:`\\tau_n`) and effective length :math:`\\ell` (default: the nominal coil,
+        ``(tp.coil_height, tp.bundle_width, tp.base.tau_n, tp.active_length)``).
+    source : ndarray, optional
+        The magnetisation's source spectrum on the FFT grid (shape
+        ``(n_fft // 2 + 1,)``, [T·m], complex allowed) in place of the nominal array's
+        (:func:`magnet_error_source` gives the one of the magnet errors; the table is
+        linear in it); default: the nominal array.
     """
 
     def __init__(
@@ -393,7 +400,27 @@ def magnet_error_source(
         \Delta C(k) = \sum_j w\,\mathrm{sinc}(kw/2)\,e^{-ikx_j}
                        (\Delta M_{z,j} + i\,\Delta M_{x,j}), \quad k \ge 0 .
 
-    Returns the complex source (the ``src`` of :class:`CoilTable`) on the FFT grid.
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+        The device (magnet array, magnet height :math:`h_m`, FFT grid).
+    remanence : ndarray, shape (S,)
+        :math:`\epsilon_j`, the relative remanence error of each segment [-]
+        (segment 0 at the array's −x end).
+    angle : ndarray, shape (S,)
+        :math:`\phi_j`, the magnetisation-angle error of each segment [rad].
+
+    Returns
+    -------
+    ndarray of complex, shape (n_fft // 2 + 1,)
+        :math:`\tfrac{\mu_0}{2}(1 - e^{-kh_m})\,\Delta C(k)` [T·m] on the wavenumbers
+        :math:`k \ge 0` of the FFT grid (``n_fft = grid_span/grid_step``): the
+        ``source`` of :class:`CoilTable`.
+
+    Raises
+    ------
+    ProblemError
+        ``remanence`` and ``angle`` not two finite 1-D arrays of one shape (S,).
     """
     rem = np.asarray(remanence, dtype=np.float64)
     ang = np.asarray(angle, dtype=np.float64)
@@ -428,7 +455,29 @@ def magnet_error_table(
     tp: TrueMaglevParameters, remanence: FloatArray, angle: FloatArray
 ) -> FloatArray:
     """The change of the nominal coil's table (:attr:`CoilTable.flat` layout) by the
-    magnet errors of :func:`magnet_error_source` (exact: the table is linear in the source)."""
+    magnet errors of :func:`magnet_error_source` (exact: the table is linear in the source).
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+        The device.
+    remanence : ndarray, shape (S,)
+        The relative remanence error of each segment [-].
+    angle : ndarray, shape (S,)
+        The magnetisation-angle error of each segment [rad].
+
+    Returns
+    -------
+    ndarray, shape (3, gaps · u)
+        The change of :math:`F_x, F_z` [N/A] and of the moment about the force point
+        [N·m/A], stored times :math:`e^{k_0 g}` as the table is; added to the nominal
+        :attr:`CoilTable.flat` it gives the table of the erroneous array.
+
+    Raises
+    ------
+    ProblemError
+        Malformed errors (from :func:`magnet_error_source`).
+    """
     return CoilTable(tp, source=magnet_error_source(tp, remanence, angle)).flat
 
 

@@ -627,7 +627,31 @@ class ThermalModel:
                 raise ProblemError(f"ThermalModel.{f.name}: must be >= 0, got {v}")
 
     def coil_rise(self, heating: float = 1.0) -> float:
-        """Steady coil temperature rise [K] at ``heating`` times the operating loss."""
+        r"""Steady coil temperature rise [K] at ``heating`` times the operating loss.
+
+        With :math:`P_{20} = h\,I^2 R_{20}` (``heating`` :math:`h`), the fixed point of
+        :math:`\Delta T_c = R_{th} P_{20}(1 + \alpha_{Cu}\Delta T_c)`:
+
+        .. math::
+
+            \Delta T_c = \frac{R_{th} P_{20}}{1 - \alpha_{Cu} R_{th} P_{20}} .
+
+        Parameters
+        ----------
+        heating : float, optional
+            The loss as a multiple of the operating one, :math:`I^2 R_{20}` [-]
+            (1: :attr:`operating_current` in every active coil; 0: none).
+
+        Returns
+        -------
+        float
+            :math:`\Delta T_c` [K] above the ambient.
+
+        Raises
+        ------
+        ProblemError
+            Thermal runaway: :math:`\alpha_{Cu} R_{th} P_{20} \ge 1` (no fixed point).
+        """
         p20 = heating * self.operating_current**2 * self.resistance
         loop = self.copper_coefficient * self.thermal_resistance * p20
         if loop >= 1.0:
@@ -638,11 +662,35 @@ class ThermalModel:
         return self.thermal_resistance * p20 / (1.0 - loop)
 
     def magnet_rise(self, heating: float = 1.0) -> float:
-        """Steady magnet temperature rise [K] from the coils."""
+        r"""Steady magnet temperature rise [K] from the coils.
+
+        :math:`\Delta T_m = \kappa\,\Delta T_c` (:meth:`coil_rise`).
+
+        Parameters
+        ----------
+        heating : float, optional
+            The coils' loss as a multiple of the operating one [-] (see :meth:`coil_rise`).
+
+        Returns
+        -------
+        float
+            :math:`\Delta T_m` [K] above the ambient.
+
+        Raises
+        ------
+        ProblemError
+            Thermal runaway (from :meth:`coil_rise`).
+        """
         return self.magnet_coupling * self.coil_rise(heating)
 
     def table(self) -> tuple[Param, ...]:
-        """Every constant with its unit and source (``resistance``: the device's)."""
+        """Every constant with its unit and source (``resistance``: the device's).
+
+        Returns
+        -------
+        tuple of Param
+            One entry per field, in field order: name, value, unit and source.
+        """
         out = []
         for f in fields(self):
             unit, src = _THERMAL_SOURCES.get(
@@ -653,7 +701,19 @@ class ThermalModel:
 
 
 def magnet_segments(tp: TrueMaglevParameters) -> int:
-    """Magnet segments of the array: a Halbach array of two segments per pole pitch τn."""
+    """Magnet segments of the array: a Halbach array of two segments per pole pitch τn.
+
+    Parameters
+    ----------
+    tp : TrueMaglevParameters
+        The device (``tp.base.array_length`` :math:`L` and ``tp.base.tau_n``
+        :math:`\\tau_n`, both [m]).
+
+    Returns
+    -------
+    int
+        :math:`S = \\max(1, \\mathrm{round}(2L/\\tau_n))` [-].
+    """
     return max(1, round(tp.base.array_length / (0.5 * tp.base.tau_n)))
 
 
