@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from allocator.arrays import FloatArray
+from allocator.errors import ProblemError
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.calibrated import MODELS, CalibratedModels, operating_amplifier
 from plants.maglev.calibration import CalibrationResult, LabSettings, calibrate
@@ -260,7 +261,7 @@ class TrueBench:
         scale = float(gains.mean())
         oracle = self.models.oracle_model
         if oracle is None:  # TrueBench builds it; never the nominal model in its place
-            raise KeyError("force_scale_sensitivity: the oracle model was not built")
+            raise ProblemError("force_scale_sensitivity: the oracle model was not built")
         peaks = {}
         for key, s in (("1", 1.0), ("scaled", scale)):
             plan = self.model.plan(n, model=oracle, correction=(gains / s, offsets))

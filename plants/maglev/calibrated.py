@@ -29,6 +29,7 @@ import numpy as np
 
 from allocator import Plan
 from allocator.arrays import FloatArray
+from allocator.errors import ProblemError
 
 from .actuator import LinearMaglevActuator
 from .calibration import (
@@ -246,7 +247,7 @@ class CalibratedModels:
 
         Raises
         ------
-        KeyError
+        ProblemError
             An unknown ``name``, or ``"oracle"`` when it was not built.
         """
         plan = self._plan(name, n)
@@ -267,11 +268,11 @@ class CalibratedModels:
             return act.plan(n, model=self.fit.model, correction=self.fitted_correction)
         if name == "oracle":
             if self.oracle_model is None:
-                raise KeyError(
+                raise ProblemError(
                     "model: 'oracle' was not built (CalibratedModels.build(oracle=False))"
                 )
             return act.plan(n, model=self.oracle_model, correction=operating_amplifier(self.plant))
-        raise KeyError(f"model: expected one of {MODELS}, got {name!r}")
+        raise ProblemError(f"model: expected one of {MODELS}, got {name!r}")
 
     def true_wrench(
         self, name: str, n: int, x: FloatArray, clearance: float, wrench: FloatArray
