@@ -17,8 +17,9 @@ from pathlib import Path
 
 import benchmarks
 from allocator.backends import REGISTRY
+from tests import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 DOC = ROOT / "docs" / "developing.md"
 _BLOCK = re.compile(r"^```python file=(\S+)\n(.*?)^```$", re.M | re.S)
 #: Where a block's path starts with this, it is a subcommand in the project's package.

@@ -19,7 +19,7 @@ from allocator.limits import Amplifier
 from allocator.tables import CommutationTable, commutation_table
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.planar.actuator import PlanarMaglevActuator
-from tests.test_adversarial_engine import Toy, Window
+from tests.allocator.test_adversarial_engine import Toy, Window
 
 ACT = LinearMaglevActuator()
 HUGE = np.full((3, 3), 1e308)

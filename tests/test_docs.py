@@ -9,8 +9,9 @@ import pytest
 
 from plants._params import markdown_table
 from plants.maglev.params import MaglevParameters
+from tests import REPO_ROOT
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = REPO_ROOT / "docs"
 README = DOCS.parent / "README.md"
 #: Entry points the commutation engine (allocator.Plan) replaced, with no shims.
 REMOVED = (

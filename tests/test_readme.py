@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+from tests import REPO_ROOT
+
+README = REPO_ROOT / "README.md"
 
 
 def test_readme_python_example_runs():

@@ -55,7 +55,7 @@ FLUSH_TASKS = 25
 #: No-op tasks timed one at a time (median) and all at once (mean per task).
 NOOP_ROUND_TRIPS, NOOP_PIPELINED = 30, 200
 #: Environment variable: flush after every task and hold (sleep until killed) once this
-#: many tasks are flushed. A test hook for a deterministic mid-run kill (tests/test_sweep.py).
+#: many tasks are flushed. A test hook for a deterministic mid-run kill (tests/benchmarks/test_sweep.py).
 HOLD_ENV = "COILBENCH_SWEEP_HOLD_AFTER"
 #: Attempts per task: the first and one retry.
 ATTEMPTS = 2

@@ -22,6 +22,7 @@ from plants.maglev.true_params import (
     TrueMaglevParameters,
     magnet_segments,
 )
+from tests import REPO_ROOT
 
 TP = TrueMaglevParameters()
 
@@ -181,11 +182,10 @@ def test_thermal_compensation_is_the_true_scale_without_its_errors() -> None:
 
 def test_docs_tables_in_sync() -> None:
     """docs/true_plant.md carries the current Imperfections and ThermalModel tables."""
-    from pathlib import Path
 
     from plants._params import markdown_table
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "true_plant.md").read_text()
+    text = (REPO_ROOT / "docs" / "true_plant.md").read_text()
     for table in (Imperfections().table(), ThermalModel().table()):
         for row in markdown_table(table).splitlines()[2:]:
             assert row in text, f"docs/true_plant.md is stale: missing {row!r}"

@@ -12,7 +12,7 @@ other coil exactly 0; and with a box on DAQP, the same status and currents.
 
 Fixed thresholds: 1e-8 of the current scale for the closed form, 1e-7 for DAQP, on
 sub-problems whose weighted Gram matrix Γ_A D_A Γ_Aᵀ has a condition number below 1e6
-(``assume``: a near-singular draw is not this property's subject; tests/test_degenerate.py
+(``assume``: a near-singular draw is not this property's subject; tests/allocator/test_degenerate.py
 covers those).
 """
 

@@ -13,7 +13,7 @@ Classes, each tried on every subcommand where it applies:
 * warnings raised before an error never precede its line; an unexpected exception is
   one line too (status 3).
 
-As in tests/test_cli_robust.py, every subcommand's ``run`` is replaced by a fake that
+As in tests/benchmarks/test_cli_robust.py, every subcommand's ``run`` is replaced by a fake that
 fails the test if it is called: each case asserts status 2, exactly one stderr line,
 nothing on stdout, and that nothing ran (no fake called, ``--out`` not created). The
 ``--scheduler`` cases run the real sweep ``run`` (the connection is made inside it)
@@ -44,8 +44,9 @@ import benchmarks.solvers
 import benchmarks.stage
 import benchmarks.sweep
 from allocator.errors import ProblemError
+from tests import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 MODULES = {
     "commutation": benchmarks.commutation,
     "solvers": benchmarks.solvers,

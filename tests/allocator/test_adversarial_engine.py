@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,6 +31,7 @@ from plants.maglev.harmonic import HarmonicModel
 from plants.maglev.model import GAMMA_FLOOR, MaglevModel
 from plants.maglev.params import MaglevParameters
 from plants.maglev.tabulated import TabulatedModel
+from tests import REPO_ROOT
 
 N, M, A = 8, 3, 5
 W = np.array([1.5, -0.7, 0.4])
@@ -691,7 +691,7 @@ def test_the_domain_is_exposed_in_one_place_for_every_model() -> None:
 
 
 def test_the_domain_example_of_the_docs_runs_as_written(capsys: pytest.CaptureFixture[str]) -> None:
-    text = (Path(__file__).resolve().parents[1] / "docs" / "constrained.md").read_text()
+    text = (REPO_ROOT / "docs" / "constrained.md").read_text()
     (code,) = [
         b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "OutOfDomain" in b
     ]

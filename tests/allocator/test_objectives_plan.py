@@ -1,7 +1,7 @@
 """Objectives and direction mode through :class:`allocator.Plan` (step and run).
 
 Each step must equal the generic :func:`allocator.allocate` on the step's full problem
-with the same objective (itself certified in ``tests/test_objectives.py``), and the peak
+with the same objective (itself certified in ``tests/allocator/test_objectives.py``), and the peak
 of each step must be HiGHS's LP optimum; thermal on the closed form is eq. 16 with
 :math:`D` scaled by :math:`1/R_k(T_k)`, evaluated here.
 """
@@ -14,7 +14,7 @@ import pytest
 from allocator import Limits, Plan, ProblemError, UnsupportedObjective, allocate
 from allocator.backends._objectives import ALPHA_CU
 from plants.maglev.actuator import LinearMaglevActuator
-from tests.test_objectives import _direction_lp, _peak_lp
+from tests.allocator.test_objectives import _direction_lp, _peak_lp
 
 pytest.importorskip("clarabel")
 

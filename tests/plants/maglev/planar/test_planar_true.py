@@ -1,7 +1,7 @@
 """The true planar plant and the 6-DOF rigid body against independent truth.
 
 * the first harmonic of the infinite array over thin coils is the model's Γ (the model is
-  itself checked against a filament Lorentz integral in tests/test_planar.py);
+  itself checked against a filament Lorentz integral in tests/plants/maglev/planar/test_planar.py);
 * the finite array equals its infinite-array limit far from the edges;
 * reciprocity: the rate of the flux linkage N∮A·dl (Stokes, no Lorentz force) along each
   rigid twist of the translator is Γ's column (so the back-EMF is Γᵀν), with every

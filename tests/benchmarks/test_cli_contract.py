@@ -11,13 +11,13 @@ import argparse
 import importlib
 import inspect
 import re
-from pathlib import Path
 
 import pytest
 
 import benchmarks.cli as cli
+from tests import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 NAMES = ["commutation", "solvers", "stage", "export", "planar", "sweep"]
 
 

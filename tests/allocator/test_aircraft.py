@@ -13,7 +13,7 @@ import pytest
 
 from allocator import AllocationProblem, Allocator, Limits
 from benchmarks.solvers.scenarios import admire7, f18_data
-from tests.test_backends import _available
+from tests.allocator.test_backends import _available
 
 TOL = 1e-6
 BACKENDS = [

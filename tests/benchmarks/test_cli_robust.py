@@ -29,8 +29,9 @@ import benchmarks.commutation
 import benchmarks.stage
 from allocator.errors import ProblemError
 from benchmarks.report import atomic_write_text, staged_dir
+from tests import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 MODULES = {"commutation": benchmarks.commutation, "stage": benchmarks.stage}
 
 

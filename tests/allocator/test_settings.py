@@ -5,7 +5,7 @@ through every entry point that builds one (:func:`allocator.allocate`,
 :class:`allocator.Allocator`, :class:`allocator.Plan`), worded the same way: the
 backend's name, the unknown names, the accepted ones. A valid setting is accepted and
 passed on: a tiny iteration or time limit (``TINY_LIMITS`` of
-``tests/test_solver_limits.py``) makes an allocation that needs that solve end
+``tests/allocator/test_solver_limits.py``) makes an allocation that needs that solve end
 ``"solver_failed"`` with the limit named in the message.
 """
 
@@ -21,7 +21,7 @@ import allocator
 from allocator import AllocationProblem, Allocator, Limits, Plan
 from allocator.backends import _settings
 from allocator.backends._settings import accepted_settings, check_settings
-from tests.test_solver_limits import TINY_LIMITS
+from tests.allocator.test_solver_limits import TINY_LIMITS
 
 G = [[1.0, 0.5, 0.2, 0.1], [0.0, 1.0, 0.3, -0.2], [0.3, 0.0, 1.0, 0.4]]
 W = [1.0, 1.0, 0.5]

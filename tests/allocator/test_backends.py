@@ -337,7 +337,7 @@ def test_registry_capabilities() -> None:
     assert not caps["qpsolvers"].detects_infeasibility and caps["daqp"].detects_infeasibility
     assert not caps["daqp"].refine_wls and caps["osqp"].refine_wls
     # OSQP too: its own solution polish "succeeds" 0.2-1.9 A from the minimiser on
-    # near-singular rows (tests/test_judge_stage2.py), so its E answers get ours
+    # near-singular rows (tests/allocator/test_judge_stage2.py), so its E answers get ours
     assert caps["clarabel"].polish_eq and caps["cvxpy"].polish_eq and caps["osqp"].polish_eq
     # a qpsolvers solver's differences from its class: exact active-set solvers
     exact = REGISTRY["qpsolvers"].capabilities("quadprog")
@@ -377,7 +377,7 @@ def test_reading_capabilities_imports_no_solver() -> None:
 
 @pytest.mark.parametrize("name", ["daqp", "osqp", "clarabel"])
 def test_unknown_solver_setting_is_an_error(name: str) -> None:
-    # at construction, before any solve (tests/test_settings.py covers every backend)
+    # at construction, before any solve (tests/allocator/test_settings.py covers every backend)
     if not _available(name):
         pytest.skip(f"{name} is not installed")
     with pytest.raises(TypeError, match=rf"backend '{name}': unknown setting\(s\) \['foo'\]"):

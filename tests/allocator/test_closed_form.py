@@ -11,8 +11,7 @@ from hypothesis.extra.numpy import arrays
 
 import allocator
 from allocator import AllocationProblem, allocate, allocate_batch
-
-from .problems import reference_problems
+from tests.problems import reference_problems
 
 REFS = reference_problems()
 

@@ -20,6 +20,7 @@ from plants.maglev.true import (
     field_on_grid,
 )
 from plants.maglev.true_params import Tolerances, TrueMaglevParameters
+from tests import REPO_ROOT
 
 IDEAL = TrueMaglevParameters().ideal()
 
@@ -209,10 +210,9 @@ def test_gap_outside_the_table_is_a_clear_error():
 
 
 def test_docs_parameter_table_in_sync():
-    from pathlib import Path
 
     from plants._params import markdown_table
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "true_plant.md").read_text()
+    text = (REPO_ROOT / "docs" / "true_plant.md").read_text()
     for row in markdown_table(TrueMaglevParameters().table()).splitlines()[2:]:
         assert row in text, f"docs/true_plant.md is stale: missing {row!r}"

@@ -22,6 +22,7 @@ from plants.maglev.model import MaglevModel
 from plants.maglev.params import MaglevParameters
 from plants.maglev.planar.model import PlanarModel, rotation_entries
 from plants.maglev.planar.schedule import PlanarSchedule
+from tests import REPO_ROOT
 
 P = PlanarParameters()
 TN = P.tau_n
@@ -467,11 +468,10 @@ def test_back_emf_by_reciprocity_is_gamma_transpose_twist(
 
 def test_the_parameter_table_and_the_example_of_the_docs() -> None:
     import re
-    from pathlib import Path
 
     from plants._params import markdown_table
 
-    docs = Path(__file__).resolve().parents[1] / "docs"
+    docs = REPO_ROOT / "docs"
     text = (docs / "parameters.md").read_text()
     for row in markdown_table(PlanarParameters().table()).splitlines()[2:]:
         assert row in text, f"docs/parameters.md is stale: missing {row!r}"

@@ -10,6 +10,7 @@ import allocator
 from allocator import AllocationProblem, AllocationResult, Limits, ProblemError, UnsupportedLimit
 from allocator.limits import Amplifier, back_emf, peak_limits, slew_window
 from plants.maglev.actuator import LinearMaglevActuator
+from tests import REPO_ROOT
 from tests.constrained_problems import (
     box_qp_oracle,
     certify_box_kkt,
@@ -298,9 +299,8 @@ def test_docs_constrained_example_runs(capsys: pytest.CaptureFixture[str]) -> No
     """The usage example of docs/constrained.md runs and prints what the text says."""
     pytest.importorskip("daqp")
     pytest.importorskip("osqp")
-    from pathlib import Path
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "constrained.md").read_text()
+    text = (REPO_ROOT / "docs" / "constrained.md").read_text()
     code = text.split("```python\n", 1)[1].split("```", 1)[0]
     exec(compile(code, "docs/constrained.md", "exec"), {})
     out = capsys.readouterr().out.splitlines()

@@ -16,15 +16,15 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from allocator import AllocationProblem, Allocator, Limits
+from tests import REPO_ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO_ROOT
 
 G = [[1.0, 0.5, 0.2, 0.1], [0.0, 1.0, 0.3, -0.2], [0.3, 0.0, 1.0, 0.4]]
 W = [1.0, 1.0, 0.5]

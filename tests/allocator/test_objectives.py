@@ -12,7 +12,6 @@ solver) for the least-loss tie-breaks.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,6 +29,7 @@ from allocator import (
 )
 from allocator.backends import backend_info
 from allocator.backends._judge import BOUND_RTOL, current_scale
+from tests import REPO_ROOT
 
 pytest.importorskip("clarabel")
 pytest.importorskip("cvxpy")
@@ -37,7 +37,7 @@ pytest.importorskip("cvxpy")
 LP = ["clarabel", "cvxpy"]
 #: the backends of peak and mode="direction" (DAQP solves their LPs as exact active-set QPs)
 PEAK = ["clarabel", "cvxpy", "daqp"]
-ADMIRE_FILE = Path(__file__).resolve().parents[1] / "benchmarks" / "data" / "dbb_admire7_cases.json"
+ADMIRE_FILE = REPO_ROOT / "benchmarks" / "data" / "dbb_admire7_cases.json"
 
 
 def _random(seed: int, m: int = 3, n: int = 8, bound: float = 1.0, scale: float = 2.0):
