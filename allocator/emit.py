@@ -251,13 +251,28 @@ class ClosedFormKernel(Protocol):
     ``(wrenches (k, m), poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))``,
     float64 arrays and integer codes (:data:`RETURN_CODES`); the rows of a sample whose
     code is not 0 are unspecified (the plan then runs the numpy path, which words the
-    error). It evaluates the same eq. 16 as the numpy path.
+    error). It evaluates the same eq. 16 as the numpy path. Its :meth:`step_into` is the
+    one-sample call of :meth:`allocator.Plan.step` and ``act.commutate``.
     """
 
     def __call__(
         self, wrenches: FloatArray, poses: FloatArray
     ) -> tuple[FloatArray, FloatArray, IntArray]:
         """Currents, wrench errors and return codes of k samples."""
+        ...
+
+    def step_into(self, inputs: FloatArray, currents: FloatArray, error: FloatArray) -> int:
+        """One sample into preallocated buffers: what :meth:`allocator.Plan.step` calls.
+
+        ``inputs`` (p + m,) = [pose, wrench], ``currents`` (n,) and ``error`` (m,) are
+        contiguous float64 arrays the caller owns and reuses from sample to sample (an
+        implementation may keep their addresses between calls); returns the sample's
+        return code (:data:`RETURN_CODES`). ``currents`` and ``error`` are written only
+        with code 0; otherwise the plan runs the numpy path, which words the error. The
+        same eq. 16 as :meth:`__call__`, with no result object and no checks of its own
+        beyond the generated code's: the plan checks the inputs and judges the answer.
+        Optional: a kernel without it gives a plan whose steps take the numpy path.
+        """
         ...
 
 

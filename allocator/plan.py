@@ -80,6 +80,9 @@ _perf = time.perf_counter
 _build = AllocationResult.build
 _EMPTY: list[int] = []
 _INF = float("inf")
+_RTOL = CLOSED_FORM_WRENCH_RTOL
+_NDARRAY = np.ndarray
+_F64 = np.dtype(np.float64)
 #: Samples per block of the vectorised closed form (its working set stays in cache).
 _BLOCK = 4096
 #: Samples from which an unbounded closed-form :meth:`Plan.run` takes the model's compiled
@@ -307,6 +310,8 @@ class Plan:
         self._kernel_final = self._compiled is False
         self._kernel_checked = False  # the cache has been looked at (without building)
         self._cold = 0  # samples run through numpy while no kernel was built
+        self._k1: Any = None  # the kernel's one-sample step_into, once the plan holds it
+        self._steps = 0  # steps taken while the plan holds no kernel (the cache lookup)
 
     @property
     def stroke(self) -> Stroke:
@@ -437,6 +442,11 @@ class Plan:
         """
         t0 = _perf()
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
+        k1 = self._k1  # the compiled one-sample call (an unbounded closed-form 3-DOF plan)
+        if k1 is not None and objective is None and temperatures is None:
+            res = self._step_compiled(k1, wrench, pose, t0)
+            if res is not None:
+                return res
         if self._special or objective is not None or temperatures is not None:
             spec = self._objective_of(objective, temperatures)
             if spec is not None:
@@ -449,6 +459,12 @@ class Plan:
             pv = vector(pose, "pose", self.pose_size)
             coils, d = self._locate(pv.reshape(1, -1))
             return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
+        if self._free3 and not self._kernel_final and k1 is None:  # the compile policy
+            k1 = self._step_kernel()
+            if k1 is not None:
+                res = self._step_compiled(k1, wrench, pose, t0)
+                if res is not None:
+                    return res
         # one-pose forms: Python floats until the currents (see the Notes)
         wl = float_list(wrench, self.n_dof)
         if wl is None:  # not float64 (m,) or m floats, all finite: the full check
@@ -510,6 +526,69 @@ class Plan:
         return self._sample_step(
             np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l, dtype=np.float64), gam, t0
         )[0]
+
+    def _step_compiled(
+        self, k1: Any, wrench: object, pose: object, t0: float
+    ) -> AllocationResult | None:
+        r"""An unbounded closed-form 3-DOF step through the compiled kernel's one-sample
+        call, or None to take the numpy path (which then checks, words and judges).
+
+        The same checks as the numpy path: the wrench and pose as m and p finite floats
+        (anything else: None, and the full check runs); the kernel's code 0 (else None:
+        outside the stroke or the model's domain, a singular Γ D Γᵀ); the judge's common
+        test :math:`\lVert\Gamma i - w\rVert_\infty \le \epsilon \lVert w\rVert_\infty`
+        on the kernel's wrench error (NaN fails it; else None); finite currents (else the
+        kernel is at fault: :class:`~allocator.ProblemError`).
+        """
+        inputs, cur_b, err_b = self._k1_bufs
+        p = self.pose_size
+        # float64 arrays of the right size, or tuples/lists of floats, copied into the
+        # kernel's input buffer; anything else is for the full check. The generated code
+        # tests the finiteness (CB_DOMAIN: the numpy path then names the entry).
+        value: Any
+        for value, sl, size in ((pose, slice(None, p), p), (wrench, slice(p, None), 3)):
+            tp = type(value)
+            if tp is _NDARRAY:
+                if value.dtype is not _F64 or value.shape != (size,):
+                    return None
+            elif tp is tuple or tp is list:
+                if len(value) != size:
+                    return None
+                for v in value:
+                    if type(v) is not float:
+                        return None
+            else:
+                return None
+            inputs[sl] = value
+        code = k1(inputs, cur_b, err_b)
+        if code != 0:
+            return None
+        vals = inputs.tolist()
+        w0, w1, w2 = vals[p:]
+        e0, e1, e2 = err_b.tolist()
+        if not max(abs(e0), abs(e1), abs(e2)) <= _RTOL * max(abs(w0), abs(w1), abs(w2)):
+            return None
+        wl, pt = vals[p:], tuple(vals[:p])
+        cur = cur_b.copy()
+        if not cur.dot(cur) < _INF and not np.isfinite(cur).all():
+            raise ProblemError(
+                f"model.closed_form_kernel: step_into gave non-finite currents with code 0 "
+                f"at pose {list(pt)}"
+            )
+        self._prev = cur.copy()  # its own array: the result's may be changed
+        return _build(
+            lambda: self._problem_at(wl, pt),
+            cur,
+            "optimal",
+            self.backend,
+            solve_time_s=_perf() - t0,
+            commanded=None if self.correction is None else self._commanded(cur),
+        )
+
+    def _problem_at(self, wl: list[float], pt: tuple[float, ...]) -> AllocationProblem:
+        """The problem of an unbounded one-pose sample (a compiled step's, built lazily)."""
+        c_t, d_l = self._active_one(self._ps.active_at(pt))
+        return self._problem(np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None)
 
     def _sample_step(
         self,
@@ -790,7 +869,33 @@ class Plan:
                 )
         self._kernel = cast("ClosedFormKernel | None", kern)
         self._kernel_final = kern is not None or build or not offers
+        k1 = getattr(kern, "step_into", None)
+        if k1 is not None and not callable(k1):
+            raise ProblemError(
+                "model.closed_form_kernel: the kernel's step_into must be a callable "
+                f"(inputs, currents, error) -> code, got {type(k1).__name__}"
+            )
+        if k1 is not None and self._free3 and not self._special:
+            n, m, p = self.n_coils, self.n_dof, self.pose_size
+            self._k1_bufs = (np.zeros(p + m), np.zeros(n), np.zeros(m))
+            self._k1 = k1
         return self._kernel
+
+    def _step_kernel(self) -> Any:
+        """The kernel's ``step_into`` for :meth:`step` under the :attr:`compiled` policy,
+        or None: with ``True`` built at the first step; with ``None`` the kernel the plan
+        holds (from a :meth:`run`), else one already in the cache, looked up once after
+        :data:`_COMPILED_MIN` steps; a step never compiles under ``None``."""
+        if self._kernel_final:
+            return self._k1
+        if self._compiled is True:
+            self._compiled_kernel(build=True)
+            return self._k1
+        self._steps += 1
+        if self._steps >= _COMPILED_MIN and not self._kernel_checked:
+            self._kernel_checked = True
+            self._compiled_kernel(build=False)
+        return self._k1
 
     def _kernel_for(self, k: int) -> ClosedFormKernel | None:
         """The kernel for a run of ``k`` samples under the :attr:`compiled` policy."""

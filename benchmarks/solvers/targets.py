@@ -127,6 +127,30 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
     poses = np.stack([x, np.full(k, CLEARANCE), np.zeros(k)], axis=1)
     w = WRENCH.copy()
     plan = act.plan(N_ACTIVE)
+    batch = 20_000 if quick else TRAJECTORY_BATCH
+    xb = np.linspace(*act.scheme(N_ACTIVE).stroke, batch)
+    wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
+    pb = np.stack([xb, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
+    for _ in range(-(-(2**17) // batch) + 1):  # warm by use: past the plan's compile point
+        plan.run(wb, pb)
+    # a real-time loop runs far more than 2**17 samples: the plan.step and act.commutate
+    # timed are warmed by use under the default policy (plan.step takes the kernel the
+    # run built; act.commutate's cached plan finds it after its first 1024 steps), and the
+    # numpy path is timed beside them on plans with compiled = False
+    for px in np.resize(xs, 1100).tolist():
+        act.commutate(w, px, CLEARANCE, n_active=N_ACTIVE)
+    plan_np = act.plan(N_ACTIVE)
+    plan_np.compiled = False
+    act_np = LinearMaglevActuator()
+    act_np.commutate(w, xs[0], CLEARANCE, n_active=N_ACTIVE)
+    for cached in act_np._plans.values():  # its cached plan: the numpy path, always
+        cached.compiled = False
+    built = {
+        "plan_step": getattr(plan, "_k1", None) is not None,
+        "commutate": any(getattr(c, "_k1", None) is not None for c in act._plans.values()),
+        "plan_step_numpy": False,
+        "commutate_numpy": False,
+    }
     # where plan.step's time goes: its three parts alone, on the same samples
     sched, model = act.scheme(N_ACTIVE), act.model
     pts = [tuple(p) for p in poses.tolist()]
@@ -137,6 +161,8 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
         "numpy_sample": lambda j: maglev_sample(g, w, xs[j], CLEARANCE),
         "commutate": lambda j: act.commutate(w, xs[j], CLEARANCE, n_active=N_ACTIVE),
         "plan_step": lambda j: plan.step(w, poses[j]),
+        "commutate_numpy": lambda j: act_np.commutate(w, xs[j], CLEARANCE, n_active=N_ACTIVE),
+        "plan_step_numpy": lambda j: plan_np.step(w, poses[j]),
         "part_schedule_active_at": lambda j: sched.active_at(pts[j]),
         "part_model_effectiveness_at": lambda j: model.effectiveness_at(pts[j], acts[j][0]),
         "part_solve_one": lambda j: solve_one(cols[j], acts[j][1], wl),
@@ -202,6 +228,9 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
     out["timings"] = times
     out["commutate_ratio"] = med["commutate"] / med["numpy_sample"]
     out["plan_step_ratio"] = med["plan_step"] / med["numpy_sample"]
+    out["commutate_numpy_ratio"] = med["commutate_numpy"] / med["numpy_sample"]
+    out["plan_step_numpy_ratio"] = med["plan_step_numpy"] / med["numpy_sample"]
+    out["step_kernel_built"] = built
     if have_daqp:
         out["plan_step_daqp_ratio"] = med["plan_step_daqp"] / med["numpy_then_raw_daqp"]
         out["typed_solve_ratio"] = med["typed_solve"] / med["raw_daqp"]
@@ -214,12 +243,6 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
             med["problem_construction"] <= CONSTRUCTION_GOAL_US
             and med["limits_construction"] <= CONSTRUCTION_GOAL_US
         )
-    batch = 20_000 if quick else TRAJECTORY_BATCH
-    xb = np.linspace(*act.scheme(N_ACTIVE).stroke, batch)
-    wb = np.broadcast_to(WRENCH, (batch, 3)).copy()
-    pb = np.stack([xb, np.full(batch, CLEARANCE), np.zeros(batch)], axis=1)
-    for _ in range(-(-(2**17) // batch) + 1):  # warm by use: past the plan's compile point
-        plan.run(wb, pb)
     ours_tp = throughput(lambda: plan.run(wb, pb), batch)
     numpy_tp = throughput(lambda: maglev_batch(g, wb, xb, CLEARANCE), batch)
     out["plan_run_samples_per_s"] = ours_tp
@@ -257,19 +280,37 @@ def where_the_time_goes(tg: dict[str, Any], med: dict[str, float]) -> str:
     far the parts alone already are from it."""
     base = med["numpy_sample"]
     lines = []
-    step = med["plan_step"]
+    built = tg.get("step_kernel_built", {})
+    if "plan_step_numpy" in med:
+        how = (
+            "through the compiled kernel's one-sample call (`step_into`; the kernel built "
+            "by the plan's own warm-up run, as in a real-time loop past 2¹⁷ samples)"
+            if built.get("plan_step")
+            else "on the numpy path (no kernel was built for the timed plan)"
+        )
+        verdict = "met" if tg["met"]["plan_step_ratio"] else "missed"
+        lines.append(
+            f"- `plan_step_ratio` ({verdict}): `plan.step` {med['plan_step']:.2f} µs {how}; "
+            "the numpy path "
+            f"(`compiled = False`) {med['plan_step_numpy']:.2f} µs "
+            f"({med['plan_step_numpy'] / base:.2f}× the numpy sample); `act.commutate` "
+            f"{med['commutate']:.2f} µs "
+            + ("(its cached plan took the kernel)" if built.get("commutate") else "(numpy)")
+            + f", on the numpy path {med['commutate_numpy']:.2f} µs "
+            f"({med['commutate_numpy'] / base:.2f}×)."
+        )
+    step = med.get("plan_step_numpy", med["plan_step"])
     three = (
         med["part_schedule_active_at"] + med["part_model_effectiveness_at"] + med["part_solve_one"]
     )
-    verdict = "met" if tg["met"]["plan_step_ratio"] else "missed"
     floor = three / base
     lines.append(
-        f"- `plan_step_ratio` ({verdict}): `plan.step` {step:.2f} µs = the schedule's "
+        f"- the numpy path of `plan.step`: {step:.2f} µs = the schedule's "
         f"`active_at` {med['part_schedule_active_at']:.2f} + the model's `effectiveness_at` "
         f"{med['part_model_effectiveness_at']:.2f} + `solve_one` {med['part_solve_one']:.2f} "
         f"µs (together {three:.2f} µs, {floor:.2f}× the numpy sample"
         + (
-            f", above the goal {GOALS['plan_step_ratio']:g} on their own"
+            f", above the goal {GOALS['plan_step_ratio']:g} on their own, hence the compiled step"
             if floor > GOALS["plan_step_ratio"]
             else ""
         )
@@ -280,7 +321,8 @@ def where_the_time_goes(tg: dict[str, Any], med: dict[str, float]) -> str:
         verdict = "met" if tg["met"]["commutate_ratio"] else "missed"
         lines.append(
             f"- `commutate_ratio` ({verdict}): `act.commutate` {med['commutate']:.2f} µs = "
-            f"`plan.step` {step:.2f} µs {med['commutate'] - step:+.2f} µs (the cached plan's "
+            f"`plan.step` {med['plan_step']:.2f} µs {med['commutate'] - med['plan_step']:+.2f} "
+            "µs (the cached plan's "
             "lookup by its options and `reset`; the pose arrives as floats, which saves the "
             "conversion of an array)."
         )

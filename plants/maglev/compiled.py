@@ -353,6 +353,9 @@ class _EngineKernel:
         self.pose_size = pose_size
         #: Threads per call (contiguous chunks, one C call each, the GIL released).
         self.threads = 1
+        # step_into's last buffers, their addresses and its own status word, in one
+        # tuple (read once per call: a consistent set even when threads share the kernel)
+        self._bound: tuple[object, ...] = (None, None, None, 0, 0, 0, 0, None, 0)
 
     def __call__(
         self, wrenches: FloatArray, poses: FloatArray
@@ -379,6 +382,58 @@ class _EngineKernel:
             ],
         )
         return cur, err, status
+
+    def step_into(self, inputs: FloatArray, currents: FloatArray, error: FloatArray) -> int:
+        """One sample: ``inputs`` = [pose (p), wrench (m)], currents (n) and the wrench
+        error (m) into the preallocated ``currents`` and ``error``; the return code.
+
+        The ``<p>_run`` of one sample (the same C as :meth:`__call__`). The buffers must be
+        contiguous float64 arrays of those sizes (checked when they change, not per call:
+        their addresses are kept for the next call with the same buffers); ``currents``
+        and ``error`` are written only with code 0.
+        """
+        b = self._bound
+        if b[0] is not inputs or b[1] is not currents or b[2] is not error:
+            b = self._bind(inputs, currents, error)
+        status: ctypes.c_int = b[7]  # type: ignore[assignment]
+        self._fn(1, b[3], b[4], b[5], b[6], b[8])
+        return status.value
+
+    def _bind(
+        self, inputs: FloatArray, currents: FloatArray, error: FloatArray
+    ) -> tuple[object, ...]:
+        """Check step_into's buffers and keep their addresses."""
+        for name, arr, size in (
+            ("inputs", inputs, self.pose_size + self.n_dof),
+            ("currents", currents, self.n_coils),
+            ("error", error, self.n_dof),
+        ):
+            if (
+                not isinstance(arr, np.ndarray)
+                or arr.dtype != np.float64
+                or arr.shape != (size,)
+                or not arr.flags.c_contiguous
+                or not arr.flags.writeable
+            ):
+                raise ProblemError(
+                    f"step_into: {name} must be a writeable contiguous float64 array "
+                    f"({size},), got {arr!r:.60}"
+                )
+        status = ctypes.c_int(0)
+        a = inputs.ctypes.data
+        b = (
+            inputs,
+            currents,
+            error,
+            a,
+            a + self.pose_size * inputs.itemsize,
+            currents.ctypes.data,
+            error.ctypes.data,
+            status,
+            ctypes.addressof(status),
+        )
+        self._bound = b
+        return b
 
 
 _KERNELS: dict[str, _EngineKernel | None] = {}
