@@ -78,6 +78,7 @@ __all__ = ["Plan"]
 
 _perf = time.perf_counter
 _build = AllocationResult.build
+_sample = AllocationResult._sample
 _EMPTY: list[int] = []
 _INF = float("inf")
 _RTOL = CLOSED_FORM_WRENCH_RTOL
@@ -512,15 +513,15 @@ class Plan:
                     cur_l[k] = v
                 cur = np.array(cur_l)
                 self._prev = cur.copy()  # its own array: the result's may be changed
-                return _build(
+                return _sample(
                     lambda: self._problem(
                         np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None
                     ),
                     cur,
                     "optimal",
                     self.backend,
-                    solve_time_s=_perf() - t0,
-                    commanded=None if self.correction is None else self._commanded(cur),
+                    _perf() - t0,
+                    None if self.correction is None else self._commanded(cur),
                 )
         gam = gamma_columns(cols, len(c_t), self.n_dof)
         return self._sample_step(
@@ -576,13 +577,13 @@ class Plan:
                 f"at pose {list(pt)}"
             )
         self._prev = cur.copy()  # its own array: the result's may be changed
-        return _build(
+        return _sample(
             lambda: self._problem_at(wl, pt),
             cur,
             "optimal",
             self.backend,
-            solve_time_s=_perf() - t0,
-            commanded=None if self.correction is None else self._commanded(cur),
+            _perf() - t0,
+            None if self.correction is None else self._commanded(cur),
         )
 
     def _problem_at(self, wl: list[float], pt: tuple[float, ...]) -> AllocationProblem:

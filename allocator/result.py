@@ -13,6 +13,8 @@ from .problem import AllocationProblem, Limits
 
 __all__ = ["STATUSES", "AllocationResult", "Status"]
 
+_new = object.__new__
+
 Status = Literal["optimal", "wrench_limited", "limits_violated", "solver_failed"]
 STATUSES: tuple[str, ...] = ("optimal", "wrench_limited", "limits_violated", "solver_failed")
 
@@ -110,7 +112,7 @@ class AllocationResult:
         about as much as the solve, and most loops never read it). The arrays are
         referenced, not copied.
         """
-        res = object.__new__(cls)
+        res = _new(cls)
         d: dict[str, Any] = {
             "currents": currents,
             "status": status,
@@ -118,9 +120,10 @@ class AllocationResult:
             "solve_time_s": solve_time_s,
             "iterations": iterations,
             "message": message,
-            "extras": {} if extras is None else extras,
             "commanded": commanded,
         }
+        if extras is not None:  # else an empty dict of its own on first access
+            d["extras"] = extras
         if type(problem) is AllocationProblem:
             d["problem"] = problem
         else:
@@ -131,6 +134,7 @@ class AllocationResult:
     def __getstate__(self) -> dict[str, Any]:
         """Pickling and copying build a deferred :attr:`problem` first."""
         _ = self.problem
+        _ = self.extras
         return dict(self.__dict__)
 
     if not TYPE_CHECKING:  # type checkers see the ``problem`` field above
@@ -142,7 +146,33 @@ class AllocationResult:
                 if factory is not None:
                     self.problem = problem = factory()
                     return problem
+            elif name == "extras":  # not set by a per-sample constructor: its own dict
+                self.extras = extras = {}
+                return extras
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @staticmethod
+    def _sample(
+        factory: Callable[[], AllocationProblem],
+        currents: FloatArray,
+        status: Status,
+        backend: str,
+        solve_time_s: float,
+        commanded: FloatArray | None,
+    ) -> AllocationResult:
+        """:meth:`build` of a per-sample path with a deferred problem, no iterations, no
+        message and no extras (positional arguments, four entries fewer to set: the
+        defaults are the class's, ``extras`` a dict of its own on first access)."""
+        res = _new(AllocationResult)
+        res.__dict__ = {
+            "currents": currents,
+            "status": status,
+            "backend": backend,
+            "solve_time_s": solve_time_s,
+            "commanded": commanded,
+            "_factory": factory,
+        }
+        return res
 
     @property
     def wrench_error(self) -> FloatArray:

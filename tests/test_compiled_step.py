@@ -318,3 +318,35 @@ def test_step_into_checks_its_buffers() -> None:
         args[min(j, 2)] = bad
         with pytest.raises(ProblemError, match=r"^step_into: "):
             kern.step_into(*args)
+
+
+# ---- the light result of the per-sample paths ------------------------------------------------
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_sample_result_behaves_as_the_dataclass(compiled: bool) -> None:
+    """The per-sample constructor sets fewer entries: every field still reads, compares,
+    copies and pickles as a result made by the dataclass's own ``__init__``."""
+    import copy
+    import dataclasses
+    import pickle
+
+    fast, slow, _ = _pair()
+    plan = fast if compiled else slow
+    pose = (float(np.mean(plan.stroke)), PZ, 0.0)
+    a, b = plan.step(W, pose), plan.step(W, pose)
+    assert a.extras == {} and a.extras is not b.extras  # each its own dict
+    a.extras["note"] = 1
+    assert a.extras == {"note": 1} and b.extras == {}
+    ref = allocator.AllocationResult(
+        a.problem, a.currents, a.status, a.backend, a.solve_time_s, None, "", {"note": 1}, None
+    )
+    assert a.iterations is None and a.message == "" and a.commanded is None
+    assert dataclasses.asdict(a).keys() == dataclasses.asdict(ref).keys()
+    assert repr(a) == repr(ref)
+    for other in (copy.copy(b), copy.deepcopy(b), pickle.loads(pickle.dumps(b))):
+        np.testing.assert_array_equal(other.currents, b.currents)
+        assert other.status == b.status and other.extras == {} and other.iterations is None
+        np.testing.assert_array_equal(other.problem.effectiveness, b.problem.effectiveness)
+    c = dataclasses.replace(b, message="changed")
+    assert c.message == "changed" and c.iterations is None and c.extras == {}
+    with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
+        _ = a.nonsense  # type: ignore[attr-defined]
