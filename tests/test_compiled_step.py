@@ -350,3 +350,37 @@ def test_a_sample_result_behaves_as_the_dataclass(compiled: bool) -> None:
     assert c.message == "changed" and c.iterations is None and c.extras == {}
     with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
         _ = a.nonsense  # type: ignore[attr-defined]
+
+
+# ---- the maglev model's one-pose Γ --------------------------------------------------------------
+def test_effectiveness_at_is_the_one_formula_bit_for_bit() -> None:
+    """The written-out float form equals ``_columns`` (the formula that ``effectiveness``
+    evaluates on arrays) to the last bit, and ``effectiveness`` to round-off."""
+    from plants.maglev.model import MaglevModel
+
+    act = LinearMaglevActuator()
+    models = [act.model, MaglevModel(act.params, np.linspace(-1e-4, 1e-4, act.n_coils))]
+    rng = np.random.default_rng(5)
+    coils = tuple(range(act.n_coils))
+    for model in models:
+        for _ in range(100):
+            pose = (
+                float(rng.uniform(-0.1, 0.1)),
+                float(rng.uniform(0.2e-3, 4e-3)),
+                float(rng.uniform(-0.05, 0.05)),
+            )
+            got = model.effectiveness_at(pose, coils)
+            ct, st = math.cos(pose[2]), math.sin(pose[2])
+            ref = [
+                model._columns(
+                    *pose[:2], ct, st, model._centre_list[k], math.sin, math.cos, math.exp
+                )
+                for k in coils
+            ]
+            hexes = [[v.hex() for v in col] for col in got]
+            assert hexes == [[v.hex() for v in col] for col in ref]  # exact (the sign of 0 too)
+            assert all(type(v) is float for col in got for v in col)
+            arr = model.effectiveness(np.array([pose]), np.array([coils]))[0]
+            np.testing.assert_allclose(
+                np.array(got).T, arr, rtol=1e-13, atol=1e-13 * np.abs(arr).max()
+            )

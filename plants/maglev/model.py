@@ -309,9 +309,32 @@ class MaglevModel:
             self.domain.check_one(x, z, th)
         ct, st = math.cos(th), math.sin(th)
         centres = self._centre_list
-        cols = self._columns
         sin, cos, exp = math.sin, math.cos, math.exp
-        return [cols(x, z, ct, st, centres[k], sin, cos, exp) for k in coils]
+        if type(self)._columns is not MaglevModel._columns:  # a subclass's own formula
+            cols = self._columns
+            return [cols(x, z, ct, st, centres[k], sin, cos, exp) for k in coils]
+        # _columns written out on floats (coil_frame, wave_force, stage_wrench), the same
+        # operations in the same order, so bit for bit its values; what does not depend
+        # on the coil is computed once per pose (negation and hoisting are exact)
+        f, h, lam, k_phase, kx, kz = self._consts
+        depth = z + f
+        nkx, nlam = -kx, -lam
+        arm_z = -f - (z + ct * h)
+        arm_x = x + st * h
+        out = []
+        for k in coils:
+            c = centres[k]
+            dx = c - x
+            u = ct * dx + st * depth
+            gap = ct * depth - st * dx - f
+            decay = exp(nlam * gap)
+            phase = k_phase * u
+            ftx = nkx * decay * sin(phase)
+            ftz = kz * decay * cos(phase)
+            gx = ct * ftx + st * ftz
+            gz = ct * ftz - st * ftx
+            out.append((gx, gz, arm_z * gx - (c - arm_x) * gz + 0.0))
+        return out
 
     def _columns(
         self, x: Any, z: Any, ct: Any, st: Any, c: Any, sin: Any, cos: Any, exp: Any
