@@ -296,6 +296,11 @@ class Plan:
         costs), so a plan used briefly never waits for the compiler. ``True``: built at
         the first such run. ``False``: always the numpy path, whose results do not depend
         on a compiler or the cache, to the last bit. The two paths agree to ~1e-15.
+
+        :meth:`step` of an unbounded closed-form 3-DOF plan takes the kernel's one-sample
+        call (``step_into``) once the plan holds the kernel: with ``True`` built at the
+        first step; with ``None`` the one a :meth:`run` took, else one already in the
+        cache, looked up once after 1024 steps (a step never compiles under ``None``).
         """
         return self._compiled
 
