@@ -25,6 +25,7 @@ and, without limits, solves eq. 16 vectorised; with limits it runs exactly the s
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, cast
@@ -533,9 +534,7 @@ class Plan:
             np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l, dtype=np.float64), gam, t0
         )[0]
 
-    def _step_compiled(
-        self, k1: Any, wrench: object, pose: object, t0: float
-    ) -> AllocationResult | None:
+    def _step_compiled(self, k1: Any, wrench: Any, pose: Any, t0: float) -> AllocationResult | None:
         r"""An unbounded closed-form 3-DOF step through the compiled kernel's one-sample
         call, or None to take the numpy path (which then checks, words and judges).
 
@@ -546,13 +545,12 @@ class Plan:
         on the kernel's wrench error (NaN fails it; else None); finite currents (else the
         kernel is at fault: :class:`~allocator.ProblemError`).
         """
-        inputs, cur_b, err_b = self._k1_bufs
         p = self.pose_size
         # float64 arrays of the right size, or tuples/lists of floats, copied into the
         # kernel's input buffer; anything else is for the full check. The generated code
         # tests the finiteness (CB_DOMAIN: the numpy path then names the entry).
         value: Any
-        for value, sl, size in ((pose, slice(None, p), p), (wrench, slice(p, None), 3)):
+        for value, size in ((pose, p), (wrench, 3)):
             tp = type(value)
             if tp is _NDARRAY:
                 if value.dtype is not _F64 or value.shape != (size,):
@@ -565,17 +563,27 @@ class Plan:
                         return None
             else:
                 return None
-            inputs[sl] = value
-        code = k1(inputs, cur_b, err_b)
-        if code != 0:
+        # the buffers are the plan's: a step of another thread in them (the C call
+        # releases the GIL) sends this one to the numpy path rather than wait or mix
+        lock = self._k1_lock
+        if not lock.acquire(False):
             return None
-        vals = inputs.tolist()
+        try:
+            inputs, cur_b, err_b = self._k1_bufs
+            inputs[:p] = pose
+            inputs[p:] = wrench
+            code = k1(inputs, cur_b, err_b)
+            if code != 0:
+                return None
+            vals = inputs.tolist()
+            e0, e1, e2 = err_b.tolist()
+            cur = cur_b.copy()
+        finally:
+            lock.release()
         w0, w1, w2 = vals[p:]
-        e0, e1, e2 = err_b.tolist()
         if not max(abs(e0), abs(e1), abs(e2)) <= _RTOL * max(abs(w0), abs(w1), abs(w2)):
             return None
         wl, pt = vals[p:], tuple(vals[:p])
-        cur = cur_b.copy()
         if not cur.dot(cur) < _INF and not np.isfinite(cur).all():
             raise ProblemError(
                 f"model.closed_form_kernel: step_into gave non-finite currents with code 0 "
@@ -884,6 +892,7 @@ class Plan:
         if k1 is not None and self._free3 and not self._special:
             n, m, p = self.n_coils, self.n_dof, self.pose_size
             self._k1_bufs = (np.zeros(p + m), np.zeros(n), np.zeros(m))
+            self._k1_lock = threading.Lock()
             self._k1 = k1
         return self._kernel
 

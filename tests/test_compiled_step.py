@@ -384,3 +384,27 @@ def test_effectiveness_at_is_the_one_formula_bit_for_bit() -> None:
             np.testing.assert_allclose(
                 np.array(got).T, arr, rtol=1e-13, atol=1e-13 * np.abs(arr).max()
             )
+
+
+def test_threads_sharing_a_plan_get_their_own_samples() -> None:
+    """The C call releases the GIL: steps of one plan on several threads must not mix
+    their samples in the plan's buffers (a busy buffer sends a step to the numpy path)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    fast, slow, spy = _pair()
+    lo, hi = fast.stroke
+    xs = np.linspace(lo, hi, 400).tolist()
+    ref = [slow.step(W, (x, PZ, 0.0)).currents for x in xs]
+
+    def work(offset: int) -> float:
+        worst = 0.0
+        for _ in range(5):
+            for j in range(offset, len(xs), 4):
+                got = fast.step(W, (xs[j], PZ, 0.0)).currents
+                worst = max(worst, float(np.abs(got - ref[j]).max()))
+        return worst
+
+    with ThreadPoolExecutor(4) as pool:
+        worst = max(pool.map(work, range(4)))
+    assert worst <= 1e-12
+    assert spy.calls > 0
