@@ -25,6 +25,7 @@ and, without limits, solves eq. 16 vectorised; with limits it runs exactly the s
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, cast
@@ -78,8 +79,12 @@ __all__ = ["Plan"]
 
 _perf = time.perf_counter
 _build = AllocationResult.build
+_sample = AllocationResult._sample
 _EMPTY: list[int] = []
 _INF = float("inf")
+_RTOL = CLOSED_FORM_WRENCH_RTOL
+_NDARRAY = np.ndarray
+_F64 = np.dtype(np.float64)
 #: Samples per block of the vectorised closed form (its working set stays in cache).
 _BLOCK = 4096
 #: Samples from which an unbounded closed-form :meth:`Plan.run` takes the model's compiled
@@ -303,6 +308,11 @@ class Plan:
         costs), so a plan used briefly never waits for the compiler. ``True``: built at
         the first such run. ``False``: always the numpy path, whose results do not depend
         on a compiler or the cache, to the last bit. The two paths agree to ~1e-15.
+
+        :meth:`step` of an unbounded closed-form 3-DOF plan takes the kernel's one-sample
+        call (``step_into``) once the plan holds the kernel: with ``True`` built at the
+        first step; with ``None`` the one a :meth:`run` took, else one already in the
+        cache, looked up once after 1024 steps (a step never compiles under ``None``).
         """
         return self._compiled
 
@@ -318,6 +328,8 @@ class Plan:
         self._kernel_final = self._compiled is False
         self._kernel_checked = False  # the cache has been looked at (without building)
         self._cold = 0  # samples run through numpy while no kernel was built
+        self._k1: Any = None  # the kernel's one-sample step_into, once the plan holds it
+        self._steps = 0  # steps taken while the plan holds no kernel (the cache lookup)
 
     @property
     def stroke(self) -> Stroke:
@@ -456,6 +468,11 @@ class Plan:
         """
         t0 = _perf()
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
+        k1 = self._k1  # the compiled one-sample call (an unbounded closed-form 3-DOF plan)
+        if k1 is not None and objective is None and temperatures is None:
+            res = self._step_compiled(k1, wrench, pose, t0)
+            if res is not None:
+                return res
         if self._special or objective is not None or temperatures is not None:
             spec = self._objective_of(objective, temperatures)
             if spec is not None:
@@ -468,6 +485,12 @@ class Plan:
             pv = vector(pose, "pose", self.pose_size)
             coils, d = self._locate(pv.reshape(1, -1))
             return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
+        if self._free3 and not self._kernel_final and k1 is None:  # the compile policy
+            k1 = self._step_kernel()
+            if k1 is not None:
+                res = self._step_compiled(k1, wrench, pose, t0)
+                if res is not None:
+                    return res
         # one-pose forms: Python floats until the currents (see the Notes)
         wl = float_list(wrench, self.n_dof)
         if wl is None:  # not float64 (m,) or m floats, all finite: the full check
@@ -515,20 +538,90 @@ class Plan:
                     cur_l[k] = v
                 cur = np.array(cur_l)
                 self._prev = cur.copy()  # its own array: the result's may be changed
-                return _build(
+                return _sample(
                     lambda: self._problem(
                         np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None
                     ),
                     cur,
                     "optimal",
                     self.backend,
-                    solve_time_s=_perf() - t0,
-                    commanded=None if self.correction is None else self._commanded(cur),
+                    _perf() - t0,
+                    None if self.correction is None else self._commanded(cur),
                 )
         gam = gamma_columns(cols, len(c_t), self.n_dof)
         return self._sample_step(
             np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l, dtype=np.float64), gam, t0
         )[0]
+
+    def _step_compiled(self, k1: Any, wrench: Any, pose: Any, t0: float) -> AllocationResult | None:
+        r"""An unbounded closed-form 3-DOF step through the compiled kernel's one-sample
+        call, or None to take the numpy path (which then checks, words and judges).
+
+        The same checks as the numpy path: the wrench and pose as m and p finite floats
+        (anything else: None, and the full check runs); the kernel's code 0 (else None:
+        outside the stroke or the model's domain, a singular Γ D Γᵀ); the judge's common
+        test :math:`\lVert\Gamma i - w\rVert_\infty \le \epsilon \lVert w\rVert_\infty`
+        on the kernel's wrench error (NaN fails it; else None); finite currents (else the
+        kernel is at fault: :class:`~allocator.ProblemError`).
+        """
+        p = self.pose_size
+        # float64 arrays of the right size, or tuples/lists of floats, copied into the
+        # kernel's input buffer; anything else is for the full check. The generated code
+        # tests the finiteness (CB_DOMAIN: the numpy path then names the entry).
+        value: Any
+        for value, size in ((pose, p), (wrench, 3)):
+            tp = type(value)
+            if tp is _NDARRAY:
+                if value.dtype is not _F64 or value.shape != (size,):
+                    return None
+            elif tp is tuple or tp is list:
+                if len(value) != size:
+                    return None
+                for v in value:
+                    if type(v) is not float:
+                        return None
+            else:
+                return None
+        # the buffers are the plan's: a step of another thread in them (the C call
+        # releases the GIL) sends this one to the numpy path rather than wait or mix
+        lock = self._k1_lock
+        if not lock.acquire(False):
+            return None
+        try:
+            inputs, cur_b, err_b = self._k1_bufs
+            inputs[:p] = pose
+            inputs[p:] = wrench
+            code = k1(inputs, cur_b, err_b)
+            if code != 0:
+                return None
+            vals = inputs.tolist()
+            e0, e1, e2 = err_b.tolist()
+            cur = cur_b.copy()
+        finally:
+            lock.release()
+        w0, w1, w2 = vals[p:]
+        if not max(abs(e0), abs(e1), abs(e2)) <= _RTOL * max(abs(w0), abs(w1), abs(w2)):
+            return None
+        wl, pt = vals[p:], tuple(vals[:p])
+        if not cur.dot(cur) < _INF and not np.isfinite(cur).all():
+            raise ProblemError(
+                f"model.closed_form_kernel: step_into gave non-finite currents with code 0 "
+                f"at pose {list(pt)}"
+            )
+        self._prev = cur.copy()  # its own array: the result's may be changed
+        return _sample(
+            lambda: self._problem_at(wl, pt),
+            cur,
+            "optimal",
+            self.backend,
+            _perf() - t0,
+            None if self.correction is None else self._commanded(cur),
+        )
+
+    def _problem_at(self, wl: list[float], pt: tuple[float, ...]) -> AllocationProblem:
+        """The problem of an unbounded one-pose sample (a compiled step's, built lazily)."""
+        c_t, d_l = self._active_one(self._ps.active_at(pt))
+        return self._problem(np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None)
 
     def _sample_step(
         self,
@@ -814,7 +907,34 @@ class Plan:
                 )
         self._kernel = cast("ClosedFormKernel | None", kern)
         self._kernel_final = kern is not None or build or not offers
+        k1 = getattr(kern, "step_into", None)
+        if k1 is not None and not callable(k1):
+            raise ProblemError(
+                "model.closed_form_kernel: the kernel's step_into must be a callable "
+                f"(inputs, currents, error) -> code, got {type(k1).__name__}"
+            )
+        if k1 is not None and self._free3 and not self._special:
+            n, m, p = self.n_coils, self.n_dof, self.pose_size
+            self._k1_bufs = (np.zeros(p + m), np.zeros(n), np.zeros(m))
+            self._k1_lock = threading.Lock()
+            self._k1 = k1
         return self._kernel
+
+    def _step_kernel(self) -> Any:
+        """The kernel's ``step_into`` for :meth:`step` under the :attr:`compiled` policy,
+        or None: with ``True`` built at the first step; with ``None`` the kernel the plan
+        holds (from a :meth:`run`), else one already in the cache, looked up once after
+        :data:`_COMPILED_MIN` steps; a step never compiles under ``None``."""
+        if self._kernel_final:
+            return self._k1
+        if self._compiled is True:
+            self._compiled_kernel(build=True)
+            return self._k1
+        self._steps += 1
+        if self._steps >= _COMPILED_MIN and not self._kernel_checked:
+            self._kernel_checked = True
+            self._compiled_kernel(build=False)
+        return self._k1
 
     def _kernel_for(self, k: int) -> ClosedFormKernel | None:
         """The kernel for a run of ``k`` samples under the :attr:`compiled` policy."""
