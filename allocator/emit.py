@@ -368,6 +368,20 @@ class ClosedFormKernel(Protocol):
         same eq. 16 as :meth:`__call__`, with no result object and no checks of its own
         beyond the generated code's: the plan checks the inputs and judges the answer.
         Optional: a kernel without it gives a plan whose steps take the numpy path.
+
+        Parameters
+        ----------
+        inputs : ndarray, shape (p + m,)
+            The pose [m, rad] followed by the wrench [N, N·m], float64, contiguous.
+        currents : ndarray, shape (n,)
+            Written with the coil currents [A] of eq. 16 (code 0 only).
+        error : ndarray, shape (m,)
+            Written with the wrench error Γ i − w (code 0 only).
+
+        Returns
+        -------
+        int
+            The sample's return code (:data:`RETURN_CODES`; 0: answered).
         """
         ...
 
