@@ -629,6 +629,41 @@ def _solve_c(m: int, real: str, lit: str) -> str:
     }}"""
 
 
+def _active_set_c(
+    sp: str, sched: ScheduleC, real: str, a: int, m: int, p: int
+) -> tuple[str, str, str, str, str]:
+    """The optional parts of ``<sp>_core`` that depend on the schedule.
+
+    Returns ``(check_fn, check_call, na, compact, decl_na)``: the schedule's rank test
+    and its call (empty without ``sched.check``), and for a sparse schedule the count
+    ``na`` of coils with d > 0, the loop that moves them to the front and its declaration
+    (``str(a)`` and empty strings otherwise).
+    """
+    check_fn = check_call = ""
+    if sched.check:
+        check_fn = (
+            f"\n/* the schedule's rank test of the active set (CB_SINGULAR) */\n"
+            f"static int {sp}_check(const {real} pose[{p}], const {real} gram[{m * m}])\n"
+            f"{{\n{sched.check}\n}}\n"
+        )
+        check_call = f"\n    rc = {sp}_check(pose, gram);\n    if (rc != CB_OK) return rc;"
+    if sched.sparse:
+        na = "na"
+        compact = f"""
+    /* the coils with d > 0 to the front (a weight-0 coil adds exactly 0 everywhere) */
+    na = 0;
+    for (j = 0; j < {a}; ++j)
+        if (d[j] > 0) {{
+            coil[na] = coil[j];
+            d[na] = d[j];
+            ++na;
+        }}"""
+        decl_na = ", na"
+    else:
+        na, compact, decl_na = str(a), "", ""
+    return check_fn, check_call, na, compact, decl_na
+
+
 def _scheme_part(
     sp: str,
     mp: str,
@@ -652,28 +687,7 @@ def _scheme_part(
     if real == "float":
         solve = solve.replace("sqrt(", "sqrtf(")
     out_expr = f"(cur[k] - {mp}_offset[k]) / {mp}_gain[k]" if correction else "cur[k]"
-    check_fn = check_call = ""
-    if sched.check:
-        check_fn = (
-            f"\n/* the schedule's rank test of the active set (CB_SINGULAR) */\n"
-            f"static int {sp}_check(const {real} pose[{p}], const {real} gram[{m * m}])\n"
-            f"{{\n{sched.check}\n}}\n"
-        )
-        check_call = f"\n    rc = {sp}_check(pose, gram);\n    if (rc != CB_OK) return rc;"
-    if sched.sparse:
-        na = "na"
-        compact = f"""
-    /* the coils with d > 0 to the front (a weight-0 coil adds exactly 0 everywhere) */
-    na = 0;
-    for (j = 0; j < {a}; ++j)
-        if (d[j] > 0) {{
-            coil[na] = coil[j];
-            d[na] = d[j];
-            ++na;
-        }}"""
-        decl_na = ", na"
-    else:
-        na, compact, decl_na = str(a), "", ""
+    check_fn, check_call, na, compact, decl_na = _active_set_c(sp, sched, real, a, m, p)
     return f"""
 /* ---- scheme {sp}: {sched.describe} ---- */
 {sched.declarations}
@@ -723,14 +737,25 @@ static int {sp}_core(const {real} pose[{p}], const {real} w[{m}], {real} cur[{n}
     for (j = 0; j < {na}; ++j) cur[coil[j]] = i[j];
     return CB_OK;
 }}
+""" + _entry_points_c(sp, real, n, m, p, fabs, t.lit(peak), out_expr)
 
+
+def _entry_points_c(
+    sp: str, real: str, n: int, m: int, p: int, fabs: str, peak: str, out_expr: str
+) -> str:
+    """The public C functions of scheme ``sp`` over its ``<sp>_core``.
+
+    ``<sp>_commutate`` (one sample, the ``peak`` test and the amplifier commands
+    ``out_expr``), ``<sp>_commutate_batch`` and ``<sp>_run`` (currents and wrench error).
+    """
+    return f"""
 int {sp}_commutate(const {real} pose[{p}], const {real} w[{m}], {real} cmd[{n}])
 {{
     {real} cur[{n}], err[{m}];
     int k, rc = {sp}_core(pose, w, cur, err);
     if (rc != CB_OK) return rc;
     for (k = 0; k < {n}; ++k)
-        if (!({fabs}(cur[k]) <= {t.lit(peak)})) return CB_PEAK;
+        if (!({fabs}(cur[k]) <= {peak})) return CB_PEAK;
     for (k = 0; k < {n}; ++k) cmd[k] = {out_expr};
     return CB_OK;
 }}
@@ -794,6 +819,101 @@ def _check_correction(correction: object, n: int) -> tuple[FloatArray, FloatArra
     return gain.astype(np.float64), offset.astype(np.float64)
 
 
+def _checked_inputs(
+    model: object,
+    schedules: object,
+    peak: object,
+    correction: object,
+    real: object,
+    name: object,
+    field: str,
+) -> tuple[int, int, int, tuple[FloatArray, FloatArray] | None]:
+    """The arguments of :func:`generate` checked: ``(n, m, p, correction)``.
+
+    Raises :class:`ProblemError` naming the argument, in the order :func:`generate`
+    documents.
+    """
+    if not isinstance(model, EmittableModel):
+        raise ProblemError(
+            f"model: expected an EmittableModel (effectiveness and emit_c), got "
+            f"{type(model).__name__}"
+        )
+    n, m, p = (
+        _positive_int(model.n_coils, "n_coils"),
+        _positive_int(model.n_dof, "n_dof"),
+        _positive_int(model.pose_size, "pose_size"),
+    )
+    if not isinstance(real, str) or real not in ("double", "float"):
+        raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
+    if (
+        isinstance(peak, bool)
+        or not isinstance(peak, int | float | np.integer | np.floating)
+        or not (math.isfinite(peak) and peak > 0)
+    ):
+        raise ProblemError(f"peak: must be a finite number > 0 [A], got {peak!r}")
+    if isinstance(schedules, CommutationScheme) or not isinstance(schedules, list | tuple):
+        raise ProblemError(f"{field}: expected a list of schedules, got {schedules!r:.80}")
+    if not schedules:
+        raise ProblemError(f"{field}: expected at least one schedule, got an empty list")
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ProblemError(f"name: expected a C identifier as the file stem, got {name!r}")
+    corr = _check_correction(correction, n)
+    return n, m, p, corr
+
+
+def _schedule_parts(
+    model: EmittableModel,
+    schedules: Sequence[CoilSchedule],
+    parts: list[str],
+    field: str,
+    mp: str,
+    mt: CTarget,
+    sfx: str,
+    n: int,
+    m: int,
+    p: int,
+    peak: float,
+    correction: bool,
+) -> tuple[dict[int, str], dict[int, str], dict[int, str], list[str]]:
+    """Append each schedule's C to ``parts``; its function names and description.
+
+    Returns ``(funcs, batch, runs, what)`` keyed by ``n_active`` (:class:`CSource`).
+    Raises :class:`ProblemError` for a schedule that is out of range, given twice or
+    that cannot be emitted.
+    """
+    real = mt.real
+    funcs: dict[int, str] = {}
+    batch: dict[int, str] = {}
+    runs: dict[int, str] = {}
+    what: list[str] = []
+    for j, sch in enumerate(schedules):
+        a = sch.n_active if isinstance(sch, CoilSchedule) else None
+        if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= n:
+            raise ProblemError(f"{field}[{j}]: n_active must be 1..{n}, got {a!r}")
+        if a in funcs:
+            raise ProblemError(
+                f"{field}[{j}]: the {a}-coil schedule is given twice (each schedule names "
+                f"its C functions cb<n>_...)"
+            )
+        sp = f"cb{a}{sfx}"
+        st = CTarget(real, sp)
+        if isinstance(sch, CommutationScheme) and (sch.n_coils != n or sch.axis >= p):
+            raise ProblemError(
+                f"{field}[{j}]: expected a CommutationScheme of {n} coils along a pose index "
+                f"< {p}, got {sch!r:.80}"
+            )
+        sc = schedule_c(model, sch, st)
+        if sc is None:
+            raise ProblemError(
+                f"{field}[{j}]: expected a CommutationScheme, an EmittableSchedule or a "
+                f"schedule the model emits (emit_schedule_c), got {type(sch).__name__}"
+            )
+        funcs[a], batch[a], runs[a] = (f"{sp}_{k}" for k in ("commutate", "commutate_batch", "run"))
+        what.append(f"{sp}: {sc.describe}")
+        parts.append(_scheme_part(sp, mp, sc, a, n, m, p, mt, peak, correction))
+    return funcs, batch, runs, what
+
+
 def generate(
     model: EmittableModel,
     schedules: Sequence[CoilSchedule],
@@ -835,31 +955,7 @@ def generate(
         that is not finite and > 0, a malformed ``correction``, schedules that are not a
         list of distinct ``n_active`` or that cannot be emitted.
     """
-    if not isinstance(model, EmittableModel):
-        raise ProblemError(
-            f"model: expected an EmittableModel (effectiveness and emit_c), got "
-            f"{type(model).__name__}"
-        )
-    n, m, p = (
-        _positive_int(model.n_coils, "n_coils"),
-        _positive_int(model.n_dof, "n_dof"),
-        _positive_int(model.pose_size, "pose_size"),
-    )
-    if not isinstance(real, str) or real not in ("double", "float"):
-        raise ProblemError(f"real: expected 'double' or 'float', got {real!r}")
-    if (
-        isinstance(peak, bool)
-        or not isinstance(peak, int | float | np.integer | np.floating)
-        or not (math.isfinite(peak) and peak > 0)
-    ):
-        raise ProblemError(f"peak: must be a finite number > 0 [A], got {peak!r}")
-    if isinstance(schedules, CommutationScheme) or not isinstance(schedules, list | tuple):
-        raise ProblemError(f"{field}: expected a list of schedules, got {schedules!r:.80}")
-    if not schedules:
-        raise ProblemError(f"{field}: expected at least one schedule, got an empty list")
-    if not isinstance(name, str) or not name.isidentifier():
-        raise ProblemError(f"name: expected a C identifier as the file stem, got {name!r}")
-    corr = _check_correction(correction, n)
+    n, m, p, corr = _checked_inputs(model, schedules, peak, correction, real, name, field)
     sfx = "_f" if real == "float" else ""
     mp = f"cb_model{sfx}"
     mt = CTarget(real, mp)
@@ -874,35 +970,9 @@ def generate(
     ]
     if corr is not None:
         parts.append(mt.array(f"{mp}_gain", corr[0]) + "\n" + mt.array(f"{mp}_offset", corr[1]))
-    funcs: dict[int, str] = {}
-    batch: dict[int, str] = {}
-    runs: dict[int, str] = {}
-    what: list[str] = []
-    for j, sch in enumerate(schedules):
-        a = sch.n_active if isinstance(sch, CoilSchedule) else None
-        if isinstance(a, bool) or not isinstance(a, int) or not 1 <= a <= n:
-            raise ProblemError(f"{field}[{j}]: n_active must be 1..{n}, got {a!r}")
-        if a in funcs:
-            raise ProblemError(
-                f"{field}[{j}]: the {a}-coil schedule is given twice (each schedule names "
-                f"its C functions cb<n>_...)"
-            )
-        sp = f"cb{a}{sfx}"
-        st = CTarget(real, sp)
-        if isinstance(sch, CommutationScheme) and (sch.n_coils != n or sch.axis >= p):
-            raise ProblemError(
-                f"{field}[{j}]: expected a CommutationScheme of {n} coils along a pose index "
-                f"< {p}, got {sch!r:.80}"
-            )
-        sc = schedule_c(model, sch, st)
-        if sc is None:
-            raise ProblemError(
-                f"{field}[{j}]: expected a CommutationScheme, an EmittableSchedule or a "
-                f"schedule the model emits (emit_schedule_c), got {type(sch).__name__}"
-            )
-        funcs[a], batch[a], runs[a] = (f"{sp}_{k}" for k in ("commutate", "commutate_batch", "run"))
-        what.append(f"{sp}: {sc.describe}")
-        parts.append(_scheme_part(sp, mp, sc, a, n, m, p, mt, float(peak), corr is not None))
+    funcs, batch, runs, what = _schedule_parts(
+        model, schedules, parts, field, mp, mt, sfx, n, m, p, float(peak), corr is not None
+    )
     body = "\n".join(parts)
     digest = hashlib.sha256(body.encode()).hexdigest()[:16]
     guard = f"CB_{name.upper()}{sfx.upper()}_H"
