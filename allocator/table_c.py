@@ -22,16 +22,8 @@ def _c_array(name: str, values: FloatArray) -> str:
     return f"static const double {name}[{flat.size}] = {{\n    {body}\n}};"
 
 
-def c_header(tab: TableData, prefix: str) -> str:
-    """The header text of ``tab`` with the C identifier ``prefix`` (already checked).
-
-    Notes
-    -----
-    Longer than 80 lines because it is one C template: the emitted function reads top to
-    bottom as the C it writes, and splitting the f-string would scatter one C function
-    over several Python ones.
-    """
-    p = prefix
+def _data_c(tab: TableData, p: str) -> list[str]:
+    """The header's opening: the guard, the sizes, the codes and the data arrays."""
     n, m, na = tab.n_coils, tab.table.shape[-1], len(tab.axes)
     guard = f"{p.upper()}_H"
     parts = [
@@ -52,7 +44,12 @@ def c_header(tab: TableData, prefix: str) -> str:
     if tab.gain is not None and tab.offset is not None:
         parts.append(_c_array(f"{p}_gain", tab.gain))
         parts.append(_c_array(f"{p}_offset", tab.offset))
-    search = f"""
+    return parts
+
+
+def _locate_c(p: str) -> str:
+    """``<p>_locate``: the bisection for the cell of ``x`` and its fraction ``t``."""
+    return f"""
 static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
 {{
     int lo = 0, hi = k - 1, step;
@@ -66,13 +63,18 @@ static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
     return 0;
 }}
 """
-    parts.append(search)
+
+
+def _interpolation_c(tab: TableData, p: str) -> str:
+    """The body of ``<p>_currents`` up to ``out``: the wrench check, the cell and the
+    linear (one axis) or bilinear (two axes) interpolation of ``T w``."""
+    n, m, na = tab.n_coils, tab.table.shape[-1], len(tab.axes)
     k1 = f"{p.upper()}_K_{tab.axes[0].upper()}"
     big = "1.7976931348623157e308"
     finite_w = " || ".join(f"!(w[{r}] >= -{big} && w[{r}] <= {big})" for r in range(m))
     wcheck = f"    if ({finite_w}) return {p.upper()}_DOMAIN;\n"
     if na == 1:
-        body = f"""    int j0, c, r;
+        return f"""    int j0, c, r;
     double t0;
     double out[{n}];
 {wcheck}    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
@@ -84,7 +86,7 @@ static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
     }}"""
     else:
         k2 = f"{p.upper()}_K_{tab.axes[1].upper()}"
-        body = f"""    int j0, j1, c, r;
+        return f"""    int j0, j1, c, r;
     double t0, t1;
     double out[{n}];
 {wcheck}    if ({p}_locate({p}_bp_{tab.axes[0]}, {k1}, x[0], &j0, &t0)) return {p.upper()}_OUTSIDE;
@@ -99,6 +101,28 @@ static int {p}_locate(const double *bp, int k, double x, int *j, double *t)
         }}
         out[c] = s;
     }}"""
+
+
+def c_header(tab: TableData, prefix: str) -> str:
+    """The header text of ``tab`` with the C identifier ``prefix`` (already checked).
+
+    Parameters
+    ----------
+    tab : TableData
+        The table: its axes, breakpoints, ``T`` and the optional correction.
+    prefix : str
+        The C identifier that prefixes every name of the header.
+
+    Returns
+    -------
+    str
+        The header: the data, ``<prefix>_locate`` and ``<prefix>_currents``.
+    """
+    p = prefix
+    n, m, na = tab.n_coils, tab.table.shape[-1], len(tab.axes)
+    parts = _data_c(tab, p)
+    parts.append(_locate_c(p))
+    body = _interpolation_c(tab, p)
     if tab.gain is not None:
         finish = f"    for (c = 0; c < {n}; ++c) i[c] = (out[c] - {p}_offset[c]) / {p}_gain[c];"
     else:

@@ -42,15 +42,9 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
 
     Notes
     -----
-    Longer than 80 lines because it is one C template: the emitted function reads top to
-    bottom as the C it writes, and splitting the f-string would scatter one C function
-    over several Python ones.
+    The domain's C is :func:`_domain_c`, Γ's :func:`_gamma_c`.
     """
-    real, lit, pre = t.real, t.lit, t.prefix
-    sin, cos, exp, fabs = t.fn("sin"), t.fn("cos"), t.fn("exp"), t.fn("fabs")
-    k_, kz, kt, lam, kph, h = (float(v) for v in model._consts)
-    p = model.params
-    lim, half = float(p.max_rotation), 0.5 * float(p.array_side)
+    pre = t.prefix
     n = model.n_coils
     decls = "\n".join(
         [
@@ -62,7 +56,22 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
             t.array(f"{pre}_basis", model._basis),
         ]
     )
-    domain = f"""    /* 0 < pz <= pz_max (the field above the floor), |r| <= max_rotation, and the
+    domain = _domain_c(model, t)
+    gamma = _gamma_c(model, t)
+    about = (
+        f"PlanarModel, {n} coils (HPPA-like, first harmonic). pose = (px, py, pz [m], rx, ry, "
+        "rz [rad]), w = (Fx, Fy, Fz [N], Tx, Ty, Tz [N m]) about the centre of mass, world axes"
+    )
+    return ModelC(decls, domain, gamma, about)
+
+
+def _domain_c(model: Any, t: CTarget) -> str:
+    """The body of ``<prefix>_domain``: gap, rotation and lowest corner (:func:`planar_c`)."""
+    lit = t.lit
+    sin, cos, fabs = t.fn("sin"), t.fn("cos"), t.fn("fabs")
+    p = model.params
+    lim, half = float(p.max_rotation), 0.5 * float(p.array_side)
+    return f"""    /* 0 < pz <= pz_max (the field above the floor), |r| <= max_rotation, and the
        magnet face's lowest corner above the coil plane */
     if (!(pose[2] > 0 && pose[2] <= {lit(model.pz_max)})) return CB_DOMAIN;
     if (!({fabs}(pose[3]) <= {lit(lim)} && {fabs}(pose[4]) <= {lit(lim)}
@@ -71,7 +80,15 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
     if (!(pose[2] - {lit(half)} * ({fabs}({sin}(pose[4])) + {fabs}({cos}(pose[4]) * {sin}(pose[3]))) > 0))
         return CB_DOMAIN;
     return CB_OK;"""
-    gamma = f"""    const {real} px = pose[0], py = pose[1], pz = pose[2];
+
+
+def _gamma_c(model: Any, t: CTarget) -> str:
+    """The body of ``<prefix>_gamma``: the basis form at zero rotation, else steps 1-4 of
+    the model's docstring per coil (:func:`planar_c`)."""
+    real, lit, pre = t.real, t.lit, t.prefix
+    sin, cos, exp = t.fn("sin"), t.fn("cos"), t.fn("exp")
+    k_, kz, kt, lam, kph, h = (float(v) for v in model._consts)
+    return f"""    const {real} px = pose[0], py = pose[1], pz = pose[2];
     int j, r, q;
     if (pose[3] == 0 && pose[4] == 0 && pose[5] == 0) {{  /* R = I: the basis form */
         const {real} amp = {exp}({lit(-lam)} * pz), arm = pz + {lit(h)};
@@ -130,11 +147,6 @@ def planar_c(model: Any, t: CTarget) -> ModelC:
         }}
     }}
     return CB_OK;"""
-    about = (
-        f"PlanarModel, {n} coils (HPPA-like, first harmonic). pose = (px, py, pz [m], rx, ry, "
-        "rz [rad]), w = (Fx, Fy, Fz [N], Tx, Ty, Tz [N m]) about the centre of mass, world axes"
-    )
-    return ModelC(decls, domain, gamma, about)
 
 
 def _largest_gap(schedule: Any) -> float:
@@ -156,48 +168,17 @@ def _largest_gap(schedule: Any) -> float:
     return float(np.array(lo, dtype=np.int64).view(np.float64))
 
 
-def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
-    """The C of :class:`~plants.maglev.planar.schedule.PlanarSchedule` (an
-    :class:`allocator.emit.ScheduleC`): the raised cosine of every coil over the footprint,
-    the coils with d > 0 in index order padded with the lowest-numbered others, the stroke,
-    and its rank test σ_min(S Γ D^½) >= sigma_floor as the Cholesky factorisation of
-    S Γ D Γᵀ S − floor² I (CB_SINGULAR where it fails: the Python test's first step; at
-    σ_min within rounding of the floor the Python path's eigenvalue decides).
-
-    Parameters
-    ----------
-    schedule : PlanarSchedule
-
-    t : CTarget
-        The real type of the C.
-
-    Returns
-    -------
-    ScheduleC
-
-    Notes
-    -----
-    Longer than 80 lines because it is one C template: the emitted function reads top to
-    bottom as the C it writes, and splitting the f-string would scatter one C function
-    over several Python ones.
-    """
+def _active_c(schedule: Any, t: CTarget, MAX_GAP: float) -> str:
+    """The body of ``<prefix>_active``: the stroke, the raised cosine of every coil and
+    the active set in index order padded with weight-0 coils (:func:`planar_schedule_c`)."""
     real, lit, pre = t.real, t.lit, t.prefix
-    MAX_GAP = _largest_gap(schedule)
-    cos, fabs, sqrt = t.fn("cos"), t.fn("fabs"), t.fn("sqrt")
+    cos, fabs = t.fn("cos"), t.fn("fabs")
     model = schedule.model
     p = schedule.params
     n, a = model.n_coils, schedule.n_active
     (x0, x1), (y0, y1) = schedule.stroke
     lim, ramp = float(p.max_rotation), float(p.ramp)
-    decls = "\n".join(
-        [
-            t.array(f"{pre}_cx", model.coil_positions[:, 0]),
-            t.array(f"{pre}_cy", model.coil_positions[:, 1]),
-            t.array(f"{pre}_hx", schedule._hx),
-            t.array(f"{pre}_hy", schedule._hy),
-        ]
-    )
-    active = f"""    const {real} px = pose[0], py = pose[1], pz = pose[2];
+    return f"""    const {real} px = pose[0], py = pose[1], pz = pose[2];
     {real} dall[{n}], r00 = 1, r01 = 0, r10 = 0, r11 = 1, r20 = 0, r21 = 0;
     int k, on = 0, off;
     if (!(px >= {lit(x0)} && px <= {lit(x1)} && py >= {lit(y0)} && py <= {lit(y1)}
@@ -237,8 +218,15 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
         }}
     }}
     return CB_OK;"""
+
+
+def _rank_check_c(schedule: Any, t: CTarget) -> str:
+    """The body of ``<prefix>_check``: σ_min(S Γ D^½) >= sigma_floor as a Cholesky
+    factorisation (:func:`planar_schedule_c`)."""
+    real, lit = t.real, t.lit
+    sqrt = t.fn("sqrt")
     scale = [float(v) for v in schedule._scale]
-    check = f"""    /* sigma_min(S Γ D^½) >= floor  <=>  S Γ D Γᵀ S − floor² I is positive definite */
+    return f"""    /* sigma_min(S Γ D^½) >= floor  <=>  S Γ D Γᵀ S − floor² I is positive definite */
     static const {real} sc[6] = {{{", ".join(lit(v) for v in scale)}}};
     {real} m[36], s;
     int r, c, q;
@@ -258,6 +246,48 @@ def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
         }}
     }}
     return CB_OK;"""
+
+
+def planar_schedule_c(schedule: Any, t: CTarget) -> ScheduleC:
+    """The C of :class:`~plants.maglev.planar.schedule.PlanarSchedule` (an
+    :class:`allocator.emit.ScheduleC`): the raised cosine of every coil over the footprint,
+    the coils with d > 0 in index order padded with the lowest-numbered others, the stroke,
+    and its rank test σ_min(S Γ D^½) >= sigma_floor as the Cholesky factorisation of
+    S Γ D Γᵀ S − floor² I (CB_SINGULAR where it fails: the Python test's first step; at
+    σ_min within rounding of the floor the Python path's eigenvalue decides).
+
+    Parameters
+    ----------
+    schedule : PlanarSchedule
+
+    t : CTarget
+        The real type of the C.
+
+    Returns
+    -------
+    ScheduleC
+
+    Notes
+    -----
+    The active set's C is :func:`_active_c`, the rank test's :func:`_rank_check_c`.
+    """
+    pre = t.prefix
+    MAX_GAP = _largest_gap(schedule)
+    model = schedule.model
+    p = schedule.params
+    n, a = model.n_coils, schedule.n_active
+    (x0, x1), (y0, y1) = schedule.stroke
+    lim = float(p.max_rotation)
+    decls = "\n".join(
+        [
+            t.array(f"{pre}_cx", model.coil_positions[:, 0]),
+            t.array(f"{pre}_cy", model.coil_positions[:, 1]),
+            t.array(f"{pre}_hx", schedule._hx),
+            t.array(f"{pre}_hy", schedule._hy),
+        ]
+    )
+    active = _active_c(schedule, t, MAX_GAP)
+    check = _rank_check_c(schedule, t)
     what = (
         f"PlanarSchedule: {a} active coils of {n} (raised cosine over the footprint, padded "
         f"with weight-0 coils), stroke px [{x0!r}, {x1!r}] m, py [{y0!r}, {y1!r}] m, "
