@@ -164,6 +164,42 @@ def pid_gains(j: float, bandwidth_hz: float) -> tuple[float, float, float]:
     return kp, kp * wb / 10.0, 3.0 * kp / wb
 
 
+def _checked_args(
+    plant: TrueMaglevActuator,
+    model: LinearMaglevActuator,
+    setpoint: Setpoint,
+    settings: ControllerSettings | None,
+    settle: float,
+) -> tuple[ControllerSettings, float]:
+    """:func:`simulate`'s arguments checked: its settings (the default if None) and
+    ``settle`` as a float; a setpoint not sampled at ``1/sample_rate`` refused."""
+    check_instance(plant, TrueMaglevActuator, "plant")
+    check_instance(model, LinearMaglevActuator, "model")
+    check_instance(setpoint, Setpoint, "setpoint")
+    if settings is not None:
+        check_instance(settings, ControllerSettings, "settings")
+    settle = as_scalar(settle, "settle")
+    cfg = settings if settings is not None else ControllerSettings()
+    p = plant.params.base
+    dt = 1.0 / p.sample_rate
+    if setpoint.t.size < 2 or abs(float(setpoint.t[1] - setpoint.t[0]) - dt) > 1e-12:
+        raise ProblemError(
+            f"setpoint.t: sample time must be 1/sample_rate = {dt} s, "
+            f"got {float(setpoint.t[1] - setpoint.t[0]) if setpoint.t.size > 1 else None}"
+        )
+    return cfg, settle
+
+
+def _check_in_stroke(xc: float, lo: float, hi: float, n_active: int, t: float) -> None:
+    """Raise :class:`OutOfStroke` unless the commutation position ``xc`` [m] is in
+    ``[lo, hi]`` (at time ``t`` [s])."""
+    if not lo <= xc <= hi:
+        raise OutOfStroke(
+            f"px: the translator left the {n_active}-coil stroke at t = {t:.4g} s "
+            f"({xc * 1e3:.4g} mm; stroke [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm)"
+        )
+
+
 def simulate(
     plant: TrueMaglevActuator,
     model: LinearMaglevActuator,
@@ -214,20 +250,9 @@ def simulate(
         A setpoint sampled at another rate, a negative ``settle``, or a plan that does not
         match the scheme.
     """
-    check_instance(plant, TrueMaglevActuator, "plant")
-    check_instance(model, LinearMaglevActuator, "model")
-    check_instance(setpoint, Setpoint, "setpoint")
-    if settings is not None:
-        check_instance(settings, ControllerSettings, "settings")
-    settle = as_scalar(settle, "settle")
-    cfg = settings if settings is not None else ControllerSettings()
+    cfg, settle = _checked_args(plant, model, setpoint, settings, settle)
     p = plant.params.base
     dt = 1.0 / p.sample_rate
-    if setpoint.t.size < 2 or abs(float(setpoint.t[1] - setpoint.t[0]) - dt) > 1e-12:
-        raise ProblemError(
-            f"setpoint.t: sample time must be 1/sample_rate = {dt} s, "
-            f"got {float(setpoint.t[1] - setpoint.t[0]) if setpoint.t.size > 1 else None}"
-        )
     plan, scheme = _plan_for(model, n_active, plan, offset_correction)
     setpoint.check_stroke(scheme)
     loops = CurrentLoops(p, dt)
@@ -264,11 +289,7 @@ def simulate(
         if kk >= 0:
             w[0] += m_diag[0] * a_ff[k]
         xc = float(pose[0] + vel[0] * lead) if cfg.delay_compensation else float(pose[0])
-        if not lo <= xc <= hi:
-            raise OutOfStroke(
-                f"px: the translator left the {n_active}-coil stroke at t = {setpoint.t[k]:.4g} s "
-                f"({xc * 1e3:.4g} mm; stroke [{lo * 1e3:.4g}, {hi * 1e3:.4g}] mm)"
-            )
+        _check_in_stroke(xc, lo, hi, n_active, float(setpoint.t[k]))
         i_new = _commanded(plan, w, np.array((xc, float(pose[1]), float(pose[2]))))
         if cfg.delay_samples == 0:
             i_applied = i_new

@@ -37,10 +37,11 @@ from allocator.commutation import CoilSchedule
 
 from ..._checks import as_count, as_flag, as_scalar, check_instance
 from ..control import pid_gains
-from ..dynamics import CurrentLoops
+from ..dynamics import CurrentLoops, StepResult
 from ..true_setpoints import move
 from .actuator import PlanarMaglevActuator
 from .dynamics import RigidBody6
+from .params import PlanarParameters
 from .true import TruePlanarActuator, rotation
 
 __all__ = [
@@ -395,6 +396,92 @@ def _com(pose: FloatArray, h: float) -> FloatArray:
     return np.concatenate([pose[:3] + r[:, 2] * h, pose[3:]])
 
 
+def _checked_args(
+    plant: TruePlanarActuator,
+    model: PlanarMaglevActuator,
+    reference: PlanarReference,
+    settings: LoopSettings | None,
+    settle: float,
+) -> tuple[LoopSettings, float]:
+    """:func:`simulate_planar`'s arguments checked: its settings (the default if None)
+    and ``settle`` as a float."""
+    check_instance(plant, TruePlanarActuator, "plant")
+    check_instance(model, PlanarMaglevActuator, "model")
+    check_instance(reference, PlanarReference, "reference")
+    cfg = settings if settings is not None else LoopSettings()
+    check_instance(cfg, LoopSettings, "settings")
+    settle = as_scalar(settle, "settle")
+    return cfg, settle
+
+
+def _measure(
+    q: FloatArray, noise: FloatArray, quant: FloatArray, rng: np.random.Generator
+) -> FloatArray:
+    """The sensors' reading of the true pose ``q`` (6,): noise, then quantisation.
+
+    :math:`q + \\sigma\\varepsilon` (``noise`` σ, ``rng``'s standard normal ε) rounded to
+    each sensor's resolution ``quant`` where > 0.
+    """
+    m = q + noise * rng.standard_normal(6)
+    return np.where(quant > 0, np.round(m / np.where(quant > 0, quant, 1.0)) * quant, m)
+
+
+def _plant_step(
+    plant: TruePlanarActuator,
+    body: RigidBody6,
+    loops: CurrentLoops,
+    i_applied: FloatArray,
+    enabled: FloatArray,
+    failure: CoilFailure | None,
+    dt: float,
+) -> tuple[StepResult, FloatArray]:
+    """One sample of the plant: the current loops on Γ at the mid-sample pose, a failed
+    coil held open, the body advanced; the loops' step and the impulse Γ q1 [N s, N m s]."""
+    mid = body.mid_pose(dt)
+    gam = plant.effectiveness(mid)
+    step = loops.step(plant.amplifier(i_applied) * enabled, gam.T @ body.twist())
+    if failure is not None and enabled[failure.coil] == 0.0:
+        # an amplifier switched off leaves its coil open: no current from then on
+        loops.i[failure.coil] = loops.xi[failure.coil] = 0.0
+        step.q1[failure.coil] = step.q2[failure.coil] = 0.0
+    q1 = gam @ step.q1
+    q2 = gam[:3] @ step.q2
+    body.step(q1, q2, dt)
+    return step, q1
+
+
+def _planar_run(
+    reference: PlanarReference,
+    ref_com: FloatArray,
+    out: dict[str, FloatArray],
+    out_cmd: FloatArray,
+    out_new: FloatArray,
+    out_i: FloatArray,
+    out_v: FloatArray,
+    saturated: int,
+    p: PlanarParameters,
+) -> PlanarRun:
+    """The :class:`PlanarRun` of :func:`simulate_planar`'s recorded samples."""
+    return PlanarRun(
+        t=reference.t,
+        reference=ref_com,
+        com=out["com"],
+        pose=out["pose"],
+        commanded=out_cmd,
+        computed=out_new,
+        currents=out_i,
+        v_peak=out_v,
+        wrench_demand=out["wd"],
+        wrench_true=out["wt"],
+        measured=out["meas"],
+        saturated_samples=saturated,
+        top_speed=reference.top_speed,
+        move_end=reference.move_end,
+        supply_voltage=p.supply_voltage,
+        resistance=p.resistance,
+    )
+
+
 def simulate_planar(
     plant: TruePlanarActuator,
     model: PlanarMaglevActuator,
@@ -430,12 +517,7 @@ def simulate_planar(
     OutOfStroke
         If the translator leaves the stroke (from the plan).
     """
-    check_instance(plant, TruePlanarActuator, "plant")
-    check_instance(model, PlanarMaglevActuator, "model")
-    check_instance(reference, PlanarReference, "reference")
-    cfg = settings if settings is not None else LoopSettings()
-    check_instance(cfg, LoopSettings, "settings")
-    settle = as_scalar(settle, "settle")
+    cfg, settle = _checked_args(plant, model, reference, settings, settle)
     p = plant.params.base
     dt = 1.0 / p.sample_rate
     schedule = MaskedSchedule(model.schedule())
@@ -469,22 +551,6 @@ def simulate_planar(
     saturated = 0
     enabled = np.ones(nc)
 
-    def measure(q: FloatArray) -> FloatArray:
-        """The sensors' reading of the true pose ``q`` (6,): noise, then quantisation.
-
-        Parameters
-        ----------
-        q : ndarray, shape (6,)
-            The true pose [m, rad].
-
-        Returns
-        -------
-        ndarray, shape (6,)
-            :math:`q + \\sigma\\varepsilon` rounded to each sensor's resolution (where > 0).
-        """
-        m = q + noise * rng.standard_normal(6)
-        return np.where(quant > 0, np.round(m / np.where(quant > 0, quant, 1.0)) * quant, m)
-
     for kk in range(-pre, n):
         k = max(kk, 0)
         t_now = float(reference.t[k]) if kk >= 0 else -math.inf
@@ -492,7 +558,7 @@ def simulate_planar(
             enabled[failure.coil] = 0.0
             schedule.mask[failure.coil] = 0.0
         true_com, true_pose = body.com_pose(), body.pose()
-        meas = measure(true_pose)
+        meas = _measure(true_pose, noise, quant, rng)
         com_m = _com(meas, h)
         vel = np.zeros(6) if prev is None else (com_m - prev) / dt
         prev = com_m
@@ -507,16 +573,7 @@ def simulate_planar(
         i_new = plan.step(w, pc).currents
         if cfg.delay_samples == 0:
             i_applied = i_new
-        mid = body.mid_pose(dt)
-        gam = plant.effectiveness(mid)
-        step = loops.step(plant.amplifier(i_applied) * enabled, gam.T @ body.twist())
-        if failure is not None and enabled[failure.coil] == 0.0:
-            # an amplifier switched off leaves its coil open: no current from then on
-            loops.i[failure.coil] = loops.xi[failure.coil] = 0.0
-            step.q1[failure.coil] = step.q2[failure.coil] = 0.0
-        q1 = gam @ step.q1
-        q2 = gam[:3] @ step.q2
-        body.step(q1, q2, dt)
+        step, q1 = _plant_step(plant, body, loops, i_applied, enabled, failure, dt)
         if kk >= 0:
             saturated += int(step.saturated)
             out["com"][k], out["pose"][k] = true_com, true_pose
@@ -524,21 +581,4 @@ def simulate_planar(
             out_cmd[k], out_i[k], out_v[k] = i_applied, loops.i, step.v_peak
             out_new[k] = i_new
         i_applied = i_new
-    return PlanarRun(
-        t=reference.t,
-        reference=ref_com,
-        com=out["com"],
-        pose=out["pose"],
-        commanded=out_cmd,
-        computed=out_new,
-        currents=out_i,
-        v_peak=out_v,
-        wrench_demand=out["wd"],
-        wrench_true=out["wt"],
-        measured=out["meas"],
-        saturated_samples=saturated,
-        top_speed=reference.top_speed,
-        move_end=reference.move_end,
-        supply_voltage=p.supply_voltage,
-        resistance=p.resistance,
-    )
+    return _planar_run(reference, ref_com, out, out_cmd, out_new, out_i, out_v, saturated, p)
