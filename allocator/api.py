@@ -188,6 +188,61 @@ class Allocator:
                     )
         return self._backend.solve(problem, mode=self.mode, gamma=self.gamma)
 
+    def _solve_special(
+        self,
+        effectiveness: FloatArray,
+        wrench: FloatArray,
+        weights: FloatArray,
+        lower: FloatArray | None,
+        upper: FloatArray | None,
+        priority_weights: FloatArray | None,
+    ) -> AllocationResult:
+        """:meth:`solve_arrays` of an objective other than the loss or of
+        ``mode="direction"``: the full problem validated, then :meth:`solve`."""
+        # the objectives' engine validates the whole problem (no per-sample shortcut)
+        given = not (lower is None and upper is None)
+        return self.solve(
+            AllocationProblem(
+                effectiveness,
+                wrench,
+                weights,
+                Limits(lower, upper) if given else None,
+                priority_weights,
+            )
+        )
+
+    def _bounds(
+        self, lower: FloatArray | None, upper: FloatArray | None, n: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """The bounds of :meth:`solve_arrays` as float64 arrays (cached ±inf where None)."""
+        if lower is None or upper is None:
+            inf = self._unbounded.get(n)
+            if inf is None:
+                inf = (np.full(n, -np.inf), np.full(n, np.inf))
+                self._unbounded[n] = inf
+            lo = inf[0] if lower is None else _as_f64(lower, "lower")
+            hi = inf[1] if upper is None else _as_f64(upper, "upper")
+        else:
+            lo = _as_f64(lower, "lower")
+            hi = _as_f64(upper, "upper")
+        return lo, hi
+
+    def _priority(self, priority_weights: FloatArray | None, m: int) -> FloatArray | None:
+        """The checked priority weights of :meth:`solve_arrays` (None for S = I)."""
+        if priority_weights is None:
+            s = self._ones.get(m)
+            if s is None:
+                s = np.ones(m)
+                self._ones[m] = s
+            s_arg = None
+        else:
+            s = _as_f64(priority_weights, "priority_weights")
+            fault = priority_fault(s, m) if s.ndim == 1 else f"got shape {s.shape}"
+            if fault is not None:
+                raise ProblemError(f"priority_weights: {fault}")
+            s_arg = s
+        return s_arg
+
     def solve_arrays(
         self,
         effectiveness: FloatArray,
@@ -253,16 +308,8 @@ class Allocator:
             A check above fails (the message names the field).
         """
         if self._special:
-            # the objectives' engine validates the whole problem (no per-sample shortcut)
-            given = not (lower is None and upper is None)
-            return self.solve(
-                AllocationProblem(
-                    effectiveness,
-                    wrench,
-                    weights,
-                    Limits(lower, upper) if given else None,
-                    priority_weights,
-                )
+            return self._solve_special(
+                effectiveness, wrench, weights, lower, upper, priority_weights
             )
         t0 = _perf()
         gam = _as_f64(effectiveness, "effectiveness")
@@ -292,31 +339,10 @@ class Allocator:
                 f"effectiveness/wrench/weights: shapes {gam.shape}, {w.shape}, {d.shape} "
                 "do not fit (m, n), (m,), (n,)"
             )
-        if lower is None or upper is None:
-            n = shape[1]
-            inf = self._unbounded.get(n)
-            if inf is None:
-                inf = (np.full(n, -np.inf), np.full(n, np.inf))
-                self._unbounded[n] = inf
-            lo = inf[0] if lower is None else _as_f64(lower, "lower")
-            hi = inf[1] if upper is None else _as_f64(upper, "upper")
-        else:
-            lo = _as_f64(lower, "lower")
-            hi = _as_f64(upper, "upper")
+        lo, hi = self._bounds(lower, upper, shape[1])
         if lo.shape != d.shape or hi.shape != d.shape:
             raise ProblemError(f"lower/upper: expected shape {d.shape}, got {lo.shape}, {hi.shape}")
-        if priority_weights is None:
-            s = self._ones.get(shape[0])
-            if s is None:
-                s = np.ones(shape[0])
-                self._ones[shape[0]] = s
-            s_arg = None
-        else:
-            s = _as_f64(priority_weights, "priority_weights")
-            fault = priority_fault(s, shape[0]) if s.ndim == 1 else f"got shape {s.shape}"
-            if fault is not None:
-                raise ProblemError(f"priority_weights: {fault}")
-            s_arg = s
+        s_arg = self._priority(priority_weights, shape[0])
         qp = self._qp
         if qp is None:
             if check:
