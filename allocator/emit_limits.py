@@ -32,6 +32,10 @@ Python backend runs). One DAQP workspace per problem size is set up once by
 :c:func:`cbl_init` (the only call that allocates); :c:func:`cbl_step` updates and solves
 them in place, allocation-free, with DAQP's working set reset on every update as the
 Python backend does. docs/export.md has the wiring and the worst case.
+
+The C template is :mod:`allocator._constrained_template`, the build and the allocation
+counter :mod:`allocator._constrained_build`, the ctypes wrapper
+:mod:`allocator._constrained_compiled`; every name is re-exported here.
 """
 
 from __future__ import annotations
