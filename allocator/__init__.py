@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from .api import Allocator, allocate
 from .backends import available_backends, register_backend
-from .backends.closed_form import allocate_batch
+from .backends.closed_form_batch import allocate_batch
 from .commutation import (
     CoilSchedule,
     CommutationScheme,
