@@ -25,38 +25,35 @@ and, without limits, solves eq. 16 vectorised; with limits it runs exactly the s
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any, cast
+from typing import cast
 
 import numpy as np
 
+from ._plan_bounds import _Bounds
 from ._plan_checks import (
     check_active,
-    check_active_one,
     check_commands,
     check_contains,
     check_correction,
-    check_flag,
     check_gamma,
     check_model,
     check_overflow,
     check_schedule,
-    float_list,
-    float_pose,
     gamma_columns,
     pose_error,
     samples,
     vector,
 )
+from ._plan_kernel import _COMPILED_MIN, _KernelPolicy
+from ._plan_solve import _Solve
+from ._plan_step import _OnePose
 from .api import Allocator
 from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL, wrench_met_many
-from .backends._objectives import check_objective, check_support, thermal_resistance
-from .backends._objectives import solve_arrays as solve_objective_arrays
 from .backends._qp import QpBackend
-from .backends.closed_form import currents_and_error, met_unbounded, min_norm, solve_one, verdict
+from .backends.closed_form import currents_and_error, min_norm
 from .commutation import (
     CoilSchedule,
     DescribesMiss,
@@ -65,44 +62,23 @@ from .commutation import (
     ScalarSchedule,
     Stroke,
 )
-from .emit import KernelModel
-from .errors import OutOfStroke, ProblemError, UnsupportedLimit, UnsupportedObjective
-from .limits import WINDOW_RTOL, Amplifier, check_window, rl_step, slew_bounds, window_of
+from .errors import OutOfStroke, ProblemError, UnsupportedObjective
+from .limits import Amplifier
 from .path import PathResult
 from .problem import AllocationProblem, Limits, check_priority
-from .result import AllocationResult, Status
-
-if TYPE_CHECKING:
-    from .emit import ClosedFormKernel
+from .result import AllocationResult
 
 __all__ = ["Plan"]
 
 _perf = time.perf_counter
 _build = AllocationResult.build
-_sample = AllocationResult._sample
 _EMPTY: list[int] = []
 _INF = float("inf")
-_RTOL = CLOSED_FORM_WRENCH_RTOL
-_NDARRAY = np.ndarray
-_F64 = np.dtype(np.float64)
 #: Samples per block of the vectorised closed form (its working set stays in cache).
 _BLOCK = 4096
-#: Samples from which an unbounded closed-form :meth:`Plan.run` takes the model's compiled
-#: kernel when it offers one (below, the numpy path costs less than the call).
-_COMPILED_MIN = 1024
-#: Samples a plan runs through the numpy path before it builds a kernel that is not built
-#: yet: the rent-or-buy rule. Measured here, a compile takes 0.27-0.37 s and numpy about
-#: 2.2 µs a sample (2²⁰ samples in 2.3 s), so 2¹⁷ samples (~0.3 s of numpy) cost about
-#: one compile: a plan never spends more than twice the best choice in hindsight, and a
-#: plan used briefly (one build of a tolerance sweep, a few thousand samples) never waits
-#: for the compiler.
-_COMPILE_AFTER = 2**17
-#: Checked coil sets a plan remembers for :meth:`Plan.step` (a raised-cosine scheme has
-#: at most ``n_coils`` of them; a 2-D schedule more).
-_SETS = 4096
 
 
-class Plan:
+class Plan(_KernelPolicy, _OnePose, _Bounds, _Solve):
     """Commutation of one model with one coil schedule and one backend.
 
     Parameters
@@ -218,64 +194,6 @@ class Plan:
         # an unbounded closed-form 3-DOF sample: solve_one on floats
         self._free3 = self._scalar and not self._bounded and self._qp is None and m == 3
 
-    # ---- construction checks -------------------------------------------------------------
-    def _check_limits(
-        self, limits: Limits | None, n: int
-    ) -> tuple[FloatArray | None, FloatArray | None, tuple[FloatArray, float] | None]:
-        if limits is None:
-            return None, None, None
-        if not isinstance(limits, Limits):
-            raise ProblemError(f"limits: expected allocator.Limits, got {type(limits).__name__}")
-        lo, hi = limits.box(n)
-        bad = (lo > 0.0) | (hi < 0.0)
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise ProblemError(
-                f"limits: coil {k} has bounds [{lo[k]}, {hi[k]}] that exclude 0, but a coil "
-                "outside the active set carries 0"
-            )
-        power = None
-        if limits.max_power is not None:
-            if self._qp is None or not self._qp.cones:
-                raise UnsupportedLimit(
-                    f"limits.max_power: backend {self.backend!r} cannot take the ohmic-power "
-                    "cone Σ R_k i_k² ≤ P_max; use 'clarabel' or 'cvxpy'"
-                )
-            r = np.broadcast_to(np.asarray(limits.resistance, dtype=np.float64), (n,))
-            power = (np.array(r), float(limits.max_power))
-        return lo, hi, power
-
-    def _check_amplifier(self, amp: Amplifier, n: int, dt: float | None) -> None:
-        if not isinstance(amp, Amplifier):
-            raise ProblemError(f"amplifier: expected allocator.limits.Amplifier, got {amp!r}")
-        vals = {}
-        for name, arr in (
-            ("peak_current", amp.peak_current),
-            ("supply_voltage", amp.supply_voltage),
-            ("resistance", amp.resistance),
-            ("inductance", amp.inductance),
-        ):
-            if arr.ndim == 1 and arr.shape != (n,):
-                raise ProblemError(
-                    f"amplifier.{name}: expected a scalar or {n} entries, got shape {arr.shape}"
-                )
-            vals[name] = np.broadcast_to(arr, (n,)).astype(np.float64)
-        self._peak = vals["peak_current"]
-        # every peak finite: d·peak is 0 at d = 0 without the inf·0 guard of _box
-        self._peak_finite = bool(np.isfinite(self._peak).all())
-        if dt is None:
-            return
-        if isinstance(dt, bool) or not isinstance(dt, int | float | np.floating | np.integer):
-            raise ProblemError(f"dt: expected a sample time in s, got {dt!r}")
-        if not (np.isfinite(dt) and dt > 0):
-            raise ProblemError(f"dt: must be finite and > 0, got {dt}")
-        self.dt = float(dt)
-        self._a, self._g = rl_step(vals["resistance"], vals["inductance"], self.dt)
-        self._gv = self._g * vals["supply_voltage"]
-        # the window's width 2gV and the round-off it may lose (limits.check_window)
-        self._gv2 = 2.0 * self._gv
-        self._gv_tol = WINDOW_RTOL * self._gv2
-
     # ---- state ---------------------------------------------------------------------------
     @property
     def previous(self) -> FloatArray | None:
@@ -297,39 +215,6 @@ class Plan:
             ``currents`` of another shape or not finite.
         """
         self._prev = None if currents is None else vector(currents, "currents", self.n_coils)
-
-    @property
-    def compiled(self) -> bool | None:
-        """Whether :meth:`run` may take the model's compiled kernel.
-
-        ``None`` (default): a kernel already built (in the user cache) is taken from the
-        first unbounded closed-form run of 1024 samples or more; one not built yet is
-        built once this plan has run 2¹⁷ samples through numpy (about what a compile
-        costs), so a plan used briefly never waits for the compiler. ``True``: built at
-        the first such run. ``False``: always the numpy path, whose results do not depend
-        on a compiler or the cache, to the last bit. The two paths agree to ~1e-15.
-
-        :meth:`step` of an unbounded closed-form 3-DOF plan takes the kernel's one-sample
-        call (``step_into``) once the plan holds the kernel: with ``True`` built at the
-        first step; with ``None`` the one a :meth:`run` took, else one already in the
-        cache, looked up once after 1024 steps (a step never compiles under ``None``).
-        """
-        return self._compiled
-
-    @compiled.setter
-    def compiled(self, value: bool | None) -> None:
-        if value is not None and not isinstance(value, bool):
-            raise ProblemError(f"compiled: expected True, False or None, got {value!r}")
-        self._compiled = value
-        self._reset_kernel()
-
-    def _reset_kernel(self) -> None:
-        self._kernel: ClosedFormKernel | None = None  # the model's compiled closed form
-        self._kernel_final = self._compiled is False
-        self._kernel_checked = False  # the cache has been looked at (without building)
-        self._cold = 0  # samples run through numpy while no kernel was built
-        self._k1: Any = None  # the kernel's one-sample step_into, once the plan holds it
-        self._steps = 0  # steps taken while the plan holds no kernel (the cache lookup)
 
     @property
     def stroke(self) -> Stroke:
@@ -365,57 +250,7 @@ class Plan:
             return gamma_columns(cols, coils.shape[0], self.n_dof)
         return self._gamma(pv.reshape(1, -1), coils[None, :])[0]
 
-    def _active_one(self, answer: Any) -> tuple[tuple[int, ...], list[float]]:
-        """``schedule.active_at``'s answer, checked in full; its coil set remembered."""
-        try:
-            coils, d = answer
-        except (TypeError, ValueError):
-            raise ProblemError(
-                f"schedule.active_at: expected (coils, weights), got {type(answer).__name__}"
-            ) from None
-        c_ok, d_ok = check_active_one(coils, d, self.n_active, self.n_coils)
-        known = self._sets
-        if len(known) >= _SETS:
-            known.clear()
-        known[c_ok] = c_ok
-        return c_ok, d_ok
-
-    def _box(
-        self, coils: IntArray | slice, d: FloatArray
-    ) -> tuple[FloatArray | None, FloatArray | None]:
-        """The limits box met with the weighted peak box, of ``coils`` (the one copy)."""
-        lo = None if self._lo is None else self._lo[coils]
-        hi = None if self._hi is None else self._hi[coils]
-        if self._peak is None:
-            return lo, hi
-        if self._peak_finite:
-            cap = d * self._peak[coils]
-        else:
-            with np.errstate(invalid="ignore"):  # inf·0 at d = 0 is 0, as peak_limits has it
-                cap = np.where(d == 0.0, 0.0, d * self._peak[coils])
-        if lo is None or hi is None:
-            return -cap, cap
-        return np.maximum(lo, -cap), np.minimum(hi, cap)
-
     # ---- one sample ----------------------------------------------------------------------
-    def _objective_of(
-        self, objective: str | None, temperatures: object
-    ) -> tuple[str, FloatArray | None] | None:
-        """``None`` for the default least-loss path, else the objective and
-        :math:`R_k(T_k)` [Ω] of all coils (``"thermal"``)."""
-        obj = self.objective if objective is None else check_objective(objective)
-        if obj == "loss" and self.mode != "direction" and temperatures is None:
-            return None
-        check_support(self.allocator.backend, obj, self.mode)
-        if obj != "thermal":
-            if temperatures is not None:
-                raise ProblemError(
-                    f"temperatures: only objective='thermal' uses them (objective={obj!r})"
-                )
-            return obj, None
-        res = None if self.limits is None else self.limits.resistance
-        return obj, thermal_resistance(res, temperatures, self.n_coils)
-
     def step(
         self,
         wrench: object,
@@ -491,137 +326,7 @@ class Plan:
                 res = self._step_compiled(k1, wrench, pose, t0)
                 if res is not None:
                     return res
-        # one-pose forms: Python floats until the currents (see the Notes)
-        wl = float_list(wrench, self.n_dof)
-        if wl is None:  # not float64 (m,) or m floats, all finite: the full check
-            wl = vector(wrench, "wrench", self.n_dof).tolist()
-        pt = float_pose(pose, self.pose_size)
-        if pt is None:
-            pt = tuple(vector(pose, "pose", self.pose_size).tolist())
-        inside = self._ps.contains_at(pt)
-        if inside is not True and not check_flag(inside, "schedule.contains_at"):
-            self._locate(np.array([pt]))  # raises OutOfStroke with the schedule's message
-            raise ProblemError(
-                f"schedule.contains_at: says pose {list(pt)} is outside, "
-                "schedule.contains says inside"
-            )
-        # the schedule's answer: a coil set seen before is found in a table of checked
-        # sets (one lookup; the table's tuple is used, so only checked integers index the
-        # currents); the weights take a min, a max and a sum (NaN fails the sum)
-        answer = self._ps.active_at(pt)
-        c_t = None
-        try:
-            c_in, d_l = answer
-            c_t = self._sets.get(c_in)
-            if c_t is not None:
-                tot = sum(d_l)
-                if (
-                    len(d_l) != self.n_active
-                    or not (0.0 <= min(d_l) and max(d_l) <= 1.0 and tot == tot)
-                    or isinstance(tot, complex)
-                ):
-                    c_t = None
-        except (TypeError, ValueError):  # not two sequences, or not numbers: named below
-            c_t = None
-        if c_t is None:
-            c_t, d_l = self._active_one(answer)
-        cols = self._pm.effectiveness_at(pt, c_t)
-        if self._free3:
-            try:
-                i = solve_one(cols, d_l, wl)
-            except (TypeError, ValueError):  # not a columns of 3 numbers: named below
-                gamma_columns(cols, len(c_t), 3)
-                raise
-            if i is not None and type(i[0]) is float:  # complex Γ: named below
-                cur_l = [0.0] * self.n_coils
-                for k, v in zip(c_t, i, strict=True):
-                    cur_l[k] = v
-                cur = np.array(cur_l)
-                self._prev = cur.copy()  # its own array: the result's may be changed
-                return _sample(
-                    lambda: self._problem(
-                        np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None
-                    ),
-                    cur,
-                    "optimal",
-                    self.backend,
-                    _perf() - t0,
-                    None if self.correction is None else self._commanded(cur),
-                )
-        gam = gamma_columns(cols, len(c_t), self.n_dof)
-        return self._sample_step(
-            np.array(wl), np.array(pt), nu, np.array(c_t), np.array(d_l, dtype=np.float64), gam, t0
-        )[0]
-
-    def _step_compiled(self, k1: Any, wrench: Any, pose: Any, t0: float) -> AllocationResult | None:
-        r"""An unbounded closed-form 3-DOF step through the compiled kernel's one-sample
-        call, or None to take the numpy path (which then checks, words and judges).
-
-        The same checks as the numpy path: the wrench and pose as m and p finite floats
-        (anything else: None, and the full check runs); the kernel's code 0 (else None:
-        outside the stroke or the model's domain, a singular Γ D Γᵀ); the judge's common
-        test :math:`\lVert\Gamma i - w\rVert_\infty \le \epsilon \lVert w\rVert_\infty`
-        on the kernel's wrench error (NaN fails it; else None); finite currents (else the
-        kernel is at fault: :class:`~allocator.ProblemError`).
-        """
-        p = self.pose_size
-        # float64 arrays of the right size, or tuples/lists of floats, copied into the
-        # kernel's input buffer; anything else is for the full check. The generated code
-        # tests the finiteness (CB_DOMAIN: the numpy path then names the entry).
-        value: Any
-        for value, size in ((pose, p), (wrench, 3)):
-            tp = type(value)
-            if tp is _NDARRAY:
-                if value.dtype is not _F64 or value.shape != (size,):
-                    return None
-            elif tp is tuple or tp is list:
-                if len(value) != size:
-                    return None
-                for v in value:
-                    if type(v) is not float:
-                        return None
-            else:
-                return None
-        # the buffers are the plan's: a step of another thread in them (the C call
-        # releases the GIL) sends this one to the numpy path rather than wait or mix
-        lock = self._k1_lock
-        if not lock.acquire(False):
-            return None
-        try:
-            inputs, cur_b, err_b = self._k1_bufs
-            inputs[:p] = pose
-            inputs[p:] = wrench
-            code = k1(inputs, cur_b, err_b)
-            if code != 0:
-                return None
-            vals = inputs.tolist()
-            e0, e1, e2 = err_b.tolist()
-            cur = cur_b.copy()
-        finally:
-            lock.release()
-        w0, w1, w2 = vals[p:]
-        if not max(abs(e0), abs(e1), abs(e2)) <= _RTOL * max(abs(w0), abs(w1), abs(w2)):
-            return None
-        wl, pt = vals[p:], tuple(vals[:p])
-        if not cur.dot(cur) < _INF and not np.isfinite(cur).all():
-            raise ProblemError(
-                f"model.closed_form_kernel: step_into gave non-finite currents with code 0 "
-                f"at pose {list(pt)}"
-            )
-        self._prev = cur.copy()  # its own array: the result's may be changed
-        return _sample(
-            lambda: self._problem_at(wl, pt),
-            cur,
-            "optimal",
-            self.backend,
-            _perf() - t0,
-            None if self.correction is None else self._commanded(cur),
-        )
-
-    def _problem_at(self, wl: list[float], pt: tuple[float, ...]) -> AllocationProblem:
-        """The problem of an unbounded one-pose sample (a compiled step's, built lazily)."""
-        c_t, d_l = self._active_one(self._ps.active_at(pt))
-        return self._problem(np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None)
+        return self._step_floats(wrench, pose, nu, t0)
 
     def _sample_step(
         self,
@@ -648,24 +353,14 @@ class Plan:
         elif gam is None:
             gam = self._gamma1(pv, coils)
         overrides = forced = _EMPTY
+        lo: FloatArray | None
+        hi: FloatArray | None
+        box: tuple[FloatArray, FloatArray, FloatArray] | None
         if slew:
             assert prev is not None
-            d_full = np.zeros(n)
-            d_full[coils] = d
-            lo_f, hi_f = self._box(slice(None), d_full)
-            assert lo_f is not None and hi_f is not None
-            emf = 0.0 if g_all is None or nu is None else nu @ g_all
-            slo, shi = window_of(self._a, self._g, self._gv, prev, emf)
-            if not (np.abs(shi - slo - self._gv2) <= self._gv_tol).all():
-                check_window(slo, shi, self._gv, prev, np.broadcast_to(emf, prev.shape))
-            lo_f, hi_f, d_full, overrides, forced = slew_bounds(lo_f, hi_f, slo, shi, d_full)
-            if forced:
-                coils = np.union1d(coils, forced)
-                gam = g_all[:, coils] if g_all is not None else self._gamma1(pv, coils)
-            d = d_full[coils]
-            lo: FloatArray | None = lo_f[coils]
-            hi: FloatArray | None = hi_f[coils]
-            box: tuple[FloatArray, FloatArray, FloatArray] | None = (lo_f, hi_f, d_full)
+            coils, gam, d, lo, hi, box, overrides, forced = self._slew_box(
+                prev, pv, nu, coils, d, gam, g_all
+            )
         else:
             lo, hi = self._box(coils, d)
             box = None
@@ -695,74 +390,6 @@ class Plan:
             commanded=self._commanded(cur),
         )
         return res, gam, coils
-
-    def _solve(
-        self,
-        gam: FloatArray,
-        w: FloatArray,
-        d: FloatArray,
-        lo: FloatArray | None,
-        hi: FloatArray | None,
-        coils: IntArray,
-    ) -> tuple[FloatArray, Status, int | None, str, dict[str, Any]]:
-        """The backend's kernel on the active coils' problem (statuses by the judge)."""
-        qp = self._qp
-        power = None if self._power is None else (self._power[0][coils], self._power[1])
-        if qp is None:  # eq. 16; limits checked, not enforced
-            i = min_norm(gam[None], d[None], w[None, :, None])[0, :, 0]
-            if lo is None and hi is None and power is None and met_unbounded(gam, w, d, i):
-                return i, "optimal", None, "", {}
-            a = d.shape[0]
-            lo_c = self._inf[0][:a] if lo is None else lo
-            hi_c = self._inf[1][:a] if hi is None else hi
-            status, msg = verdict(gam, w, d, lo_c, hi_c, i, power)
-            return i, status, None, msg, {}
-        a = d.shape[0]
-        lo = self._inf[0][:a] if lo is None else lo
-        hi = self._inf[1][:a] if hi is None else hi
-        sample = self._sample
-        if sample is not None and power is None and self.mode == "priority":
-            out = sample(gam, w, d, lo, hi, False)
-            if out is not None:
-                return out[0], "optimal", out[1], "", {}
-        i, status, iters, msg, stages = qp.solve_core(
-            gam, w, d, lo, hi, self._s_arg, power, self.mode, self.gamma
-        )
-        return i, status, iters, msg, ({"stages": stages} if stages != 1 else {})
-
-    def _solve_objective(
-        self,
-        gam: FloatArray,
-        w: FloatArray,
-        d: FloatArray,
-        lo: FloatArray | None,
-        hi: FloatArray | None,
-        coils: IntArray,
-        spec: tuple[str, FloatArray | None],
-    ) -> tuple[FloatArray, Status, int | None, str, dict[str, Any]]:
-        """The objectives' engine on the active coils' problem (statuses by the judge)."""
-        obj, r_all = spec
-        power = None if self._power is None else (self._power[0][coils], self._power[1])
-        a = d.shape[0]
-        lo = self._inf[0][:a] if lo is None else lo
-        hi = self._inf[1][:a] if hi is None else hi
-        r_t = None if r_all is None else r_all[coils]
-        out = solve_objective_arrays(
-            self.allocator.backend,
-            gam,
-            w,
-            d,
-            lo,
-            hi,
-            self._s_arg,
-            power,
-            self.mode,
-            self.gamma,
-            obj,
-            r_t,
-        )
-        out[4]["objective"] = obj
-        return out
 
     def _commanded(self, cur: FloatArray) -> FloatArray | None:
         """The commands ``(i - offset) / gain``; finite wherever the currents are.
@@ -883,109 +510,6 @@ class Plan:
             cur, status.astype(str), err, iters, self._commanded(cur), messages, _perf() - t0
         )
 
-    def _compiled_kernel(self, build: bool = True) -> ClosedFormKernel | None:
-        """The model's compiled closed form on this schedule (or None), building it if
-        ``build``; final once found or once a build was tried.
-
-        A model may offer ``closed_form_kernel(schedule, *, build)``
-        (:class:`allocator.emit.KernelModel`): a callable (:class:`allocator.emit.ClosedFormKernel`)
-        ``(w (k, m), poses (k, p)) -> (currents (k, n), wrench error (k, m), codes (k,))``
-        that evaluates the same eq. 16, code 0 where it did; with ``build=False`` it
-        returns None rather than compile one that is not built yet.
-        """
-        if self._kernel_final:
-            return self._kernel
-        model = self.model
-        offers = isinstance(model, KernelModel)
-        kern: object = None
-        if isinstance(model, KernelModel):  # its exceptions propagate: no silent fallback
-            kern = model.closed_form_kernel(self.schedule, build=build)
-            if kern is not None and not callable(kern):
-                raise ProblemError(
-                    "model.closed_form_kernel: expected a callable (w, poses) -> (currents, "
-                    f"wrench error, codes) or None, got {type(kern).__name__}"
-                )
-        self._kernel = cast("ClosedFormKernel | None", kern)
-        self._kernel_final = kern is not None or build or not offers
-        k1 = getattr(kern, "step_into", None)
-        if k1 is not None and not callable(k1):
-            raise ProblemError(
-                "model.closed_form_kernel: the kernel's step_into must be a callable "
-                f"(inputs, currents, error) -> code, got {type(k1).__name__}"
-            )
-        if k1 is not None and self._free3 and not self._special:
-            n, m, p = self.n_coils, self.n_dof, self.pose_size
-            self._k1_bufs = (np.zeros(p + m), np.zeros(n), np.zeros(m))
-            self._k1_lock = threading.Lock()
-            self._k1 = k1
-        return self._kernel
-
-    def _step_kernel(self) -> Any:
-        """The kernel's ``step_into`` for :meth:`step` under the :attr:`compiled` policy,
-        or None: with ``True`` built at the first step; with ``None`` the kernel the plan
-        holds (from a :meth:`run`), else one already in the cache, looked up once after
-        :data:`_COMPILED_MIN` steps; a step never compiles under ``None``."""
-        if self._kernel_final:
-            return self._k1
-        if self._compiled is True:
-            self._compiled_kernel(build=True)
-            return self._k1
-        self._steps += 1
-        if self._steps >= _COMPILED_MIN and not self._kernel_checked:
-            self._kernel_checked = True
-            self._compiled_kernel(build=False)
-        return self._k1
-
-    def _kernel_for(self, k: int) -> ClosedFormKernel | None:
-        """The kernel for a run of ``k`` samples under the :attr:`compiled` policy."""
-        if self._kernel_final:
-            return self._kernel
-        if self._compiled is True or self._cold + k >= _COMPILE_AFTER:
-            return self._compiled_kernel(build=True)
-        if not self._kernel_checked:
-            self._kernel_checked = True
-            kern = self._compiled_kernel(build=False)
-            if kern is not None:
-                return kern
-        self._cold += k
-        return None
-
-    def _run_compiled(self, w: FloatArray, poses: FloatArray, t0: float) -> PathResult | None:
-        """:meth:`run` through the compiled kernel, or None to take the numpy path.
-
-        Any sample the kernel did not solve (a pose outside the stroke or the model's
-        domain, a singular Γ D Γᵀ) or whose wrench error misses the judge's common test
-        sends the whole call to the numpy path, which words the error or the status.
-        """
-        kern = self._kernel_for(w.shape[0])
-        if kern is None:
-            return None
-        cur, err, codes = _kernel_answer(kern(w, poses), w.shape[0], self.n_coils, self.n_dof)
-        if codes.any():
-            return None
-        total = float(cur.sum())
-        if not total - total == 0.0 and not np.isfinite(cur).all():
-            j = int(np.argmax(~np.isfinite(cur).all(axis=1)))
-            raise ProblemError(
-                f"model.closed_form_kernel: non-finite currents at sample {j} with code 0"
-            )
-        a = np.abs(err.T)  # rows of the long axis: elementwise maxima, not a short reduce
-        b = np.abs(w.T)
-        e = np.maximum(np.maximum(a[0], a[1]), a[2]) if a.shape[0] == 3 else a.max(axis=0)
-        wmax = np.maximum(np.maximum(b[0], b[1]), b[2]) if b.shape[0] == 3 else b.max(axis=0)
-        if not (e <= CLOSED_FORM_WRENCH_RTOL * wmax).all():
-            return None
-        k = w.shape[0]
-        return PathResult.from_arrays(
-            cur,
-            np.full(k, "optimal"),
-            err,
-            np.full(k, -1, dtype=np.int64),
-            self._commanded(cur),
-            [""] * k,
-            _perf() - t0,
-        )
-
     def _run_closed_form(
         self, w: FloatArray, poses: FloatArray, coils: IntArray, d: FloatArray, t0: float
     ) -> PathResult:
@@ -1053,29 +577,3 @@ class Plan:
         out = np.zeros((k, self.n_coils, m))
         np.put_along_axis(out, coils[:, :, None], t_a, axis=1)
         return out
-
-
-def _kernel_answer(out: Any, k: int, n: int, m: int) -> tuple[FloatArray, FloatArray, Any]:
-    """A compiled kernel's ``(currents (k, n), wrench error (k, m), codes (k,))``,
-    checked: float64 arrays of those shapes and integer codes (structure only; the
-    values are checked by the caller)."""
-    member = "model.closed_form_kernel"
-    if not isinstance(out, tuple) or len(out) != 3:
-        raise ProblemError(
-            f"{member}: the kernel returned {type(out).__name__}, expected (currents, "
-            "wrench error, codes)"
-        )
-    cur, err, codes = out
-    for name, arr, shape, kinds in (
-        ("currents", cur, (k, n), "d"),
-        ("wrench error", err, (k, m), "d"),
-        ("codes", codes, (k,), "bhilqBHILQ"),
-    ):
-        if not isinstance(arr, np.ndarray) or arr.shape != shape or arr.dtype.char not in kinds:
-            got = (
-                f"{arr.dtype} of shape {arr.shape}"
-                if isinstance(arr, np.ndarray)
-                else type(arr).__name__
-            )
-            raise ProblemError(f"{member}: {name} must be an array {shape}, got {got}")
-    return cur, err, codes
