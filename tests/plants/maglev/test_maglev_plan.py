@@ -67,9 +67,11 @@ def test_trajectory_spans_several_blocks() -> None:
     w = np.tile([10.0, 10.0, 0.0], (k, 1))
     traj = ACT.commutate_trajectory(w, x, 2e-3)
     path = ACT.plan(5).run(w, np.stack([x, np.full(k, 2e-3), np.zeros(k)], axis=1))
-    np.testing.assert_array_equal(path.currents, traj)
-    for j in (0, 4095, 4096, 8191, 8192, k - 1):
-        np.testing.assert_allclose(traj[j], _reference(ACT, w[j], x[j], 2e-3, 0.0, 5), atol=1e-12)
+    # the oracle is eq. 16 written out, on every sample (the blocks' edges included)
+    ref = np.array([_reference(ACT, w[j], x[j], 2e-3, 0.0, 5) for j in range(k)])
+    np.testing.assert_allclose(path.currents, ref, rtol=1e-10, atol=1e-12)
+    # and the trajectory call is the same run
+    np.testing.assert_array_equal(traj, path.currents)
 
 
 @pytest.mark.parametrize("n", [5, 6, 7])
