@@ -353,7 +353,11 @@ class PlanarModel:
     def _gamma(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 6, a) of checked poses: steps 1-4 of the module docstring."""
         k_, kz, kt, lam, kph, h = self._consts
-        if not poses[:, 3:6].any():  # R = I: the basis form
+        if poses.shape[0] == 1:  # one pose: the rotation test and the basis form on floats
+            px, py, pz, ax, ay, az = poses[0].tolist()
+            if ax == 0.0 and ay == 0.0 and az == 0.0:
+                return self._gamma_flat_one(px, py, pz, coils)
+        elif not poses[:, 3:6].any():  # R = I: the basis form
             return self._gamma_flat(poses, coils)
         kk = poses.shape[0]
         ent = rotation_entries(poses)
@@ -389,21 +393,9 @@ class PlanarModel:
     def _gamma_flat(self, poses: FloatArray, coils: IntArray) -> FloatArray:
         """Γ (k, 6, a) at zero rotation as :math:`C_j v(p)` (:func:`_flat_basis`)."""
         lam, kph, h = self._consts[3], self._consts[4], self._consts[5]
-        if poses.shape[0] == 1:  # one pose: v on Python floats
-            px, py, pz = poses[0, 0].item(), poses[0, 1].item(), poses[0, 2].item()
-            amp = math.exp(-lam * pz)
-            arm = pz + h
-            vals: list[float] = []
-            for tr in (
-                math.sin(kph * px),
-                math.cos(kph * px),
-                math.sin(kph * py),
-                math.cos(kph * py),
-            ):
-                a = amp * tr
-                vals += (a, a * px, a * py, a * arm)
-            g1 = (np.array(vals) @ self._basis_t).reshape(6, self.n_coils)
-            return g1[:, coils[0]][None]
+        if poses.shape[0] == 1:
+            px, py, pz = poses[0, 0:3].tolist()
+            return self._gamma_flat_one(px, py, pz, coils)
         k = poses.shape[0]
         out = np.empty((k, 6, coils.shape[1]))
         n6 = 6 * self.n_coils
@@ -420,6 +412,24 @@ class PlanarModel:
             rows = n6 * np.arange(kb)[:, None, None] + self._row_offsets  # (kb, 6, 1)
             out[sl] = g_all.ravel()[rows + coils[sl, None, :]]
         return out
+
+    def _gamma_flat_one(self, px: float, py: float, pz: float, coils: IntArray) -> FloatArray:
+        """:meth:`_gamma_flat` of one pose at zero rotation: v on Python floats."""
+        lam, kph, h = self._consts[3], self._consts[4], self._consts[5]
+        amp = math.exp(-lam * pz)
+        arm = pz + h
+        vals: list[float] = []
+        for tr in (
+            math.sin(kph * px),
+            math.cos(kph * px),
+            math.sin(kph * py),
+            math.cos(kph * py),
+        ):
+            a = amp * tr
+            vals += (a, a * px, a * py, a * arm)
+        g1 = (np.array(vals) @ self._basis_t).reshape(6, self.n_coils)
+        # g1[:, coils] (not take): its layout (F-ordered) is what the plan's BLAS calls saw
+        return g1[:, coils[0]][None]
 
     # ---- generated C (allocator.emit) --------------------------------------------------------
     def emit_c(self, target: CTarget) -> ModelC:

@@ -35,6 +35,7 @@ control 6 DOF there, and no near-singular answer is returned.
 from __future__ import annotations
 
 import math
+from typing import TypeGuard
 
 import numpy as np
 
@@ -119,7 +120,21 @@ def _poses(poses: object, finite: bool) -> FloatArray:
 
 def _one(pose: object) -> FloatArray:
     """One pose (6,) as a (1, 6) float array (finite, checked)."""
+    if _finite_floats(pose):  # the plan's tuple of floats: the same array, fewer checks
+        return np.array([pose])
     return as_float_array(pose, "pose", shape=(6,)).reshape(1, 6)
+
+
+def _finite_floats(pose: object) -> TypeGuard[tuple[float, ...]]:
+    """True for a tuple of 6 finite Python floats (a sum that overflows says False, and
+    the caller's full check then decides)."""
+    if type(pose) is not tuple or len(pose) != 6:
+        return False
+    for v in pose:
+        if type(v) is not float:
+            return False
+    tot = sum(pose)
+    return tot - tot == 0.0
 
 
 class PlanarSchedule:
@@ -152,6 +167,11 @@ class PlanarSchedule:
         self._scale = np.array([1.0, 1.0, 1.0] + [2.0 / p.array_side] * 3)
         self._floor2 = self.sigma_floor**2 * np.eye(6)
         self._scale_col = self._scale[:, None]
+        # the one-pose path's constants: coil centres (2, n) and half sizes (2, n)
+        c = model.coil_positions
+        self._c2 = np.ascontiguousarray(c.T)
+        self._h2 = np.ascontiguousarray(np.stack((self._hx, self._hy)))
+        self._phase = np.pi / p.ramp
 
     def __repr__(self) -> str:
         return f"PlanarSchedule(n_active={self.n_active}, HPPA-like)"
@@ -201,6 +221,18 @@ class PlanarSchedule:
         -------
         bool
         """
+        if _finite_floats(pose):  # contains' one-pose test, on the floats themselves
+            x_, y_, z_, a, b, c = pose
+            (x0, x1), (y0, y1) = self.stroke
+            lim = self.params.max_rotation
+            return (
+                x0 <= x_ <= x1
+                and y0 <= y_ <= y1
+                and 0.0 < z_ <= MAX_GAP
+                and abs(a) <= lim
+                and abs(b) <= lim
+                and abs(c) <= lim
+            )
         return bool(self.contains(_one(pose))[0])
 
     def active_at(self, pose: object) -> tuple[tuple[int, ...], list[float]]:
@@ -259,15 +291,12 @@ class PlanarSchedule:
         ndarray, shape (k, n_coils)
         """
         poses = _poses(poses, finite=True)
+        if poses.shape[0] == 1:
+            return self._weights_one(poses)[None]
         c = self.model.coil_positions
         dx = c[None, :, 0] - poses[:, 0:1]
         dy = c[None, :, 1] - poses[:, 1:2]
-        if poses.shape[0] == 1:  # one pose: the rotation test on floats
-            ax, ay, az = poses[0, 3:6].tolist()
-            turned = ax != 0.0 or ay != 0.0 or az != 0.0
-        else:
-            turned = bool(poses[:, 3:6].any())
-        if turned:
+        if poses[:, 3:6].any():
             r00, r01, _, r10, r11, _, r20, r21, _ = rotation_entries(poses)
             dz = -poses[:, 2:3]
             qx = r00 * dx + r10 * dy + r20 * dz  # q = Rᵀ(c − p), as in the model
@@ -280,6 +309,28 @@ class PlanarSchedule:
         # min(max(s, 0), ramp): np.clip's result, without its Python-level dispatch
         clipped = np.minimum(np.maximum(s, 0.0), ramp)
         return np.asarray(0.5 + 0.5 * np.cos(clipped * (np.pi / ramp)))
+
+    def _weights_one(self, poses: FloatArray) -> FloatArray:
+        """:meth:`weights` of one checked pose (1, 6) as (n_coils,): the same operations,
+        element by element, on the (2, n) centres with the pose's values as floats."""
+        _px, _py, pz, ax, ay, az = poses[0].tolist()
+        q = self._c2 - poses[0, 0:2, None]  # (c − p)_xy, (2, n)
+        if ax != 0.0 or ay != 0.0 or az != 0.0:
+            r00, r01, _, r10, r11, _, r20, r21, _ = rotation_entries(poses)
+            dx, dy = q[0], q[1]
+            dz = -pz
+            q = np.stack((r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz))
+        np.abs(q, out=q)
+        q += self._h2
+        s = np.maximum(q[0], q[1], out=q[0])
+        s -= self._inner
+        np.maximum(s, 0.0, out=s)
+        np.minimum(s, self.params.ramp, out=s)
+        s *= self._phase
+        np.cos(s, out=s)
+        s *= 0.5
+        s += 0.5
+        return s
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
         """Active coils (k, n_active) and weights, padded with weight-0 coils; checked.
@@ -302,19 +353,25 @@ class PlanarSchedule:
             More coils with weight > 0 at a pose than ``n_active``.
         """
         poses = _poses(poses, finite=True)
-        d_all = self.weights(poses)
-        on = d_all > 0.0
         one = poses.shape[0] == 1
-        most = int(np.count_nonzero(on)) if one else int(on.sum(axis=1).max())
+        if one:
+            d_one = self._weights_one(poses)
+            on_one = d_one > 0.0
+            most = int(np.count_nonzero(on_one))
+        else:
+            d_all = self.weights(poses)
+            on = d_all > 0.0
+            most = int(on.sum(axis=1).max())
         if most > self.n_active:  # impossible by capacity(); kept honest
             raise ProblemError(
                 f"schedule: {most} coils have weight > 0, more than the capacity n_active = "
                 f"{self.n_active}"
             )
         if one:  # the coils with d > 0 in index order, then the others
-            coils = np.concatenate((np.flatnonzero(on[0]), np.flatnonzero(~on[0])))
-            coils = coils[: self.n_active][None, :]
-            d = d_all[:, coils[0]]
+            # a stable sort of ~on: the same order, in one call
+            c1 = np.argsort(~on_one, kind="stable")[: self.n_active]
+            coils = c1[None, :]
+            d = d_one[None, :][:, c1]
         else:
             order = np.argsort(~on, axis=1, kind="stable")[:, : self.n_active]
             coils = np.ascontiguousarray(order.astype(np.intp))
