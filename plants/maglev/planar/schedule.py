@@ -171,7 +171,12 @@ class PlanarSchedule:
         c = model.coil_positions
         self._c2 = np.ascontiguousarray(c.T)
         self._h2 = np.ascontiguousarray(np.stack((self._hx, self._hy)))
-        self._phase = np.pi / p.ramp
+        # ... and the scalars of the rule as (n,) arrays: the same operations, element by
+        # element, without numpy's per-call handling of a Python scalar
+        n = c.shape[0]
+        self._k_inner, self._k_zero = np.full(n, self._inner), np.zeros(n)
+        self._k_ramp, self._k_phase = np.full(n, p.ramp), np.full(n, np.pi / p.ramp)
+        self._k_half = np.full(n, 0.5)
 
     def __repr__(self) -> str:
         return f"PlanarSchedule(n_active={self.n_active}, HPPA-like)"
@@ -323,13 +328,13 @@ class PlanarSchedule:
         np.abs(q, out=q)
         q += self._h2
         s = np.maximum(q[0], q[1], out=q[0])
-        s -= self._inner
-        np.maximum(s, 0.0, out=s)
-        np.minimum(s, self.params.ramp, out=s)
-        s *= self._phase
+        s -= self._k_inner
+        np.maximum(s, self._k_zero, out=s)
+        np.minimum(s, self._k_ramp, out=s)
+        s *= self._k_phase
         np.cos(s, out=s)
-        s *= 0.5
-        s += 0.5
+        s *= self._k_half
+        s += self._k_half
         return s
 
     def active(self, poses: FloatArray) -> tuple[IntArray, FloatArray]:
@@ -356,7 +361,7 @@ class PlanarSchedule:
         one = poses.shape[0] == 1
         if one:
             d_one = self._weights_one(poses)
-            on_one = d_one > 0.0
+            on_one = np.greater(d_one, self._k_zero)  # d > 0
             most = int(np.count_nonzero(on_one))
         else:
             d_all = self.weights(poses)
