@@ -7,6 +7,7 @@ Importing this package loads numpy only; solver packages load when a backend is 
 
 from __future__ import annotations
 
+from ._compiled import native_available
 from .api import Allocator, allocate
 from .backends import available_backends, register_backend
 from .backends.closed_form_batch import allocate_batch
@@ -69,5 +70,6 @@ __all__ = [
     "allocate",
     "allocate_batch",
     "available_backends",
+    "native_available",
     "register_backend",
 ]

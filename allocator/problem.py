@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._compiled import NATIVE
 from ._scalars import as_real
 from .arrays import FloatArray, as_float_array, check_weights
 from .errors import ProblemError
@@ -163,6 +164,8 @@ def _common_box(lower: object, upper: object) -> tuple[FloatArray, FloatArray] |
     detailed checks, which name the fault."""
     if type(lower) is not _NDARRAY or type(upper) is not _NDARRAY:
         return None
+    if NATIVE is not None:  # the same checks in C
+        return NATIVE.box_arrays(lower, upper)
     lo: FloatArray = lower.copy()
     hi: FloatArray = upper.copy()
     if not (
@@ -437,13 +440,23 @@ class AllocationProblem:
         m, n = gam.shape
         if not (0 < m <= _SHORT and 0 < n <= _SHORT and w.shape[0] == m and d.shape[0] == n):
             return False
-        gam, w, d = gam.copy(), w.copy(), d.copy()
-        vals = d.tolist()
-        # finite Γ, w and d: a sum is NaN or ±inf when an entry is (an overflowing sum
-        # of finite entries only sends the problem to the general path); 0 < d <= 1
-        total = sum(gam.ravel().tolist()) + sum(w.tolist()) + sum(vals)
-        if not (total - total == 0.0 and min(vals) > 0.0 and max(vals) <= 1.0):
-            return False
+        if NATIVE is not None:
+            # the same checks in C, entry by entry: read-only copies, or None
+            arrays = NATIVE.problem_arrays(gam, w, d)
+            if arrays is None:
+                return False
+            gam, w, d = arrays
+        else:
+            gam, w, d = gam.copy(), w.copy(), d.copy()
+            vals = d.tolist()
+            # finite Γ, w and d: a sum is NaN or ±inf when an entry is (an overflowing
+            # sum of finite entries only sends the problem to the general path); 0 < d <= 1
+            total = sum(gam.ravel().tolist()) + sum(w.tolist()) + sum(vals)
+            if not (total - total == 0.0 and min(vals) > 0.0 and max(vals) <= 1.0):
+                return False
+            gam.setflags(write=False)
+            w.setflags(write=False)
+            d.setflags(write=False)
         if limits is None:
             lo, hi = _unbounded(n)
         else:
@@ -457,9 +470,6 @@ class AllocationProblem:
             ):
                 return False  # (a scalar box, or a power cone needs _check_feasible)
             lo, hi = lo_l, hi_l
-        gam.setflags(write=False)
-        w.setflags(write=False)
-        d.setflags(write=False)
         self.__dict__.update(
             effectiveness=gam,
             wrench=w,

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from .._compiled import NATIVE
 from ..arrays import FloatArray
 from ..result import Status
 from . import _settings
@@ -102,6 +103,7 @@ class _Slot:
         "lo_ext",
         "lower_in_place",
         "model",
+        "native",
         "nb",
         "sense",
         "sq",
@@ -112,6 +114,8 @@ class _Slot:
 
     def __init__(self, model: Any, nb: int, m: int, sense: Any) -> None:
         self.model = model
+        # form E's compiled twin (allocator._native.Workspace), set by DaqpBackend._slot
+        self.native: Any = None
         self.lower_in_place = False  # see _reads_lower_in_place
         self.sense = sense
         self.nb = nb
@@ -222,6 +226,21 @@ def _solve_slot(
     return x * sq, info["iterations"]
 
 
+#: The codes of ``allocator._native.Workspace.solve`` (allocator/_c/native.c).
+_CHECK_FAILED, _NOT_MET = -1, -2
+
+
+def _native_workspace(m: int, nb: int, settings: Mapping[str, object]) -> Any:
+    """Form E's compiled workspace with DAQP's settings, or ``None`` (not built, or a
+    shape or setting it does not take: the Python steps then run)."""
+    if NATIVE is None or m > nb:
+        return None
+    try:
+        return NATIVE.Workspace(m, nb, dict(settings), QP_WRENCH_RTOL)
+    except (ValueError, TypeError, OverflowError):
+        return None
+
+
 class DaqpBackend(QpBackend):
     """Registry backend ``"daqp"``.
 
@@ -298,6 +317,7 @@ class DaqpBackend(QpBackend):
             self._slots[key] = slot
             if key[0] == "E":
                 slot.lower_in_place = _reads_lower_in_place(slot, a)
+                slot.native = _native_workspace(m, nb, model.settings)
                 self._hot = slot
         return slot
 
@@ -339,6 +359,16 @@ class DaqpBackend(QpBackend):
         if lo is None or hi is None:
             return None
         slot = self._hot
+        if slot is not None and slot.native is not None:
+            # _solve_slot's steps in C (allocator/_c/native.c): an answer, or a code
+            out = slot.native.solve(gam, w, d, lo, hi, check)
+            if out.__class__ is tuple:
+                return out
+            if out == _NOT_MET:
+                return None
+            if out == _CHECK_FAILED:
+                check_sample_values(gam, w, d, lo, hi)  # names the field
+            # (_NOT_THIS_PATH, or values that only a fused test refused: the steps below)
         if (
             slot is not None
             and gam.shape == slot.gshape

@@ -1,0 +1,452 @@
+/* allocator._native: the typed calls' common path in C (issue 27).
+
+   Built at install time (setup.py) with DAQP's vendored C sources; when it could not be
+   built, allocator falls back to the same steps in Python (allocator/_native_api.py).
+
+   - problem_arrays(gam, w, d): AllocationProblem's common case, checked in one pass:
+     read-only C-contiguous copies, or None (the general checks then name the fault).
+   - box_arrays(lo, hi): Limits' common box, the same way.
+   - Workspace(m, n, settings, rtol): one DAQP workspace of form E, the scaled equality QP
+         min ½‖u‖²  s.t.  (Γ√d) u = w,  lo/√d <= u <= hi/√d,   i = √d u,
+     and Workspace.solve(gam, w, d, lo, hi, check), the steps of
+     allocator.backends.daqp_._solve_slot in the same order: (x, iterations) when the
+     answer is accepted, else an int code (the Python path then takes over):
+         -1  a fused value check failed (check_sample_values names the field),
+         -2  DAQP refused the update or did not answer optimal, or the answer failed the
+             fused judge (the generic driver solves it),
+         -3  not this path (another shape, a weight <= 0, an array that is not a
+             C-contiguous float64 ndarray).
+   The GIL is held throughout (a solve takes a few µs), so one workspace is never used
+   by two threads at once. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_21_API_VERSION
+#include <numpy/arrayobject.h>
+
+#include <float.h>
+#include <math.h>
+#include <string.h>
+
+#include "api.h"
+#include "utils.h"
+
+/* allocator.problem._SHORT: the longest vector of the construction fast paths */
+#define NAT_SHORT 64
+
+#define NAT_MASK (DAQP_UPDATE_M | DAQP_UPDATE_d | DAQP_UPDATE_sense)
+
+static int nat_is_f64(PyObject *o, int ndim)
+{
+    PyArrayObject *a;
+    if (!PyArray_Check(o)) return 0;
+    a = (PyArrayObject *)o;
+    return PyArray_NDIM(a) == ndim && PyArray_TYPE(a) == NPY_DOUBLE && PyArray_ISNOTSWAPPED(a);
+}
+
+static int nat_is_c_f64(PyObject *o, int ndim)
+{
+    return nat_is_f64(o, ndim) && PyArray_ISCARRAY_RO((PyArrayObject *)o);
+}
+
+/* a read-only C-contiguous copy */
+static PyObject *nat_frozen_copy(PyObject *o)
+{
+    PyObject *c = PyArray_NewCopy((PyArrayObject *)o, NPY_CORDER);
+    if (c != NULL) PyArray_CLEARFLAGS((PyArrayObject *)c, NPY_ARRAY_WRITEABLE);
+    return c;
+}
+
+static int nat_all_finite(const double *v, npy_intp k)
+{
+    npy_intp j;
+    for (j = 0; j < k; ++j)
+        if (!(fabs(v[j]) <= DBL_MAX)) return 0;
+    return 1;
+}
+
+/* ---- construction ---- */
+
+static PyObject *nat_problem_arrays(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    PyObject *g = NULL, *w = NULL, *d = NULL, *out;
+    npy_intp m, n, j;
+    const double *dv;
+    (void)self;
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "problem_arrays(gam, w, d)");
+        return NULL;
+    }
+    if (!(nat_is_f64(args[0], 2) && nat_is_f64(args[1], 1) && nat_is_f64(args[2], 1)))
+        Py_RETURN_NONE;
+    m = PyArray_DIM((PyArrayObject *)args[0], 0);
+    n = PyArray_DIM((PyArrayObject *)args[0], 1);
+    if (!(m > 0 && m <= NAT_SHORT && n > 0 && n <= NAT_SHORT
+          && PyArray_DIM((PyArrayObject *)args[1], 0) == m
+          && PyArray_DIM((PyArrayObject *)args[2], 0) == n))
+        Py_RETURN_NONE;
+    g = nat_frozen_copy(args[0]);
+    w = g ? nat_frozen_copy(args[1]) : NULL;
+    d = w ? nat_frozen_copy(args[2]) : NULL;
+    if (d == NULL) goto fail;
+    dv = (const double *)PyArray_DATA((PyArrayObject *)d);
+    for (j = 0; j < n; ++j)
+        if (!(dv[j] > 0.0 && dv[j] <= 1.0)) goto none; /* NaN fails too */
+    if (!nat_all_finite((const double *)PyArray_DATA((PyArrayObject *)g), m * n)
+        || !nat_all_finite((const double *)PyArray_DATA((PyArrayObject *)w), m))
+        goto none;
+    out = PyTuple_Pack(3, g, w, d);
+    Py_DECREF(g);
+    Py_DECREF(w);
+    Py_DECREF(d);
+    return out;
+none:
+    Py_DECREF(g);
+    Py_DECREF(w);
+    Py_DECREF(d);
+    Py_RETURN_NONE;
+fail:
+    Py_XDECREF(g);
+    Py_XDECREF(w);
+    return NULL;
+}
+
+static PyObject *nat_box_arrays(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    PyObject *lo = NULL, *hi = NULL, *out;
+    npy_intp n, j;
+    const double *a, *b;
+    (void)self;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "box_arrays(lower, upper)");
+        return NULL;
+    }
+    if (!(nat_is_f64(args[0], 1) && nat_is_f64(args[1], 1))) Py_RETURN_NONE;
+    n = PyArray_DIM((PyArrayObject *)args[0], 0);
+    if (!(n > 0 && n <= NAT_SHORT && PyArray_DIM((PyArrayObject *)args[1], 0) == n))
+        Py_RETURN_NONE;
+    lo = nat_frozen_copy(args[0]);
+    hi = lo ? nat_frozen_copy(args[1]) : NULL;
+    if (hi == NULL) {
+        Py_XDECREF(lo);
+        return NULL;
+    }
+    a = (const double *)PyArray_DATA((PyArrayObject *)lo);
+    b = (const double *)PyArray_DATA((PyArrayObject *)hi);
+    for (j = 0; j < n; ++j) {
+        /* lower <= upper (NaN fails), no lower +inf, no upper -inf */
+        if (!(a[j] <= b[j] && a[j] < HUGE_VAL && b[j] > -HUGE_VAL)) {
+            Py_DECREF(lo);
+            Py_DECREF(hi);
+            Py_RETURN_NONE;
+        }
+    }
+    out = PyTuple_Pack(2, lo, hi);
+    Py_DECREF(lo);
+    Py_DECREF(hi);
+    return out;
+}
+
+/* ---- the DAQP workspace of form E ---- */
+
+typedef struct {
+    PyObject_HEAD
+    int m, n, ready;
+    double rtol; /* the fused judge's wrench tolerance (QP_WRENCH_RTOL) */
+    DAQPProblem qp;
+    DAQPWorkspace work;
+    double *buf; /* H (n*n) | f (n) | A (m*n) | bu (n+m) | bl (n+m) | sq (n) */
+    double *H, *f, *A, *bu, *bl, *sq;
+    int *sense;
+} NatWorkspace;
+
+static void nat_ws_dealloc(NatWorkspace *s)
+{
+    if (s->ready) {
+        free_daqp_workspace(&s->work); /* frees the settings too */
+        free_daqp_ldp(&s->work);
+    } else if (s->work.settings != NULL) {
+        free(s->work.settings);
+    }
+    PyMem_Free(s->buf);
+    PyMem_Free(s->sense);
+    Py_TYPE(s)->tp_free((PyObject *)s);
+}
+
+/* one DAQPSettings field by its name (the keys of daqp.Model().settings) */
+static int nat_set(DAQPSettings *st, const char *key, PyObject *value)
+{
+#define NAT_F(name)                                                                       \
+    if (strcmp(key, #name) == 0) {                                                        \
+        double v = PyFloat_AsDouble(value);                                               \
+        if (v == -1.0 && PyErr_Occurred()) return -1;                                     \
+        st->name = v;                                                                     \
+        return 0;                                                                         \
+    }
+#define NAT_I(name)                                                                       \
+    if (strcmp(key, #name) == 0) {                                                        \
+        long v = PyLong_AsLong(value);                                                    \
+        if (v == -1 && PyErr_Occurred()) return -1;                                       \
+        st->name = (int)v;                                                                \
+        return 0;                                                                         \
+    }
+    NAT_F(primal_tol)
+    NAT_F(dual_tol)
+    NAT_F(zero_tol)
+    NAT_F(pivot_tol)
+    NAT_F(progress_tol)
+    NAT_I(cycle_tol)
+    NAT_I(iter_limit)
+    NAT_F(fval_bound)
+    NAT_F(eps_prox)
+    NAT_F(eta_prox)
+    NAT_F(rho_soft)
+    NAT_F(w_soft)
+    NAT_F(rel_subopt)
+    NAT_F(abs_subopt)
+    NAT_F(sing_tol)
+    NAT_F(refactor_tol)
+    NAT_F(time_limit)
+    NAT_I(eq_reduction)
+    NAT_I(presolve)
+#undef NAT_F
+#undef NAT_I
+    PyErr_Format(PyExc_ValueError, "Workspace: DAQP has no setting %s", key);
+    return -1;
+}
+
+static int nat_ws_init(NatWorkspace *s, PyObject *args, PyObject *kwds)
+{
+    int m, n, i, rc;
+    PyObject *settings, *key, *value;
+    Py_ssize_t pos = 0;
+    double t = 0;
+    static char *kw[] = {"m", "n", "settings", "rtol", NULL};
+    if (s->buf != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Workspace: already set up");
+        return -1;
+    }
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "iiO!d", kw, &m, &n, &PyDict_Type, &settings,
+                                     &s->rtol))
+        return -1;
+    if (!(s->rtol > 0.0 && s->rtol < 1.0)) {
+        PyErr_Format(PyExc_ValueError, "Workspace: needs 0 < rtol < 1, got %g", s->rtol);
+        return -1;
+    }
+    if (!(m > 0 && n >= m && n <= NAT_SHORT)) {
+        PyErr_Format(PyExc_ValueError, "Workspace: needs 0 < m <= n <= %d, got m=%d n=%d",
+                     NAT_SHORT, m, n);
+        return -1;
+    }
+    s->m = m;
+    s->n = n;
+    s->buf = PyMem_Calloc((size_t)(n * n + n + m * n + 2 * (n + m) + n), sizeof(double));
+    s->sense = PyMem_Calloc((size_t)(n + m), sizeof(int));
+    if (s->buf == NULL || s->sense == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    s->H = s->buf;
+    s->f = s->H + n * n;
+    s->A = s->f + n;
+    s->bu = s->A + m * n;
+    s->bl = s->bu + n + m;
+    s->sq = s->bl + n + m;
+    for (i = 0; i < n; ++i) {
+        s->H[i * n + i] = 1.0;
+        s->bu[i] = HUGE_VAL;
+        s->bl[i] = -HUGE_VAL;
+    }
+    for (i = 0; i < m; ++i) {
+        s->A[i * n + i] = 1.0; /* independent rows for the set-up */
+        s->sense[n + i] = 5;   /* equality: active and immutable */
+    }
+    memset(&s->qp, 0, sizeof s->qp);
+    s->qp.n = n;
+    s->qp.m = n + m;
+    s->qp.ms = n;
+    s->qp.H = s->H;
+    s->qp.f = s->f;
+    s->qp.A = s->A;
+    s->qp.bupper = s->bu;
+    s->qp.blower = s->bl;
+    s->qp.sense = s->sense;
+    memset(&s->work, 0, sizeof s->work);
+    allocate_daqp_settings(&s->work);
+    if (s->work.settings == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    rc = setup_daqp_main(&s->qp, &s->work, &t, 0);
+    if (rc < 0) {
+        /* (setup_daqp_main frees the settings on failure) */
+        s->work.settings = NULL;
+        PyErr_Format(PyExc_ValueError, "Workspace: DAQP setup exit flag %d", rc);
+        return -1;
+    }
+    s->ready = 1;
+    /* the settings after the set-up, as daqp.Model's setter applies them */
+    while (PyDict_Next(settings, &pos, &key, &value)) {
+        const char *k = PyUnicode_AsUTF8(key);
+        if (k == NULL || nat_set(s->work.settings, k, value) < 0) return -1;
+    }
+    return 0;
+}
+
+static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t nargs)
+{
+    const int m = s->m, n = s->n;
+    const double *gam, *w, *d, *lo, *hi;
+    double rr = 0, ww = 0, xx = 0, *x;
+    int i, j, check, up, inside = 1;
+    DAQPResult res;
+    PyObject *xo;
+    npy_intp dim;
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "solve(gam, w, d, lo, hi, check)");
+        return NULL;
+    }
+    if (!(nat_is_c_f64(args[0], 2) && nat_is_c_f64(args[1], 1) && nat_is_c_f64(args[2], 1)
+          && nat_is_c_f64(args[3], 1) && nat_is_c_f64(args[4], 1)))
+        return PyLong_FromLong(-3);
+    if (!(PyArray_DIM((PyArrayObject *)args[0], 0) == m
+          && PyArray_DIM((PyArrayObject *)args[0], 1) == n
+          && PyArray_DIM((PyArrayObject *)args[1], 0) == m
+          && PyArray_DIM((PyArrayObject *)args[2], 0) == n
+          && PyArray_DIM((PyArrayObject *)args[3], 0) == n
+          && PyArray_DIM((PyArrayObject *)args[4], 0) == n))
+        return PyLong_FromLong(-3);
+    check = PyObject_IsTrue(args[5]);
+    if (check < 0) return NULL;
+    gam = (const double *)PyArray_DATA((PyArrayObject *)args[0]);
+    w = (const double *)PyArray_DATA((PyArrayObject *)args[1]);
+    d = (const double *)PyArray_DATA((PyArrayObject *)args[2]);
+    lo = (const double *)PyArray_DATA((PyArrayObject *)args[3]);
+    hi = (const double *)PyArray_DATA((PyArrayObject *)args[4]);
+    for (j = 0; j < n; ++j)
+        if (!(d[j] > 0.0)) return PyLong_FromLong(-3); /* a coil faded out: reduced form */
+    if (check) {
+        /* _solve_slot's fused checks: no NaN or crossed bound, d <= 1, finite Γ and w */
+        for (j = 0; j < n; ++j)
+            if (!(lo[j] <= hi[j] && d[j] <= 1.0)) return PyLong_FromLong(-1);
+        if (!nat_all_finite(gam, (npy_intp)m * n) || !nat_all_finite(w, m))
+            return PyLong_FromLong(-1);
+    }
+    /* the scaled variables u = i/√d: bounds, equality rows, Γ√d; the working set reset
+       (sense passed on every update, as the Python backend does) */
+    for (j = 0; j < n; ++j) {
+        const double q = sqrt(d[j]);
+        s->sq[j] = q;
+        s->bl[j] = lo[j] / q;
+        s->bu[j] = hi[j] / q;
+        s->sense[j] = 0;
+    }
+    for (i = 0; i < m; ++i) {
+        s->bl[n + i] = w[i];
+        s->bu[n + i] = w[i];
+        s->sense[n + i] = 5;
+        for (j = 0; j < n; ++j) s->A[i * n + j] = gam[i * n + j] * s->sq[j];
+    }
+    up = daqp_update_ldp(NAT_MASK, &s->work, &s->qp);
+    if (up < 0) return PyLong_FromLong(-2);
+    dim = n;
+    xo = PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
+    if (xo == NULL) return NULL;
+    x = (double *)PyArray_DATA((PyArrayObject *)xo);
+    memset(&res, 0, sizeof res);
+    res.x = x;
+    res.lam = NULL;
+    daqp_solve(&res, &s->work);
+    if (res.exitflag != 1) goto reject;
+    /* the fused judge: ‖G x − w‖₂² <= rtol²‖w‖₂²/m, every bound within 1e-9‖x‖ */
+    for (i = 0; i < m; ++i) {
+        double r = 0;
+        for (j = 0; j < n; ++j) r += s->A[i * n + j] * x[j];
+        r -= w[i];
+        rr += r * r;
+        ww += w[i] * w[i];
+    }
+    if (!(rr <= s->rtol * s->rtol * ww / m)) goto reject;
+    for (j = 0; j < n; ++j) {
+        xx += x[j] * x[j];
+        if (!(s->bl[j] <= x[j] && x[j] <= s->bu[j])) inside = 0;
+    }
+    if (!inside) {
+        const double t = 1e-9 * sqrt(xx);
+        for (j = 0; j < n; ++j)
+            if (!(s->bl[j] <= x[j] + t && x[j] - t <= s->bu[j])) goto reject;
+    }
+    for (j = 0; j < n; ++j) x[j] *= s->sq[j];
+    {
+        PyObject *it = PyLong_FromLong((long)res.iter), *out;
+        if (it == NULL) {
+            Py_DECREF(xo);
+            return NULL;
+        }
+        out = PyTuple_Pack(2, xo, it);
+        Py_DECREF(xo);
+        Py_DECREF(it);
+        return out;
+    }
+reject:
+    Py_DECREF(xo);
+    return PyLong_FromLong(-2);
+}
+
+static PyObject *nat_ws_shape(NatWorkspace *s, void *closure)
+{
+    (void)closure;
+    return Py_BuildValue("(ii)", s->m, s->n);
+}
+
+static PyMethodDef nat_ws_methods[] = {
+    {"solve", (PyCFunction)(void (*)(void))nat_ws_solve, METH_FASTCALL,
+     "solve(gam, w, d, lo, hi, check) -> (currents, iterations) or an int code"},
+    {NULL, NULL, 0, NULL}};
+
+static PyGetSetDef nat_ws_getset[] = {
+    {"shape", (getter)nat_ws_shape, NULL, "(m, n): rows and coils", NULL},
+    {NULL, NULL, NULL, NULL, NULL}};
+
+static PyTypeObject NatWorkspaceType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "allocator._native.Workspace",
+    .tp_basicsize = sizeof(NatWorkspace),
+    .tp_dealloc = (destructor)nat_ws_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Workspace(m, n, settings, rtol): a DAQP workspace of form E (see the module).",
+    .tp_methods = nat_ws_methods,
+    .tp_getset = nat_ws_getset,
+    .tp_init = (initproc)nat_ws_init,
+    .tp_new = PyType_GenericNew,
+};
+
+static PyMethodDef nat_methods[] = {
+    {"problem_arrays", (PyCFunction)(void (*)(void))nat_problem_arrays, METH_FASTCALL,
+     "problem_arrays(gam, w, d) -> read-only copies, or None (not the common problem)"},
+    {"box_arrays", (PyCFunction)(void (*)(void))nat_box_arrays, METH_FASTCALL,
+     "box_arrays(lower, upper) -> read-only copies, or None (not the common box)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef nat_module = {PyModuleDef_HEAD_INIT, "allocator._native",
+                                        "The typed calls' common path in C (issue 27).", -1,
+                                        nat_methods};
+
+PyMODINIT_FUNC PyInit__native(void)
+{
+    PyObject *mod;
+    import_array();
+    if (PyType_Ready(&NatWorkspaceType) < 0) return NULL;
+    mod = PyModule_Create(&nat_module);
+    if (mod == NULL) return NULL;
+    Py_INCREF(&NatWorkspaceType);
+    if (PyModule_AddObject(mod, "Workspace", (PyObject *)&NatWorkspaceType) < 0) {
+        Py_DECREF(&NatWorkspaceType);
+        Py_DECREF(mod);
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(mod, "SHORT", NAT_SHORT) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}
