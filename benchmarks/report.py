@@ -26,6 +26,8 @@ from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import allocator
+
 __all__ = [
     "Progress",
     "atomic_write_json",
@@ -260,6 +262,8 @@ def run_meta(seeds: dict[str, int] | None = None) -> dict[str, Any]:
         "cpu": _cpu(),
         "cpu_count": os.cpu_count(),
         "dependencies": versions,
+        # the typed calls' compiled common path (allocator._native, setup.py)
+        "native": allocator.native_available(),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
 

@@ -192,7 +192,14 @@ def _step_note(step: dict[str, float] | None) -> str:
 def machine_note(meta: dict[str, Any]) -> str:
     """CPU, Python and the installed dependencies' versions."""
     deps = ", ".join(f"{k} {v}" for k, v in meta["dependencies"].items() if v)
-    return f"\nCPU: {meta['cpu']} ({meta['cpu_count']} cores); Python {meta['python']}; {deps}.\n"
+    built = meta.get("native")
+    native = (
+        "built" if built is True else "not built (the Python steps ran)" if built is False else "?"
+    )
+    return (
+        f"\nCPU: {meta['cpu']} ({meta['cpu_count']} cores); Python {meta['python']}; {deps}. "
+        f"The typed calls' compiled common path (`allocator._native`): {native}.\n"
+    )
 
 
 def figures(plots: list[str]) -> str:
