@@ -25,6 +25,7 @@ import numpy as np
 
 import allocator
 from allocator import AllocationProblem, Limits
+from allocator.backends._judge import QP_WRENCH_RTOL
 from allocator.backends.closed_form import solve_one
 from allocator.backends.daqp_ import DEFAULT_SETTINGS
 from allocator.limits import Amplifier
@@ -85,6 +86,28 @@ def _bound_limited(act: LinearMaglevActuator, k: int) -> list[tuple[np.ndarray, 
     if not out:
         raise RuntimeError("no bound-limited 3 x 6 problem found along the 6-coil stroke")
     return out
+
+
+def _native_solve(probs: list[tuple[np.ndarray, ...]]) -> Any:
+    """The compiled call alone (``allocator._native.Workspace.solve``: the √d scaling,
+    DAQP's update and solve, the fused judge) on the problems' arrays, or ``None`` when
+    the extension was not built."""
+    from allocator._compiled import NATIVE
+
+    if NATIVE is None:
+        return None
+    import daqp
+
+    m, n = probs[0][0].shape
+    model = daqp.Model()
+    model.settings = dict(DEFAULT_SETTINGS)
+    ws = NATIVE.Workspace(m, n, model.settings, QP_WRENCH_RTOL)
+
+    def call(j: int) -> object:
+        gam, w, d, lo, hi = probs[j]
+        return ws.solve(gam, w, d, lo, hi, False)
+
+    return call
 
 
 def _daqp_workspace(probs: list[tuple[np.ndarray, ...]]) -> Any:
@@ -224,6 +247,9 @@ def engine_targets(quick: bool = False) -> dict[str, Any]:
             part_typed_solve_only=lambda j: typed.solve(ready[j % nprob]),
             part_daqp_workspace=lambda j: workspace(j % nprob),
         )
+        native = _native_solve(probs)
+        if native is not None:
+            cases["part_native_solve"] = lambda j: native(j % nprob)
     times = time_warm_and_interleaved(cases, k, block=WARM_BLOCK)
     med = {name: float(v["median_us"]) for name, v in times.items()}
     out["timings"] = times
@@ -340,15 +366,29 @@ def where_the_time_goes(tg: dict[str, Any], med: dict[str, float]) -> str:
         cons = med["problem_construction"] + med["limits_construction"]
         solve = med["part_typed_solve_only"]
         ws = med["part_daqp_workspace"]
-        lines.append(
+        head = (
             f"- `typed_solve_ratio` ({verdict}): {med['typed_solve']:.2f} µs = `Limits` "
             f"{med['limits_construction']:.2f} + `AllocationProblem` "
-            f"{med['problem_construction']:.2f} + the solve of a ready problem {solve:.2f} µs, "
-            f"of which DAQP's own workspace update and solve {ws:.2f} µs; the other "
-            f"{solve - ws:.2f} µs are the scaling by √d, the fused judge (residual and bounds "
-            f"of the answer) and the result. The raw call takes {raw:.2f} µs: the two "
-            f"constructions and DAQP's share alone are {(cons + ws) / raw:.2f}× it."
+            f"{med['problem_construction']:.2f} + the solve of a ready problem {solve:.2f} µs"
         )
+        if "part_native_solve" in med:
+            nat = med["part_native_solve"]
+            lines.append(
+                f"{head}, of which the compiled call (`allocator._native`: the √d scaling, "
+                f"DAQP's update and solve, the fused judge) {nat:.2f} µs and the dispatch "
+                f"and the result object {solve - nat:.2f} µs. For comparison, DAQP's own "
+                f"Python `Model.update` + `solve` on data prepared beforehand takes "
+                f"{ws:.2f} µs, and the raw one-shot call {raw:.2f} µs (it concatenates the "
+                "bounds and converts its arguments)."
+            )
+        else:
+            lines.append(
+                f"{head}, of which DAQP's own workspace update and solve {ws:.2f} µs; the "
+                f"other {solve - ws:.2f} µs are the scaling by √d, the fused judge (residual "
+                f"and bounds of the answer) and the result (`allocator._native` not built: "
+                f"the Python steps). The raw call takes {raw:.2f} µs: the two constructions "
+                f"and DAQP's share alone are {(cons + ws) / raw:.2f}× it."
+            )
     return "\n".join(lines)
 
 
