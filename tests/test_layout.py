@@ -16,9 +16,12 @@ PACKAGES = ("allocator", "plants", "benchmarks")
 
 
 def _modules() -> dict[str, Path]:
+    """Every module by its dotted name: the ``.py`` files, and a compiled module by its
+    ``.pyi`` stub (``allocator._native``: what it imports is in C, the stub names none)."""
     out = {}
     for pkg in PACKAGES:
-        for path in (ROOT / pkg).rglob("*.py"):
+        stubs = [p for p in (ROOT / pkg).rglob("*.pyi") if not p.with_suffix(".py").exists()]
+        for path in [*(ROOT / pkg).rglob("*.py"), *stubs]:
             parts = list(path.relative_to(ROOT).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]

@@ -14,8 +14,8 @@
          -1  a fused value check failed (check_sample_values names the field),
          -2  DAQP refused the update or did not answer optimal, or the answer failed the
              fused judge (the generic driver solves it),
-         -3  not this path (another shape, a weight <= 0, an array that is not a
-             C-contiguous float64 ndarray).
+         -3  not this path (another shape, a weight <= 0, an array that is not an
+             aligned float64 ndarray; any strides are read in place).
    The GIL is held throughout (a solve takes a few µs), so one workspace is never used
    by two threads at once. */
 
@@ -44,10 +44,17 @@ static int nat_is_f64(PyObject *o, int ndim)
     return PyArray_NDIM(a) == ndim && PyArray_TYPE(a) == NPY_DOUBLE && PyArray_ISNOTSWAPPED(a);
 }
 
-static int nat_is_c_f64(PyObject *o, int ndim)
+/* a float64 array of ndim axes that can be read in place (any strides) */
+static int nat_is_aligned_f64(PyObject *o, int ndim)
 {
-    return nat_is_f64(o, ndim) && PyArray_ISCARRAY_RO((PyArrayObject *)o);
+    return nat_is_f64(o, ndim) && PyArray_ISALIGNED((PyArrayObject *)o);
 }
+
+/* entry j of a 1-D array, entry (i, j) of a 2-D one, through the strides */
+#define NAT_AT1(a, j) (*(const double *)(PyArray_BYTES(a) + (j) * PyArray_STRIDE(a, 0)))
+#define NAT_AT2(a, i, j)                                                                  \
+    (*(const double *)(PyArray_BYTES(a) + (i) * PyArray_STRIDE(a, 0)                      \
+                       + (j) * PyArray_STRIDE(a, 1)))
 
 /* a read-only C-contiguous copy */
 static PyObject *nat_frozen_copy(PyObject *o)
@@ -296,8 +303,8 @@ static int nat_ws_init(NatWorkspace *s, PyObject *args, PyObject *kwds)
 static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t nargs)
 {
     const int m = s->m, n = s->n;
-    const double *gam, *w, *d, *lo, *hi;
-    double rr = 0, ww = 0, xx = 0, *x;
+    PyArrayObject *ga, *wa, *da, *la, *ha;
+    double rr = 0, ww = 0, xx = 0, *x, *wv = s->bl + n; /* w is kept in the bounds */
     int i, j, check, up, inside = 1;
     DAQPResult res;
     PyObject *xo;
@@ -306,46 +313,48 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
         PyErr_SetString(PyExc_TypeError, "solve(gam, w, d, lo, hi, check)");
         return NULL;
     }
-    if (!(nat_is_c_f64(args[0], 2) && nat_is_c_f64(args[1], 1) && nat_is_c_f64(args[2], 1)
-          && nat_is_c_f64(args[3], 1) && nat_is_c_f64(args[4], 1)))
+    if (!(nat_is_aligned_f64(args[0], 2) && nat_is_aligned_f64(args[1], 1)
+          && nat_is_aligned_f64(args[2], 1) && nat_is_aligned_f64(args[3], 1)
+          && nat_is_aligned_f64(args[4], 1)))
         return PyLong_FromLong(-3);
-    if (!(PyArray_DIM((PyArrayObject *)args[0], 0) == m
-          && PyArray_DIM((PyArrayObject *)args[0], 1) == n
-          && PyArray_DIM((PyArrayObject *)args[1], 0) == m
-          && PyArray_DIM((PyArrayObject *)args[2], 0) == n
-          && PyArray_DIM((PyArrayObject *)args[3], 0) == n
-          && PyArray_DIM((PyArrayObject *)args[4], 0) == n))
+    ga = (PyArrayObject *)args[0];
+    wa = (PyArrayObject *)args[1];
+    da = (PyArrayObject *)args[2];
+    la = (PyArrayObject *)args[3];
+    ha = (PyArrayObject *)args[4];
+    if (!(PyArray_DIM(ga, 0) == m && PyArray_DIM(ga, 1) == n && PyArray_DIM(wa, 0) == m
+          && PyArray_DIM(da, 0) == n && PyArray_DIM(la, 0) == n && PyArray_DIM(ha, 0) == n))
         return PyLong_FromLong(-3);
     check = PyObject_IsTrue(args[5]);
     if (check < 0) return NULL;
-    gam = (const double *)PyArray_DATA((PyArrayObject *)args[0]);
-    w = (const double *)PyArray_DATA((PyArrayObject *)args[1]);
-    d = (const double *)PyArray_DATA((PyArrayObject *)args[2]);
-    lo = (const double *)PyArray_DATA((PyArrayObject *)args[3]);
-    hi = (const double *)PyArray_DATA((PyArrayObject *)args[4]);
     for (j = 0; j < n; ++j)
-        if (!(d[j] > 0.0)) return PyLong_FromLong(-3); /* a coil faded out: reduced form */
+        if (!(NAT_AT1(da, j) > 0.0)) return PyLong_FromLong(-3); /* faded out: reduced form */
     if (check) {
         /* _solve_slot's fused checks: no NaN or crossed bound, d <= 1, finite Γ and w */
         for (j = 0; j < n; ++j)
-            if (!(lo[j] <= hi[j] && d[j] <= 1.0)) return PyLong_FromLong(-1);
-        if (!nat_all_finite(gam, (npy_intp)m * n) || !nat_all_finite(w, m))
-            return PyLong_FromLong(-1);
+            if (!(NAT_AT1(la, j) <= NAT_AT1(ha, j) && NAT_AT1(da, j) <= 1.0))
+                return PyLong_FromLong(-1);
+        for (i = 0; i < m; ++i) {
+            if (!(fabs(NAT_AT1(wa, i)) <= DBL_MAX)) return PyLong_FromLong(-1);
+            for (j = 0; j < n; ++j)
+                if (!(fabs(NAT_AT2(ga, i, j)) <= DBL_MAX)) return PyLong_FromLong(-1);
+        }
     }
     /* the scaled variables u = i/√d: bounds, equality rows, Γ√d; the working set reset
        (sense passed on every update, as the Python backend does) */
     for (j = 0; j < n; ++j) {
-        const double q = sqrt(d[j]);
+        const double q = sqrt(NAT_AT1(da, j));
         s->sq[j] = q;
-        s->bl[j] = lo[j] / q;
-        s->bu[j] = hi[j] / q;
+        s->bl[j] = NAT_AT1(la, j) / q;
+        s->bu[j] = NAT_AT1(ha, j) / q;
         s->sense[j] = 0;
     }
     for (i = 0; i < m; ++i) {
-        s->bl[n + i] = w[i];
-        s->bu[n + i] = w[i];
+        const double wi = NAT_AT1(wa, i);
+        s->bl[n + i] = wi;
+        s->bu[n + i] = wi;
         s->sense[n + i] = 5;
-        for (j = 0; j < n; ++j) s->A[i * n + j] = gam[i * n + j] * s->sq[j];
+        for (j = 0; j < n; ++j) s->A[i * n + j] = NAT_AT2(ga, i, j) * s->sq[j];
     }
     up = daqp_update_ldp(NAT_MASK, &s->work, &s->qp);
     if (up < 0) return PyLong_FromLong(-2);
@@ -362,9 +371,9 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
     for (i = 0; i < m; ++i) {
         double r = 0;
         for (j = 0; j < n; ++j) r += s->A[i * n + j] * x[j];
-        r -= w[i];
+        r -= wv[i];
         rr += r * r;
-        ww += w[i] * w[i];
+        ww += wv[i] * wv[i];
     }
     if (!(rr <= s->rtol * s->rtol * ww / m)) goto reject;
     for (j = 0; j < n; ++j) {

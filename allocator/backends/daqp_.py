@@ -230,6 +230,21 @@ def _solve_slot(
 _CHECK_FAILED, _NOT_MET = -1, -2
 
 
+def _solve_either(
+    slot: _Slot, gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
+) -> tuple[FloatArray, int | None] | None:
+    """:func:`_solve_slot` of checked values (``check=False``), in C when the slot has
+    its compiled workspace (any other code than an answer or a refusal: in Python)."""
+    ws = slot.native
+    if ws is not None:
+        out = ws.solve(gam, w, d, lo, hi, False)
+        if out.__class__ is tuple:
+            return out
+        if out == _NOT_MET:
+            return None
+    return _solve_slot(slot, gam, w, d, lo, hi, False)
+
+
 def _native_workspace(m: int, nb: int, settings: Mapping[str, object]) -> Any:
     """Form E's compiled workspace with DAQP's settings, or ``None`` (not built, or a
     shape or setting it does not take: the Python steps then run)."""
@@ -425,8 +440,8 @@ class DaqpBackend(QpBackend):
             return None
         if on.shape[0] == n:
             self._hot = slot
-            return _solve_slot(slot, gam, w, d, lo, hi, False)
-        out = _solve_slot(slot, gam[:, on], w, d[on], lo[on], hi[on], False)
+            return _solve_either(slot, gam, w, d, lo, hi)
+        out = _solve_either(slot, gam[:, on], w, d[on], lo[on], hi[on])
         if out is None:
             return None
         i = np.zeros(n)

@@ -261,7 +261,10 @@ def test_workspace_refuses_bad_arguments() -> None:
     assert ws.solve(g, 3 * w, d, -b, b, True) == -2  # the box cannot meet the demand
     assert ws.solve(g, w, d, -b, b.copy() * np.nan, True) == -1  # a NaN bound
     assert ws.solve(g[:, :2], w, d, -b, b, True) == -3  # another shape
-    assert ws.solve(np.ones((3, 2)).T, w, d, -b, b, True) == -3  # not C-contiguous
+    # any strides are read in place: a transposed Γ gives the same answer
+    xt, _ = ws.solve(np.ascontiguousarray(g.T).T, w, d, -b, b, True)  # type: ignore[misc]
+    assert np.array_equal(xt, x)
+    assert ws.solve(g.astype(np.float32), w, d, -b, b, True) == -3  # another dtype
     assert ws.solve(g, w, np.zeros(3), -b, b, True) == -3  # weights 0: reduced form
     with pytest.raises(TypeError):
         ws.solve(g, w, d, -b, b)
@@ -290,3 +293,56 @@ def test_python_steps_pass_the_construction_and_sample_tests() -> None:
         check=False,
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
+
+
+@needs_native
+def test_daqp_plan_same_with_and_without_native(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A constrained plan along the stroke (Γ a strided view, coils fading in and out,
+    the peak box and the slew window binding): the same statuses and currents."""
+    from allocator.limits import Amplifier
+    from plants.maglev.actuator import LinearMaglevActuator
+
+    act = LinearMaglevActuator()
+    p = act.params
+    amp = Amplifier(p.peak_current, p.supply_voltage, p.resistance, p.inductance)
+
+    def plan() -> allocator.Plan:
+        return allocator.Plan(act.model, act.scheme(5), "daqp", amplifier=amp, dt=1e-4)
+
+    on = plan()
+    monkeypatch.setattr(daqp_mod, "NATIVE", None)
+    off = plan()
+    monkeypatch.setattr(daqp_mod, "NATIVE", NATIVE)
+    lo, hi = act.scheme(5).stroke
+    xs = np.linspace(lo, hi, 402)[1:-1]
+    rng = np.random.default_rng(5)
+    statuses = set()
+    for k, x in enumerate(xs):
+        # the demand grows along the stroke until the box binds and then misses
+        w = np.array([20.0, 60.0, 0.5]) * (1 + 4 * k / xs.size) * rng.uniform(0.9, 1.1, 3)
+        pose = np.array([x, 1e-3, 0.0])
+        a, b = on.step(w, pose), off.step(w, pose)
+        assert a.status == b.status
+        statuses.add(a.status)
+        assert np.max(np.abs(a.currents - b.currents)) <= 1e-12 * max(
+            1.0, float(np.max(np.abs(b.currents)))
+        )
+    assert "optimal" in statuses and len(statuses) > 1, statuses
+    # the compiled workspaces answered (a second pass, each workspace behind a counter)
+    answered = [0]
+
+    class Counted:
+        def __init__(self, ws: object) -> None:
+            self.ws = ws
+
+        def solve(self, *args: object) -> object:
+            out = self.ws.solve(*args)  # type: ignore[attr-defined]
+            answered[0] += isinstance(out, tuple)
+            return out
+
+    for slot in on.allocator._backend._slots.values():  # type: ignore[attr-defined]
+        if slot.native is not None:
+            slot.native = Counted(slot.native)
+    for x in xs:
+        on.step(np.array([20.0, 60.0, 0.5]), np.array([x, 1e-3, 0.0]))
+    assert answered[0] > xs.size // 2, answered
