@@ -214,6 +214,15 @@ def min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
         The Hadamard ratio of the equilibrated :math:`\\Gamma D \\Gamma^\\top` of a
         sample is at most :data:`SINGULARITY_RATIO`.
     """
+    # a demand beyond float64 overflows in the equilibration or the solve: the callers
+    # find the non-finite currents and raise a typed error naming the wrench, so
+    # numpy's RuntimeWarnings would only repeat it
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _min_norm(gam, d, rhs)
+
+
+def _min_norm(gam: FloatArray, d: FloatArray, rhs: FloatArray) -> FloatArray:
+    """:func:`min_norm` without the warning filter."""
     k, m, _ = gam.shape
     if k == 1 and m != 3 and rhs.shape[2] == 1:
         one = _min_norm_one(gam[0], d[0], rhs[0, :, 0])

@@ -274,10 +274,8 @@ def _alternate(
         step, short, conds = coil_steps(
             m, y, nominal, delta, gain, off, gaps, by_coil, splines, slopes
         )
-        if it == 1:  # the first iteration's last coil, then the running maximum (reported so)
-            coil_cond = conds[-1] if conds else coil_cond
-        else:
-            coil_cond = max([coil_cond, *conds])
+        # the largest over every coil and iteration (coil_condition's meaning)
+        coil_cond = max([coil_cond, *conds])
         if short:
             reason = (
                 f"iteration {it}: the readings do not determine coil(s) {short}'s scale, "

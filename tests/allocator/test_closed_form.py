@@ -137,3 +137,26 @@ def test_singular_gram_raises():
     with pytest.raises(allocator.SingularProblem, match="sample 1"):
         allocate_batch(np.stack([np.eye(2), np.diag([1.0, 0.0])]), np.ones((2, 2)))
     assert issubclass(allocator.SingularProblem, allocator.ProblemError)
+
+
+@pytest.mark.parametrize("call", ["step", "run", "allocate"])
+@pytest.mark.parametrize("scale", [1.7e308, 1e308])
+def test_overflowing_demand_is_one_typed_error_without_warnings(call: str, scale: float) -> None:
+    """A demand beyond float64 is refused by name, and numpy's RuntimeWarnings do not
+    repeat it (every warning is an error here)."""
+    import warnings
+
+    from plants.maglev.actuator import LinearMaglevActuator
+
+    act = LinearMaglevActuator()
+    w = np.array([scale, -scale, scale])
+    pose = np.array([0.0, 1e-3, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(allocator.ProblemError, match="wrench"):
+            if call == "step":
+                act.plan(5).step(w, pose)
+            elif call == "run":
+                act.plan(5).run(np.tile(w, (3, 1)), np.tile(pose, (3, 1)))
+            else:
+                allocate(AllocationProblem(act.effectiveness(0.0, 1e-3)[:, :5], w))

@@ -173,3 +173,26 @@ def test_simulate_runs_a_fitted_plan_and_refuses_mixed_corrections(plant, noise_
         simulate(plant, ACT, sp, 10, plan=plan, offset_correction=np.zeros(10))
     with pytest.raises(ProblemError, match="plan"):
         simulate(plant, ACT, sp, 9, plan=plan)
+
+
+def test_coil_condition_is_the_largest_over_coils_and_iterations(
+    plant, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """coil_condition is the maximum of every per-coil Jacobian's condition number the
+    fit computed (a spy on the per-coil step records them all, and makes the first
+    iteration's first coil the worst: the maximum must not be its last coil's)."""
+    import plants.maglev.fit as fit_mod
+
+    seen: list[float] = []
+    real = fit_mod.coil_steps
+
+    def spy(*args: object, **kwargs: object) -> object:
+        step, short, conds = real(*args, **kwargs)  # type: ignore[arg-type]
+        if not seen:
+            conds = [1e6, *conds[1:]]  # (the conditions only feed the report)
+        seen.extend(conds)
+        return step, short, conds
+
+    monkeypatch.setattr(fit_mod, "coil_steps", spy)
+    fit = fit_profile(measure(plant, STROKE, seed=4), ACT.params)
+    assert len(seen) > ACT.params.n_coils and fit.coil_condition == max(seen)
