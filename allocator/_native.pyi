@@ -1,3 +1,6 @@
+from collections.abc import Sequence
+from types import NotImplementedType
+
 import numpy as np
 import numpy.typing as npt
 
@@ -9,6 +12,15 @@ def problem_arrays(
 def box_arrays(
     lower: npt.NDArray[np.float64], upper: npt.NDArray[np.float64], /
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None: ...
+
+def solve3(
+    cols: Sequence[Sequence[float]],
+    d: Sequence[float],
+    w: Sequence[float],
+    ratio_min: float,
+    wrench_tol: float,
+    /,
+) -> list[float] | None | NotImplementedType: ...
 
 class Workspace:
     shape: tuple[int, int]

@@ -6,6 +6,9 @@
    - problem_arrays(gam, w, d): AllocationProblem's common case, checked in one pass:
      read-only C-contiguous copies, or None (the general checks then name the fault).
    - box_arrays(lo, hi): Limits' common box, the same way.
+   - solve3(cols, d, w, ratio_min, wrench_tol): closed_form.solve_one (eq. 16 of one
+     3-component sample on floats), bit for bit; NotImplemented for anything but lists
+     or tuples of floats (the Python function then runs).
    - Workspace(m, n, settings, rtol): one DAQP workspace of form E, the scaled equality QP
          min ½‖u‖²  s.t.  (Γ√d) u = w,  lo/√d <= u <= hi/√d,   i = √d u,
      and Workspace.solve(gam, w, d, lo, hi, check), the steps of
@@ -151,6 +154,111 @@ static PyObject *nat_box_arrays(PyObject *self, PyObject *const *args, Py_ssize_
     out = PyTuple_Pack(2, lo, hi);
     Py_DECREF(lo);
     Py_DECREF(hi);
+    return out;
+}
+
+/* ---- eq. 16 of one 3-component sample (allocator.backends.closed_form.solve_one) ----
+   The same operations in the same order on doubles (this file is compiled without
+   reassociation or contraction, setup.py), so the answers equal the Python floats' to the
+   last bit. Python's max() is written out: the first of equal values, and a NaN kept only
+   where it comes first. */
+
+/* the Python value max(a, b, c) */
+static double nat_pymax3(double a, double b, double c)
+{
+    double r = a;
+    if (b > r) r = b;
+    if (c > r) r = c;
+    return r;
+}
+
+/* the floats of a list or tuple of exactly k floats into out; 0 when it is not one */
+static int nat_floats(PyObject *seq, Py_ssize_t k, double *out)
+{
+    Py_ssize_t j;
+    PyObject **items;
+    if (PyList_CheckExact(seq)) {
+        if (PyList_GET_SIZE(seq) != k) return 0;
+        items = &PyList_GET_ITEM(seq, 0);
+    } else if (PyTuple_CheckExact(seq)) {
+        if (PyTuple_GET_SIZE(seq) != k) return 0;
+        items = &PyTuple_GET_ITEM(seq, 0);
+    } else {
+        return 0;
+    }
+    for (j = 0; j < k; ++j) {
+        if (!PyFloat_CheckExact(items[j])) return 0;
+        out[j] = PyFloat_AS_DOUBLE(items[j]);
+    }
+    return 1;
+}
+
+static PyObject *nat_solve3(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    double g[3 * NAT_SHORT], d[NAT_SHORT], w[3], i[NAT_SHORT];
+    double m00 = 0, m01 = 0, m02 = 0, m11 = 0, m12 = 0, m22 = 0;
+    double c00, c01, c02, c11, c12, c22, det, prod, ratio, l0, l1, l2;
+    double rx = 0, rz = 0, rt = 0, err;
+    Py_ssize_t a, k;
+    PyObject *cols, *out;
+    (void)self;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "solve3(cols, d, w, ratio_min, wrench_tol)");
+        return NULL;
+    }
+    cols = args[0];
+    if (!(PyList_CheckExact(cols) || PyTuple_CheckExact(cols))) Py_RETURN_NOTIMPLEMENTED;
+    a = PySequence_Fast_GET_SIZE(cols);
+    if (a > NAT_SHORT || !nat_floats(args[1], a, d) || !nat_floats(args[2], 3, w)
+        || !PyFloat_CheckExact(args[3]) || !PyFloat_CheckExact(args[4]))
+        Py_RETURN_NOTIMPLEMENTED;
+    for (k = 0; k < a; ++k)
+        if (!nat_floats(PySequence_Fast_ITEMS(cols)[k], 3, g + 3 * k)) Py_RETURN_NOTIMPLEMENTED;
+    for (k = 0; k < a; ++k) {
+        const double gx = g[3 * k], gz = g[3 * k + 1], gt = g[3 * k + 2], dk = d[k];
+        const double dgx = dk * gx, dgz = dk * gz, dgt = dk * gt;
+        m00 += dgx * gx;
+        m01 += dgx * gz;
+        m02 += dgx * gt;
+        m11 += dgz * gz;
+        m12 += dgz * gt;
+        m22 += dgt * gt;
+    }
+    /* _cofactor3 */
+    c00 = m11 * m22 - m12 * m12;
+    c01 = m02 * m12 - m01 * m22;
+    c02 = m01 * m12 - m02 * m11;
+    det = m00 * c00 + m01 * c01 + m02 * c02;
+    prod = m00 * m11 * m22;
+    ratio = prod > 0.0 ? det / prod : 0.0;
+    if (!(ratio > PyFloat_AS_DOUBLE(args[3]))) Py_RETURN_NONE;
+    c11 = m00 * m22 - m02 * m02;
+    c12 = m01 * m02 - m00 * m12;
+    c22 = m00 * m11 - m01 * m01;
+    l0 = (c00 * w[0] + c01 * w[1] + c02 * w[2]) / det;
+    l1 = (c01 * w[0] + c11 * w[1] + c12 * w[2]) / det;
+    l2 = (c02 * w[0] + c12 * w[1] + c22 * w[2]) / det;
+    for (k = 0; k < a; ++k) {
+        const double gx = g[3 * k], gz = g[3 * k + 1], gt = g[3 * k + 2];
+        const double ik = d[k] * (gx * l0 + gz * l1 + gt * l2);
+        i[k] = ik;
+        rx += gx * ik;
+        rz += gz * ik;
+        rt += gt * ik;
+    }
+    err = nat_pymax3(fabs(rx - w[0]), fabs(rz - w[1]), fabs(rt - w[2]));
+    if (!(err <= PyFloat_AS_DOUBLE(args[4]) * nat_pymax3(fabs(w[0]), fabs(w[1]), fabs(w[2]))))
+        Py_RETURN_NONE;
+    out = PyList_New(a);
+    if (out == NULL) return NULL;
+    for (k = 0; k < a; ++k) {
+        PyObject *v = PyFloat_FromDouble(i[k]);
+        if (v == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, k, v);
+    }
     return out;
 }
 
@@ -432,6 +540,8 @@ static PyTypeObject NatWorkspaceType = {
 static PyMethodDef nat_methods[] = {
     {"problem_arrays", (PyCFunction)(void (*)(void))nat_problem_arrays, METH_FASTCALL,
      "problem_arrays(gam, w, d) -> read-only copies, or None (not the common problem)"},
+    {"solve3", (PyCFunction)(void (*)(void))nat_solve3, METH_FASTCALL,
+     "solve3(cols, d, w, ratio_min, wrench_tol) -> currents, None (a test fails) or NotImplemented"},
     {"box_arrays", (PyCFunction)(void (*)(void))nat_box_arrays, METH_FASTCALL,
      "box_arrays(lower, upper) -> read-only copies, or None (not the common box)"},
     {NULL, NULL, 0, NULL}};

@@ -18,6 +18,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .._compiled import NATIVE as _NATIVE
 from ..arrays import FloatArray
 from ..errors import ProblemError, SingularProblem
 from ..problem import AllocationProblem
@@ -147,6 +148,10 @@ def solve_one(
     list of float or None
         The a currents [A], or ``None`` (see above).
     """
+    if _NATIVE is not None:  # the same operations in C, bit for bit (allocator/_c/native.c)
+        out = _NATIVE.solve3(cols, d, w, SINGULARITY_RATIO, WRENCH_TOL)
+        if out is not NotImplemented:  # (anything but lists or tuples of floats: below)
+            return out
     m00 = m01 = m02 = m11 = m12 = m22 = 0.0
     for (gx, gz, gt), dk in zip(cols, d, strict=True):
         dgx, dgz, dgt = dk * gx, dk * gz, dk * gt

@@ -346,3 +346,45 @@ def test_daqp_plan_same_with_and_without_native(monkeypatch: pytest.MonkeyPatch)
     for x in xs:
         on.step(np.array([20.0, 60.0, 0.5]), np.array([x, 1e-3, 0.0]))
     assert answered[0] > xs.size // 2, answered
+
+
+@needs_native
+def test_solve3_equals_solve_one_to_the_last_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """closed_form.solve_one in C against its Python floats: the same currents bit for
+    bit (float.hex), or None for both, on random, near-singular and faulty samples."""
+    from allocator.backends import closed_form
+
+    rng = np.random.default_rng(16)
+    specials = [np.nan, np.inf, -np.inf, 1e308, -1e300, 1e-300, 0.0, -0.0, 5e-324]
+    cases = 0
+    nones = 0
+    for k in range(3000):
+        a = int(rng.integers(0, 9))
+        g = rng.normal(size=(a, 3)) * 10.0 ** rng.integers(-3, 4)
+        if k % 5 == 0 and a > 1:
+            g[:, 2] = g[:, 0] * 2.0 + rng.normal(size=a) * 1e-9  # near-singular
+        d = rng.uniform(0.0, 1.0, size=a)
+        w = rng.normal(size=3) * 10.0 ** rng.integers(-3, 4)
+        for arr in (g, d, w):
+            if arr.size and rng.random() < 0.15:
+                arr.flat[int(rng.integers(arr.size))] = specials[int(rng.integers(len(specials)))]
+        cols = [tuple(c) for c in g.tolist()]
+        dl, wl = d.tolist(), w.tolist()
+        got = closed_form.solve_one(cols, dl, wl)
+        monkeypatch.setattr(closed_form, "_NATIVE", None)
+        want = closed_form.solve_one(cols, dl, wl)
+        monkeypatch.setattr(closed_form, "_NATIVE", NATIVE)
+        cases += 1
+        if want is None:
+            nones += 1
+            assert got is None
+        else:
+            assert got is not None
+            assert [v.hex() for v in got] == [v.hex() for v in want]
+    assert 0 < nones < cases  # both outcomes were exercised
+    # anything but lists or tuples of floats is the Python function's (ints, numpy floats)
+    g3 = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
+    assert NATIVE.solve3(g3, [1.0] * 3, [1.0, 2.0, 3.0], 1e-12, 1e-7) is NotImplemented
+    assert closed_form.solve_one(g3, [1.0] * 3, [1.0, 2.0, 3.0]) == [1.0, 2.0, 3.0]
+    with pytest.raises(ValueError):  # (zip strict: one weight per column)
+        closed_form.solve_one([(1.0, 0.0, 0.0)], [1.0, 1.0], [1.0, 0.0, 0.0])
