@@ -12,7 +12,6 @@ def problem_arrays(
 def box_arrays(
     lower: npt.NDArray[np.float64], upper: npt.NDArray[np.float64], /
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None: ...
-
 def solve3(
     cols: Sequence[Sequence[float]],
     d: Sequence[float],
@@ -20,7 +19,7 @@ def solve3(
     ratio_min: float,
     wrench_tol: float,
     /,
-) -> list[float] | None | NotImplementedType: ...
+) -> list[float] | NotImplementedType | None: ...
 
 class Workspace:
     shape: tuple[int, int]

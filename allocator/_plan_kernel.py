@@ -2,7 +2,7 @@
 
 :meth:`Plan.run <allocator.Plan.run>` of an unbounded closed-form plan may hand all its
 samples to the model's compiled closed form (:class:`allocator.emit.ClosedFormKernel`),
-and :meth:`Plan.step <allocator.Plan.step>` of such a 3-DOF plan its one-sample call
+and :meth:`Plan.step <allocator.Plan.step>` of such a plan (any number of components) its
 ``step_into``. The rent-or-buy rule of :data:`_COMPILE_AFTER` decides when a kernel not
 built yet is built; every answer of a kernel is checked (shape, code, the judge's wrench
 test, finite currents) and anything it did not solve goes to the numpy path.
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .arrays import FloatArray
+from .arrays import FloatArray, IntArray
 from .backends._judge import CLOSED_FORM_WRENCH_RTOL
 from .commutation import CoilSchedule, EffectivenessModel, ScalarSchedule
 from .emit import KernelModel
@@ -61,7 +61,8 @@ class _KernelPolicy:
     pose_size: int
     backend: str
     correction: tuple[FloatArray, FloatArray] | None
-    _free3: bool
+    _free: bool
+    _scalar: bool
     _special: bool
     _prev: FloatArray | None
     _ps: ScalarSchedule
@@ -69,6 +70,7 @@ class _KernelPolicy:
     _commanded: Callable[[FloatArray], FloatArray | None]
     _active_one: Callable[[Any], tuple[tuple[int, ...], list[float]]]
     _problem: Callable[..., AllocationProblem]
+    _locate: Callable[[FloatArray], tuple[IntArray, FloatArray]]
 
     @property
     def compiled(self) -> bool | None:
@@ -81,8 +83,8 @@ class _KernelPolicy:
         the first such run. ``False``: always the numpy path, whose results do not depend
         on a compiler or the cache, to the last bit. The two paths agree to ~1e-15.
 
-        :meth:`step` of an unbounded closed-form 3-DOF plan takes the kernel's one-sample
-        call (``step_into``) once the plan holds the kernel: with ``True`` built at the
+        :meth:`step` of an unbounded closed-form plan takes the kernel's one-sample call
+        (``step_into``) once the plan holds the kernel: with ``True`` built at the
         first step; with ``None`` the one a :meth:`run` took, else one already in the
         cache, looked up once after 1024 steps (a step never compiles under ``None``).
         """
@@ -104,8 +106,8 @@ class _KernelPolicy:
         self._steps = 0  # steps taken while the plan holds no kernel (the cache lookup)
 
     def _step_compiled(self, k1: Any, wrench: Any, pose: Any, t0: float) -> AllocationResult | None:
-        r"""An unbounded closed-form 3-DOF step through the compiled kernel's one-sample
-        call, or None to take the numpy path (which then checks, words and judges).
+        r"""An unbounded closed-form step through the compiled kernel's one-sample call,
+        or None to take the numpy path (which then checks, words and judges).
 
         The same checks as the numpy path: the wrench and pose as m and p finite floats
         (anything else: None, and the full check runs); the kernel's code 0 (else None:
@@ -119,7 +121,7 @@ class _KernelPolicy:
         # kernel's input buffer; anything else is for the full check. The generated code
         # tests the finiteness (CB_DOMAIN: the numpy path then names the entry).
         value: Any
-        for value, size in ((pose, p), (wrench, 3)):
+        for value, size in ((pose, p), (wrench, self.n_dof)):
             tp = type(value)
             if tp is _NDARRAY:
                 if value.dtype is not _F64 or value.shape != (size,):
@@ -145,14 +147,21 @@ class _KernelPolicy:
             if code != 0:
                 return None
             vals = inputs.tolist()
-            e0, e1, e2 = err_b.tolist()
+            errs = err_b.tolist()
             cur = cur_b.copy()
         finally:
             lock.release()
-        w0, w1, w2 = vals[p:]
-        if not max(abs(e0), abs(e1), abs(e2)) <= _RTOL * max(abs(w0), abs(w1), abs(w2)):
-            return None
         wl, pt = vals[p:], tuple(vals[:p])
+        if len(errs) == 3:  # (written out: the 3-DOF step's common case)
+            e0, e1, e2 = errs
+            w0, w1, w2 = wl
+            if not max(abs(e0), abs(e1), abs(e2)) <= _RTOL * max(abs(w0), abs(w1), abs(w2)):
+                return None
+        else:
+            tol = _RTOL * max(abs(v) for v in wl)
+            for e in errs:  # (a NaN fails the test)
+                if not abs(e) <= tol:
+                    return None
         if not cur.dot(cur) < _INF and not np.isfinite(cur).all():
             raise ProblemError(
                 f"model.closed_form_kernel: step_into gave non-finite currents with code 0 "
@@ -170,6 +179,9 @@ class _KernelPolicy:
 
     def _problem_at(self, wl: list[float], pt: tuple[float, ...]) -> AllocationProblem:
         """The problem of an unbounded one-pose sample (a compiled step's, built lazily)."""
+        if not self._scalar:  # (no one-pose forms: the vectorised schedule)
+            coils, d = self._locate(np.array([pt]))
+            return self._problem(np.array(wl), np.array(pt), coils[0], d[0], None)
         c_t, d_l = self._active_one(self._ps.active_at(pt))
         return self._problem(np.array(wl), np.array(pt), np.array(c_t), np.array(d_l), None)
 
@@ -203,7 +215,7 @@ class _KernelPolicy:
                 "model.closed_form_kernel: the kernel's step_into must be a callable "
                 f"(inputs, currents, error) -> code, got {type(k1).__name__}"
             )
-        if k1 is not None and self._free3 and not self._special:
+        if k1 is not None and self._free and not self._special:
             n, m, p = self.n_coils, self.n_dof, self.pose_size
             self._k1_bufs = (np.zeros(p + m), np.zeros(n), np.zeros(m))
             self._k1_lock = threading.Lock()

@@ -191,8 +191,10 @@ class Plan(_KernelPolicy, _OnePose, _Bounds, _Solve):
         self._scalar = isinstance(model, ScalarModel) and isinstance(schedule, ScalarSchedule)
         self._pm = cast(ScalarModel, model)  # both used only when self._scalar
         self._ps = cast(ScalarSchedule, schedule)
-        # an unbounded closed-form 3-DOF sample: solve_one on floats
-        self._free3 = self._scalar and not self._bounded and self._qp is None and m == 3
+        # an unbounded closed-form sample (the compiled kernel's one-sample call, when the
+        # plan holds the kernel); of 3 components: solve_one on floats
+        self._free = not self._bounded and self._qp is None
+        self._free3 = self._free and self._scalar and m == 3
 
     # ---- state ---------------------------------------------------------------------------
     @property
@@ -303,7 +305,7 @@ class Plan(_KernelPolicy, _OnePose, _Bounds, _Solve):
         """
         t0 = _perf()
         nu = None if velocity is None else vector(velocity, "velocity", self.n_dof)
-        k1 = self._k1  # the compiled one-sample call (an unbounded closed-form 3-DOF plan)
+        k1 = self._k1  # the compiled one-sample call (an unbounded closed-form plan)
         if k1 is not None and objective is None and temperatures is None:
             res = self._step_compiled(k1, wrench, pose, t0)
             if res is not None:
@@ -315,17 +317,23 @@ class Plan(_KernelPolicy, _OnePose, _Bounds, _Solve):
                 pv = vector(pose, "pose", self.pose_size)
                 coils, d = self._locate(pv.reshape(1, -1))
                 return self._sample_step(w, pv, nu, coils[0], d[0], None, t0, spec)[0]
-        if not self._scalar:
-            w = vector(wrench, "wrench", self.n_dof)
-            pv = vector(pose, "pose", self.pose_size)
-            coils, d = self._locate(pv.reshape(1, -1))
-            return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
-        if self._free3 and not self._kernel_final and k1 is None:  # the compile policy
+        if (  # the compile policy
+            self._free
+            and not self._kernel_final
+            and k1 is None
+            and objective is None
+            and temperatures is None
+        ):
             k1 = self._step_kernel()
             if k1 is not None:
                 res = self._step_compiled(k1, wrench, pose, t0)
                 if res is not None:
                     return res
+        if not self._scalar:
+            w = vector(wrench, "wrench", self.n_dof)
+            pv = vector(pose, "pose", self.pose_size)
+            coils, d = self._locate(pv.reshape(1, -1))
+            return self._sample_step(w, pv, nu, coils[0], d[0], None, t0)[0]
         return self._step_floats(wrench, pose, nu, t0)
 
     def _sample_step(

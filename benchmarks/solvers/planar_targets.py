@@ -10,7 +10,10 @@ the model takes its general branch; the ratios use the zero-rotation poses of th
 * **the numpy sample** (:func:`~benchmarks.solvers.baselines.planar_sample`): what a user writes from §3.2-3.3,
   vectorised over the coils with no Python loop per coil. It computes the weights of all
   84 coils, keeps those with d > 0, builds their Γ (6 × a) and solves the 6 × 6 system of
-  eq. 16. ``planar_step_ratio`` = closed-form ``plan.step`` / it (goal <= 0.5);
+  eq. 16. ``planar_step_ratio`` = closed-form ``plan.step`` / it (goal <= 0.5), the plan
+  warmed by use under the default policy (its runs past the compile point build the
+  compiled closed form, whose one-sample call the step takes), and
+  ``planar_step_numpy_ratio`` the same with ``compiled = False`` (the numpy path);
 * **batched numpy** (:func:`~benchmarks.solvers.baselines.planar_batch`): the same over k samples, every coil in
   the batch (d = 0 drops the others). ``planar_run_ratio`` = ``plan.run`` samples/s /
   numpy's (goal >= 2.5): ``plan.run`` takes the planar model's compiled closed form
@@ -72,7 +75,20 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     w = np.array([0.0, 0.0, p.mass * 9.81, 0.0, 0.0, 0.0])
     turned = poses + np.array([0.0, 0.0, 0.0, 3e-4, -2e-4, 1e-3])
     xl, yl = xs.tolist(), ys.tolist()
+    batch = 2000 if quick else 20_000
+    tb = np.linspace(0.02, 0.98, batch)
+    xb, yb = x0 + (x1 - x0) * tb, y0 + (y1 - y0) * tb
+    pb = np.column_stack([xb, yb, np.full(batch, pz), np.zeros((batch, 3))])
+    wb = np.tile(w, (batch, 1))
+    # the closed-form plan.step timed as a real-time loop runs it, warmed by use under the
+    # default policy (as the linear plan of engine_targets): its runs past the compile
+    # point build the model's compiled closed form, whose one-sample call the step then
+    # takes; the numpy path is timed beside it on a plan with compiled = False
     plan = act.plan()
+    for _ in range(-(-(2**17) // batch) + 1):
+        plan.run(wb, pb)
+    plan_np = act.plan()
+    plan_np.compiled = False
     sched = act.schedule()
     acts = [sched.active(poses[j : j + 1]) for j in range(k)]
     gams = [act.model._gamma(poses[j : j + 1], acts[j][0]) for j in range(k)]
@@ -80,6 +96,7 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     cases: dict[str, Any] = {
         "planar_numpy_sample": lambda j: planar_sample(s, w, xl[j], yl[j], pz),
         "planar_plan_step": lambda j: plan.step(w, poses[j]),
+        "planar_plan_step_numpy": lambda j: plan_np.step(w, poses[j]),
         # the same poses turned by 0.3, -0.2 and 1 mrad: the general (rotated) branch
         "planar_plan_step_rotated": lambda j: plan.step(w, turned[j]),
         "part_schedule_active": lambda j: sched.active(poses[j : j + 1]),
@@ -113,13 +130,10 @@ def planar_targets(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"goals": dict(PLANAR_GOALS), "timings": times}
     out["n_active"] = act.schedule().n_active
     out["planar_step_ratio"] = med["planar_plan_step"] / med["planar_numpy_sample"]
+    out["planar_step_numpy_ratio"] = med["planar_plan_step_numpy"] / med["planar_numpy_sample"]
+    out["planar_step_kernel_built"] = getattr(plan, "_k1", None) is not None
     if have_daqp:
         out["planar_daqp_ratio"] = med["planar_plan_step_daqp"] / med["planar_numpy_then_raw_daqp"]
-    batch = 2000 if quick else 20_000
-    tb = np.linspace(0.02, 0.98, batch)
-    xb, yb = x0 + (x1 - x0) * tb, y0 + (y1 - y0) * tb
-    pb = np.column_stack([xb, yb, np.full(batch, pz), np.zeros((batch, 3))])
-    wb = np.tile(w, (batch, 1))
     # plan.run as a warm user's plan runs it: through the model's compiled closed form
     # (allocator.emit; built once into the user cache), the numpy path without a compiler
     run_plan = act.plan()
@@ -165,13 +179,25 @@ def planar_targets_section(perf: dict[str, Any]) -> str:
             sign = "<="
             verdict = "met" if tg["met"][key] else f"missed by {tg[key] / goal:.2f}x"
         rows.append([key, ours, base, tg[key], f"{sign} {goal:g}", verdict])
-    step = med["planar_plan_step"]
+    step = (
+        med["planar_plan_step_numpy"]
+        if "planar_plan_step_numpy" in med
+        else med["planar_plan_step"]
+    )
+    how = (
+        f"The closed-form `plan.step` took {med['planar_plan_step']:.1f} µs through the "
+        "compiled closed form's one-sample call (`step_into`; the kernel built by the plan's "
+        "own warm-up runs, as in a real-time loop past 2¹⁷ samples). "
+        if tg.get("planar_step_kernel_built")
+        else "No kernel was built for the timed plan (no C compiler): its step took the numpy path. "
+    )
     parts = med["part_schedule_active"] + med["part_model_effectiveness"]
     solve = med.get("part_min_norm", float("nan"))
     sched_share = med["part_schedule_active"] / med["planar_numpy_sample"]
-    where = (
-        f"Where the closed-form `plan.step`'s {step:.1f} µs ({100 * step / SAMPLE_US:.0f} % of "
-        f"a {SAMPLE_US:.0f} µs sample at 4 kHz) go: the schedule's `active` (the weights of "
+    where = how + (
+        f"Where the numpy path's `plan.step` ({step:.1f} µs, {100 * step / SAMPLE_US:.0f} % of "
+        f"a {SAMPLE_US:.0f} µs sample at 4 kHz; `compiled = False`, "
+        f"{step / med['planar_numpy_sample']:.2f}× the numpy sample) goes: the schedule's `active` (the weights of "
         f"84 coils, the padding to {tg['n_active']} coils and the σ_min test, which "
         f"evaluates Γ) {med['part_schedule_active']:.1f} µs, the model's Γ of the "
         f"{tg['n_active']} coils {med['part_model_effectiveness']:.1f} µs (the plan reuses the "
@@ -186,8 +212,7 @@ def planar_targets_section(perf: dict[str, Any]) -> str:
             else ""
         )
         + ". At a rotated pose (0.3, "
-        f"−0.2, 1 mrad) the step takes {med['planar_plan_step_rotated']:.1f} µs: Γ and the "
-        "weights then take the general branch (the rotation, per-coil phases)."
+        f"−0.2, 1 mrad) the warmed step takes {med['planar_plan_step_rotated']:.1f} µs."
     )
     if "planar_plan_step_daqp" in med:
         daqp = med["planar_plan_step_daqp"]
