@@ -177,15 +177,9 @@ static int nat_floats(PyObject *seq, Py_ssize_t k, double *out)
 {
     Py_ssize_t j;
     PyObject **items;
-    if (PyList_CheckExact(seq)) {
-        if (PyList_GET_SIZE(seq) != k) return 0;
-        items = &PyList_GET_ITEM(seq, 0);
-    } else if (PyTuple_CheckExact(seq)) {
-        if (PyTuple_GET_SIZE(seq) != k) return 0;
-        items = &PyTuple_GET_ITEM(seq, 0);
-    } else {
-        return 0;
-    }
+    if (!(PyList_CheckExact(seq) || PyTuple_CheckExact(seq))) return 0;
+    if (PySequence_Fast_GET_SIZE(seq) != k) return 0;
+    items = PySequence_Fast_ITEMS(seq);
     for (j = 0; j < k; ++j) {
         if (!PyFloat_CheckExact(items[j])) return 0;
         out[j] = PyFloat_AS_DOUBLE(items[j]);
@@ -421,6 +415,10 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
         PyErr_SetString(PyExc_TypeError, "solve(gam, w, d, lo, hi, check)");
         return NULL;
     }
+    if (!s->ready) {
+        PyErr_SetString(PyExc_RuntimeError, "Workspace: not set up (call Workspace(m, n, settings, rtol))");
+        return NULL;
+    }
     if (!(nat_is_aligned_f64(args[0], 2) && nat_is_aligned_f64(args[1], 1)
           && nat_is_aligned_f64(args[2], 1) && nat_is_aligned_f64(args[3], 1)
           && nat_is_aligned_f64(args[4], 1)))
@@ -548,7 +546,7 @@ static PyMethodDef nat_methods[] = {
 
 static struct PyModuleDef nat_module = {PyModuleDef_HEAD_INIT, "allocator._native",
                                         "The typed calls' common path in C (issue 27).", -1,
-                                        nat_methods};
+                                        nat_methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__native(void)
 {

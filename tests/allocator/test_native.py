@@ -268,6 +268,11 @@ def test_workspace_refuses_bad_arguments() -> None:
     assert ws.solve(g, w, np.zeros(3), -b, b, True) == -3  # weights 0: reduced form
     with pytest.raises(TypeError):
         ws.solve(g, w, d, -b, b)
+    blank = NATIVE.Workspace.__new__(NATIVE.Workspace)  # never set up: refused, no crash
+    with pytest.raises(RuntimeError, match="not set up"):
+        blank.solve(g, w, d, -b, b, True)
+    with pytest.raises(RuntimeError, match="already set up"):
+        ws.__init__(2, 3, {}, 1e-7)  # type: ignore[misc]
 
 
 def test_python_steps_pass_the_construction_and_sample_tests() -> None:
