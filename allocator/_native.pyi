@@ -20,6 +20,13 @@ def solve3(
     wrench_tol: float,
     /,
 ) -> list[float] | NotImplementedType | None: ...
+def floor_clear(
+    gam: npt.NDArray[np.float64],
+    scale: npt.NDArray[np.float64],
+    d: npt.NDArray[np.float64],
+    floor2: float,
+    /,
+) -> bool: ...
 
 class Workspace:
     shape: tuple[int, int]

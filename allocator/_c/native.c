@@ -6,6 +6,8 @@
    - problem_arrays(gam, w, d): AllocationProblem's common case, checked in one pass:
      read-only C-contiguous copies, or None (the general checks then name the fault).
    - box_arrays(lo, hi): Limits' common box, the same way.
+   - floor_clear(gam, scale, d, floor2): True where σ_min(S Γ D^½) >= floor is clear
+     (a Cholesky factorisation with a pivot margin), else False: the caller decides.
    - solve3(cols, d, w, ratio_min, wrench_tol): closed_form.solve_one (eq. 16 of one
      3-component sample on floats), bit for bit; NotImplemented for anything but lists
      or tuples of floats (the Python function then runs).
@@ -254,6 +256,65 @@ static PyObject *nat_solve3(PyObject *self, PyObject *const *args, Py_ssize_t na
         PyList_SET_ITEM(out, k, v);
     }
     return out;
+}
+
+/* ---- sigma_min(S Γ D^½) >= floor, where it is clear (closed_form.floor_clear) ----
+   M = S Γ D Γᵀ S − floor² I by its Cholesky factorisation; 1 when every pivot exceeds
+   NAT_PIVOT_MARGIN times the largest diagonal entry of S Γ D Γᵀ S (then LAPACK's
+   factorisation of the same M, whose pivots differ by rounding, succeeds too), 0 when it
+   is not clear (the caller's own test decides). */
+#define NAT_PIVOT_MARGIN 1e-8
+#define NAT_ROWS 8
+
+static PyObject *nat_floor_clear(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    PyArrayObject *ga, *sa, *da;
+    double m[NAT_ROWS * NAT_ROWS], sc[NAT_ROWS], floor2, top = 0;
+    npy_intp r, c, k, a, rows;
+    (void)self;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "floor_clear(gam, scale, d, floor2)");
+        return NULL;
+    }
+    if (!(nat_is_aligned_f64(args[0], 2) && nat_is_aligned_f64(args[1], 1)
+          && nat_is_aligned_f64(args[2], 1) && PyFloat_CheckExact(args[3])))
+        Py_RETURN_FALSE;
+    ga = (PyArrayObject *)args[0];
+    sa = (PyArrayObject *)args[1];
+    da = (PyArrayObject *)args[2];
+    rows = PyArray_DIM(ga, 0);
+    a = PyArray_DIM(ga, 1);
+    floor2 = PyFloat_AS_DOUBLE(args[3]);
+    if (!(rows > 0 && rows <= NAT_ROWS && PyArray_DIM(sa, 0) == rows && PyArray_DIM(da, 0) == a
+          && floor2 >= 0.0 && floor2 <= DBL_MAX))
+        Py_RETURN_FALSE;
+    for (r = 0; r < rows; ++r) sc[r] = NAT_AT1(sa, r);
+    for (r = 0; r < rows; ++r)
+        for (c = 0; c <= r; ++c) {
+            double t = 0;
+            for (k = 0; k < a; ++k) t += NAT_AT2(ga, r, k) * NAT_AT1(da, k) * NAT_AT2(ga, c, k);
+            m[r * NAT_ROWS + c] = sc[r] * sc[c] * t;
+        }
+    for (r = 0; r < rows; ++r) {
+        const double v = m[r * NAT_ROWS + r];
+        if (!(fabs(v) <= DBL_MAX)) Py_RETURN_FALSE; /* NaN or inf: not clear */
+        if (v > top) top = v;
+        m[r * NAT_ROWS + r] = v - floor2;
+    }
+    /* the lower factor in place, row by row */
+    for (r = 0; r < rows; ++r) {
+        for (c = 0; c <= r; ++c) {
+            double t = m[r * NAT_ROWS + c];
+            for (k = 0; k < c; ++k) t -= m[r * NAT_ROWS + k] * m[c * NAT_ROWS + k];
+            if (c == r) {
+                if (!(t > NAT_PIVOT_MARGIN * top)) Py_RETURN_FALSE;
+                m[r * NAT_ROWS + r] = sqrt(t);
+            } else {
+                m[r * NAT_ROWS + c] = t / m[c * NAT_ROWS + c];
+            }
+        }
+    }
+    Py_RETURN_TRUE;
 }
 
 /* ---- the DAQP workspace of form E ---- */
@@ -540,6 +601,8 @@ static PyMethodDef nat_methods[] = {
      "problem_arrays(gam, w, d) -> read-only copies, or None (not the common problem)"},
     {"solve3", (PyCFunction)(void (*)(void))nat_solve3, METH_FASTCALL,
      "solve3(cols, d, w, ratio_min, wrench_tol) -> currents, None (a test fails) or NotImplemented"},
+    {"floor_clear", (PyCFunction)(void (*)(void))nat_floor_clear, METH_FASTCALL,
+     "floor_clear(gam, scale, d, floor2) -> True where sigma_min(S G D^1/2) >= floor is clear"},
     {"box_arrays", (PyCFunction)(void (*)(void))nat_box_arrays, METH_FASTCALL,
      "box_arrays(lower, upper) -> read-only copies, or None (not the common box)"},
     {NULL, NULL, 0, NULL}};

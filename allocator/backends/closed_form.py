@@ -31,6 +31,7 @@ __all__ = [
     "batch_currents",
     "closed_form_currents",
     "currents_and_error",
+    "floor_clear",
     "gram_singularity",
     "met_unbounded",
     "min_norm",
@@ -79,6 +80,39 @@ def gram_singularity(gram: FloatArray) -> FloatArray:
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(prod > 0, det / np.where(prod > 0, prod, 1.0), 0.0)
     return np.asarray(ratio, dtype=np.float64)
+
+
+def floor_clear(gam: FloatArray, scale: FloatArray, d: FloatArray, floor: float) -> bool:
+    """Whether :math:`\\sigma_{min}(S \\Gamma D^{1/2}) \\ge` ``floor`` holds clearly.
+
+    .. math:: S \\Gamma D \\Gamma^\top S - f^2 I \\succ 0
+
+    by a Cholesky factorisation in C (:mod:`allocator._native`) whose every pivot must
+    exceed 1e-8 times the largest diagonal entry of :math:`S\\Gamma D\\Gamma^\top S`.
+    ``True`` only where any other factorisation of the same matrix (LAPACK's, whose
+    pivots differ by rounding) succeeds too; ``False`` where it is not clear, where a
+    value is not finite, or without the extension: the caller's own test then decides.
+    A schedule's rank test (the planar one's σ_min floor) calls it first.
+
+    Parameters
+    ----------
+    gam : ndarray, shape (m, a)
+        :math:`\\Gamma` of the active coils, m <= 8 (any strides).
+    scale : ndarray, shape (m,)
+        The row scale :math:`S` (a diagonal).
+    d : ndarray, shape (a,)
+        The weights :math:`d`.
+    floor : float
+        :math:`f` [the units of :math:`S\\Gamma`], >= 0.
+
+    Returns
+    -------
+    bool
+        ``True``: the floor holds, clearly; ``False``: undecided here.
+    """
+    if _NATIVE is None:
+        return False
+    return bool(_NATIVE.floor_clear(gam, scale, d, float(floor) ** 2))
 
 
 def _cofactor3(

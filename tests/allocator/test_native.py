@@ -276,8 +276,8 @@ def test_workspace_refuses_bad_arguments() -> None:
 
 
 def test_python_steps_pass_the_construction_and_sample_tests() -> None:
-    """The fallback (no compiled path) passes the validation, limits, sample-path and
-    adversarial tests: the same files, run with COILBENCH_NATIVE=0."""
+    """The fallback (no compiled path) passes the validation, limits, sample-path,
+    adversarial and planar one-pose tests: the same files, run with COILBENCH_NATIVE=0."""
     if NATIVE is None:
         pytest.skip("this run is the fallback already")
     env = dict(os.environ, COILBENCH_NATIVE="0")
@@ -286,6 +286,7 @@ def test_python_steps_pass_the_construction_and_sample_tests() -> None:
         "tests/allocator/test_sample_path.py",
         "tests/allocator/test_limits.py",
         "tests/allocator/test_adversarial_core.py",
+        "tests/plants/maglev/planar/test_planar_one_pose.py",
         "tests/allocator/test_native.py",
     ]
     out = subprocess.run(
@@ -393,3 +394,39 @@ def test_solve3_equals_solve_one_to_the_last_bit(monkeypatch: pytest.MonkeyPatch
     assert closed_form.solve_one(g3, [1.0] * 3, [1.0, 2.0, 3.0]) == [1.0, 2.0, 3.0]
     with pytest.raises(ValueError):  # (zip strict: one weight per column)
         closed_form.solve_one([(1.0, 0.0, 0.0)], [1.0, 1.0], [1.0, 0.0, 0.0])
+
+
+@needs_native
+def test_floor_clear_only_where_the_floor_holds() -> None:
+    """floor_clear says True only where σ_min(S Γ D^½) >= floor (numpy's eigenvalues, an
+    independent computation) and LAPACK's Cholesky of S Γ D Γᵀ S − f² I succeeds; near
+    the floor it leaves the decision to the caller."""
+    from allocator.backends.closed_form import floor_clear
+
+    rng = np.random.default_rng(6)
+    clear = undecided = 0
+    for k in range(3000):
+        m, a = int(rng.integers(1, 9)), int(rng.integers(1, 49))
+        g = rng.normal(size=(m, a)) * 10.0 ** rng.integers(-2, 3)
+        if k % 3 == 0 and a > 1:
+            g[-1] = g[0] * 0.5 + rng.normal(size=a) * 10.0 ** rng.integers(-12, -1)
+        if k % 4 == 0:
+            g = np.asfortranarray(g)
+        scale = rng.uniform(0.1, 2.0, m)
+        d = rng.uniform(0.0, 1.0, a)
+        gs = g * scale[:, None] * np.sqrt(d)[None, :]
+        sig = float(np.sqrt(max(np.linalg.eigvalsh(gs @ gs.T)[0], 0.0)))
+        # floors around σ_min, the borderline cases included
+        floor = sig * float(rng.choice([0.0, 0.5, 0.999999, 1.0, 1.000001, 2.0]))
+        got = floor_clear(g, scale, d, floor)
+        if got:
+            clear += 1
+            assert sig >= floor
+            np.linalg.cholesky(gs @ gs.T - floor**2 * np.eye(m))  # succeeds
+        else:
+            undecided += 1
+    assert clear > 500 and undecided > 500
+    nan = np.ones((2, 3))
+    nan[0, 0] = np.nan
+    assert floor_clear(nan, np.ones(2), np.ones(3), 0.0) is False
+    assert floor_clear(np.ones((9, 3)), np.ones(9), np.ones(3), 0.0) is False  # m > 8

@@ -40,6 +40,7 @@ from typing import TypeGuard
 import numpy as np
 
 from allocator.arrays import BoolArray, FloatArray, IntArray, as_float_array
+from allocator.backends.closed_form import floor_clear
 from allocator.errors import ProblemError, SingularProblem
 
 from .model import PlanarModel, rotation_entries
@@ -409,6 +410,10 @@ class PlanarSchedule:
     def _check_rank(self, poses: FloatArray, coils: IntArray, d: FloatArray) -> None:
         gam = self.model.effectiveness(poses, coils)
         if poses.shape[0] == 1:  # one pose on 2-D arrays (no stacked broadcasting)
+            # where the floor holds clearly (a Cholesky factorisation with a pivot margin,
+            # in C), the factorisation below succeeds too: nothing to decide
+            if floor_clear(gam[0], self._scale, d[0], self.sigma_floor):
+                return
             gs1 = gam[0] * self._scale_col  # S Γ
             gram = (gs1 * d[0]) @ gs1.T  # S Γ D Γᵀ S
         else:
