@@ -25,7 +25,7 @@ string), and the allocation ends ``"solver_failed"`` with DAQP's error in its me
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,6 +46,9 @@ from ._qp import (
 )
 from ._settings import check_settings
 from ._spec import SettingsSpec
+
+if TYPE_CHECKING:
+    from .._native import Workspace
 
 __all__ = ["DEFAULT_SETTINGS", "DaqpBackend"]
 
@@ -115,7 +118,7 @@ class _Slot:
     def __init__(self, model: Any, nb: int, m: int, sense: Any) -> None:
         self.model = model
         # form E's compiled twin (allocator._native.Workspace), set by DaqpBackend._slot
-        self.native: Any = None
+        self.native: Workspace | None = None
         self.lower_in_place = False  # see _reads_lower_in_place
         self.sense = sense
         self.nb = nb
@@ -245,7 +248,7 @@ def _solve_either(
     return _solve_slot(slot, gam, w, d, lo, hi, False)
 
 
-def _native_workspace(m: int, nb: int, settings: Mapping[str, object]) -> Any:
+def _native_workspace(m: int, nb: int, settings: Mapping[str, float]) -> Workspace | None:
     """Form E's compiled workspace with DAQP's settings, or ``None`` (not built, or a
     shape or setting it does not take: the Python steps then run)."""
     if NATIVE is None or m > nb:
