@@ -19,8 +19,11 @@
          -1  a fused value check failed (check_sample_values names the field),
          -2  DAQP refused the update or did not answer optimal, or the answer failed the
              fused judge (the generic driver solves it),
-         -3  not this path (another shape, a weight <= 0, an array that is not an
-             aligned float64 ndarray; any strides are read in place).
+         -3  not this path (another shape or number of coils with d > 0, a weight < 0,
+             NaN or > 1 beside coils at 0, an array that is not an aligned float64
+             ndarray; any strides are read in place).
+     Arrays longer than the workspace's n are the reduced form: exactly n coils with
+     d > 0, the others at d = 0 carry 0 (the answer has the arrays' length).
    The GIL is held throughout (a solve takes a few µs), so one workspace is never used
    by two threads at once. */
 
@@ -40,6 +43,8 @@
 #define NAT_SHORT 64
 
 #define NAT_MASK (DAQP_UPDATE_M | DAQP_UPDATE_d | DAQP_UPDATE_sense)
+/* the longest arrays of Workspace.solve's reduced form (coils at weight 0 beside n) */
+#define NAT_FULL 512
 
 static int nat_is_f64(PyObject *o, int ndim)
 {
@@ -325,8 +330,8 @@ typedef struct {
     double rtol; /* the fused judge's wrench tolerance (QP_WRENCH_RTOL) */
     DAQPProblem qp;
     DAQPWorkspace work;
-    double *buf; /* H (n*n) | f (n) | A (m*n) | bu (n+m) | bl (n+m) | sq (n) */
-    double *H, *f, *A, *bu, *bl, *sq;
+    double *buf; /* H (n*n) | f (n) | A (m*n) | bu (n+m) | bl (n+m) | sq (n) | u (n) */
+    double *H, *f, *A, *bu, *bl, *sq, *u;
     int *sense;
 } NatWorkspace;
 
@@ -410,7 +415,7 @@ static int nat_ws_init(NatWorkspace *s, PyObject *args, PyObject *kwds)
     }
     s->m = m;
     s->n = n;
-    s->buf = PyMem_Calloc((size_t)(n * n + n + m * n + 2 * (n + m) + n), sizeof(double));
+    s->buf = PyMem_Calloc((size_t)(n * n + n + m * n + 2 * (n + m) + 2 * n), sizeof(double));
     s->sense = PyMem_Calloc((size_t)(n + m), sizeof(int));
     if (s->buf == NULL || s->sense == NULL) {
         PyErr_NoMemory();
@@ -422,6 +427,7 @@ static int nat_ws_init(NatWorkspace *s, PyObject *args, PyObject *kwds)
     s->bu = s->A + m * n;
     s->bl = s->bu + n + m;
     s->sq = s->bl + n + m;
+    s->u = s->sq + n;
     for (i = 0; i < n; ++i) {
         s->H[i * n + i] = 1.0;
         s->bu[i] = HUGE_VAL;
@@ -467,17 +473,18 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
 {
     const int m = s->m, n = s->n;
     PyArrayObject *ga, *wa, *da, *la, *ha;
-    double rr = 0, ww = 0, xx = 0, *x, *wv = s->bl + n; /* w is kept in the bounds */
-    int i, j, check, up, inside = 1;
+    double rr = 0, ww = 0, xx = 0, *x, *u = s->u, *wv = s->bl + n; /* w is in the bounds */
+    int i, j, check, up, inside = 1, cnt = 0, idx[NAT_FULL];
+    npy_intp full;
     DAQPResult res;
     PyObject *xo;
-    npy_intp dim;
     if (nargs != 6) {
         PyErr_SetString(PyExc_TypeError, "solve(gam, w, d, lo, hi, check)");
         return NULL;
     }
     if (!s->ready) {
-        PyErr_SetString(PyExc_RuntimeError, "Workspace: not set up (call Workspace(m, n, settings, rtol))");
+        PyErr_SetString(PyExc_RuntimeError,
+                        "Workspace: not set up (call Workspace(m, n, settings, rtol))");
         return NULL;
     }
     if (!(nat_is_aligned_f64(args[0], 2) && nat_is_aligned_f64(args[1], 1)
@@ -489,31 +496,48 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
     da = (PyArrayObject *)args[2];
     la = (PyArrayObject *)args[3];
     ha = (PyArrayObject *)args[4];
-    if (!(PyArray_DIM(ga, 0) == m && PyArray_DIM(ga, 1) == n && PyArray_DIM(wa, 0) == m
-          && PyArray_DIM(da, 0) == n && PyArray_DIM(la, 0) == n && PyArray_DIM(ha, 0) == n))
+    full = PyArray_DIM(da, 0);
+    if (!(full >= n && full <= NAT_FULL && PyArray_DIM(ga, 0) == m && PyArray_DIM(ga, 1) == full
+          && PyArray_DIM(wa, 0) == m && PyArray_DIM(la, 0) == full
+          && PyArray_DIM(ha, 0) == full))
         return PyLong_FromLong(-3);
     check = PyObject_IsTrue(args[5]);
     if (check < 0) return NULL;
-    for (j = 0; j < n; ++j)
-        if (!(NAT_AT1(da, j) > 0.0)) return PyLong_FromLong(-3); /* faded out: reduced form */
+    /* the coils of this workspace: every weight > 0 (n of them); with more entries, the
+       others at weight 0 exactly (the reduced form: they carry 0), every weight <= 1 */
+    for (j = 0; j < full; ++j) {
+        const double dj = NAT_AT1(da, j);
+        if (dj > 0.0) {
+            if (cnt == n) return PyLong_FromLong(-3); /* another workspace's */
+            idx[cnt++] = j;
+        } else if (!(dj == 0.0 && full > n)) {
+            return PyLong_FromLong(-3); /* NaN, < 0, or 0 in the full form: Python's */
+        }
+        if (full > n && !(dj <= 1.0)) return PyLong_FromLong(-3);
+    }
+    if (cnt != n) return PyLong_FromLong(-3);
     if (check) {
-        /* _solve_slot's fused checks: no NaN or crossed bound, d <= 1, finite Γ and w */
-        for (j = 0; j < n; ++j)
-            if (!(NAT_AT1(la, j) <= NAT_AT1(ha, j) && NAT_AT1(da, j) <= 1.0))
-                return PyLong_FromLong(-1);
+        /* the fused checks of _solve_slot and _sample_reduced: no NaN or crossed bound,
+           d <= 1, finite Γ (every coil) and w, a coil of weight 0 admits 0 */
+        for (j = 0; j < full; ++j) {
+            const double lj = NAT_AT1(la, j), hj = NAT_AT1(ha, j), dj = NAT_AT1(da, j);
+            if (!(lj <= hj && dj <= 1.0)) return PyLong_FromLong(-1);
+            if (dj == 0.0 && !(lj <= 0.0 && 0.0 <= hj)) return PyLong_FromLong(-1);
+        }
         for (i = 0; i < m; ++i) {
             if (!(fabs(NAT_AT1(wa, i)) <= DBL_MAX)) return PyLong_FromLong(-1);
-            for (j = 0; j < n; ++j)
+            for (j = 0; j < full; ++j)
                 if (!(fabs(NAT_AT2(ga, i, j)) <= DBL_MAX)) return PyLong_FromLong(-1);
         }
     }
-    /* the scaled variables u = i/√d: bounds, equality rows, Γ√d; the working set reset
-       (sense passed on every update, as the Python backend does) */
+    /* the scaled variables u = i/√d of the coils with d > 0: bounds, equality rows, Γ√d;
+       the working set reset (sense passed on every update, as the Python backend does) */
     for (j = 0; j < n; ++j) {
-        const double q = sqrt(NAT_AT1(da, j));
+        const int c = idx[j];
+        const double q = sqrt(NAT_AT1(da, c));
         s->sq[j] = q;
-        s->bl[j] = NAT_AT1(la, j) / q;
-        s->bu[j] = NAT_AT1(ha, j) / q;
+        s->bl[j] = NAT_AT1(la, c) / q;
+        s->bu[j] = NAT_AT1(ha, c) / q;
         s->sense[j] = 0;
     }
     for (i = 0; i < m; ++i) {
@@ -521,38 +545,37 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
         s->bl[n + i] = wi;
         s->bu[n + i] = wi;
         s->sense[n + i] = 5;
-        for (j = 0; j < n; ++j) s->A[i * n + j] = NAT_AT2(ga, i, j) * s->sq[j];
+        for (j = 0; j < n; ++j) s->A[i * n + j] = NAT_AT2(ga, i, idx[j]) * s->sq[j];
     }
     up = daqp_update_ldp(NAT_MASK, &s->work, &s->qp);
     if (up < 0) return PyLong_FromLong(-2);
-    dim = n;
-    xo = PyArray_SimpleNew(1, &dim, NPY_DOUBLE);
-    if (xo == NULL) return NULL;
-    x = (double *)PyArray_DATA((PyArrayObject *)xo);
     memset(&res, 0, sizeof res);
-    res.x = x;
+    res.x = u;
     res.lam = NULL;
     daqp_solve(&res, &s->work);
-    if (res.exitflag != 1) goto reject;
-    /* the fused judge: ‖G x − w‖₂² <= rtol²‖w‖₂²/m, every bound within 1e-9‖x‖ */
+    if (res.exitflag != 1) return PyLong_FromLong(-2);
+    /* the fused judge: ‖G u − w‖₂² <= rtol²‖w‖₂²/m, every bound within 1e-9‖u‖ */
     for (i = 0; i < m; ++i) {
         double r = 0;
-        for (j = 0; j < n; ++j) r += s->A[i * n + j] * x[j];
+        for (j = 0; j < n; ++j) r += s->A[i * n + j] * u[j];
         r -= wv[i];
         rr += r * r;
         ww += wv[i] * wv[i];
     }
-    if (!(rr <= s->rtol * s->rtol * ww / m)) goto reject;
+    if (!(rr <= s->rtol * s->rtol * ww / m)) return PyLong_FromLong(-2);
     for (j = 0; j < n; ++j) {
-        xx += x[j] * x[j];
-        if (!(s->bl[j] <= x[j] && x[j] <= s->bu[j])) inside = 0;
+        xx += u[j] * u[j];
+        if (!(s->bl[j] <= u[j] && u[j] <= s->bu[j])) inside = 0;
     }
     if (!inside) {
         const double t = 1e-9 * sqrt(xx);
         for (j = 0; j < n; ++j)
-            if (!(s->bl[j] <= x[j] + t && x[j] - t <= s->bu[j])) goto reject;
+            if (!(s->bl[j] <= u[j] + t && u[j] - t <= s->bu[j])) return PyLong_FromLong(-2);
     }
-    for (j = 0; j < n; ++j) x[j] *= s->sq[j];
+    xo = PyArray_ZEROS(1, &full, NPY_DOUBLE, 0);
+    if (xo == NULL) return NULL;
+    x = (double *)PyArray_DATA((PyArrayObject *)xo);
+    for (j = 0; j < n; ++j) x[idx[j]] = u[j] * s->sq[j];
     {
         PyObject *it = PyLong_FromLong((long)res.iter), *out;
         if (it == NULL) {
@@ -564,9 +587,6 @@ static PyObject *nat_ws_solve(NatWorkspace *s, PyObject *const *args, Py_ssize_t
         Py_DECREF(it);
         return out;
     }
-reject:
-    Py_DECREF(xo);
-    return PyLong_FromLong(-2);
 }
 
 static PyObject *nat_ws_shape(NatWorkspace *s, void *closure)

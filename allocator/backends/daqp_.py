@@ -444,7 +444,15 @@ class DaqpBackend(QpBackend):
         if on.shape[0] == n:
             self._hot = slot
             return _solve_either(slot, gam, w, d, lo, hi)
-        out = _solve_either(slot, gam[:, on], w, d[on], lo[on], hi[on])
+        ws = slot.native
+        if ws is not None:  # the reduced form in C: the columns gathered, 0 elsewhere
+            got = ws.solve(gam, w, d, lo, hi, False)
+            if got.__class__ is tuple:
+                self._hot = slot  # (the next sample's first try: often as many coils)
+                return got
+            if got == _NOT_MET:
+                return None
+        out = _solve_slot(slot, gam[:, on], w, d[on], lo[on], hi[on], False)
         if out is None:
             return None
         i = np.zeros(n)

@@ -430,3 +430,54 @@ def test_floor_clear_only_where_the_floor_holds() -> None:
     nan[0, 0] = np.nan
     assert floor_clear(nan, np.ones(2), np.ones(3), 0.0) is False
     assert floor_clear(np.ones((9, 3)), np.ones(9), np.ones(3), 0.0) is False  # m > 8
+
+
+@needs_native
+def test_planar_daqp_plan_same_with_and_without_native(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The planar plan on DAQP (48 coils padded with weight-0 ones: the reduced form,
+    whose columns the compiled workspace gathers itself), peak box and slew window: the
+    same statuses and currents with and without the compiled path."""
+    from plants.maglev.planar.actuator import PlanarMaglevActuator
+
+    act = PlanarMaglevActuator()
+    on = act.plan("daqp", amplifier=act.amplifier())
+    monkeypatch.setattr(daqp_mod, "NATIVE", None)
+    off = act.plan("daqp", amplifier=act.amplifier())
+    monkeypatch.setattr(daqp_mod, "NATIVE", NATIVE)
+    (x0, x1), (y0, y1) = act.schedule().stroke
+    t = np.linspace(0.05, 0.95, 120)
+    p = act.params
+    rng = np.random.default_rng(9)
+    statuses = set()
+    for k, f in enumerate(t):
+        pose = np.array([x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, float(p.gap), 0.0, 0.0, 0.0])
+        # hover, then a demand that grows until the slew window binds
+        w = np.array([0.0, 0.0, p.mass * 9.81, 0.0, 0.0, 0.0])
+        w[:3] += rng.normal(0, 1, 3) * (1 + 60 * k / t.size)
+        a, b = on.step(w, pose), off.step(w, pose)
+        assert a.status == b.status
+        statuses.add(a.status)
+        scale = max(1.0, float(np.abs(b.currents).max()))
+        assert np.max(np.abs(a.currents - b.currents)) <= 1e-12 * scale
+    assert "optimal" in statuses, statuses
+    # the compiled workspaces answered the reduced form (a second pass behind counters)
+    reduced = [0]
+
+    class Counted:
+        def __init__(self, ws: object) -> None:
+            self.ws = ws
+
+        def solve(self, *args: object) -> object:
+            out = self.ws.solve(*args)  # type: ignore[attr-defined]
+            if isinstance(out, tuple):
+                reduced[0] += out[0].shape[0] > self.ws.shape[1]  # type: ignore[attr-defined]
+            return out
+
+    on.reset()
+    for slot in on.allocator._backend._slots.values():  # type: ignore[attr-defined]
+        if slot.native is not None:
+            slot.native = Counted(slot.native)
+    hover = np.array([0.0, 0.0, p.mass * 9.81, 0.0, 0.0, 0.0])
+    for f in t:
+        on.step(hover, np.array([x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, float(p.gap), 0, 0, 0]))
+    assert reduced[0] > t.size // 2, reduced
