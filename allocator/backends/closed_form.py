@@ -85,10 +85,10 @@ def gram_singularity(gram: FloatArray) -> FloatArray:
 def floor_clear(gam: FloatArray, scale: FloatArray, d: FloatArray, floor: float) -> bool:
     """Whether :math:`\\sigma_{min}(S \\Gamma D^{1/2}) \\ge` ``floor`` holds clearly.
 
-    .. math:: S \\Gamma D \\Gamma^\top S - f^2 I \\succ 0
+    .. math:: S \\Gamma D \\Gamma^\\top S - f^2 I \\succ 0
 
     by a Cholesky factorisation in C (:mod:`allocator._native`) whose every pivot must
-    exceed 1e-8 times the largest diagonal entry of :math:`S\\Gamma D\\Gamma^\top S`.
+    exceed 1e-8 times the largest diagonal entry of :math:`S\\Gamma D\\Gamma^\\top S`.
     ``True`` only where any other factorisation of the same matrix (LAPACK's, whose
     pivots differ by rounding) succeeds too; ``False`` where it is not clear, where a
     value is not finite, or without the extension: the caller's own test then decides.
