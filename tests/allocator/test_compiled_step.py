@@ -19,6 +19,7 @@ import allocator
 from allocator import Plan, ProblemError
 from plants.maglev.actuator import LinearMaglevActuator
 from plants.maglev.compiled import cache_dir, compiler
+from tests.kernel_checks import CountedStep, errors_match
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
@@ -26,19 +27,7 @@ W = np.array([10.0, 10.0, 0.0])
 PZ = 2e-3
 
 
-class Counted:
-    """A kernel's ``step_into`` that counts its calls and the codes it returned."""
-
-    def __init__(self, fn: Any) -> None:
-        self.fn = fn
-        self.calls = 0
-        self.codes: list[int] = []
-
-    def __call__(self, *args: Any) -> int:
-        self.calls += 1
-        code = int(self.fn(*args))
-        self.codes.append(code)
-        return code
+Counted = CountedStep
 
 
 def _pair(n_active: int = 5, **options: Any) -> tuple[Plan, Plan, Counted]:
@@ -108,15 +97,7 @@ def test_switches_and_stroke_ends_agree() -> None:
     assert spy.calls == len(xs)
 
 
-def _errors_match(fast: Plan, slow: Plan, w: Any, pose: Any) -> type[Exception]:
-    with pytest.raises(Exception) as a:
-        fast.step(w, pose)
-    with pytest.raises(Exception) as b:
-        slow.step(w, pose)
-    assert type(a.value) is type(b.value)
-    assert str(a.value) == str(b.value)
-    assert isinstance(a.value, allocator.AllocatorError)
-    return type(a.value)
+_errors_match = errors_match
 
 
 def test_outside_the_stroke_is_the_same_typed_error() -> None:

@@ -24,6 +24,7 @@ import allocator.backends.daqp_ as daqp_mod
 import allocator.problem as problem_mod
 from allocator import AllocationProblem, Limits, ProblemError
 from tests import REPO_ROOT
+from tests.kernel_checks import count_workspaces
 
 pytest.importorskip("daqp")
 
@@ -335,23 +336,10 @@ def test_daqp_plan_same_with_and_without_native(monkeypatch: pytest.MonkeyPatch)
         )
     assert "optimal" in statuses and len(statuses) > 1, statuses
     # the compiled workspaces answered (a second pass, each workspace behind a counter)
-    answered = [0]
-
-    class Counted:
-        def __init__(self, ws: object) -> None:
-            self.ws = ws
-
-        def solve(self, *args: object) -> object:
-            out = self.ws.solve(*args)  # type: ignore[attr-defined]
-            answered[0] += isinstance(out, tuple)
-            return out
-
-    for slot in on.allocator._backend._slots.values():  # type: ignore[attr-defined]
-        if slot.native is not None:
-            slot.native = Counted(slot.native)
+    counters = count_workspaces(on)
     for x in xs:
         on.step(np.array([20.0, 60.0, 0.5]), np.array([x, 1e-3, 0.0]))
-    assert answered[0] > xs.size // 2, answered
+    assert sum(c.answers for c in counters) > xs.size // 2
 
 
 @needs_native
@@ -461,23 +449,9 @@ def test_planar_daqp_plan_same_with_and_without_native(monkeypatch: pytest.Monke
         assert np.max(np.abs(a.currents - b.currents)) <= 1e-12 * scale
     assert "optimal" in statuses, statuses
     # the compiled workspaces answered the reduced form (a second pass behind counters)
-    reduced = [0]
-
-    class Counted:
-        def __init__(self, ws: object) -> None:
-            self.ws = ws
-
-        def solve(self, *args: object) -> object:
-            out = self.ws.solve(*args)  # type: ignore[attr-defined]
-            if isinstance(out, tuple):
-                reduced[0] += out[0].shape[0] > self.ws.shape[1]  # type: ignore[attr-defined]
-            return out
-
     on.reset()
-    for slot in on.allocator._backend._slots.values():  # type: ignore[attr-defined]
-        if slot.native is not None:
-            slot.native = Counted(slot.native)
+    counters = count_workspaces(on)
     hover = np.array([0.0, 0.0, p.mass * 9.81, 0.0, 0.0, 0.0])
     for f in t:
         on.step(hover, np.array([x0 + (x1 - x0) * f, y0 + (y1 - y0) * f, float(p.gap), 0, 0, 0]))
-    assert reduced[0] > t.size // 2, reduced
+    assert sum(c.reduced for c in counters) > t.size // 2

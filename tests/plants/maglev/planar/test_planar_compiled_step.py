@@ -18,6 +18,7 @@ import allocator
 from allocator import Plan
 from plants.maglev.compiled import cache_dir, compiler
 from plants.maglev.planar.actuator import PlanarMaglevActuator
+from tests.kernel_checks import CountedStep, errors_match
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler")
 
@@ -27,31 +28,18 @@ W = np.array([0.0, 0.0, P.mass * 9.81, 0.0, 0.0, 0.0])
 (X0, X1), (Y0, Y1) = ACT.schedule().stroke
 
 
-class Counted:
-    """A kernel's ``step_into`` that counts its calls and the codes it returned."""
-
-    def __init__(self, fn: Any) -> None:
-        self.fn = fn
-        self.codes: list[int] = []
-
-    def __call__(self, *args: Any) -> int:
-        code = int(self.fn(*args))
-        self.codes.append(code)
-        return code
-
-
 def _pose(fx: float, fy: float, gap: float | None = None, rot: tuple[float, ...] = (0, 0, 0)):
     return np.array(
         [X0 + (X1 - X0) * fx, Y0 + (Y1 - Y0) * fy, float(P.gap if gap is None else gap), *rot]
     )
 
 
-def _pair() -> tuple[Plan, Plan, Counted]:
+def _pair() -> tuple[Plan, Plan, CountedStep]:
     fast = ACT.plan()
     fast.compiled = True  # built at the first step (explicitly asked for)
     fast.step(W, _pose(0.5, 0.5))
     assert fast._k1 is not None, "the compiled one-sample call was not set up"
-    spy = Counted(fast._k1)
+    spy = CountedStep(fast._k1)
     fast._k1 = spy
     slow = ACT.plan()
     slow.compiled = False
@@ -81,28 +69,17 @@ def test_random_poses_agree_with_the_numpy_step() -> None:
     assert len(spy.codes) == 150 and set(spy.codes) == {0}
 
 
-def _errors_match(fast: Plan, slow: Plan, w: Any, pose: Any) -> type[Exception]:
-    with pytest.raises(Exception) as a:
-        fast.step(w, pose)
-    with pytest.raises(Exception) as b:
-        slow.step(w, pose)
-    assert type(a.value) is type(b.value)
-    assert str(a.value) == str(b.value)
-    assert isinstance(a.value, allocator.AllocatorError)
-    return type(a.value)
-
-
 def test_outside_the_stroke_and_non_finite_inputs_are_the_same_typed_errors() -> None:
     fast, slow, spy = _pair()
     for pose in (_pose(-0.1, 0.5), _pose(0.5, 1.2), _pose(2.0, 2.0)):
-        assert issubclass(_errors_match(fast, slow, W, pose), allocator.OutOfStroke)
+        assert issubclass(errors_match(fast, slow, W, pose), allocator.OutOfStroke)
     for k in range(6):
         bad = _pose(0.5, 0.5)
         bad[k] = np.nan
-        _errors_match(fast, slow, W, bad)
+        errors_match(fast, slow, W, bad)
         w = W.copy()
         w[k] = np.inf
-        _errors_match(fast, slow, w, _pose(0.5, 0.5))
+        errors_match(fast, slow, w, _pose(0.5, 0.5))
     assert spy.codes and 0 not in spy.codes  # the kernel refused each; numpy worded it
 
 
