@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._compiled import NATIVE
-from ..arrays import FloatArray
+from ..arrays import FloatArray, IntArray
 from ..result import Status
 from . import _settings
 from ._judge import QP_WRENCH_RTOL
@@ -234,10 +234,18 @@ _CHECK_FAILED, _NOT_MET = -1, -2
 
 
 def _solve_either(
-    slot: _Slot, gam: FloatArray, w: FloatArray, d: FloatArray, lo: FloatArray, hi: FloatArray
+    slot: _Slot,
+    gam: FloatArray,
+    w: FloatArray,
+    d: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    on: IntArray,
 ) -> tuple[FloatArray, int | None] | None:
-    """:func:`_solve_slot` of checked values (``check=False``), in C when the slot has
-    its compiled workspace (any other code than an answer or a refusal: in Python)."""
+    """:func:`_solve_slot` of checked values (``check=False``) on the coils ``on`` (those
+    with d > 0, the slot's), the others carrying 0: in C when the slot has its compiled
+    workspace (which gathers the columns itself), else, or on any other code than an
+    answer or a refusal, in Python."""
     ws = slot.native
     if ws is not None:
         out = ws.solve(gam, w, d, lo, hi, False)
@@ -245,7 +253,15 @@ def _solve_either(
             return out
         if out == _NOT_MET:
             return None
-    return _solve_slot(slot, gam, w, d, lo, hi, False)
+    n = d.shape[0]
+    if on.shape[0] == n:
+        return _solve_slot(slot, gam, w, d, lo, hi, False)
+    got = _solve_slot(slot, gam[:, on], w, d[on], lo[on], hi[on], False)
+    if got is None:
+        return None
+    i = np.zeros(n)
+    i[on] = got[0]
+    return i, got[1]
 
 
 def _native_workspace(m: int, nb: int, settings: Mapping[str, float]) -> Workspace | None:
@@ -437,27 +453,12 @@ class DaqpBackend(QpBackend):
                 and _all(_le(0.0, hi[off]))
             ):
                 check_sample_values(gam, w, d, lo, hi)
-        m, n = shape
+        m = shape[0]
         slot = self._slots.get(("E", m, on.shape[0]))
         if slot is None:
             return None
-        if on.shape[0] == n:
-            self._hot = slot
-            return _solve_either(slot, gam, w, d, lo, hi)
-        ws = slot.native
-        if ws is not None:  # the reduced form in C: the columns gathered, 0 elsewhere
-            got = ws.solve(gam, w, d, lo, hi, False)
-            if got.__class__ is tuple:
-                self._hot = slot  # (the next sample's first try: often as many coils)
-                return got
-            if got == _NOT_MET:
-                return None
-        out = _solve_slot(slot, gam[:, on], w, d[on], lo[on], hi[on], False)
-        if out is None:
-            return None
-        i = np.zeros(n)
-        i[on] = out[0]
-        return i, out[1]
+        self._hot = slot  # (the next sample's first try: often as many coils)
+        return _solve_either(slot, gam, w, d, lo, hi, on)
 
     def solve_core(
         self,
